@@ -1,0 +1,1 @@
+//! Environments of rewardmux (placeholder during foundation).

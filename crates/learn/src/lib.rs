@@ -1,0 +1,3 @@
+//! Learning core of rewardmux (placeholder during foundation).
+
+pub mod threads;

@@ -1,0 +1,76 @@
+#!/usr/bin/env bash
+# Installs rewardmux's native dependencies into .native/ (ignored by git), from PyPI wheels only:
+#   .native/libtorch/{include,lib}   libtorch 2.13.0, CPU part of the torch==2.13.0 wheel (what tch 0.26 expects)
+#   .native/mujoco/libmujoco.so      MuJoCo 3.17.0 from the mujoco==3.17.0 wheel (what mujoco-rs =7.0.0 expects)
+# Nothing outside the repository is touched: wheels are downloaded with `pip download` (no install) and
+# only the needed members are unpacked. Idempotent: a finished step leaves a stamp file and is skipped.
+set -euo pipefail
+
+root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+native="$root/.native"
+wheels="$native/wheels"
+python="${PYTHON:-python3}"
+
+torch_version=2.13.0
+mujoco_version=3.17.0
+# The CUDA runtime pieces that libtorch_cpu.so needs at load time (the versions torch 2.13 pins).
+cudart_spec='nvidia-cuda-runtime==13.0.96.*'
+cupti_spec='nvidia-cuda-cupti==13.0.85.*'
+
+# Wheel tags are fixed so the same files come down whatever Python runs pip; only C++ libraries are used.
+pip_download() {
+  "$python" -m pip download --quiet --no-deps --only-binary=:all: \
+    --python-version 3.11 \
+    --platform manylinux_2_28_x86_64 --platform manylinux_2_27_x86_64 --platform manylinux_2_25_x86_64 \
+    --platform manylinux_2_17_x86_64 --platform manylinux2014_x86_64 -d "$wheels" "$@"
+}
+
+# unpack WHEEL DEST MEMBER...: extract members (a trailing / takes a whole folder) flat under DEST,
+# keeping paths relative to the member's parent folder.
+unpack() {
+  "$python" - "$@" <<'PY'
+import sys, zipfile, pathlib, shutil
+wheel, dest, members = sys.argv[1], pathlib.Path(sys.argv[2]), sys.argv[3:]
+with zipfile.ZipFile(wheel) as z:
+    for info in z.infolist():
+        for m in members:
+            if info.filename == m or (m.endswith("/") and info.filename.startswith(m)):
+                rel = info.filename[len(m.rstrip("/").rsplit("/", 1)[0]) + 1:] if "/" in m.rstrip("/") else info.filename
+                out = dest / rel
+                if info.is_dir():
+                    out.mkdir(parents=True, exist_ok=True)
+                    continue
+                out.parent.mkdir(parents=True, exist_ok=True)
+                with z.open(info) as src, open(out, "wb") as dst:
+                    shutil.copyfileobj(src, dst)
+PY
+}
+
+mkdir -p "$wheels"
+
+if [ ! -f "$native/libtorch/.done-$torch_version" ]; then
+  echo "setup: libtorch $torch_version (≈566 MB download, ≈490 MB on disk)…"
+  pip_download "torch==$torch_version" "$cudart_spec" "$cupti_spec"
+  rm -rf "$native/libtorch" && mkdir -p "$native/libtorch/lib"
+  torch_wheel=$(ls "$wheels"/torch-"$torch_version"-*.whl | head -n 1)
+  unpack "$torch_wheel" "$native/libtorch" torch/include/
+  unpack "$torch_wheel" "$native/libtorch/lib" \
+    torch/lib/libtorch_cpu.so torch/lib/libc10.so torch/lib/libtorch.so torch/lib/libgomp.so.1
+  unpack "$(ls "$wheels"/nvidia_cuda_runtime-*.whl | head -n 1)" "$native/libtorch/lib" nvidia/cu13/lib/libcudart.so.13
+  unpack "$(ls "$wheels"/nvidia_cuda_cupti-*.whl | head -n 1)" "$native/libtorch/lib" nvidia/cu13/lib/libcupti.so.13
+  echo "$torch_version" > "$native/libtorch/build-version"
+  # The wheels are only needed to unpack; drop the big one to keep disk use at the unpacked size.
+  rm -f "$wheels"/torch-*.whl "$wheels"/nvidia_*.whl
+  touch "$native/libtorch/.done-$torch_version"
+fi
+
+if [ ! -f "$native/mujoco/.done-$mujoco_version" ]; then
+  echo "setup: MuJoCo $mujoco_version (≈26 MB download)…"
+  pip_download "mujoco==$mujoco_version"
+  rm -rf "$native/mujoco" && mkdir -p "$native/mujoco"
+  unpack "$(ls "$wheels"/mujoco-"$mujoco_version"-*.whl | head -n 1)" "$native/mujoco" "mujoco/libmujoco.so.$mujoco_version"
+  # mujoco-rs links `-lmujoco`, so the linker needs the unversioned name.
+  ln -sf "libmujoco.so.$mujoco_version" "$native/mujoco/libmujoco.so"
+  rm -f "$wheels"/mujoco-*.whl
+  touch "$native/mujoco/.done-$mujoco_version"
+fi
