@@ -1,6 +1,72 @@
-//! The `rewardmux` binary (foundation stub).
+//! `rewardmux`: the one binary, thin over the library crates.
 
-fn main() {
+mod env_cmd;
+
+use std::process::ExitCode;
+
+use clap::{Parser, Subcommand};
+
+/// Reinforcement learning with dynamically selected reward-shaping signals.
+#[derive(Parser)]
+#[command(version, about)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Inspect the environments.
+    Env {
+        #[command(subcommand)]
+        command: EnvCommand,
+    },
+}
+
+#[derive(Subcommand)]
+enum EnvCommand {
+    /// List environment ids with their spaces, state layout, features, and the signal presets.
+    List,
+    /// Set an environment to an exact state, apply actions and print one JSON object per step.
+    Trace {
+        /// Gymnasium id, e.g. CartPole-v1.
+        #[arg(long)]
+        env: String,
+        /// Simulator state as a JSON list (see `env list` for each id's layout).
+        #[arg(long)]
+        state: String,
+        /// Actions as a JSON list: integers for Discrete, lists of floats for Box.
+        #[arg(long)]
+        actions: String,
+        /// A signal preset name, or a TOML file with `[[signals]]` name/expr tables.
+        #[arg(long)]
+        signals: Option<String>,
+    },
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
     rewardmux_learn::threads::init_torch_threads(Default::default());
-    println!("rewardmux");
+    let mut stdout = std::io::stdout().lock();
+    let result = match cli.command {
+        Command::Env {
+            command: EnvCommand::List,
+        } => env_cmd::list(&mut stdout),
+        Command::Env {
+            command:
+                EnvCommand::Trace {
+                    env,
+                    state,
+                    actions,
+                    signals,
+                },
+        } => env_cmd::trace(&env, &state, &actions, signals.as_deref(), &mut stdout),
+    };
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
 }

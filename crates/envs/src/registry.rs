@@ -1,0 +1,212 @@
+//! Environments by Gymnasium id, with their time limits, state layouts and named features.
+
+use serde::{Deserialize, Serialize};
+
+use crate::classic::{CartPole, ContinuousCarReward, MountainCar, MountainCarContinuous, Pendulum};
+use crate::{Env, EnvError, Reacher, Space, Step};
+
+/// What is known of an environment id before making it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct EnvSpec {
+    /// Gymnasium id, e.g. `CartPole-v1`.
+    pub id: &'static str,
+    /// Gymnasium's `max_episode_steps` (the `TimeLimit` truncation).
+    pub max_episode_steps: u32,
+    /// Names of the simulator state's values, in order (what `set_state` takes).
+    pub state_layout: &'static [&'static str],
+    /// Names of the state features that shaping signals may use, in the order `Env::features` writes them.
+    pub features: &'static [&'static str],
+}
+
+/// Every registered environment.
+pub const ENV_SPECS: &[EnvSpec] = &[
+    EnvSpec {
+        id: "CartPole-v1",
+        max_episode_steps: 500,
+        state_layout: &["x", "x_dot", "theta", "theta_dot"],
+        features: &[
+            "cart_position",
+            "cart_velocity",
+            "pole_angle",
+            "pole_angular_velocity",
+        ],
+    },
+    EnvSpec {
+        id: "Pendulum-v1",
+        max_episode_steps: 200,
+        state_layout: &["theta", "theta_dot"],
+        features: &["pole_angle", "pole_angular_velocity"],
+    },
+    EnvSpec {
+        id: "MountainCar-v0",
+        max_episode_steps: 200,
+        state_layout: &["position", "velocity"],
+        features: &["car_position", "car_velocity"],
+    },
+    EnvSpec {
+        id: "MountainCarContinuous-v0",
+        max_episode_steps: 999,
+        state_layout: &["position", "velocity"],
+        features: &["car_position", "car_velocity"],
+    },
+    EnvSpec {
+        id: "Reacher-v5",
+        max_episode_steps: 50,
+        state_layout: &[
+            "qpos_joint0",
+            "qpos_joint1",
+            "qpos_target_x",
+            "qpos_target_y",
+            "qvel_joint0",
+            "qvel_joint1",
+            "qvel_target_x",
+            "qvel_target_y",
+        ],
+        features: &[
+            "fingertip_target_distance",
+            "fingertip_target_dx",
+            "fingertip_target_dy",
+            "fingertip_x",
+            "fingertip_y",
+            "target_x",
+            "target_y",
+            "joint0_angle",
+            "joint1_angle",
+            "joint0_velocity",
+            "joint1_velocity",
+        ],
+    },
+];
+
+/// The spec of `id`, or an error listing the known ids.
+pub fn spec(id: &str) -> Result<&'static EnvSpec, EnvError> {
+    ENV_SPECS.iter().find(|s| s.id == id).ok_or_else(|| {
+        let known: Vec<_> = ENV_SPECS.iter().map(|s| s.id).collect();
+        EnvError::UnknownEnv(format!("{id:?} (known: {})", known.join(", ")))
+    })
+}
+
+/// An environment and its variant options, as written in a run config's `[env]` table.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct EnvConfig {
+    /// Gymnasium id, e.g. `CartPole-v1`.
+    pub id: String,
+    /// Episode step limit (truncation); Gymnasium's default for the id when absent.
+    /// The paper's CartPole converged at return 1000, so its presets use 1000.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub max_episode_steps: Option<u32>,
+    /// Reward of `MountainCarContinuous-v0`: `gymnasium` or Fu et al.'s `minus_one_per_step`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub continuous_car_reward: Option<ContinuousCarReward>,
+}
+
+impl EnvConfig {
+    /// The config of `id` with Gymnasium's defaults.
+    pub fn new(id: &str) -> Self {
+        Self {
+            id: id.to_owned(),
+            max_episode_steps: None,
+            continuous_car_reward: None,
+        }
+    }
+}
+
+/// Makes the environment of `config`, wrapped in its time limit.
+pub fn make(config: &EnvConfig) -> Result<TimeLimit, EnvError> {
+    let spec = spec(&config.id)?;
+    if config.continuous_car_reward.is_some() && spec.id != "MountainCarContinuous-v0" {
+        return Err(EnvError::BadConfig(format!(
+            "continuous_car_reward applies to MountainCarContinuous-v0 only, not {}",
+            spec.id
+        )));
+    }
+    let max_steps = config.max_episode_steps.unwrap_or(spec.max_episode_steps);
+    if max_steps == 0 {
+        return Err(EnvError::BadConfig(
+            "max_episode_steps must be at least 1".into(),
+        ));
+    }
+    let env: Box<dyn Env> = match spec.id {
+        "CartPole-v1" => Box::new(CartPole::default()),
+        "Pendulum-v1" => Box::new(Pendulum::default()),
+        "MountainCar-v0" => Box::new(MountainCar::default()),
+        "MountainCarContinuous-v0" => Box::new(MountainCarContinuous::new(
+            config.continuous_car_reward.unwrap_or_default(),
+        )),
+        "Reacher-v5" => Box::new(Reacher::default()),
+        other => unreachable!("{other} is in ENV_SPECS but not in make"),
+    };
+    Ok(TimeLimit {
+        env,
+        spec,
+        max_steps,
+        elapsed: 0,
+    })
+}
+
+/// Gymnasium's `TimeLimit`: truncates the episode after `max_steps` steps.
+pub struct TimeLimit {
+    env: Box<dyn Env>,
+    spec: &'static EnvSpec,
+    max_steps: u32,
+    elapsed: u32,
+}
+
+impl std::fmt::Debug for TimeLimit {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("TimeLimit")
+            .field("id", &self.spec.id)
+            .field("max_steps", &self.max_steps)
+            .field("elapsed", &self.elapsed)
+            .finish()
+    }
+}
+
+impl TimeLimit {
+    /// The spec of the wrapped environment.
+    pub fn spec(&self) -> &'static EnvSpec {
+        self.spec
+    }
+
+    /// Steps taken in the current episode.
+    pub fn elapsed(&self) -> u32 {
+        self.elapsed
+    }
+}
+
+impl Env for TimeLimit {
+    fn observation_space(&self) -> &Space {
+        self.env.observation_space()
+    }
+
+    fn action_space(&self) -> &Space {
+        self.env.action_space()
+    }
+
+    fn reset(&mut self, seed: Option<u64>, obs: &mut [f32]) {
+        self.elapsed = 0;
+        self.env.reset(seed, obs);
+    }
+
+    fn step(&mut self, action: &[f32], obs: &mut [f32]) -> Step {
+        let mut step = self.env.step(action, obs);
+        self.elapsed += 1;
+        step.truncated |= self.elapsed >= self.max_steps;
+        step
+    }
+
+    fn state(&self) -> Vec<f64> {
+        self.env.state()
+    }
+
+    fn set_state(&mut self, state: &[f64], obs: &mut [f32]) -> Result<(), EnvError> {
+        self.env.set_state(state, obs)?;
+        self.elapsed = 0;
+        Ok(())
+    }
+
+    fn features(&self, out: &mut [f64]) {
+        self.env.features(out)
+    }
+}

@@ -1,0 +1,443 @@
+//! Shaping signals: potentials φ(s) over an environment's named state features.
+//!
+//! A signal is an expression such as `-10 * abs(pole_angle)`, compiled once (exmex) and evaluated
+//! without allocation. Shaping rewards are always potential-based (Ng et al. 1999; the paper's Eq. 3):
+//! F = γ·φ(s′) − φ(s), with **φ(s′) = 0 when s′ is terminal** (see [`potential_difference`]): the
+//! episode's potential is then zero after its end, so the shaping terms telescope to −φ(s₀) and the
+//! optimal policy is unchanged. A truncated s′ keeps its φ: the episode was cut, not ended.
+
+use exmex::prelude::*;
+use serde::{Deserialize, Serialize};
+
+use crate::{EnvError, registry};
+
+/// One named signal, as written in a config: `{ name = "angle", expr = "-10 * abs(pole_angle)" }`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SignalDef {
+    /// Shown in metrics and status.
+    pub name: String,
+    /// An exmex expression over the environment's feature names (`abs`, `sin`, `cos`, `sqrt`, `min`,
+    /// `max`, `signum`, `^`, …).
+    pub expr: String,
+}
+
+/// A run's signals: a preset name or a list of definitions.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(untagged)]
+pub enum SignalsConfig {
+    /// One of [`PRESETS`].
+    Preset(String),
+    /// User-defined signals.
+    Custom(Vec<SignalDef>),
+}
+
+impl Default for SignalsConfig {
+    fn default() -> Self {
+        SignalsConfig::Custom(Vec::new())
+    }
+}
+
+/// The radius R (metres) of the paper's Reacher signals. The paper's 1.5 cannot be metres (no
+/// fingertip–target distance of Gymnasium's Reacher exceeds 0.45); 0.2 is both the radius of the disk
+/// targets are drawn from and about the arm's reach (0.21), so far and near states each have a signal.
+pub const REACHER_RADIUS: f64 = 0.2;
+
+/// A preset: its name, the environment it is for, what it reproduces, and its signals.
+pub struct Preset {
+    /// Name used in configs and `--signals`.
+    pub name: &'static str,
+    /// Gymnasium id whose features it uses.
+    pub env_id: &'static str,
+    /// Where the signals come from.
+    pub source: &'static str,
+    /// `(name, expression)` per signal.
+    pub signals: &'static [(&'static str, &'static str)],
+}
+
+/// Every preset: the rows of the paper's Table 1 and the Fu et al. (2019) signal sets.
+///
+/// Table 1 prints CartPole as φ₁ = −10·pole_angle, φ₂ = −cart_position, but the text says each signal
+/// "rewarded the agent for keeping the corresponding state component near zero", so both take `abs`.
+/// The Reacher indicator `d ≤ R` is written `(1 + signum(R − d)) / 2` (exmex has no comparisons): it is ½
+/// at exactly d = R, a set of measure zero.
+pub const PRESETS: &[Preset] = &[
+    Preset {
+        name: "paper-cartpole",
+        env_id: "CartPole-v1",
+        source: "paper Table 1",
+        signals: &[
+            ("pole_angle", "-10 * abs(pole_angle)"),
+            ("cart_position", "-abs(cart_position)"),
+        ],
+    },
+    Preset {
+        name: "paper-pendulum",
+        env_id: "Pendulum-v1",
+        source: "paper Table 1",
+        signals: &[
+            ("upright", "cos(pole_angle)"),
+            (
+                "upright_slow",
+                "-abs(pole_angular_velocity) * cos(pole_angle)",
+            ),
+        ],
+    },
+    Preset {
+        name: "paper-mountaincar",
+        env_id: "MountainCarContinuous-v0",
+        source: "paper Table 1",
+        signals: &[
+            ("position", "car_position"),
+            ("velocity_position", "10 * car_velocity + car_position / 10"),
+        ],
+    },
+    Preset {
+        name: "paper-reacher",
+        env_id: "Reacher-v5",
+        source: "paper Table 1, R = 0.2",
+        signals: &[
+            (
+                "near",
+                "-fingertip_target_distance * (1 + signum(0.2 - fingertip_target_distance)) / 2",
+            ),
+            (
+                "far",
+                "-fingertip_target_distance * (1 - signum(0.2 - fingertip_target_distance)) / 2",
+            ),
+        ],
+    },
+    Preset {
+        name: "fu-cartpole",
+        env_id: "CartPole-v1",
+        source: "Fu et al. 2019",
+        signals: &[
+            ("cart_position", "-abs(cart_position)"),
+            ("pole_angle", "-abs(pole_angle)"),
+        ],
+    },
+    Preset {
+        name: "fu-mountaincar",
+        env_id: "MountainCarContinuous-v0",
+        source: "Fu et al. 2019",
+        signals: &[
+            ("position", "car_position"),
+            ("velocity", "car_velocity"),
+            ("height", "0.45 * sin(3 * car_position) + 0.55"),
+        ],
+    },
+];
+
+impl SignalsConfig {
+    /// The signal definitions, with a preset resolved.
+    pub fn definitions(&self) -> Result<Vec<SignalDef>, EnvError> {
+        match self {
+            SignalsConfig::Custom(defs) => Ok(defs.clone()),
+            SignalsConfig::Preset(name) => {
+                let preset = PRESETS.iter().find(|p| p.name == name).ok_or_else(|| {
+                    let known: Vec<_> = PRESETS.iter().map(|p| p.name).collect();
+                    EnvError::BadSignal(format!(
+                        "unknown preset {name:?} (known: {})",
+                        known.join(", ")
+                    ))
+                })?;
+                Ok(preset
+                    .signals
+                    .iter()
+                    .map(|(name, expr)| SignalDef {
+                        name: (*name).into(),
+                        expr: (*expr).into(),
+                    })
+                    .collect())
+            }
+        }
+    }
+}
+
+/// Most features an environment may have (the stack buffer of one evaluation).
+const MAX_FEATURES: usize = 16;
+
+struct CompiledSignal {
+    name: String,
+    expr: FlatEx<f64>,
+    /// For each of the expression's variables (exmex orders them alphabetically), its feature index.
+    feature_of_var: Vec<usize>,
+}
+
+/// Compiled signals of one environment.
+pub struct SignalSet {
+    signals: Vec<CompiledSignal>,
+    features: usize,
+}
+
+impl std::fmt::Debug for SignalSet {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_list()
+            .entries(self.signals.iter().map(|s| &s.name))
+            .finish()
+    }
+}
+
+impl SignalSet {
+    /// Compiles `defs` against the features of `env_id`. Errors name the signal and the character position.
+    pub fn compile(env_id: &str, defs: &[SignalDef]) -> Result<Self, EnvError> {
+        let spec = registry::spec(env_id)?;
+        assert!(spec.features.len() <= MAX_FEATURES);
+        let mut signals = Vec::with_capacity(defs.len());
+        for def in defs {
+            if signals.iter().any(|s: &CompiledSignal| s.name == def.name) {
+                return Err(EnvError::BadSignal(format!(
+                    "signal {:?} is defined twice",
+                    def.name
+                )));
+            }
+            let expr = exmex::parse::<f64>(&def.expr).map_err(|e| {
+                EnvError::BadSignal(format!(
+                    "signal {:?}: cannot parse {:?}{}: {}",
+                    def.name,
+                    def.expr,
+                    position_hint(&def.expr, e.msg()),
+                    e.msg()
+                ))
+            })?;
+            let feature_of_var = expr
+                .var_names()
+                .iter()
+                .map(|var| {
+                    spec.features.iter().position(|f| f == var).ok_or_else(|| {
+                        let at = def.expr.find(var.as_str()).unwrap_or(0);
+                        EnvError::BadSignal(format!(
+                            "signal {:?}: unknown feature {var:?} at position {at} of {:?} ({} has: {})",
+                            def.name,
+                            def.expr,
+                            spec.id,
+                            spec.features.join(", ")
+                        ))
+                    })
+                })
+                .collect::<Result<_, _>>()?;
+            signals.push(CompiledSignal {
+                name: def.name.clone(),
+                expr,
+                feature_of_var,
+            });
+        }
+        Ok(Self {
+            signals,
+            features: spec.features.len(),
+        })
+    }
+
+    /// Number of signals n.
+    pub fn len(&self) -> usize {
+        self.signals.len()
+    }
+
+    /// Whether there are no signals.
+    pub fn is_empty(&self) -> bool {
+        self.signals.is_empty()
+    }
+
+    /// Signal names, in order.
+    pub fn names(&self) -> impl Iterator<Item = &str> {
+        self.signals.iter().map(|s| s.name.as_str())
+    }
+
+    /// Writes φᵢ(s) for every signal from the state's `features`; returns how many values are not
+    /// finite (NaN, ±∞, or an evaluation error), which the caller must not train on.
+    pub fn evaluate(&self, features: &[f64], out: &mut [f32]) -> usize {
+        debug_assert_eq!(features.len(), self.features);
+        let mut nonfinite = 0;
+        let mut vars = [0.0f64; MAX_FEATURES];
+        for (signal, o) in self.signals.iter().zip(out.iter_mut()) {
+            for (v, &f) in vars.iter_mut().zip(&signal.feature_of_var) {
+                *v = features[f];
+            }
+            let value = signal
+                .expr
+                .eval(&vars[..signal.feature_of_var.len()])
+                .unwrap_or(f64::NAN) as f32;
+            nonfinite += usize::from(!value.is_finite());
+            *o = value;
+        }
+        nonfinite
+    }
+}
+
+/// Where in `expr` the parser's complaint points: the first quoted token of the message found in it.
+fn position_hint(expr: &str, msg: &str) -> String {
+    msg.split(['\'', '`', '"'])
+        .skip(1)
+        .step_by(2)
+        .filter(|token| !token.is_empty())
+        .find_map(|token| expr.find(token))
+        .map(|at| format!(" at position {at}"))
+        .unwrap_or_default()
+}
+
+/// The potential-based shaping term ΔΦ = γ·φ(s′)·(1 − terminated) − φ(s) (paper Eq. 3).
+pub fn potential_difference(phi: f32, next_phi: f32, gamma: f32, terminated: bool) -> f32 {
+    let next = if terminated { 0.0 } else { next_phi };
+    gamma * next - phi
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn compile(env: &str, exprs: &[&str]) -> Result<SignalSet, EnvError> {
+        let defs: Vec<_> = exprs
+            .iter()
+            .enumerate()
+            .map(|(i, e)| SignalDef {
+                name: format!("s{i}"),
+                expr: (*e).into(),
+            })
+            .collect();
+        SignalSet::compile(env, &defs)
+    }
+
+    #[test]
+    fn cartpole_paper_preset_gives_hand_computed_values() {
+        let set = SignalSet::compile(
+            "CartPole-v1",
+            &SignalsConfig::Preset("paper-cartpole".into())
+                .definitions()
+                .unwrap(),
+        )
+        .unwrap();
+        let mut phi = [0.0f32; 2];
+        // features: cart_position, cart_velocity, pole_angle, pole_angular_velocity
+        assert_eq!(set.evaluate(&[-0.5, 3.0, -0.1, 2.0], &mut phi), 0);
+        assert!((phi[0] - -1.0).abs() < 1e-6, "{phi:?}"); // −10·|−0.1|
+        assert!((phi[1] - -0.5).abs() < 1e-6, "{phi:?}"); // −|−0.5|
+    }
+
+    #[test]
+    fn variables_map_to_features_whatever_their_alphabetical_order() {
+        // exmex orders variables alphabetically: pole_angle < x… here "cart_velocity" < "pole_angle".
+        let set = compile("CartPole-v1", &["pole_angle - 2 * cart_velocity"]).unwrap();
+        let mut phi = [0.0f32];
+        set.evaluate(&[0.0, 1.0, 5.0, 0.0], &mut phi);
+        assert_eq!(phi[0], 3.0);
+    }
+
+    #[test]
+    fn every_preset_compiles_for_its_environment() {
+        for preset in PRESETS {
+            let defs = SignalsConfig::Preset(preset.name.into())
+                .definitions()
+                .unwrap();
+            let set = SignalSet::compile(preset.env_id, &defs).unwrap();
+            assert_eq!(set.len(), preset.signals.len(), "{}", preset.name);
+        }
+    }
+
+    #[test]
+    fn pendulum_mountaincar_and_fu_presets_by_hand() {
+        let eval = |preset: &str, features: &[f64]| {
+            let p = PRESETS.iter().find(|p| p.name == preset).unwrap();
+            let set = SignalSet::compile(
+                p.env_id,
+                &SignalsConfig::Preset(preset.into()).definitions().unwrap(),
+            )
+            .unwrap();
+            let mut out = vec![0.0f32; set.len()];
+            assert_eq!(set.evaluate(features, &mut out), 0);
+            out
+        };
+        let pend = eval("paper-pendulum", &[std::f64::consts::FRAC_PI_3, -2.0]);
+        assert!(
+            (pend[0] - 0.5).abs() < 1e-6 && (pend[1] - -1.0).abs() < 1e-6,
+            "{pend:?}"
+        );
+        let car = eval("paper-mountaincar", &[-0.5, 0.01]);
+        assert!(
+            (car[0] - -0.5).abs() < 1e-6 && (car[1] - 0.05).abs() < 1e-6,
+            "{car:?}"
+        );
+        let fu = eval("fu-mountaincar", &[0.0, 0.02]);
+        assert!(
+            (fu[0]).abs() < 1e-6 && (fu[1] - 0.02).abs() < 1e-6 && (fu[2] - 0.55).abs() < 1e-6,
+            "{fu:?}"
+        );
+    }
+
+    #[test]
+    fn reacher_preset_splits_at_the_radius() {
+        let p = &PRESETS.iter().find(|p| p.name == "paper-reacher").unwrap();
+        let set = SignalSet::compile(
+            p.env_id,
+            &SignalsConfig::Preset(p.name.into()).definitions().unwrap(),
+        )
+        .unwrap();
+        let mut features = [0.0f64; 11];
+        let mut out = [0.0f32; 2];
+        features[0] = 0.05;
+        set.evaluate(&features, &mut out);
+        assert_eq!(out, [-0.05, 0.0]);
+        features[0] = 0.3;
+        set.evaluate(&features, &mut out);
+        assert_eq!(out, [0.0, -0.3]);
+        assert_eq!(REACHER_RADIUS, 0.2);
+    }
+
+    #[test]
+    fn unknown_feature_names_signal_and_position() {
+        let err = compile("CartPole-v1", &["-abs(pole_angel)"])
+            .unwrap_err()
+            .to_string();
+        assert!(
+            err.contains("\"s0\"") && err.contains("pole_angel") && err.contains("position 5"),
+            "{err}"
+        );
+    }
+
+    #[test]
+    fn parse_error_names_signal() {
+        let err = compile("CartPole-v1", &["-abs(pole_angle"])
+            .unwrap_err()
+            .to_string();
+        assert!(
+            err.contains("\"s0\"") && err.contains("cannot parse"),
+            "{err}"
+        );
+    }
+
+    #[test]
+    fn nonfinite_values_are_counted() {
+        let set = compile("CartPole-v1", &["1 / cart_position", "cart_position"]).unwrap();
+        let mut out = [0.0f32; 2];
+        assert_eq!(set.evaluate(&[0.0, 0.0, 0.0, 0.0], &mut out), 1);
+        assert!(out[0].is_infinite());
+    }
+
+    #[test]
+    fn unknown_preset_lists_known_ones() {
+        let err = SignalsConfig::Preset("nope".into())
+            .definitions()
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("paper-cartpole"), "{err}");
+    }
+
+    #[test]
+    fn terminal_next_state_has_zero_potential() {
+        assert_eq!(potential_difference(2.0, 3.0, 0.5, false), -0.5);
+        assert_eq!(potential_difference(2.0, 3.0, 0.5, true), -2.0);
+    }
+
+    #[test]
+    fn shaping_telescopes_over_an_episode() {
+        // Σₜ γᵗ·F(sₜ, sₜ₊₁) = γᵀ·φ(s_T)·(1 − terminal) − φ(s₀).
+        let phis = [0.3f32, -1.2, 0.7, 2.0, -0.4];
+        let gamma = 0.9f32;
+        let mut discounted = 0.0f64;
+        for t in 0..phis.len() - 1 {
+            let terminal = t == phis.len() - 2;
+            discounted += f64::from(gamma.powi(t as i32))
+                * f64::from(potential_difference(phis[t], phis[t + 1], gamma, terminal));
+        }
+        assert!((discounted - -0.3).abs() < 1e-6, "{discounted}");
+    }
+}
