@@ -1,5 +1,6 @@
 //! `rewardmux`: the one binary, thin over the library crates.
 
+mod bench_cmd;
 mod env_cmd;
 
 use std::process::ExitCode;
@@ -20,6 +21,24 @@ enum Command {
     Env {
         #[command(subcommand)]
         command: EnvCommand,
+    },
+    /// Benchmarks (timings are noisy: compare rows of one run).
+    Bench {
+        #[command(subcommand)]
+        command: BenchCommand,
+    },
+}
+
+#[derive(Subcommand)]
+enum BenchCommand {
+    /// Single-core environment steps per second, and raw MuJoCo stepping of the Reacher model.
+    Envs {
+        /// Seconds spent on each row.
+        #[arg(long, default_value_t = 2.0)]
+        seconds: f64,
+        /// Print one JSON list instead of a Markdown table.
+        #[arg(long)]
+        json: bool,
     },
 }
 
@@ -61,6 +80,9 @@ fn main() -> ExitCode {
                     signals,
                 },
         } => env_cmd::trace(&env, &state, &actions, signals.as_deref(), &mut stdout),
+        Command::Bench {
+            command: BenchCommand::Envs { seconds, json },
+        } => bench_cmd::envs(seconds, json, &mut stdout),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -24,7 +24,7 @@ mod vector;
 
 pub use classic::{CartPole, ContinuousCarReward, MountainCar, MountainCarContinuous, Pendulum};
 pub use env::{Env, Step};
-pub use reacher::Reacher;
+pub use reacher::{REACHER_XML, Reacher};
 pub use registry::{ENV_SPECS, EnvConfig, EnvSpec, TimeLimit, make, spec};
 pub use signals::{SignalDef, SignalSet, SignalsConfig, potential_difference};
 pub use space::Space;

@@ -13,7 +13,8 @@ use rand::Rng;
 use crate::classic::{ResetRng, check_state};
 use crate::{Env, EnvError, Space, Step};
 
-const MODEL_XML: &str = include_str!("../assets/reacher.xml");
+/// The MJCF model of Reacher (public for benchmarks that step raw MuJoCo on the same model).
+pub const REACHER_XML: &str = include_str!("../assets/reacher.xml");
 const FRAME_SKIP: usize = 2;
 const NQ: usize = 4;
 
@@ -22,7 +23,7 @@ fn shared_model() -> Arc<MjModel> {
     static MODEL: OnceLock<Arc<MjModel>> = OnceLock::new();
     MODEL
         .get_or_init(|| {
-            Arc::new(MjModel::from_xml_string(MODEL_XML).expect("bundled reacher.xml compiles"))
+            Arc::new(MjModel::from_xml_string(REACHER_XML).expect("bundled reacher.xml compiles"))
         })
         .clone()
 }
