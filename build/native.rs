@@ -16,11 +16,7 @@ fn main() {
         if !Path::new(&dir).join(marker).exists() {
             panic!("{what} not found in {var}={dir:?}: run `scripts/setup.sh` once to install it");
         }
-        let lib_dir = if var == "LIBTORCH" {
-            format!("{dir}/lib")
-        } else {
-            dir
-        };
+        let lib_dir = if var == "LIBTORCH" { format!("{dir}/lib") } else { dir };
         println!("cargo:rustc-link-arg=-Wl,-rpath,{lib_dir}");
     }
 }

@@ -3,17 +3,11 @@
 use std::process::{Command, Output};
 
 fn rewardmux(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_rewardmux"))
-        .args(args)
-        .output()
-        .expect("binary runs")
+    Command::new(env!("CARGO_BIN_EXE_rewardmux")).args(args).output().expect("binary runs")
 }
 
 fn lines(out: &Output) -> Vec<serde_json::Value> {
-    String::from_utf8_lossy(&out.stdout)
-        .lines()
-        .map(|l| serde_json::from_str(l).unwrap())
-        .collect()
+    String::from_utf8_lossy(&out.stdout).lines().map(|l| serde_json::from_str(l).unwrap()).collect()
 }
 
 #[test]
@@ -21,13 +15,7 @@ fn list_shows_every_id_with_spaces_and_features() {
     let out = rewardmux(&["env", "list"]);
     assert!(out.status.success());
     let text = String::from_utf8(out.stdout).unwrap();
-    for id in [
-        "CartPole-v1",
-        "Pendulum-v1",
-        "MountainCar-v0",
-        "MountainCarContinuous-v0",
-        "Reacher-v5",
-    ] {
+    for id in ["CartPole-v1", "Pendulum-v1", "MountainCar-v0", "MountainCarContinuous-v0", "Reacher-v5"] {
         assert!(text.contains(id), "{id} missing");
     }
     assert!(text.contains("Discrete(2)") && text.contains("fingertip_target_distance"));
@@ -48,11 +36,7 @@ fn trace_prints_one_object_per_step_with_potentials() {
         "--signals",
         "fu-mountaincar",
     ]);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let steps = lines(&out);
     // From 0.45 at 0.06 pushing right, the goal (0.5) is reached on the first step, so one line.
     assert_eq!(steps.len(), 1);
@@ -63,21 +47,14 @@ fn trace_prints_one_object_per_step_with_potentials() {
     let pos = s["obs"][0].as_f64().unwrap();
     assert!(pos >= 0.5);
     assert_eq!(s["phi"].as_array().unwrap().len(), 3);
-    assert!(
-        (s["phi"][0].as_f64().unwrap() - pos).abs() < 1e-6,
-        "φ₁ is the position"
-    );
+    assert!((s["phi"][0].as_f64().unwrap() - pos).abs() < 1e-6, "φ₁ is the position");
 }
 
 #[test]
 fn trace_reads_a_signals_file() {
     let dir = tempfile::tempdir().unwrap();
     let file = dir.path().join("signals.toml");
-    std::fs::write(
-        &file,
-        "[[signals]]\nname = \"speed\"\nexpr = \"abs(cart_velocity) * 2\"\n",
-    )
-    .unwrap();
+    std::fs::write(&file, "[[signals]]\nname = \"speed\"\nexpr = \"abs(cart_velocity) * 2\"\n").unwrap();
     let out = rewardmux(&[
         "env",
         "trace",
@@ -90,11 +67,7 @@ fn trace_reads_a_signals_file() {
         "--signals",
         file.to_str().unwrap(),
     ]);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let steps = lines(&out);
     assert_eq!(steps.len(), 2);
     let v = steps[1]["obs"][1].as_f64().unwrap();
@@ -104,76 +77,14 @@ fn trace_reads_a_signals_file() {
 #[test]
 fn bad_input_exits_nonzero_with_one_clear_line() {
     for (args, expected) in [
+        (vec!["--env", "Nope-v0", "--state", "[0]", "--actions", "[]"], "unknown environment"),
+        (vec!["--env", "CartPole-v1", "--state", "[0, 0]", "--actions", "[1]"], "expected 4 value(s), got 2"),
+        (vec!["--env", "CartPole-v1", "--state", "[0,0,0,0]", "--actions", "[2]"], "not an integer in 0..2"),
+        (vec!["--env", "Pendulum-v1", "--state", "[0, 0]", "--actions", "[[2.5]]"], "outside [-2, 2]"),
+        (vec!["--env", "Pendulum-v1", "--state", "[0, 0]", "--actions", "[[1, 1]]"], "expected 1 value(s)"),
+        (vec!["--env", "Pendulum-v1", "--state", "not json", "--actions", "[]"], "--state must be a JSON list"),
         (
-            vec!["--env", "Nope-v0", "--state", "[0]", "--actions", "[]"],
-            "unknown environment",
-        ),
-        (
-            vec![
-                "--env",
-                "CartPole-v1",
-                "--state",
-                "[0, 0]",
-                "--actions",
-                "[1]",
-            ],
-            "expected 4 value(s), got 2",
-        ),
-        (
-            vec![
-                "--env",
-                "CartPole-v1",
-                "--state",
-                "[0,0,0,0]",
-                "--actions",
-                "[2]",
-            ],
-            "not an integer in 0..2",
-        ),
-        (
-            vec![
-                "--env",
-                "Pendulum-v1",
-                "--state",
-                "[0, 0]",
-                "--actions",
-                "[[2.5]]",
-            ],
-            "outside [-2, 2]",
-        ),
-        (
-            vec![
-                "--env",
-                "Pendulum-v1",
-                "--state",
-                "[0, 0]",
-                "--actions",
-                "[[1, 1]]",
-            ],
-            "expected 1 value(s)",
-        ),
-        (
-            vec![
-                "--env",
-                "Pendulum-v1",
-                "--state",
-                "not json",
-                "--actions",
-                "[]",
-            ],
-            "--state must be a JSON list",
-        ),
-        (
-            vec![
-                "--env",
-                "CartPole-v1",
-                "--state",
-                "[0,0,0,0]",
-                "--actions",
-                "[1]",
-                "--signals",
-                "nope",
-            ],
+            vec!["--env", "CartPole-v1", "--state", "[0,0,0,0]", "--actions", "[1]", "--signals", "nope"],
             "unknown preset",
         ),
     ] {

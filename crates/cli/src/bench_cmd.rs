@@ -22,11 +22,7 @@ fn random_actions(space: &Space, count: usize, rng: &mut impl Rng) -> Vec<Vec<f3
     (0..count)
         .map(|_| match space {
             Space::Discrete { n } => vec![rng.random_range(0..*n) as f32],
-            Space::Box { low, high } => low
-                .iter()
-                .zip(high)
-                .map(|(&l, &h)| rng.random_range(l..=h))
-                .collect(),
+            Space::Box { low, high } => low.iter().zip(high).map(|(&l, &h)| rng.random_range(l..=h)).collect(),
         })
         .collect()
 }
@@ -62,10 +58,7 @@ pub fn envs(seconds: f64, json: bool, out: &mut impl Write) -> Result<()> {
                 env.reset(None, &mut obs);
             }
         });
-        rows.push(Row {
-            name: spec.id.to_owned(),
-            steps_per_s,
-        });
+        rows.push(Row { name: spec.id.to_owned(), steps_per_s });
     }
     let model = MjModel::from_xml_string(REACHER_XML)?;
     let mut data = MjData::new(&model);
@@ -74,10 +67,7 @@ pub fn envs(seconds: f64, json: bool, out: &mut impl Write) -> Result<()> {
         data.step();
         data.step();
     });
-    rows.push(Row {
-        name: "raw mj_step x2 (Reacher model)".into(),
-        steps_per_s: raw,
-    });
+    rows.push(Row { name: "raw mj_step x2 (Reacher model)".into(), steps_per_s: raw });
     if json {
         writeln!(out, "{}", serde_json::to_string(&rows)?)?;
     } else {

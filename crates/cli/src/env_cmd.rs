@@ -20,11 +20,7 @@ pub fn list(out: &mut impl Write) -> Result<()> {
     }
     writeln!(out, "signal presets")?;
     for preset in PRESETS {
-        writeln!(
-            out,
-            "  {} ({}, {}):",
-            preset.name, preset.env_id, preset.source
-        )?;
+        writeln!(out, "  {} ({}, {}):", preset.name, preset.env_id, preset.source)?;
         for (name, expr) in preset.signals {
             writeln!(out, "    {name} = {expr}")?;
         }
@@ -45,9 +41,7 @@ pub fn load_signals(env_id: &str, arg: Option<&str>) -> Result<SignalSet> {
         None => SignalsConfig::default(),
         Some(arg) if std::path::Path::new(arg).is_file() => {
             let text = std::fs::read_to_string(arg).with_context(|| format!("reading {arg}"))?;
-            toml::from_str::<SignalsFile>(&text)
-                .with_context(|| format!("parsing {arg}"))?
-                .signals
+            toml::from_str::<SignalsFile>(&text).with_context(|| format!("parsing {arg}"))?.signals
         }
         Some(preset) => SignalsConfig::Preset(preset.to_owned()),
     };
@@ -76,9 +70,7 @@ pub fn trace(
         .map(|(i, a)| parse_action(a, action_dim).with_context(|| format!("action {}", i + 1)))
         .collect::<Result<Vec<_>>>()?;
     for (i, a) in actions.iter().enumerate() {
-        env.action_space()
-            .check(a)
-            .with_context(|| format!("action {}", i + 1))?;
+        env.action_space().check(a).with_context(|| format!("action {}", i + 1))?;
     }
     let mut obs = vec![0.0f32; env.observation_space().flat_dim()];
     env.set_state(&state, &mut obs)?;
@@ -119,10 +111,9 @@ struct TraceLine<'a> {
 fn parse_action(value: &Value, dim: usize) -> Result<Vec<f32>> {
     let action: Vec<f32> = match value {
         Value::Number(n) => vec![n.as_f64().context("not a number")? as f32],
-        Value::Array(items) => items
-            .iter()
-            .map(|v| v.as_f64().map(|x| x as f32).context("not a number"))
-            .collect::<Result<_>>()?,
+        Value::Array(items) => {
+            items.iter().map(|v| v.as_f64().map(|x| x as f32).context("not a number")).collect::<Result<_>>()?
+        }
         other => bail!("expected a number or a list of numbers, got {other}"),
     };
     if action.len() != dim {

@@ -2,8 +2,11 @@
 
 mod bench_cmd;
 mod env_cmd;
+mod train_cmd;
 
 use std::process::ExitCode;
+
+use std::path::PathBuf;
 
 use clap::{Parser, Subcommand};
 
@@ -21,6 +24,18 @@ enum Command {
     Env {
         #[command(subcommand)]
         command: EnvCommand,
+    },
+    /// Train one config in this process (learner and actor together).
+    Train {
+        /// Run config (TOML); see configs/.
+        #[arg(long)]
+        config: PathBuf,
+        /// Run folder for metrics and checkpoints.
+        #[arg(long, default_value = "runs/train")]
+        out: PathBuf,
+        /// No progress bar.
+        #[arg(long)]
+        quiet: bool,
     },
     /// Benchmarks (timings are noisy: compare rows of one run).
     Bench {
@@ -68,21 +83,14 @@ fn main() -> ExitCode {
     rewardmux_learn::threads::init_torch_threads(Default::default());
     let mut stdout = std::io::stdout().lock();
     let result = match cli.command {
-        Command::Env {
-            command: EnvCommand::List,
-        } => env_cmd::list(&mut stdout),
-        Command::Env {
-            command:
-                EnvCommand::Trace {
-                    env,
-                    state,
-                    actions,
-                    signals,
-                },
-        } => env_cmd::trace(&env, &state, &actions, signals.as_deref(), &mut stdout),
-        Command::Bench {
-            command: BenchCommand::Envs { seconds, json },
-        } => bench_cmd::envs(seconds, json, &mut stdout),
+        Command::Env { command: EnvCommand::List } => env_cmd::list(&mut stdout),
+        Command::Env { command: EnvCommand::Trace { env, state, actions, signals } } => {
+            env_cmd::trace(&env, &state, &actions, signals.as_deref(), &mut stdout)
+        }
+        Command::Train { config, out, quiet } => {
+            train_cmd::load_config(&config).and_then(|c| train_cmd::train(c, &out, quiet))
+        }
+        Command::Bench { command: BenchCommand::Envs { seconds, json } } => bench_cmd::envs(seconds, json, &mut stdout),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -21,11 +21,7 @@ const NQ: usize = 4;
 /// The model is compiled once per process and shared by every copy of the environment.
 fn shared_model() -> Arc<MjModel> {
     static MODEL: OnceLock<Arc<MjModel>> = OnceLock::new();
-    MODEL
-        .get_or_init(|| {
-            Arc::new(MjModel::from_xml_string(REACHER_XML).expect("bundled reacher.xml compiles"))
-        })
-        .clone()
+    MODEL.get_or_init(|| Arc::new(MjModel::from_xml_string(REACHER_XML).expect("bundled reacher.xml compiles"))).clone()
 }
 
 /// Move a two-link arm's fingertip to a target: reward −‖fingertip − target‖ − ‖a‖², 10-value observation.
@@ -40,20 +36,14 @@ pub struct Reacher {
 
 impl std::fmt::Debug for Reacher {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("Reacher")
-            .field("qpos", &self.data.qpos())
-            .finish()
+        f.debug_struct("Reacher").field("qpos", &self.data.qpos()).finish()
     }
 }
 
 impl Default for Reacher {
     fn default() -> Self {
         let model = shared_model();
-        let body = |name| {
-            model
-                .name_to_id(MjtObjBase::mjOBJ_BODY, name)
-                .expect("body in reacher.xml")
-        };
+        let body = |name| model.name_to_id(MjtObjBase::mjOBJ_BODY, name).expect("body in reacher.xml");
         let (fingertip, target) = (body("fingertip"), body("target"));
         Self {
             data: MjData::new(model),
@@ -139,20 +129,11 @@ impl Env for Reacher {
         // numpy: the control cost of a float32 action is summed in float32.
         let ctrl_cost: f32 = action.iter().map(|a| a * a).sum();
         let reward = -(dx * dx + dy * dy + dz * dz).sqrt() - f64::from(ctrl_cost);
-        Step {
-            reward,
-            terminated: false,
-            truncated: false,
-        }
+        Step { reward, terminated: false, truncated: false }
     }
 
     fn state(&self) -> Vec<f64> {
-        self.data
-            .qpos()
-            .iter()
-            .chain(self.data.qvel())
-            .copied()
-            .collect()
+        self.data.qpos().iter().chain(self.data.qvel()).copied().collect()
     }
 
     fn set_state(&mut self, state: &[f64], obs: &mut [f32]) -> Result<(), EnvError> {

@@ -6,12 +6,14 @@ use crate::classic::{CartPole, ContinuousCarReward, MountainCar, MountainCarCont
 use crate::{Env, EnvError, Reacher, Space, Step};
 
 /// What is known of an environment id before making it.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq)]
 pub struct EnvSpec {
     /// Gymnasium id, e.g. `CartPole-v1`.
     pub id: &'static str,
     /// Gymnasium's `max_episode_steps` (the `TimeLimit` truncation).
     pub max_episode_steps: u32,
+    /// Gymnasium's `reward_threshold` (the return that counts as solved), if it has one.
+    pub reward_threshold: Option<f64>,
     /// Names of the simulator state's values, in order (what `set_state` takes).
     pub state_layout: &'static [&'static str],
     /// Names of the state features that shaping signals may use, in the order `Env::features` writes them.
@@ -23,35 +25,35 @@ pub const ENV_SPECS: &[EnvSpec] = &[
     EnvSpec {
         id: "CartPole-v1",
         max_episode_steps: 500,
+        reward_threshold: Some(475.0),
         state_layout: &["x", "x_dot", "theta", "theta_dot"],
-        features: &[
-            "cart_position",
-            "cart_velocity",
-            "pole_angle",
-            "pole_angular_velocity",
-        ],
+        features: &["cart_position", "cart_velocity", "pole_angle", "pole_angular_velocity"],
     },
     EnvSpec {
         id: "Pendulum-v1",
         max_episode_steps: 200,
+        reward_threshold: None,
         state_layout: &["theta", "theta_dot"],
         features: &["pole_angle", "pole_angular_velocity"],
     },
     EnvSpec {
         id: "MountainCar-v0",
         max_episode_steps: 200,
+        reward_threshold: Some(-110.0),
         state_layout: &["position", "velocity"],
         features: &["car_position", "car_velocity"],
     },
     EnvSpec {
         id: "MountainCarContinuous-v0",
         max_episode_steps: 999,
+        reward_threshold: Some(90.0),
         state_layout: &["position", "velocity"],
         features: &["car_position", "car_velocity"],
     },
     EnvSpec {
         id: "Reacher-v5",
         max_episode_steps: 50,
+        reward_threshold: Some(-3.75),
         state_layout: &[
             "qpos_joint0",
             "qpos_joint1",
@@ -104,11 +106,7 @@ pub struct EnvConfig {
 impl EnvConfig {
     /// The config of `id` with Gymnasium's defaults.
     pub fn new(id: &str) -> Self {
-        Self {
-            id: id.to_owned(),
-            max_episode_steps: None,
-            continuous_car_reward: None,
-        }
+        Self { id: id.to_owned(), max_episode_steps: None, continuous_car_reward: None }
     }
 }
 
@@ -123,26 +121,19 @@ pub fn make(config: &EnvConfig) -> Result<TimeLimit, EnvError> {
     }
     let max_steps = config.max_episode_steps.unwrap_or(spec.max_episode_steps);
     if max_steps == 0 {
-        return Err(EnvError::BadConfig(
-            "max_episode_steps must be at least 1".into(),
-        ));
+        return Err(EnvError::BadConfig("max_episode_steps must be at least 1".into()));
     }
     let env: Box<dyn Env> = match spec.id {
         "CartPole-v1" => Box::new(CartPole::default()),
         "Pendulum-v1" => Box::new(Pendulum::default()),
         "MountainCar-v0" => Box::new(MountainCar::default()),
-        "MountainCarContinuous-v0" => Box::new(MountainCarContinuous::new(
-            config.continuous_car_reward.unwrap_or_default(),
-        )),
+        "MountainCarContinuous-v0" => {
+            Box::new(MountainCarContinuous::new(config.continuous_car_reward.unwrap_or_default()))
+        }
         "Reacher-v5" => Box::new(Reacher::default()),
         other => unreachable!("{other} is in ENV_SPECS but not in make"),
     };
-    Ok(TimeLimit {
-        env,
-        spec,
-        max_steps,
-        elapsed: 0,
-    })
+    Ok(TimeLimit { env, spec, max_steps, elapsed: 0 })
 }
 
 /// Gymnasium's `TimeLimit`: truncates the episode after `max_steps` steps.

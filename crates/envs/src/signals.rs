@@ -66,55 +66,34 @@ pub const PRESETS: &[Preset] = &[
         name: "paper-cartpole",
         env_id: "CartPole-v1",
         source: "paper Table 1",
-        signals: &[
-            ("pole_angle", "-10 * abs(pole_angle)"),
-            ("cart_position", "-abs(cart_position)"),
-        ],
+        signals: &[("pole_angle", "-10 * abs(pole_angle)"), ("cart_position", "-abs(cart_position)")],
     },
     Preset {
         name: "paper-pendulum",
         env_id: "Pendulum-v1",
         source: "paper Table 1",
-        signals: &[
-            ("upright", "cos(pole_angle)"),
-            (
-                "upright_slow",
-                "-abs(pole_angular_velocity) * cos(pole_angle)",
-            ),
-        ],
+        signals: &[("upright", "cos(pole_angle)"), ("upright_slow", "-abs(pole_angular_velocity) * cos(pole_angle)")],
     },
     Preset {
         name: "paper-mountaincar",
         env_id: "MountainCarContinuous-v0",
         source: "paper Table 1",
-        signals: &[
-            ("position", "car_position"),
-            ("velocity_position", "10 * car_velocity + car_position / 10"),
-        ],
+        signals: &[("position", "car_position"), ("velocity_position", "10 * car_velocity + car_position / 10")],
     },
     Preset {
         name: "paper-reacher",
         env_id: "Reacher-v5",
         source: "paper Table 1, R = 0.2",
         signals: &[
-            (
-                "near",
-                "-fingertip_target_distance * (1 + signum(0.2 - fingertip_target_distance)) / 2",
-            ),
-            (
-                "far",
-                "-fingertip_target_distance * (1 - signum(0.2 - fingertip_target_distance)) / 2",
-            ),
+            ("near", "-fingertip_target_distance * (1 + signum(0.2 - fingertip_target_distance)) / 2"),
+            ("far", "-fingertip_target_distance * (1 - signum(0.2 - fingertip_target_distance)) / 2"),
         ],
     },
     Preset {
         name: "fu-cartpole",
         env_id: "CartPole-v1",
         source: "Fu et al. 2019",
-        signals: &[
-            ("cart_position", "-abs(cart_position)"),
-            ("pole_angle", "-abs(pole_angle)"),
-        ],
+        signals: &[("cart_position", "-abs(cart_position)"), ("pole_angle", "-abs(pole_angle)")],
     },
     Preset {
         name: "fu-mountaincar",
@@ -136,18 +115,12 @@ impl SignalsConfig {
             SignalsConfig::Preset(name) => {
                 let preset = PRESETS.iter().find(|p| p.name == name).ok_or_else(|| {
                     let known: Vec<_> = PRESETS.iter().map(|p| p.name).collect();
-                    EnvError::BadSignal(format!(
-                        "unknown preset {name:?} (known: {})",
-                        known.join(", ")
-                    ))
+                    EnvError::BadSignal(format!("unknown preset {name:?} (known: {})", known.join(", ")))
                 })?;
                 Ok(preset
                     .signals
                     .iter()
-                    .map(|(name, expr)| SignalDef {
-                        name: (*name).into(),
-                        expr: (*expr).into(),
-                    })
+                    .map(|(name, expr)| SignalDef { name: (*name).into(), expr: (*expr).into() })
                     .collect())
             }
         }
@@ -172,9 +145,7 @@ pub struct SignalSet {
 
 impl std::fmt::Debug for SignalSet {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_list()
-            .entries(self.signals.iter().map(|s| &s.name))
-            .finish()
+        f.debug_list().entries(self.signals.iter().map(|s| &s.name)).finish()
     }
 }
 
@@ -186,10 +157,7 @@ impl SignalSet {
         let mut signals = Vec::with_capacity(defs.len());
         for def in defs {
             if signals.iter().any(|s: &CompiledSignal| s.name == def.name) {
-                return Err(EnvError::BadSignal(format!(
-                    "signal {:?} is defined twice",
-                    def.name
-                )));
+                return Err(EnvError::BadSignal(format!("signal {:?} is defined twice", def.name)));
             }
             let expr = exmex::parse::<f64>(&def.expr).map_err(|e| {
                 EnvError::BadSignal(format!(
@@ -216,16 +184,9 @@ impl SignalSet {
                     })
                 })
                 .collect::<Result<_, _>>()?;
-            signals.push(CompiledSignal {
-                name: def.name.clone(),
-                expr,
-                feature_of_var,
-            });
+            signals.push(CompiledSignal { name: def.name.clone(), expr, feature_of_var });
         }
-        Ok(Self {
-            signals,
-            features: spec.features.len(),
-        })
+        Ok(Self { signals, features: spec.features.len() })
     }
 
     /// Number of signals n.
@@ -253,10 +214,7 @@ impl SignalSet {
             for (v, &f) in vars.iter_mut().zip(&signal.feature_of_var) {
                 *v = features[f];
             }
-            let value = signal
-                .expr
-                .eval(&vars[..signal.feature_of_var.len()])
-                .unwrap_or(f64::NAN) as f32;
+            let value = signal.expr.eval(&vars[..signal.feature_of_var.len()]).unwrap_or(f64::NAN) as f32;
             nonfinite += usize::from(!value.is_finite());
             *o = value;
         }
@@ -286,26 +244,16 @@ mod tests {
     use super::*;
 
     fn compile(env: &str, exprs: &[&str]) -> Result<SignalSet, EnvError> {
-        let defs: Vec<_> = exprs
-            .iter()
-            .enumerate()
-            .map(|(i, e)| SignalDef {
-                name: format!("s{i}"),
-                expr: (*e).into(),
-            })
-            .collect();
+        let defs: Vec<_> =
+            exprs.iter().enumerate().map(|(i, e)| SignalDef { name: format!("s{i}"), expr: (*e).into() }).collect();
         SignalSet::compile(env, &defs)
     }
 
     #[test]
     fn cartpole_paper_preset_gives_hand_computed_values() {
-        let set = SignalSet::compile(
-            "CartPole-v1",
-            &SignalsConfig::Preset("paper-cartpole".into())
-                .definitions()
-                .unwrap(),
-        )
-        .unwrap();
+        let set =
+            SignalSet::compile("CartPole-v1", &SignalsConfig::Preset("paper-cartpole".into()).definitions().unwrap())
+                .unwrap();
         let mut phi = [0.0f32; 2];
         // features: cart_position, cart_velocity, pole_angle, pole_angular_velocity
         assert_eq!(set.evaluate(&[-0.5, 3.0, -0.1, 2.0], &mut phi), 0);
@@ -325,9 +273,7 @@ mod tests {
     #[test]
     fn every_preset_compiles_for_its_environment() {
         for preset in PRESETS {
-            let defs = SignalsConfig::Preset(preset.name.into())
-                .definitions()
-                .unwrap();
+            let defs = SignalsConfig::Preset(preset.name.into()).definitions().unwrap();
             let set = SignalSet::compile(preset.env_id, &defs).unwrap();
             assert_eq!(set.len(), preset.signals.len(), "{}", preset.name);
         }
@@ -337,40 +283,24 @@ mod tests {
     fn pendulum_mountaincar_and_fu_presets_by_hand() {
         let eval = |preset: &str, features: &[f64]| {
             let p = PRESETS.iter().find(|p| p.name == preset).unwrap();
-            let set = SignalSet::compile(
-                p.env_id,
-                &SignalsConfig::Preset(preset.into()).definitions().unwrap(),
-            )
-            .unwrap();
+            let set =
+                SignalSet::compile(p.env_id, &SignalsConfig::Preset(preset.into()).definitions().unwrap()).unwrap();
             let mut out = vec![0.0f32; set.len()];
             assert_eq!(set.evaluate(features, &mut out), 0);
             out
         };
         let pend = eval("paper-pendulum", &[std::f64::consts::FRAC_PI_3, -2.0]);
-        assert!(
-            (pend[0] - 0.5).abs() < 1e-6 && (pend[1] - -1.0).abs() < 1e-6,
-            "{pend:?}"
-        );
+        assert!((pend[0] - 0.5).abs() < 1e-6 && (pend[1] - -1.0).abs() < 1e-6, "{pend:?}");
         let car = eval("paper-mountaincar", &[-0.5, 0.01]);
-        assert!(
-            (car[0] - -0.5).abs() < 1e-6 && (car[1] - 0.05).abs() < 1e-6,
-            "{car:?}"
-        );
+        assert!((car[0] - -0.5).abs() < 1e-6 && (car[1] - 0.05).abs() < 1e-6, "{car:?}");
         let fu = eval("fu-mountaincar", &[0.0, 0.02]);
-        assert!(
-            (fu[0]).abs() < 1e-6 && (fu[1] - 0.02).abs() < 1e-6 && (fu[2] - 0.55).abs() < 1e-6,
-            "{fu:?}"
-        );
+        assert!((fu[0]).abs() < 1e-6 && (fu[1] - 0.02).abs() < 1e-6 && (fu[2] - 0.55).abs() < 1e-6, "{fu:?}");
     }
 
     #[test]
     fn reacher_preset_splits_at_the_radius() {
         let p = &PRESETS.iter().find(|p| p.name == "paper-reacher").unwrap();
-        let set = SignalSet::compile(
-            p.env_id,
-            &SignalsConfig::Preset(p.name.into()).definitions().unwrap(),
-        )
-        .unwrap();
+        let set = SignalSet::compile(p.env_id, &SignalsConfig::Preset(p.name.into()).definitions().unwrap()).unwrap();
         let mut features = [0.0f64; 11];
         let mut out = [0.0f32; 2];
         features[0] = 0.05;
@@ -384,24 +314,14 @@ mod tests {
 
     #[test]
     fn unknown_feature_names_signal_and_position() {
-        let err = compile("CartPole-v1", &["-abs(pole_angel)"])
-            .unwrap_err()
-            .to_string();
-        assert!(
-            err.contains("\"s0\"") && err.contains("pole_angel") && err.contains("position 5"),
-            "{err}"
-        );
+        let err = compile("CartPole-v1", &["-abs(pole_angel)"]).unwrap_err().to_string();
+        assert!(err.contains("\"s0\"") && err.contains("pole_angel") && err.contains("position 5"), "{err}");
     }
 
     #[test]
     fn parse_error_names_signal() {
-        let err = compile("CartPole-v1", &["-abs(pole_angle"])
-            .unwrap_err()
-            .to_string();
-        assert!(
-            err.contains("\"s0\"") && err.contains("cannot parse"),
-            "{err}"
-        );
+        let err = compile("CartPole-v1", &["-abs(pole_angle"]).unwrap_err().to_string();
+        assert!(err.contains("\"s0\"") && err.contains("cannot parse"), "{err}");
     }
 
     #[test]
@@ -414,10 +334,7 @@ mod tests {
 
     #[test]
     fn unknown_preset_lists_known_ones() {
-        let err = SignalsConfig::Preset("nope".into())
-            .definitions()
-            .unwrap_err()
-            .to_string();
+        let err = SignalsConfig::Preset("nope".into()).definitions().unwrap_err().to_string();
         assert!(err.contains("paper-cartpole"), "{err}");
     }
 

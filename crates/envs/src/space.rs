@@ -22,10 +22,7 @@ pub enum Space {
 impl Space {
     /// A box with the same bounds on every one of `dim` dimensions.
     pub fn uniform_box(dim: usize, low: f32, high: f32) -> Self {
-        Space::Box {
-            low: vec![low; dim],
-            high: vec![high; dim],
-        }
+        Space::Box { low: vec![low; dim], high: vec![high; dim] }
     }
 
     /// Number of `f32` values one element takes (1 for `Discrete`).
@@ -39,27 +36,19 @@ impl Space {
     /// Checks that `x` is an element of the space; the error says which value is wrong and why.
     pub fn check(&self, x: &[f32]) -> Result<(), EnvError> {
         if x.len() != self.flat_dim() {
-            return Err(EnvError::BadAction(format!(
-                "expected {} value(s), got {}",
-                self.flat_dim(),
-                x.len()
-            )));
+            return Err(EnvError::BadAction(format!("expected {} value(s), got {}", self.flat_dim(), x.len())));
         }
         match self {
             Space::Discrete { n } => {
                 let a = x[0];
                 if a.fract() != 0.0 || a < 0.0 || a >= *n as f32 {
-                    return Err(EnvError::BadAction(format!(
-                        "discrete action {a} is not an integer in 0..{n}"
-                    )));
+                    return Err(EnvError::BadAction(format!("discrete action {a} is not an integer in 0..{n}")));
                 }
             }
             Space::Box { low, high } => {
                 for (i, ((&v, &lo), &hi)) in x.iter().zip(low).zip(high).enumerate() {
                     if !(lo..=hi).contains(&v) {
-                        return Err(EnvError::BadAction(format!(
-                            "value {v} at index {i} is outside [{lo}, {hi}]"
-                        )));
+                        return Err(EnvError::BadAction(format!("value {v} at index {i} is outside [{lo}, {hi}]")));
                     }
                 }
             }

@@ -45,29 +45,17 @@ pub struct VecEnv {
 
 impl std::fmt::Debug for VecEnv {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("VecEnv")
-            .field("copies", &self.envs.len())
-            .field("signals", &self.signals)
-            .finish()
+        f.debug_struct("VecEnv").field("copies", &self.envs.len()).field("signals", &self.signals).finish()
     }
 }
 
 impl VecEnv {
     /// `copies` environments of `config`, reset with seeds `seed, seed + 1, …`.
-    pub fn new(
-        config: &EnvConfig,
-        signals: SignalSet,
-        copies: usize,
-        seed: u64,
-    ) -> Result<Self, EnvError> {
+    pub fn new(config: &EnvConfig, signals: SignalSet, copies: usize, seed: u64) -> Result<Self, EnvError> {
         if copies == 0 {
-            return Err(EnvError::BadConfig(
-                "a vector environment needs at least one copy".into(),
-            ));
+            return Err(EnvError::BadConfig("a vector environment needs at least one copy".into()));
         }
-        let envs = (0..copies)
-            .map(|_| make(config))
-            .collect::<Result<Vec<_>, _>>()?;
+        let envs = (0..copies).map(|_| make(config)).collect::<Result<Vec<_>, _>>()?;
         let obs_dim = envs[0].observation_space().flat_dim();
         let n = signals.len();
         let features = envs[0].spec().features.len();
@@ -102,9 +90,7 @@ impl VecEnv {
         let (d, n) = (self.obs_dim, self.signals.len());
         self.envs[k].reset(seed, &mut self.obs[k * d..(k + 1) * d]);
         self.envs[k].features(&mut self.features);
-        self.nonfinite_phi +=
-            self.signals
-                .evaluate(&self.features, &mut self.phi[k * n..(k + 1) * n]) as u64;
+        self.nonfinite_phi += self.signals.evaluate(&self.features, &mut self.phi[k * n..(k + 1) * n]) as u64;
         self.returns[k] = 0.0;
     }
 
@@ -153,29 +139,22 @@ impl VecEnv {
         self.step.finished.clear();
         for k in 0..self.envs.len() {
             let rows = k * d..(k + 1) * d;
-            let out = self.envs[k].step(
-                &actions[k * a_dim..(k + 1) * a_dim],
-                &mut self.step.next_obs[rows.clone()],
-            );
+            let out = self.envs[k].step(&actions[k * a_dim..(k + 1) * a_dim], &mut self.step.next_obs[rows.clone()]);
             self.envs[k].features(&mut self.features);
             let next_phi = &mut self.step.next_phi[k * n..(k + 1) * n];
             let bad = self.signals.evaluate(&self.features, next_phi);
             self.nonfinite_phi += bad as u64;
-            self.step.phi_finite[k] =
-                bad == 0 && self.phi[k * n..(k + 1) * n].iter().all(|p| p.is_finite());
+            self.step.phi_finite[k] = bad == 0 && self.phi[k * n..(k + 1) * n].iter().all(|p| p.is_finite());
             self.step.reward[k] = out.reward as f32;
             self.step.terminated[k] = out.terminated;
             self.step.truncated[k] = out.truncated;
             self.returns[k] += out.reward;
             if out.terminated || out.truncated {
-                self.step
-                    .finished
-                    .push((k, self.returns[k], self.envs[k].elapsed()));
+                self.step.finished.push((k, self.returns[k], self.envs[k].elapsed()));
                 self.reset_copy(k, None);
             } else {
                 self.obs[rows.clone()].copy_from_slice(&self.step.next_obs[rows]);
-                self.phi[k * n..(k + 1) * n]
-                    .copy_from_slice(&self.step.next_phi[k * n..(k + 1) * n]);
+                self.phi[k * n..(k + 1) * n].copy_from_slice(&self.step.next_phi[k * n..(k + 1) * n]);
             }
         }
         &self.step

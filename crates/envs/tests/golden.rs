@@ -35,59 +35,26 @@ fn check_env(env_id: &str) -> usize {
             };
             let step = env.step(&action, &mut obs);
             let at = format!("{env_id} case {c} step {}", t + 1);
-            for (i, (o, e)) in obs
-                .iter()
-                .zip(expected["obs"].as_array().unwrap())
-                .enumerate()
-            {
+            for (i, (o, e)) in obs.iter().zip(expected["obs"].as_array().unwrap()).enumerate() {
                 let e = e.as_f64().unwrap();
-                assert!(
-                    close(f64::from(*o), e, OBS_TOL),
-                    "{at}: obs[{i}] = {o}, Gymnasium {e}"
-                );
+                assert!(close(f64::from(*o), e, OBS_TOL), "{at}: obs[{i}] = {o}, Gymnasium {e}");
             }
             let e_reward = expected["reward"].as_f64().unwrap();
-            assert!(
-                close(step.reward, e_reward, REWARD_TOL),
-                "{at}: reward {} vs {e_reward}",
-                step.reward
-            );
-            assert_eq!(
-                step.terminated,
-                expected["terminated"].as_bool().unwrap(),
-                "{at}: terminated"
-            );
-            assert_eq!(
-                step.truncated,
-                expected["truncated"].as_bool().unwrap(),
-                "{at}: truncated"
-            );
-            for (i, (s, e)) in env
-                .state()
-                .iter()
-                .zip(expected["state"].as_array().unwrap())
-                .enumerate()
-            {
+            assert!(close(step.reward, e_reward, REWARD_TOL), "{at}: reward {} vs {e_reward}", step.reward);
+            assert_eq!(step.terminated, expected["terminated"].as_bool().unwrap(), "{at}: terminated");
+            assert_eq!(step.truncated, expected["truncated"].as_bool().unwrap(), "{at}: truncated");
+            for (i, (s, e)) in env.state().iter().zip(expected["state"].as_array().unwrap()).enumerate() {
                 let e = e.as_f64().unwrap();
-                assert!(
-                    close(*s, e, STATE_TOL),
-                    "{at}: state[{i}] = {s}, Gymnasium {e}"
-                );
+                assert!(close(*s, e, STATE_TOL), "{at}: state[{i}] = {s}, Gymnasium {e}");
             }
             saw_terminated |= step.terminated;
             saw_truncated |= step.truncated;
             steps_checked += 1;
         }
     }
-    assert!(
-        saw_truncated,
-        "{env_id}: the goldens should reach a time limit"
-    );
+    assert!(saw_truncated, "{env_id}: the goldens should reach a time limit");
     if env_id != "Pendulum-v1" && env_id != "Reacher-v5" {
-        assert!(
-            saw_terminated,
-            "{env_id}: the goldens should reach a terminal state"
-        );
+        assert!(saw_terminated, "{env_id}: the goldens should reach a terminal state");
     }
     steps_checked
 }

@@ -25,9 +25,5 @@ fn free_fall_matches_kinematics() {
     // After 1 s of free fall from rest: Δz = −½·9.81·1² = −4.905 m, v_z = −9.81 m/s.
     let dz = data.qpos()[2] - z0;
     assert!((dz + 4.905).abs() < 1e-6, "fell {dz} m");
-    assert!(
-        (data.qvel()[2] + 9.81).abs() < 1e-6,
-        "vz = {}",
-        data.qvel()[2]
-    );
+    assert!((data.qvel()[2] + 9.81).abs() < 1e-6, "vz = {}", data.qvel()[2]);
 }

@@ -4,13 +4,7 @@
 use rewardmux_envs::{ContinuousCarReward, Env, EnvConfig, SignalSet, SignalsConfig, VecEnv, make};
 
 fn cartpole_signals() -> SignalSet {
-    SignalSet::compile(
-        "CartPole-v1",
-        &SignalsConfig::Preset("paper-cartpole".into())
-            .definitions()
-            .unwrap(),
-    )
-    .unwrap()
+    SignalSet::compile("CartPole-v1", &SignalsConfig::Preset("paper-cartpole".into()).definitions().unwrap()).unwrap()
 }
 
 #[test]
@@ -45,38 +39,24 @@ fn auto_reset_keeps_final_state_for_the_transition() {
 
 #[test]
 fn potentials_follow_the_state() {
-    let mut vec_env =
-        VecEnv::new(&EnvConfig::new("CartPole-v1"), cartpole_signals(), 2, 1).unwrap();
+    let mut vec_env = VecEnv::new(&EnvConfig::new("CartPole-v1"), cartpole_signals(), 2, 1).unwrap();
     let step = vec_env.step(&[1.0, 0.0]).clone();
     for k in 0..2 {
-        let (x, theta) = (
-            f64::from(step.next_obs[k * 4]),
-            f64::from(step.next_obs[k * 4 + 2]),
-        );
+        let (x, theta) = (f64::from(step.next_obs[k * 4]), f64::from(step.next_obs[k * 4 + 2]));
         assert!((f64::from(step.next_phi[k * 2]) - -10.0 * theta.abs()).abs() < 1e-6);
         assert!((f64::from(step.next_phi[k * 2 + 1]) - -x.abs()).abs() < 1e-6);
         assert!(step.phi_finite[k]);
     }
     let step2 = vec_env.step(&[1.0, 0.0]);
-    assert_eq!(
-        step2.phi, step.next_phi,
-        "φ(s) of a step is φ(s′) of the one before"
-    );
+    assert_eq!(step2.phi, step.next_phi, "φ(s) of a step is φ(s′) of the one before");
 }
 
 #[test]
 fn same_seed_gives_same_episodes() {
     let run = || {
-        let mut v = VecEnv::new(
-            &EnvConfig::new("Pendulum-v1"),
-            SignalSet::compile("Pendulum-v1", &[]).unwrap(),
-            2,
-            42,
-        )
-        .unwrap();
-        (0..10)
-            .map(|_| v.step(&[0.5, -0.5]).next_obs.clone())
-            .collect::<Vec<_>>()
+        let mut v = VecEnv::new(&EnvConfig::new("Pendulum-v1"), SignalSet::compile("Pendulum-v1", &[]).unwrap(), 2, 42)
+            .unwrap();
+        (0..10).map(|_| v.step(&[0.5, -0.5]).next_obs.clone()).collect::<Vec<_>>()
     };
     assert_eq!(run(), run());
 }
@@ -108,30 +88,10 @@ fn fu_mountain_car_is_gymnasiums_dynamics_with_minus_one_reward() {
 fn bad_configs_and_states_are_rejected_with_reasons() {
     let mut c = EnvConfig::new("CartPole-v1");
     c.continuous_car_reward = Some(ContinuousCarReward::MinusOnePerStep);
-    assert!(
-        make(&c)
-            .unwrap_err()
-            .to_string()
-            .contains("MountainCarContinuous-v0 only")
-    );
-    assert!(
-        make(&EnvConfig::new("CartPole-v0"))
-            .unwrap_err()
-            .to_string()
-            .contains("known: CartPole-v1")
-    );
+    assert!(make(&c).unwrap_err().to_string().contains("MountainCarContinuous-v0 only"));
+    assert!(make(&EnvConfig::new("CartPole-v0")).unwrap_err().to_string().contains("known: CartPole-v1"));
     let mut env = make(&EnvConfig::new("Reacher-v5")).unwrap();
     let mut obs = [0.0f32; 10];
-    assert!(
-        env.set_state(&[0.0; 7], &mut obs)
-            .unwrap_err()
-            .to_string()
-            .contains("expected 8")
-    );
-    assert!(
-        env.set_state(&[f64::NAN; 8], &mut obs)
-            .unwrap_err()
-            .to_string()
-            .contains("not finite")
-    );
+    assert!(env.set_state(&[0.0; 7], &mut obs).unwrap_err().to_string().contains("expected 8"));
+    assert!(env.set_state(&[f64::NAN; 8], &mut obs).unwrap_err().to_string().contains("not finite"));
 }

@@ -1,3 +1,66 @@
-//! Learning core of rewardmux (placeholder during foundation).
+//! The learning core of rewardmux: networks, replay, DQN and DDPG on libtorch, and the four
+//! reward-adaptation strategies (`none`, `sum`, the paper's `select`, and Fu et al.'s `asr`), with a
+//! transport-free trainer. No network code: the gRPC learner drives the same [`Agent`] and
+//! [`ReplayBuffer`].
+//!
+//! Main types: [`RunConfig`] (what to train), [`Trainer`] (the single-process loop), [`Agent`] (networks
+//! and one update), [`ReplayBuffer`], and the paper's equations in [`strategy`].
+//!
+//! ```no_run
+//! use rewardmux_learn::{RunConfig, Trainer, threads};
+//!
+//! threads::init_torch_threads(Default::default());
+//! let config = RunConfig::from_toml(r#"
+//!     signals = "paper-cartpole"
+//!     [env]
+//!     id = "CartPole-v1"
+//!     [agent]
+//!     kind = "dqn"
+//!     [strategy]
+//!     kind = "select"
+//!     [train]
+//!     budget = { episodes = 200 }
+//! "#).unwrap();
+//! let summary = Trainer::new(config).unwrap().run(|_| {}).unwrap();
+//! println!("{:?}", summary.convergence);
+//! ```
+#![deny(missing_docs)]
 
+mod agent;
+pub mod config;
+pub mod metrics;
+mod mlp;
+pub mod params;
+pub mod policy;
+pub mod replay;
+pub mod strategy;
 pub mod threads;
+mod trainer;
+
+pub use agent::{Agent, UpdateMetrics};
+pub use config::{RunConfig, StrategyConfig};
+pub use replay::{ReplayBuffer, Transition, TransitionShape};
+pub use trainer::{Exploration, RunSummary, Trainer};
+
+/// Everything that can go wrong in the learning core.
+#[derive(Debug, thiserror::Error)]
+pub enum LearnError {
+    /// The run configuration is invalid.
+    #[error(transparent)]
+    Config(#[from] config::ConfigError),
+    /// An environment or signal could not be made.
+    #[error(transparent)]
+    Env(#[from] rewardmux_envs::EnvError),
+    /// libtorch failed (reading or writing tensors).
+    #[error("libtorch: {0}")]
+    Torch(#[from] tch::TchError),
+    /// A file could not be read or written.
+    #[error("i/o: {0}")]
+    Io(#[from] std::io::Error),
+    /// A state file does not parse.
+    #[error("state file: {0}")]
+    Json(#[from] serde_json::Error),
+    /// A checkpoint is incomplete or does not fit this run.
+    #[error("checkpoint: {0}")]
+    Checkpoint(String),
+}

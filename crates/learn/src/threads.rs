@@ -17,10 +17,7 @@ pub struct TorchThreads {
 
 impl Default for TorchThreads {
     fn default() -> Self {
-        Self {
-            intra_op: 1,
-            inter_op: 1,
-        }
+        Self { intra_op: 1, inter_op: 1 }
     }
 }
 

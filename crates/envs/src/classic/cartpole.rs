@@ -33,10 +33,7 @@ impl Default for CartPole {
         Self {
             state: [0.0; 4],
             rng: ResetRng::default(),
-            observation_space: Space::Box {
-                low: high.map(|h| -h).to_vec(),
-                high: high.to_vec(),
-            },
+            observation_space: Space::Box { low: high.map(|h| -h).to_vec(), high: high.to_vec() },
             action_space: Space::Discrete { n: 2 },
         }
     }
@@ -67,11 +64,7 @@ impl Env for CartPole {
 
     fn step(&mut self, action: &[f32], obs: &mut [f32]) -> Step {
         let [mut x, mut x_dot, mut theta, mut theta_dot] = self.state;
-        let force = if action[0] == 1.0 {
-            FORCE_MAG
-        } else {
-            -FORCE_MAG
-        };
+        let force = if action[0] == 1.0 { FORCE_MAG } else { -FORCE_MAG };
         let (sin_theta, cos_theta) = theta.sin_cos();
         let temp = (force + POLEMASS_LENGTH * theta_dot * theta_dot * sin_theta) / TOTAL_MASS;
         let theta_acc = (GRAVITY * sin_theta - cos_theta * temp)
@@ -84,13 +77,9 @@ impl Env for CartPole {
         theta_dot += TAU * theta_acc;
         self.state = [x, x_dot, theta, theta_dot];
         self.write_obs(obs);
-        let terminated = !(-X_THRESHOLD..=X_THRESHOLD).contains(&x)
-            || !(-THETA_THRESHOLD..=THETA_THRESHOLD).contains(&theta);
-        Step {
-            reward: 1.0,
-            terminated,
-            truncated: false,
-        }
+        let terminated =
+            !(-X_THRESHOLD..=X_THRESHOLD).contains(&x) || !(-THETA_THRESHOLD..=THETA_THRESHOLD).contains(&theta);
+        Step { reward: 1.0, terminated, truncated: false }
     }
 
     fn state(&self) -> Vec<f64> {

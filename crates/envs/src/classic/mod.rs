@@ -30,15 +30,10 @@ impl ResetRng {
 /// Checks a state's length and finiteness before an environment adopts it.
 pub(crate) fn check_state(state: &[f64], expected: usize) -> Result<(), EnvError> {
     if state.len() != expected {
-        return Err(EnvError::BadState(format!(
-            "expected {expected} value(s), got {}",
-            state.len()
-        )));
+        return Err(EnvError::BadState(format!("expected {expected} value(s), got {}", state.len())));
     }
     if let Some(i) = state.iter().position(|v| !v.is_finite()) {
-        return Err(EnvError::BadState(format!(
-            "value at index {i} is not finite"
-        )));
+        return Err(EnvError::BadState(format!("value at index {i} is not finite")));
     }
     Ok(())
 }

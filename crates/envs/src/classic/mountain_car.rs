@@ -27,10 +27,7 @@ pub enum ContinuousCarReward {
 }
 
 fn observation_space() -> Space {
-    Space::Box {
-        low: vec![MIN_POSITION as f32, -MAX_SPEED as f32],
-        high: vec![MAX_POSITION as f32, MAX_SPEED as f32],
-    }
+    Space::Box { low: vec![MIN_POSITION as f32, -MAX_SPEED as f32], high: vec![MAX_POSITION as f32, MAX_SPEED as f32] }
 }
 
 /// Initial state: position uniform in [−0.6, −0.4), velocity 0.
@@ -90,11 +87,7 @@ impl Env for MountainCar {
         }
         self.state = [position, velocity];
         write_obs(self.state, obs);
-        Step {
-            reward: -1.0,
-            terminated: position >= 0.5 && velocity >= 0.0,
-            truncated: false,
-        }
+        Step { reward: -1.0, terminated: position >= 0.5 && velocity >= 0.0, truncated: false }
     }
 
     fn state(&self) -> Vec<f64> {
@@ -161,11 +154,7 @@ impl Env for MountainCarContinuous {
         let a = action[0];
         let [p, v] = self.state;
         // `math.cos(3 * position)`: the product is float32 when the state is.
-        let three_p = if self.state_is_f32 {
-            f64::from(3.0f32 * p as f32)
-        } else {
-            3.0 * p
-        };
+        let three_p = if self.state_is_f32 { f64::from(3.0f32 * p as f32) } else { 3.0 * p };
         let gravity_term = GRAVITY * three_p.cos();
         // `min(max(a, -1.0), 1.0)` keeps the float32 action inside the range (float32 product),
         // and yields a Python float outside it (float64 product).
@@ -177,11 +166,7 @@ impl Env for MountainCarContinuous {
         let (position, velocity) = if self.state_is_f32 {
             let v = (v as f32 + dv as f32).clamp(-MAX_SPEED as f32, MAX_SPEED as f32);
             let p = (p as f32 + v).clamp(MIN_POSITION as f32, MAX_POSITION as f32);
-            let v = if p == MIN_POSITION as f32 && v < 0.0 {
-                0.0
-            } else {
-                v
-            };
+            let v = if p == MIN_POSITION as f32 && v < 0.0 { 0.0 } else { v };
             (f64::from(p), f64::from(v))
         } else {
             let v = (v + dv).clamp(-MAX_SPEED, MAX_SPEED);
@@ -189,25 +174,17 @@ impl Env for MountainCarContinuous {
             let v = if p == MIN_POSITION && v < 0.0 { 0.0 } else { v };
             (p, v)
         };
-        let terminated = if self.state_is_f32 {
-            position as f32 >= GOAL_POSITION as f32
-        } else {
-            position >= GOAL_POSITION
-        } && velocity >= 0.0;
+        let terminated =
+            if self.state_is_f32 { position as f32 >= GOAL_POSITION as f32 } else { position >= GOAL_POSITION }
+                && velocity >= 0.0;
         self.state = [f64::from(position as f32), f64::from(velocity as f32)];
         self.state_is_f32 = true;
         write_obs(self.state, obs);
         let reward = match self.reward {
-            ContinuousCarReward::Gymnasium => {
-                (if terminated { 100.0 } else { 0.0 }) - f64::from(a).powi(2) * 0.1
-            }
+            ContinuousCarReward::Gymnasium => (if terminated { 100.0 } else { 0.0 }) - f64::from(a).powi(2) * 0.1,
             ContinuousCarReward::MinusOnePerStep => -1.0,
         };
-        Step {
-            reward,
-            terminated,
-            truncated: false,
-        }
+        Step { reward, terminated, truncated: false }
     }
 
     fn state(&self) -> Vec<f64> {

@@ -69,19 +69,12 @@ impl Env for Pendulum {
         let [theta, theta_dot] = self.state;
         let u = action[0].clamp(-MAX_TORQUE, MAX_TORQUE);
         // numpy: `0.001 * u**2` and `3.0 * u` stay float32 (u is a float32 scalar), then promote.
-        let cost = angle_normalize(theta).powi(2)
-            + 0.1 * theta_dot * theta_dot
-            + f64::from(0.001f32 * (u * u));
-        let new_theta_dot = (theta_dot
-            + (3.0 * G / 2.0 * theta.sin() + f64::from(3.0f32 * u)) * DT)
-            .clamp(-MAX_SPEED, MAX_SPEED);
+        let cost = angle_normalize(theta).powi(2) + 0.1 * theta_dot * theta_dot + f64::from(0.001f32 * (u * u));
+        let new_theta_dot =
+            (theta_dot + (3.0 * G / 2.0 * theta.sin() + f64::from(3.0f32 * u)) * DT).clamp(-MAX_SPEED, MAX_SPEED);
         self.state = [theta + new_theta_dot * DT, new_theta_dot];
         self.write_obs(obs);
-        Step {
-            reward: -cost,
-            terminated: false,
-            truncated: false,
-        }
+        Step { reward: -cost, terminated: false, truncated: false }
     }
 
     fn state(&self) -> Vec<f64> {

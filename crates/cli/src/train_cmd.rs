@@ -1,0 +1,52 @@
+//! `rewardmux train`: one run in this process, with a progress bar and a run folder.
+
+use std::path::Path;
+
+use anyhow::{Context, Result};
+use indicatif::{ProgressBar, ProgressStyle};
+use rewardmux_learn::config::Budget;
+use rewardmux_learn::{RunConfig, Trainer};
+
+/// Reads and validates a run config file.
+pub fn load_config(path: &Path) -> Result<RunConfig> {
+    let text = std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+    RunConfig::from_toml(&text).with_context(|| format!("in {}", path.display()))
+}
+
+/// Trains `config` to its budget, writing metrics and a final checkpoint under `out`.
+pub fn train(config: RunConfig, out: &Path, quiet: bool) -> Result<()> {
+    std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
+    std::fs::write(out.join("config.toml"), toml::to_string(&config)?)?;
+    let total = match config.train.budget {
+        Budget::Episodes(n) | Budget::Steps(n) => n,
+    };
+    let by_episodes = matches!(config.train.budget, Budget::Episodes(_));
+    let mut trainer = Trainer::new(config)?;
+    trainer.write_to(out, false)?;
+    let bar = if quiet { ProgressBar::hidden() } else { ProgressBar::new(total) };
+    bar.set_style(ProgressStyle::with_template("{bar:40} {pos}/{len} {msg} [{elapsed_precise}<{eta_precise}]")?);
+    let start = std::time::Instant::now();
+    let mut last_return = 0.0;
+    let summary = trainer.run(|record| {
+        last_return = record.env_return;
+        bar.set_position(if by_episodes { record.episode } else { record.env_steps });
+        bar.set_message(format!("return {:.1}", record.env_return));
+    })?;
+    bar.finish_and_clear();
+    let checkpoint = trainer.save_checkpoint(&out.join("checkpoints"))?;
+    let seconds = start.elapsed().as_secs_f64();
+    std::fs::write(out.join("summary.json"), serde_json::to_vec_pretty(&summary)?)?;
+    println!(
+        "{} episodes, {} env steps, {} updates in {seconds:.1} s ({:.0} updates/s); last return {last_return:.1}",
+        summary.episodes,
+        summary.env_steps,
+        summary.updates,
+        summary.updates as f64 / seconds
+    );
+    match summary.convergence {
+        Some(c) => println!("50-episode moving average peaks at episode {} with {:.2}", c.episode, c.value),
+        None => println!("fewer than 50 episodes: no moving average yet"),
+    }
+    println!("run folder: {} (checkpoint {})", out.display(), checkpoint.display());
+    Ok(())
+}

@@ -1,0 +1,347 @@
+//! The learner's agent: DQN or DDPG networks, the strategy's selector, and one update.
+//!
+//! One update, in CleanRL's order: targets under no-grad → predictions → losses → one backward and one
+//! Adam step over every network ([`ParamStore::minimize`]) → Polyak update of the targets. The losses do
+//! not share gradients: the TD target and δ are detached, F carries no selector gradient, and the
+//! actor's loss goes through a detached copy of the critic. Hence one backward of their sum gives each
+//! network the gradient of its own loss.
+//!
+//! DDPG choice: the actor loss uses the critic from before this update's critic step (both step
+//! together), where the Keras example steps the critic first; with τ = 0.005 targets the difference is
+//! one step of lag in the actor's critic.
+
+use std::collections::BTreeMap;
+
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use rewardmux_envs::Space;
+use tch::{Kind, Reduction, Tensor};
+
+use crate::config::{AgentConfig, AsrConfig, SelectConfig, StrategyConfig};
+use crate::mlp::{Mlp, OutputActivation};
+use crate::params::{AdamConfig, ParamLayout, ParamStore};
+use crate::policy::PolicyShape;
+use crate::replay::{ActionEncoding, StagedBatch};
+use crate::strategy::{asr_weights, gradient_alignments, selected_shaping, selector_target, td_difference, td_target};
+
+/// Losses and selector quality of one update (read only when asked: each costs a libtorch sync).
+#[derive(Debug, Clone, Copy, Default, PartialEq, serde::Serialize)]
+pub struct UpdateMetrics {
+    /// Mean squared TD error of the Q network or critic.
+    pub td_loss: f64,
+    /// −Q(s, μ(s)) of the DDPG actor (0 for DQN).
+    pub actor_loss: f64,
+    /// Cross-entropy of the selector (0 without one).
+    pub selector_loss: f64,
+    /// Fraction of the batch where the selector's most probable signal is its target (0 without one).
+    pub selector_accuracy: f64,
+}
+
+enum Values {
+    Dqn { q: Mlp, num_actions: i64, target_tau: Option<f64> },
+    Ddpg { actor: Mlp, critic: Mlp, half_range: Tensor, mid: Tensor, tau: f64 },
+}
+
+enum Shaping {
+    /// Computed on the CPU while staging: `None` (zero weights), `Sum`, `Asr` (weights recomputed).
+    Fixed {
+        weights: Vec<f32>,
+        scale: f32,
+        asr: Option<AsrConfig>,
+    },
+    Select {
+        selector: Mlp,
+        config: SelectConfig,
+        counts: Tensor,
+    },
+}
+
+/// The networks and optimiser state of one run, and its update rule.
+pub struct Agent {
+    store: ParamStore,
+    values: Values,
+    shaping: Shaping,
+    gamma: f32,
+    encoding: ActionEncoding,
+    policy: PolicyShape,
+    updates: u64,
+}
+
+impl std::fmt::Debug for Agent {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Agent").field("policy", &self.policy).field("updates", &self.updates).finish()
+    }
+}
+
+impl Agent {
+    /// Builds the networks for `obs_dim` observations, `action_space` and `num_signals` signals, with
+    /// parameters initialised from `seed`.
+    pub fn new(
+        agent: &AgentConfig,
+        strategy: &StrategyConfig,
+        obs_dim: usize,
+        action_space: &Space,
+        num_signals: usize,
+        seed: u64,
+    ) -> Self {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let mut layout = ParamLayout::default();
+        let d = obs_dim as i64;
+        // The policy network is built first so that its parameters are the flat tensor's prefix.
+        let (values, encoding, policy, with_target) = match (agent, action_space) {
+            (AgentConfig::Dqn(c), Space::Discrete { n }) => {
+                let n = i64::from(*n);
+                let q_widths = widths(d, &c.hidden, n);
+                let q = Mlp::build(&mut layout, "q", &q_widths, OutputActivation::Linear, c.lr, &mut rng);
+                let policy =
+                    PolicyShape { widths: q_widths.iter().map(|&w| w as usize).collect(), action_bounds: None };
+                (
+                    Values::Dqn { q, num_actions: n, target_tau: c.target_tau },
+                    ActionEncoding::OneHot(n as usize),
+                    policy,
+                    c.target_tau.is_some(),
+                )
+            }
+            (AgentConfig::Ddpg(c), Space::Box { low, high }) => {
+                let a = low.len() as i64;
+                let actor_widths = widths(d, &c.hidden, a);
+                let actor =
+                    Mlp::build(&mut layout, "actor", &actor_widths, OutputActivation::Tanh, c.actor_lr, &mut rng);
+                let critic_widths = widths(d + a, &c.hidden, 1);
+                let critic =
+                    Mlp::build(&mut layout, "critic", &critic_widths, OutputActivation::Linear, c.critic_lr, &mut rng);
+                let half: Vec<f32> = low.iter().zip(high).map(|(l, h)| (h - l) / 2.0).collect();
+                let mid: Vec<f32> = low.iter().zip(high).map(|(l, h)| (h + l) / 2.0).collect();
+                let policy = PolicyShape {
+                    widths: actor_widths.iter().map(|&w| w as usize).collect(),
+                    action_bounds: Some(low.iter().copied().zip(high.iter().copied()).collect()),
+                };
+                let values = Values::Ddpg {
+                    actor,
+                    critic,
+                    half_range: Tensor::from_slice(&half),
+                    mid: Tensor::from_slice(&mid),
+                    tau: c.tau,
+                };
+                (values, ActionEncoding::Raw, policy, true)
+            }
+            _ => panic!("agent and action space disagree (RunConfig::validate rejects this)"),
+        };
+        let action_width = encoding.width(action_space.flat_dim()) as i64;
+        let shaping = match strategy {
+            StrategyConfig::None => Shaping::Fixed { weights: vec![0.0; num_signals], scale: 0.0, asr: None },
+            StrategyConfig::Sum { weights, scale } => Shaping::Fixed {
+                weights: weights.clone().unwrap_or_else(|| vec![1.0; num_signals]),
+                scale: *scale,
+                asr: None,
+            },
+            StrategyConfig::Asr(c) => Shaping::Fixed {
+                // Until the first recomputation: equal weights, L2-normalised.
+                weights: vec![1.0 / (num_signals as f32).sqrt(); num_signals],
+                scale: c.scale,
+                asr: Some(c.clone()),
+            },
+            StrategyConfig::Select(c) => {
+                let selector_widths = widths(d + action_width, &c.hidden, num_signals as i64);
+                let selector =
+                    Mlp::build(&mut layout, "selector", &selector_widths, OutputActivation::Linear, c.lr, &mut rng);
+                Shaping::Select {
+                    selector,
+                    config: c.clone(),
+                    counts: Tensor::zeros([num_signals as i64], (Kind::Int64, tch::Device::Cpu)),
+                }
+            }
+        };
+        Self {
+            store: ParamStore::new(layout, AdamConfig::default(), with_target),
+            values,
+            shaping,
+            gamma: agent.gamma(),
+            encoding,
+            policy,
+            updates: 0,
+        }
+    }
+
+    /// How actions are encoded next to observations in staged batches.
+    pub fn action_encoding(&self) -> ActionEncoding {
+        self.encoding
+    }
+
+    /// Discount factor γ.
+    pub fn gamma(&self) -> f32 {
+        self.gamma
+    }
+
+    /// Weights and scale of the shaping computed while staging, or `None` for `select`.
+    pub fn fixed_shaping(&self) -> Option<(&[f32], f32)> {
+        match &self.shaping {
+            Shaping::Fixed { weights, scale, .. } => Some((weights, *scale)),
+            Shaping::Select { .. } => None,
+        }
+    }
+
+    /// The policy network's shape (Q network or actor).
+    pub fn policy_shape(&self) -> &PolicyShape {
+        &self.policy
+    }
+
+    /// Copies the policy network's parameters (PyTorch layout) into `out`.
+    pub fn policy_weights(&self, out: &mut Vec<f32>) {
+        let n = self.policy.num_params();
+        out.resize(n, 0.0);
+        self.store.flat().detach().narrow(0, 0, n as i64).copy_data(out, n);
+    }
+
+    /// Updates done.
+    pub fn updates(&self) -> u64 {
+        self.updates
+    }
+
+    /// How often each signal was the selector's choice in the updates since the last call (`select`
+    /// only; empty otherwise). Resets the counts.
+    pub fn take_selection_counts(&mut self) -> Vec<i64> {
+        match &mut self.shaping {
+            Shaping::Select { counts, .. } => {
+                let values = Vec::<i64>::try_from(&*counts).expect("int64 counts");
+                let _ = counts.zero_();
+                values
+            }
+            Shaping::Fixed { .. } => Vec::new(),
+        }
+    }
+
+    /// One gradient update on a staged batch; returns metrics when `want_metrics`, and the sum of the
+    /// shaping rewards F applied to the batch.
+    pub fn update(&mut self, batch: &StagedBatch, want_metrics: bool) -> (Option<UpdateMetrics>, f64) {
+        let (b, d) = (batch.batch as i64, batch.obs_dim as i64);
+        let n = batch.num_signals as i64;
+        let [o_obs, o_next, o_oa, o_rew, o_disc, o_dphi, o_fixed, _] = batch.offsets().map(|o| o as i64);
+        let floats = Tensor::from_slice(&batch.floats);
+        let field = |offset: i64, shape: &[i64]| floats.narrow(0, offset, shape.iter().product()).view(shape);
+        let obs_action = field(o_oa, &[b, d + batch.action_width as i64]);
+        let reward = field(o_rew, &[b]);
+        let discount = field(o_disc, &[b]);
+        let dphi = field(o_dphi, &[b, n]);
+        let segments = self.store.segments().to_vec();
+        let flat = self.store.flat();
+
+        let (q_sa, next_value, actor_loss) = match &self.values {
+            Values::Dqn { q, target_tau, .. } => {
+                let actions = Tensor::from_slice(&batch.action_index).unsqueeze(1);
+                let (q_s, q_next) = match target_tau {
+                    // No target network: s and s′ in one forward pass of 2B rows.
+                    None => {
+                        let both = q.forward(&segments, flat, &field(o_obs, &[2 * b, d]));
+                        (both.narrow(0, 0, b), both.narrow(0, b, b).detach())
+                    }
+                    Some(_) => (
+                        q.forward(&segments, flat, &field(o_obs, &[b, d])),
+                        tch::no_grad(|| q.forward(&segments, self.store.target(), &field(o_next, &[b, d]))),
+                    ),
+                };
+                let q_sa = q_s.gather(1, &actions, false).squeeze_dim(1);
+                (q_sa, q_next.max_dim(1, false).0, None)
+            }
+            Values::Ddpg { actor, critic, half_range, mid, .. } => {
+                let to_bounds = |raw: Tensor| raw * half_range + mid;
+                let q_sa = critic.forward(&segments, flat, &obs_action).squeeze_dim(1);
+                let next_obs = field(o_next, &[b, d]);
+                let target = self.store.target();
+                let next_value = tch::no_grad(|| {
+                    let next_action = to_bounds(actor.forward(&segments, target, &next_obs));
+                    critic.forward(&segments, target, &Tensor::cat(&[&next_obs, &next_action], 1)).squeeze_dim(1)
+                });
+                let obs = field(o_obs, &[b, d]);
+                let action = to_bounds(actor.forward(&segments, flat, &obs));
+                let frozen_critic = flat.detach();
+                let q_pi = critic.forward(&segments, &frozen_critic, &Tensor::cat(&[&obs, &action], 1));
+                (q_sa, next_value, Some(-q_pi.mean(Kind::Float)))
+            }
+        };
+
+        let mut metrics = UpdateMetrics::default();
+        let (shaping, selector_loss, shaping_sum) = match &mut self.shaping {
+            Shaping::Fixed { weights, asr, .. } => {
+                if let Some(asr) = asr
+                    && self.updates.is_multiple_of(asr.interval)
+                {
+                    let alignments = gradient_alignments(flat, &q_sa, &reward, &discount, &next_value, &dphi);
+                    *weights = asr_weights(&alignments, asr.mode);
+                }
+                let fixed = &batch.floats[o_fixed as usize..(o_fixed + b) as usize];
+                (field(o_fixed, &[b]), None, fixed.iter().map(|&f| f64::from(f)).sum())
+            }
+            Shaping::Select { selector, config, counts } => {
+                let scaled_dphi =
+                    if config.scale == 1.0 { dphi.shallow_clone() } else { &dphi * f64::from(config.scale) };
+                let logits = selector.forward(&segments, flat, &obs_action);
+                let (shaping, choice) = selected_shaping(&logits, &scaled_dphi, config.shaping);
+                let _ = counts.g_add_(&choice.bincount::<Tensor>(None, n));
+                let delta = td_difference(&reward, &discount, &next_value, &q_sa);
+                let target = selector_target(&delta, &scaled_dphi, f64::from(config.c_eps));
+                if want_metrics {
+                    metrics.selector_accuracy =
+                        choice.eq_tensor(&target).to_kind(Kind::Float).mean(Kind::Float).double_value(&[]);
+                }
+                let sum = shaping.sum(Kind::Double).double_value(&[]);
+                (shaping, Some(logits.cross_entropy_for_logits(&target)), sum)
+            }
+        };
+        let y = td_target(&reward, &shaping, &discount, &next_value);
+        let td_loss = q_sa.mse_loss(&y, Reduction::Mean);
+        let mut total = td_loss.shallow_clone();
+        if let Some(l) = &actor_loss {
+            total += l;
+        }
+        if let Some(l) = &selector_loss {
+            total += l;
+        }
+        if want_metrics {
+            metrics.td_loss = td_loss.double_value(&[]);
+            metrics.actor_loss = actor_loss.as_ref().map_or(0.0, |l| l.double_value(&[]));
+            metrics.selector_loss = selector_loss.as_ref().map_or(0.0, |l| l.double_value(&[]));
+        }
+        self.store.minimize(&total);
+        match self.values {
+            Values::Dqn { target_tau: Some(tau), .. } | Values::Ddpg { tau, .. } => self.store.polyak_update(tau),
+            Values::Dqn { target_tau: None, .. } => {}
+        }
+        self.updates += 1;
+        (want_metrics.then_some(metrics), shaping_sum)
+    }
+
+    /// Every tensor of the agent (networks, targets, Adam state, ASR weights) by name.
+    pub fn named_tensors(&self) -> Vec<(String, Tensor)> {
+        let mut out = self.store.named_tensors();
+        if let Shaping::Fixed { weights, asr: Some(_), .. } = &self.shaping {
+            out.push(("asr/weights".into(), Tensor::from_slice(weights)));
+        }
+        out.push(("agent/updates".into(), Tensor::from_slice(&[self.updates as i64])));
+        out
+    }
+
+    /// Restores what [`Agent::named_tensors`] wrote.
+    pub fn load_named(&mut self, tensors: &BTreeMap<String, Tensor>) -> Result<(), String> {
+        self.store.load_named(tensors)?;
+        if let Shaping::Fixed { weights, asr: Some(_), .. } = &mut self.shaping {
+            let saved = tensors.get("asr/weights").ok_or("checkpoint lacks asr/weights")?;
+            *weights = Vec::<f32>::try_from(saved).map_err(|e| e.to_string())?;
+        }
+        let updates = tensors.get("agent/updates").ok_or("checkpoint lacks agent/updates")?;
+        self.updates = updates.int64_value(&[0]) as u64;
+        Ok(())
+    }
+
+    /// Number of actions of a DQN agent (`None` for DDPG).
+    pub fn num_actions(&self) -> Option<usize> {
+        match &self.values {
+            Values::Dqn { num_actions, .. } => Some(*num_actions as usize),
+            Values::Ddpg { .. } => None,
+        }
+    }
+}
+
+fn widths(inputs: i64, hidden: &[i64], outputs: i64) -> Vec<i64> {
+    std::iter::once(inputs).chain(hidden.iter().copied()).chain(std::iter::once(outputs)).collect()
+}

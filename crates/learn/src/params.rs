@@ -1,0 +1,269 @@
+//! All trainable parameters of an agent in one flat tensor, with one Adam over it.
+//!
+//! libtorch's per-operation overhead (~8 µs here) dominates small-network updates, so every network an
+//! agent trains (Q or critic, actor, selector) lives in one contiguous leaf tensor. A single backward
+//! gives one flat gradient, and Adam is ~7 tensor operations for all networks together, whatever their
+//! number of layers; each network keeps its own learning rate through a per-element rate tensor.
+//! Target networks are a second flat tensor, so a Polyak update is one `lerp_`.
+
+use std::collections::BTreeMap;
+
+use tch::Tensor;
+
+/// Where one named parameter (a weight matrix or bias) sits in the flat tensor.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Segment {
+    /// Name as saved, e.g. `q.0.weight` (PyTorch's `nn.Sequential` naming).
+    pub name: String,
+    /// First element in the flat tensor.
+    pub offset: i64,
+    /// Shape of the parameter.
+    pub shape: Vec<i64>,
+}
+
+impl Segment {
+    /// Number of elements.
+    pub fn numel(&self) -> i64 {
+        self.shape.iter().product()
+    }
+
+    /// This parameter as a view into `flat` (the online, a target, or a detached copy of the parameters).
+    pub fn view(&self, flat: &Tensor) -> Tensor {
+        flat.narrow(0, self.offset, self.numel()).view(self.shape.as_slice())
+    }
+}
+
+/// Builds the layout: networks are added layer by layer, each with its learning rate.
+#[derive(Debug, Default)]
+pub struct ParamLayout {
+    segments: Vec<Segment>,
+    init: Vec<f32>,
+    lr: Vec<f32>,
+}
+
+impl ParamLayout {
+    /// Adds a linear layer `out × in` weight and `out` bias, initialised as PyTorch's `nn.Linear`
+    /// (uniform in ±1/√in), and returns the indices of its two segments.
+    pub fn add_linear(
+        &mut self,
+        name: &str,
+        inputs: i64,
+        outputs: i64,
+        lr: f32,
+        rng: &mut impl rand::Rng,
+    ) -> (usize, usize) {
+        let bound = 1.0 / (inputs as f32).sqrt();
+        let weight = self.add(&format!("{name}.weight"), vec![outputs, inputs], lr, || rng.random_range(-bound..bound));
+        let bias = self.add(&format!("{name}.bias"), vec![outputs], lr, || rng.random_range(-bound..bound));
+        (weight, bias)
+    }
+
+    fn add(&mut self, name: &str, shape: Vec<i64>, lr: f32, mut init: impl FnMut() -> f32) -> usize {
+        let segment = Segment { name: name.to_owned(), offset: self.init.len() as i64, shape };
+        let n = segment.numel() as usize;
+        self.init.extend((0..n).map(|_| init()));
+        self.lr.extend(std::iter::repeat_n(lr, n));
+        self.segments.push(segment);
+        self.segments.len() - 1
+    }
+
+    /// The segments added so far.
+    pub fn segments(&self) -> &[Segment] {
+        &self.segments
+    }
+}
+
+/// Adam's hyperparameters (Kingma & Ba 2015), PyTorch's defaults.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct AdamConfig {
+    /// Decay of the first moment.
+    pub beta1: f64,
+    /// Decay of the second moment.
+    pub beta2: f64,
+    /// Added to the denominator.
+    pub eps: f64,
+}
+
+impl Default for AdamConfig {
+    fn default() -> Self {
+        Self { beta1: 0.9, beta2: 0.999, eps: 1e-8 }
+    }
+}
+
+/// The parameters, their Adam state and optional target copy.
+#[derive(Debug)]
+pub struct ParamStore {
+    segments: Vec<Segment>,
+    /// The online parameters: a leaf that requires grad.
+    flat: Tensor,
+    /// Polyak-averaged copy (target networks), if the agent uses one.
+    target: Option<Tensor>,
+    lr: Tensor,
+    exp_avg: Tensor,
+    exp_avg_sq: Tensor,
+    steps: i64,
+    adam: AdamConfig,
+}
+
+impl ParamStore {
+    /// Materialises `layout`; `with_target` adds a target copy equal to the initial parameters.
+    pub fn new(layout: ParamLayout, adam: AdamConfig, with_target: bool) -> Self {
+        let flat = Tensor::from_slice(&layout.init).set_requires_grad(true);
+        let target = with_target.then(|| flat.detach().copy());
+        Self {
+            segments: layout.segments,
+            exp_avg: flat.zeros_like(),
+            exp_avg_sq: flat.zeros_like(),
+            lr: Tensor::from_slice(&layout.lr),
+            flat,
+            target,
+            steps: 0,
+            adam,
+        }
+    }
+
+    /// The online parameters (requires grad).
+    pub fn flat(&self) -> &Tensor {
+        &self.flat
+    }
+
+    /// The target parameters; panics if the store has none.
+    pub fn target(&self) -> &Tensor {
+        self.target.as_ref().expect("agent was built without target networks")
+    }
+
+    /// Every segment, indexed as [`ParamLayout`] numbered them.
+    pub fn segments(&self) -> &[Segment] {
+        &self.segments
+    }
+
+    /// The segment at `index`.
+    pub fn segment(&self, index: usize) -> &Segment {
+        &self.segments[index]
+    }
+
+    /// Adam steps taken.
+    pub fn steps(&self) -> i64 {
+        self.steps
+    }
+
+    /// Backpropagates `loss` into the flat gradient and applies one Adam step with bias correction:
+    /// m ← β₁m + (1−β₁)g, v ← β₂v + (1−β₂)g², θ ← θ − lr·√(1−β₂ᵗ)/(1−β₁ᵗ) · m / (√v + ε·√(1−β₂ᵗ)).
+    pub fn minimize(&mut self, loss: &Tensor) {
+        self.flat.zero_grad();
+        loss.backward();
+        self.steps += 1;
+        let AdamConfig { beta1, beta2, eps } = self.adam;
+        let bias1 = 1.0 - beta1.powi(self.steps as i32);
+        let bias2_sqrt = (1.0 - beta2.powi(self.steps as i32)).sqrt();
+        tch::no_grad(|| {
+            let grad = self.flat.grad();
+            let _ = self.exp_avg.lerp_(&grad, 1.0 - beta1);
+            let _ = self.exp_avg_sq.lerp_(&grad.square(), 1.0 - beta2);
+            let denom = self.exp_avg_sq.sqrt().g_add_scalar_(eps * bias2_sqrt);
+            let _ = self.flat.addcmul_(&(&self.exp_avg / denom), &self.lr.g_mul_scalar(-bias2_sqrt / bias1));
+        });
+    }
+
+    /// Moves the targets toward the online parameters: θ′ ← θ′ + τ(θ − θ′) (τ = 1 copies).
+    pub fn polyak_update(&mut self, tau: f64) {
+        if let Some(target) = self.target.as_mut() {
+            tch::no_grad(|| {
+                let _ = target.lerp_(&self.flat, tau);
+            });
+        }
+    }
+
+    /// Every tensor of the store by name, in PyTorch-readable form: each parameter as its own tensor
+    /// (`q.0.weight`, …), its target (`target/…`) and Adam moments (`adam/exp_avg/…`, `adam/exp_avg_sq/…`).
+    pub fn named_tensors(&self) -> Vec<(String, Tensor)> {
+        let mut out = Vec::new();
+        for s in &self.segments {
+            out.push((s.name.clone(), s.view(&self.flat.detach()).copy()));
+            if let Some(target) = &self.target {
+                out.push((format!("target/{}", s.name), s.view(target).copy()));
+            }
+            out.push((format!("adam/exp_avg/{}", s.name), s.view(&self.exp_avg).copy()));
+            out.push((format!("adam/exp_avg_sq/{}", s.name), s.view(&self.exp_avg_sq).copy()));
+        }
+        out.push(("adam/steps".into(), Tensor::from_slice(&[self.steps])));
+        out
+    }
+
+    /// Restores what [`ParamStore::named_tensors`] wrote; every tensor must be present with its shape.
+    pub fn load_named(&mut self, tensors: &BTreeMap<String, Tensor>) -> Result<(), String> {
+        let get = |name: &str, shape: &[i64]| -> Result<&Tensor, String> {
+            let t = tensors.get(name).ok_or_else(|| format!("checkpoint lacks {name}"))?;
+            if t.size() != shape {
+                return Err(format!("{name} has shape {:?}, expected {shape:?}", t.size()));
+            }
+            Ok(t)
+        };
+        tch::no_grad(|| -> Result<(), String> {
+            for s in &self.segments {
+                s.view(&self.flat).copy_(get(&s.name, &s.shape)?);
+                if let Some(target) = &self.target {
+                    s.view(target).copy_(get(&format!("target/{}", s.name), &s.shape)?);
+                }
+                s.view(&self.exp_avg).copy_(get(&format!("adam/exp_avg/{}", s.name), &s.shape)?);
+                s.view(&self.exp_avg_sq).copy_(get(&format!("adam/exp_avg_sq/{}", s.name), &s.shape)?);
+            }
+            Ok(())
+        })?;
+        self.steps = get("adam/steps", &[1])?.int64_value(&[0]);
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::SeedableRng;
+    use tch::Kind;
+
+    /// One parameter, loss = θ·g so the gradient is g; compares with Adam computed by hand.
+    #[test]
+    fn adam_matches_hand_computed_steps() {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
+        let mut layout = ParamLayout::default();
+        layout.add_linear("l", 1, 1, 0.1, &mut rng);
+        let mut store = ParamStore::new(layout, AdamConfig::default(), false);
+        let theta0 = Vec::<f32>::try_from(store.flat().detach()).unwrap();
+        let grads = [0.5f32, -1.0];
+        let (mut m, mut v, mut theta) =
+            ([0.0f64; 2], [0.0f64; 2], theta0.iter().map(|&t| f64::from(t)).collect::<Vec<_>>());
+        for (t, &g) in grads.iter().enumerate() {
+            let loss = (store.flat() * f64::from(g)).sum(Kind::Float);
+            store.minimize(&loss);
+            let step = (t + 1) as i32;
+            for i in 0..2 {
+                m[i] = 0.9 * m[i] + 0.1 * f64::from(g);
+                v[i] = 0.999 * v[i] + 0.001 * f64::from(g) * f64::from(g);
+                let m_hat = m[i] / (1.0 - 0.9f64.powi(step));
+                let v_hat = v[i] / (1.0 - 0.999f64.powi(step));
+                theta[i] -= 0.1 * m_hat / (v_hat.sqrt() + 1e-8);
+            }
+        }
+        let got = Vec::<f32>::try_from(store.flat().detach()).unwrap();
+        for (g, e) in got.iter().zip(&theta) {
+            assert!((f64::from(*g) - e).abs() < 1e-6, "{got:?} vs {theta:?}");
+        }
+    }
+
+    #[test]
+    fn polyak_moves_targets_by_tau() {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
+        let mut layout = ParamLayout::default();
+        layout.add_linear("l", 2, 1, 1.0, &mut rng);
+        let mut store = ParamStore::new(layout, AdamConfig::default(), true);
+        let before = Vec::<f32>::try_from(store.target().copy()).unwrap();
+        store.minimize(&store.flat().sum(Kind::Float));
+        let online = Vec::<f32>::try_from(store.flat().detach()).unwrap();
+        store.polyak_update(0.25);
+        let after = Vec::<f32>::try_from(store.target().copy()).unwrap();
+        for i in 0..3 {
+            let expected = before[i] + 0.25 * (online[i] - before[i]);
+            assert!((after[i] - expected).abs() < 1e-6);
+        }
+    }
+}

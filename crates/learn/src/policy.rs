@@ -1,0 +1,172 @@
+//! Acting: the policy network evaluated in plain Rust, and exploration.
+//!
+//! Acting evaluates one observation at a time; through libtorch that is ~20 operations (~150 µs here),
+//! while the same MLP in Rust takes a few microseconds for 64-wide layers. The learner hands the
+//! policy's parameters over as one `f32` vector (see [`crate::Agent::policy_weights`]), which is also
+//! what a remote worker receives.
+
+use rand::Rng;
+use rand_distr::{Distribution, StandardNormal};
+
+/// The shape of the policy network: Q network (DQN: outputs are action values) or actor (DDPG:
+/// `tanh` outputs scaled to the action bounds).
+#[derive(Debug, Clone, PartialEq)]
+pub struct PolicyShape {
+    /// Layer widths, input first.
+    pub widths: Vec<usize>,
+    /// `Some((low, high))` per action dimension for an actor; `None` for a Q network.
+    pub action_bounds: Option<Vec<(f32, f32)>>,
+}
+
+impl PolicyShape {
+    /// Number of parameters (weights and biases, PyTorch layout: weight `out × in` then bias).
+    pub fn num_params(&self) -> usize {
+        self.widths.windows(2).map(|w| w[0] * w[1] + w[1]).sum()
+    }
+
+    /// Evaluates the network on `obs` with `params`, writing the outputs (Q values or the action).
+    /// `hidden` is scratch space, resized as needed and reused.
+    pub fn forward(&self, params: &[f32], obs: &[f32], hidden: &mut [Vec<f32>; 2], out: &mut [f32]) {
+        debug_assert_eq!(params.len(), self.num_params());
+        let layers = self.widths.len() - 1;
+        let mut offset = 0;
+        hidden[0].clear();
+        hidden[0].extend_from_slice(obs);
+        for l in 0..layers {
+            let (n_in, n_out) = (self.widths[l], self.widths[l + 1]);
+            let weight = &params[offset..offset + n_in * n_out];
+            let bias = &params[offset + n_in * n_out..offset + n_in * n_out + n_out];
+            offset += n_in * n_out + n_out;
+            let [input, output] = hidden;
+            let (src, dst) = if l % 2 == 0 { (&*input, output) } else { (&*output, input) };
+            dst.clear();
+            dst.extend(weight.chunks_exact(n_in).zip(bias).map(|(row, b)| {
+                let z = b + row.iter().zip(src.iter()).map(|(w, x)| w * x).sum::<f32>();
+                if l + 1 < layers { z.max(0.0) } else { z }
+            }));
+        }
+        let result = &hidden[layers % 2];
+        match &self.action_bounds {
+            None => out.copy_from_slice(result),
+            Some(bounds) => {
+                for ((o, &z), &(low, high)) in out.iter_mut().zip(result).zip(bounds) {
+                    *o = low + (z.tanh() + 1.0) * 0.5 * (high - low);
+                }
+            }
+        }
+    }
+}
+
+/// ε-greedy with ε multiplied by `decay` after every episode, down to `min` (the paper's DQN schedule).
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct EpsilonGreedy {
+    /// Probability of a uniformly random action now.
+    pub epsilon: f64,
+    /// Multiplier per finished episode.
+    pub decay: f64,
+    /// Floor.
+    pub min: f64,
+}
+
+impl EpsilonGreedy {
+    /// The action: random with probability ε, else the argmax of `q` (first maximum on ties).
+    pub fn act(&self, q: &[f32], rng: &mut impl Rng) -> usize {
+        if rng.random::<f64>() < self.epsilon {
+            rng.random_range(0..q.len())
+        } else {
+            q.iter().enumerate().fold(0, |best, (i, v)| if *v > q[best] { i } else { best })
+        }
+    }
+
+    /// Applies the per-episode decay.
+    pub fn end_episode(&mut self) {
+        self.epsilon = (self.epsilon * self.decay).max(self.min);
+    }
+}
+
+/// Ornstein–Uhlenbeck noise x ← x + θ(0 − x)·dt + σ·√dt·N(0, 1), one process per action dimension
+/// (as the Keras DDPG example the paper's hyperparameters follow).
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct OrnsteinUhlenbeck {
+    /// Mean reversion θ.
+    pub theta: f64,
+    /// Volatility σ (the paper's exploration factor).
+    pub sigma: f64,
+    /// Time step.
+    pub dt: f64,
+    /// Current value per dimension.
+    pub state: Vec<f64>,
+}
+
+impl OrnsteinUhlenbeck {
+    /// A process of `dim` dimensions at zero.
+    pub fn new(theta: f64, sigma: f64, dt: f64, dim: usize) -> Self {
+        Self { theta, sigma, dt, state: vec![0.0; dim] }
+    }
+
+    /// Advances the process and adds it to `action`, clipped to `bounds`.
+    pub fn perturb(&mut self, action: &mut [f32], bounds: &[(f32, f32)], rng: &mut impl Rng) {
+        for ((x, a), &(low, high)) in self.state.iter_mut().zip(action.iter_mut()).zip(bounds) {
+            let n: f64 = StandardNormal.sample(rng);
+            *x += -self.theta * *x * self.dt + self.sigma * self.dt.sqrt() * n;
+            *a = (*a + *x as f32).clamp(low, high);
+        }
+    }
+
+    /// Restarts the process at zero (at an episode start).
+    pub fn reset(&mut self) {
+        self.state.fill(0.0);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::SeedableRng;
+
+    #[test]
+    fn forward_by_hand() {
+        // 2 → 2 (ReLU) → 1: W1 = [[1, −1], [2, 0]], b1 = [0, −1]; W2 = [[1, 3]], b2 = [0.5].
+        let shape = PolicyShape { widths: vec![2, 2, 1], action_bounds: None };
+        let params = [1.0, -1.0, 2.0, 0.0, 0.0, -1.0, 1.0, 3.0, 0.5];
+        let mut hidden = [Vec::new(), Vec::new()];
+        let mut out = [0.0f32];
+        // x = [1, 2]: h = relu([−1, 1]) = [0, 1]; y = 3 + 0.5.
+        shape.forward(&params, &[1.0, 2.0], &mut hidden, &mut out);
+        assert_eq!(out, [3.5]);
+        let actor = PolicyShape { widths: vec![2, 2, 1], action_bounds: Some(vec![(-2.0, 2.0)]) };
+        actor.forward(&params, &[1.0, 2.0], &mut hidden, &mut out);
+        assert!((out[0] - 2.0 * 3.5f32.tanh()).abs() < 1e-6);
+    }
+
+    #[test]
+    fn epsilon_decays_per_episode_to_its_floor() {
+        let mut e = EpsilonGreedy { epsilon: 0.9, decay: 0.95, min: 0.5 };
+        e.end_episode();
+        assert!((e.epsilon - 0.855).abs() < 1e-12);
+        for _ in 0..100 {
+            e.end_episode();
+        }
+        assert_eq!(e.epsilon, 0.5);
+        let greedy = EpsilonGreedy { epsilon: 0.0, decay: 1.0, min: 0.0 };
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
+        assert_eq!(greedy.act(&[0.1, 0.7, 0.7], &mut rng), 1);
+    }
+
+    #[test]
+    fn ou_noise_stays_in_bounds_and_reverts() {
+        let mut ou = OrnsteinUhlenbeck::new(0.15, 0.2, 0.01, 1);
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
+        for _ in 0..1000 {
+            let mut a = [0.9f32];
+            ou.perturb(&mut a, &[(-1.0, 1.0)], &mut rng);
+            assert!((-1.0..=1.0).contains(&a[0]));
+        }
+        // Without noise the process decays by (1 − θ·dt) per step.
+        let mut quiet = OrnsteinUhlenbeck::new(0.15, 0.0, 0.01, 1);
+        quiet.state[0] = 1.0;
+        let mut a = [0.0f32];
+        quiet.perturb(&mut a, &[(-5.0, 5.0)], &mut rng);
+        assert!((quiet.state[0] - 0.9985).abs() < 1e-12);
+    }
+}

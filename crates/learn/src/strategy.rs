@@ -1,0 +1,175 @@
+//! The paper's equations and the reward-adaptation strategies, as pure functions on tensors.
+//!
+//! Shapes: B transitions, n signals. `dphi` is ΔΦ (`B × n`), ΔΦᵢ = γ·φᵢ(s′)·(1 − terminated) − φᵢ(s),
+//! computed when the batch is staged ([`crate::replay::ReplayBuffer::stage`]).
+//!
+//! Choices where the paper is silent, made here:
+//! - **Terminal transitions**: the bootstrap γ·V(s′) is masked by (1 − terminated) in both the TD target
+//!   and the selector's TD difference δ, and φ(s′) = 0 there, so δ and ΔΦ agree on what a terminal
+//!   state is worth. Truncated transitions bootstrap.
+//! - **Which values form δ**: the ones the update already computed: Q(s, a) of the online network, and
+//!   the bootstrap the TD target uses (the online network's max for DQN without a target network, the
+//!   target networks' Q′(s′, μ′(s′)) for DDPG), so the selector costs no extra forward pass.
+//! - **Scale**: δ is compared with the shaping term as applied, scale·ΔΦᵢ.
+//! - **Eq. 6's denominator**: |scale·ΔΦᵢ| + c, the same discounted difference as the numerator (the paper
+//!   prints |φᵢ(s′) − φᵢ(s)|; with γ ≥ 0.95 the two differ by at most 5 % of φ(s′)).
+
+use tch::{Kind, Tensor};
+
+use crate::config::{AsrMode, SelectShaping};
+
+/// TD target y = r + F + γ(1 − terminated)·V(s′) (Eq. 2), from `discount` = γ(1 − terminated). All `[B]`.
+pub fn td_target(reward: &Tensor, shaping: &Tensor, discount: &Tensor, next_value: &Tensor) -> Tensor {
+    (reward + shaping).addcmul(discount, next_value)
+}
+
+/// The TD difference δ = r + γ(1 − terminated)·V(s′) − Q(s, a) that the selector matches (Section 4.1).
+/// All `[B]`; no gradient flows through it.
+pub fn td_difference(reward: &Tensor, discount: &Tensor, next_value: &Tensor, q_sa: &Tensor) -> Tensor {
+    (reward.addcmul(discount, next_value) - q_sa).detach()
+}
+
+/// The selector's target (Eq. 6, Algorithm 1 lines 9–10): for each transition the index of the signal
+/// minimising |δ − ΔΦᵢ| / (|ΔΦᵢ| + c). `delta` `[B]`, `dphi` `[B, n]` → `[B]` (int64).
+pub fn selector_target(delta: &Tensor, dphi: &Tensor, c_eps: f64) -> Tensor {
+    let distance = (delta.unsqueeze(1) - dphi).abs() / (dphi.abs() + c_eps);
+    distance.argmin(1, false)
+}
+
+/// The shaping reward F from the selector's logits `[B, n]` and ΔΦ `[B, n]` (Eq. 4/5, or the mixture),
+/// and the index of the most probable signal `[B]`. F carries no gradient into the selector: the
+/// selector learns from its own loss only (Algorithm 1, line 11).
+pub fn selected_shaping(logits: &Tensor, dphi: &Tensor, mode: SelectShaping) -> (Tensor, Tensor) {
+    let logits = logits.detach();
+    let choice = logits.argmax(1, true);
+    let shaping = match mode {
+        SelectShaping::Argmax => dphi.gather(1, &choice, false),
+        SelectShaping::Probability => {
+            let probs = logits.softmax(1, Kind::Float);
+            probs.gather(1, &choice, false) * dphi.gather(1, &choice, false)
+        }
+        SelectShaping::Mixture => (logits.softmax(1, Kind::Float) * dphi).sum_dim_intlist(1, true, Kind::Float),
+    };
+    (shaping.squeeze_dim(1), choice.squeeze_dim(1))
+}
+
+/// ASR weights from the alignment of each signal's TD-loss gradient with the environment reward's
+/// (cosine similarities, one per signal): `Selection` is one-hot on the best aligned; `Shrinking` keeps
+/// the positive alignments and L2-normalises them (all zero when none is positive: no shaping helps).
+pub fn asr_weights(alignments: &[f32], mode: AsrMode) -> Vec<f32> {
+    let mut weights = vec![0.0; alignments.len()];
+    match mode {
+        AsrMode::Selection => {
+            let best = alignments.iter().enumerate().max_by(|a, b| a.1.total_cmp(b.1)).map(|(i, _)| i);
+            if let Some(best) = best {
+                weights[best] = 1.0;
+            }
+        }
+        AsrMode::Shrinking => {
+            let norm = alignments.iter().map(|a| a.max(0.0).powi(2)).sum::<f32>().sqrt();
+            if norm > 0.0 {
+                for (w, a) in weights.iter_mut().zip(alignments) {
+                    *w = a.max(0.0) / norm;
+                }
+            }
+        }
+    }
+    weights
+}
+
+/// Fu et al. (2019) re-implemented: the cosine between ∇θ of the TD loss whose reward is signal i's
+/// ΔΦᵢ alone and ∇θ of the TD loss with the environment reward r, for every signal. `q_sa` `[B]` must
+/// still hold its graph to `params`; the other tensors are detached. Costs n + 1 backward passes.
+pub fn gradient_alignments(
+    params: &Tensor,
+    q_sa: &Tensor,
+    reward: &Tensor,
+    discount: &Tensor,
+    next_value: &Tensor,
+    dphi: &Tensor,
+) -> Vec<f32> {
+    let gradient = |r: &Tensor| {
+        let y = r.addcmul(discount, next_value).detach();
+        let loss = q_sa.mse_loss(&y, tch::Reduction::Mean);
+        Tensor::run_backward(&[loss], &[params], true, false).remove(0)
+    };
+    let g_env = gradient(reward);
+    let env_norm = g_env.norm().double_value(&[]);
+    (0..dphi.size()[1])
+        .map(|i| {
+            let g = gradient(&dphi.select(1, i));
+            let denom = env_norm * g.norm().double_value(&[]);
+            if denom > 0.0 { ((&g * &g_env).sum(Kind::Float).double_value(&[]) / denom) as f32 } else { 0.0 }
+        })
+        .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn t(v: &[f32]) -> Tensor {
+        Tensor::from_slice(v)
+    }
+
+    fn values(x: &Tensor) -> Vec<f32> {
+        Vec::<f32>::try_from(x.to_kind(Kind::Float).flatten(0, -1)).unwrap()
+    }
+
+    #[test]
+    fn td_target_and_difference_by_hand() {
+        // r = 1, F = 0.5, γ = 0.9 not terminal / terminal, V(s′) = 2, Q(s, a) = 1.5.
+        let (r, f, disc, v, q) = (t(&[1.0, 1.0]), t(&[0.5, 0.5]), t(&[0.9, 0.0]), t(&[2.0, 2.0]), t(&[1.5, 1.5]));
+        assert_eq!(values(&td_target(&r, &f, &disc, &v)), vec![1.0 + 0.5 + 1.8, 1.5]);
+        let delta = values(&td_difference(&r, &disc, &v, &q));
+        assert!((delta[0] - 1.3).abs() < 1e-6 && (delta[1] - -0.5).abs() < 1e-6, "{delta:?}");
+    }
+
+    #[test]
+    fn selector_target_by_hand() {
+        // δ = 1.0; ΔΦ = [0.9, 3.0]: distances 0.1/0.901 ≈ 0.111 and 2/3.001 ≈ 0.666 → signal 0.
+        // δ = 1.0; ΔΦ = [0.0, 1.5]: 1/0.001 = 1000 and 0.5/1.501 ≈ 0.333 → signal 1.
+        // δ = −2;  ΔΦ = [−1, 1]: 1/1.001 and 3/1.001 → signal 0.
+        // The |ΔΦ| + c denominator favours larger signals: δ = 1, ΔΦ = [0.5, 2]: 0.5/0.501 ≈ 0.998 and
+        // 1/2.001 ≈ 0.4998 → signal 1 although 0.5 and 2 are equally far from 1 on a log scale.
+        let delta = t(&[1.0, 1.0, -2.0, 1.0]);
+        let dphi = t(&[0.9, 3.0, 0.0, 1.5, -1.0, 1.0, 0.5, 2.0]).view([4, 2]);
+        let target = Vec::<i64>::try_from(selector_target(&delta, &dphi, 0.001)).unwrap();
+        assert_eq!(target, vec![0, 1, 0, 1]);
+    }
+
+    #[test]
+    fn selected_shaping_modes_by_hand() {
+        // logits [0, ln 3] → probabilities [0.25, 0.75]; ΔΦ = [2, −4].
+        let logits = t(&[0.0, 3.0f32.ln()]).view([1, 2]);
+        let dphi = t(&[2.0, -4.0]).view([1, 2]);
+        let (f, choice) = selected_shaping(&logits, &dphi, SelectShaping::Argmax);
+        assert_eq!((values(&f), Vec::<i64>::try_from(choice).unwrap()), (vec![-4.0], vec![1]));
+        let (f, _) = selected_shaping(&logits, &dphi, SelectShaping::Probability);
+        assert!((values(&f)[0] - -3.0).abs() < 1e-6);
+        let (f, _) = selected_shaping(&logits, &dphi, SelectShaping::Mixture);
+        assert!((values(&f)[0] - (0.5 - 3.0)).abs() < 1e-6);
+    }
+
+    #[test]
+    fn asr_weight_modes() {
+        assert_eq!(asr_weights(&[0.1, 0.7, -0.3], AsrMode::Selection), vec![0.0, 1.0, 0.0]);
+        let w = asr_weights(&[0.3, 0.4, -0.5], AsrMode::Shrinking);
+        assert!((w[0] - 0.6).abs() < 1e-6 && (w[1] - 0.8).abs() < 1e-6 && w[2] == 0.0, "{w:?}");
+        assert_eq!(asr_weights(&[-0.3, -0.1], AsrMode::Shrinking), vec![0.0, 0.0]);
+    }
+
+    #[test]
+    fn gradient_alignment_sees_a_signal_equal_to_the_reward() {
+        // q = θ·x with θ = 0, so ∇θ of the TD loss is −(2/B)·Σ y·x: a signal whose ΔΦ equals r has the
+        // environment gradient exactly (cosine 1); its negation points the other way (cosine −1).
+        let params = t(&[0.0, 0.0]).set_requires_grad(true);
+        let x = t(&[1.0, 2.0, -1.0, 0.5]).view([2, 2]);
+        let q = x.mv(&params);
+        let r = t(&[1.0, -2.0]);
+        let dphi = Tensor::stack(&[r.shallow_clone(), -&r], 1);
+        let zeros = t(&[0.0, 0.0]);
+        let a = gradient_alignments(&params, &q, &r, &zeros, &zeros, &dphi);
+        assert!((a[0] - 1.0).abs() < 1e-5 && (a[1] - -1.0).abs() < 1e-5, "{a:?}");
+    }
+}

@@ -1,0 +1,406 @@
+//! The single-process trainer: one config, one environment set, one agent, to a budget.
+//!
+//! The loop (Algorithm 1): act with the policy and exploration → step the environments → insert the
+//! transitions (with φ(s), φ(s′)) into replay → `replay_ratio` updates per environment step once replay
+//! holds `learning_starts` transitions → refresh the acting policy. Deterministic for a given seed:
+//! one libtorch thread, every random draw from seeded generators.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use rewardmux_envs::{Env, SignalSet, VecEnv};
+use serde::{Deserialize, Serialize};
+use tch::Tensor;
+
+use crate::config::{AgentConfig, Budget, RunConfig};
+use crate::metrics::{
+    CONVERGENCE_WINDOW, Convergence, EpisodeRecord, RunWriter, UpdateRecord, convergence, first_reaching,
+};
+use crate::policy::{EpsilonGreedy, OrnsteinUhlenbeck};
+use crate::replay::{ReplayBuffer, StagedBatch, Transition, TransitionShape};
+use crate::{Agent, LearnError};
+
+/// Exploration state of the acting policy.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub enum Exploration {
+    /// DQN: ε-greedy, decayed per episode.
+    Epsilon(EpsilonGreedy),
+    /// DDPG: one Ornstein–Uhlenbeck process per environment copy.
+    Ou(Vec<OrnsteinUhlenbeck>),
+}
+
+impl Exploration {
+    /// ε or σ, for metrics.
+    pub fn level(&self) -> f64 {
+        match self {
+            Exploration::Epsilon(e) => e.epsilon,
+            Exploration::Ou(ou) => ou.first().map_or(0.0, |o| o.sigma),
+        }
+    }
+}
+
+/// Counters and generator state that, with the agent and replay, make a run resumable.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+struct TrainerState {
+    env_steps: u64,
+    episodes: u64,
+    update_credit: f64,
+    skipped_nonfinite: u64,
+    rng: ChaCha8Rng,
+    exploration: Exploration,
+    returns: Vec<f64>,
+}
+
+/// What a finished (or interrupted) run measured.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct RunSummary {
+    /// Episodes finished.
+    pub episodes: u64,
+    /// Environment steps.
+    pub env_steps: u64,
+    /// Gradient updates.
+    pub updates: u64,
+    /// The paper's measure: the 50-episode moving average's first peak.
+    pub convergence: Option<Convergence>,
+    /// First episode whose moving average reached the threshold, if any.
+    pub first_at_threshold: Option<usize>,
+    /// Transitions not trained on because a φ was not finite.
+    pub skipped_nonfinite: u64,
+}
+
+/// One run in one process.
+pub struct Trainer {
+    config: RunConfig,
+    envs: VecEnv,
+    agent: Agent,
+    replay: ReplayBuffer,
+    state: TrainerState,
+    policy_params: Vec<f32>,
+    hidden: [Vec<f32>; 2],
+    outputs: Vec<f32>,
+    actions: Vec<f32>,
+    staged: StagedBatch,
+    indices: Vec<usize>,
+    shaping_sum: f64,
+    shaping_count: u64,
+    signal_names: Vec<String>,
+    writer: Option<RunWriter>,
+}
+
+impl std::fmt::Debug for Trainer {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Trainer")
+            .field("env_steps", &self.state.env_steps)
+            .field("episodes", &self.state.episodes)
+            .finish()
+    }
+}
+
+impl Trainer {
+    /// Builds environments, agent and replay from a validated config.
+    pub fn new(config: RunConfig) -> Result<Self, LearnError> {
+        config.validate()?;
+        let defs = config.signals.definitions()?;
+        let signals = SignalSet::compile(&config.env.id, &defs)?;
+        let signal_names: Vec<String> = signals.names().map(str::to_owned).collect();
+        let seed = config.train.seed;
+        let envs = VecEnv::new(&config.env, signals, config.train.num_envs, seed)?;
+        let action_space = envs.first().action_space().clone();
+        let obs_dim = envs.obs_dim();
+        let agent = Agent::new(&config.agent, &config.strategy, obs_dim, &action_space, signal_names.len(), seed);
+        let shape = TransitionShape { obs_dim, action_dim: action_space.flat_dim(), num_signals: signal_names.len() };
+        let replay = ReplayBuffer::new(shape, config.agent.replay_capacity());
+        let exploration = match &config.agent {
+            AgentConfig::Dqn(c) => Exploration::Epsilon(EpsilonGreedy {
+                epsilon: c.epsilon_start,
+                decay: c.epsilon_decay,
+                min: c.epsilon_min,
+            }),
+            AgentConfig::Ddpg(c) => Exploration::Ou(
+                (0..config.train.num_envs)
+                    .map(|_| OrnsteinUhlenbeck::new(c.ou_theta, c.ou_sigma, c.ou_dt, shape.action_dim))
+                    .collect(),
+            ),
+        };
+        let mut policy_params = Vec::new();
+        agent.policy_weights(&mut policy_params);
+        let outputs = vec![0.0; *agent.policy_shape().widths.last().expect("policy has layers")];
+        Ok(Self {
+            actions: vec![0.0; config.train.num_envs * shape.action_dim],
+            state: TrainerState {
+                env_steps: 0,
+                episodes: 0,
+                update_credit: 0.0,
+                skipped_nonfinite: 0,
+                // Distinct stream from the parameter initialisation's.
+                rng: ChaCha8Rng::seed_from_u64(seed ^ 0x5eed_5eed),
+                exploration,
+                returns: Vec::new(),
+            },
+            config,
+            envs,
+            agent,
+            replay,
+            policy_params,
+            hidden: [Vec::new(), Vec::new()],
+            outputs,
+            staged: StagedBatch::default(),
+            indices: Vec::new(),
+            shaping_sum: 0.0,
+            shaping_count: 0,
+            signal_names,
+            writer: None,
+        })
+    }
+
+    /// Writes `episodes.csv` and `updates.jsonl` to `dir` from now on (appending when `append`).
+    pub fn write_to(&mut self, dir: &Path, append: bool) -> Result<(), LearnError> {
+        self.writer = Some(RunWriter::open(dir, &self.signal_names, append)?);
+        Ok(())
+    }
+
+    /// The agent.
+    pub fn agent(&self) -> &Agent {
+        &self.agent
+    }
+
+    /// The replay buffer.
+    pub fn replay(&self) -> &ReplayBuffer {
+        &self.replay
+    }
+
+    /// Returns of the finished episodes, in order.
+    pub fn returns(&self) -> &[f64] {
+        &self.state.returns
+    }
+
+    /// Environment steps taken.
+    pub fn env_steps(&self) -> u64 {
+        self.state.env_steps
+    }
+
+    /// Whether the budget is spent.
+    pub fn done(&self) -> bool {
+        match self.config.train.budget {
+            Budget::Episodes(n) => self.state.episodes >= n,
+            Budget::Steps(n) => self.state.env_steps >= n,
+        }
+    }
+
+    /// Runs to the budget, calling `on_episode` for every finished episode.
+    pub fn run(&mut self, mut on_episode: impl FnMut(&EpisodeRecord)) -> Result<RunSummary, LearnError> {
+        while !self.done() {
+            for record in self.step()? {
+                on_episode(&record);
+            }
+        }
+        if let Some(w) = &mut self.writer {
+            w.flush()?;
+        }
+        Ok(self.summary())
+    }
+
+    /// The measures so far.
+    pub fn summary(&self) -> RunSummary {
+        let threshold = self
+            .config
+            .train
+            .return_threshold
+            .or_else(|| rewardmux_envs::spec(&self.config.env.id).ok().and_then(|s| s.reward_threshold));
+        RunSummary {
+            episodes: self.state.episodes,
+            env_steps: self.state.env_steps,
+            updates: self.agent.updates(),
+            convergence: convergence(&self.state.returns, CONVERGENCE_WINDOW),
+            first_at_threshold: threshold.and_then(|t| first_reaching(&self.state.returns, CONVERGENCE_WINDOW, t)),
+            skipped_nonfinite: self.state.skipped_nonfinite,
+        }
+    }
+
+    fn act(&mut self) {
+        let shape = self.agent.policy_shape();
+        let d = self.envs.obs_dim();
+        let a_dim = self.actions.len() / self.envs.len();
+        for k in 0..self.envs.len() {
+            let obs = &self.envs.obs()[k * d..(k + 1) * d];
+            shape.forward(&self.policy_params, obs, &mut self.hidden, &mut self.outputs);
+            let action = &mut self.actions[k * a_dim..(k + 1) * a_dim];
+            match &mut self.state.exploration {
+                Exploration::Epsilon(e) => action[0] = e.act(&self.outputs, &mut self.state.rng) as f32,
+                Exploration::Ou(ou) => {
+                    action.copy_from_slice(&self.outputs);
+                    let bounds = shape.action_bounds.as_deref().expect("actor has bounds");
+                    ou[k].perturb(action, bounds, &mut self.state.rng);
+                }
+            }
+        }
+    }
+
+    /// One step of every environment copy and the updates it pays for; returns finished episodes.
+    pub fn step(&mut self) -> Result<Vec<EpisodeRecord>, LearnError> {
+        self.act();
+        let (d, n, copies) = (self.envs.obs_dim(), self.signal_names.len(), self.envs.len());
+        let a_dim = self.actions.len() / copies;
+        let step = self.envs.step(&self.actions);
+        for k in 0..copies {
+            if !step.phi_finite[k] {
+                self.state.skipped_nonfinite += 1;
+                continue;
+            }
+            self.replay.insert(&Transition {
+                obs: &step.obs[k * d..(k + 1) * d],
+                action: &self.actions[k * a_dim..(k + 1) * a_dim],
+                reward: step.reward[k],
+                next_obs: &step.next_obs[k * d..(k + 1) * d],
+                terminated: step.terminated[k],
+                phi: &step.phi[k * n..(k + 1) * n],
+                next_phi: &step.next_phi[k * n..(k + 1) * n],
+            });
+        }
+        let finished = step.finished.clone();
+        self.state.env_steps += copies as u64;
+        self.train_for_new_steps(copies)?;
+        let mut records = Vec::with_capacity(finished.len());
+        for (k, env_return, length) in finished {
+            self.state.episodes += 1;
+            self.state.returns.push(env_return);
+            let exploration_level = self.state.exploration.level();
+            match &mut self.state.exploration {
+                Exploration::Epsilon(e) => e.end_episode(),
+                Exploration::Ou(ou) => ou[k].reset(),
+            }
+            let counts = self.agent.take_selection_counts();
+            let total: i64 = counts.iter().sum();
+            let record = EpisodeRecord {
+                episode: self.state.episodes,
+                env_steps: self.state.env_steps,
+                updates: self.agent.updates(),
+                env_return,
+                length,
+                mean_shaping: if self.shaping_count > 0 { self.shaping_sum / self.shaping_count as f64 } else { 0.0 },
+                exploration: exploration_level,
+                selection: counts.iter().map(|&c| if total > 0 { c as f64 / total as f64 } else { 0.0 }).collect(),
+            };
+            self.shaping_sum = 0.0;
+            self.shaping_count = 0;
+            if let Some(w) = &mut self.writer {
+                w.episode(&record, n)?;
+            }
+            records.push(record);
+        }
+        Ok(records)
+    }
+
+    /// Adds `replay_ratio` updates per new environment step to the credit and spends it.
+    fn train_for_new_steps(&mut self, new_steps: usize) -> Result<(), LearnError> {
+        let ready = self.replay.len() >= self.config.train.learning_starts;
+        if !ready {
+            return Ok(());
+        }
+        self.state.update_credit += self.config.train.replay_ratio * new_steps as f64;
+        let mut updated = false;
+        while self.state.update_credit >= 1.0 {
+            self.state.update_credit -= 1.0;
+            self.update()?;
+            updated = true;
+        }
+        if updated {
+            self.agent.policy_weights(&mut self.policy_params);
+        }
+        Ok(())
+    }
+
+    fn update(&mut self) -> Result<(), LearnError> {
+        let batch = self.config.agent.batch_size();
+        self.replay.sample_indices(&mut self.state.rng, batch, &mut self.indices);
+        let (weights, scale) = match self.agent.fixed_shaping() {
+            Some((w, s)) => (Some(w.to_vec()), s),
+            None => (None, 1.0),
+        };
+        self.replay.stage(
+            &self.indices,
+            self.agent.gamma(),
+            self.agent.action_encoding(),
+            weights.as_deref(),
+            scale,
+            &mut self.staged,
+        );
+        let interval = self.config.train.metrics_interval.max(1);
+        let want_metrics = self.writer.is_some() && (self.agent.updates() + 1).is_multiple_of(interval);
+        let (metrics, shaping) = self.agent.update(&self.staged, want_metrics);
+        self.shaping_sum += shaping;
+        self.shaping_count += batch as u64;
+        if let (Some(metrics), Some(w)) = (metrics, &mut self.writer) {
+            w.update(&UpdateRecord { update: self.agent.updates(), env_steps: self.state.env_steps, metrics })?;
+        }
+        Ok(())
+    }
+
+    /// Writes a checkpoint into `dir/NNNNNNNN/` (the update count) and points `dir/latest` at it, each
+    /// file and the pointer through a temporary name and a rename, so a crash leaves the previous one.
+    pub fn save_checkpoint(&self, dir: &Path) -> Result<PathBuf, LearnError> {
+        let name = format!("{:010}", self.agent.updates());
+        let target = dir.join(&name);
+        let tmp = dir.join(format!(".{name}.tmp"));
+        if tmp.exists() {
+            std::fs::remove_dir_all(&tmp)?;
+        }
+        std::fs::create_dir_all(&tmp)?;
+        let agent = self.agent.named_tensors();
+        Tensor::write_safetensors(&agent, tmp.join("agent.safetensors"))?;
+        let (columns, terminated) = self.replay.columns();
+        let mut replay: Vec<(String, Tensor)> =
+            columns.iter().map(|(n, v)| (n.to_string(), Tensor::from_slice(v))).collect();
+        replay.push(("terminated".into(), Tensor::from_slice(terminated)));
+        let (cursor, len, inserted) = self.replay.counters();
+        replay.push(("counters".into(), Tensor::from_slice(&[cursor as i64, len as i64, inserted as i64])));
+        Tensor::write_safetensors(&replay, tmp.join("replay.safetensors"))?;
+        std::fs::write(tmp.join("trainer.json"), serde_json::to_vec(&self.state)?)?;
+        if target.exists() {
+            std::fs::remove_dir_all(&target)?;
+        }
+        std::fs::rename(&tmp, &target)?;
+        let pointer_tmp = dir.join(".latest.tmp");
+        std::fs::write(&pointer_tmp, &name)?;
+        std::fs::rename(&pointer_tmp, dir.join("latest"))?;
+        Ok(target)
+    }
+
+    /// Restores the checkpoint `dir/latest` points at. Episodes in progress are not saved: every
+    /// environment copy starts a fresh episode.
+    pub fn load_checkpoint(&mut self, dir: &Path) -> Result<(), LearnError> {
+        let name = std::fs::read_to_string(dir.join("latest"))?;
+        let folder = dir.join(name.trim());
+        let read = |file: &str| -> Result<BTreeMap<String, Tensor>, LearnError> {
+            Ok(Tensor::read_safetensors(folder.join(file))?.into_iter().collect())
+        };
+        self.agent.load_named(&read("agent.safetensors")?).map_err(LearnError::Checkpoint)?;
+        let replay = read("replay.safetensors")?;
+        let counters = Vec::<i64>::try_from(
+            replay.get("counters").ok_or_else(|| LearnError::Checkpoint("replay lacks counters".into()))?,
+        )?;
+        let terminated = Vec::<u8>::try_from(
+            replay.get("terminated").ok_or_else(|| LearnError::Checkpoint("replay lacks terminated".into()))?,
+        )?;
+        self.replay = ReplayBuffer::from_columns(
+            self.replay.shape(),
+            self.replay.capacity(),
+            |name, expected| {
+                let t = replay.get(name).ok_or_else(|| format!("replay lacks {name}"))?;
+                let v = Vec::<f32>::try_from(t).map_err(|e| e.to_string())?;
+                if v.len() != expected {
+                    return Err(format!("replay {name} has {} values, expected {expected}", v.len()));
+                }
+                Ok(v)
+            },
+            terminated,
+            (counters[0] as usize, counters[1] as usize, counters[2] as u64),
+        )
+        .map_err(LearnError::Checkpoint)?;
+        self.state = serde_json::from_slice(&std::fs::read(folder.join("trainer.json"))?)?;
+        self.agent.policy_weights(&mut self.policy_params);
+        Ok(())
+    }
+}

@@ -1,0 +1,186 @@
+//! The trainer on real environments and real libtorch: strategies that must agree do, runs repeat
+//! bit for bit from a seed, checkpoints round-trip, and a short run learns (generous smoke bound).
+
+use rewardmux_learn::config::Budget;
+use rewardmux_learn::threads::init_torch_threads;
+use rewardmux_learn::{RunConfig, Trainer};
+
+fn cartpole(strategy: &str, signals: &str, steps: u64) -> RunConfig {
+    init_torch_threads(Default::default());
+    let text = format!(
+        r#"
+        signals = {signals}
+        [env]
+        id = "CartPole-v1"
+        [agent]
+        kind = "dqn"
+        hidden = [32, 32]
+        [strategy]
+        {strategy}
+        [train]
+        seed = 7
+        budget = {{ steps = {steps} }}
+        "#
+    );
+    RunConfig::from_toml(&text).unwrap()
+}
+
+fn weights_after(config: RunConfig) -> (Vec<f32>, Vec<f64>) {
+    let mut trainer = Trainer::new(config).unwrap();
+    trainer.run(|_| {}).unwrap();
+    let mut w = Vec::new();
+    trainer.agent().policy_weights(&mut w);
+    (w, trainer.returns().to_vec())
+}
+
+const ONE_SIGNAL: &str = r#"[{ name = "angle", expr = "-10 * abs(pole_angle)" }]"#;
+
+#[test]
+fn sum_and_select_agree_with_one_signal() {
+    let sum = weights_after(cartpole(r#"kind = "sum""#, ONE_SIGNAL, 400));
+    for mode in ["argmax", "probability", "mixture"] {
+        let select = weights_after(cartpole(&format!("kind = \"select\"\nshaping = \"{mode}\""), ONE_SIGNAL, 400));
+        assert_eq!(sum, select, "select ({mode}) with one signal must be sum with one signal");
+    }
+}
+
+#[test]
+fn none_equals_sum_with_zero_scale() {
+    let none = weights_after(cartpole(r#"kind = "none""#, r#""paper-cartpole""#, 300));
+    let zero = weights_after(cartpole("kind = \"sum\"\nscale = 0.0", r#""paper-cartpole""#, 300));
+    assert_eq!(none, zero);
+    let shaped = weights_after(cartpole(r#"kind = "sum""#, r#""paper-cartpole""#, 300));
+    assert_ne!(none.0, shaped.0, "shaping must change the updates");
+}
+
+#[test]
+fn same_seed_same_first_thousand_updates() {
+    let config = cartpole(r#"kind = "select""#, r#""paper-cartpole""#, 1064);
+    let dir_a = tempfile::tempdir().unwrap();
+    let dir_b = tempfile::tempdir().unwrap();
+    let run = |dir: &std::path::Path| {
+        let mut t = Trainer::new(config.clone()).unwrap();
+        t.write_to(dir, false).unwrap();
+        let summary = t.run(|_| {}).unwrap();
+        let mut w = Vec::new();
+        t.agent().policy_weights(&mut w);
+        (summary.updates, w, std::fs::read_to_string(dir.join("updates.jsonl")).unwrap())
+    };
+    let (updates_a, w_a, log_a) = run(dir_a.path());
+    let (updates_b, w_b, log_b) = run(dir_b.path());
+    assert!(updates_a >= 1000, "{updates_a}");
+    assert_eq!(updates_a, updates_b);
+    assert_eq!(w_a, w_b);
+    assert_eq!(log_a, log_b);
+    assert!(log_a.lines().count() >= 10);
+    let mut other = config.clone();
+    other.train.seed = 8;
+    assert_ne!(weights_after(other).0, w_a);
+}
+
+#[test]
+fn checkpoint_round_trip_continues_bit_identically() {
+    let mut config = cartpole(r#"kind = "select""#, r#""paper-cartpole""#, 300);
+    config.train.budget = Budget::Steps(300);
+    let dir = tempfile::tempdir().unwrap();
+    let mut original = Trainer::new(config.clone()).unwrap();
+    original.run(|_| {}).unwrap();
+    original.save_checkpoint(dir.path()).unwrap();
+    let mut restored = Trainer::new(config.clone()).unwrap();
+    restored.load_checkpoint(dir.path()).unwrap();
+    assert_eq!(restored.replay(), original.replay());
+    assert_eq!(restored.returns(), original.returns());
+    let (mut a, mut b) = (Vec::new(), Vec::new());
+    original.agent().policy_weights(&mut a);
+    restored.agent().policy_weights(&mut b);
+    assert_eq!(a, b);
+    // Both continue from the same replay, optimiser and generator state; environments restart their
+    // episodes on load, so compare the learner on the same steps: reset the original's episodes too
+    // by restoring it from the same checkpoint.
+    let mut original = Trainer::new(config).unwrap();
+    original.load_checkpoint(dir.path()).unwrap();
+    for _ in 0..100 {
+        original.step().unwrap();
+        restored.step().unwrap();
+    }
+    original.agent().policy_weights(&mut a);
+    restored.agent().policy_weights(&mut b);
+    assert_eq!(a, b);
+}
+
+#[test]
+fn truncation_is_not_termination_in_replay() {
+    let mut config = cartpole(r#"kind = "none""#, r#""paper-cartpole""#, 40);
+    config.env.max_episode_steps = Some(5);
+    config.agent = rewardmux_learn::config::AgentConfig::Dqn(rewardmux_learn::config::DqnConfig {
+        epsilon_start: 0.0,
+        epsilon_min: 0.0,
+        batch_size: 8,
+        ..Default::default()
+    });
+    config.train.learning_starts = 8;
+    let mut trainer = Trainer::new(config).unwrap();
+    trainer.run(|_| {}).unwrap();
+    let replay = trainer.replay();
+    // Every 5th transition ends an episode by the time limit; CartPole does not fall in 5 steps.
+    let terminal = (0..replay.len()).filter(|&i| replay.get(i).terminated).count();
+    assert_eq!(trainer.returns().len(), 8);
+    assert_eq!(terminal, 0, "truncated transitions must keep their bootstrap");
+}
+
+#[test]
+fn ddpg_with_every_strategy_runs_finite() {
+    for strategy in [
+        r#"kind = "none""#,
+        r#"kind = "sum""#,
+        r#"kind = "select""#,
+        "kind = \"asr\"\ninterval = 20\nmode = \"selection\"",
+    ] {
+        init_torch_threads(Default::default());
+        let config = RunConfig::from_toml(&format!(
+            r#"
+            signals = "paper-pendulum"
+            [env]
+            id = "Pendulum-v1"
+            [agent]
+            kind = "ddpg"
+            hidden = [32, 32]
+            [strategy]
+            {strategy}
+            [train]
+            budget = {{ episodes = 2 }}
+            metrics_interval = 50
+            "#
+        ))
+        .unwrap();
+        let dir = tempfile::tempdir().unwrap();
+        let mut trainer = Trainer::new(config).unwrap();
+        trainer.write_to(dir.path(), false).unwrap();
+        let summary = trainer.run(|_| {}).unwrap();
+        assert_eq!(summary.env_steps, 400);
+        assert_eq!(summary.updates, 400 - 63, "one update per step once replay holds 64");
+        let log = std::fs::read_to_string(dir.path().join("updates.jsonl")).unwrap();
+        for line in log.lines() {
+            let row: serde_json::Value = serde_json::from_str(line).unwrap();
+            for key in ["td_loss", "actor_loss", "selector_loss"] {
+                assert!(row[key].as_f64().unwrap().is_finite(), "{strategy}: {line}");
+            }
+        }
+        let mut w = Vec::new();
+        trainer.agent().policy_weights(&mut w);
+        assert!(w.iter().all(|x| x.is_finite()));
+    }
+}
+
+#[test]
+fn cartpole_selection_learns_smoke() {
+    let mut config = cartpole(r#"kind = "select""#, r#""paper-cartpole""#, 0);
+    config.train.budget = Budget::Episodes(120);
+    let mut trainer = Trainer::new(config).unwrap();
+    let summary = trainer.run(|_| {}).unwrap();
+    let returns = trainer.returns();
+    let first: f64 = returns[..20].iter().sum::<f64>() / 20.0;
+    let best = summary.convergence.unwrap().value;
+    // Random play lasts ~20 steps; a generous bound that still fails if nothing is learned.
+    assert!(best > 2.0 * first && best > 60.0, "first 20 mean {first}, best moving average {best}");
+}
