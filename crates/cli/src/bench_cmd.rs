@@ -27,53 +27,177 @@ fn random_actions(space: &Space, count: usize, rng: &mut impl Rng) -> Vec<Vec<f3
         .collect()
 }
 
-/// Runs `step` in rounds of 4096 until `budget` has passed; returns calls per second.
-fn rate(budget: Duration, mut step: impl FnMut()) -> f64 {
-    let start = Instant::now();
-    let mut calls = 0u64;
-    while start.elapsed() < budget {
-        for _ in 0..4096 {
-            step();
-        }
-        calls += 4096;
-    }
-    calls as f64 / start.elapsed().as_secs_f64()
+/// Rounds per benchmark: rows are timed in turn, round after round, and each row reports its median
+/// rate, so a slow spell on the machine hits every row alike instead of one.
+const ROUNDS: usize = 5;
+
+/// A row to measure: its name and one call (which does `per_call` units of work).
+struct Case<'a> {
+    name: String,
+    per_call: u64,
+    call: Box<dyn FnMut() + 'a>,
 }
 
-/// Measures every environment (with resets at episode ends) and raw MuJoCo stepping of the Reacher model.
+/// Times every case for `seconds / ROUNDS` per round, interleaved, after one warm-up call each;
+/// returns the median units per second of each case.
+fn median_rates(cases: Vec<Case<'_>>, seconds: f64) -> Vec<Row> {
+    let slice = Duration::from_secs_f64(seconds / ROUNDS as f64);
+    let mut cases = cases;
+    let mut rates = vec![Vec::with_capacity(ROUNDS); cases.len()];
+    for case in &mut cases {
+        (case.call)();
+    }
+    for _ in 0..ROUNDS {
+        for (case, rates) in cases.iter_mut().zip(&mut rates) {
+            let start = Instant::now();
+            let mut calls = 0u64;
+            while start.elapsed() < slice {
+                (case.call)();
+                calls += 1;
+            }
+            rates.push((calls * case.per_call) as f64 / start.elapsed().as_secs_f64());
+        }
+    }
+    cases
+        .into_iter()
+        .zip(rates)
+        .map(|(case, mut r)| {
+            r.sort_by(f64::total_cmp);
+            Row { name: case.name, steps_per_s: r[ROUNDS / 2] }
+        })
+        .collect()
+}
+
+/// Measures every environment (with resets at episode ends) and raw MuJoCo stepping of the Reacher model;
+/// `seconds` per row.
 pub fn envs(seconds: f64, json: bool, out: &mut impl Write) -> Result<()> {
-    let budget = Duration::from_secs_f64(seconds);
+    let model = MjModel::from_xml_string(REACHER_XML)?;
     let mut rng = ChaCha8Rng::seed_from_u64(0);
-    let mut rows = Vec::new();
+    let mut cases = Vec::new();
     for spec in ENV_SPECS {
         let mut env = make(&EnvConfig::new(spec.id))?;
         let actions = random_actions(env.action_space(), 1024, &mut rng);
         let mut obs = vec![0.0f32; env.observation_space().flat_dim()];
         env.reset(Some(0), &mut obs);
         let mut t = 0usize;
-        let steps_per_s = rate(budget, || {
-            let step = env.step(&actions[t % actions.len()], &mut obs);
-            t += 1;
-            if step.terminated || step.truncated {
-                env.reset(None, &mut obs);
-            }
+        cases.push(Case {
+            name: spec.id.to_owned(),
+            per_call: 1024,
+            call: Box::new(move || {
+                for _ in 0..1024 {
+                    let step = env.step(&actions[t % actions.len()], &mut obs);
+                    t += 1;
+                    if step.terminated || step.truncated {
+                        env.reset(None, &mut obs);
+                    }
+                }
+            }),
         });
-        rows.push(Row { name: spec.id.to_owned(), steps_per_s });
     }
-    let model = MjModel::from_xml_string(REACHER_XML)?;
     let mut data = MjData::new(&model);
     // Reacher-v5 takes two physics steps per environment step (frame skip 2).
-    let raw = rate(budget, || {
-        data.step();
-        data.step();
+    cases.push(Case {
+        name: "raw mj_step x2 (Reacher model)".into(),
+        per_call: 256,
+        call: Box::new(move || {
+            for _ in 0..512 {
+                data.step();
+            }
+        }),
     });
-    rows.push(Row { name: "raw mj_step x2 (Reacher model)".into(), steps_per_s: raw });
+    let rows = median_rates(cases, seconds * (ENV_SPECS.len() + 1) as f64);
     if json {
         writeln!(out, "{}", serde_json::to_string(&rows)?)?;
     } else {
         writeln!(out, "| environment | steps/s (1 core) |\n|---|---:|")?;
         for row in &rows {
             writeln!(out, "| {} | {:.0} |", row.name, row.steps_per_s)?;
+        }
+    }
+    Ok(())
+}
+
+/// One update-benchmark case: an agent config on an environment's shapes, with a strategy.
+struct UpdateCase {
+    name: &'static str,
+    env_id: &'static str,
+    agent: &'static str,
+}
+
+const UPDATE_CASES: &[UpdateCase] = &[
+    UpdateCase { name: "DQN 4-64-64-2", env_id: "CartPole-v1", agent: "kind = \"dqn\"\nhidden = [64, 64]" },
+    UpdateCase { name: "DQN 4-256-256-2", env_id: "CartPole-v1", agent: "kind = \"dqn\"\nhidden = [256, 256]" },
+    UpdateCase { name: "DDPG 2x256 (Pendulum)", env_id: "Pendulum-v1", agent: "kind = \"ddpg\"\nhidden = [256, 256]" },
+];
+
+const STRATEGIES: &[&str] = &["none", "sum", "select", "asr"];
+
+/// Gradient updates per second (batch 64, sampling and staging included) for each agent and strategy,
+/// on a replay of random transitions of the environment's shapes; `seconds` per row.
+pub fn updates(seconds: f64, json: bool, out: &mut impl Write) -> Result<()> {
+    use rewardmux_learn::replay::{ReplayBuffer, StagedBatch, Transition, TransitionShape};
+    use rewardmux_learn::{Agent, RunConfig};
+
+    let mut cases = Vec::new();
+    for case in UPDATE_CASES {
+        for strategy in STRATEGIES {
+            let signals = if case.env_id == "CartPole-v1" { "paper-cartpole" } else { "paper-pendulum" };
+            let config = RunConfig::from_toml(&format!(
+                "signals = \"{signals}\"\n[env]\nid = \"{}\"\n[agent]\n{}\n[strategy]\nkind = \"{strategy}\"\n",
+                case.env_id, case.agent
+            ))?;
+            let env = make(&config.env)?;
+            let space = env.action_space().clone();
+            let shape = TransitionShape {
+                obs_dim: env.observation_space().flat_dim(),
+                action_dim: space.flat_dim(),
+                num_signals: 2,
+            };
+            let mut rng = ChaCha8Rng::seed_from_u64(1);
+            let mut replay = ReplayBuffer::new(shape, 10_000);
+            let actions = random_actions(&space, 10_000, &mut rng);
+            for action in &actions {
+                let mut floats = || -> Vec<f32> { (0..shape.obs_dim).map(|_| rng.random_range(-1.0..1.0)).collect() };
+                let (obs, next_obs) = (floats(), floats());
+                let phi: [f32; 4] = std::array::from_fn(|_| rng.random_range(-1.0..1.0));
+                replay.insert(&Transition {
+                    obs: &obs,
+                    action,
+                    reward: 1.0,
+                    next_obs: &next_obs,
+                    terminated: rng.random_bool(0.05),
+                    phi: &phi[..2],
+                    next_phi: &phi[2..],
+                });
+            }
+            let mut agent = Agent::new(&config.agent, &config.strategy, shape.obs_dim, &space, 2, 0);
+            let (mut indices, mut staged) = (Vec::new(), StagedBatch::default());
+            cases.push(Case {
+                name: format!("{} {strategy}", case.name),
+                per_call: 1,
+                call: Box::new(move || {
+                    replay.sample_indices(&mut rng, 64, &mut indices);
+                    replay.stage(&indices, &agent.stage_spec(), &mut staged);
+                    agent.update(&staged, false);
+                }),
+            });
+        }
+    }
+    let rows = median_rates(cases, seconds * (UPDATE_CASES.len() * STRATEGIES.len()) as f64);
+    if json {
+        writeln!(out, "{}", serde_json::to_string(&rows)?)?;
+    } else {
+        writeln!(out, "| agent, strategy | updates/s (1 thread) | vs none |\n|---|---:|---:|")?;
+        for chunk in rows.chunks(STRATEGIES.len()) {
+            for row in chunk {
+                writeln!(
+                    out,
+                    "| {} | {:.0} | {:.2} |",
+                    row.name,
+                    row.steps_per_s,
+                    chunk[0].steps_per_s / row.steps_per_s
+                )?;
+            }
         }
     }
     Ok(())

@@ -46,6 +46,15 @@ enum Command {
 
 #[derive(Subcommand)]
 enum BenchCommand {
+    /// Gradient updates per second per agent and strategy (batch 64, one libtorch thread).
+    Updates {
+        /// Seconds spent on each row.
+        #[arg(long, default_value_t = 3.0)]
+        seconds: f64,
+        /// Print one JSON list instead of a Markdown table.
+        #[arg(long)]
+        json: bool,
+    },
     /// Single-core environment steps per second, and raw MuJoCo stepping of the Reacher model.
     Envs {
         /// Seconds spent on each row.
@@ -91,6 +100,9 @@ fn main() -> ExitCode {
             train_cmd::load_config(&config).and_then(|c| train_cmd::train(c, &out, quiet))
         }
         Command::Bench { command: BenchCommand::Envs { seconds, json } } => bench_cmd::envs(seconds, json, &mut stdout),
+        Command::Bench { command: BenchCommand::Updates { seconds, json } } => {
+            bench_cmd::updates(seconds, json, &mut stdout)
+        }
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

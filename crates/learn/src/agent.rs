@@ -21,8 +21,10 @@ use crate::config::{AgentConfig, AsrConfig, SelectConfig, StrategyConfig};
 use crate::mlp::{Mlp, OutputActivation};
 use crate::params::{AdamConfig, ParamLayout, ParamStore};
 use crate::policy::PolicyShape;
-use crate::replay::{ActionEncoding, StagedBatch};
-use crate::strategy::{asr_weights, gradient_alignments, selected_shaping, selector_target, td_difference, td_target};
+use crate::replay::{ActionEncoding, StageSpec, StagedBatch, field};
+use crate::strategy::{
+    asr_weights, bootstrap, gradient_alignments, selected_shaping, selector_target, td_difference, td_target,
+};
 
 /// Losses and selector quality of one update (read only when asked: each costs a libtorch sync).
 #[derive(Debug, Clone, Copy, Default, PartialEq, serde::Serialize)]
@@ -52,7 +54,7 @@ enum Shaping {
     Select {
         selector: Mlp,
         config: SelectConfig,
-        counts: Tensor,
+        counts: Vec<u64>,
     },
 }
 
@@ -145,11 +147,7 @@ impl Agent {
                 let selector_widths = widths(d + action_width, &c.hidden, num_signals as i64);
                 let selector =
                     Mlp::build(&mut layout, "selector", &selector_widths, OutputActivation::Linear, c.lr, &mut rng);
-                Shaping::Select {
-                    selector,
-                    config: c.clone(),
-                    counts: Tensor::zeros([num_signals as i64], (Kind::Int64, tch::Device::Cpu)),
-                }
+                Shaping::Select { selector, config: c.clone(), counts: vec![0; num_signals] }
             }
         };
         Self {
@@ -173,14 +171,6 @@ impl Agent {
         self.gamma
     }
 
-    /// Weights and scale of the shaping computed while staging, or `None` for `select`.
-    pub fn fixed_shaping(&self) -> Option<(&[f32], f32)> {
-        match &self.shaping {
-            Shaping::Fixed { weights, scale, .. } => Some((weights, *scale)),
-            Shaping::Select { .. } => None,
-        }
-    }
-
     /// The policy network's shape (Q network or actor).
     pub fn policy_shape(&self) -> &PolicyShape {
         &self.policy
@@ -200,96 +190,98 @@ impl Agent {
 
     /// How often each signal was the selector's choice in the updates since the last call (`select`
     /// only; empty otherwise). Resets the counts.
-    pub fn take_selection_counts(&mut self) -> Vec<i64> {
+    pub fn take_selection_counts(&mut self) -> Vec<u64> {
         match &mut self.shaping {
             Shaping::Select { counts, .. } => {
-                let values = Vec::<i64>::try_from(&*counts).expect("int64 counts");
-                let _ = counts.zero_();
+                let values = counts.clone();
+                counts.fill(0);
                 values
             }
             Shaping::Fixed { .. } => Vec::new(),
         }
     }
 
-    /// One gradient update on a staged batch; returns metrics when `want_metrics`, and the sum of the
-    /// shaping rewards F applied to the batch.
+    /// What staging must compute on the CPU for this agent (see [`StageSpec`]).
+    pub fn stage_spec(&self) -> StageSpec<'_> {
+        let (scale, weights, c_eps) = match &self.shaping {
+            Shaping::Fixed { weights, scale, .. } => (*scale, Some(weights.as_slice()), None),
+            Shaping::Select { config, .. } => (config.scale, None, Some(config.c_eps)),
+        };
+        StageSpec { gamma: self.gamma, encoding: self.encoding, scale, weights, c_eps }
+    }
+
+    /// One gradient update on a batch staged with [`Agent::stage_spec`]; returns metrics when
+    /// `want_metrics`, and the sum of the shaping rewards F applied to the batch.
     pub fn update(&mut self, batch: &StagedBatch, want_metrics: bool) -> (Option<UpdateMetrics>, f64) {
-        let (b, d) = (batch.batch as i64, batch.obs_dim as i64);
-        let n = batch.num_signals as i64;
-        let [o_obs, o_next, o_oa, o_rew, o_disc, o_dphi, o_fixed, _] = batch.offsets().map(|o| o as i64);
-        let floats = Tensor::from_slice(&batch.floats);
-        let field = |offset: i64, shape: &[i64]| floats.narrow(0, offset, shape.iter().product()).view(shape);
-        let obs_action = field(o_oa, &[b, d + batch.action_width as i64]);
-        let reward = field(o_rew, &[b]);
-        let discount = field(o_disc, &[b]);
-        let dphi = field(o_dphi, &[b, n]);
-        let segments = self.store.segments().to_vec();
-        let flat = self.store.flat();
+        let (b, d, n) = (batch.batch as i64, batch.obs_dim as i64, batch.num_signals as i64);
+        let sizes = batch.field_sizes().map(|size| size as i64);
+        let fields = Tensor::from_slice(&batch.floats).split_with_sizes(sizes, 0);
+        let obs_action = fields[field::OBS_ACTION].view([b, d + batch.action_width as i64]);
+        let (reward, discount) = (&fields[field::REWARD], &fields[field::DISCOUNT]);
+        let dphi = fields[field::DPHI].view([b, n]);
+        let (online, flat) = (self.store.online_views(), self.store.flat());
 
         let (q_sa, next_value, actor_loss) = match &self.values {
             Values::Dqn { q, target_tau, .. } => {
+                // s′ is evaluated in its own pass without grad: a shared 2B-row pass would double the
+                // backward's matrix products for no gradient.
+                let next_params = if target_tau.is_some() { self.store.target_views() } else { online };
+                let next_obs = fields[field::NEXT_OBS].view([b, d]);
+                let q_next = tch::no_grad(|| q.forward(next_params, &next_obs));
+                let q_s = q.forward(online, &fields[field::OBS].view([b, d]));
                 let actions = Tensor::from_slice(&batch.action_index).unsqueeze(1);
-                let (q_s, q_next) = match target_tau {
-                    // No target network: s and s′ in one forward pass of 2B rows.
-                    None => {
-                        let both = q.forward(&segments, flat, &field(o_obs, &[2 * b, d]));
-                        (both.narrow(0, 0, b), both.narrow(0, b, b).detach())
-                    }
-                    Some(_) => (
-                        q.forward(&segments, flat, &field(o_obs, &[b, d])),
-                        tch::no_grad(|| q.forward(&segments, self.store.target(), &field(o_next, &[b, d]))),
-                    ),
-                };
-                let q_sa = q_s.gather(1, &actions, false).squeeze_dim(1);
-                (q_sa, q_next.max_dim(1, false).0, None)
+                (q_s.gather(1, &actions, false).squeeze_dim(1), q_next.max_dim(1, false).0, None)
             }
             Values::Ddpg { actor, critic, half_range, mid, .. } => {
                 let to_bounds = |raw: Tensor| raw * half_range + mid;
-                let q_sa = critic.forward(&segments, flat, &obs_action).squeeze_dim(1);
-                let next_obs = field(o_next, &[b, d]);
-                let target = self.store.target();
+                let q_sa = critic.forward(online, &obs_action).squeeze_dim(1);
+                let (obs, next_obs) = (fields[field::OBS].view([b, d]), fields[field::NEXT_OBS].view([b, d]));
+                let target = self.store.target_views();
                 let next_value = tch::no_grad(|| {
-                    let next_action = to_bounds(actor.forward(&segments, target, &next_obs));
-                    critic.forward(&segments, target, &Tensor::cat(&[&next_obs, &next_action], 1)).squeeze_dim(1)
+                    let next_action = to_bounds(actor.forward(target, &next_obs));
+                    critic.forward(target, &Tensor::cat(&[&next_obs, &next_action], 1)).squeeze_dim(1)
                 });
-                let obs = field(o_obs, &[b, d]);
-                let action = to_bounds(actor.forward(&segments, flat, &obs));
-                let frozen_critic = flat.detach();
-                let q_pi = critic.forward(&segments, &frozen_critic, &Tensor::cat(&[&obs, &action], 1));
+                let action = to_bounds(actor.forward(online, &obs));
+                let q_pi = critic.forward(self.store.frozen_views(), &Tensor::cat(&[&obs, &action], 1));
                 (q_sa, next_value, Some(-q_pi.mean(Kind::Float)))
             }
         };
 
+        let bootstrap = bootstrap(reward, discount, &next_value);
         let mut metrics = UpdateMetrics::default();
         let (shaping, selector_loss, shaping_sum) = match &mut self.shaping {
             Shaping::Fixed { weights, asr, .. } => {
                 if let Some(asr) = asr
                     && self.updates.is_multiple_of(asr.interval)
                 {
-                    let alignments = gradient_alignments(flat, &q_sa, &reward, &discount, &next_value, &dphi);
-                    *weights = asr_weights(&alignments, asr.mode);
+                    *weights =
+                        asr_weights(&gradient_alignments(flat, &q_sa, reward, discount, &next_value, &dphi), asr.mode);
                 }
-                let fixed = &batch.floats[o_fixed as usize..(o_fixed + b) as usize];
-                (field(o_fixed, &[b]), None, fixed.iter().map(|&f| f64::from(f)).sum())
+                let offset = batch.offsets()[field::FIXED_SHAPING];
+                let fixed = &batch.floats[offset..offset + batch.batch];
+                (fields[field::FIXED_SHAPING].shallow_clone(), None, fixed.iter().map(|&f| f64::from(f)).sum())
             }
             Shaping::Select { selector, config, counts } => {
-                let scaled_dphi =
-                    if config.scale == 1.0 { dphi.shallow_clone() } else { &dphi * f64::from(config.scale) };
-                let logits = selector.forward(&segments, flat, &obs_action);
-                let (shaping, choice) = selected_shaping(&logits, &scaled_dphi, config.shaping);
-                let _ = counts.g_add_(&choice.bincount::<Tensor>(None, n));
-                let delta = td_difference(&reward, &discount, &next_value, &q_sa);
-                let target = selector_target(&delta, &scaled_dphi, f64::from(config.c_eps));
+                let logits = selector.forward(online, &obs_action);
+                let (shaping, choice) = selected_shaping(&logits, &dphi, config.shaping);
+                let inv_denominator = fields[field::INV_DENOMINATOR].view([b, n]);
+                let target = selector_target(&td_difference(&bootstrap, &q_sa), &dphi, &inv_denominator);
+                // Statistics on the CPU: two copies instead of reductions in libtorch.
+                let (mut chosen, mut applied) = (vec![0i64; batch.batch], vec![0f32; batch.batch]);
+                choice.copy_data(&mut chosen, batch.batch);
+                shaping.copy_data(&mut applied, batch.batch);
+                for &k in &chosen {
+                    counts[k as usize] += 1;
+                }
                 if want_metrics {
                     metrics.selector_accuracy =
                         choice.eq_tensor(&target).to_kind(Kind::Float).mean(Kind::Float).double_value(&[]);
                 }
-                let sum = shaping.sum(Kind::Double).double_value(&[]);
+                let sum = applied.iter().map(|&f| f64::from(f)).sum();
                 (shaping, Some(logits.cross_entropy_for_logits(&target)), sum)
             }
         };
-        let y = td_target(&reward, &shaping, &discount, &next_value);
-        let td_loss = q_sa.mse_loss(&y, Reduction::Mean);
+        let td_loss = q_sa.mse_loss(&td_target(&bootstrap, &shaping), Reduction::Mean);
         let mut total = td_loss.shallow_clone();
         if let Some(l) = &actor_loss {
             total += l;

@@ -40,12 +40,13 @@ impl Mlp {
         Self { layers, output }
     }
 
-    /// `x` (`B × inputs`) through the network with the parameters in `flat` (online, target or detached).
-    pub fn forward(&self, segments: &[crate::params::Segment], flat: &Tensor, x: &Tensor) -> Tensor {
+    /// `x` (`B × inputs`) through the network with the parameter `views` of a store (online, frozen or
+    /// target; see [`crate::params::ParamStore::online_views`]).
+    pub fn forward(&self, views: &[Tensor], x: &Tensor) -> Tensor {
         let last = self.layers.len() - 1;
         let mut h = x.shallow_clone();
         for (i, &(w, b)) in self.layers.iter().enumerate() {
-            h = h.linear(&segments[w].view(flat), Some(segments[b].view(flat)));
+            h = h.linear(&views[w], Some(&views[b]));
             if i < last {
                 h = h.relu();
             }

@@ -5,6 +5,10 @@
 //! gives one flat gradient, and Adam is ~7 tensor operations for all networks together, whatever their
 //! number of layers; each network keeps its own learning rate through a per-element rate tensor.
 //! Target networks are a second flat tensor, so a Polyak update is one `lerp_`.
+//!
+//! The per-parameter views (`narrow` + `view`, two operations each) are made once and reused by every
+//! update: they share the flat tensor's storage, so in-place Adam steps show through them, and their
+//! autograd nodes save no tensors, so each backward can pass through them again.
 
 use std::collections::BTreeMap;
 
@@ -103,6 +107,9 @@ pub struct ParamStore {
     exp_avg_sq: Tensor,
     steps: i64,
     adam: AdamConfig,
+    online_views: Vec<Tensor>,
+    frozen_views: Vec<Tensor>,
+    target_views: Vec<Tensor>,
 }
 
 impl ParamStore {
@@ -110,7 +117,14 @@ impl ParamStore {
     pub fn new(layout: ParamLayout, adam: AdamConfig, with_target: bool) -> Self {
         let flat = Tensor::from_slice(&layout.init).set_requires_grad(true);
         let target = with_target.then(|| flat.detach().copy());
+        let views_of = |t: &Tensor| layout.segments.iter().map(|s| s.view(t)).collect::<Vec<_>>();
+        let online_views = views_of(&flat);
+        let frozen_views = views_of(&flat.detach());
+        let target_views = target.as_ref().map(views_of).unwrap_or_default();
         Self {
+            online_views,
+            frozen_views,
+            target_views,
             segments: layout.segments,
             exp_avg: flat.zeros_like(),
             exp_avg_sq: flat.zeros_like(),
@@ -127,9 +141,20 @@ impl ParamStore {
         &self.flat
     }
 
-    /// The target parameters; panics if the store has none.
-    pub fn target(&self) -> &Tensor {
-        self.target.as_ref().expect("agent was built without target networks")
+    /// Views of the online parameters, one per segment (gradients flow to the flat tensor).
+    pub fn online_views(&self) -> &[Tensor] {
+        &self.online_views
+    }
+
+    /// Views of the online parameters without gradient (a network used, not trained, by a loss).
+    pub fn frozen_views(&self) -> &[Tensor] {
+        &self.frozen_views
+    }
+
+    /// Views of the target parameters; panics if the store has none.
+    pub fn target_views(&self) -> &[Tensor] {
+        assert!(self.target.is_some(), "agent was built without target networks");
+        &self.target_views
     }
 
     /// Every segment, indexed as [`ParamLayout`] numbered them.
@@ -251,16 +276,42 @@ mod tests {
     }
 
     #[test]
+    fn cached_views_follow_in_place_steps_and_carry_gradients() {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(2);
+        let mut layout = ParamLayout::default();
+        layout.add_linear("l", 3, 2, 0.5, &mut rng);
+        let mut store = ParamStore::new(layout, AdamConfig::default(), false);
+        let x = Tensor::from_slice(&[1.0f32, -2.0, 0.5]).view([1, 3]);
+        for _ in 0..3 {
+            let cached = x.linear(&store.online_views()[0], Some(&store.online_views()[1])).square().sum(Kind::Float);
+            let fresh_w = store.segment(0).view(store.flat());
+            let fresh_b = store.segment(1).view(store.flat());
+            let fresh = x.linear(&fresh_w, Some(&fresh_b)).square().sum(Kind::Float);
+            assert_eq!(cached.double_value(&[]), fresh.double_value(&[]));
+            let fresh_grad = Tensor::run_backward(&[fresh], &[store.flat()], false, false).remove(0);
+            store.minimize(&cached);
+            assert!(store.flat().grad().allclose(&fresh_grad, 0.0, 0.0, false));
+        }
+    }
+
+    #[test]
     fn polyak_moves_targets_by_tau() {
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
         let mut layout = ParamLayout::default();
         layout.add_linear("l", 2, 1, 1.0, &mut rng);
         let mut store = ParamStore::new(layout, AdamConfig::default(), true);
-        let before = Vec::<f32>::try_from(store.target().copy()).unwrap();
+        let target_of = |store: &ParamStore| {
+            store
+                .target_views()
+                .iter()
+                .flat_map(|v| Vec::<f32>::try_from(v.flatten(0, -1)).unwrap())
+                .collect::<Vec<_>>()
+        };
+        let before = target_of(&store);
         store.minimize(&store.flat().sum(Kind::Float));
         let online = Vec::<f32>::try_from(store.flat().detach()).unwrap();
         store.polyak_update(0.25);
-        let after = Vec::<f32>::try_from(store.target().copy()).unwrap();
+        let after = target_of(&store);
         for i in 0..3 {
             let expected = before[i] + 0.25 * (online[i] - before[i]);
             assert!((after[i] - expected).abs() < 1e-6);

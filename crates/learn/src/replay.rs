@@ -223,9 +223,24 @@ impl ActionEncoding {
     }
 }
 
+/// What staging computes on the CPU besides copying: everything about shaping that needs no network.
+#[derive(Debug, Clone, Copy)]
+pub struct StageSpec<'a> {
+    /// Discount factor γ.
+    pub gamma: f32,
+    /// How actions are laid next to observations.
+    pub encoding: ActionEncoding,
+    /// Shaping scale factor λ: staged potential differences are λ·ΔΦᵢ.
+    pub scale: f32,
+    /// Weights wᵢ of a fixed combination (`sum`, `asr`): the fixed shaping is Σᵢ wᵢ·λΔΦᵢ.
+    pub weights: Option<&'a [f32]>,
+    /// c of Eq. 6 (`select`): stages 1 / (|λΔΦᵢ| + c) for the selector's target.
+    pub c_eps: Option<f32>,
+}
+
 /// A sampled batch laid out for one upload to libtorch: every float field of the B transitions in one
-/// vector, field after field (so `obs` and `next_obs`, adjacent, form one `2B × d` input), and the
-/// discrete action indices in another. Reused across updates.
+/// vector, field after field (so `obs` and `next_obs` are adjacent), and the discrete action indices in
+/// another. Reused across updates.
 #[derive(Debug, Default, Clone)]
 pub struct StagedBatch {
     /// Batch size B.
@@ -236,51 +251,74 @@ pub struct StagedBatch {
     pub action_width: usize,
     /// Number of signals n.
     pub num_signals: usize,
-    /// `obs (B×d) | next_obs (B×d) | obs_action (B×(d+action_width)) | reward (B) | discount (B) |
-    /// dphi (B×n) | fixed_shaping (B)`.
+    /// Whether the inverse distance denominators are staged.
+    pub has_inverse_denominator: bool,
+    /// The fields, in the order of [`StagedBatch::field_sizes`].
     pub floats: Vec<f32>,
     /// Discrete action indices (B), empty for continuous actions.
     pub action_index: Vec<i64>,
 }
 
+/// Index of each field in [`StagedBatch::field_sizes`].
+pub mod field {
+    /// Observations s, `B × d`.
+    pub const OBS: usize = 0;
+    /// Next observations s′, `B × d`.
+    pub const NEXT_OBS: usize = 1;
+    /// s with the encoded action, `B × (d + action_width)`: the selector's and the critic's input.
+    pub const OBS_ACTION: usize = 2;
+    /// Environment reward r, `B`.
+    pub const REWARD: usize = 3;
+    /// γ·(1 − terminated), `B`.
+    pub const DISCOUNT: usize = 4;
+    /// λ·ΔΦᵢ, `B × n`.
+    pub const DPHI: usize = 5;
+    /// 1 / (|λΔΦᵢ| + c), `B × n` (empty unless staged for `select`).
+    pub const INV_DENOMINATOR: usize = 6;
+    /// Σᵢ wᵢ·λΔΦᵢ, `B` (zero without fixed weights).
+    pub const FIXED_SHAPING: usize = 7;
+}
+
 impl StagedBatch {
-    /// Offsets of each field in `floats`: `(obs, next_obs, obs_action, reward, discount, dphi, fixed_shaping, end)`.
-    pub fn offsets(&self) -> [usize; 8] {
+    /// Number of floats of each field, in layout order (see [`field`]).
+    pub fn field_sizes(&self) -> [usize; 8] {
         let (b, d, w, n) = (self.batch, self.obs_dim, self.action_width, self.num_signals);
-        let obs = 0;
-        let next_obs = obs + b * d;
-        let obs_action = next_obs + b * d;
-        let reward = obs_action + b * (d + w);
-        let discount = reward + b;
-        let dphi = discount + b;
-        let fixed = dphi + b * n;
-        [obs, next_obs, obs_action, reward, discount, dphi, fixed, fixed + b]
+        let inv = if self.has_inverse_denominator { b * n } else { 0 };
+        [b * d, b * d, b * (d + w), b, b, b * n, inv, b]
+    }
+
+    /// Offset of each field in `floats`.
+    pub fn offsets(&self) -> [usize; 8] {
+        let mut offsets = [0; 8];
+        let mut at = 0;
+        for (o, size) in offsets.iter_mut().zip(self.field_sizes()) {
+            *o = at;
+            at += size;
+        }
+        offsets
     }
 }
 
 impl ReplayBuffer {
-    /// Gathers the transitions at `indices` into `out`, computing on the CPU what needs no network:
-    /// discount γ·(1 − terminated), ΔΦᵢ = γ·φᵢ(s′)·(1 − terminated) − φᵢ(s) (Eq. 3), and the fixed
-    /// shaping `scale · Σᵢ wᵢΔΦᵢ` when `weights` are given (strategies `sum` and `asr`; zero otherwise).
-    pub fn stage(
-        &self,
-        indices: &[usize],
-        gamma: f32,
-        encoding: ActionEncoding,
-        weights: Option<&[f32]>,
-        scale: f32,
-        out: &mut StagedBatch,
-    ) {
+    /// Gathers the transitions at `indices` into `out`, computing on the CPU what needs no network
+    /// (see [`StageSpec`]): γ·(1 − terminated), λΔΦᵢ with ΔΦᵢ = γ·φᵢ(s′)·(1 − terminated) − φᵢ(s)
+    /// (Eq. 3), and the fixed shaping or the selector's inverse denominators.
+    pub fn stage(&self, indices: &[usize], spec: &StageSpec<'_>, out: &mut StagedBatch) {
         let TransitionShape { obs_dim: d, action_dim: a, num_signals: n } = self.shape;
-        let b = indices.len();
-        let w = encoding.width(a);
-        out.batch = b;
-        out.obs_dim = d;
-        out.action_width = w;
-        out.num_signals = n;
-        let [o_obs, o_next, o_oa, o_rew, o_disc, o_dphi, o_fixed, end] = out.offsets();
+        let w = spec.encoding.width(a);
+        *out = StagedBatch {
+            batch: indices.len(),
+            obs_dim: d,
+            action_width: w,
+            num_signals: n,
+            has_inverse_denominator: spec.c_eps.is_some(),
+            floats: std::mem::take(&mut out.floats),
+            action_index: std::mem::take(&mut out.action_index),
+        };
+        let total: usize = out.field_sizes().iter().sum();
+        let [o_obs, o_next, o_oa, o_rew, o_disc, o_dphi, o_inv, o_fixed] = out.offsets();
         out.floats.clear();
-        out.floats.resize(end, 0.0);
+        out.floats.resize(total, 0.0);
         out.action_index.clear();
         let f = &mut out.floats;
         for (row, &i) in indices.iter().enumerate() {
@@ -289,7 +327,7 @@ impl ReplayBuffer {
             f[o_next + row * d..o_next + (row + 1) * d].copy_from_slice(t.next_obs);
             let oa = &mut f[o_oa + row * (d + w)..o_oa + (row + 1) * (d + w)];
             oa[..d].copy_from_slice(t.obs);
-            match encoding {
+            match spec.encoding {
                 ActionEncoding::OneHot(_) => {
                     let k = t.action[0] as usize;
                     oa[d + k] = 1.0;
@@ -298,16 +336,19 @@ impl ReplayBuffer {
                 ActionEncoding::Raw => oa[d..].copy_from_slice(t.action),
             }
             f[o_rew + row] = t.reward;
-            f[o_disc + row] = if t.terminated { 0.0 } else { gamma };
+            f[o_disc + row] = if t.terminated { 0.0 } else { spec.gamma };
             let mut fixed = 0.0;
             for s in 0..n {
-                let dphi = potential_difference(t.phi[s], t.next_phi[s], gamma, t.terminated);
+                let dphi = spec.scale * potential_difference(t.phi[s], t.next_phi[s], spec.gamma, t.terminated);
                 f[o_dphi + row * n + s] = dphi;
-                if let Some(w) = weights {
-                    fixed += w[s] * dphi;
+                if let Some(c) = spec.c_eps {
+                    f[o_inv + row * n + s] = 1.0 / (dphi.abs() + c);
+                }
+                if let Some(weights) = spec.weights {
+                    fixed += weights[s] * dphi;
                 }
             }
-            f[o_fixed + row] = scale * fixed;
+            f[o_fixed + row] = fixed;
         }
     }
 }
@@ -381,16 +422,25 @@ mod tests {
         insert_numbered(&mut buf, 1); // not terminal: φ = [1, -1], φ′ = [2, 0]
         insert_numbered(&mut buf, 2); // terminal: φ = [2, -2]
         let mut staged = StagedBatch::default();
-        buf.stage(&[0, 1], 0.5, ActionEncoding::OneHot(3), Some(&[1.0, 2.0]), 10.0, &mut staged);
-        let [o_obs, o_next, o_oa, o_rew, o_disc, o_dphi, o_fixed, _] = staged.offsets();
+        let spec = StageSpec {
+            gamma: 0.5,
+            encoding: ActionEncoding::OneHot(3),
+            scale: 10.0,
+            weights: Some(&[1.0, 2.0]),
+            c_eps: Some(1.0),
+        };
+        buf.stage(&[0, 1], &spec, &mut staged);
+        let [o_obs, o_next, o_oa, o_rew, o_disc, o_dphi, o_inv, o_fixed] = staged.offsets();
         let f = &staged.floats;
         assert_eq!(&f[o_obs..o_next], &[1.0, 1.0, 2.0, 2.0]);
         assert_eq!(&f[o_oa..o_oa + 5], &[1.0, 1.0, 0.0, 1.0, 0.0], "obs then one-hot of action 1");
         assert_eq!(&f[o_rew..o_rew + 2], &[1.0, 2.0]);
         assert_eq!(&f[o_disc..o_disc + 2], &[0.5, 0.0]);
-        // ΔΦ = γφ′ − φ: [0.5·2 − 1, 0.5·0 + 1] = [0, 1]; terminal: φ′ = 0 → [−2, 2].
-        assert_eq!(&f[o_dphi..o_dphi + 4], &[0.0, 1.0, -2.0, 2.0]);
-        // scale · Σ wᵢΔΦᵢ: 10·(0 + 2) = 20; 10·(−2 + 4) = 20.
+        // λΔΦ = 10·(γφ′ − φ): 10·[0.5·2 − 1, 0.5·0 + 1] = [0, 10]; terminal: φ′ = 0 → 10·[−2, 2].
+        assert_eq!(&f[o_dphi..o_dphi + 4], &[0.0, 10.0, -20.0, 20.0]);
+        // 1 / (|λΔΦ| + c) with c = 1.
+        assert_eq!(&f[o_inv..o_inv + 4], &[1.0, 1.0 / 11.0, 1.0 / 21.0, 1.0 / 21.0]);
+        // Σ wᵢλΔΦᵢ: 0 + 2·10 = 20; −20 + 40 = 20.
         assert_eq!(&f[o_fixed..o_fixed + 2], &[20.0, 20.0]);
         assert_eq!(staged.action_index, vec![1, 2]);
     }

@@ -18,22 +18,28 @@ use tch::{Kind, Tensor};
 
 use crate::config::{AsrMode, SelectShaping};
 
-/// TD target y = r + F + γ(1 − terminated)·V(s′) (Eq. 2), from `discount` = γ(1 − terminated). All `[B]`.
-pub fn td_target(reward: &Tensor, shaping: &Tensor, discount: &Tensor, next_value: &Tensor) -> Tensor {
-    (reward + shaping).addcmul(discount, next_value)
+/// The bootstrapped environment return r + γ(1 − terminated)·V(s′), from `discount` = γ(1 − terminated).
+/// All `[B]`; shared by the TD target and the selector's δ.
+pub fn bootstrap(reward: &Tensor, discount: &Tensor, next_value: &Tensor) -> Tensor {
+    reward.addcmul(discount, next_value)
+}
+
+/// TD target y = r + F + γ(1 − terminated)·V(s′) (Eq. 2). All `[B]`.
+pub fn td_target(bootstrap: &Tensor, shaping: &Tensor) -> Tensor {
+    bootstrap + shaping
 }
 
 /// The TD difference δ = r + γ(1 − terminated)·V(s′) − Q(s, a) that the selector matches (Section 4.1).
 /// All `[B]`; no gradient flows through it.
-pub fn td_difference(reward: &Tensor, discount: &Tensor, next_value: &Tensor, q_sa: &Tensor) -> Tensor {
-    (reward.addcmul(discount, next_value) - q_sa).detach()
+pub fn td_difference(bootstrap: &Tensor, q_sa: &Tensor) -> Tensor {
+    (bootstrap - q_sa).detach()
 }
 
 /// The selector's target (Eq. 6, Algorithm 1 lines 9–10): for each transition the index of the signal
-/// minimising |δ − ΔΦᵢ| / (|ΔΦᵢ| + c). `delta` `[B]`, `dphi` `[B, n]` → `[B]` (int64).
-pub fn selector_target(delta: &Tensor, dphi: &Tensor, c_eps: f64) -> Tensor {
-    let distance = (delta.unsqueeze(1) - dphi).abs() / (dphi.abs() + c_eps);
-    distance.argmin(1, false)
+/// minimising |δ − ΔΦᵢ| / (|ΔΦᵢ| + c). `delta` `[B]`, `dphi` `[B, n]` and `inv_denominator`
+/// = 1 / (|ΔΦᵢ| + c) `[B, n]` (staged on the CPU) → `[B]` (int64).
+pub fn selector_target(delta: &Tensor, dphi: &Tensor, inv_denominator: &Tensor) -> Tensor {
+    ((delta.unsqueeze(1) - dphi).abs() * inv_denominator).argmin(1, false)
 }
 
 /// The shaping reward F from the selector's logits `[B, n]` and ΔΦ `[B, n]` (Eq. 4/5, or the mixture),
@@ -120,8 +126,9 @@ mod tests {
     fn td_target_and_difference_by_hand() {
         // r = 1, F = 0.5, γ = 0.9 not terminal / terminal, V(s′) = 2, Q(s, a) = 1.5.
         let (r, f, disc, v, q) = (t(&[1.0, 1.0]), t(&[0.5, 0.5]), t(&[0.9, 0.0]), t(&[2.0, 2.0]), t(&[1.5, 1.5]));
-        assert_eq!(values(&td_target(&r, &f, &disc, &v)), vec![1.0 + 0.5 + 1.8, 1.5]);
-        let delta = values(&td_difference(&r, &disc, &v, &q));
+        let boot = bootstrap(&r, &disc, &v);
+        assert_eq!(values(&td_target(&boot, &f)), vec![1.0 + 0.5 + 1.8, 1.5]);
+        let delta = values(&td_difference(&boot, &q));
         assert!((delta[0] - 1.3).abs() < 1e-6 && (delta[1] - -0.5).abs() < 1e-6, "{delta:?}");
     }
 
@@ -134,7 +141,8 @@ mod tests {
         // 1/2.001 ≈ 0.4998 → signal 1 although 0.5 and 2 are equally far from 1 on a log scale.
         let delta = t(&[1.0, 1.0, -2.0, 1.0]);
         let dphi = t(&[0.9, 3.0, 0.0, 1.5, -1.0, 1.0, 0.5, 2.0]).view([4, 2]);
-        let target = Vec::<i64>::try_from(selector_target(&delta, &dphi, 0.001)).unwrap();
+        let inv = (dphi.abs() + 0.001).reciprocal();
+        let target = Vec::<i64>::try_from(selector_target(&delta, &dphi, &inv)).unwrap();
         assert_eq!(target, vec![0, 1, 0, 1]);
     }
 

@@ -272,7 +272,7 @@ impl Trainer {
                 Exploration::Ou(ou) => ou[k].reset(),
             }
             let counts = self.agent.take_selection_counts();
-            let total: i64 = counts.iter().sum();
+            let total: u64 = counts.iter().sum();
             let record = EpisodeRecord {
                 episode: self.state.episodes,
                 env_steps: self.state.env_steps,
@@ -315,18 +315,7 @@ impl Trainer {
     fn update(&mut self) -> Result<(), LearnError> {
         let batch = self.config.agent.batch_size();
         self.replay.sample_indices(&mut self.state.rng, batch, &mut self.indices);
-        let (weights, scale) = match self.agent.fixed_shaping() {
-            Some((w, s)) => (Some(w.to_vec()), s),
-            None => (None, 1.0),
-        };
-        self.replay.stage(
-            &self.indices,
-            self.agent.gamma(),
-            self.agent.action_encoding(),
-            weights.as_deref(),
-            scale,
-            &mut self.staged,
-        );
+        self.replay.stage(&self.indices, &self.agent.stage_spec(), &mut self.staged);
         let interval = self.config.train.metrics_interval.max(1);
         let want_metrics = self.writer.is_some() && (self.agent.updates() + 1).is_multiple_of(interval);
         let (metrics, shaping) = self.agent.update(&self.staged, want_metrics);
