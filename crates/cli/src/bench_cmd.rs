@@ -38,8 +38,8 @@ struct Case<'a> {
     call: Box<dyn FnMut() + 'a>,
 }
 
-/// Times every case for `seconds / ROUNDS` per round, interleaved, after one warm-up call each;
-/// returns the median units per second of each case.
+/// Times every case for `seconds / ROUNDS` per round (so `seconds` in all), interleaved, after one
+/// warm-up call each; returns the median units per second of each case.
 fn median_rates(cases: Vec<Case<'_>>, seconds: f64) -> Vec<Row> {
     let slice = Duration::from_secs_f64(seconds / ROUNDS as f64);
     let mut cases = cases;
@@ -105,7 +105,7 @@ pub fn envs(seconds: f64, json: bool, out: &mut impl Write) -> Result<()> {
             }
         }),
     });
-    let rows = median_rates(cases, seconds * (ENV_SPECS.len() + 1) as f64);
+    let rows = median_rates(cases, seconds);
     if json {
         writeln!(out, "{}", serde_json::to_string(&rows)?)?;
     } else {
@@ -183,7 +183,7 @@ pub fn updates(seconds: f64, json: bool, out: &mut impl Write) -> Result<()> {
             });
         }
     }
-    let rows = median_rates(cases, seconds * (UPDATE_CASES.len() * STRATEGIES.len()) as f64);
+    let rows = median_rates(cases, seconds);
     if json {
         writeln!(out, "{}", serde_json::to_string(&rows)?)?;
     } else {
