@@ -28,6 +28,7 @@
 
 mod agent;
 pub mod config;
+pub mod learner;
 pub mod metrics;
 mod mlp;
 pub mod params;
@@ -39,6 +40,7 @@ mod trainer;
 
 pub use agent::{Agent, UpdateMetrics};
 pub use config::{RunConfig, StrategyConfig};
+pub use learner::{Learner, UpdateOutcome};
 pub use replay::{ReplayBuffer, Transition, TransitionShape};
 pub use trainer::{Exploration, RunSummary, Trainer};
 

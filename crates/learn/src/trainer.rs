@@ -5,21 +5,20 @@
 //! holds `learning_starts` transitions → refresh the acting policy. Deterministic for a given seed:
 //! one libtorch thread, every random draw from seeded generators.
 
-use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rewardmux_envs::{Env, SignalSet, VecEnv};
 use serde::{Deserialize, Serialize};
-use tch::Tensor;
 
 use crate::config::{AgentConfig, Budget, RunConfig};
+use crate::learner::{Learner, latest_checkpoint, write_checkpoint};
 use crate::metrics::{
     CONVERGENCE_WINDOW, Convergence, EpisodeRecord, RunWriter, UpdateRecord, convergence, first_reaching,
 };
 use crate::policy::{EpsilonGreedy, OrnsteinUhlenbeck};
-use crate::replay::{ReplayBuffer, StagedBatch, Transition, TransitionShape};
+use crate::replay::{ReplayBuffer, Transition};
 use crate::{Agent, LearnError};
 
 /// Exploration state of the acting policy.
@@ -74,15 +73,12 @@ pub struct RunSummary {
 pub struct Trainer {
     config: RunConfig,
     envs: VecEnv,
-    agent: Agent,
-    replay: ReplayBuffer,
+    learner: Learner,
     state: TrainerState,
     policy_params: Vec<f32>,
     hidden: [Vec<f32>; 2],
     outputs: Vec<f32>,
     actions: Vec<f32>,
-    staged: StagedBatch,
-    indices: Vec<usize>,
     shaping_sum: f64,
     shaping_count: u64,
     signal_names: Vec<String>,
@@ -108,10 +104,8 @@ impl Trainer {
         let seed = config.train.seed;
         let envs = VecEnv::new(&config.env, signals, config.train.num_envs, seed)?;
         let action_space = envs.first().action_space().clone();
-        let obs_dim = envs.obs_dim();
-        let agent = Agent::new(&config.agent, &config.strategy, obs_dim, &action_space, signal_names.len(), seed);
-        let shape = TransitionShape { obs_dim, action_dim: action_space.flat_dim(), num_signals: signal_names.len() };
-        let replay = ReplayBuffer::new(shape, config.agent.replay_capacity());
+        let learner = Learner::new(&config, envs.obs_dim(), &action_space, signal_names.len());
+        let action_dim = action_space.flat_dim();
         let exploration = match &config.agent {
             AgentConfig::Dqn(c) => Exploration::Epsilon(EpsilonGreedy {
                 epsilon: c.epsilon_start,
@@ -120,34 +114,31 @@ impl Trainer {
             }),
             AgentConfig::Ddpg(c) => Exploration::Ou(
                 (0..config.train.num_envs)
-                    .map(|_| OrnsteinUhlenbeck::new(c.ou_theta, c.ou_sigma, c.ou_dt, shape.action_dim))
+                    .map(|_| OrnsteinUhlenbeck::new(c.ou_theta, c.ou_sigma, c.ou_dt, action_dim))
                     .collect(),
             ),
         };
         let mut policy_params = Vec::new();
-        agent.policy_weights(&mut policy_params);
-        let outputs = vec![0.0; *agent.policy_shape().widths.last().expect("policy has layers")];
+        learner.agent().policy_weights(&mut policy_params);
+        let outputs = vec![0.0; *learner.policy_shape().widths.last().expect("policy has layers")];
         Ok(Self {
-            actions: vec![0.0; config.train.num_envs * shape.action_dim],
+            actions: vec![0.0; config.train.num_envs * action_dim],
             state: TrainerState {
                 env_steps: 0,
                 episodes: 0,
                 update_credit: 0.0,
                 skipped_nonfinite: 0,
-                // Distinct stream from the parameter initialisation's.
+                // The actors' stream, apart from the learner's sampling and the initialisation.
                 rng: ChaCha8Rng::seed_from_u64(seed ^ 0x5eed_5eed),
                 exploration,
                 returns: Vec::new(),
             },
             config,
             envs,
-            agent,
-            replay,
+            learner,
             policy_params,
             hidden: [Vec::new(), Vec::new()],
             outputs,
-            staged: StagedBatch::default(),
-            indices: Vec::new(),
             shaping_sum: 0.0,
             shaping_count: 0,
             signal_names,
@@ -163,12 +154,12 @@ impl Trainer {
 
     /// The agent.
     pub fn agent(&self) -> &Agent {
-        &self.agent
+        self.learner.agent()
     }
 
     /// The replay buffer.
     pub fn replay(&self) -> &ReplayBuffer {
-        &self.replay
+        self.learner.replay()
     }
 
     /// Returns of the finished episodes, in order.
@@ -212,7 +203,7 @@ impl Trainer {
         RunSummary {
             episodes: self.state.episodes,
             env_steps: self.state.env_steps,
-            updates: self.agent.updates(),
+            updates: self.learner.agent().updates(),
             convergence: convergence(&self.state.returns, CONVERGENCE_WINDOW),
             first_at_threshold: threshold.and_then(|t| first_reaching(&self.state.returns, CONVERGENCE_WINDOW, t)),
             skipped_nonfinite: self.state.skipped_nonfinite,
@@ -220,7 +211,7 @@ impl Trainer {
     }
 
     fn act(&mut self) {
-        let shape = self.agent.policy_shape();
+        let shape = self.learner.policy_shape();
         let d = self.envs.obs_dim();
         let a_dim = self.actions.len() / self.envs.len();
         for k in 0..self.envs.len() {
@@ -249,7 +240,7 @@ impl Trainer {
                 self.state.skipped_nonfinite += 1;
                 continue;
             }
-            self.replay.insert(&Transition {
+            self.learner.insert(&Transition {
                 obs: &step.obs[k * d..(k + 1) * d],
                 action: &self.actions[k * a_dim..(k + 1) * a_dim],
                 reward: step.reward[k],
@@ -271,12 +262,12 @@ impl Trainer {
                 Exploration::Epsilon(e) => e.end_episode(),
                 Exploration::Ou(ou) => ou[k].reset(),
             }
-            let counts = self.agent.take_selection_counts();
+            let counts = self.learner.agent_mut().take_selection_counts();
             let total: u64 = counts.iter().sum();
             let record = EpisodeRecord {
                 episode: self.state.episodes,
                 env_steps: self.state.env_steps,
-                updates: self.agent.updates(),
+                updates: self.learner.agent().updates(),
                 env_return,
                 length,
                 mean_shaping: if self.shaping_count > 0 { self.shaping_sum / self.shaping_count as f64 } else { 0.0 },
@@ -295,8 +286,7 @@ impl Trainer {
 
     /// Adds `replay_ratio` updates per new environment step to the credit and spends it.
     fn train_for_new_steps(&mut self, new_steps: usize) -> Result<(), LearnError> {
-        let ready = self.replay.len() >= self.config.train.learning_starts;
-        if !ready {
+        if !self.learner.ready() {
             return Ok(());
         }
         self.state.update_credit += self.config.train.replay_ratio * new_steps as f64;
@@ -307,89 +297,40 @@ impl Trainer {
             updated = true;
         }
         if updated {
-            self.agent.policy_weights(&mut self.policy_params);
+            self.learner.agent().policy_weights(&mut self.policy_params);
         }
         Ok(())
     }
 
     fn update(&mut self) -> Result<(), LearnError> {
-        let batch = self.config.agent.batch_size();
-        self.replay.sample_indices(&mut self.state.rng, batch, &mut self.indices);
-        self.replay.stage(&self.indices, &self.agent.stage_spec(), &mut self.staged);
         let interval = self.config.train.metrics_interval.max(1);
-        let want_metrics = self.writer.is_some() && (self.agent.updates() + 1).is_multiple_of(interval);
-        let (metrics, shaping) = self.agent.update(&self.staged, want_metrics);
-        self.shaping_sum += shaping;
-        self.shaping_count += batch as u64;
-        if let (Some(metrics), Some(w)) = (metrics, &mut self.writer) {
-            w.update(&UpdateRecord { update: self.agent.updates(), env_steps: self.state.env_steps, metrics })?;
+        let want_metrics = self.writer.is_some() && (self.learner.agent().updates() + 1).is_multiple_of(interval);
+        let outcome = self.learner.update(want_metrics);
+        self.shaping_sum += outcome.shaping_sum;
+        self.shaping_count += outcome.batch_size as u64;
+        if let (Some(metrics), Some(w)) = (outcome.metrics, &mut self.writer) {
+            let update = self.learner.agent().updates();
+            w.update(&UpdateRecord { update, env_steps: self.state.env_steps, metrics })?;
         }
         Ok(())
     }
 
-    /// Writes a checkpoint into `dir/NNNNNNNN/` (the update count) and points `dir/latest` at it, each
-    /// file and the pointer through a temporary name and a rename, so a crash leaves the previous one.
+    /// Writes a checkpoint (learner and trainer state) under `dir` (see [`write_checkpoint`]).
     pub fn save_checkpoint(&self, dir: &Path) -> Result<PathBuf, LearnError> {
-        let name = format!("{:010}", self.agent.updates());
-        let target = dir.join(&name);
-        let tmp = dir.join(format!(".{name}.tmp"));
-        if tmp.exists() {
-            std::fs::remove_dir_all(&tmp)?;
-        }
-        std::fs::create_dir_all(&tmp)?;
-        let agent = self.agent.named_tensors();
-        Tensor::write_safetensors(&agent, tmp.join("agent.safetensors"))?;
-        let (columns, terminated) = self.replay.columns();
-        let mut replay: Vec<(String, Tensor)> =
-            columns.iter().map(|(n, v)| (n.to_string(), Tensor::from_slice(v))).collect();
-        replay.push(("terminated".into(), Tensor::from_slice(terminated)));
-        let (cursor, len, inserted) = self.replay.counters();
-        replay.push(("counters".into(), Tensor::from_slice(&[cursor as i64, len as i64, inserted as i64])));
-        Tensor::write_safetensors(&replay, tmp.join("replay.safetensors"))?;
-        std::fs::write(tmp.join("trainer.json"), serde_json::to_vec(&self.state)?)?;
-        if target.exists() {
-            std::fs::remove_dir_all(&target)?;
-        }
-        std::fs::rename(&tmp, &target)?;
-        let pointer_tmp = dir.join(".latest.tmp");
-        std::fs::write(&pointer_tmp, &name)?;
-        std::fs::rename(&pointer_tmp, dir.join("latest"))?;
-        Ok(target)
+        write_checkpoint(dir, self.learner.agent().updates(), |tmp| {
+            self.learner.save(tmp)?;
+            std::fs::write(tmp.join("trainer.json"), serde_json::to_vec(&self.state)?)?;
+            Ok(())
+        })
     }
 
     /// Restores the checkpoint `dir/latest` points at. Episodes in progress are not saved: every
     /// environment copy starts a fresh episode.
     pub fn load_checkpoint(&mut self, dir: &Path) -> Result<(), LearnError> {
-        let name = std::fs::read_to_string(dir.join("latest"))?;
-        let folder = dir.join(name.trim());
-        let read = |file: &str| -> Result<BTreeMap<String, Tensor>, LearnError> {
-            Ok(Tensor::read_safetensors(folder.join(file))?.into_iter().collect())
-        };
-        self.agent.load_named(&read("agent.safetensors")?).map_err(LearnError::Checkpoint)?;
-        let replay = read("replay.safetensors")?;
-        let counters = Vec::<i64>::try_from(
-            replay.get("counters").ok_or_else(|| LearnError::Checkpoint("replay lacks counters".into()))?,
-        )?;
-        let terminated = Vec::<u8>::try_from(
-            replay.get("terminated").ok_or_else(|| LearnError::Checkpoint("replay lacks terminated".into()))?,
-        )?;
-        self.replay = ReplayBuffer::from_columns(
-            self.replay.shape(),
-            self.replay.capacity(),
-            |name, expected| {
-                let t = replay.get(name).ok_or_else(|| format!("replay lacks {name}"))?;
-                let v = Vec::<f32>::try_from(t).map_err(|e| e.to_string())?;
-                if v.len() != expected {
-                    return Err(format!("replay {name} has {} values, expected {expected}", v.len()));
-                }
-                Ok(v)
-            },
-            terminated,
-            (counters[0] as usize, counters[1] as usize, counters[2] as u64),
-        )
-        .map_err(LearnError::Checkpoint)?;
+        let folder = latest_checkpoint(dir)?;
+        self.learner.load(&folder)?;
         self.state = serde_json::from_slice(&std::fs::read(folder.join("trainer.json"))?)?;
-        self.agent.policy_weights(&mut self.policy_params);
+        self.learner.agent().policy_weights(&mut self.policy_params);
         Ok(())
     }
 }
