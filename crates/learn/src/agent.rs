@@ -90,34 +90,33 @@ impl Agent {
         let mut layout = ParamLayout::default();
         let d = obs_dim as i64;
         // The policy network is built first so that its parameters are the flat tensor's prefix.
-        let (values, encoding, policy, with_target) = match (agent, action_space) {
+        let policy = PolicyShape::of(agent, obs_dim, action_space);
+        let (values, encoding, with_target) = match (agent, action_space) {
             (AgentConfig::Dqn(c), Space::Discrete { n }) => {
                 let n = i64::from(*n);
-                let q_widths = widths(d, &c.hidden, n);
-                let q = Mlp::build(&mut layout, "q", &q_widths, OutputActivation::Linear, c.lr, &mut rng);
-                let policy =
-                    PolicyShape { widths: q_widths.iter().map(|&w| w as usize).collect(), action_bounds: None };
+                let q =
+                    Mlp::build(&mut layout, "q", &widths(d, &c.hidden, n), OutputActivation::Linear, c.lr, &mut rng);
                 (
                     Values::Dqn { q, num_actions: n, target_tau: c.target_tau },
                     ActionEncoding::OneHot(n as usize),
-                    policy,
                     c.target_tau.is_some(),
                 )
             }
             (AgentConfig::Ddpg(c), Space::Box { low, high }) => {
                 let a = low.len() as i64;
-                let actor_widths = widths(d, &c.hidden, a);
-                let actor =
-                    Mlp::build(&mut layout, "actor", &actor_widths, OutputActivation::Tanh, c.actor_lr, &mut rng);
+                let actor = Mlp::build(
+                    &mut layout,
+                    "actor",
+                    &widths(d, &c.hidden, a),
+                    OutputActivation::Tanh,
+                    c.actor_lr,
+                    &mut rng,
+                );
                 let critic_widths = widths(d + a, &c.hidden, 1);
                 let critic =
                     Mlp::build(&mut layout, "critic", &critic_widths, OutputActivation::Linear, c.critic_lr, &mut rng);
                 let half: Vec<f32> = low.iter().zip(high).map(|(l, h)| (h - l) / 2.0).collect();
                 let mid: Vec<f32> = low.iter().zip(high).map(|(l, h)| (h + l) / 2.0).collect();
-                let policy = PolicyShape {
-                    widths: actor_widths.iter().map(|&w| w as usize).collect(),
-                    action_bounds: Some(low.iter().copied().zip(high.iter().copied()).collect()),
-                };
                 let values = Values::Ddpg {
                     actor,
                     critic,
@@ -125,7 +124,7 @@ impl Agent {
                     mid: Tensor::from_slice(&mid),
                     tau: c.tau,
                 };
-                (values, ActionEncoding::Raw, policy, true)
+                (values, ActionEncoding::Raw, true)
             }
             _ => panic!("agent and action space disagree (RunConfig::validate rejects this)"),
         };

@@ -42,7 +42,7 @@ pub use agent::{Agent, UpdateMetrics};
 pub use config::{RunConfig, StrategyConfig};
 pub use learner::{Learner, UpdateOutcome};
 pub use replay::{ReplayBuffer, Transition, TransitionShape};
-pub use trainer::{Exploration, RunSummary, Trainer};
+pub use trainer::{RunSummary, Trainer};
 
 /// Everything that can go wrong in the learning core.
 #[derive(Debug, thiserror::Error)]

@@ -7,6 +7,10 @@
 
 use rand::Rng;
 use rand_distr::{Distribution, StandardNormal};
+use rewardmux_envs::Space;
+use serde::{Deserialize, Serialize};
+
+use crate::config::AgentConfig;
 
 /// The shape of the policy network: Q network (DQN: outputs are action values) or actor (DDPG:
 /// `tanh` outputs scaled to the action bounds).
@@ -19,6 +23,24 @@ pub struct PolicyShape {
 }
 
 impl PolicyShape {
+    /// The policy network `config` builds for `obs_dim` observations and `action_space`: the Q network
+    /// (DQN) or the actor (DDPG). The learner and remote workers derive it the same way.
+    pub fn of(config: &AgentConfig, obs_dim: usize, action_space: &Space) -> Self {
+        let widths = |hidden: &[i64], outputs: usize| {
+            std::iter::once(obs_dim).chain(hidden.iter().map(|&h| h as usize)).chain(std::iter::once(outputs)).collect()
+        };
+        match (config, action_space) {
+            (AgentConfig::Dqn(c), Space::Discrete { n }) => {
+                PolicyShape { widths: widths(&c.hidden, *n as usize), action_bounds: None }
+            }
+            (AgentConfig::Ddpg(c), Space::Box { low, high }) => PolicyShape {
+                widths: widths(&c.hidden, low.len()),
+                action_bounds: Some(low.iter().copied().zip(high.iter().copied()).collect()),
+            },
+            _ => panic!("agent and action space disagree (RunConfig::validate rejects this)"),
+        }
+    }
+
     /// Number of parameters (weights and biases, PyTorch layout: weight `out × in` then bias).
     pub fn num_params(&self) -> usize {
         self.widths.windows(2).map(|w| w[0] * w[1] + w[1]).sum()
@@ -58,7 +80,7 @@ impl PolicyShape {
 }
 
 /// ε-greedy with ε multiplied by `decay` after every episode, down to `min` (the paper's DQN schedule).
-#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct EpsilonGreedy {
     /// Probability of a uniformly random action now.
     pub epsilon: f64,
@@ -86,7 +108,7 @@ impl EpsilonGreedy {
 
 /// Ornstein–Uhlenbeck noise x ← x + θ(0 − x)·dt + σ·√dt·N(0, 1), one process per action dimension
 /// (as the Keras DDPG example the paper's hyperparameters follow).
-#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct OrnsteinUhlenbeck {
     /// Mean reversion θ.
     pub theta: f64,
@@ -116,6 +138,95 @@ impl OrnsteinUhlenbeck {
     /// Restarts the process at zero (at an episode start).
     pub fn reset(&mut self) {
         self.state.fill(0.0);
+    }
+}
+
+/// Exploration state of an actor.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub enum Exploration {
+    /// DQN: ε-greedy, decayed per episode.
+    Epsilon(EpsilonGreedy),
+    /// DDPG: one Ornstein–Uhlenbeck process per environment copy.
+    Ou(Vec<OrnsteinUhlenbeck>),
+}
+
+impl Exploration {
+    /// The schedule `config` asks for, for `copies` environment copies with `action_dim` actions.
+    pub fn of(config: &AgentConfig, copies: usize, action_dim: usize) -> Self {
+        match config {
+            AgentConfig::Dqn(c) => Exploration::Epsilon(EpsilonGreedy {
+                epsilon: c.epsilon_start,
+                decay: c.epsilon_decay,
+                min: c.epsilon_min,
+            }),
+            AgentConfig::Ddpg(c) => Exploration::Ou(
+                (0..copies).map(|_| OrnsteinUhlenbeck::new(c.ou_theta, c.ou_sigma, c.ou_dt, action_dim)).collect(),
+            ),
+        }
+    }
+
+    /// ε or σ, for metrics.
+    pub fn level(&self) -> f64 {
+        match self {
+            Exploration::Epsilon(e) => e.epsilon,
+            Exploration::Ou(ou) => ou.first().map_or(0.0, |o| o.sigma),
+        }
+    }
+}
+
+/// Acts for K environment copies: the policy network on each observation, then exploration.
+#[derive(Debug, Clone)]
+pub struct Actor {
+    shape: PolicyShape,
+    params: Vec<f32>,
+    /// The exploration state (checkpointed by its owner).
+    pub exploration: Exploration,
+    hidden: [Vec<f32>; 2],
+    outputs: Vec<f32>,
+}
+
+impl Actor {
+    /// An actor of `shape` with `params` and `exploration`.
+    pub fn new(shape: PolicyShape, params: Vec<f32>, exploration: Exploration) -> Self {
+        let outputs = vec![0.0; *shape.widths.last().expect("policy has layers")];
+        Self { shape, params, exploration, hidden: [Vec::new(), Vec::new()], outputs }
+    }
+
+    /// The policy's parameters, to overwrite with newer ones (length [`PolicyShape::num_params`]).
+    pub fn params_mut(&mut self) -> &mut Vec<f32> {
+        &mut self.params
+    }
+
+    /// The policy's shape.
+    pub fn shape(&self) -> &PolicyShape {
+        &self.shape
+    }
+
+    /// Writes one action per copy: `obs` is `K × obs_dim`, `actions` `K × action_dim`.
+    pub fn act(&mut self, obs: &[f32], actions: &mut [f32], rng: &mut impl Rng) {
+        let d = self.shape.widths[0];
+        let copies = obs.len() / d;
+        let a_dim = actions.len() / copies;
+        for k in 0..copies {
+            self.shape.forward(&self.params, &obs[k * d..(k + 1) * d], &mut self.hidden, &mut self.outputs);
+            let action = &mut actions[k * a_dim..(k + 1) * a_dim];
+            match &mut self.exploration {
+                Exploration::Epsilon(e) => action[0] = e.act(&self.outputs, rng) as f32,
+                Exploration::Ou(ou) => {
+                    action.copy_from_slice(&self.outputs);
+                    let bounds = self.shape.action_bounds.as_deref().expect("actor has bounds");
+                    ou[k].perturb(action, bounds, rng);
+                }
+            }
+        }
+    }
+
+    /// Copy `k` finished an episode: decay ε, or restart that copy's noise process.
+    pub fn end_episode(&mut self, k: usize) {
+        match &mut self.exploration {
+            Exploration::Epsilon(e) => e.end_episode(),
+            Exploration::Ou(ou) => ou[k].reset(),
+        }
     }
 }
 

@@ -12,33 +12,14 @@ use rand_chacha::ChaCha8Rng;
 use rewardmux_envs::{Env, SignalSet, VecEnv};
 use serde::{Deserialize, Serialize};
 
-use crate::config::{AgentConfig, Budget, RunConfig};
+use crate::config::{Budget, RunConfig};
 use crate::learner::{Learner, latest_checkpoint, write_checkpoint};
 use crate::metrics::{
     CONVERGENCE_WINDOW, Convergence, EpisodeRecord, RunWriter, UpdateRecord, convergence, first_reaching,
 };
-use crate::policy::{EpsilonGreedy, OrnsteinUhlenbeck};
+use crate::policy::{Actor, Exploration};
 use crate::replay::{ReplayBuffer, Transition};
 use crate::{Agent, LearnError};
-
-/// Exploration state of the acting policy.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub enum Exploration {
-    /// DQN: ε-greedy, decayed per episode.
-    Epsilon(EpsilonGreedy),
-    /// DDPG: one Ornstein–Uhlenbeck process per environment copy.
-    Ou(Vec<OrnsteinUhlenbeck>),
-}
-
-impl Exploration {
-    /// ε or σ, for metrics.
-    pub fn level(&self) -> f64 {
-        match self {
-            Exploration::Epsilon(e) => e.epsilon,
-            Exploration::Ou(ou) => ou.first().map_or(0.0, |o| o.sigma),
-        }
-    }
-}
 
 /// Counters and generator state that, with the agent and replay, make a run resumable.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -48,8 +29,14 @@ struct TrainerState {
     update_credit: f64,
     skipped_nonfinite: u64,
     rng: ChaCha8Rng,
-    exploration: Exploration,
     returns: Vec<f64>,
+}
+
+/// `trainer.json` of a checkpoint.
+#[derive(Serialize, Deserialize)]
+struct TrainerFile {
+    state: TrainerState,
+    exploration: Exploration,
 }
 
 /// What a finished (or interrupted) run measured.
@@ -74,10 +61,8 @@ pub struct Trainer {
     config: RunConfig,
     envs: VecEnv,
     learner: Learner,
+    actor: Actor,
     state: TrainerState,
-    policy_params: Vec<f32>,
-    hidden: [Vec<f32>; 2],
-    outputs: Vec<f32>,
     actions: Vec<f32>,
     shaping_sum: f64,
     shaping_count: u64,
@@ -106,21 +91,10 @@ impl Trainer {
         let action_space = envs.first().action_space().clone();
         let learner = Learner::new(&config, envs.obs_dim(), &action_space, signal_names.len());
         let action_dim = action_space.flat_dim();
-        let exploration = match &config.agent {
-            AgentConfig::Dqn(c) => Exploration::Epsilon(EpsilonGreedy {
-                epsilon: c.epsilon_start,
-                decay: c.epsilon_decay,
-                min: c.epsilon_min,
-            }),
-            AgentConfig::Ddpg(c) => Exploration::Ou(
-                (0..config.train.num_envs)
-                    .map(|_| OrnsteinUhlenbeck::new(c.ou_theta, c.ou_sigma, c.ou_dt, action_dim))
-                    .collect(),
-            ),
-        };
         let mut policy_params = Vec::new();
         learner.agent().policy_weights(&mut policy_params);
-        let outputs = vec![0.0; *learner.policy_shape().widths.last().expect("policy has layers")];
+        let exploration = Exploration::of(&config.agent, config.train.num_envs, action_dim);
+        let actor = Actor::new(learner.policy_shape().clone(), policy_params, exploration);
         Ok(Self {
             actions: vec![0.0; config.train.num_envs * action_dim],
             state: TrainerState {
@@ -130,15 +104,12 @@ impl Trainer {
                 skipped_nonfinite: 0,
                 // The actors' stream, apart from the learner's sampling and the initialisation.
                 rng: ChaCha8Rng::seed_from_u64(seed ^ 0x5eed_5eed),
-                exploration,
                 returns: Vec::new(),
             },
             config,
             envs,
             learner,
-            policy_params,
-            hidden: [Vec::new(), Vec::new()],
-            outputs,
+            actor,
             shaping_sum: 0.0,
             shaping_count: 0,
             signal_names,
@@ -210,28 +181,9 @@ impl Trainer {
         }
     }
 
-    fn act(&mut self) {
-        let shape = self.learner.policy_shape();
-        let d = self.envs.obs_dim();
-        let a_dim = self.actions.len() / self.envs.len();
-        for k in 0..self.envs.len() {
-            let obs = &self.envs.obs()[k * d..(k + 1) * d];
-            shape.forward(&self.policy_params, obs, &mut self.hidden, &mut self.outputs);
-            let action = &mut self.actions[k * a_dim..(k + 1) * a_dim];
-            match &mut self.state.exploration {
-                Exploration::Epsilon(e) => action[0] = e.act(&self.outputs, &mut self.state.rng) as f32,
-                Exploration::Ou(ou) => {
-                    action.copy_from_slice(&self.outputs);
-                    let bounds = shape.action_bounds.as_deref().expect("actor has bounds");
-                    ou[k].perturb(action, bounds, &mut self.state.rng);
-                }
-            }
-        }
-    }
-
     /// One step of every environment copy and the updates it pays for; returns finished episodes.
     pub fn step(&mut self) -> Result<Vec<EpisodeRecord>, LearnError> {
-        self.act();
+        self.actor.act(self.envs.obs(), &mut self.actions, &mut self.state.rng);
         let (d, n, copies) = (self.envs.obs_dim(), self.signal_names.len(), self.envs.len());
         let a_dim = self.actions.len() / copies;
         let step = self.envs.step(&self.actions);
@@ -257,11 +209,8 @@ impl Trainer {
         for (k, env_return, length) in finished {
             self.state.episodes += 1;
             self.state.returns.push(env_return);
-            let exploration_level = self.state.exploration.level();
-            match &mut self.state.exploration {
-                Exploration::Epsilon(e) => e.end_episode(),
-                Exploration::Ou(ou) => ou[k].reset(),
-            }
+            let exploration_level = self.actor.exploration.level();
+            self.actor.end_episode(k);
             let counts = self.learner.agent_mut().take_selection_counts();
             let total: u64 = counts.iter().sum();
             let record = EpisodeRecord {
@@ -297,7 +246,7 @@ impl Trainer {
             updated = true;
         }
         if updated {
-            self.learner.agent().policy_weights(&mut self.policy_params);
+            self.learner.agent().policy_weights(self.actor.params_mut());
         }
         Ok(())
     }
@@ -319,7 +268,8 @@ impl Trainer {
     pub fn save_checkpoint(&self, dir: &Path) -> Result<PathBuf, LearnError> {
         write_checkpoint(dir, self.learner.agent().updates(), |tmp| {
             self.learner.save(tmp)?;
-            std::fs::write(tmp.join("trainer.json"), serde_json::to_vec(&self.state)?)?;
+            let file = TrainerFile { state: self.state.clone(), exploration: self.actor.exploration.clone() };
+            std::fs::write(tmp.join("trainer.json"), serde_json::to_vec(&file)?)?;
             Ok(())
         })
     }
@@ -329,8 +279,10 @@ impl Trainer {
     pub fn load_checkpoint(&mut self, dir: &Path) -> Result<(), LearnError> {
         let folder = latest_checkpoint(dir)?;
         self.learner.load(&folder)?;
-        self.state = serde_json::from_slice(&std::fs::read(folder.join("trainer.json"))?)?;
-        self.learner.agent().policy_weights(&mut self.policy_params);
+        let file: TrainerFile = serde_json::from_slice(&std::fs::read(folder.join("trainer.json"))?)?;
+        self.state = file.state;
+        self.actor.exploration = file.exploration;
+        self.learner.agent().policy_weights(self.actor.params_mut());
         Ok(())
     }
 }
