@@ -2,10 +2,12 @@
 
 mod bench_cmd;
 mod env_cmd;
+mod service_cmd;
 mod train_cmd;
 
 use std::process::ExitCode;
 
+use std::net::SocketAddr;
 use std::path::PathBuf;
 
 use clap::{Parser, Subcommand};
@@ -24,6 +26,81 @@ enum Command {
     Env {
         #[command(subcommand)]
         command: EnvCommand,
+    },
+    /// Start a learner and workers as separate processes on loopback and train to the budget.
+    Run {
+        /// Run config (TOML); default: the embedded configs/default.toml (CartPole, selection).
+        #[arg(long)]
+        config: Option<PathBuf>,
+        /// Worker processes.
+        #[arg(long, default_value_t = 1)]
+        workers: usize,
+        /// Run folder.
+        #[arg(long, default_value = "runs/run")]
+        out: PathBuf,
+    },
+    /// Serve a learner: replay, training, weights push, status (gRPC).
+    Learner {
+        /// Run config (TOML).
+        #[arg(long)]
+        config: PathBuf,
+        /// Address to listen on (port 0 picks a free port; the first stdout line names it).
+        #[arg(long, default_value = "127.0.0.1:50051")]
+        listen: SocketAddr,
+        /// Run folder for metrics and checkpoints (a fresh run).
+        #[arg(long, default_value = "runs/learner", conflicts_with = "resume")]
+        run_dir: PathBuf,
+        /// Continue the run in this folder from its latest checkpoint.
+        #[arg(long)]
+        resume: Option<PathBuf>,
+        /// File holding the bearer token clients must send (else $REWARDMUX_TOKEN, else none).
+        #[arg(long)]
+        token_file: Option<PathBuf>,
+        /// Updates between periodic checkpoints (0: only on shutdown and request).
+        #[arg(long, default_value_t = 5000)]
+        checkpoint_every: u64,
+    },
+    /// Run a rollout worker for a learner.
+    Worker {
+        /// The learner's URL.
+        #[arg(long, default_value = "http://127.0.0.1:50051")]
+        learner: String,
+        /// Environment copies stepped together.
+        #[arg(long, default_value_t = 4)]
+        num_envs: usize,
+        /// Serve this worker's status and health here.
+        #[arg(long)]
+        listen: Option<SocketAddr>,
+        /// File holding the bearer token (else $REWARDMUX_TOKEN).
+        #[arg(long)]
+        token_file: Option<PathBuf>,
+        /// Name shown in the learner's status.
+        #[arg(long)]
+        name: Option<String>,
+    },
+    /// Show a learner's status.
+    Status {
+        /// The learner's URL.
+        #[arg(long, default_value = "http://127.0.0.1:50051")]
+        learner: String,
+        /// Keep printing, once a second.
+        #[arg(long)]
+        watch: bool,
+        /// One JSON object per status.
+        #[arg(long)]
+        json: bool,
+        /// File holding the bearer token (else $REWARDMUX_TOKEN).
+        #[arg(long)]
+        token_file: Option<PathBuf>,
+    },
+    /// Ask a learner to write a checkpoint now.
+    Checkpoint {
+        /// The learner's URL.
+        #[arg(long, default_value = "http://127.0.0.1:50051")]
+        learner: String,
+        /// File holding the bearer token (else $REWARDMUX_TOKEN).
+        #[arg(long)]
+        token_file: Option<PathBuf>,
     },
     /// Train one config in this process (learner and actor together).
     Train {
@@ -87,8 +164,15 @@ enum EnvCommand {
     },
 }
 
+/// `rewardmux run`'s config when none is given.
+const DEFAULT_CONFIG: &str = include_str!("../../../configs/default.toml");
+
 fn main() -> ExitCode {
     let cli = Cli::parse();
+    tracing_subscriber::fmt()
+        .with_writer(std::io::stderr)
+        .with_env_filter(tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "warn".into()))
+        .init();
     rewardmux_learn::threads::init_torch_threads(Default::default());
     let mut stdout = std::io::stdout().lock();
     let result = match cli.command {
@@ -96,6 +180,29 @@ fn main() -> ExitCode {
         Command::Env { command: EnvCommand::Trace { env, state, actions, signals } } => {
             env_cmd::trace(&env, &state, &actions, signals.as_deref(), &mut stdout)
         }
+        Command::Run { config, workers, out } => {
+            let loaded = match &config {
+                Some(path) => train_cmd::load_config(path),
+                None => rewardmux_learn::RunConfig::from_toml(DEFAULT_CONFIG).map_err(Into::into),
+            };
+            loaded.and_then(|c| service_cmd::run(config.as_deref(), &c, workers, &out))
+        }
+        Command::Learner { config, listen, run_dir, resume, token_file, checkpoint_every } => {
+            train_cmd::load_config(&config).and_then(|c| {
+                let (dir, resuming) = match resume {
+                    Some(dir) => (dir, true),
+                    None => (run_dir, false),
+                };
+                service_cmd::learner(c, listen, dir, resuming, token_file.as_deref(), checkpoint_every)
+            })
+        }
+        Command::Worker { learner, num_envs, listen, token_file, name } => {
+            service_cmd::worker(&learner, num_envs, listen, token_file.as_deref(), name)
+        }
+        Command::Status { learner, watch, json, token_file } => {
+            service_cmd::status(&learner, watch, json, token_file.as_deref())
+        }
+        Command::Checkpoint { learner, token_file } => service_cmd::checkpoint(&learner, token_file.as_deref()),
         Command::Train { config, out, quiet } => {
             train_cmd::load_config(&config).and_then(|c| train_cmd::train(c, &out, quiet))
         }

@@ -1,0 +1,294 @@
+//! `rewardmux learner | worker | status | checkpoint | run`: the distributed service from the shell.
+
+use std::io::{BufRead, BufReader};
+use std::net::SocketAddr;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::sync::Arc;
+use std::time::Duration;
+
+use anyhow::{Context, Result, bail};
+use indicatif::{ProgressBar, ProgressStyle};
+use rewardmux_learn::RunConfig;
+use rewardmux_learn::config::Budget;
+use rewardmux_proto::v1;
+use rewardmux_proto::v1::learner_client::LearnerClient;
+use rewardmux_service::auth::{AttachToken, load_token};
+use rewardmux_service::learner::{LearnerOptions, start_learner};
+use rewardmux_service::worker::{WorkerCounters, WorkerOptions, run_worker, serve_worker_status};
+use tokio_stream::StreamExt;
+use tokio_util::sync::CancellationToken;
+use tonic::service::interceptor::InterceptedService;
+use tonic::transport::Channel;
+
+/// The environment variable a token may come from (else `--token-file`).
+pub const TOKEN_ENV: &str = "REWARDMUX_TOKEN";
+
+fn runtime() -> Result<tokio::runtime::Runtime> {
+    // Two threads for gRPC; libtorch has its own thread.
+    Ok(tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build()?)
+}
+
+/// A cancellation token fired by Ctrl-C or SIGTERM.
+fn cancel_on_signals() -> CancellationToken {
+    let cancel = CancellationToken::new();
+    let c = cancel.clone();
+    tokio::spawn(async move {
+        let mut term = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()).ok();
+        tokio::select! {
+            _ = tokio::signal::ctrl_c() => {}
+            _ = async { match term.as_mut() { Some(t) => { t.recv().await; } None => std::future::pending().await } } => {}
+        }
+        c.cancel();
+    });
+    cancel
+}
+
+/// Serves a learner until its budget, a `Shutdown` RPC or a signal.
+pub fn learner(
+    config: RunConfig,
+    listen: SocketAddr,
+    run_dir: PathBuf,
+    resume: bool,
+    token_file: Option<&Path>,
+    checkpoint_every: u64,
+) -> Result<()> {
+    let mut options = LearnerOptions::new(config, run_dir);
+    options.resume = resume;
+    options.token = load_token(token_file, TOKEN_ENV)?;
+    options.checkpoint_every = checkpoint_every;
+    runtime()?.block_on(async move {
+        let cancel = cancel_on_signals();
+        let running = start_learner(options, listen, cancel).await?;
+        // The first line of stdout: `rewardmux run` and scripts read the bound address from it.
+        println!("listening on {}", running.addr);
+        running.run().await?;
+        Ok(())
+    })
+}
+
+/// Runs a worker until the run finishes or a signal.
+pub fn worker(
+    learner_url: &str,
+    num_envs: usize,
+    listen: Option<SocketAddr>,
+    token_file: Option<&Path>,
+    name: Option<String>,
+) -> Result<()> {
+    let mut options = WorkerOptions::new(learner_url);
+    options.num_envs = num_envs;
+    options.token = load_token(token_file, TOKEN_ENV)?;
+    if let Some(name) = name {
+        options.name = name;
+    }
+    runtime()?.block_on(async move {
+        let cancel = cancel_on_signals();
+        let counters = Arc::new(WorkerCounters::default());
+        if let Some(listen) = listen {
+            let (addr, serve) =
+                serve_worker_status(listen, counters.clone(), options.token.clone(), cancel.clone()).await?;
+            println!("worker status on {addr}");
+            tokio::spawn(serve);
+        }
+        run_worker(options, counters, cancel.clone()).await?;
+        cancel.cancel();
+        Ok(())
+    })
+}
+
+type Client = LearnerClient<InterceptedService<Channel, AttachToken>>;
+
+async fn client(url: &str, token_file: Option<&Path>) -> Result<Client> {
+    let token = load_token(token_file, TOKEN_ENV)?;
+    let channel = tonic::transport::Endpoint::from_shared(url.to_owned())
+        .with_context(|| format!("learner URL {url:?}"))?
+        .connect()
+        .await
+        .with_context(|| format!("connecting to {url}"))?;
+    Ok(LearnerClient::with_interceptor(channel, AttachToken::new(token.as_deref())?))
+}
+
+fn print_status(s: &v1::LearnerStatus, json: bool) -> Result<()> {
+    if json {
+        println!("{}", serde_json::to_string(&status_json(s))?);
+        return Ok(());
+    }
+    println!(
+        "env steps {} | updates {} | episodes {} | moving avg {:.1} (best {:.1}, peak at episode {}) | replay {}/{}",
+        s.env_steps,
+        s.updates,
+        s.episodes,
+        s.recent_mean_return,
+        s.best_mean_return,
+        s.convergence_episode,
+        s.replay_len,
+        s.replay_capacity
+    );
+    println!(
+        "ingest {:.0}/s | updates {:.0}/s | weights v{} | rejected {} | selection {:?}",
+        s.ingest_per_s, s.updates_per_s, s.weights_version, s.rejected_batches, s.selection_fraction
+    );
+    println!(
+        "losses: td {:.4} actor {:.4} selector {:.4} | rate limiter: {}",
+        s.td_loss, s.actor_loss, s.selector_loss, s.rate_limiter
+    );
+    for w in &s.workers {
+        println!(
+            "  worker {} {:<20} {} steps {} lag {}",
+            w.worker_id,
+            w.name,
+            if w.connected { "connected   " } else { "disconnected" },
+            w.env_steps,
+            w.policy_lag
+        );
+    }
+    Ok(())
+}
+
+fn status_json(s: &v1::LearnerStatus) -> serde_json::Value {
+    let finite = |x: f64| if x.is_finite() { serde_json::json!(x) } else { serde_json::Value::Null };
+    serde_json::json!({
+        "env_steps": s.env_steps, "updates": s.updates, "episodes": s.episodes,
+        "recent_mean_return": finite(s.recent_mean_return), "best_mean_return": finite(s.best_mean_return),
+        "convergence_episode": s.convergence_episode, "replay_len": s.replay_len, "replay_capacity": s.replay_capacity,
+        "ingest_per_s": s.ingest_per_s, "updates_per_s": s.updates_per_s, "rate_limiter": s.rate_limiter,
+        "selection_fraction": s.selection_fraction, "td_loss": s.td_loss, "actor_loss": s.actor_loss,
+        "selector_loss": s.selector_loss, "weights_version": s.weights_version, "rejected_batches": s.rejected_batches,
+        "workers": s.workers.iter().map(|w| serde_json::json!({
+            "worker_id": w.worker_id, "name": w.name, "connected": w.connected,
+            "last_seen_unix_ms": w.last_seen_unix_ms, "env_steps": w.env_steps, "policy_lag": w.policy_lag,
+        })).collect::<Vec<_>>(),
+    })
+}
+
+/// Prints the learner's status once, or every second with `watch`.
+pub fn status(url: &str, watch: bool, json: bool, token_file: Option<&Path>) -> Result<()> {
+    runtime()?.block_on(async move {
+        let mut client = client(url, token_file).await?;
+        if !watch {
+            return print_status(&client.get_status(v1::StatusRequest {}).await?.into_inner(), json);
+        }
+        let mut stream = client.watch_status(v1::WatchStatusRequest { interval_ms: 1000 }).await?.into_inner();
+        while let Some(s) = stream.next().await {
+            print_status(&s?, json)?;
+        }
+        Ok(())
+    })
+}
+
+/// Asks the learner for a checkpoint now.
+pub fn checkpoint(url: &str, token_file: Option<&Path>) -> Result<()> {
+    runtime()?.block_on(async move {
+        let r = client(url, token_file).await?.checkpoint(v1::CheckpointRequest {}).await?.into_inner();
+        println!("checkpoint {} at {} updates", r.path, r.updates);
+        Ok(())
+    })
+}
+
+/// Kills a child process when dropped, so an error in `run` leaves no stray processes.
+struct ChildGuard(Child);
+
+impl Drop for ChildGuard {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
+/// Starts a learner and `workers` workers as separate processes on loopback, shows progress, and stops
+/// at the budget or on Ctrl-C (gracefully: the learner writes its final checkpoint).
+pub fn run(config_path: Option<&Path>, config: &RunConfig, workers: usize, out: &Path) -> Result<()> {
+    if workers == 0 {
+        bail!("--workers must be at least 1");
+    }
+    std::fs::create_dir_all(out)?;
+    let config_file = match config_path {
+        Some(p) => p.to_owned(),
+        None => {
+            let p = out.join("run-config.toml");
+            std::fs::write(&p, toml::to_string(config)?)?;
+            p
+        }
+    };
+    let exe = std::env::current_exe()?;
+    let mut learner = Command::new(&exe)
+        .args(["learner", "--listen", "127.0.0.1:0", "--config"])
+        .arg(&config_file)
+        .arg("--run-dir")
+        .arg(out)
+        .stdout(Stdio::piped())
+        .spawn()
+        .context("starting the learner process")?;
+    let stdout = learner.stdout.take().context("learner stdout")?;
+    let mut learner = ChildGuard(learner);
+    let mut first = String::new();
+    BufReader::new(stdout).read_line(&mut first)?;
+    let addr =
+        first.trim().strip_prefix("listening on ").with_context(|| format!("learner said {first:?}"))?.to_owned();
+    let url = format!("http://{addr}");
+    let mut children: Vec<ChildGuard> = (0..workers)
+        .map(|i| {
+            Command::new(&exe)
+                .args(["worker", "--learner", &url, "--name", &format!("worker-{i}")])
+                .stdout(Stdio::null())
+                .spawn()
+                .map(ChildGuard)
+                .context("starting a worker process")
+        })
+        .collect::<Result<_>>()?;
+    let (total, by_episodes) = match config.train.budget {
+        Budget::Episodes(n) => (n, true),
+        Budget::Steps(n) => (n, false),
+    };
+    let start = std::time::Instant::now();
+    let last = runtime()?.block_on(async {
+        let cancel = cancel_on_signals();
+        let mut client = client(&url, None).await?;
+        let bar = ProgressBar::new(total);
+        bar.set_style(ProgressStyle::with_template("{bar:40} {pos}/{len} {msg} [{elapsed_precise}<{eta_precise}]")?);
+        let mut stream = client.watch_status(v1::WatchStatusRequest { interval_ms: 500 }).await?.into_inner();
+        let mut last = None;
+        loop {
+            tokio::select! {
+                next = stream.next() => match next {
+                    Some(Ok(s)) => {
+                        bar.set_position(if by_episodes { s.episodes } else { s.env_steps });
+                        bar.set_message(format!("avg return {:.1} | {:.0} updates/s | {:.0} steps/s", s.recent_mean_return, s.updates_per_s, s.ingest_per_s));
+                        last = Some(s);
+                    }
+                    _ => break,
+                },
+                () = cancel.cancelled() => {
+                    bar.set_message("stopping: final checkpoint…");
+                    let _ = client.shutdown(v1::ShutdownRequest {}).await;
+                    break;
+                }
+            }
+        }
+        bar.finish_and_clear();
+        anyhow::Ok(last)
+    })?;
+    let status = learner.0.wait()?;
+    for child in &mut children {
+        // Workers stop when the learner announces the end; give them a moment, then stop them.
+        for _ in 0..50 {
+            if child.0.try_wait()?.is_some() {
+                break;
+            }
+            std::thread::sleep(Duration::from_millis(100));
+        }
+    }
+    drop(children);
+    if !status.success() {
+        bail!("the learner exited with {status}");
+    }
+    if let Some(s) = last {
+        let seconds = start.elapsed().as_secs_f64();
+        println!(
+            "{} episodes, {} env steps, {} updates in {seconds:.1} s; best 50-episode average {:.1} (peak at episode {})",
+            s.episodes, s.env_steps, s.updates, s.best_mean_return, s.convergence_episode
+        );
+    }
+    println!("run folder: {} (episodes.csv, updates.jsonl, checkpoints/)", out.display());
+    Ok(())
+}

@@ -1,0 +1,273 @@
+//! A samples-per-insert rate limiter with DeepMind Reverb's semantics and names.
+//!
+//! One "insert" is a transition entering replay; one "sample" is a gradient update (one minibatch).
+//! With `diff = inserts · samples_per_insert − samples`, the limiter keeps
+//! `min_diff ≤ diff ≤ max_diff`, where `min_diff = samples_per_insert · min_size − error_buffer` and
+//! `max_diff = samples_per_insert · min_size + error_buffer`: sampling waits while it would take diff
+//! below `min_diff` (or fewer than `min_size` transitions were inserted), inserting waits while diff is
+//! above `max_diff`. Inserts arrive in batches: a batch is admitted when diff is at most `max_diff`
+//! before it, so diff may exceed `max_diff` by one batch, which sampling then works off.
+//!
+//! Why it cannot deadlock: before `min_size` inserts, diff < `samples_per_insert · min_size` ≤ `max_diff`,
+//! so inserts pass; after, whenever inserts wait (diff > `max_diff`), diff − 1 ≥ `min_diff` holds as
+//! long as the window `max_diff − min_diff = 2 · error_buffer` is at least 1, so samples pass. The
+//! constructor rejects a smaller window. Workers coming and going only change who inserts.
+//!
+//! Names say what a call does: `can_*` never blocks; `await_and_finalize_*` waits until allowed, then
+//! commits; `cancel` wakes every waiter, whose wait then fails.
+
+use std::sync::{Condvar, Mutex};
+use std::time::{Duration, Instant};
+
+use serde::{Deserialize, Serialize};
+
+/// Why a wait ended without committing.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum RateLimitError {
+    /// The deadline passed first.
+    #[error("rate limiter: deadline exceeded")]
+    DeadlineExceeded,
+    /// [`RateLimiter::cancel`] was called.
+    #[error("rate limiter: cancelled")]
+    Cancelled,
+    /// The parameters cannot work.
+    #[error("rate limiter: {0}")]
+    Invalid(String),
+}
+
+/// Counters that round-trip through a checkpoint.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+pub struct RateLimiterState {
+    /// Transitions admitted.
+    pub inserts: u64,
+    /// Updates admitted.
+    pub samples: u64,
+}
+
+#[derive(Debug)]
+struct Inner {
+    state: RateLimiterState,
+    cancelled: bool,
+}
+
+/// The limiter; shared between the learner thread (samples) and the ingest handlers (inserts).
+#[derive(Debug)]
+pub struct RateLimiter {
+    samples_per_insert: f64,
+    min_size: u64,
+    min_diff: f64,
+    max_diff: f64,
+    inner: Mutex<Inner>,
+    changed: Condvar,
+    changed_async: tokio::sync::Notify,
+}
+
+impl RateLimiter {
+    /// A limiter keeping `samples_per_insert` updates per transition, sampling from `min_size`
+    /// transitions on, with `error_buffer` slack each way.
+    pub fn new(samples_per_insert: f64, min_size: u64, error_buffer: f64) -> Result<Self, RateLimitError> {
+        if !(samples_per_insert > 0.0 && samples_per_insert.is_finite()) {
+            return Err(RateLimitError::Invalid(format!("samples_per_insert {samples_per_insert} must be positive")));
+        }
+        if min_size == 0 {
+            return Err(RateLimitError::Invalid("min_size must be at least 1".into()));
+        }
+        if error_buffer.is_nan() || 2.0 * error_buffer < 1.0 {
+            return Err(RateLimitError::Invalid(format!(
+                "error_buffer {error_buffer} leaves no room for one sample: inserts and samples could both wait forever"
+            )));
+        }
+        let centre = samples_per_insert * min_size as f64;
+        Ok(Self {
+            samples_per_insert,
+            min_size,
+            min_diff: centre - error_buffer,
+            max_diff: centre + error_buffer,
+            inner: Mutex::new(Inner { state: RateLimiterState::default(), cancelled: false }),
+            changed: Condvar::new(),
+            changed_async: tokio::sync::Notify::new(),
+        })
+    }
+
+    fn diff(&self, s: &RateLimiterState) -> f64 {
+        s.inserts as f64 * self.samples_per_insert - s.samples as f64
+    }
+
+    fn insert_allowed(&self, s: &RateLimiterState) -> bool {
+        self.diff(s) <= self.max_diff
+    }
+
+    fn sample_allowed(&self, s: &RateLimiterState) -> bool {
+        s.inserts >= self.min_size && self.diff(s) - 1.0 >= self.min_diff
+    }
+
+    fn notify_all(&self) {
+        self.changed.notify_all();
+        self.changed_async.notify_waiters();
+    }
+
+    /// Whether a batch could be inserted now (never blocks, commits nothing).
+    pub fn can_insert(&self) -> bool {
+        self.insert_allowed(&self.inner.lock().expect("rate limiter lock").state)
+    }
+
+    /// Whether one sample could be taken now (never blocks, commits nothing).
+    pub fn can_sample(&self) -> bool {
+        self.sample_allowed(&self.inner.lock().expect("rate limiter lock").state)
+    }
+
+    /// Waits (asynchronously) until `n` transitions may be inserted, then counts them as inserted.
+    pub async fn await_and_finalize_insert(&self, n: u64, timeout: Duration) -> Result<(), RateLimitError> {
+        let deadline = tokio::time::Instant::now() + timeout;
+        loop {
+            let notified = self.changed_async.notified();
+            tokio::pin!(notified);
+            notified.as_mut().enable();
+            {
+                let mut inner = self.inner.lock().expect("rate limiter lock");
+                if inner.cancelled {
+                    return Err(RateLimitError::Cancelled);
+                }
+                if self.insert_allowed(&inner.state) {
+                    inner.state.inserts += n;
+                    drop(inner);
+                    self.notify_all();
+                    return Ok(());
+                }
+            }
+            if tokio::time::timeout_at(deadline, notified).await.is_err() {
+                return Err(RateLimitError::DeadlineExceeded);
+            }
+        }
+    }
+
+    /// Waits (blocking the calling thread) until one sample may be taken, then counts it.
+    pub fn await_and_finalize_sample(&self, timeout: Duration) -> Result<(), RateLimitError> {
+        let deadline = Instant::now() + timeout;
+        let mut inner = self.inner.lock().expect("rate limiter lock");
+        loop {
+            if inner.cancelled {
+                return Err(RateLimitError::Cancelled);
+            }
+            if self.sample_allowed(&inner.state) {
+                inner.state.samples += 1;
+                drop(inner);
+                self.notify_all();
+                return Ok(());
+            }
+            let now = Instant::now();
+            if now >= deadline {
+                return Err(RateLimitError::DeadlineExceeded);
+            }
+            inner = self.changed.wait_timeout(inner, deadline - now).expect("rate limiter lock").0;
+        }
+    }
+
+    /// Wakes every waiter; their waits and all later ones fail with `Cancelled`.
+    pub fn cancel(&self) {
+        self.inner.lock().expect("rate limiter lock").cancelled = true;
+        self.notify_all();
+    }
+
+    /// The counters, for status and checkpoints.
+    pub fn state(&self) -> RateLimiterState {
+        self.inner.lock().expect("rate limiter lock").state
+    }
+
+    /// Restores counters from a checkpoint.
+    pub fn restore(&self, state: RateLimiterState) {
+        self.inner.lock().expect("rate limiter lock").state = state;
+        self.notify_all();
+    }
+
+    /// One line for status: counters, diff and window.
+    pub fn describe(&self) -> String {
+        let s = self.state();
+        format!(
+            "inserts {} samples {} diff {:.0} in [{:.0}, {:.0}] (samples_per_insert {}, min_size {})",
+            s.inserts,
+            s.samples,
+            self.diff(&s),
+            self.min_diff,
+            self.max_diff,
+            self.samples_per_insert,
+            self.min_size
+        )
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::sync::Arc;
+
+    #[test]
+    fn rejects_parameters_that_would_deadlock() {
+        assert!(RateLimiter::new(1.0, 64, 0.4).is_err());
+        assert!(RateLimiter::new(0.0, 64, 1000.0).is_err());
+        assert!(RateLimiter::new(1.0, 0, 1000.0).is_err());
+        assert!(RateLimiter::new(1.0, 64, f64::NAN).is_err());
+        assert!(RateLimiter::new(1.0, 64, 0.5).is_ok());
+    }
+
+    #[test]
+    fn sampling_waits_for_min_size_then_keeps_the_ratio() {
+        let limiter = RateLimiter::new(1.0, 4, 8.0).unwrap();
+        assert!(!limiter.can_sample());
+        assert_eq!(limiter.await_and_finalize_sample(Duration::from_millis(10)), Err(RateLimitError::DeadlineExceeded));
+        let rt = tokio::runtime::Builder::new_current_thread().enable_time().build().unwrap();
+        rt.block_on(limiter.await_and_finalize_insert(4, Duration::from_secs(1))).unwrap();
+        // diff = 4, min_diff = −4: 8 samples are allowed (diff may go to −4), the 9th waits.
+        for _ in 0..8 {
+            limiter.await_and_finalize_sample(Duration::from_millis(10)).unwrap();
+        }
+        assert!(!limiter.can_sample());
+        assert_eq!(limiter.state(), RateLimiterState { inserts: 4, samples: 8 });
+    }
+
+    #[test]
+    fn inserting_waits_for_sampling_and_cancel_wakes_everyone() {
+        let limiter = Arc::new(RateLimiter::new(1.0, 1, 4.0).unwrap());
+        let rt = tokio::runtime::Builder::new_current_thread().enable_time().build().unwrap();
+        // max_diff = 5: inserts of 4 at diff 0 and 4 pass; diff 8 > 5 blocks.
+        rt.block_on(async {
+            limiter.await_and_finalize_insert(4, Duration::from_secs(1)).await.unwrap();
+            limiter.await_and_finalize_insert(4, Duration::from_secs(1)).await.unwrap();
+            assert!(!limiter.can_insert());
+            assert_eq!(
+                limiter.await_and_finalize_insert(4, Duration::from_millis(20)).await,
+                Err(RateLimitError::DeadlineExceeded)
+            );
+        });
+        // A sampler thread makes room; the waiting insert then goes through.
+        let sampler = {
+            let limiter = limiter.clone();
+            std::thread::spawn(move || {
+                for _ in 0..3 {
+                    limiter.await_and_finalize_sample(Duration::from_secs(1)).unwrap();
+                }
+            })
+        };
+        rt.block_on(limiter.await_and_finalize_insert(4, Duration::from_secs(5))).unwrap();
+        sampler.join().unwrap();
+        let waiter = {
+            let limiter = limiter.clone();
+            std::thread::spawn(move || {
+                // Drain what is allowed, then wait until cancelled.
+                loop {
+                    match limiter.await_and_finalize_sample(Duration::from_secs(30)) {
+                        Ok(()) => continue,
+                        Err(e) => return e,
+                    }
+                }
+            })
+        };
+        std::thread::sleep(Duration::from_millis(50));
+        limiter.cancel();
+        assert_eq!(waiter.join().unwrap(), RateLimitError::Cancelled);
+        assert_eq!(
+            rt.block_on(limiter.await_and_finalize_insert(1, Duration::from_secs(1))),
+            Err(RateLimitError::Cancelled)
+        );
+    }
+}
