@@ -1,0 +1,279 @@
+//! The distributed service with real processes and real sockets on loopback: training with two
+//! workers, a worker killed and replaced, the learner killed and resumed, malformed batches, tokens.
+
+use std::io::{BufRead, BufReader};
+use std::path::Path;
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+use rewardmux_proto::v1;
+use rewardmux_proto::v1::learner_client::LearnerClient;
+use tonic::Code;
+
+const CONFIG: &str = r#"
+signals = "paper-cartpole"
+[env]
+id = "CartPole-v1"
+[agent]
+kind = "dqn"
+hidden = [32, 32]
+[strategy]
+kind = "select"
+[train]
+budget = { steps = 100000000 }
+"#;
+
+/// A child process killed (SIGKILL) when dropped.
+struct Proc(Child);
+
+impl Drop for Proc {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
+fn bin() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_rewardmux"))
+}
+
+/// Starts a learner on a free loopback port; returns it and its URL.
+fn learner(dir: &Path, resume: bool, extra: &[&str]) -> (Proc, String) {
+    let config = dir.join("config-in.toml");
+    std::fs::write(&config, CONFIG).unwrap();
+    let mut cmd = bin();
+    cmd.args(["learner", "--listen", "127.0.0.1:0", "--checkpoint-every", "200", "--config"]).arg(&config);
+    if resume {
+        cmd.arg("--resume").arg(dir);
+    } else {
+        cmd.arg("--run-dir").arg(dir);
+    }
+    let mut child = cmd.args(extra).stdout(Stdio::piped()).spawn().unwrap();
+    let mut line = String::new();
+    BufReader::new(child.stdout.take().unwrap()).read_line(&mut line).unwrap();
+    let addr = line.trim().strip_prefix("listening on ").unwrap_or_else(|| panic!("learner said {line:?}")).to_owned();
+    (Proc(child), format!("http://{addr}"))
+}
+
+fn worker(url: &str, name: &str) -> Proc {
+    Proc(
+        bin()
+            .args(["worker", "--learner", url, "--name", name, "--num-envs", "2"])
+            .stdout(Stdio::null())
+            .spawn()
+            .unwrap(),
+    )
+}
+
+async fn status(url: &str) -> v1::LearnerStatus {
+    let mut client = LearnerClient::connect(url.to_owned()).await.unwrap();
+    client.get_status(v1::StatusRequest {}).await.unwrap().into_inner()
+}
+
+/// Polls the status until `done` holds (or fails after `limit`).
+async fn wait_for(
+    url: &str,
+    limit: Duration,
+    what: &str,
+    done: impl Fn(&v1::LearnerStatus) -> bool,
+) -> v1::LearnerStatus {
+    let start = Instant::now();
+    loop {
+        if let Ok(mut client) = LearnerClient::connect(url.to_owned()).await
+            && let Ok(s) = client.get_status(v1::StatusRequest {}).await
+        {
+            let s = s.into_inner();
+            if done(&s) {
+                return s;
+            }
+            assert!(start.elapsed() < limit, "timed out waiting for {what}; last status {s:?}");
+        }
+        assert!(start.elapsed() < limit, "timed out waiting for {what}: learner unreachable");
+        tokio::time::sleep(Duration::from_millis(200)).await;
+    }
+}
+
+fn runtime() -> tokio::runtime::Runtime {
+    tokio::runtime::Builder::new_current_thread().enable_all().build().unwrap()
+}
+
+#[test]
+fn two_workers_train_and_the_counters_agree() {
+    let dir = tempfile::tempdir().unwrap();
+    let (_learner, url) = learner(dir.path(), false, &[]);
+    let (_a, _b) = (worker(&url, "a"), worker(&url, "b"));
+    runtime().block_on(async {
+        let s = wait_for(&url, Duration::from_secs(60), "updates from two workers", |s| {
+            s.updates > 300 && s.workers.len() == 2 && s.workers.iter().all(|w| w.env_steps > 0)
+        })
+        .await;
+        // Every accepted transition is counted once, at the learner and at the worker that sent it.
+        assert_eq!(s.env_steps, s.workers.iter().map(|w| w.env_steps).sum::<u64>());
+        assert!(s.replay_len <= s.env_steps && s.replay_len > 0);
+        assert_eq!(s.rejected_batches, 0);
+        assert!(s.weights_version > 1, "weights were pushed");
+        assert_eq!(s.selection_fraction.len(), 2);
+        assert!((s.selection_fraction.iter().sum::<f64>() - 1.0).abs() < 1e-9);
+        // The rate limiter holds about one update per transition (within its 256-transition slack).
+        assert!((s.updates as f64 - s.env_steps as f64).abs() <= 256.0 + 2.0 * 256.0 + 64.0, "{s:?}");
+    });
+}
+
+#[test]
+fn a_killed_worker_shows_gone_and_a_new_one_joins() {
+    let dir = tempfile::tempdir().unwrap();
+    let (_learner, url) = learner(dir.path(), false, &[]);
+    let mut first = worker(&url, "first");
+    runtime().block_on(async {
+        wait_for(&url, Duration::from_secs(60), "the first worker streaming", |s| {
+            s.workers.iter().any(|w| w.name == "first" && w.env_steps > 500)
+        })
+        .await;
+        first.0.kill().unwrap();
+        first.0.wait().unwrap();
+        let s = wait_for(&url, Duration::from_secs(30), "the killed worker shown disconnected", |s| {
+            s.workers.iter().any(|w| w.name == "first" && !w.connected)
+        })
+        .await;
+        let steps_after_kill = s.env_steps;
+        let _second = worker(&url, "second");
+        let s = wait_for(&url, Duration::from_secs(60), "a new worker streaming", |s| {
+            s.workers.iter().any(|w| w.name == "second" && w.connected && w.env_steps > 0)
+        })
+        .await;
+        assert!(s.env_steps > steps_after_kill, "the learner goes on with the new worker");
+    });
+}
+
+#[test]
+fn a_killed_learner_resumes_and_workers_reconnect() {
+    let dir = tempfile::tempdir().unwrap();
+    let (mut learner_proc, url) = learner(dir.path(), false, &[]);
+    let _worker = worker(&url, "w");
+    let rt = runtime();
+    let before =
+        rt.block_on(wait_for(&url, Duration::from_secs(60), "a checkpoint's worth of updates", |s| s.updates > 700));
+    learner_proc.0.kill().unwrap();
+    learner_proc.0.wait().unwrap();
+    let latest = std::fs::read_to_string(dir.path().join("checkpoints/latest")).unwrap();
+    let saved_updates: u64 = latest.trim().parse().unwrap();
+    assert!(saved_updates >= 200 && saved_updates <= before.updates + 200, "{saved_updates}");
+    // Restart on the same port, so the running worker finds it again by itself.
+    let port = url.rsplit(':').next().unwrap().to_owned();
+    let listen = format!("127.0.0.1:{port}");
+    let config = dir.path().join("config-in.toml");
+    let mut child = bin()
+        .args(["learner", "--listen", &listen, "--checkpoint-every", "200", "--config"])
+        .arg(&config)
+        .arg("--resume")
+        .arg(dir.path())
+        .stdout(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut line = String::new();
+    BufReader::new(child.stdout.take().unwrap()).read_line(&mut line).unwrap();
+    assert!(line.starts_with("listening on"), "{line}");
+    let _resumed = Proc(child);
+    rt.block_on(async {
+        let s = status(&url).await;
+        assert_eq!(s.updates, saved_updates, "updates continue from the checkpoint");
+        assert!(s.replay_len > 0 && s.env_steps >= s.replay_len, "replay restored: {s:?}");
+        assert!(s.weights_version > 1);
+        let resumed = s.clone();
+        let s = wait_for(&url, Duration::from_secs(60), "the worker to reconnect", |s| {
+            s.workers.iter().any(|w| w.connected && w.env_steps > 0) && s.updates > resumed.updates
+        })
+        .await;
+        assert!(s.env_steps > resumed.env_steps && s.weights_version > resumed.weights_version);
+    });
+}
+
+fn batch(worker_id: u32, n: usize) -> v1::TransitionBatch {
+    v1::TransitionBatch {
+        worker_id,
+        len: n as u32,
+        obs: vec![0.01; 4 * n],
+        action: vec![1.0; n],
+        reward: vec![1.0; n],
+        next_obs: vec![0.02; 4 * n],
+        terminated: vec![false; n],
+        truncated: vec![false; n],
+        phi: vec![-0.1; 2 * n],
+        next_phi: vec![-0.2; 2 * n],
+        weights_version: vec![1; n],
+        episodes: vec![],
+    }
+}
+
+#[test]
+fn malformed_batches_are_rejected_with_the_right_code_and_change_nothing() {
+    let dir = tempfile::tempdir().unwrap();
+    let (_learner, url) = learner(dir.path(), false, &[]);
+    type Breaker = fn(&mut v1::TransitionBatch);
+    let cases: Vec<(&str, Breaker, Code, &str)> = vec![
+        ("short obs", |b| b.obs.truncate(7), Code::InvalidArgument, "obs has 7 values"),
+        ("wrong len", |b| b.len = 3, Code::InvalidArgument, "expected"),
+        ("NaN reward", |b| b.reward[0] = f32::NAN, Code::InvalidArgument, "reward[0] = NaN"),
+        ("infinite obs", |b| b.next_obs[5] = f32::INFINITY, Code::InvalidArgument, "next_obs[5] = inf"),
+        ("action outside the space", |b| b.action[1] = 2.0, Code::InvalidArgument, "transition 1: bad action"),
+        ("fractional action", |b| b.action[0] = 0.5, Code::InvalidArgument, "not an integer"),
+        ("missing φ", |b| b.phi.clear(), Code::InvalidArgument, "phi has 0 values"),
+        ("too many", |b| *b = batch(b.worker_id, 5000), Code::InvalidArgument, "exceeds the limit"),
+        ("unknown worker", |b| b.worker_id = 999, Code::FailedPrecondition, "unknown worker id 999"),
+    ];
+    runtime().block_on(async {
+        let mut client = LearnerClient::connect(url.clone()).await.unwrap();
+        let id = client
+            .register(v1::RegisterRequest { name: "probe".into(), num_envs: 1 })
+            .await
+            .unwrap()
+            .into_inner()
+            .worker_id;
+        for (i, (what, breaker, code, message)) in cases.iter().enumerate() {
+            let mut b = batch(id, 2);
+            breaker(&mut b);
+            let err = match client.stream_transitions(tokio_stream::iter(vec![b])).await {
+                Ok(mut acks) => acks.get_mut().message().await.expect_err(what),
+                Err(e) => e,
+            };
+            assert_eq!(err.code(), *code, "{what}: {}", err.message());
+            assert!(err.message().contains(message), "{what}: {}", err.message());
+            let s = client.get_status(v1::StatusRequest {}).await.unwrap().into_inner();
+            assert_eq!((s.env_steps, s.replay_len), (0, 0), "{what}: nothing from a rejected batch enters");
+            assert_eq!(s.rejected_batches, i as u64 + 1);
+        }
+        // The learner keeps serving: a good batch goes in.
+        let mut acks = client.stream_transitions(tokio_stream::iter(vec![batch(id, 3)])).await.unwrap().into_inner();
+        assert_eq!(acks.message().await.unwrap().unwrap().accepted, 3);
+        let s = wait_for(&url, Duration::from_secs(10), "the good batch in replay", |s| s.replay_len == 3).await;
+        assert_eq!(s.env_steps, 3);
+    });
+}
+
+#[test]
+fn calls_without_the_token_are_unauthenticated_and_health_is_open() {
+    let dir = tempfile::tempdir().unwrap();
+    let token_file = dir.path().join("token");
+    std::fs::write(&token_file, "s3cret\n").unwrap();
+    let (_learner, url) = learner(dir.path(), false, &["--token-file", token_file.to_str().unwrap()]);
+    runtime().block_on(async {
+        let mut client = LearnerClient::connect(url.clone()).await.unwrap();
+        let err = client.get_status(v1::StatusRequest {}).await.unwrap_err();
+        assert_eq!(err.code(), Code::Unauthenticated);
+        assert!(err.message().contains("missing bearer token"));
+        let err = client.register(v1::RegisterRequest { name: "x".into(), num_envs: 1 }).await.unwrap_err();
+        assert_eq!(err.code(), Code::Unauthenticated);
+        let mut wrong = tonic::Request::new(v1::StatusRequest {});
+        wrong.metadata_mut().insert("authorization", "Bearer guess".parse().unwrap());
+        let err = client.get_status(wrong).await.unwrap_err();
+        assert_eq!((err.code(), err.message()), (Code::Unauthenticated, "wrong bearer token"));
+        let mut right = tonic::Request::new(v1::StatusRequest {});
+        right.metadata_mut().insert("authorization", "Bearer s3cret".parse().unwrap());
+        let s = client.get_status(right).await.unwrap().into_inner();
+        assert!(s.workers.is_empty(), "the rejected register changed nothing");
+        let channel = tonic::transport::Endpoint::from_shared(url.clone()).unwrap().connect().await.unwrap();
+        let mut health = tonic_health::pb::health_client::HealthClient::new(channel);
+        let reply = health.check(tonic_health::pb::HealthCheckRequest { service: String::new() }).await.unwrap();
+        assert_eq!(reply.into_inner().status, tonic_health::pb::health_check_response::ServingStatus::Serving as i32);
+    });
+}
