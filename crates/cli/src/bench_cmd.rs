@@ -202,3 +202,93 @@ pub fn updates(seconds: f64, json: bool, out: &mut impl Write) -> Result<()> {
     }
     Ok(())
 }
+
+/// Transitions per second from a client stream into a real learner's replay over loopback, for
+/// CartPole- and Reacher-shaped batches of `batch` transitions (learning held off, so only ingest runs).
+pub fn ingest(total: usize, batch: usize, json: bool, out: &mut impl Write) -> Result<()> {
+    use rewardmux_proto::v1;
+    use rewardmux_proto::v1::learner_client::LearnerClient;
+    use rewardmux_service::learner::{
+        CONNECTION_WINDOW_BYTES, LearnerOptions, MAX_MESSAGE_BYTES, STREAM_WINDOW_BYTES, start_learner,
+    };
+
+    let rt = tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build()?;
+    let mut rows = Vec::new();
+    for (env_id, signals, agent) in
+        [("CartPole-v1", "paper-cartpole", "kind = \"dqn\""), ("Reacher-v5", "paper-reacher", "kind = \"ddpg\"")]
+    {
+        // learning_starts above the total: the learner only inserts, and the rate limiter never holds back.
+        let config = rewardmux_learn::RunConfig::from_toml(&format!(
+            "signals = \"{signals}\"\n[env]\nid = \"{env_id}\"\n[agent]\n{agent}\nreplay_capacity = {total}\n\
+             [train]\nlearning_starts = {}\n",
+            total + 1
+        ))?;
+        let env = make(&config.env)?;
+        let (d, space) = (env.observation_space().flat_dim(), env.action_space().clone());
+        let mut rng = ChaCha8Rng::seed_from_u64(0);
+        let actions: Vec<f32> = random_actions(&space, batch, &mut rng).concat();
+        let dir = tempfile::tempdir()?;
+        let mut options = LearnerOptions::new(config, dir.path().to_owned());
+        options.max_batch_transitions = batch;
+        options.checkpoint_every = 0;
+        let rate = rt.block_on(async {
+            let cancel = tokio_util::sync::CancellationToken::new();
+            let running = start_learner(options, "127.0.0.1:0".parse()?, cancel.clone()).await?;
+            let url = format!("http://{}", running.addr);
+            let server = tokio::spawn(running.run());
+            let channel = tonic::transport::Endpoint::from_shared(url)?
+                .initial_stream_window_size(STREAM_WINDOW_BYTES)
+                .initial_connection_window_size(CONNECTION_WINDOW_BYTES)
+                .connect()
+                .await?;
+            let mut client = LearnerClient::new(channel)
+                .max_encoding_message_size(MAX_MESSAGE_BYTES)
+                .max_decoding_message_size(MAX_MESSAGE_BYTES);
+            let id = client
+                .register(v1::RegisterRequest { name: "bench".into(), num_envs: 1 })
+                .await?
+                .into_inner()
+                .worker_id;
+            let message = v1::TransitionBatch {
+                worker_id: id,
+                len: batch as u32,
+                obs: vec![0.01; batch * d],
+                action: actions.clone(),
+                reward: vec![1.0; batch],
+                next_obs: vec![0.02; batch * d],
+                terminated: vec![false; batch],
+                truncated: vec![false; batch],
+                phi: vec![-0.1; batch * 2],
+                next_phi: vec![-0.2; batch * 2],
+                weights_version: vec![1; batch],
+                episodes: vec![],
+            };
+            let batches = total / batch;
+            let start = Instant::now();
+            let mut acks = client.stream_transitions(tokio_stream::iter(vec![message; batches])).await?.into_inner();
+            while acks.message().await?.is_some() {}
+            // Inserts happen in order on the learner thread: wait until the last one is in replay.
+            loop {
+                let s = client.get_status(v1::StatusRequest {}).await?.into_inner();
+                if s.replay_len as usize >= batches * batch {
+                    break;
+                }
+                tokio::time::sleep(Duration::from_millis(1)).await;
+            }
+            let rate = (batches * batch) as f64 / start.elapsed().as_secs_f64();
+            cancel.cancel();
+            server.await??;
+            anyhow::Ok(rate)
+        })?;
+        rows.push(Row { name: format!("{env_id} batches of {batch}"), steps_per_s: rate });
+    }
+    if json {
+        writeln!(out, "{}", serde_json::to_string(&rows)?)?;
+    } else {
+        writeln!(out, "| batch | transitions/s into replay over loopback |\n|---|---:|")?;
+        for row in &rows {
+            writeln!(out, "| {} | {:.0} |", row.name, row.steps_per_s)?;
+        }
+    }
+    Ok(())
+}

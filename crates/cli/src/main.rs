@@ -123,6 +123,18 @@ enum Command {
 
 #[derive(Subcommand)]
 enum BenchCommand {
+    /// Transitions per second streamed into a real learner's replay over loopback.
+    Ingest {
+        /// Transitions to send.
+        #[arg(long, default_value_t = 2_000_000)]
+        total: usize,
+        /// Transitions per batch.
+        #[arg(long, default_value_t = 4096)]
+        batch: usize,
+        /// Print one JSON list instead of a Markdown table.
+        #[arg(long)]
+        json: bool,
+    },
     /// Gradient updates per second per agent and strategy (batch 64, one libtorch thread).
     Updates {
         /// Seconds spent on each row.
@@ -207,6 +219,9 @@ fn main() -> ExitCode {
             train_cmd::load_config(&config).and_then(|c| train_cmd::train(c, &out, quiet))
         }
         Command::Bench { command: BenchCommand::Envs { seconds, json } } => bench_cmd::envs(seconds, json, &mut stdout),
+        Command::Bench { command: BenchCommand::Ingest { total, batch, json } } => {
+            bench_cmd::ingest(total, batch, json, &mut stdout)
+        }
         Command::Bench { command: BenchCommand::Updates { seconds, json } } => {
             bench_cmd::updates(seconds, json, &mut stdout)
         }

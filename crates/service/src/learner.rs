@@ -37,6 +37,12 @@ use crate::rate_limiter::{RateLimitError, RateLimiter, RateLimiterState};
 /// Largest gRPC message the learner accepts (a batch of 4096 Reacher transitions is ~0.5 MB).
 pub const MAX_MESSAGE_BYTES: usize = 16 << 20;
 
+/// HTTP/2 flow-control windows of the learner's connections. The 64 KiB default needs several round
+/// trips per large batch; flow control toward the rate limiter is the workers' credits, not these.
+pub const STREAM_WINDOW_BYTES: u32 = 4 << 20;
+/// Connection-wide window (all streams of one worker).
+pub const CONNECTION_WINDOW_BYTES: u32 = 16 << 20;
+
 /// Transitions the workers may run ahead of (or behind) the configured replay ratio: one default
 /// worker batch, so the ratio holds within a batch whatever the relative speeds.
 pub const RATE_LIMITER_SLACK: f64 = 256.0;
@@ -688,6 +694,8 @@ pub async fn start_learner(
         .max_decoding_message_size(MAX_MESSAGE_BYTES)
         .max_encoding_message_size(MAX_MESSAGE_BYTES);
     let router = tonic::transport::Server::builder()
+        .initial_stream_window_size(STREAM_WINDOW_BYTES)
+        .initial_connection_window_size(CONNECTION_WINDOW_BYTES)
         .add_service(health)
         .add_service(tonic::service::interceptor::InterceptedService::new(service, auth.clone()))
         .add_service(tonic::service::interceptor::InterceptedService::new(reflection, auth));

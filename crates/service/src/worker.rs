@@ -24,7 +24,7 @@ use tonic::{Request, Response, Status};
 use crate::ServiceError;
 use crate::auth::{AttachToken, RequireToken};
 use crate::convert::push_transition;
-use crate::learner::MAX_MESSAGE_BYTES;
+use crate::learner::{CONNECTION_WINDOW_BYTES, MAX_MESSAGE_BYTES, STREAM_WINDOW_BYTES};
 
 /// Runtime settings of a worker.
 #[derive(Debug, Clone)]
@@ -73,6 +73,8 @@ async fn connect(options: &WorkerOptions) -> Result<Client, ServiceError> {
     let channel = tonic::transport::Endpoint::from_shared(options.learner.clone())
         .map_err(|e| ServiceError::Setup(format!("learner URL {:?}: {e}", options.learner)))?
         .connect_timeout(Duration::from_secs(5))
+        .initial_stream_window_size(STREAM_WINDOW_BYTES)
+        .initial_connection_window_size(CONNECTION_WINDOW_BYTES)
         .connect()
         .await?;
     Ok(LearnerClient::with_interceptor(channel, AttachToken::new(options.token.as_deref())?)
