@@ -285,8 +285,14 @@ pub fn run(config_path: Option<&Path>, config: &RunConfig, workers: usize, out: 
     if let Some(s) = last {
         let seconds = start.elapsed().as_secs_f64();
         println!(
-            "{} episodes, {} env steps, {} updates in {seconds:.1} s; best 50-episode average {:.1} (peak at episode {})",
-            s.episodes, s.env_steps, s.updates, s.best_mean_return, s.convergence_episode
+            "{} episodes, {} env steps, {} updates in {seconds:.1} s ({:.0} updates/s); best 50-episode average {:.1} \
+             (peak at episode {})",
+            s.episodes,
+            s.env_steps,
+            s.updates,
+            s.updates as f64 / seconds,
+            s.best_mean_return,
+            s.convergence_episode
         );
     }
     println!("run folder: {} (episodes.csv, updates.jsonl, checkpoints/)", out.display());
