@@ -1,0 +1,42 @@
+//! Every shipped run config parses, validates and builds a trainer; bad configs fail with reasons.
+
+use rewardmux_learn::{RunConfig, Trainer};
+
+#[test]
+fn every_shipped_config_builds_a_trainer() {
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs");
+    let mut files = Vec::new();
+    for dir in [root.clone(), root.join("paper")] {
+        for entry in std::fs::read_dir(&dir).unwrap() {
+            let path = entry.unwrap().path();
+            if path.extension().is_some_and(|e| e == "toml") {
+                files.push(path);
+            }
+        }
+    }
+    assert!(files.len() >= 9, "{files:?}");
+    for path in files {
+        let text = std::fs::read_to_string(&path).unwrap();
+        let config = RunConfig::from_toml(&text).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+        Trainer::new(config).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    }
+}
+
+#[test]
+fn inconsistent_configs_are_rejected_with_reasons() {
+    let base = |agent: &str, env: &str, extra: &str| {
+        format!("signals = \"paper-cartpole\"\n[env]\nid = \"{env}\"\n[agent]\nkind = \"{agent}\"\n{extra}")
+    };
+    let err = |text: String| RunConfig::from_toml(&text).unwrap_err().to_string();
+    assert!(err(base("ddpg", "CartPole-v1", "")).contains("ddpg needs continuous actions"));
+    assert!(err(base("dqn", "CartPole-v1", "batch_size = 0")).contains("batch size 0"));
+    assert!(err(base("dqn", "CartPole-v1", "gamma = 1.5")).contains("gamma 1.5"));
+    assert!(err(base("dqn", "CartPole-v1", "learning_rate = 0.1")).contains("unknown field `learning_rate`"));
+    assert!(
+        err(base("dqn", "CartPole-v1", "[strategy]\nkind = \"sum\"\nweights = [1.0]"))
+            .contains("1 weights for 2 signals")
+    );
+    assert!(err(base("dqn", "Nope-v0", "")).contains("unknown environment"));
+    let no_signals = "[env]\nid = \"CartPole-v1\"\n[agent]\nkind = \"dqn\"\n[strategy]\nkind = \"select\"\n";
+    assert!(err(no_signals.into()).contains("needs at least one shaping signal"));
+}
