@@ -2,6 +2,7 @@
 
 mod bench_cmd;
 mod env_cmd;
+mod plot_cmd;
 mod service_cmd;
 mod train_cmd;
 

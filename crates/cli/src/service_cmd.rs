@@ -295,6 +295,11 @@ pub fn run(config_path: Option<&Path>, config: &RunConfig, workers: usize, out: 
             s.convergence_episode
         );
     }
-    println!("run folder: {} (episodes.csv, updates.jsonl, checkpoints/)", out.display());
+    let title = format!("{} - {}", config.env.id, config.strategy.name());
+    match crate::plot_cmd::run_folder_curve(out, &title) {
+        Ok(png) => println!("learning curve: {}", png.display()),
+        Err(e) => eprintln!("no learning curve: {e:#}"),
+    }
+    println!("run folder: {} (episodes.csv, updates.jsonl, learning-curve.png, checkpoints/)", out.display());
     Ok(())
 }

@@ -21,6 +21,7 @@ pub fn train(config: RunConfig, out: &Path, quiet: bool) -> Result<()> {
         Budget::Episodes(n) | Budget::Steps(n) => n,
     };
     let by_episodes = matches!(config.train.budget, Budget::Episodes(_));
+    let title = format!("{} - {}", config.env.id, config.strategy.name());
     let mut trainer = Trainer::new(config)?;
     trainer.write_to(out, false)?;
     let bar = if quiet { ProgressBar::hidden() } else { ProgressBar::new(total) };
@@ -47,6 +48,7 @@ pub fn train(config: RunConfig, out: &Path, quiet: bool) -> Result<()> {
         Some(c) => println!("50-episode moving average peaks at episode {} with {:.2}", c.episode, c.value),
         None => println!("fewer than 50 episodes: no moving average yet"),
     }
-    println!("run folder: {} (checkpoint {})", out.display(), checkpoint.display());
+    let png = crate::plot_cmd::run_folder_curve(out, &title)?;
+    println!("run folder: {} (checkpoint {}, {})", out.display(), checkpoint.display(), png.display());
     Ok(())
 }
