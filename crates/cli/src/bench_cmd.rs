@@ -106,11 +106,16 @@ pub fn envs(seconds: f64, json: bool, out: &mut impl Write) -> Result<()> {
         }),
     });
     let rows = median_rates(cases, seconds);
+    write_rows(&rows, json, "environment | steps/s (1 core)", out)
+}
+
+/// Rows as one JSON list, or as a two-column Markdown table under `header` ("name | unit").
+fn write_rows(rows: &[Row], json: bool, header: &str, out: &mut impl Write) -> Result<()> {
     if json {
-        writeln!(out, "{}", serde_json::to_string(&rows)?)?;
+        writeln!(out, "{}", serde_json::to_string(rows)?)?;
     } else {
-        writeln!(out, "| environment | steps/s (1 core) |\n|---|---:|")?;
-        for row in &rows {
+        writeln!(out, "| {header} |\n|---|---:|")?;
+        for row in rows {
             writeln!(out, "| {} | {:.0} |", row.name, row.steps_per_s)?;
         }
     }
@@ -282,13 +287,5 @@ pub fn ingest(total: usize, batch: usize, json: bool, out: &mut impl Write) -> R
         })?;
         rows.push(Row { name: format!("{env_id} batches of {batch}"), steps_per_s: rate });
     }
-    if json {
-        writeln!(out, "{}", serde_json::to_string(&rows)?)?;
-    } else {
-        writeln!(out, "| batch | transitions/s into replay over loopback |\n|---|---:|")?;
-        for row in &rows {
-            writeln!(out, "| {} | {:.0} |", row.name, row.steps_per_s)?;
-        }
-    }
-    Ok(())
+    write_rows(&rows, json, "batch | transitions/s into replay over loopback", out)
 }

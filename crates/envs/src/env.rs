@@ -13,14 +13,29 @@ pub struct Step {
     pub truncated: bool,
 }
 
+/// An environment's observation and action spaces.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Spaces {
+    /// What observations look like.
+    pub observation: Space,
+    /// What actions look like.
+    pub action: Space,
+}
+
 /// A simulator with Gymnasium's `reset` / `step`. Stepping writes into caller buffers and allocates nothing.
 ///
 /// `step` assumes a valid action (see [`Space::check`]); callers that take actions from outside check first.
 pub trait Env: Send {
+    /// The observation and action spaces.
+    fn spaces(&self) -> &Spaces;
     /// The space of observations.
-    fn observation_space(&self) -> &Space;
+    fn observation_space(&self) -> &Space {
+        &self.spaces().observation
+    }
     /// The space of actions.
-    fn action_space(&self) -> &Space;
+    fn action_space(&self) -> &Space {
+        &self.spaces().action
+    }
     /// Samples an initial state from Gymnasium's initial-state ranges and writes its observation.
     /// `seed` re-seeds the environment's generator; `None` continues its stream.
     fn reset(&mut self, seed: Option<u64>, obs: &mut [f32]);

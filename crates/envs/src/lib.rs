@@ -23,7 +23,7 @@ mod space;
 mod vector;
 
 pub use classic::{CartPole, ContinuousCarReward, MountainCar, MountainCarContinuous, Pendulum};
-pub use env::{Env, Step};
+pub use env::{Env, Spaces, Step};
 pub use reacher::{REACHER_XML, Reacher};
 pub use registry::{ENV_SPECS, EnvConfig, EnvSpec, TimeLimit, make, spec};
 pub use signals::{SignalDef, SignalSet, SignalsConfig, potential_difference};

@@ -11,7 +11,7 @@ use mujoco_rs::prelude::*;
 use rand::Rng;
 
 use crate::classic::{ResetRng, check_state};
-use crate::{Env, EnvError, Space, Step};
+use crate::{Env, EnvError, Space, Spaces, Step};
 
 /// The MJCF model of Reacher (public for benchmarks that step raw MuJoCo on the same model).
 pub const REACHER_XML: &str = include_str!("../assets/reacher.xml");
@@ -30,8 +30,7 @@ pub struct Reacher {
     fingertip: usize,
     target: usize,
     rng: ResetRng,
-    observation_space: Space,
-    action_space: Space,
+    spaces: Spaces,
 }
 
 impl std::fmt::Debug for Reacher {
@@ -50,8 +49,10 @@ impl Default for Reacher {
             fingertip,
             target,
             rng: ResetRng::default(),
-            observation_space: Space::uniform_box(10, f32::NEG_INFINITY, f32::INFINITY),
-            action_space: Space::uniform_box(2, -1.0, 1.0),
+            spaces: Spaces {
+                observation: Space::uniform_box(10, f32::NEG_INFINITY, f32::INFINITY),
+                action: Space::uniform_box(2, -1.0, 1.0),
+            },
         }
     }
 }
@@ -92,12 +93,8 @@ impl Reacher {
 }
 
 impl Env for Reacher {
-    fn observation_space(&self) -> &Space {
-        &self.observation_space
-    }
-
-    fn action_space(&self) -> &Space {
-        &self.action_space
+    fn spaces(&self) -> &Spaces {
+        &self.spaces
     }
 
     fn reset(&mut self, seed: Option<u64>, obs: &mut [f32]) {

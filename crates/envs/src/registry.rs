@@ -3,7 +3,7 @@
 use serde::{Deserialize, Serialize};
 
 use crate::classic::{CartPole, ContinuousCarReward, MountainCar, MountainCarContinuous, Pendulum};
-use crate::{Env, EnvError, Reacher, Space, Step};
+use crate::{Env, EnvError, Reacher, Spaces, Step};
 
 /// What is known of an environment id before making it.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -167,12 +167,8 @@ impl TimeLimit {
 }
 
 impl Env for TimeLimit {
-    fn observation_space(&self) -> &Space {
-        self.env.observation_space()
-    }
-
-    fn action_space(&self) -> &Space {
-        self.env.action_space()
+    fn spaces(&self) -> &Spaces {
+        self.env.spaces()
     }
 
     fn reset(&mut self, seed: Option<u64>, obs: &mut [f32]) {

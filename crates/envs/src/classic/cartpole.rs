@@ -4,7 +4,7 @@
 use rand::Rng;
 
 use super::{ResetRng, check_state};
-use crate::{Env, EnvError, Space, Step};
+use crate::{Env, EnvError, Space, Spaces, Step};
 
 const GRAVITY: f64 = 9.8;
 const MASS_CART: f64 = 1.0;
@@ -23,8 +23,7 @@ pub struct CartPole {
     /// `[x, x_dot, theta, theta_dot]`.
     state: [f64; 4],
     rng: ResetRng,
-    observation_space: Space,
-    action_space: Space,
+    spaces: Spaces,
 }
 
 impl Default for CartPole {
@@ -33,8 +32,10 @@ impl Default for CartPole {
         Self {
             state: [0.0; 4],
             rng: ResetRng::default(),
-            observation_space: Space::Box { low: high.map(|h| -h).to_vec(), high: high.to_vec() },
-            action_space: Space::Discrete { n: 2 },
+            spaces: Spaces {
+                observation: Space::Box { low: high.map(|h| -h).to_vec(), high: high.to_vec() },
+                action: Space::Discrete { n: 2 },
+            },
         }
     }
 }
@@ -48,12 +49,8 @@ impl CartPole {
 }
 
 impl Env for CartPole {
-    fn observation_space(&self) -> &Space {
-        &self.observation_space
-    }
-
-    fn action_space(&self) -> &Space {
-        &self.action_space
+    fn spaces(&self) -> &Spaces {
+        &self.spaces
     }
 
     fn reset(&mut self, seed: Option<u64>, obs: &mut [f32]) {

@@ -8,7 +8,7 @@ use rand::Rng;
 use serde::{Deserialize, Serialize};
 
 use super::{ResetRng, check_state};
-use crate::{Env, EnvError, Space, Step};
+use crate::{Env, EnvError, Space, Spaces, Step};
 
 const MIN_POSITION: f64 = -1.2;
 const MAX_POSITION: f64 = 0.6;
@@ -46,8 +46,7 @@ pub struct MountainCar {
     /// `[position, velocity]`.
     state: [f64; 2],
     rng: ResetRng,
-    observation_space: Space,
-    action_space: Space,
+    spaces: Spaces,
 }
 
 impl Default for MountainCar {
@@ -55,19 +54,14 @@ impl Default for MountainCar {
         Self {
             state: [0.0; 2],
             rng: ResetRng::default(),
-            observation_space: observation_space(),
-            action_space: Space::Discrete { n: 3 },
+            spaces: Spaces { observation: observation_space(), action: Space::Discrete { n: 3 } },
         }
     }
 }
 
 impl Env for MountainCar {
-    fn observation_space(&self) -> &Space {
-        &self.observation_space
-    }
-
-    fn action_space(&self) -> &Space {
-        &self.action_space
+    fn spaces(&self) -> &Spaces {
+        &self.spaces
     }
 
     fn reset(&mut self, seed: Option<u64>, obs: &mut [f32]) {
@@ -115,8 +109,7 @@ pub struct MountainCarContinuous {
     state_is_f32: bool,
     reward: ContinuousCarReward,
     rng: ResetRng,
-    observation_space: Space,
-    action_space: Space,
+    spaces: Spaces,
 }
 
 impl MountainCarContinuous {
@@ -127,19 +120,14 @@ impl MountainCarContinuous {
             state_is_f32: false,
             reward,
             rng: ResetRng::default(),
-            observation_space: observation_space(),
-            action_space: Space::uniform_box(1, -1.0, 1.0),
+            spaces: Spaces { observation: observation_space(), action: Space::uniform_box(1, -1.0, 1.0) },
         }
     }
 }
 
 impl Env for MountainCarContinuous {
-    fn observation_space(&self) -> &Space {
-        &self.observation_space
-    }
-
-    fn action_space(&self) -> &Space {
-        &self.action_space
+    fn spaces(&self) -> &Spaces {
+        &self.spaces
     }
 
     fn reset(&mut self, seed: Option<u64>, obs: &mut [f32]) {

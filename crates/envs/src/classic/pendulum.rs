@@ -5,7 +5,7 @@ use rand::Rng;
 use std::f64::consts::PI;
 
 use super::{ResetRng, check_state};
-use crate::{Env, EnvError, Space, Step};
+use crate::{Env, EnvError, Space, Spaces, Step};
 
 const MAX_SPEED: f64 = 8.0;
 const MAX_TORQUE: f32 = 2.0;
@@ -18,8 +18,7 @@ pub struct Pendulum {
     /// `[theta, theta_dot]`, theta = 0 upright.
     state: [f64; 2],
     rng: ResetRng,
-    observation_space: Space,
-    action_space: Space,
+    spaces: Spaces,
 }
 
 impl Default for Pendulum {
@@ -27,11 +26,13 @@ impl Default for Pendulum {
         Self {
             state: [0.0; 2],
             rng: ResetRng::default(),
-            observation_space: Space::Box {
-                low: vec![-1.0, -1.0, -MAX_SPEED as f32],
-                high: vec![1.0, 1.0, MAX_SPEED as f32],
+            spaces: Spaces {
+                observation: Space::Box {
+                    low: vec![-1.0, -1.0, -MAX_SPEED as f32],
+                    high: vec![1.0, 1.0, MAX_SPEED as f32],
+                },
+                action: Space::uniform_box(1, -MAX_TORQUE, MAX_TORQUE),
             },
-            action_space: Space::uniform_box(1, -MAX_TORQUE, MAX_TORQUE),
         }
     }
 }
@@ -51,12 +52,8 @@ impl Pendulum {
 }
 
 impl Env for Pendulum {
-    fn observation_space(&self) -> &Space {
-        &self.observation_space
-    }
-
-    fn action_space(&self) -> &Space {
-        &self.action_space
+    fn spaces(&self) -> &Spaces {
+        &self.spaces
     }
 
     fn reset(&mut self, seed: Option<u64>, obs: &mut [f32]) {
