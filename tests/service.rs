@@ -277,3 +277,42 @@ fn calls_without_the_token_are_unauthenticated_and_health_is_open() {
         assert_eq!(reply.into_inner().status, tonic_health::pb::health_check_response::ServingStatus::Serving as i32);
     });
 }
+
+#[test]
+fn tls_learner_serves_verified_clients_only() {
+    let dir = tempfile::tempdir().unwrap();
+    let key = rcgen::generate_simple_self_signed(vec!["localhost".to_owned()]).unwrap();
+    let (cert, private) = (dir.path().join("cert.pem"), dir.path().join("key.pem"));
+    std::fs::write(&cert, key.cert.pem()).unwrap();
+    std::fs::write(&private, key.signing_key.serialize_pem()).unwrap();
+    let (_learner, url) =
+        learner(dir.path(), false, &["--tls-cert", cert.to_str().unwrap(), "--tls-key", private.to_str().unwrap()]);
+    let port = url.rsplit(':').next().unwrap();
+    let https = format!("https://localhost:{port}");
+    let out = bin().args(["status", "--json", "--learner", &https, "--tls-ca"]).arg(&cert).output().unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let status: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(status["env_steps"], 0);
+    // Plain HTTP/2 to a TLS port, and TLS without the CA, both fail.
+    assert!(!bin().args(["status", "--learner", &url]).output().unwrap().status.success());
+    assert!(!bin().args(["status", "--learner", &https]).output().unwrap().status.success());
+    // A worker over TLS streams transitions.
+    let _worker = Proc(
+        bin()
+            .args(["worker", "--learner", &https, "--num-envs", "1", "--tls-ca"])
+            .arg(&cert)
+            .stdout(Stdio::null())
+            .spawn()
+            .unwrap(),
+    );
+    let start = Instant::now();
+    loop {
+        let out = bin().args(["status", "--json", "--learner", &https, "--tls-ca"]).arg(&cert).output().unwrap();
+        let status: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+        if status["env_steps"].as_u64().unwrap() > 0 {
+            break;
+        }
+        assert!(start.elapsed() < Duration::from_secs(60), "no transitions over TLS");
+        std::thread::sleep(Duration::from_millis(200));
+    }
+}

@@ -212,10 +212,7 @@ pub fn updates(seconds: f64, json: bool, out: &mut impl Write) -> Result<()> {
 /// CartPole- and Reacher-shaped batches of `batch` transitions (learning held off, so only ingest runs).
 pub fn ingest(total: usize, batch: usize, json: bool, out: &mut impl Write) -> Result<()> {
     use rewardmux_proto::v1;
-    use rewardmux_proto::v1::learner_client::LearnerClient;
-    use rewardmux_service::learner::{
-        CONNECTION_WINDOW_BYTES, LearnerOptions, MAX_MESSAGE_BYTES, STREAM_WINDOW_BYTES, start_learner,
-    };
+    use rewardmux_service::learner::{LearnerOptions, start_learner};
 
     let rt = tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build()?;
     let mut rows = Vec::new();
@@ -241,14 +238,7 @@ pub fn ingest(total: usize, batch: usize, json: bool, out: &mut impl Write) -> R
             let running = start_learner(options, "127.0.0.1:0".parse()?, cancel.clone()).await?;
             let url = format!("http://{}", running.addr);
             let server = tokio::spawn(running.run());
-            let channel = tonic::transport::Endpoint::from_shared(url)?
-                .initial_stream_window_size(STREAM_WINDOW_BYTES)
-                .initial_connection_window_size(CONNECTION_WINDOW_BYTES)
-                .connect()
-                .await?;
-            let mut client = LearnerClient::new(channel)
-                .max_encoding_message_size(MAX_MESSAGE_BYTES)
-                .max_decoding_message_size(MAX_MESSAGE_BYTES);
+            let mut client = rewardmux_service::worker::learner_client(&url, None, None).await?;
             let id = client
                 .register(v1::RegisterRequest { name: "bench".into(), num_envs: 1 })
                 .await?

@@ -60,6 +60,12 @@ enum Command {
         /// Updates between periodic checkpoints (0: only on shutdown and request).
         #[arg(long, default_value_t = 5000)]
         checkpoint_every: u64,
+        /// Serve TLS with this PEM certificate chain (needs --tls-key).
+        #[arg(long, requires = "tls_key")]
+        tls_cert: Option<PathBuf>,
+        /// The PEM private key of --tls-cert.
+        #[arg(long, requires = "tls_cert")]
+        tls_key: Option<PathBuf>,
     },
     /// Run a rollout worker for a learner.
     Worker {
@@ -75,6 +81,9 @@ enum Command {
         /// File holding the bearer token (else $REWARDMUX_TOKEN).
         #[arg(long)]
         token_file: Option<PathBuf>,
+        /// PEM certificate authority of a TLS learner (use an https:// URL).
+        #[arg(long)]
+        tls_ca: Option<PathBuf>,
         /// Name shown in the learner's status.
         #[arg(long)]
         name: Option<String>,
@@ -93,6 +102,9 @@ enum Command {
         /// File holding the bearer token (else $REWARDMUX_TOKEN).
         #[arg(long)]
         token_file: Option<PathBuf>,
+        /// PEM certificate authority of a TLS learner (use an https:// URL).
+        #[arg(long)]
+        tls_ca: Option<PathBuf>,
     },
     /// Ask a learner to write a checkpoint now.
     Checkpoint {
@@ -102,6 +114,9 @@ enum Command {
         /// File holding the bearer token (else $REWARDMUX_TOKEN).
         #[arg(long)]
         token_file: Option<PathBuf>,
+        /// PEM certificate authority of a TLS learner (use an https:// URL).
+        #[arg(long)]
+        tls_ca: Option<PathBuf>,
     },
     /// Train one config in this process (learner and actor together).
     Train {
@@ -200,22 +215,39 @@ fn main() -> ExitCode {
             };
             loaded.and_then(|c| service_cmd::run(config.as_deref(), &c, workers, &out))
         }
-        Command::Learner { config, listen, run_dir, resume, token_file, checkpoint_every } => {
+        Command::Learner { config, listen, run_dir, resume, token_file, checkpoint_every, tls_cert, tls_key } => {
             train_cmd::load_config(&config).and_then(|c| {
-                let (dir, resuming) = match resume {
+                let (run_dir, resume) = match resume {
                     Some(dir) => (dir, true),
                     None => (run_dir, false),
                 };
-                service_cmd::learner(c, listen, dir, resuming, token_file.as_deref(), checkpoint_every)
+                let tls = tls_cert.zip(tls_key);
+                let args = service_cmd::LearnerArgs {
+                    listen,
+                    run_dir,
+                    resume,
+                    token_file: token_file.as_deref(),
+                    checkpoint_every,
+                    tls,
+                };
+                service_cmd::learner(c, args)
             })
         }
-        Command::Worker { learner, num_envs, listen, token_file, name } => {
-            service_cmd::worker(&learner, num_envs, listen, token_file.as_deref(), name)
+        Command::Worker { learner, num_envs, listen, token_file, tls_ca, name } => {
+            let target =
+                service_cmd::Target { url: &learner, token_file: token_file.as_deref(), tls_ca: tls_ca.as_deref() };
+            service_cmd::worker(&target, num_envs, listen, name)
         }
-        Command::Status { learner, watch, json, token_file } => {
-            service_cmd::status(&learner, watch, json, token_file.as_deref())
+        Command::Status { learner, watch, json, token_file, tls_ca } => {
+            let target =
+                service_cmd::Target { url: &learner, token_file: token_file.as_deref(), tls_ca: tls_ca.as_deref() };
+            service_cmd::status(&target, watch, json)
         }
-        Command::Checkpoint { learner, token_file } => service_cmd::checkpoint(&learner, token_file.as_deref()),
+        Command::Checkpoint { learner, token_file, tls_ca } => {
+            let target =
+                service_cmd::Target { url: &learner, token_file: token_file.as_deref(), tls_ca: tls_ca.as_deref() };
+            service_cmd::checkpoint(&target)
+        }
         Command::Train { config, out, quiet } => {
             train_cmd::load_config(&config).and_then(|c| train_cmd::train(c, &out, quiet))
         }

@@ -12,14 +12,13 @@ use indicatif::{ProgressBar, ProgressStyle};
 use rewardmux_learn::RunConfig;
 use rewardmux_learn::config::Budget;
 use rewardmux_proto::v1;
-use rewardmux_proto::v1::learner_client::LearnerClient;
-use rewardmux_service::auth::{AttachToken, load_token};
+use rewardmux_service::auth::load_token;
 use rewardmux_service::learner::{LearnerOptions, start_learner};
-use rewardmux_service::worker::{WorkerCounters, WorkerOptions, run_worker, serve_worker_status};
+use rewardmux_service::worker::{
+    Client, WorkerCounters, WorkerOptions, learner_client, run_worker, serve_worker_status,
+};
 use tokio_stream::StreamExt;
 use tokio_util::sync::CancellationToken;
-use tonic::service::interceptor::InterceptedService;
-use tonic::transport::Channel;
 
 /// The environment variable a token may come from (else `--token-file`).
 pub const TOKEN_ENV: &str = "REWARDMUX_TOKEN";
@@ -44,19 +43,30 @@ fn cancel_on_signals() -> CancellationToken {
     cancel
 }
 
+/// Runtime settings of `rewardmux learner` beyond the config.
+pub struct LearnerArgs<'a> {
+    /// Address to bind.
+    pub listen: SocketAddr,
+    /// Run folder.
+    pub run_dir: PathBuf,
+    /// Continue from the folder's latest checkpoint.
+    pub resume: bool,
+    /// File holding the bearer token.
+    pub token_file: Option<&'a Path>,
+    /// Updates between checkpoints.
+    pub checkpoint_every: u64,
+    /// PEM certificate chain and key to serve TLS.
+    pub tls: Option<(PathBuf, PathBuf)>,
+}
+
 /// Serves a learner until its budget, a `Shutdown` RPC or a signal.
-pub fn learner(
-    config: RunConfig,
-    listen: SocketAddr,
-    run_dir: PathBuf,
-    resume: bool,
-    token_file: Option<&Path>,
-    checkpoint_every: u64,
-) -> Result<()> {
-    let mut options = LearnerOptions::new(config, run_dir);
-    options.resume = resume;
-    options.token = load_token(token_file, TOKEN_ENV)?;
-    options.checkpoint_every = checkpoint_every;
+pub fn learner(config: RunConfig, args: LearnerArgs<'_>) -> Result<()> {
+    let listen = args.listen;
+    let mut options = LearnerOptions::new(config, args.run_dir);
+    options.resume = args.resume;
+    options.token = load_token(args.token_file, TOKEN_ENV)?;
+    options.checkpoint_every = args.checkpoint_every;
+    options.tls = args.tls;
     runtime()?.block_on(async move {
         let cancel = cancel_on_signals();
         let running = start_learner(options, listen, cancel).await?;
@@ -68,16 +78,11 @@ pub fn learner(
 }
 
 /// Runs a worker until the run finishes or a signal.
-pub fn worker(
-    learner_url: &str,
-    num_envs: usize,
-    listen: Option<SocketAddr>,
-    token_file: Option<&Path>,
-    name: Option<String>,
-) -> Result<()> {
-    let mut options = WorkerOptions::new(learner_url);
+pub fn worker(target: &Target<'_>, num_envs: usize, listen: Option<SocketAddr>, name: Option<String>) -> Result<()> {
+    let mut options = WorkerOptions::new(target.url);
     options.num_envs = num_envs;
-    options.token = load_token(token_file, TOKEN_ENV)?;
+    options.token = load_token(target.token_file, TOKEN_ENV)?;
+    options.tls_ca = target.tls_ca.map(Path::to_owned);
     if let Some(name) = name {
         options.name = name;
     }
@@ -96,16 +101,21 @@ pub fn worker(
     })
 }
 
-type Client = LearnerClient<InterceptedService<Channel, AttachToken>>;
+/// How a command reaches a learner: its URL, the token file (else `$REWARDMUX_TOKEN`), the TLS CA.
+pub struct Target<'a> {
+    /// The learner's URL (`https://` with TLS).
+    pub url: &'a str,
+    /// File holding the bearer token.
+    pub token_file: Option<&'a Path>,
+    /// PEM certificate authority for a TLS learner.
+    pub tls_ca: Option<&'a Path>,
+}
 
-async fn client(url: &str, token_file: Option<&Path>) -> Result<Client> {
-    let token = load_token(token_file, TOKEN_ENV)?;
-    let channel = tonic::transport::Endpoint::from_shared(url.to_owned())
-        .with_context(|| format!("learner URL {url:?}"))?
-        .connect()
+async fn client(target: &Target<'_>) -> Result<Client> {
+    let token = load_token(target.token_file, TOKEN_ENV)?;
+    learner_client(target.url, token.as_deref(), target.tls_ca)
         .await
-        .with_context(|| format!("connecting to {url}"))?;
-    Ok(LearnerClient::with_interceptor(channel, AttachToken::new(token.as_deref())?))
+        .with_context(|| format!("connecting to {}", target.url))
 }
 
 fn print_status(s: &v1::LearnerStatus, json: bool) -> Result<()> {
@@ -162,9 +172,9 @@ fn status_json(s: &v1::LearnerStatus) -> serde_json::Value {
 }
 
 /// Prints the learner's status once, or every second with `watch`.
-pub fn status(url: &str, watch: bool, json: bool, token_file: Option<&Path>) -> Result<()> {
+pub fn status(target: &Target<'_>, watch: bool, json: bool) -> Result<()> {
     runtime()?.block_on(async move {
-        let mut client = client(url, token_file).await?;
+        let mut client = client(target).await?;
         if !watch {
             return print_status(&client.get_status(v1::StatusRequest {}).await?.into_inner(), json);
         }
@@ -177,9 +187,9 @@ pub fn status(url: &str, watch: bool, json: bool, token_file: Option<&Path>) -> 
 }
 
 /// Asks the learner for a checkpoint now.
-pub fn checkpoint(url: &str, token_file: Option<&Path>) -> Result<()> {
+pub fn checkpoint(target: &Target<'_>) -> Result<()> {
     runtime()?.block_on(async move {
-        let r = client(url, token_file).await?.checkpoint(v1::CheckpointRequest {}).await?.into_inner();
+        let r = client(target).await?.checkpoint(v1::CheckpointRequest {}).await?.into_inner();
         println!("checkpoint {} at {} updates", r.path, r.updates);
         Ok(())
     })
@@ -243,7 +253,7 @@ pub fn run(config_path: Option<&Path>, config: &RunConfig, workers: usize, out: 
     let start = std::time::Instant::now();
     let last = runtime()?.block_on(async {
         let cancel = cancel_on_signals();
-        let mut client = client(&url, None).await?;
+        let mut client = client(&Target { url: &url, token_file: None, tls_ca: None }).await?;
         let bar = ProgressBar::new(total);
         bar.set_style(ProgressStyle::with_template("{bar:40} {pos}/{len} {msg} [{elapsed_precise}<{eta_precise}]")?);
         let mut stream = client.watch_status(v1::WatchStatusRequest { interval_ms: 500 }).await?.into_inner();

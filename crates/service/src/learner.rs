@@ -58,6 +58,8 @@ pub struct LearnerOptions {
     pub resume: bool,
     /// Bearer token required on every RPC but health.
     pub token: Option<String>,
+    /// Serve TLS with this PEM certificate chain and private key.
+    pub tls: Option<(PathBuf, PathBuf)>,
     /// Updates between periodic checkpoints (0: only on shutdown and on request).
     pub checkpoint_every: u64,
     /// Updates between two published policy versions.
@@ -76,6 +78,7 @@ impl LearnerOptions {
             run_dir,
             resume: false,
             token: None,
+            tls: None,
             checkpoint_every: 5000,
             publish_every: 10,
             max_batch_transitions: 4096,
@@ -693,7 +696,14 @@ pub async fn start_learner(
     let service = LearnerServer::new(LearnerService { shared })
         .max_decoding_message_size(MAX_MESSAGE_BYTES)
         .max_encoding_message_size(MAX_MESSAGE_BYTES);
-    let router = tonic::transport::Server::builder()
+    let mut builder = tonic::transport::Server::builder();
+    if let Some((cert, key)) = &options.tls {
+        let read =
+            |p: &PathBuf| std::fs::read(p).map_err(|e| ServiceError::Setup(format!("reading {}: {e}", p.display())));
+        let identity = tonic::transport::Identity::from_pem(read(cert)?, read(key)?);
+        builder = builder.tls_config(tonic::transport::ServerTlsConfig::new().identity(identity))?;
+    }
+    let router = builder
         .initial_stream_window_size(STREAM_WINDOW_BYTES)
         .initial_connection_window_size(CONNECTION_WINDOW_BYTES)
         .add_service(health)

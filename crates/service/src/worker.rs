@@ -39,6 +39,8 @@ pub struct WorkerOptions {
     pub batch_transitions: usize,
     /// Bearer token for the learner (and required by this worker's own status server).
     pub token: Option<String>,
+    /// PEM certificate authority to verify a TLS (`https://`) learner with.
+    pub tls_ca: Option<std::path::PathBuf>,
     /// First and largest wait between reconnection attempts.
     pub backoff: (Duration, Duration),
 }
@@ -52,6 +54,7 @@ impl WorkerOptions {
             num_envs: 4,
             batch_transitions: 256,
             token: None,
+            tls_ca: None,
             backoff: (Duration::from_millis(100), Duration::from_secs(5)),
         }
     }
@@ -67,19 +70,34 @@ pub struct WorkerCounters {
     weights_version: AtomicU64,
 }
 
-type Client = LearnerClient<InterceptedService<Channel, AttachToken>>;
+/// A learner client that attaches the bearer token.
+pub type Client = LearnerClient<InterceptedService<Channel, AttachToken>>;
 
-async fn connect(options: &WorkerOptions) -> Result<Client, ServiceError> {
-    let channel = tonic::transport::Endpoint::from_shared(options.learner.clone())
-        .map_err(|e| ServiceError::Setup(format!("learner URL {:?}: {e}", options.learner)))?
+/// A learner client over one connection to `url`: the learner's flow-control windows and message
+/// limit, TLS verified against `tls_ca` when given, and the bearer token on every request.
+pub async fn learner_client(
+    url: &str,
+    token: Option<&str>,
+    tls_ca: Option<&std::path::Path>,
+) -> Result<Client, ServiceError> {
+    let mut endpoint = tonic::transport::Endpoint::from_shared(url.to_owned())
+        .map_err(|e| ServiceError::Setup(format!("learner URL {url:?}: {e}")))?
         .connect_timeout(Duration::from_secs(5))
         .initial_stream_window_size(STREAM_WINDOW_BYTES)
-        .initial_connection_window_size(CONNECTION_WINDOW_BYTES)
-        .connect()
-        .await?;
-    Ok(LearnerClient::with_interceptor(channel, AttachToken::new(options.token.as_deref())?)
+        .initial_connection_window_size(CONNECTION_WINDOW_BYTES);
+    if let Some(ca) = tls_ca {
+        let pem = std::fs::read(ca).map_err(|e| ServiceError::Setup(format!("reading {}: {e}", ca.display())))?;
+        let tls = tonic::transport::ClientTlsConfig::new().ca_certificate(tonic::transport::Certificate::from_pem(pem));
+        endpoint = endpoint.tls_config(tls)?;
+    }
+    let channel = endpoint.connect().await?;
+    Ok(LearnerClient::with_interceptor(channel, AttachToken::new(token)?)
         .max_decoding_message_size(MAX_MESSAGE_BYTES)
         .max_encoding_message_size(MAX_MESSAGE_BYTES))
+}
+
+async fn connect(options: &WorkerOptions) -> Result<Client, ServiceError> {
+    learner_client(&options.learner, options.token.as_deref(), options.tls_ca.as_deref()).await
 }
 
 /// How one session with the learner ended.
