@@ -174,11 +174,22 @@ fn a_killed_learner_resumes_and_workers_reconnect() {
     BufReader::new(child.stdout.take().unwrap()).read_line(&mut line).unwrap();
     assert!(line.starts_with("listening on"), "{line}");
     let _resumed = Proc(child);
+    let saved: serde_json::Value = serde_json::from_slice(
+        &std::fs::read(dir.path().join("checkpoints").join(latest.trim()).join("service.json")).unwrap(),
+    )
+    .unwrap();
+    let saved_steps = saved["counters"]["env_steps"].as_u64().unwrap();
+    let saved_version = saved["counters"]["weights_version"].as_u64().unwrap();
     rt.block_on(async {
+        // The restored rate limiter may allow updates at once (and the worker may already be back), so
+        // the counters are at least, not exactly, the checkpoint's.
         let s = status(&url).await;
-        assert_eq!(s.updates, saved_updates, "updates continue from the checkpoint");
-        assert!(s.replay_len > 0 && s.env_steps >= s.replay_len, "replay restored: {s:?}");
-        assert!(s.weights_version > 1);
+        assert!(s.updates >= saved_updates, "updates continue from the checkpoint: {} < {saved_updates}", s.updates);
+        assert!(s.env_steps >= saved_steps && saved_steps > 0, "env steps continue: {} < {saved_steps}", s.env_steps);
+        // Batches admitted but still queued for the learner thread at the checkpoint (at most the
+        // worker's two in flight) are counted in env_steps, not in the saved replay.
+        assert!(s.replay_len + 512 >= saved_steps.min(50_000), "replay restored: {s:?}");
+        assert!(s.weights_version > saved_version, "weights versions stay monotonic");
         let resumed = s.clone();
         let s = wait_for(&url, Duration::from_secs(60), "the worker to reconnect", |s| {
             s.workers.iter().any(|w| w.connected && w.env_steps > 0) && s.updates > resumed.updates
