@@ -259,9 +259,16 @@ async fn session(
         }
         Err(e) => Some(format!("{}: {}", e.code(), e.message())),
     };
+    // When the learner ends the run, the transition stream may close before the final weights message
+    // (`finished`) is read: give the weights stream a moment to deliver it, so the worker stops instead
+    // of reconnecting.
+    let mut weights_task = weights_task;
+    if tokio::time::timeout(Duration::from_secs(2), &mut weights_task).await.is_err() {
+        session_over.cancel();
+        let _ = weights_task.await;
+    }
     session_over.cancel();
     let _ = acting.await;
-    let _ = weights_task.await;
     if latest.lock().expect("weights lock").finished {
         return Ok(SessionEnd::Finished);
     }
