@@ -22,6 +22,42 @@ pub struct Transition<'a> {
     pub next_phi: &'a [f32],
 }
 
+/// Transitions held column by column (a vector environment's step, a wire batch): field `i` of row `t`
+/// is at `[t · width + i]`.
+#[derive(Debug, Clone, Copy)]
+pub struct TransitionColumns<'a> {
+    /// States acted in.
+    pub obs: &'a [f32],
+    /// Actions taken.
+    pub action: &'a [f32],
+    /// Environment rewards.
+    pub reward: &'a [f32],
+    /// States reached.
+    pub next_obs: &'a [f32],
+    /// Terminal flags.
+    pub terminated: &'a [bool],
+    /// φᵢ(s).
+    pub phi: &'a [f32],
+    /// φᵢ(s′).
+    pub next_phi: &'a [f32],
+}
+
+impl<'a> TransitionColumns<'a> {
+    /// Row `t`, with the field widths of `shape`.
+    pub fn row(&self, t: usize, shape: TransitionShape) -> Transition<'a> {
+        let TransitionShape { obs_dim: d, action_dim: a, num_signals: n } = shape;
+        Transition {
+            obs: &self.obs[t * d..(t + 1) * d],
+            action: &self.action[t * a..(t + 1) * a],
+            reward: self.reward[t],
+            next_obs: &self.next_obs[t * d..(t + 1) * d],
+            terminated: self.terminated[t],
+            phi: &self.phi[t * n..(t + 1) * n],
+            next_phi: &self.next_phi[t * n..(t + 1) * n],
+        }
+    }
+}
+
 /// Widths of one transition's fields.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct TransitionShape {

@@ -18,7 +18,7 @@ use crate::metrics::{
     CONVERGENCE_WINDOW, Convergence, EpisodeRecord, RunWriter, UpdateRecord, convergence, first_reaching,
 };
 use crate::policy::{Actor, Exploration};
-use crate::replay::{ReplayBuffer, Transition};
+use crate::replay::{ReplayBuffer, TransitionColumns};
 use crate::{Agent, LearnError};
 
 /// Counters and generator state that, with the agent and replay, make a run resumable.
@@ -184,23 +184,24 @@ impl Trainer {
     /// One step of every environment copy and the updates it pays for; returns finished episodes.
     pub fn step(&mut self) -> Result<Vec<EpisodeRecord>, LearnError> {
         self.actor.act(self.envs.obs(), &mut self.actions, &mut self.state.rng);
-        let (d, n, copies) = (self.envs.obs_dim(), self.signal_names.len(), self.envs.len());
-        let a_dim = self.actions.len() / copies;
+        let (n, copies) = (self.signal_names.len(), self.envs.len());
         let step = self.envs.step(&self.actions);
+        let columns = TransitionColumns {
+            obs: &step.obs,
+            action: &self.actions,
+            reward: &step.reward,
+            next_obs: &step.next_obs,
+            terminated: &step.terminated,
+            phi: &step.phi,
+            next_phi: &step.next_phi,
+        };
+        let shape = self.learner.replay().shape();
         for k in 0..copies {
-            if !step.phi_finite[k] {
+            if step.phi_finite[k] {
+                self.learner.insert(&columns.row(k, shape));
+            } else {
                 self.state.skipped_nonfinite += 1;
-                continue;
             }
-            self.learner.insert(&Transition {
-                obs: &step.obs[k * d..(k + 1) * d],
-                action: &self.actions[k * a_dim..(k + 1) * a_dim],
-                reward: step.reward[k],
-                next_obs: &step.next_obs[k * d..(k + 1) * d],
-                terminated: step.terminated[k],
-                phi: &step.phi[k * n..(k + 1) * n],
-                next_phi: &step.next_phi[k * n..(k + 1) * n],
-            });
         }
         let finished = step.finished.clone();
         self.state.env_steps += copies as u64;

@@ -19,7 +19,8 @@ use rewardmux_envs::{Env, SignalSet, make};
 use rewardmux_learn::config::Budget;
 use rewardmux_learn::learner::{latest_checkpoint, write_checkpoint};
 use rewardmux_learn::metrics::{CONVERGENCE_WINDOW, convergence, moving_average};
-use rewardmux_learn::{Learner, RunConfig, Transition, UpdateMetrics};
+use rewardmux_learn::replay::TransitionColumns;
+use rewardmux_learn::{Learner, RunConfig, UpdateMetrics};
 use rewardmux_proto::v1;
 use rewardmux_proto::v1::learner_server::{Learner as LearnerRpc, LearnerServer};
 use serde::{Deserialize, Serialize};
@@ -473,18 +474,18 @@ impl LearnerThread {
     }
 
     fn insert(&mut self, b: &v1::TransitionBatch) {
-        let (d, a, k) =
-            (self.shared.shape.obs_dim, self.shared.shape.action_space.flat_dim(), self.shared.shape.num_signals);
+        let columns = TransitionColumns {
+            obs: &b.obs,
+            action: &b.action,
+            reward: &b.reward,
+            next_obs: &b.next_obs,
+            terminated: &b.terminated,
+            phi: &b.phi,
+            next_phi: &b.next_phi,
+        };
+        let shape = self.learner.replay().shape();
         for t in 0..b.len as usize {
-            self.learner.insert(&Transition {
-                obs: &b.obs[t * d..(t + 1) * d],
-                action: &b.action[t * a..(t + 1) * a],
-                reward: b.reward[t],
-                next_obs: &b.next_obs[t * d..(t + 1) * d],
-                terminated: b.terminated[t],
-                phi: &b.phi[t * k..(t + 1) * k],
-                next_phi: &b.next_phi[t * k..(t + 1) * k],
-            });
+            self.learner.insert(&columns.row(t, shape));
         }
         let mut state = self.shared.state.lock().expect("state lock");
         state.learner.replay_len = self.learner.replay().len() as u64;
