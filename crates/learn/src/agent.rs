@@ -23,7 +23,7 @@ use crate::params::{AdamConfig, ParamLayout, ParamStore};
 use crate::policy::PolicyShape;
 use crate::replay::{ActionEncoding, StageSpec, StagedBatch, field};
 use crate::strategy::{
-    asr_weights, bootstrap, gradient_alignments, selected_shaping, selector_target, td_difference, td_target,
+    asr_weights, bootstrap, gradient_alignments, selected_shaping, selector_targets, td_difference, td_target,
 };
 
 /// Losses and selector quality of one update (read only when asked: each costs a libtorch sync).
@@ -55,7 +55,18 @@ enum Shaping {
         selector: Mlp,
         config: SelectConfig,
         counts: Vec<u64>,
+        scratch: SelectScratch,
     },
+}
+
+/// CPU buffers of the selector's per-transition arithmetic, reused across updates.
+#[derive(Default)]
+struct SelectScratch {
+    logits: Vec<f32>,
+    delta: Vec<f32>,
+    shaping: Vec<f32>,
+    choice: Vec<i64>,
+    target: Vec<i64>,
 }
 
 /// The networks and optimiser state of one run, and its update rule.
@@ -146,7 +157,12 @@ impl Agent {
                 let selector_widths = widths(d + action_width, &c.hidden, num_signals as i64);
                 let selector =
                     Mlp::build(&mut layout, "selector", &selector_widths, OutputActivation::Linear, c.lr, &mut rng);
-                Shaping::Select { selector, config: c.clone(), counts: vec![0; num_signals] }
+                Shaping::Select {
+                    selector,
+                    config: c.clone(),
+                    counts: vec![0; num_signals],
+                    scratch: SelectScratch::default(),
+                }
             }
         };
         Self {
@@ -260,24 +276,38 @@ impl Agent {
                 let fixed = &batch.floats[offset..offset + batch.batch];
                 (fields[field::FIXED_SHAPING].shallow_clone(), None, fixed.iter().map(|&f| f64::from(f)).sum())
             }
-            Shaping::Select { selector, config, counts } => {
+            Shaping::Select { selector, config, counts, scratch } => {
+                // The choice, F and the target need B·n numbers: they are computed on the CPU from two
+                // copies (logits, δ) and the staged ΔΦ, cheaper than the libtorch operations they replace.
                 let logits = selector.forward(online, &obs_action);
-                let (shaping, choice) = selected_shaping(&logits, &dphi, config.shaping);
-                let inv_denominator = fields[field::INV_DENOMINATOR].view([b, n]);
-                let target = selector_target(&td_difference(&bootstrap, &q_sa), &dphi, &inv_denominator);
-                // Statistics on the CPU: two copies instead of reductions in libtorch.
-                let (mut chosen, mut applied) = (vec![0i64; batch.batch], vec![0f32; batch.batch]);
-                choice.copy_data(&mut chosen, batch.batch);
-                shaping.copy_data(&mut applied, batch.batch);
-                for &k in &chosen {
+                let (rows, offsets) = (batch.batch, batch.offsets());
+                let staged = |f: usize| &batch.floats[offsets[f]..offsets[f] + rows * batch.num_signals];
+                scratch.logits.resize(rows * batch.num_signals, 0.0);
+                logits.copy_data(&mut scratch.logits, rows * batch.num_signals);
+                selected_shaping(
+                    &scratch.logits,
+                    staged(field::DPHI),
+                    batch.num_signals,
+                    config.shaping,
+                    &mut scratch.shaping,
+                    &mut scratch.choice,
+                );
+                scratch.delta.resize(rows, 0.0);
+                td_difference(&bootstrap, &q_sa).copy_data(&mut scratch.delta, rows);
+                selector_targets(
+                    &scratch.delta,
+                    staged(field::DPHI),
+                    staged(field::INV_DENOMINATOR),
+                    &mut scratch.target,
+                );
+                for &k in &scratch.choice {
                     counts[k as usize] += 1;
                 }
-                if want_metrics {
-                    metrics.selector_accuracy =
-                        choice.eq_tensor(&target).to_kind(Kind::Float).mean(Kind::Float).double_value(&[]);
-                }
-                let sum = applied.iter().map(|&f| f64::from(f)).sum();
-                (shaping, Some(logits.cross_entropy_for_logits(&target)), sum)
+                let agree = scratch.choice.iter().zip(&scratch.target).filter(|(c, t)| c == t).count();
+                metrics.selector_accuracy = agree as f64 / rows as f64;
+                let target = Tensor::from_slice(&scratch.target);
+                let sum = scratch.shaping.iter().map(|&f| f64::from(f)).sum();
+                (Tensor::from_slice(&scratch.shaping), Some(logits.cross_entropy_for_logits(&target)), sum)
             }
         };
         let td_loss = q_sa.mse_loss(&td_target(&bootstrap, &shaping), Reduction::Mean);

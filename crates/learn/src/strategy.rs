@@ -36,27 +36,58 @@ pub fn td_difference(bootstrap: &Tensor, q_sa: &Tensor) -> Tensor {
 }
 
 /// The selector's target (Eq. 6, Algorithm 1 lines 9–10): for each transition the index of the signal
-/// minimising |δ − ΔΦᵢ| / (|ΔΦᵢ| + c). `delta` `[B]`, `dphi` `[B, n]` and `inv_denominator`
-/// = 1 / (|ΔΦᵢ| + c) `[B, n]` (staged on the CPU) → `[B]` (int64).
-pub fn selector_target(delta: &Tensor, dphi: &Tensor, inv_denominator: &Tensor) -> Tensor {
-    ((delta.unsqueeze(1) - dphi).abs() * inv_denominator).argmin(1, false)
+/// minimising |δ − ΔΦᵢ| / (|ΔΦᵢ| + c) (first on ties). `delta` has B values; `dphi` and `inv_denominator`
+/// = 1 / (|ΔΦᵢ| + c) are `B × n`, row-major. Computed on the CPU: B·n is tiny, and each libtorch
+/// operation it replaces costs more than the whole loop.
+pub fn selector_targets(delta: &[f32], dphi: &[f32], inv_denominator: &[f32], out: &mut Vec<i64>) {
+    let n = dphi.len() / delta.len().max(1);
+    out.clear();
+    out.extend(delta.iter().enumerate().map(|(row, &d)| {
+        let distances = (0..n).map(|i| (d - dphi[row * n + i]).abs() * inv_denominator[row * n + i]);
+        first_extreme(distances, |candidate, best| candidate < best)
+    }));
 }
 
-/// The shaping reward F from the selector's logits `[B, n]` and ΔΦ `[B, n]` (Eq. 4/5, or the mixture),
-/// and the index of the most probable signal `[B]`. F carries no gradient into the selector: the
-/// selector learns from its own loss only (Algorithm 1, line 11).
-pub fn selected_shaping(logits: &Tensor, dphi: &Tensor, mode: SelectShaping) -> (Tensor, Tensor) {
-    let logits = logits.detach();
-    let choice = logits.argmax(1, true);
-    let shaping = match mode {
-        SelectShaping::Argmax => dphi.gather(1, &choice, false),
-        SelectShaping::Probability => {
-            let probs = logits.softmax(1, Kind::Float);
-            probs.gather(1, &choice, false) * dphi.gather(1, &choice, false)
+/// The shaping reward F from the selector's logits and ΔΦ (both `B × n`, row-major) under `mode`
+/// (Eq. 4, Eq. 5 or the mixture), and the most probable signal of each transition. F carries no
+/// gradient into the selector: the selector learns from its own loss only (Algorithm 1, line 11).
+pub fn selected_shaping(
+    logits: &[f32],
+    dphi: &[f32],
+    n: usize,
+    mode: SelectShaping,
+    shaping: &mut Vec<f32>,
+    choice: &mut Vec<i64>,
+) {
+    shaping.clear();
+    choice.clear();
+    for (row_logits, row_dphi) in logits.chunks_exact(n).zip(dphi.chunks_exact(n)) {
+        let k = first_extreme(row_logits.iter().copied(), |candidate, best| candidate > best);
+        choice.push(k);
+        let k = k as usize;
+        let probability = || {
+            let max = row_logits[k];
+            let weights: Vec<f32> = row_logits.iter().map(|&l| (l - max).exp()).collect();
+            let total: f32 = weights.iter().sum();
+            weights.into_iter().map(move |w| w / total)
+        };
+        shaping.push(match mode {
+            SelectShaping::Argmax => row_dphi[k],
+            SelectShaping::Probability => probability().nth(k).unwrap_or(0.0) * row_dphi[k],
+            SelectShaping::Mixture => probability().zip(row_dphi).map(|(p, d)| p * d).sum(),
+        });
+    }
+}
+
+/// Index of the first value that no later one beats under `better`.
+fn first_extreme(values: impl Iterator<Item = f32>, better: impl Fn(f32, f32) -> bool) -> i64 {
+    let mut best: Option<(usize, f32)> = None;
+    for (i, v) in values.enumerate() {
+        if best.is_none_or(|(_, b)| better(v, b)) {
+            best = Some((i, v));
         }
-        SelectShaping::Mixture => (logits.softmax(1, Kind::Float) * dphi).sum_dim_intlist(1, true, Kind::Float),
-    };
-    (shaping.squeeze_dim(1), choice.squeeze_dim(1))
+    }
+    best.map_or(0, |(i, _)| i as i64)
 }
 
 /// ASR weights from the alignment of each signal's TD-loss gradient with the environment reward's
@@ -139,24 +170,26 @@ mod tests {
         // δ = −2;  ΔΦ = [−1, 1]: 1/1.001 and 3/1.001 → signal 0.
         // The |ΔΦ| + c denominator favours larger signals: δ = 1, ΔΦ = [0.5, 2]: 0.5/0.501 ≈ 0.998 and
         // 1/2.001 ≈ 0.4998 → signal 1 although 0.5 and 2 are equally far from 1 on a log scale.
-        let delta = t(&[1.0, 1.0, -2.0, 1.0]);
-        let dphi = t(&[0.9, 3.0, 0.0, 1.5, -1.0, 1.0, 0.5, 2.0]).view([4, 2]);
-        let inv = (dphi.abs() + 0.001).reciprocal();
-        let target = Vec::<i64>::try_from(selector_target(&delta, &dphi, &inv)).unwrap();
+        let delta = [1.0, 1.0, -2.0, 1.0];
+        let dphi = [0.9, 3.0, 0.0, 1.5, -1.0, 1.0, 0.5, 2.0];
+        let inv: Vec<f32> = dphi.iter().map(|d: &f32| 1.0 / (d.abs() + 0.001)).collect();
+        let mut target = Vec::new();
+        selector_targets(&delta, &dphi, &inv, &mut target);
         assert_eq!(target, vec![0, 1, 0, 1]);
     }
 
     #[test]
     fn selected_shaping_modes_by_hand() {
-        // logits [0, ln 3] → probabilities [0.25, 0.75]; ΔΦ = [2, −4].
-        let logits = t(&[0.0, 3.0f32.ln()]).view([1, 2]);
-        let dphi = t(&[2.0, -4.0]).view([1, 2]);
-        let (f, choice) = selected_shaping(&logits, &dphi, SelectShaping::Argmax);
-        assert_eq!((values(&f), Vec::<i64>::try_from(choice).unwrap()), (vec![-4.0], vec![1]));
-        let (f, _) = selected_shaping(&logits, &dphi, SelectShaping::Probability);
-        assert!((values(&f)[0] - -3.0).abs() < 1e-6);
-        let (f, _) = selected_shaping(&logits, &dphi, SelectShaping::Mixture);
-        assert!((values(&f)[0] - (0.5 - 3.0)).abs() < 1e-6);
+        // logits [0, ln 3] → probabilities [0.25, 0.75]; ΔΦ = [2, −4]. Second row: a tie picks signal 0.
+        let logits = [0.0, 3.0f32.ln(), 1.0, 1.0];
+        let dphi = [2.0, -4.0, 5.0, 7.0];
+        let (mut f, mut choice) = (Vec::new(), Vec::new());
+        selected_shaping(&logits, &dphi, 2, SelectShaping::Argmax, &mut f, &mut choice);
+        assert_eq!((f.clone(), choice.clone()), (vec![-4.0, 5.0], vec![1, 0]));
+        selected_shaping(&logits, &dphi, 2, SelectShaping::Probability, &mut f, &mut choice);
+        assert!((f[0] - -3.0).abs() < 1e-6 && (f[1] - 2.5).abs() < 1e-6, "{f:?}");
+        selected_shaping(&logits, &dphi, 2, SelectShaping::Mixture, &mut f, &mut choice);
+        assert!((f[0] - (0.5 - 3.0)).abs() < 1e-6 && (f[1] - 6.0).abs() < 1e-6, "{f:?}");
     }
 
     #[test]
