@@ -22,9 +22,6 @@ pub struct BatchShape {
 /// finite, actions inside the action space. Returns the number of transitions.
 pub fn validate_batch(batch: &v1::TransitionBatch, shape: &BatchShape) -> Result<usize, ServiceError> {
     let n = batch.len as usize;
-    if n == 0 && !batch.episodes.is_empty() {
-        return Ok(0);
-    }
     if n > shape.max_transitions {
         return Err(ServiceError::InvalidBatch(format!(
             "batch of {n} transitions exceeds the limit of {}",
@@ -142,7 +139,7 @@ mod tests {
     #[test]
     fn each_malformation_is_named() {
         type Breaker = fn(&mut v1::TransitionBatch);
-        let cases: [(Breaker, &str); 7] = [
+        let cases: [(Breaker, &str); 8] = [
             (|b| b.obs.pop().map(drop).unwrap_or(()), "obs has 3 values, expected 4"),
             (|b| b.len = 3, "expected"),
             (|b| b.reward[1] = f32::NAN, "reward[1] = NaN is not finite"),
@@ -150,6 +147,13 @@ mod tests {
             (|b| b.action[0] = 2.0, "transition 0: bad action"),
             (|b| b.terminated.push(true), "terminated has 3 values"),
             (|b| b.len = 9, "exceeds the limit of 4"),
+            (
+                |b| {
+                    *b = v1::TransitionBatch { worker_id: 1, ..Default::default() };
+                    b.episodes.push(v1::EpisodeSummary { env_return: f64::NAN, length: 3, weights_version: 1 });
+                },
+                "episode 0 return is not finite",
+            ),
         ];
         for (breaker, expected) in cases {
             let mut b = good();
