@@ -327,3 +327,23 @@ fn tls_learner_serves_verified_clients_only() {
         std::thread::sleep(Duration::from_millis(200));
     }
 }
+
+#[test]
+fn a_fresh_learner_refuses_a_folder_holding_a_run() {
+    let dir = tempfile::tempdir().unwrap();
+    std::fs::create_dir_all(dir.path().join("checkpoints")).unwrap();
+    std::fs::write(dir.path().join("checkpoints/latest"), "0000000200").unwrap();
+    let config = dir.path().join("config-in.toml");
+    std::fs::write(&config, CONFIG).unwrap();
+    let out = bin()
+        .args(["learner", "--listen", "127.0.0.1:0", "--config"])
+        .arg(&config)
+        .arg("--run-dir")
+        .arg(dir.path())
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("already holds a run") && err.contains("--resume"), "{err}");
+    assert_eq!(std::fs::read_to_string(dir.path().join("checkpoints/latest")).unwrap(), "0000000200", "nothing lost");
+}

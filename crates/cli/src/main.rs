@@ -36,9 +36,9 @@ enum Command {
         /// Worker processes.
         #[arg(long, default_value_t = 1)]
         workers: usize,
-        /// Run folder.
-        #[arg(long, default_value = "runs/run")]
-        out: PathBuf,
+        /// Run folder (default: a new `runs/run-<unix seconds>`).
+        #[arg(long)]
+        out: Option<PathBuf>,
     },
     /// Serve a learner: replay, training, weights push, status (gRPC).
     Learner {
@@ -123,9 +123,9 @@ enum Command {
         /// Run config (TOML); see configs/.
         #[arg(long)]
         config: PathBuf,
-        /// Run folder for metrics and checkpoints.
-        #[arg(long, default_value = "runs/train")]
-        out: PathBuf,
+        /// Run folder for metrics and checkpoints (default: a new `runs/train-<unix seconds>`).
+        #[arg(long)]
+        out: Option<PathBuf>,
         /// No progress bar.
         #[arg(long)]
         quiet: bool,
@@ -213,6 +213,7 @@ fn main() -> ExitCode {
                 Some(path) => train_cmd::load_config(path),
                 None => rewardmux_learn::RunConfig::from_toml(DEFAULT_CONFIG).map_err(Into::into),
             };
+            let out = out.unwrap_or_else(|| train_cmd::fresh_run_dir("run"));
             loaded.and_then(|c| service_cmd::run(config.as_deref(), &c, workers, &out))
         }
         Command::Learner { config, listen, run_dir, resume, token_file, checkpoint_every, tls_cert, tls_key } => {
@@ -249,6 +250,7 @@ fn main() -> ExitCode {
             service_cmd::checkpoint(&target)
         }
         Command::Train { config, out, quiet } => {
+            let out = out.unwrap_or_else(|| train_cmd::fresh_run_dir("train"));
             train_cmd::load_config(&config).and_then(|c| train_cmd::train(c, &out, quiet))
         }
         Command::Bench { command: BenchCommand::Envs { seconds, json } } => bench_cmd::envs(seconds, json, &mut stdout),

@@ -211,7 +211,7 @@ pub fn run(config_path: Option<&Path>, config: &RunConfig, workers: usize, out: 
     if workers == 0 {
         bail!("--workers must be at least 1");
     }
-    std::fs::create_dir_all(out)?;
+    crate::train_cmd::ensure_new_run_dir(out)?;
     let config_file = match config_path {
         Some(p) => p.to_owned(),
         None => {

@@ -13,9 +13,27 @@ pub fn load_config(path: &Path) -> Result<RunConfig> {
     RunConfig::from_toml(&text).with_context(|| format!("in {}", path.display()))
 }
 
+/// `runs/<kind>-<unix seconds>`: a folder name that a second run does not collide with.
+pub fn fresh_run_dir(kind: &str) -> std::path::PathBuf {
+    let seconds = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0, |d| d.as_secs());
+    std::path::PathBuf::from(format!("runs/{kind}-{seconds}"))
+}
+
+/// Refuses a run folder that already holds a run: starting afresh there would overwrite its metrics
+/// and checkpoints.
+pub fn ensure_new_run_dir(out: &Path) -> Result<()> {
+    if out.join("checkpoints/latest").exists() || out.join("episodes.csv").exists() {
+        anyhow::bail!(
+            "{} already holds a run; choose another folder (or, for a learner, continue it with --resume)",
+            out.display()
+        );
+    }
+    std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))
+}
+
 /// Trains `config` to its budget, writing metrics and a final checkpoint under `out`.
 pub fn train(config: RunConfig, out: &Path, quiet: bool) -> Result<()> {
-    std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
+    ensure_new_run_dir(out)?;
     std::fs::write(out.join("config.toml"), toml::to_string(&config)?)?;
     let total = match config.train.budget {
         Budget::Episodes(n) | Budget::Steps(n) => n,

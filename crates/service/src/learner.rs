@@ -608,6 +608,12 @@ pub async fn start_learner(
     );
     std::fs::create_dir_all(&options.run_dir).map_err(|e| ServiceError::Setup(e.to_string()))?;
     let checkpoints = options.run_dir.join("checkpoints");
+    if !options.resume && checkpoints.join("latest").exists() {
+        return Err(ServiceError::Setup(format!(
+            "{} already holds a run: continue it with --resume {0} or choose another --run-dir",
+            options.run_dir.display()
+        )));
+    }
     let mut counters = Counters::default();
     if options.resume {
         let folder = latest_checkpoint(&checkpoints).map_err(|e| ServiceError::Setup(e.to_string()))?;
