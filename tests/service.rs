@@ -111,6 +111,7 @@ fn two_workers_train_and_the_counters_agree() {
         assert_eq!(s.env_steps, s.workers.iter().map(|w| w.env_steps).sum::<u64>());
         assert!(s.replay_len <= s.env_steps && s.replay_len > 0);
         assert_eq!(s.rejected_batches, 0);
+        assert!(s.workers.iter().all(|w| w.num_envs == 2), "{:?}", s.workers);
         assert!(s.weights_version > 1, "weights were pushed");
         assert_eq!(s.selection_fraction.len(), 2);
         assert!((s.selection_fraction.iter().sum::<f64>() - 1.0).abs() < 1e-9);

@@ -144,10 +144,11 @@ fn print_status(s: &v1::LearnerStatus, json: bool) -> Result<()> {
     );
     for w in &s.workers {
         println!(
-            "  worker {} {:<20} {} steps {} lag {}",
+            "  worker {} {:<20} {} envs {} steps {} lag {}",
             w.worker_id,
             w.name,
             if w.connected { "connected   " } else { "disconnected" },
+            w.num_envs,
             w.env_steps,
             w.policy_lag
         );
@@ -167,6 +168,7 @@ fn status_json(s: &v1::LearnerStatus) -> serde_json::Value {
         "workers": s.workers.iter().map(|w| serde_json::json!({
             "worker_id": w.worker_id, "name": w.name, "connected": w.connected,
             "last_seen_unix_ms": w.last_seen_unix_ms, "env_steps": w.env_steps, "policy_lag": w.policy_lag,
+            "num_envs": w.num_envs,
         })).collect::<Vec<_>>(),
     })
 }

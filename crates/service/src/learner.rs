@@ -96,6 +96,7 @@ enum Command {
 #[derive(Debug, Clone, Default)]
 struct WorkerEntry {
     name: String,
+    num_envs: u32,
     connected: bool,
     last_seen_unix_ms: u64,
     env_steps: u64,
@@ -216,6 +217,7 @@ impl Shared {
                     last_seen_unix_ms: w.last_seen_unix_ms,
                     env_steps: w.env_steps,
                     policy_lag: w.policy_lag,
+                    num_envs: w.num_envs,
                 })
                 .collect(),
             rejected_batches: state.counters.rejected_batches,
@@ -291,7 +293,13 @@ impl LearnerRpc for LearnerService {
         let worker_id = state.counters.next_worker_id;
         state.workers.insert(
             worker_id,
-            WorkerEntry { name: request.name, connected: true, last_seen_unix_ms: unix_ms(), ..Default::default() },
+            WorkerEntry {
+                name: request.name,
+                num_envs: request.num_envs,
+                connected: true,
+                last_seen_unix_ms: unix_ms(),
+                ..Default::default()
+            },
         );
         Ok(Response::new(v1::RegisterResponse {
             worker_id,
