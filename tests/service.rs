@@ -348,3 +348,37 @@ fn a_fresh_learner_refuses_a_folder_holding_a_run() {
     assert!(err.contains("already holds a run") && err.contains("--resume"), "{err}");
     assert_eq!(std::fs::read_to_string(dir.path().join("checkpoints/latest")).unwrap(), "0000000200", "nothing lost");
 }
+
+#[test]
+fn a_worker_serves_its_own_status_and_health() {
+    let dir = tempfile::tempdir().unwrap();
+    let (_learner, url) = learner(dir.path(), false, &[]);
+    let mut child = bin()
+        .args(["worker", "--learner", &url, "--num-envs", "1", "--listen", "127.0.0.1:0"])
+        .stdout(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut line = String::new();
+    BufReader::new(child.stdout.take().unwrap()).read_line(&mut line).unwrap();
+    let _worker = Proc(child);
+    let addr =
+        line.trim().strip_prefix("worker status on ").unwrap_or_else(|| panic!("worker said {line:?}")).to_owned();
+    runtime().block_on(async {
+        let channel =
+            tonic::transport::Endpoint::from_shared(format!("http://{addr}")).unwrap().connect().await.unwrap();
+        let mut worker = v1::worker_client::WorkerClient::new(channel.clone());
+        let start = Instant::now();
+        loop {
+            let s = worker.get_status(v1::StatusRequest {}).await.unwrap().into_inner();
+            if s.connected && s.env_steps > 0 {
+                assert!(s.worker_id >= 1);
+                break;
+            }
+            assert!(start.elapsed() < Duration::from_secs(60), "worker never streamed: {s:?}");
+            tokio::time::sleep(Duration::from_millis(100)).await;
+        }
+        let mut health = tonic_health::pb::health_client::HealthClient::new(channel);
+        let reply = health.check(tonic_health::pb::HealthCheckRequest { service: String::new() }).await.unwrap();
+        assert_eq!(reply.into_inner().status, tonic_health::pb::health_check_response::ServingStatus::Serving as i32);
+    });
+}

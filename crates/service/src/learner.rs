@@ -702,11 +702,7 @@ pub async fn start_learner(
     let addr = listener.local_addr().map_err(|e| ServiceError::Setup(e.to_string()))?;
     let (health_reporter, health) = tonic_health::server::health_reporter();
     health_reporter.set_serving::<LearnerServer<LearnerService>>().await;
-    let reflection = tonic_reflection::server::Builder::configure()
-        .register_encoded_file_descriptor_set(rewardmux_proto::FILE_DESCRIPTOR_SET)
-        .register_encoded_file_descriptor_set(tonic_health::pb::FILE_DESCRIPTOR_SET)
-        .build_v1()
-        .map_err(|e| ServiceError::Setup(e.to_string()))?;
+    let reflection = crate::reflection_service()?;
     let auth = RequireToken::new(options.token.clone());
     let service = LearnerServer::new(LearnerService { shared })
         .max_decoding_message_size(MAX_MESSAGE_BYTES)

@@ -31,6 +31,19 @@ pub enum ServiceError {
     Setup(String),
 }
 
+/// Server reflection for `rewardmux.v1` and `grpc.health.v1`, so stock clients (grpcurl, grpcio) can
+/// discover both services.
+pub(crate) fn reflection_service() -> Result<
+    tonic_reflection::server::v1::ServerReflectionServer<impl tonic_reflection::server::v1::ServerReflection>,
+    ServiceError,
+> {
+    tonic_reflection::server::Builder::configure()
+        .register_encoded_file_descriptor_set(rewardmux_proto::FILE_DESCRIPTOR_SET)
+        .register_encoded_file_descriptor_set(tonic_health::pb::FILE_DESCRIPTOR_SET)
+        .build_v1()
+        .map_err(|e| ServiceError::Setup(e.to_string()))
+}
+
 impl From<rewardmux_learn::LearnError> for ServiceError {
     fn from(e: rewardmux_learn::LearnError) -> Self {
         ServiceError::Internal(e.to_string())

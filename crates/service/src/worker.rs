@@ -394,12 +394,14 @@ pub async fn serve_worker_status(
     let addr = listener.local_addr().map_err(|e| ServiceError::Setup(e.to_string()))?;
     let (reporter, health) = tonic_health::server::health_reporter();
     reporter.set_serving::<WorkerServer<WorkerStatusService>>().await;
-    let service =
-        InterceptedService::new(WorkerServer::new(WorkerStatusService { counters }), RequireToken::new(token));
+    let auth = RequireToken::new(token);
+    let service = InterceptedService::new(WorkerServer::new(WorkerStatusService { counters }), auth.clone());
+    let reflection = InterceptedService::new(crate::reflection_service()?, auth);
     let serve = async move {
         tonic::transport::Server::builder()
             .add_service(health)
             .add_service(service)
+            .add_service(reflection)
             .serve_with_incoming_shutdown(tokio_stream::wrappers::TcpListenerStream::new(listener), async move {
                 cancel.cancelled().await
             })
