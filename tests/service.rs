@@ -37,12 +37,17 @@ fn bin() -> Command {
     Command::new(env!("CARGO_BIN_EXE_rewardmux"))
 }
 
-/// Starts a learner on a free loopback port; returns it and its URL.
-fn learner(dir: &Path, resume: bool, extra: &[&str]) -> (Proc, String) {
+/// Starts a fresh learner on a free loopback port; returns it and its URL.
+fn learner(dir: &Path, extra: &[&str]) -> (Proc, String) {
+    learner_at(dir, "127.0.0.1:0", false, extra)
+}
+
+/// Starts a learner on `listen` with the run folder `dir` (continued from its checkpoint when `resume`).
+fn learner_at(dir: &Path, listen: &str, resume: bool, extra: &[&str]) -> (Proc, String) {
     let config = dir.join("config-in.toml");
     std::fs::write(&config, CONFIG).unwrap();
     let mut cmd = bin();
-    cmd.args(["learner", "--listen", "127.0.0.1:0", "--checkpoint-every", "200", "--config"]).arg(&config);
+    cmd.args(["learner", "--listen", listen, "--checkpoint-every", "200", "--config"]).arg(&config);
     if resume {
         cmd.arg("--resume").arg(dir);
     } else {
@@ -100,7 +105,7 @@ fn runtime() -> tokio::runtime::Runtime {
 #[test]
 fn two_workers_train_and_the_counters_agree() {
     let dir = tempfile::tempdir().unwrap();
-    let (_learner, url) = learner(dir.path(), false, &[]);
+    let (_learner, url) = learner(dir.path(), &[]);
     let (_a, _b) = (worker(&url, "a"), worker(&url, "b"));
     runtime().block_on(async {
         let s = wait_for(&url, Duration::from_secs(60), "updates from two workers", |s| {
@@ -123,7 +128,7 @@ fn two_workers_train_and_the_counters_agree() {
 #[test]
 fn a_killed_worker_shows_gone_and_a_new_one_joins() {
     let dir = tempfile::tempdir().unwrap();
-    let (_learner, url) = learner(dir.path(), false, &[]);
+    let (_learner, url) = learner(dir.path(), &[]);
     let mut first = worker(&url, "first");
     runtime().block_on(async {
         wait_for(&url, Duration::from_secs(60), "the first worker streaming", |s| {
@@ -149,7 +154,7 @@ fn a_killed_worker_shows_gone_and_a_new_one_joins() {
 #[test]
 fn a_killed_learner_resumes_and_workers_reconnect() {
     let dir = tempfile::tempdir().unwrap();
-    let (mut learner_proc, url) = learner(dir.path(), false, &[]);
+    let (mut learner_proc, url) = learner(dir.path(), &[]);
     let _worker = worker(&url, "w");
     let rt = runtime();
     let before =
@@ -162,19 +167,8 @@ fn a_killed_learner_resumes_and_workers_reconnect() {
     // Restart on the same port, so the running worker finds it again by itself.
     let port = url.rsplit(':').next().unwrap().to_owned();
     let listen = format!("127.0.0.1:{port}");
-    let config = dir.path().join("config-in.toml");
-    let mut child = bin()
-        .args(["learner", "--listen", &listen, "--checkpoint-every", "200", "--config"])
-        .arg(&config)
-        .arg("--resume")
-        .arg(dir.path())
-        .stdout(Stdio::piped())
-        .spawn()
-        .unwrap();
-    let mut line = String::new();
-    BufReader::new(child.stdout.take().unwrap()).read_line(&mut line).unwrap();
-    assert!(line.starts_with("listening on"), "{line}");
-    let _resumed = Proc(child);
+    let (_resumed, resumed_url) = learner_at(dir.path(), &listen, true, &[]);
+    assert_eq!(resumed_url, url);
     let saved: serde_json::Value = serde_json::from_slice(
         &std::fs::read(dir.path().join("checkpoints").join(latest.trim()).join("service.json")).unwrap(),
     )
@@ -220,7 +214,7 @@ fn batch(worker_id: u32, n: usize) -> v1::TransitionBatch {
 #[test]
 fn malformed_batches_are_rejected_with_the_right_code_and_change_nothing() {
     let dir = tempfile::tempdir().unwrap();
-    let (_learner, url) = learner(dir.path(), false, &[]);
+    let (_learner, url) = learner(dir.path(), &[]);
     type Breaker = fn(&mut v1::TransitionBatch);
     let cases: Vec<(&str, Breaker, Code, &str)> = vec![
         ("short obs", |b| b.obs.truncate(7), Code::InvalidArgument, "obs has 7 values"),
@@ -267,7 +261,7 @@ fn calls_without_the_token_are_unauthenticated_and_health_is_open() {
     let dir = tempfile::tempdir().unwrap();
     let token_file = dir.path().join("token");
     std::fs::write(&token_file, "s3cret\n").unwrap();
-    let (_learner, url) = learner(dir.path(), false, &["--token-file", token_file.to_str().unwrap()]);
+    let (_learner, url) = learner(dir.path(), &["--token-file", token_file.to_str().unwrap()]);
     runtime().block_on(async {
         let mut client = LearnerClient::connect(url.clone()).await.unwrap();
         let err = client.get_status(v1::StatusRequest {}).await.unwrap_err();
@@ -298,7 +292,7 @@ fn tls_learner_serves_verified_clients_only() {
     std::fs::write(&cert, key.cert.pem()).unwrap();
     std::fs::write(&private, key.signing_key.serialize_pem()).unwrap();
     let (_learner, url) =
-        learner(dir.path(), false, &["--tls-cert", cert.to_str().unwrap(), "--tls-key", private.to_str().unwrap()]);
+        learner(dir.path(), &["--tls-cert", cert.to_str().unwrap(), "--tls-key", private.to_str().unwrap()]);
     let port = url.rsplit(':').next().unwrap();
     let https = format!("https://localhost:{port}");
     let out = bin().args(["status", "--json", "--learner", &https, "--tls-ca"]).arg(&cert).output().unwrap();
@@ -352,7 +346,7 @@ fn a_fresh_learner_refuses_a_folder_holding_a_run() {
 #[test]
 fn a_worker_serves_its_own_status_and_health() {
     let dir = tempfile::tempdir().unwrap();
-    let (_learner, url) = learner(dir.path(), false, &[]);
+    let (_learner, url) = learner(dir.path(), &[]);
     let mut child = bin()
         .args(["worker", "--learner", &url, "--num-envs", "1", "--listen", "127.0.0.1:0"])
         .stdout(Stdio::piped())
@@ -372,6 +366,7 @@ fn a_worker_serves_its_own_status_and_health() {
             let s = worker.get_status(v1::StatusRequest {}).await.unwrap().into_inner();
             if s.connected && s.env_steps > 0 {
                 assert!(s.worker_id >= 1);
+                assert_eq!(s.skipped_nonfinite, 0, "the paper's CartPole potentials are finite");
                 break;
             }
             assert!(start.elapsed() < Duration::from_secs(60), "worker never streamed: {s:?}");
@@ -391,7 +386,7 @@ fn reflection_lists_the_learner_and_health_services() {
     use tonic_reflection::pb::v1::server_reflection_response::MessageResponse;
 
     let dir = tempfile::tempdir().unwrap();
-    let (_learner, url) = learner(dir.path(), false, &[]);
+    let (_learner, url) = learner(dir.path(), &[]);
     runtime().block_on(async {
         let channel = tonic::transport::Endpoint::from_shared(url).unwrap().connect().await.unwrap();
         let mut client = ServerReflectionClient::new(channel);

@@ -38,8 +38,6 @@ pub struct VecEnv {
     phi: Vec<f32>,
     features: Vec<f64>,
     returns: Vec<f64>,
-    /// Non-finite φ values seen so far.
-    nonfinite_phi: u64,
     step: VecStep,
 }
 
@@ -66,7 +64,6 @@ impl VecEnv {
             phi: vec![0.0; copies * n],
             features: vec![0.0; features],
             returns: vec![0.0; copies],
-            nonfinite_phi: 0,
             step: VecStep {
                 obs: vec![0.0; copies * obs_dim],
                 next_obs: vec![0.0; copies * obs_dim],
@@ -90,7 +87,7 @@ impl VecEnv {
         let (d, n) = (self.obs_dim, self.signals.len());
         self.envs[k].reset(seed, &mut self.obs[k * d..(k + 1) * d]);
         self.envs[k].features(&mut self.features);
-        self.nonfinite_phi += self.signals.evaluate(&self.features, &mut self.phi[k * n..(k + 1) * n]) as u64;
+        self.signals.evaluate(&self.features, &mut self.phi[k * n..(k + 1) * n]);
         self.returns[k] = 0.0;
     }
 
@@ -124,11 +121,6 @@ impl VecEnv {
         &self.signals
     }
 
-    /// Non-finite φ values seen since creation.
-    pub fn nonfinite_phi(&self) -> u64 {
-        self.nonfinite_phi
-    }
-
     /// Steps every copy with its row of `actions` (`K × action_dim`, valid actions) and returns the
     /// transitions; reuses its buffers, so it allocates nothing.
     pub fn step(&mut self, actions: &[f32]) -> &VecStep {
@@ -143,7 +135,6 @@ impl VecEnv {
             self.envs[k].features(&mut self.features);
             let next_phi = &mut self.step.next_phi[k * n..(k + 1) * n];
             let bad = self.signals.evaluate(&self.features, next_phi);
-            self.nonfinite_phi += bad as u64;
             self.step.phi_finite[k] = bad == 0 && self.phi[k * n..(k + 1) * n].iter().all(|p| p.is_finite());
             self.step.reward[k] = out.reward as f32;
             self.step.terminated[k] = out.terminated;

@@ -40,7 +40,7 @@ pub struct UpdateMetrics {
 }
 
 enum Values {
-    Dqn { q: Mlp, num_actions: i64, target_tau: Option<f64> },
+    Dqn { q: Mlp, target_tau: Option<f64> },
     Ddpg { actor: Mlp, critic: Mlp, half_range: Tensor, mid: Tensor, tau: f64 },
 }
 
@@ -108,7 +108,7 @@ impl Agent {
                 let q =
                     Mlp::build(&mut layout, "q", &widths(d, &c.hidden, n), OutputActivation::Linear, c.lr, &mut rng);
                 (
-                    Values::Dqn { q, num_actions: n, target_tau: c.target_tau },
+                    Values::Dqn { q, target_tau: c.target_tau },
                     ActionEncoding::OneHot(n as usize),
                     c.target_tau.is_some(),
                 )
@@ -174,16 +174,6 @@ impl Agent {
             policy,
             updates: 0,
         }
-    }
-
-    /// How actions are encoded next to observations in staged batches.
-    pub fn action_encoding(&self) -> ActionEncoding {
-        self.encoding
-    }
-
-    /// Discount factor γ.
-    pub fn gamma(&self) -> f32 {
-        self.gamma
     }
 
     /// The policy network's shape (Q network or actor).
@@ -352,14 +342,6 @@ impl Agent {
         let updates = tensors.get("agent/updates").ok_or("checkpoint lacks agent/updates")?;
         self.updates = updates.int64_value(&[0]) as u64;
         Ok(())
-    }
-
-    /// Number of actions of a DQN agent (`None` for DDPG).
-    pub fn num_actions(&self) -> Option<usize> {
-        match &self.values {
-            Values::Dqn { num_actions, .. } => Some(*num_actions as usize),
-            Values::Ddpg { .. } => None,
-        }
     }
 }
 

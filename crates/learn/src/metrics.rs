@@ -38,7 +38,11 @@ pub struct Convergence {
 /// The paper's measure: the earliest episode at which the 50-episode moving average of the return is
 /// at its maximum, with that maximum. `None` before 50 episodes.
 pub fn convergence(returns: &[f64], window: usize) -> Option<Convergence> {
-    let ma = moving_average(returns, window);
+    peak(&moving_average(returns, window), window)
+}
+
+/// The first maximum of moving averages `ma` made with `window` (as [`moving_average`] returns them).
+pub fn peak(ma: &[f64], window: usize) -> Option<Convergence> {
     let (k, &value) = ma.iter().enumerate().fold(None, |best: Option<(usize, &f64)>, (k, v)| match best {
         Some((_, b)) if b >= v => best,
         _ => Some((k, v)),

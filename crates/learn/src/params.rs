@@ -70,11 +70,6 @@ impl ParamLayout {
         self.segments.push(segment);
         self.segments.len() - 1
     }
-
-    /// The segments added so far.
-    pub fn segments(&self) -> &[Segment] {
-        &self.segments
-    }
 }
 
 /// Adam's hyperparameters (Kingma & Ba 2015), PyTorch's defaults.
@@ -157,19 +152,9 @@ impl ParamStore {
         &self.target_views
     }
 
-    /// Every segment, indexed as [`ParamLayout`] numbered them.
-    pub fn segments(&self) -> &[Segment] {
-        &self.segments
-    }
-
     /// The segment at `index`.
     pub fn segment(&self, index: usize) -> &Segment {
         &self.segments[index]
-    }
-
-    /// Adam steps taken.
-    pub fn steps(&self) -> i64 {
-        self.steps
     }
 
     /// Backpropagates `loss` into the flat gradient and applies one Adam step with bias correction:

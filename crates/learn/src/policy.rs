@@ -197,11 +197,6 @@ impl Actor {
         &mut self.params
     }
 
-    /// The policy's shape.
-    pub fn shape(&self) -> &PolicyShape {
-        &self.shape
-    }
-
     /// Writes one action per copy: `obs` is `K × obs_dim`, `actions` `K × action_dim`.
     pub fn act(&mut self, obs: &[f32], actions: &mut [f32], rng: &mut impl Rng) {
         let d = self.shape.widths[0];

@@ -138,11 +138,6 @@ impl Trainer {
         &self.state.returns
     }
 
-    /// Environment steps taken.
-    pub fn env_steps(&self) -> u64 {
-        self.state.env_steps
-    }
-
     /// Whether the budget is spent.
     pub fn done(&self) -> bool {
         match self.config.train.budget {

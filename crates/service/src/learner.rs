@@ -18,7 +18,7 @@ use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 use rewardmux_envs::{Env, SignalSet, make};
 use rewardmux_learn::config::Budget;
 use rewardmux_learn::learner::{latest_checkpoint, write_checkpoint};
-use rewardmux_learn::metrics::{CONVERGENCE_WINDOW, convergence, moving_average};
+use rewardmux_learn::metrics::{CONVERGENCE_WINDOW, moving_average, peak};
 use rewardmux_learn::replay::TransitionColumns;
 use rewardmux_learn::{Learner, RunConfig, UpdateMetrics};
 use rewardmux_proto::v1;
@@ -184,14 +184,15 @@ impl Shared {
         }
         let returns = &state.counters.returns;
         let ma = moving_average(returns, CONVERGENCE_WINDOW);
+        let peak = peak(&ma, CONVERGENCE_WINDOW);
         let total: u64 = state.learner.selection_counts.iter().sum();
         v1::LearnerStatus {
             env_steps: state.counters.env_steps,
             updates: state.learner.updates,
             episodes: state.counters.episodes,
             recent_mean_return: ma.last().copied().unwrap_or(f64::NAN),
-            best_mean_return: ma.iter().copied().fold(f64::NAN, f64::max),
-            convergence_episode: convergence(returns, CONVERGENCE_WINDOW).map_or(-1, |c| c.episode as i64),
+            best_mean_return: peak.map_or(f64::NAN, |p| p.value),
+            convergence_episode: peak.map_or(-1, |p| p.episode as i64),
             replay_len: state.learner.replay_len,
             replay_capacity: state.learner.replay_capacity,
             ingest_per_s: state.rates.ingest_per_s,

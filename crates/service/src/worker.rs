@@ -68,6 +68,7 @@ pub struct WorkerCounters {
     env_steps: AtomicU64,
     episodes: AtomicU64,
     weights_version: AtomicU64,
+    skipped_nonfinite: AtomicU64,
 }
 
 /// A learner client that attaches the bearer token.
@@ -328,8 +329,9 @@ fn act_loop(
         actor.act(envs.obs(), &mut actions, &mut rng);
         let step = envs.step(&actions);
         for j in 0..k {
-            // A transition whose potential is not finite is counted by the environment and never sent.
+            // A transition whose potential is not finite is never sent; it is counted in the status.
             if !step.phi_finite[j] {
+                counters.skipped_nonfinite.fetch_add(1, Ordering::Relaxed);
                 continue;
             }
             push_transition(
@@ -376,6 +378,7 @@ impl WorkerRpc for WorkerStatusService {
             env_steps: c.env_steps.load(Ordering::Relaxed),
             episodes: c.episodes.load(Ordering::Relaxed),
             weights_version: c.weights_version.load(Ordering::Relaxed),
+            skipped_nonfinite: c.skipped_nonfinite.load(Ordering::Relaxed),
         }))
     }
 }
