@@ -2,7 +2,9 @@
 
 mod bench_cmd;
 mod env_cmd;
+mod experiment_cmd;
 mod plot_cmd;
+mod report_cmd;
 mod service_cmd;
 mod train_cmd;
 
@@ -130,6 +132,23 @@ enum Command {
         #[arg(long)]
         quiet: bool,
     },
+    /// Run an experiment grid (environment × strategy × seed), resuming what an earlier invocation left.
+    Experiment {
+        /// Experiment file (TOML); see configs/experiments/.
+        #[arg(long)]
+        config: PathBuf,
+        /// Experiment folder (default: `runs/<file stem>`, so the same command resumes).
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Runs trained at the same time (default: the file's `parallel`).
+        #[arg(long)]
+        parallel: Option<usize>,
+    },
+    /// Write an experiment folder's report and figures from its saved runs (no training).
+    Report {
+        /// The experiment folder.
+        dir: PathBuf,
+    },
     /// Benchmarks (timings are noisy: compare rows of one run).
     Bench {
         #[command(subcommand)]
@@ -253,6 +272,11 @@ fn main() -> ExitCode {
             let out = out.unwrap_or_else(|| train_cmd::fresh_run_dir("train"));
             train_cmd::load_config(&config).and_then(|c| train_cmd::train(c, &out, quiet))
         }
+        Command::Experiment { config, out, parallel } => {
+            let out = out.unwrap_or_else(|| experiment_cmd::default_out(&config));
+            experiment_cmd::experiment(&config, &out, parallel)
+        }
+        Command::Report { dir } => report_cmd::report(&dir).map(|path| println!("report: {}", path.display())),
         Command::Bench { command: BenchCommand::Envs { seconds, json } } => bench_cmd::envs(seconds, json, &mut stdout),
         Command::Bench { command: BenchCommand::Ingest { total, batch, json } } => {
             bench_cmd::ingest(total, batch, json, &mut stdout)

@@ -1,17 +1,18 @@
-//! The learning-curve PNG of a run folder: the return of every episode and its 50-episode moving average.
+//! Figures drawn with plotters: a run folder's learning curve, an experiment's learning curves (median
+//! and interquartile band per strategy) and maps of what a trained selector picks.
 
 use std::path::Path;
 use std::sync::OnceLock;
 
 use anyhow::{Context, Result, bail};
 use plotters::prelude::*;
-use rewardmux_learn::metrics::{CONVERGENCE_WINDOW, moving_average};
+use rewardmux_learn::metrics::{CONVERGENCE_WINDOW, Spread, moving_average};
 
 /// Debian's `fonts-dejavu-core` (in the base image); without it the figure is drawn without text.
 const FONT_FILE: &str = "/usr/share/fonts/truetype/dejavu/DejaVuSans.ttf";
 
 /// Registers the font once; whether text can be drawn.
-fn have_font() -> bool {
+pub(crate) fn have_font() -> bool {
     static REGISTERED: OnceLock<bool> = OnceLock::new();
     *REGISTERED.get_or_init(|| match std::fs::read(FONT_FILE) {
         // plotters keeps the font for the life of the process, so the bytes are leaked once.
@@ -80,6 +81,160 @@ pub fn run_folder_curve(dir: &Path, title: &str) -> Result<std::path::PathBuf> {
     let out = dir.join("learning-curve.png");
     learning_curve(&returns, title, &out, (900, 500))?;
     Ok(out)
+}
+
+/// One strategy's moving-average curve over seeds: `spreads[k]` is at episode `first_episode + k`.
+pub struct CurveBand {
+    /// Strategy name (legend).
+    pub strategy: String,
+    /// Episode of the first value.
+    pub first_episode: usize,
+    /// Median and quartiles over seeds, per episode.
+    pub spreads: Vec<Spread>,
+}
+
+/// Tableau's ten colours; strategies keep theirs across panels.
+const PALETTE: [RGBColor; 10] = [
+    RGBColor(31, 119, 180),
+    RGBColor(255, 127, 14),
+    RGBColor(44, 160, 44),
+    RGBColor(214, 39, 40),
+    RGBColor(148, 103, 189),
+    RGBColor(140, 86, 75),
+    RGBColor(227, 119, 194),
+    RGBColor(127, 127, 127),
+    RGBColor(188, 189, 34),
+    RGBColor(23, 190, 207),
+];
+
+fn strategy_colour(strategy: &str) -> RGBColor {
+    match strategy {
+        "none" => PALETTE[7],
+        "sum" => PALETTE[1],
+        "select" => PALETTE[0],
+        _ => PALETTE[2],
+    }
+}
+
+/// Draws one panel per `(title, bands)` (two columns) into a PNG at `out`.
+pub fn learning_curve_panels(panels: &[(String, Vec<CurveBand>)], out: &Path) -> Result<()> {
+    let columns = panels.len().clamp(1, 2);
+    let rows = panels.len().div_ceil(columns).max(1);
+    let root = BitMapBackend::new(out, (600 * columns as u32, 420 * rows as u32)).into_drawing_area();
+    root.fill(&WHITE)?;
+    let text = have_font();
+    for ((title, bands), area) in panels.iter().zip(root.split_evenly((rows, columns))) {
+        let values = bands.iter().flat_map(|b| b.spreads.iter().flat_map(|s| [s.q1, s.q3]));
+        let (lo, hi) = values.fold((f64::INFINITY, f64::NEG_INFINITY), |(l, h), v| (l.min(v), h.max(v)));
+        let (lo, hi) = if lo.is_finite() { (lo, if hi > lo { hi } else { lo + 1.0 }) } else { (0.0, 1.0) };
+        let last = bands.iter().map(|b| b.first_episode + b.spreads.len()).max().unwrap_or(2) as f64;
+        let mut builder = ChartBuilder::on(&area);
+        builder.margin(14);
+        if text {
+            builder.caption(title, ("sans-serif", 20)).x_label_area_size(36).y_label_area_size(60);
+        }
+        let margin = 0.05 * (hi - lo);
+        let mut chart = builder.build_cartesian_2d(1.0..last, (lo - margin)..(hi + margin))?;
+        let mut mesh = chart.configure_mesh();
+        if text {
+            mesh.x_desc("episode").y_desc(format!("return, {CONVERGENCE_WINDOW}-episode average"));
+        } else {
+            mesh.x_labels(0).y_labels(0);
+        }
+        mesh.draw()?;
+        for band in bands {
+            let colour = strategy_colour(&band.strategy);
+            let x = |k: usize| (band.first_episode + k) as f64;
+            let upper = band.spreads.iter().enumerate().map(|(k, s)| (x(k), s.q3));
+            let lower = band.spreads.iter().enumerate().rev().map(|(k, s)| (x(k), s.q1));
+            chart
+                .draw_series(std::iter::once(Polygon::new(upper.chain(lower).collect::<Vec<_>>(), colour.mix(0.2))))?;
+            let median = band.spreads.iter().enumerate().map(|(k, s)| (x(k), s.median));
+            let series = chart.draw_series(LineSeries::new(median, colour.stroke_width(2)))?;
+            if text {
+                series
+                    .label(band.strategy.as_str())
+                    .legend(move |(x, y)| PathElement::new([(x, y), (x + 18, y)], colour.stroke_width(2)));
+            }
+        }
+        if text && !bands.is_empty() {
+            chart
+                .configure_series_labels()
+                .position(SeriesLabelPosition::LowerRight)
+                .background_style(WHITE.mix(0.8))
+                .border_style(BLACK)
+                .draw()?;
+        }
+    }
+    root.present()?;
+    Ok(())
+}
+
+/// A trained selector's choice over a square grid of states.
+pub struct SelectorMap {
+    /// The run's seed (panel title).
+    pub seed: u64,
+    /// Signal names, in the selector's output order.
+    pub signals: Vec<String>,
+    /// Horizontal axis.
+    pub x_label: &'static str,
+    /// Vertical axis.
+    pub y_label: &'static str,
+    /// What the rest of the state is held at.
+    pub fixed: &'static str,
+    /// Horizontal range.
+    pub x_range: (f64, f64),
+    /// Vertical range.
+    pub y_range: (f64, f64),
+    /// Grid cells per side.
+    pub cells: usize,
+    /// Chosen signal per cell, row by row from the bottom (`cells × cells`).
+    pub choices: Vec<usize>,
+}
+
+/// Draws one panel per map, each cell coloured by the chosen signal, with a legend row, into `out`.
+pub fn selector_map_figure(maps: &[SelectorMap], title: &str, out: &Path) -> Result<()> {
+    let Some(first) = maps.first() else { bail!("no selector maps to draw") };
+    let text = have_font();
+    let legend_height = if text { 40 } else { 0 };
+    let root = BitMapBackend::new(out, (360 * maps.len() as u32, 380 + legend_height)).into_drawing_area();
+    root.fill(&WHITE)?;
+    let (panels_area, legend_area) = root.split_vertically(380);
+    for (map, area) in maps.iter().zip(panels_area.split_evenly((1, maps.len()))) {
+        let mut builder = ChartBuilder::on(&area);
+        builder.margin(10);
+        if text {
+            builder
+                .caption(format!("{title}, seed {}", map.seed), ("sans-serif", 16))
+                .x_label_area_size(34)
+                .y_label_area_size(52);
+        }
+        let ((x0, x1), (y0, y1)) = (map.x_range, map.y_range);
+        let mut chart = builder.build_cartesian_2d(x0..x1, y0..y1)?;
+        let (dx, dy) = ((x1 - x0) / map.cells as f64, (y1 - y0) / map.cells as f64);
+        chart.draw_series(map.choices.iter().enumerate().map(|(k, &choice)| {
+            let (i, j) = ((k % map.cells) as f64, (k / map.cells) as f64);
+            let corner = (x0 + i * dx, y0 + j * dy);
+            Rectangle::new([corner, (corner.0 + dx, corner.1 + dy)], PALETTE[choice % PALETTE.len()].filled())
+        }))?;
+        let mut mesh = chart.configure_mesh();
+        mesh.disable_mesh();
+        if text {
+            mesh.x_desc(map.x_label).y_desc(map.y_label).x_labels(5).y_labels(5);
+        } else {
+            mesh.x_labels(0).y_labels(0);
+        }
+        mesh.draw()?;
+    }
+    if text {
+        for (k, name) in first.signals.iter().enumerate() {
+            let x = 20 + 200 * k as i32;
+            legend_area.draw(&Rectangle::new([(x, 12), (x + 16, 28)], PALETTE[k % PALETTE.len()].filled()))?;
+            legend_area.draw(&Text::new(name.as_str(), (x + 22, 12), ("sans-serif", 16)))?;
+        }
+    }
+    root.present()?;
+    Ok(())
 }
 
 #[cfg(test)]

@@ -322,6 +322,28 @@ impl Agent {
         (want_metrics.then_some(metrics), shaping_sum)
     }
 
+    /// For `select`: the signal the selector picks, Σ(s, π(s)), at each of the `obs.len() / obs_dim`
+    /// observations, with π the greedy policy (argmax Q for DQN, the actor for DDPG). `None` for the
+    /// other strategies. Used to draw what a trained selector learned.
+    pub fn selector_choices(&self, obs: &[f32], obs_dim: usize) -> Option<Vec<usize>> {
+        let Shaping::Select { selector, .. } = &self.shaping else { return None };
+        let views = self.store.online_views();
+        let rows = (obs.len() / obs_dim) as i64;
+        let obs = Tensor::from_slice(obs).view([rows, obs_dim as i64]);
+        let choices = tch::no_grad(|| {
+            let action = match &self.values {
+                Values::Dqn { q, .. } => {
+                    let greedy = q.forward(views, &obs).argmax(1, false);
+                    let ActionEncoding::OneHot(n) = self.encoding else { unreachable!("DQN actions are one-hot") };
+                    greedy.one_hot(n as i64).to_kind(Kind::Float)
+                }
+                Values::Ddpg { actor, half_range, mid, .. } => actor.forward(views, &obs) * half_range + mid,
+            };
+            selector.forward(views, &Tensor::cat(&[&obs, &action], 1)).argmax(1, false)
+        });
+        Some(Vec::<i64>::try_from(&choices).ok()?.into_iter().map(|k| k as usize).collect())
+    }
+
     /// Every tensor of the agent (networks, targets, Adam state, ASR weights) by name.
     pub fn named_tensors(&self) -> Vec<(String, Tensor)> {
         let mut out = self.store.named_tensors();

@@ -175,3 +175,16 @@ pub fn latest_checkpoint(root: &Path) -> Result<std::path::PathBuf, LearnError> 
         .map_err(|e| LearnError::Checkpoint(format!("no checkpoint in {}: {e}", root.display())))?;
     Ok(root.join(name.trim()))
 }
+
+/// Removes every checkpoint folder under `root` but the one `latest` points at (and leftover temporary
+/// folders), for runs that only ever resume from the newest.
+pub fn prune_checkpoints(root: &Path) -> Result<(), LearnError> {
+    let keep = latest_checkpoint(root)?;
+    for entry in std::fs::read_dir(root)? {
+        let path = entry?.path();
+        if path.is_dir() && path != keep {
+            std::fs::remove_dir_all(&path)?;
+        }
+    }
+    Ok(())
+}

@@ -28,6 +28,7 @@
 
 mod agent;
 pub mod config;
+pub mod experiment;
 pub mod learner;
 pub mod metrics;
 mod mlp;

@@ -55,6 +55,36 @@ pub fn first_reaching(returns: &[f64], window: usize, threshold: f64) -> Option<
     moving_average(returns, window).iter().position(|&v| v >= threshold).map(|k| k + window)
 }
 
+/// The `q`-quantile (0 ≤ q ≤ 1) of `values` by linear interpolation between order statistics (NumPy's
+/// default, "type 7"); `None` when empty.
+pub fn quantile(values: &[f64], q: f64) -> Option<f64> {
+    let mut sorted = values.to_vec();
+    sorted.sort_by(f64::total_cmp);
+    let last = sorted.len().checked_sub(1)?;
+    let position = q.clamp(0.0, 1.0) * last as f64;
+    let (below, fraction) = (position.floor() as usize, position.fract());
+    let above = (below + 1).min(last);
+    Some(sorted[below] + fraction * (sorted[above] - sorted[below]))
+}
+
+/// Median and interquartile range of a sample.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct Spread {
+    /// 25th percentile.
+    pub q1: f64,
+    /// Median.
+    pub median: f64,
+    /// 75th percentile.
+    pub q3: f64,
+}
+
+impl Spread {
+    /// The spread of `values` (see [`quantile`]); `None` when empty.
+    pub fn of(values: &[f64]) -> Option<Self> {
+        Some(Spread { q1: quantile(values, 0.25)?, median: quantile(values, 0.5)?, q3: quantile(values, 0.75)? })
+    }
+}
+
 /// One finished episode.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct EpisodeRecord {
@@ -111,6 +141,26 @@ impl RunWriter {
         Ok(Self { episodes, updates: BufWriter::new(open("updates.jsonl")?) })
     }
 
+    /// Cuts the files in `dir` back to what a checkpoint holds: the header and `episodes` rows of
+    /// `episodes.csv`, and the `updates.jsonl` rows up to update `updates`. Rows written after the
+    /// checkpoint would otherwise be repeated when a resumed run writes them again.
+    pub fn truncate(dir: &Path, episodes: u64, updates: u64) -> std::io::Result<()> {
+        let keep = |name: &str, keep_line: &dyn Fn(usize, &str) -> bool| -> std::io::Result<()> {
+            let path = dir.join(name);
+            let text = std::fs::read_to_string(&path)?;
+            let kept: String =
+                text.lines().enumerate().filter(|(i, l)| keep_line(*i, l)).map(|(_, l)| format!("{l}\n")).collect();
+            std::fs::write(&path, kept)
+        };
+        keep("episodes.csv", &|i, _| i as u64 <= episodes)?;
+        keep("updates.jsonl", &|_, line| {
+            serde_json::from_str::<serde_json::Value>(line)
+                .ok()
+                .and_then(|v| v["update"].as_u64())
+                .is_some_and(|u| u <= updates)
+        })
+    }
+
     /// Appends one episode row (selection columns left empty for strategies without a selector).
     pub fn episode(&mut self, r: &EpisodeRecord, num_signals: usize) -> std::io::Result<()> {
         write!(
@@ -158,6 +208,46 @@ mod tests {
         assert_eq!(convergence(&returns[..2], 3), None);
         assert_eq!(first_reaching(&returns, 3, 3.0), Some(4));
         assert_eq!(first_reaching(&returns, 3, 10.0), None);
+    }
+
+    #[test]
+    fn quantiles_interpolate_like_numpy() {
+        // numpy.percentile([3, 1, 4, 1, 5], [25, 50, 75]) = [1, 3, 4].
+        let s = Spread::of(&[3.0, 1.0, 4.0, 1.0, 5.0]).unwrap();
+        assert_eq!((s.q1, s.median, s.q3), (1.0, 3.0, 4.0));
+        // numpy.percentile([10, 20, 30, 40], [25, 50, 75]) = [17.5, 25, 32.5].
+        let s = Spread::of(&[40.0, 10.0, 30.0, 20.0]).unwrap();
+        assert_eq!((s.q1, s.median, s.q3), (17.5, 25.0, 32.5));
+        assert_eq!(quantile(&[7.0], 0.9), Some(7.0));
+        assert_eq!(Spread::of(&[]), None);
+    }
+
+    #[test]
+    fn truncate_keeps_what_the_checkpoint_holds() {
+        let dir = tempfile::tempdir().unwrap();
+        let mut writer = RunWriter::open(dir.path(), &["a".into()], false).unwrap();
+        for k in 1..=5u64 {
+            let record = EpisodeRecord {
+                episode: k,
+                env_steps: 10 * k,
+                updates: 10 * k,
+                env_return: k as f64,
+                length: 10,
+                mean_shaping: 0.0,
+                exploration: 0.5,
+                selection: vec![1.0],
+            };
+            writer.episode(&record, 1).unwrap();
+            let metrics = crate::UpdateMetrics::default();
+            writer.update(&UpdateRecord { update: 10 * k, env_steps: 10 * k, metrics }).unwrap();
+        }
+        writer.flush().unwrap();
+        RunWriter::truncate(dir.path(), 3, 30).unwrap();
+        let episodes = std::fs::read_to_string(dir.path().join("episodes.csv")).unwrap();
+        assert_eq!(episodes.lines().count(), 4);
+        assert!(episodes.lines().last().unwrap().starts_with("3,30,"));
+        let updates = std::fs::read_to_string(dir.path().join("updates.jsonl")).unwrap();
+        assert_eq!(updates.lines().count(), 3);
     }
 
     #[test]

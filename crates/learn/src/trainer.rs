@@ -138,6 +138,25 @@ impl Trainer {
         &self.state.returns
     }
 
+    /// Names of the shaping signals, in the selector's output order.
+    pub fn signal_names(&self) -> &[String] {
+        &self.signal_names
+    }
+
+    /// Observation width.
+    pub fn obs_dim(&self) -> usize {
+        self.envs.obs_dim()
+    }
+
+    /// Writes buffered metric rows to the run folder (before a checkpoint, so that the files hold at
+    /// least what it holds).
+    pub fn flush(&mut self) -> Result<(), LearnError> {
+        if let Some(w) = &mut self.writer {
+            w.flush()?;
+        }
+        Ok(())
+    }
+
     /// Whether the budget is spent.
     pub fn done(&self) -> bool {
         match self.config.train.budget {
@@ -153,9 +172,7 @@ impl Trainer {
                 on_episode(&record);
             }
         }
-        if let Some(w) = &mut self.writer {
-            w.flush()?;
-        }
+        self.flush()?;
         Ok(self.summary())
     }
 

@@ -1,0 +1,227 @@
+//! `rewardmux experiment`: an experiment grid, several runs at a time, every run resumable.
+//!
+//! Folder layout: `DIR/experiment.toml` (the experiment file as given), `DIR/runs/<run>/` with the
+//! run's `config.toml`, `episodes.csv`, `updates.jsonl`, `checkpoints/` (the newest only) and, once the
+//! run is complete, `summary.json`, written last: a run with it is skipped, a run without it continues
+//! from its newest checkpoint (episodes in progress restart; rows written after that checkpoint are cut
+//! away first). `DIR/invocations.jsonl` records every invocation's command, cores and wall time.
+
+use std::path::{Path, PathBuf};
+use std::sync::Mutex;
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::time::{Duration, Instant};
+
+use anyhow::{Context, Result, bail};
+use indicatif::{MultiProgress, ProgressBar, ProgressStyle};
+use rewardmux_learn::config::Budget;
+use rewardmux_learn::experiment::{ExperimentConfig, PlannedRun};
+use rewardmux_learn::learner::prune_checkpoints;
+use rewardmux_learn::metrics::{CONVERGENCE_WINDOW, RunWriter, moving_average};
+use rewardmux_learn::{RunSummary, Trainer};
+use serde::{Deserialize, Serialize};
+
+/// `summary.json` of a complete run: the trainer's summary and the wall time over all invocations.
+#[derive(Debug, Serialize, Deserialize)]
+pub struct CompletedRun {
+    /// Episodes finished.
+    pub episodes: u64,
+    /// Environment steps.
+    pub env_steps: u64,
+    /// Gradient updates.
+    pub updates: u64,
+    /// Seconds of training, summed over resumptions.
+    pub wall_seconds: f64,
+    /// How often the run was resumed from a checkpoint.
+    pub resumes: u32,
+}
+
+/// `progress.json`, written with every checkpoint: what [`CompletedRun`] adds up across resumptions.
+#[derive(Debug, Default, Serialize, Deserialize)]
+struct Progress {
+    wall_seconds: f64,
+    resumes: u32,
+}
+
+/// Reads and checks an experiment file.
+pub fn load_experiment(path: &Path) -> Result<(String, ExperimentConfig)> {
+    let text = std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+    let config = ExperimentConfig::from_toml(&text).with_context(|| format!("in {}", path.display()))?;
+    Ok((text, config))
+}
+
+/// Where run `name` of the experiment in `dir` lives.
+pub fn run_dir(dir: &Path, name: &str) -> PathBuf {
+    dir.join("runs").join(name)
+}
+
+/// Whether a run finished (its `summary.json` exists and parses).
+pub fn completed(dir: &Path) -> Option<CompletedRun> {
+    serde_json::from_slice(&std::fs::read(dir.join("summary.json")).ok()?).ok()
+}
+
+/// `runs/<file stem>`: the same experiment file resumes into the same folder by default.
+pub fn default_out(config: &Path) -> PathBuf {
+    let stem = config.file_stem().map_or_else(|| "experiment".into(), |s| s.to_string_lossy().into_owned());
+    PathBuf::from("runs").join(stem)
+}
+
+/// Runs every incomplete run of the experiment at `config_path` into `out`, then writes the report.
+pub fn experiment(config_path: &Path, out: &Path, parallel: Option<usize>) -> Result<()> {
+    let (text, experiment) = load_experiment(config_path)?;
+    let runs = experiment.plan(config_path.parent().unwrap_or(Path::new(".")))?;
+    std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
+    let saved = out.join("experiment.toml");
+    match std::fs::read_to_string(&saved) {
+        Ok(existing) if existing != text => bail!(
+            "{} holds a different experiment (its experiment.toml differs from {}); choose another --out",
+            out.display(),
+            config_path.display()
+        ),
+        Ok(_) => {}
+        Err(_) => std::fs::write(&saved, &text)?,
+    }
+    let pending: Vec<&PlannedRun> = runs.iter().filter(|r| completed(&run_dir(out, &r.name)).is_none()).collect();
+    let workers = parallel.unwrap_or(experiment.parallel).clamp(1, pending.len().max(1));
+    println!(
+        "{} runs in {}: {} complete, {} to run, {workers} at a time",
+        runs.len(),
+        out.display(),
+        runs.len() - pending.len(),
+        pending.len()
+    );
+    let started = Instant::now();
+    let bars = MultiProgress::new();
+    let grid = bars.add(ProgressBar::new(runs.len() as u64));
+    grid.set_style(ProgressStyle::with_template("runs {bar:30} {pos}/{len} [{elapsed_precise}<{eta_precise}]")?);
+    grid.set_position((runs.len() - pending.len()) as u64);
+    let next = AtomicUsize::new(0);
+    let failures = Mutex::new(Vec::new());
+    let checkpoint_every = Duration::from_secs(experiment.checkpoint_seconds);
+    std::thread::scope(|scope| {
+        for _ in 0..workers {
+            let bar = bars.add(ProgressBar::new(0));
+            bar.set_style(
+                ProgressStyle::with_template("{prefix:32} {bar:30} {pos}/{len} {msg}").expect("valid template"),
+            );
+            let (next, failures, pending, grid) = (&next, &failures, &pending, &grid);
+            scope.spawn(move || {
+                while let Some(run) = pending.get(next.fetch_add(1, Ordering::Relaxed)) {
+                    bar.set_prefix(run.name.clone());
+                    match train_run(run, &run_dir(out, &run.name), checkpoint_every, &bar) {
+                        Ok(()) => grid.inc(1),
+                        Err(e) => {
+                            let message = format!("{}: {e:#}", run.name);
+                            grid.println(format!("failed: {message}"));
+                            failures.lock().expect("no panics while held").push(message);
+                        }
+                    }
+                }
+                bar.finish_and_clear();
+            });
+        }
+    });
+    grid.finish_and_clear();
+    record_invocation(out, started.elapsed(), workers, pending.len())?;
+    let failures = failures.into_inner().expect("threads joined");
+    let report = crate::report_cmd::report(out)?;
+    println!("report: {}", report.display());
+    if !failures.is_empty() {
+        bail!("{} runs failed (run the same command again to retry them):\n{}", failures.len(), failures.join("\n"));
+    }
+    Ok(())
+}
+
+/// Trains one run to its budget, continuing from its newest checkpoint when it has one.
+fn train_run(run: &PlannedRun, dir: &Path, checkpoint_every: Duration, bar: &ProgressBar) -> Result<()> {
+    let config_text = toml::to_string(&run.config)?;
+    let checkpoints = dir.join("checkpoints");
+    let mut trainer = Trainer::new(run.config.clone())?;
+    let mut progress = Progress::default();
+    if checkpoints.join("latest").exists() {
+        let saved = std::fs::read_to_string(dir.join("config.toml")).unwrap_or_default();
+        if saved != config_text {
+            bail!("{} was started with another config; move it away or use another --out", dir.display());
+        }
+        trainer.load_checkpoint(&checkpoints)?;
+        let summary = trainer.summary();
+        RunWriter::truncate(dir, summary.episodes, summary.updates)?;
+        trainer.write_to(dir, true)?;
+        progress = serde_json::from_slice(&std::fs::read(dir.join("progress.json"))?)?;
+        progress.resumes += 1;
+    } else {
+        // Nothing saved yet: whatever a previous attempt wrote is started over.
+        std::fs::create_dir_all(dir)?;
+        std::fs::write(dir.join("config.toml"), &config_text)?;
+        trainer.write_to(dir, false)?;
+    }
+    let (Budget::Episodes(total) | Budget::Steps(total)) = run.config.train.budget;
+    let by_episodes = matches!(run.config.train.budget, Budget::Episodes(_));
+    bar.set_length(total);
+    let mut since_save = Instant::now();
+    let mut since_start = Instant::now();
+    while !trainer.done() {
+        for record in trainer.step()? {
+            bar.set_position(if by_episodes { record.episode } else { record.env_steps });
+            if let Some(&ma) = moving_average(trainer.returns(), CONVERGENCE_WINDOW).last() {
+                bar.set_message(format!("avg50 {ma:.1}"));
+            }
+        }
+        if since_save.elapsed() >= checkpoint_every {
+            progress.wall_seconds += since_start.elapsed().as_secs_f64();
+            since_start = Instant::now();
+            save(&mut trainer, dir, &progress)?;
+            since_save = Instant::now();
+        }
+    }
+    progress.wall_seconds += since_start.elapsed().as_secs_f64();
+    // The final checkpoint stays: the report draws the trained selector from it.
+    save(&mut trainer, dir, &progress)?;
+    let RunSummary { episodes, env_steps, updates, .. } = trainer.summary();
+    let done =
+        CompletedRun { episodes, env_steps, updates, wall_seconds: progress.wall_seconds, resumes: progress.resumes };
+    write_atomically(&dir.join("summary.json"), &serde_json::to_vec_pretty(&done)?)
+}
+
+fn save(trainer: &mut Trainer, dir: &Path, progress: &Progress) -> Result<()> {
+    trainer.flush()?;
+    let checkpoints = dir.join("checkpoints");
+    trainer.save_checkpoint(&checkpoints)?;
+    write_atomically(&dir.join("progress.json"), &serde_json::to_vec(progress)?)?;
+    prune_checkpoints(&checkpoints)?;
+    Ok(())
+}
+
+fn write_atomically(path: &Path, bytes: &[u8]) -> Result<()> {
+    let tmp = path.with_extension("tmp");
+    std::fs::write(&tmp, bytes)?;
+    std::fs::rename(&tmp, path).with_context(|| format!("writing {}", path.display()))
+}
+
+/// One line of `invocations.jsonl`.
+#[derive(Debug, Serialize, Deserialize)]
+pub struct Invocation {
+    /// The command line.
+    pub command: String,
+    /// Cores this machine reports.
+    pub cores: usize,
+    /// Runs trained at the same time.
+    pub parallel: usize,
+    /// Runs this invocation started or continued.
+    pub runs: usize,
+    /// Wall-clock seconds of the invocation.
+    pub wall_seconds: f64,
+}
+
+fn record_invocation(out: &Path, elapsed: Duration, parallel: usize, runs: usize) -> Result<()> {
+    use std::io::Write;
+    let invocation = Invocation {
+        command: std::env::args().collect::<Vec<_>>().join(" "),
+        cores: std::thread::available_parallelism().map_or(1, usize::from),
+        parallel,
+        runs,
+        wall_seconds: elapsed.as_secs_f64(),
+    };
+    let mut file = std::fs::OpenOptions::new().create(true).append(true).open(out.join("invocations.jsonl"))?;
+    writeln!(file, "{}", serde_json::to_string(&invocation)?)?;
+    Ok(())
+}

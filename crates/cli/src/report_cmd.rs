@@ -1,0 +1,294 @@
+//! `rewardmux report DIR`: the tables and figures of an experiment, from its saved runs only.
+//!
+//! Per (environment, strategy): the paper's convergence measure for every complete seed (the episode
+//! at which the 50-episode moving average of the environment's own return peaks, and that peak), their
+//! median and interquartile range, and the best seed — the paper reports one number per cell, which we
+//! read as the best of its runs — beside the paper's numbers where the experiment file gives them.
+
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, Result};
+use rewardmux_envs::Env;
+use rewardmux_learn::metrics::{CONVERGENCE_WINDOW, Convergence, Spread, convergence, moving_average};
+use rewardmux_learn::{RunConfig, Trainer};
+
+use crate::experiment_cmd::{CompletedRun, Invocation, completed, load_experiment, run_dir};
+use crate::plot_cmd::{CurveBand, SelectorMap, learning_curve_panels, read_returns, selector_map_figure};
+
+/// One complete run of a (cell, strategy).
+struct SeedResult {
+    seed: u64,
+    returns: Vec<f64>,
+    convergence: Option<Convergence>,
+    run: CompletedRun,
+}
+
+/// The complete runs of one (cell, strategy) and how many seeds are missing.
+struct StrategyResult {
+    strategy: String,
+    seeds: Vec<SeedResult>,
+    missing: usize,
+}
+
+/// Writes `report.md`, `learning-curves.png` and the selector maps into `dir`; returns the report's path.
+pub fn report(dir: &Path) -> Result<PathBuf> {
+    let (_, experiment) = load_experiment(&dir.join("experiment.toml"))?;
+    let mut cells = Vec::new();
+    for (index, cell) in experiment.cells.iter().enumerate() {
+        let mut strategies = Vec::new();
+        for strategy in &cell.strategies {
+            let mut result = StrategyResult { strategy: strategy.clone(), seeds: Vec::new(), missing: 0 };
+            for &seed in &experiment.seeds {
+                let folder = run_dir(dir, &experiment.run_name(index, strategy, seed));
+                let Some(run) = completed(&folder) else {
+                    result.missing += 1;
+                    continue;
+                };
+                let returns = read_returns(&folder.join("episodes.csv"))?;
+                let convergence = convergence(&returns, CONVERGENCE_WINDOW);
+                result.seeds.push(SeedResult { seed, returns, convergence, run });
+            }
+            strategies.push(result);
+        }
+        cells.push(strategies);
+    }
+
+    let mut md = String::new();
+    writeln!(md, "# Experiment report\n")?;
+    if !experiment.description.is_empty() {
+        writeln!(md, "{}\n", experiment.description.trim())?;
+    }
+    writeln!(
+        md,
+        "Written by `rewardmux report` from the saved runs (no retraining). *Episodes to convergence* is the \
+         paper's measure: the first episode at which the {CONVERGENCE_WINDOW}-episode moving average of the \
+         environment's own return (never the shaped one) peaks; *converged return* is that peak. Medians and \
+         interquartile ranges (linear interpolation, NumPy's default) are over the complete seeds; *best* is \
+         the seed with the highest converged return (fewer episodes on ties), the paper's one number per cell.\n"
+    )?;
+    writeln!(
+        md,
+        "| Environment | Strategy | Seeds | Budget (episodes) | Episodes to convergence: median [IQR] | \
+         Converged return: median [IQR] | Best seed: episodes, return | Paper: episodes, return |"
+    )?;
+    writeln!(md, "|---|---|---|---|---|---|---|---|")?;
+    for (cell, strategies) in experiment.cells.iter().zip(&cells) {
+        for s in strategies {
+            let converged: Vec<Convergence> = s.seeds.iter().filter_map(|r| r.convergence).collect();
+            let episodes: Vec<f64> = converged.iter().map(|c| c.episode as f64).collect();
+            let values: Vec<f64> = converged.iter().map(|c| c.value).collect();
+            let best = converged.iter().max_by(|a, b| a.value.total_cmp(&b.value).then(b.episode.cmp(&a.episode)));
+            let budget = s.seeds.iter().map(|r| r.run.episodes).max().map_or("–".into(), |e| e.to_string());
+            let seeds = if s.missing > 0 {
+                format!("{} ({} missing)", s.seeds.len(), s.missing)
+            } else {
+                s.seeds.len().to_string()
+            };
+            let paper =
+                cell.paper.get(&s.strategy).map_or("–".into(), |p| format!("{}, {:.2}", p.episodes, p.env_return));
+            writeln!(
+                md,
+                "| {} | {} | {seeds} | {budget} | {} | {} | {} | {paper} |",
+                cell.label,
+                s.strategy,
+                spread_text(&episodes, 0),
+                spread_text(&values, 2),
+                best.map_or("–".into(), |c| format!("{}, {:.2}", c.episode, c.value)),
+            )?;
+        }
+    }
+
+    let curves = dir.join("learning-curves.png");
+    let panels: Vec<(String, Vec<CurveBand>)> = experiment
+        .cells
+        .iter()
+        .zip(&cells)
+        .map(|(cell, strategies)| (cell.label.clone(), strategies.iter().filter_map(curve_band).collect()))
+        .collect();
+    learning_curve_panels(&panels, &curves)?;
+    writeln!(md, "\n## Learning curves\n")?;
+    writeln!(
+        md,
+        "{CONVERGENCE_WINDOW}-episode moving average of the return; line: median over seeds, band: interquartile \
+         range (over the episodes every complete seed has).\n\n![learning curves](learning-curves.png)"
+    )?;
+
+    for (index, (cell, strategies)) in experiment.cells.iter().zip(&cells).enumerate() {
+        let Some(select) = strategies.iter().find(|s| s.strategy == "select") else { continue };
+        let mut maps = Vec::new();
+        for seed in &select.seeds {
+            let folder = run_dir(dir, &experiment.run_name(index, "select", seed.seed));
+            if let Some(map) = trained_selector_map(&folder, seed.seed)? {
+                maps.push(map);
+            }
+        }
+        let Some(first) = maps.first() else { continue };
+        let file = format!("selector-map-{}.png", cell.label);
+        selector_map_figure(&maps, &cell.label, &dir.join(&file))?;
+        writeln!(md, "\n## What the selector learned: {}\n", cell.label)?;
+        writeln!(
+            md,
+            "The signal the trained selector picks, Σ(s, π(s)) with π the greedy policy, over {} × {} \
+             ({}), one panel per seed. Share of the map per signal:\n",
+            first.x_label, first.y_label, first.fixed
+        )?;
+        writeln!(md, "| Seed | {} |", first.signals.join(" | "))?;
+        writeln!(md, "|---|{}", "---|".repeat(first.signals.len()))?;
+        for map in &maps {
+            let shares: Vec<String> = (0..map.signals.len())
+                .map(|k| {
+                    let count = map.choices.iter().filter(|&&c| c == k).count();
+                    format!("{:.0} %", 100.0 * count as f64 / map.choices.len() as f64)
+                })
+                .collect();
+            writeln!(md, "| {} | {} |", map.seed, shares.join(" | "))?;
+        }
+        writeln!(md, "\n![selector map]({file})")?;
+    }
+
+    writeln!(md, "\n## Runs\n")?;
+    writeln!(md, "| Run | Episodes | Env steps | Updates | Training wall time (s) | Resumed | Converged at, return |")?;
+    writeln!(md, "|---|---|---|---|---|---|---|")?;
+    for (index, strategies) in cells.iter().enumerate() {
+        for s in strategies {
+            for r in &s.seeds {
+                let c = r.convergence.map_or("–".into(), |c| format!("{}, {:.2}", c.episode, c.value));
+                writeln!(
+                    md,
+                    "| {} | {} | {} | {} | {:.0} | {} | {c} |",
+                    experiment.run_name(index, &s.strategy, r.seed),
+                    r.run.episodes,
+                    r.run.env_steps,
+                    r.run.updates,
+                    r.run.wall_seconds,
+                    r.run.resumes
+                )?;
+            }
+        }
+    }
+    let invocations = read_invocations(dir)?;
+    if !invocations.is_empty() {
+        writeln!(md, "\n## Invocations\n")?;
+        writeln!(md, "| Command | Cores | Runs at a time | Runs trained | Wall time (min) |")?;
+        writeln!(md, "|---|---|---|---|---|")?;
+        for i in &invocations {
+            writeln!(
+                md,
+                "| `{}` | {} | {} | {} | {:.1} |",
+                i.command,
+                i.cores,
+                i.parallel,
+                i.runs,
+                i.wall_seconds / 60.0
+            )?;
+        }
+        let total: f64 = invocations.iter().map(|i| i.wall_seconds).sum();
+        writeln!(md, "\nTotal wall time: {:.1} min.", total / 60.0)?;
+    }
+    let path = dir.join("report.md");
+    std::fs::write(&path, md)?;
+    Ok(path)
+}
+
+/// `median [q1, q3]` with `digits` decimals, or a dash without data.
+fn spread_text(values: &[f64], digits: usize) -> String {
+    match Spread::of(values) {
+        Some(s) => format!("{:.digits$} [{:.digits$}, {:.digits$}]", s.median, s.q1, s.q3),
+        None => "–".into(),
+    }
+}
+
+/// The median and IQR of the seeds' moving averages, episode by episode, over the episodes all have.
+fn curve_band(s: &StrategyResult) -> Option<CurveBand> {
+    let averages: Vec<Vec<f64>> = s.seeds.iter().map(|r| moving_average(&r.returns, CONVERGENCE_WINDOW)).collect();
+    let common = averages.iter().map(Vec::len).min().filter(|&n| n > 0)?;
+    let spreads = (0..common)
+        .map(|k| Spread::of(&averages.iter().map(|a| a[k]).collect::<Vec<_>>()).expect("at least one seed"))
+        .collect();
+    Some(CurveBand { strategy: s.strategy.clone(), first_episode: CONVERGENCE_WINDOW, spreads })
+}
+
+/// The trained selector's choices over a grid of states, for environments with a 2-D picture of their
+/// state: MountainCar over (position, velocity); Reacher over the fingertip − target offset.
+fn trained_selector_map(folder: &Path, seed: u64) -> Result<Option<SelectorMap>> {
+    let text = std::fs::read_to_string(folder.join("config.toml"))?;
+    let config = RunConfig::from_toml(&text).with_context(|| format!("in {}/config.toml", folder.display()))?;
+    let Some(grid) = StateGrid::of(&config.env.id) else { return Ok(None) };
+    let mut trainer = Trainer::new(config.clone())?;
+    trainer.load_checkpoint(&folder.join("checkpoints"))?;
+    let mut env = rewardmux_envs::make(&config.env)?;
+    let obs_dim = trainer.obs_dim();
+    let mut obs = vec![0.0; grid.cells * grid.cells * obs_dim];
+    for (k, row) in obs.chunks_exact_mut(obs_dim).enumerate() {
+        let (x, y) = grid.point(k % grid.cells, k / grid.cells);
+        env.set_state(&(grid.state)(x, y), row)?;
+    }
+    let Some(choices) = trainer.agent().selector_choices(&obs, obs_dim) else { return Ok(None) };
+    Ok(Some(SelectorMap {
+        seed,
+        signals: trainer.signal_names().to_vec(),
+        x_label: grid.x_label,
+        y_label: grid.y_label,
+        fixed: grid.fixed,
+        x_range: grid.x_range,
+        y_range: grid.y_range,
+        cells: grid.cells,
+        choices,
+    }))
+}
+
+/// A square grid over two coordinates and the simulator state at each point.
+struct StateGrid {
+    x_label: &'static str,
+    y_label: &'static str,
+    fixed: &'static str,
+    x_range: (f64, f64),
+    y_range: (f64, f64),
+    cells: usize,
+    state: fn(f64, f64) -> Vec<f64>,
+}
+
+/// Reacher's fingertip with both joints at 0: the links are 0.1 m and 0.11 m long (`REACHER_XML`).
+const REACHER_STRAIGHT_TIP: (f64, f64) = (0.21, 0.0);
+
+impl StateGrid {
+    fn of(env_id: &str) -> Option<Self> {
+        match env_id {
+            "MountainCarContinuous-v0" | "MountainCar-v0" => Some(StateGrid {
+                x_label: "position",
+                y_label: "velocity",
+                fixed: "the whole state space",
+                x_range: (-1.2, 0.6),
+                y_range: (-0.07, 0.07),
+                cells: 120,
+                state: |x, v| vec![x, v],
+            }),
+            "Reacher-v5" => Some(StateGrid {
+                x_label: "fingertip − target x (m)",
+                y_label: "fingertip − target y (m)",
+                fixed: "arm straight along x, at rest; the target placed at the offset",
+                x_range: (-0.4, 0.4),
+                y_range: (-0.4, 0.4),
+                cells: 100,
+                // State layout: joint angles, target x/y, then their velocities (see `env list`).
+                state: |dx, dy| {
+                    let (tip_x, tip_y) = REACHER_STRAIGHT_TIP;
+                    vec![0.0, 0.0, tip_x - dx, tip_y - dy, 0.0, 0.0, 0.0, 0.0]
+                },
+            }),
+            _ => None,
+        }
+    }
+
+    /// The centre of grid cell (i, j).
+    fn point(&self, i: usize, j: usize) -> (f64, f64) {
+        let at = |(lo, hi): (f64, f64), k: usize| lo + (hi - lo) * (k as f64 + 0.5) / self.cells as f64;
+        (at(self.x_range, i), at(self.y_range, j))
+    }
+}
+
+fn read_invocations(dir: &Path) -> Result<Vec<Invocation>> {
+    let Ok(text) = std::fs::read_to_string(dir.join("invocations.jsonl")) else { return Ok(Vec::new()) };
+    text.lines().map(|l| serde_json::from_str(l).context("invocations.jsonl")).collect()
+}

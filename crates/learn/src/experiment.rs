@@ -1,0 +1,247 @@
+//! Experiment grids: (environment × strategy × seed) runs planned from one TOML file.
+//!
+//! An experiment names cells (an environment with its base run config, e.g. `configs/paper/…`), the
+//! strategies to compare on each and the seeds. Every run is the base config with its strategy and seed
+//! replaced, so the strategies of a cell differ in nothing else. The paper's reported numbers can be
+//! given per cell and strategy for the report to show beside ours.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+use serde::{Deserialize, Serialize};
+
+use crate::LearnError;
+use crate::config::{Budget, ConfigError, RunConfig, StrategyConfig};
+
+/// One experiment file.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ExperimentConfig {
+    /// What the experiment reproduces (shown at the top of the report).
+    #[serde(default)]
+    pub description: String,
+    /// Seeds; every (cell, strategy) runs once per seed.
+    pub seeds: Vec<u64>,
+    /// Runs trained at the same time, one thread (and one libtorch thread) each.
+    #[serde(default = "default_parallel")]
+    pub parallel: usize,
+    /// Wall-clock seconds between two checkpoints of a run: what an interruption can lose.
+    #[serde(default = "default_checkpoint_seconds")]
+    pub checkpoint_seconds: u64,
+    /// The environments.
+    pub cells: Vec<CellConfig>,
+}
+
+/// One environment of an experiment.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CellConfig {
+    /// Short name used in run folders and the report (letters, digits, `-`, `_`).
+    pub label: String,
+    /// The base run config, relative to the experiment file.
+    pub config: PathBuf,
+    /// Strategies compared (`none`, `sum`, `select`, `asr`). The base config's own strategy keeps its
+    /// settings; any other starts from that strategy's defaults.
+    pub strategies: Vec<String>,
+    /// Caps the base config's budget at this many episodes (for budgets that do not fit a machine).
+    #[serde(default)]
+    pub episodes: Option<u64>,
+    /// The paper's numbers per strategy, for the report.
+    #[serde(default)]
+    pub paper: BTreeMap<String, PaperResult>,
+}
+
+/// A result as the paper reports it.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PaperResult {
+    /// Episodes to convergence.
+    pub episodes: u64,
+    /// Converged return.
+    #[serde(rename = "return")]
+    pub env_return: f64,
+}
+
+/// One run of the grid, with its full config.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PlannedRun {
+    /// Folder name: `<label>-<strategy>-seed<seed>`.
+    pub name: String,
+    /// Index into [`ExperimentConfig::cells`].
+    pub cell: usize,
+    /// Strategy name.
+    pub strategy: String,
+    /// Seed.
+    pub seed: u64,
+    /// The run config: the cell's base with strategy, seed and budget applied.
+    pub config: RunConfig,
+}
+
+fn default_parallel() -> usize {
+    2
+}
+
+fn default_checkpoint_seconds() -> u64 {
+    60
+}
+
+const STRATEGIES: [&str; 4] = ["none", "sum", "select", "asr"];
+
+impl ExperimentConfig {
+    /// Parses and checks an experiment file (the base configs are read by [`ExperimentConfig::plan`]).
+    pub fn from_toml(text: &str) -> Result<Self, ConfigError> {
+        let config: Self = toml::from_str(text).map_err(|e| ConfigError::Parse(e.to_string()))?;
+        let bad = |m: String| Err(ConfigError::Invalid(m));
+        if config.seeds.is_empty() || config.cells.is_empty() {
+            return bad("an experiment needs at least one seed and one cell".into());
+        }
+        if has_repeats(&config.seeds) {
+            return bad(format!("seeds repeat: {:?}", config.seeds));
+        }
+        if config.parallel == 0 {
+            return bad("parallel must be at least 1".into());
+        }
+        let labels: Vec<&str> = config.cells.iter().map(|c| c.label.as_str()).collect();
+        if has_repeats(&labels) {
+            return bad(format!("cell labels repeat: {labels:?}"));
+        }
+        for cell in &config.cells {
+            let label = &cell.label;
+            if label.is_empty() || !label.chars().all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '_') {
+                return bad(format!("cell label {label:?} must be letters, digits, '-' or '_'"));
+            }
+            if cell.strategies.is_empty() || has_repeats(&cell.strategies) {
+                return bad(format!("cell {label}: strategies must be given once each"));
+            }
+            for name in cell.strategies.iter().chain(cell.paper.keys()) {
+                if !STRATEGIES.contains(&name.as_str()) {
+                    return bad(format!("cell {label}: unknown strategy {name:?} (known: {})", STRATEGIES.join(", ")));
+                }
+            }
+            if cell.episodes == Some(0) {
+                return bad(format!("cell {label}: episodes must be at least 1"));
+            }
+        }
+        Ok(config)
+    }
+
+    /// The folder name of one run.
+    pub fn run_name(&self, cell: usize, strategy: &str, seed: u64) -> String {
+        format!("{}-{strategy}-seed{seed}", self.cells[cell].label)
+    }
+
+    /// Every run of the grid, cell by cell, strategy by strategy, seed by seed; base configs are read
+    /// relative to `base_dir` (the experiment file's folder).
+    pub fn plan(&self, base_dir: &Path) -> Result<Vec<PlannedRun>, LearnError> {
+        let mut runs = Vec::new();
+        for (index, cell) in self.cells.iter().enumerate() {
+            let path = base_dir.join(&cell.config);
+            let text = std::fs::read_to_string(&path)
+                .map_err(|e| std::io::Error::new(e.kind(), format!("cell {}: {}: {e}", cell.label, path.display())))?;
+            let base = RunConfig::from_toml(&text)
+                .map_err(|e| ConfigError::Invalid(format!("cell {}: {}: {e}", cell.label, path.display())))?;
+            for strategy in &cell.strategies {
+                for &seed in &self.seeds {
+                    let mut config = base.clone();
+                    config.strategy = strategy_named(&base.strategy, strategy)?;
+                    config.train.seed = seed;
+                    if let Some(cap) = cell.episodes {
+                        config.train.budget = Budget::Episodes(cap);
+                    }
+                    config.validate()?;
+                    let name = self.run_name(index, strategy, seed);
+                    runs.push(PlannedRun { name, cell: index, strategy: strategy.clone(), seed, config });
+                }
+            }
+        }
+        Ok(runs)
+    }
+}
+
+/// `base` when it is the strategy `name`, else `name`'s defaults.
+fn strategy_named(base: &StrategyConfig, name: &str) -> Result<StrategyConfig, ConfigError> {
+    if base.name() == name {
+        return Ok(base.clone());
+    }
+    toml::from_str(&format!("kind = {name:?}")).map_err(|e| ConfigError::Parse(e.to_string()))
+}
+
+fn has_repeats<T: PartialEq>(items: &[T]) -> bool {
+    items.iter().enumerate().any(|(i, a)| items[..i].contains(a))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const BASE: &str = r#"
+        signals = "paper-cartpole"
+        [env]
+        id = "CartPole-v1"
+        [agent]
+        kind = "dqn"
+        [strategy]
+        kind = "select"
+        lr = 0.005
+        [train]
+        budget = { episodes = 1000 }
+    "#;
+
+    #[test]
+    fn plans_every_cell_strategy_and_seed_from_the_base_config() {
+        let dir = tempfile::tempdir().unwrap();
+        std::fs::write(dir.path().join("base.toml"), BASE).unwrap();
+        let experiment = ExperimentConfig::from_toml(
+            r#"
+            seeds = [3, 4]
+            [[cells]]
+            label = "CartPole"
+            config = "base.toml"
+            strategies = ["none", "select", "asr"]
+            episodes = 20
+            paper = { select = { episodes = 602, return = 1000.0 } }
+            "#,
+        )
+        .unwrap();
+        let runs = experiment.plan(dir.path()).unwrap();
+        let names: Vec<&str> = runs.iter().map(|r| r.name.as_str()).collect();
+        assert_eq!(names.len(), 6);
+        assert_eq!(names[..3], ["CartPole-none-seed3", "CartPole-none-seed4", "CartPole-select-seed3"]);
+        assert!(runs.iter().all(|r| r.config.train.budget == Budget::Episodes(20)));
+        assert_eq!(runs[1].config.train.seed, 4);
+        assert_eq!(runs[0].config.strategy, StrategyConfig::None);
+        // The base's own strategy keeps its settings; another strategy starts from its defaults.
+        assert!(matches!(&runs[2].config.strategy, StrategyConfig::Select(c) if c.lr == 0.005));
+        assert_eq!(runs[4].config.strategy, StrategyConfig::Asr(Default::default()));
+        assert_eq!(experiment.cells[0].paper["select"].episodes, 602);
+    }
+
+    #[test]
+    fn rejects_what_would_make_an_ambiguous_grid() {
+        let cell = |label: &str, strategies: &str| {
+            format!("[[cells]]\nlabel = {label:?}\nconfig = \"x.toml\"\nstrategies = {strategies}\n")
+        };
+        let cases = [
+            (format!("seeds = [1, 1]\n{}", cell("a", r#"["none"]"#)), "seeds repeat"),
+            (format!("seeds = [1]\n{}{}", cell("a", r#"["none"]"#), cell("a", r#"["sum"]"#)), "labels repeat"),
+            (format!("seeds = [1]\n{}", cell("a/b", r#"["none"]"#)), "must be letters"),
+            (format!("seeds = [1]\n{}", cell("a", r#"["none", "none"]"#)), "once each"),
+            (format!("seeds = [1]\n{}", cell("a", r#"["greedy"]"#)), "unknown strategy"),
+            ("seeds = []\ncells = []".to_owned(), "at least one seed"),
+        ];
+        for (text, expected) in cases {
+            let error = ExperimentConfig::from_toml(&text).unwrap_err().to_string();
+            assert!(error.contains(expected), "{text}\n→ {error}");
+        }
+    }
+
+    #[test]
+    fn a_missing_base_config_names_the_cell_and_the_path() {
+        let experiment = ExperimentConfig::from_toml(
+            "seeds = [0]\n[[cells]]\nlabel = \"a\"\nconfig = \"nope.toml\"\nstrategies = [\"none\"]",
+        )
+        .unwrap();
+        let error = experiment.plan(Path::new("/nonexistent")).unwrap_err().to_string();
+        assert!(error.contains("cell a") && error.contains("nope.toml"), "{error}");
+    }
+}
