@@ -2,7 +2,7 @@
 //!
 //! Folder layout: `DIR/experiment.toml` (the experiment file as given), `DIR/runs/<run>/` with the
 //! run's `config.toml`, `episodes.csv`, `updates.jsonl`, `checkpoints/` (the newest only) and, once the
-//! run is complete, `summary.json`, written last: a run with it is skipped, a run without it continues
+//! run is complete, `networks.safetensors` (the trained networks) and `summary.json`, written last: a run with it is skipped, a run without it continues
 //! from its newest checkpoint (episodes in progress restart; rows written after that checkpoint are cut
 //! away first). `DIR/invocations.jsonl` records every invocation's command, cores and wall time.
 
@@ -34,6 +34,9 @@ pub struct CompletedRun {
     /// How often the run was resumed from a checkpoint.
     pub resumes: u32,
 }
+
+/// The trained networks of a complete run (see `Agent::save_networks`).
+pub const NETWORKS_FILE: &str = "networks.safetensors";
 
 /// `progress.json`, written with every checkpoint: what [`CompletedRun`] adds up across resumptions.
 #[derive(Debug, Default, Serialize, Deserialize)]
@@ -174,8 +177,9 @@ fn train_run(run: &PlannedRun, dir: &Path, checkpoint_every: Duration, bar: &Pro
         }
     }
     progress.wall_seconds += since_start.elapsed().as_secs_f64();
-    // The final checkpoint stays: the report draws the trained selector from it.
     save(&mut trainer, dir, &progress)?;
+    // The trained networks alone: what the report draws the selector from, small enough to commit.
+    trainer.agent().save_networks(&dir.join(NETWORKS_FILE))?;
     let RunSummary { episodes, env_steps, updates, .. } = trainer.summary();
     let done =
         CompletedRun { episodes, env_steps, updates, wall_seconds: progress.wall_seconds, resumes: progress.resumes };

@@ -13,7 +13,7 @@ use rewardmux_envs::Env;
 use rewardmux_learn::metrics::{CONVERGENCE_WINDOW, Convergence, Spread, convergence, moving_average};
 use rewardmux_learn::{RunConfig, Trainer};
 
-use crate::experiment_cmd::{CompletedRun, Invocation, completed, load_experiment, run_dir};
+use crate::experiment_cmd::{CompletedRun, Invocation, NETWORKS_FILE, completed, load_experiment, run_dir};
 use crate::plot_cmd::{CurveBand, SelectorMap, learning_curve_panels, read_returns, selector_map_figure};
 
 /// One complete run of a (cell, strategy).
@@ -216,7 +216,7 @@ fn trained_selector_map(folder: &Path, seed: u64) -> Result<Option<SelectorMap>>
     let config = RunConfig::from_toml(&text).with_context(|| format!("in {}/config.toml", folder.display()))?;
     let Some(grid) = StateGrid::of(&config.env.id) else { return Ok(None) };
     let mut trainer = Trainer::new(config.clone())?;
-    trainer.load_checkpoint(&folder.join("checkpoints"))?;
+    trainer.load_networks(&folder.join(NETWORKS_FILE))?;
     let mut env = rewardmux_envs::make(&config.env)?;
     let obs_dim = trainer.obs_dim();
     let mut obs = vec![0.0; grid.cells * grid.cells * obs_dim];

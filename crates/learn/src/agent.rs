@@ -344,6 +344,19 @@ impl Agent {
         Some(Vec::<i64>::try_from(&choices).ok()?.into_iter().map(|k| k as usize).collect())
     }
 
+    /// Writes the online networks (no targets, no optimiser state) to a safetensors file that PyTorch's
+    /// `safetensors.torch.load_file` reads: a trained run's result, a few hundred kB where a checkpoint
+    /// with its replay is megabytes.
+    pub fn save_networks(&self, path: &std::path::Path) -> Result<(), tch::TchError> {
+        Tensor::write_safetensors(&self.store.online_tensors(), path)
+    }
+
+    /// Loads what [`Agent::save_networks`] wrote.
+    pub fn load_networks(&mut self, path: &std::path::Path) -> Result<(), String> {
+        let tensors = Tensor::read_safetensors(path).map_err(|e| e.to_string())?;
+        self.store.load_online(&tensors.into_iter().collect())
+    }
+
     /// Every tensor of the agent (networks, targets, Adam state, ASR weights) by name.
     pub fn named_tensors(&self) -> Vec<(String, Tensor)> {
         let mut out = self.store.named_tensors();

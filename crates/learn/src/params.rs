@@ -200,6 +200,25 @@ impl ParamStore {
         out
     }
 
+    /// The online parameters only, by PyTorch name: what acting and evaluating need.
+    pub fn online_tensors(&self) -> Vec<(String, Tensor)> {
+        self.segments.iter().map(|s| (s.name.clone(), s.view(&self.flat.detach()).copy())).collect()
+    }
+
+    /// Restores what [`ParamStore::online_tensors`] wrote (targets and Adam state are left as they are).
+    pub fn load_online(&mut self, tensors: &BTreeMap<String, Tensor>) -> Result<(), String> {
+        tch::no_grad(|| {
+            for s in &self.segments {
+                let t = tensors.get(&s.name).ok_or_else(|| format!("weights lack {}", s.name))?;
+                if t.size() != s.shape {
+                    return Err(format!("{} has shape {:?}, expected {:?}", s.name, t.size(), s.shape));
+                }
+                s.view(&self.flat).copy_(t);
+            }
+            Ok(())
+        })
+    }
+
     /// Restores what [`ParamStore::named_tensors`] wrote; every tensor must be present with its shape.
     pub fn load_named(&mut self, tensors: &BTreeMap<String, Tensor>) -> Result<(), String> {
         let get = |name: &str, shape: &[i64]| -> Result<&Tensor, String> {

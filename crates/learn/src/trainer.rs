@@ -277,6 +277,14 @@ impl Trainer {
         Ok(())
     }
 
+    /// Loads trained networks written by [`Agent::save_networks`] (for evaluation; counters and replay
+    /// are not restored).
+    pub fn load_networks(&mut self, path: &Path) -> Result<(), LearnError> {
+        self.learner.agent_mut().load_networks(path).map_err(LearnError::Checkpoint)?;
+        self.learner.agent().policy_weights(self.actor.params_mut());
+        Ok(())
+    }
+
     /// Writes a checkpoint (learner and trainer state) under `dir` (see [`write_checkpoint`]).
     pub fn save_checkpoint(&self, dir: &Path) -> Result<PathBuf, LearnError> {
         write_checkpoint(dir, self.learner.agent().updates(), |tmp| {
