@@ -292,3 +292,32 @@ fn read_invocations(dir: &Path) -> Result<Vec<Invocation>> {
     let Ok(text) = std::fs::read_to_string(dir.join("invocations.jsonl")) else { return Ok(Vec::new()) };
     text.lines().map(|l| serde_json::from_str(l).context("invocations.jsonl")).collect()
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_table_gives_median_iqr_and_best_seed_of_hand_made_runs() {
+        let dir = tempfile::tempdir().unwrap();
+        let experiment = "seeds = [0, 1, 2, 3]\n[[cells]]\nlabel = \"Car\"\nconfig = \"unused.toml\"\n\
+                          strategies = [\"asr\"]\npaper = { asr = { episodes = 862, return = -117.27 } }\n";
+        std::fs::write(dir.path().join("experiment.toml"), experiment).unwrap();
+        // Seed k returns 0 until its plateau starts after episode p, then v: the 50-episode average first
+        // peaks at episode p + 50 with value v. Seed 3 never finished.
+        for (seed, p, v) in [(0, 10, 100.0), (1, 20, 200.0), (2, 30, 150.0)] {
+            let folder = run_dir(dir.path(), &format!("Car-asr-seed{seed}"));
+            std::fs::create_dir_all(&folder).unwrap();
+            let rows: String = (1..=100).map(|e| format!("{e},{e},{}\n", if e > p { v } else { 0.0 })).collect();
+            std::fs::write(folder.join("episodes.csv"), format!("episode,env_steps,env_return\n{rows}")).unwrap();
+            let run = CompletedRun { episodes: 100, env_steps: 100, updates: 36, wall_seconds: 1.0, resumes: 0 };
+            std::fs::write(folder.join("summary.json"), serde_json::to_vec(&run).unwrap()).unwrap();
+        }
+        let text = std::fs::read_to_string(report(dir.path()).unwrap()).unwrap();
+        let row =
+            "| Car | asr | 3 (1 missing) | 100 | 70 [65, 75] | 150.00 [125.00, 175.00] | 70, 200.00 | 862, -117.27 |";
+        assert!(text.contains(row), "{text}");
+        assert!(text.contains("| Car-asr-seed1 | 100 | 100 | 36 | 1 | 0 | 70, 200.00 |"), "{text}");
+        assert!(dir.path().join("learning-curves.png").exists());
+    }
+}

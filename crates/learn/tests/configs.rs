@@ -40,3 +40,20 @@ fn inconsistent_configs_are_rejected_with_reasons() {
     let no_signals = "[env]\nid = \"CartPole-v1\"\n[agent]\nkind = \"dqn\"\n[strategy]\nkind = \"select\"\n";
     assert!(err(no_signals.into()).contains("needs at least one shaping signal"));
 }
+
+#[test]
+fn every_shipped_experiment_plans_its_grid() {
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs/experiments");
+    let mut planned = 0;
+    for entry in std::fs::read_dir(&dir).unwrap() {
+        let path = entry.unwrap().path();
+        let text = std::fs::read_to_string(&path).unwrap();
+        let experiment = rewardmux_learn::experiment::ExperimentConfig::from_toml(&text)
+            .unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+        let runs = experiment.plan(&dir).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+        let per_cell: usize = experiment.cells.iter().map(|c| c.strategies.len()).sum();
+        assert_eq!(runs.len(), per_cell * experiment.seeds.len(), "{}", path.display());
+        planned += 1;
+    }
+    assert!(planned >= 4);
+}

@@ -184,3 +184,43 @@ fn cartpole_selection_learns_smoke() {
     // Random play lasts ~20 steps; a generous bound that still fails if nothing is learned.
     assert!(best > 2.0 * first && best > 60.0, "first 20 mean {first}, best moving average {best}");
 }
+
+#[test]
+fn saved_networks_reload_into_a_fresh_trainer_with_the_same_policy_and_selector() {
+    let config = RunConfig::from_toml(
+        r#"
+        signals = "paper-mountaincar"
+        [env]
+        id = "MountainCarContinuous-v0"
+        [agent]
+        kind = "ddpg"
+        hidden = [32, 32]
+        [strategy]
+        kind = "select"
+        [train]
+        budget = { steps = 300 }
+        "#,
+    )
+    .unwrap();
+    init_torch_threads(Default::default());
+    let mut trained = Trainer::new(config.clone()).unwrap();
+    trained.run(|_| {}).unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let file = dir.path().join("networks.safetensors");
+    trained.agent().save_networks(&file).unwrap();
+
+    // A grid of (position, velocity) observations.
+    let obs: Vec<f32> =
+        (0..400).flat_map(|k| [-1.2 + 1.8 * (k % 20) as f32 / 19.0, -0.07 + 0.14 * (k / 20) as f32 / 19.0]).collect();
+    let mut fresh = Trainer::new(config).unwrap();
+    let before = fresh.agent().selector_choices(&obs, 2).unwrap();
+    fresh.load_networks(&file).unwrap();
+    let (mut a, mut b) = (Vec::new(), Vec::new());
+    trained.agent().policy_weights(&mut a);
+    fresh.agent().policy_weights(&mut b);
+    assert_eq!(a, b);
+    let choices = trained.agent().selector_choices(&obs, 2).unwrap();
+    assert_eq!(fresh.agent().selector_choices(&obs, 2).unwrap(), choices);
+    assert!(choices.iter().all(|&c| c < 3));
+    assert_ne!(before, choices, "300 updates change what an untrained selector picks somewhere on the grid");
+}

@@ -1,0 +1,133 @@
+//! `rewardmux experiment` and `rewardmux report` as real processes: a tiny grid runs, is skipped when
+//! complete, survives a SIGKILL mid-run, and its report and figures come from the saved runs.
+
+use std::path::Path;
+use std::process::{Command, Output};
+use std::time::{Duration, Instant};
+
+fn rewardmux(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_rewardmux")).args(args).output().expect("binary runs")
+}
+
+fn configs() -> std::path::PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs/paper")
+}
+
+/// A grid of CartPole (none, select) and Reacher (select), `episodes` each, checkpoints every second.
+fn write_experiment(dir: &Path, episodes: u64, seeds: &str) -> std::path::PathBuf {
+    let base = configs();
+    let text = format!(
+        "seeds = {seeds}\ncheckpoint_seconds = 1\n\
+         [[cells]]\nlabel = \"CartPole\"\nconfig = \"{}\"\nstrategies = [\"none\", \"select\"]\nepisodes = {episodes}\n\
+         paper = {{ select = {{ episodes = 602, return = 1000.0 }} }}\n\
+         [[cells]]\nlabel = \"Reacher\"\nconfig = \"{}\"\nstrategies = [\"select\"]\nepisodes = {episodes}\n",
+        base.join("cartpole-select.toml").display(),
+        base.join("reacher-select.toml").display()
+    );
+    let path = dir.join("tiny.toml");
+    std::fs::write(&path, text).unwrap();
+    path
+}
+
+fn png_size(path: &Path) -> (u32, u32) {
+    let bytes = std::fs::read(path).unwrap();
+    assert_eq!(&bytes[1..4], b"PNG", "{}", path.display());
+    let be = |r: std::ops::Range<usize>| u32::from_be_bytes(bytes[r].try_into().unwrap());
+    (be(16..20), be(20..24))
+}
+
+#[test]
+fn a_tiny_grid_runs_skips_when_complete_and_reports_from_saved_runs() {
+    let dir = tempfile::tempdir().unwrap();
+    let config = write_experiment(dir.path(), 3, "[0, 1]");
+    let out = dir.path().join("out");
+    let args = ["experiment", "--config", config.to_str().unwrap(), "--out", out.to_str().unwrap()];
+    let first = rewardmux(&args);
+    assert!(first.status.success(), "{}", String::from_utf8_lossy(&first.stderr));
+    assert!(String::from_utf8_lossy(&first.stdout).contains("6 runs in"), "{:?}", first);
+    for run in ["CartPole-none-seed0", "CartPole-select-seed1", "Reacher-select-seed0"] {
+        let folder = out.join("runs").join(run);
+        let summary: serde_json::Value =
+            serde_json::from_slice(&std::fs::read(folder.join("summary.json")).unwrap()).unwrap();
+        assert_eq!(summary["episodes"], 3, "{run}");
+        assert!(folder.join("networks.safetensors").exists(), "{run}");
+        let rows = std::fs::read_to_string(folder.join("episodes.csv")).unwrap().lines().count();
+        assert_eq!(rows, 4, "{run}: header and three episodes");
+    }
+
+    let second = rewardmux(&args);
+    assert!(second.status.success());
+    assert!(String::from_utf8_lossy(&second.stdout).contains("6 complete, 0 to run"), "{second:?}");
+
+    // The report again from the saved runs alone, after removing what it wrote.
+    for file in ["report.md", "learning-curves.png", "selector-map-Reacher.png"] {
+        std::fs::remove_file(out.join(file)).unwrap();
+    }
+    let report = rewardmux(&["report", out.to_str().unwrap()]);
+    assert!(report.status.success(), "{}", String::from_utf8_lossy(&report.stderr));
+    let text = std::fs::read_to_string(out.join("report.md")).unwrap();
+    // Three episodes are fewer than the 50 of the moving average: no convergence yet, but the paper's
+    // numbers and both seeds are listed.
+    assert!(text.contains("| CartPole | select | 2 | 3 | – | – | – | 602, 1000.00 |"), "{text}");
+    assert!(text.contains("| Reacher-select-seed1 | 3 | 150 |"), "{text}");
+    assert_eq!(png_size(&out.join("learning-curves.png")), (1200, 420));
+    let (width, height) = png_size(&out.join("selector-map-Reacher.png"));
+    assert_eq!(width, 720, "two seeds, one panel each");
+    assert!(height >= 380);
+    let map = image::open(out.join("selector-map-Reacher.png")).unwrap().to_rgb8();
+    let coloured = map.pixels().filter(|p| p.0 != [255, 255, 255] && p.0 != [0, 0, 0]).count();
+    assert!(coloured > 50_000, "the maps are filled: {coloured} coloured pixels");
+}
+
+#[test]
+fn an_experiment_killed_mid_run_resumes_without_losing_or_repeating_episodes() {
+    let dir = tempfile::tempdir().unwrap();
+    let cartpole = configs().join("cartpole-select.toml");
+    let grid = |episodes: u64| {
+        format!(
+            "seeds = [0]\ncheckpoint_seconds = 1\n[[cells]]\nlabel = \"CartPole\"\nconfig = \"{}\"\n\
+             strategies = [\"none\"]\nepisodes = {episodes}\n",
+            cartpole.display()
+        )
+    };
+    let config = dir.path().join("long.toml");
+    std::fs::write(&config, grid(120)).unwrap();
+    let out = dir.path().join("out");
+    let args = ["experiment", "--config", config.to_str().unwrap(), "--out", out.to_str().unwrap(), "--parallel", "1"];
+    let mut child = Command::new(env!("CARGO_BIN_EXE_rewardmux"))
+        .args(args)
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    let progress = out.join("runs/CartPole-none-seed0/progress.json");
+    let deadline = Instant::now() + Duration::from_secs(120);
+    while !progress.exists() {
+        assert!(Instant::now() < deadline, "no checkpoint within two minutes");
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    child.kill().unwrap();
+    child.wait().unwrap();
+    assert!(!out.join("runs/CartPole-none-seed0/summary.json").exists(), "killed before the run finished");
+
+    // A second invocation with fewer episodes is a different experiment: refused, nothing touched.
+    let other = dir.path().join("short.toml");
+    std::fs::write(&other, grid(5)).unwrap();
+    let refused = rewardmux(&["experiment", "--config", other.to_str().unwrap(), "--out", out.to_str().unwrap()]);
+    assert!(!refused.status.success());
+    assert!(String::from_utf8_lossy(&refused.stderr).contains("holds a different experiment"));
+
+    let resumed = rewardmux(&args);
+    assert!(resumed.status.success(), "{}", String::from_utf8_lossy(&resumed.stderr));
+    let folder = out.join("runs/CartPole-none-seed0");
+    let summary: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(folder.join("summary.json")).unwrap()).unwrap();
+    assert_eq!(summary["resumes"], 1);
+    let episodes: Vec<u64> = std::fs::read_to_string(folder.join("episodes.csv"))
+        .unwrap()
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').next().unwrap().parse().unwrap())
+        .collect();
+    assert_eq!(episodes, (1..=120).collect::<Vec<_>>(), "every episode once, in order");
+}
