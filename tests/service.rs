@@ -402,3 +402,135 @@ fn reflection_lists_the_learner_and_health_services() {
         assert!(names.contains(&"grpc.health.v1.Health".to_owned()), "{names:?}");
     });
 }
+
+/// Reads the `metrics on http://ADDR/metrics` line a process prints after `skip` other lines; keeps
+/// the pipe's reader alive in the returned thread so later output never hits a closed pipe.
+fn metrics_addr(child: &mut Child, skip: usize) -> String {
+    let mut reader = BufReader::new(child.stdout.take().unwrap());
+    let mut line = String::new();
+    for _ in 0..=skip {
+        line.clear();
+        reader.read_line(&mut line).unwrap();
+    }
+    std::thread::spawn(move || std::io::copy(&mut reader, &mut std::io::sink()));
+    let url = line.trim().strip_prefix("metrics on http://").unwrap_or_else(|| panic!("said {line:?}"));
+    url.strip_suffix("/metrics").unwrap().to_owned()
+}
+
+/// One HTTP/1.1 GET; the status line and the body.
+fn http_get(addr: &str, path: &str) -> (String, String, String) {
+    use std::io::{Read, Write};
+    let mut stream = std::net::TcpStream::connect(addr).unwrap();
+    write!(stream, "GET {path} HTTP/1.1\r\nHost: {addr}\r\nConnection: close\r\n\r\n").unwrap();
+    let mut response = String::new();
+    stream.read_to_string(&mut response).unwrap();
+    let (head, body) = response.split_once("\r\n\r\n").unwrap();
+    let status = head.lines().next().unwrap().to_owned();
+    let content_type = head
+        .lines()
+        .find_map(|l| l.to_ascii_lowercase().strip_prefix("content-type: ").map(str::to_owned))
+        .unwrap_or_default();
+    (status, content_type, body.to_owned())
+}
+
+/// Parses OpenMetrics text: every sample as `name{labels}` → value, checking that each sample's family
+/// was declared with `# TYPE` and `# HELP` first and that the text ends with `# EOF`.
+fn parse_openmetrics(text: &str) -> std::collections::BTreeMap<String, f64> {
+    let (mut typed, mut helped) = (std::collections::BTreeMap::new(), std::collections::BTreeSet::new());
+    let mut samples = std::collections::BTreeMap::new();
+    assert_eq!(text.lines().last(), Some("# EOF"), "{text}");
+    for line in text.lines() {
+        if let Some(rest) = line.strip_prefix("# TYPE ") {
+            let (family, kind) = rest.split_once(' ').unwrap();
+            typed.insert(family.to_owned(), kind.to_owned());
+        } else if let Some(rest) = line.strip_prefix("# HELP ") {
+            helped.insert(rest.split_once(' ').unwrap().0.to_owned());
+        } else if !line.starts_with('#') {
+            let (key, value) = line.rsplit_once(' ').unwrap();
+            let name = key.split('{').next().unwrap();
+            let family = typed.keys().filter(|f| name.starts_with(f.as_str())).max_by_key(|f| f.len());
+            let family = family.unwrap_or_else(|| panic!("{name} has no # TYPE"));
+            assert!(helped.contains(family), "{family} has no # HELP");
+            if typed[family] == "counter" {
+                assert!(name.ends_with("_total"), "counter sample {name}");
+            }
+            samples.insert(key.to_owned(), value.parse::<f64>().unwrap_or_else(|_| panic!("{line}")));
+        }
+    }
+    samples
+}
+
+#[test]
+fn learner_and_worker_metrics_scrape_and_parse() {
+    let dir = tempfile::tempdir().unwrap();
+    let config = dir.path().join("config-in.toml");
+    std::fs::write(&config, CONFIG).unwrap();
+    let mut learner = bin()
+        .args(["learner", "--listen", "127.0.0.1:0", "--metrics-listen", "127.0.0.1:0", "--config"])
+        .arg(&config)
+        .arg("--run-dir")
+        .arg(dir.path())
+        .stdout(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut first = String::new();
+    let mut reader = BufReader::new(learner.stdout.take().unwrap());
+    reader.read_line(&mut first).unwrap();
+    learner.stdout = None;
+    let url = format!("http://{}", first.trim().strip_prefix("listening on ").unwrap());
+    let mut second = String::new();
+    reader.read_line(&mut second).unwrap();
+    std::thread::spawn(move || std::io::copy(&mut reader, &mut std::io::sink()));
+    let _learner = Proc(learner);
+    let learner_metrics = second.trim().strip_prefix("metrics on http://").unwrap().strip_suffix("/metrics").unwrap();
+    let mut worker = bin()
+        .args(["worker", "--learner", &url, "--name", "w", "--metrics-listen", "127.0.0.1:0"])
+        .stdout(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let worker_metrics = metrics_addr(&mut worker, 0);
+    let _worker = Proc(worker);
+    runtime().block_on(wait_for(&url, Duration::from_secs(60), "updates", |s| s.updates > 300));
+
+    let (status, content_type, body) = http_get(learner_metrics, "/metrics");
+    assert!(status.contains("200"), "{status}");
+    assert!(content_type.starts_with("application/openmetrics-text"), "{content_type}");
+    let m = parse_openmetrics(&body);
+    let (steps, updates) = (m["rewardmux_env_steps_total"], m["rewardmux_updates_total"]);
+    assert!(updates > 300.0 && steps >= updates - 256.0, "{body}");
+    let fill = m["rewardmux_replay_fill_ratio"];
+    assert!(fill > 0.0 && fill <= 1.0 && m["rewardmux_replay_size"] <= steps);
+    assert_eq!(m["rewardmux_workers_connected"], 1.0);
+    assert_eq!(m["rewardmux_rejected_batches_total"], 0.0);
+    assert!(m.keys().any(|k| k.starts_with("rewardmux_policy_lag_versions{worker=\"1/w\"}")), "{body}");
+    for key in ["rewardmux_rate_limiter_insert_wait_seconds_total", "rewardmux_rate_limiter_sample_waits_total"] {
+        assert!(m[key] >= 0.0, "{key}");
+    }
+    // The paper's CartPole signals, by name, with fractions that sum to one.
+    let selection: Vec<(&String, &f64)> =
+        m.iter().filter(|(k, _)| k.starts_with("rewardmux_selection_fraction{")).collect();
+    assert_eq!(selection.len(), 2, "{body}");
+    assert!((selection.iter().map(|(_, v)| **v).sum::<f64>() - 1.0).abs() < 1e-9, "{selection:?}");
+
+    let (_, _, body) = http_get(&worker_metrics, "/metrics");
+    let w = parse_openmetrics(&body);
+    assert!(w["rewardmux_worker_env_steps_total"] > 0.0 && w["rewardmux_worker_connected"] == 1.0, "{body}");
+    assert!(http_get(&worker_metrics, "/other").0.contains("404"));
+}
+
+#[test]
+fn auto_resume_starts_fresh_then_continues_after_a_kill() {
+    let dir = tempfile::tempdir().unwrap();
+    let checkpointed = runtime().block_on(async {
+        let (learner, url) = learner(dir.path(), &["--auto-resume"]);
+        let _worker = worker(&url, "a");
+        wait_for(&url, Duration::from_secs(60), "a checkpoint", |_| dir.path().join("checkpoints/latest").exists())
+            .await;
+        drop(learner);
+        std::fs::read_to_string(dir.path().join("checkpoints/latest")).unwrap().trim().parse::<u64>().unwrap()
+    });
+    // The same command again: it continues from the checkpoint instead of refusing the folder.
+    let (_learner, url) = learner(dir.path(), &["--auto-resume"]);
+    let s = runtime().block_on(status(&url));
+    assert!(s.updates >= checkpointed && checkpointed > 0, "{} < {checkpointed}", s.updates);
+}

@@ -14,6 +14,7 @@ use std::net::SocketAddr;
 use std::path::PathBuf;
 
 use clap::{Parser, Subcommand};
+use rewardmux_service::learner;
 
 /// Reinforcement learning with dynamically selected reward-shaping signals.
 #[derive(Parser)]
@@ -48,7 +49,7 @@ enum Command {
         #[arg(long)]
         config: PathBuf,
         /// Address to listen on (port 0 picks a free port; the first stdout line names it).
-        #[arg(long, default_value = "127.0.0.1:50051")]
+        #[arg(long, default_value_t = SocketAddr::from(([127, 0, 0, 1], learner::DEFAULT_PORT)))]
         listen: SocketAddr,
         /// Run folder for metrics and checkpoints (a fresh run).
         #[arg(long, default_value = "runs/learner", conflicts_with = "resume")]
@@ -56,6 +57,13 @@ enum Command {
         /// Continue the run in this folder from its latest checkpoint.
         #[arg(long)]
         resume: Option<PathBuf>,
+        /// With --run-dir: continue from its latest checkpoint when it has one, else start there (for
+        /// supervisors such as Kubernetes that restart the same command).
+        #[arg(long, conflicts_with = "resume")]
+        auto_resume: bool,
+        /// Serve Prometheus metrics over HTTP at /metrics on this address (off unless given).
+        #[arg(long)]
+        metrics_listen: Option<SocketAddr>,
         /// File holding the bearer token clients must send (else $REWARDMUX_TOKEN, else none).
         #[arg(long)]
         token_file: Option<PathBuf>,
@@ -72,7 +80,7 @@ enum Command {
     /// Run a rollout worker for a learner.
     Worker {
         /// The learner's URL.
-        #[arg(long, default_value = "http://127.0.0.1:50051")]
+        #[arg(long, default_value = learner::DEFAULT_URL)]
         learner: String,
         /// Environment copies stepped together.
         #[arg(long, default_value_t = 4)]
@@ -80,6 +88,9 @@ enum Command {
         /// Serve this worker's status and health here.
         #[arg(long)]
         listen: Option<SocketAddr>,
+        /// Serve Prometheus metrics over HTTP at /metrics on this address (off unless given).
+        #[arg(long)]
+        metrics_listen: Option<SocketAddr>,
         /// File holding the bearer token (else $REWARDMUX_TOKEN).
         #[arg(long)]
         token_file: Option<PathBuf>,
@@ -93,7 +104,7 @@ enum Command {
     /// Show a learner's status.
     Status {
         /// The learner's URL.
-        #[arg(long, default_value = "http://127.0.0.1:50051")]
+        #[arg(long, default_value = learner::DEFAULT_URL)]
         learner: String,
         /// Keep printing, once a second.
         #[arg(long)]
@@ -111,7 +122,7 @@ enum Command {
     /// Ask a learner to write a checkpoint now.
     Checkpoint {
         /// The learner's URL.
-        #[arg(long, default_value = "http://127.0.0.1:50051")]
+        #[arg(long, default_value = learner::DEFAULT_URL)]
         learner: String,
         /// File holding the bearer token (else $REWARDMUX_TOKEN).
         #[arg(long)]
@@ -235,28 +246,46 @@ fn main() -> ExitCode {
             let out = out.unwrap_or_else(|| train_cmd::fresh_run_dir("run"));
             loaded.and_then(|c| service_cmd::run(config.as_deref(), &c, workers, &out))
         }
-        Command::Learner { config, listen, run_dir, resume, token_file, checkpoint_every, tls_cert, tls_key } => {
-            train_cmd::load_config(&config).and_then(|c| {
-                let (run_dir, resume) = match resume {
-                    Some(dir) => (dir, true),
-                    None => (run_dir, false),
-                };
-                let tls = tls_cert.zip(tls_key);
-                let args = service_cmd::LearnerArgs {
-                    listen,
-                    run_dir,
-                    resume,
-                    token_file: token_file.as_deref(),
-                    checkpoint_every,
-                    tls,
-                };
-                service_cmd::learner(c, args)
-            })
-        }
-        Command::Worker { learner, num_envs, listen, token_file, tls_ca, name } => {
+        Command::Learner {
+            config,
+            listen,
+            run_dir,
+            resume,
+            auto_resume,
+            metrics_listen,
+            token_file,
+            checkpoint_every,
+            tls_cert,
+            tls_key,
+        } => train_cmd::load_config(&config).and_then(|c| {
+            let (run_dir, resume) = match resume {
+                Some(dir) => (dir, true),
+                None => {
+                    let checkpointed = run_dir.join("checkpoints/latest").exists();
+                    (run_dir, auto_resume && checkpointed)
+                }
+            };
+            let tls = tls_cert.zip(tls_key);
+            let args = service_cmd::LearnerArgs {
+                listen,
+                run_dir,
+                resume,
+                token_file: token_file.as_deref(),
+                checkpoint_every,
+                tls,
+                metrics_listen,
+            };
+            service_cmd::learner(c, args)
+        }),
+        Command::Worker { learner, num_envs, listen, metrics_listen, token_file, tls_ca, name } => {
             let target =
                 service_cmd::Target { url: &learner, token_file: token_file.as_deref(), tls_ca: tls_ca.as_deref() };
-            service_cmd::worker(&target, num_envs, listen, name)
+            service_cmd::worker(
+                &target,
+                num_envs,
+                service_cmd::WorkerListen { status: listen, metrics: metrics_listen },
+                name,
+            )
         }
         Command::Status { learner, watch, json, token_file, tls_ca } => {
             let target =

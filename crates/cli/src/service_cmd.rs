@@ -14,8 +14,9 @@ use rewardmux_learn::config::Budget;
 use rewardmux_proto::v1;
 use rewardmux_service::auth::load_token;
 use rewardmux_service::learner::{LearnerOptions, start_learner};
+use rewardmux_service::metrics::{METRICS_PATH, serve_metrics};
 use rewardmux_service::worker::{
-    Client, WorkerCounters, WorkerOptions, learner_client, run_worker, serve_worker_status,
+    Client, WorkerCounters, WorkerMetrics, WorkerOptions, learner_client, run_worker, serve_worker_status,
 };
 use tokio_stream::StreamExt;
 use tokio_util::sync::CancellationToken;
@@ -57,6 +58,8 @@ pub struct LearnerArgs<'a> {
     pub checkpoint_every: u64,
     /// PEM certificate chain and key to serve TLS.
     pub tls: Option<(PathBuf, PathBuf)>,
+    /// Where to serve Prometheus metrics, if anywhere.
+    pub metrics_listen: Option<SocketAddr>,
 }
 
 /// Serves a learner until its budget, a `Shutdown` RPC or a signal.
@@ -69,16 +72,29 @@ pub fn learner(config: RunConfig, args: LearnerArgs<'_>) -> Result<()> {
     options.tls = args.tls;
     runtime()?.block_on(async move {
         let cancel = cancel_on_signals();
-        let running = start_learner(options, listen, cancel).await?;
+        let running = start_learner(options, listen, cancel.clone()).await?;
         // The first line of stdout: `rewardmux run` and scripts read the bound address from it.
         println!("listening on {}", running.addr);
+        if let Some(listen) = args.metrics_listen {
+            let (addr, serve) = serve_metrics(listen, running.metrics.clone(), cancel).await?;
+            println!("metrics on http://{addr}{METRICS_PATH}");
+            tokio::spawn(serve);
+        }
         running.run().await?;
         Ok(())
     })
 }
 
+/// Where a worker serves its own status (gRPC, with health) and its Prometheus metrics, if anywhere.
+pub struct WorkerListen {
+    /// Status and health.
+    pub status: Option<SocketAddr>,
+    /// Metrics.
+    pub metrics: Option<SocketAddr>,
+}
+
 /// Runs a worker until the run finishes or a signal.
-pub fn worker(target: &Target<'_>, num_envs: usize, listen: Option<SocketAddr>, name: Option<String>) -> Result<()> {
+pub fn worker(target: &Target<'_>, num_envs: usize, listen: WorkerListen, name: Option<String>) -> Result<()> {
     let mut options = WorkerOptions::new(target.url);
     options.num_envs = num_envs;
     options.token = load_token(target.token_file, TOKEN_ENV)?;
@@ -89,10 +105,15 @@ pub fn worker(target: &Target<'_>, num_envs: usize, listen: Option<SocketAddr>, 
     runtime()?.block_on(async move {
         let cancel = cancel_on_signals();
         let counters = Arc::new(WorkerCounters::default());
-        if let Some(listen) = listen {
+        if let Some(status) = listen.status {
             let (addr, serve) =
-                serve_worker_status(listen, counters.clone(), options.token.clone(), cancel.clone()).await?;
+                serve_worker_status(status, counters.clone(), options.token.clone(), cancel.clone()).await?;
             println!("worker status on {addr}");
+            tokio::spawn(serve);
+        }
+        if let Some(metrics) = listen.metrics {
+            let (addr, serve) = serve_metrics(metrics, WorkerMetrics(counters.clone()), cancel.clone()).await?;
+            println!("metrics on http://{addr}{METRICS_PATH}");
             tokio::spawn(serve);
         }
         run_worker(options, counters, cancel.clone()).await?;

@@ -38,6 +38,11 @@ use crate::rate_limiter::{RateLimitError, RateLimiter, RateLimiterState};
 /// Largest gRPC message the learner accepts (a batch of 4096 Reacher transitions is ~0.5 MB).
 pub const MAX_MESSAGE_BYTES: usize = 16 << 20;
 
+/// The learner's gRPC port unless told otherwise (the CLI's default, the Kubernetes manifests').
+pub const DEFAULT_PORT: u16 = 50051;
+/// Where clients look for a learner unless told otherwise.
+pub const DEFAULT_URL: &str = "http://127.0.0.1:50051";
+
 /// HTTP/2 flow-control windows of the learner's connections. The 64 KiB default needs several round
 /// trips per large batch; flow control toward the rate limiter is the workers' credits, not these.
 pub const STREAM_WINDOW_BYTES: u32 = 4 << 20;
@@ -577,10 +582,81 @@ fn open_append(path: &Path, header: Option<&str>) -> Result<std::io::BufWriter<s
     Ok(writer)
 }
 
+/// The learner's Prometheus metrics (`rewardmux_*`), read from its status at scrape time.
+#[derive(Clone)]
+pub struct LearnerMetrics {
+    shared: Arc<Shared>,
+    signal_names: Vec<String>,
+}
+
+impl std::fmt::Debug for LearnerMetrics {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("LearnerMetrics").field("signal_names", &self.signal_names).finish()
+    }
+}
+
+impl prometheus_client::collector::Collector for LearnerMetrics {
+    fn encode(&self, mut encoder: prometheus_client::encoding::DescriptorEncoder<'_>) -> std::fmt::Result {
+        let s = self.shared.status();
+        let waits = self.shared.limiter.wait_stats();
+        let mut f = crate::metrics::Families::new(&mut encoder, "rewardmux_");
+        f.counter("env_steps", "Transitions ingested into replay (environment steps of all workers)", s.env_steps)?;
+        f.counter("updates", "Gradient updates", s.updates)?;
+        f.counter("episodes", "Episodes the workers finished", s.episodes)?;
+        f.counter(
+            "rejected_batches",
+            "Transition batches refused (malformed, unknown or stale worker)",
+            s.rejected_batches,
+        )?;
+        f.gauge("replay_size", "Transitions in replay", s.replay_len as f64)?;
+        f.gauge("replay_capacity", "Replay capacity in transitions", s.replay_capacity as f64)?;
+        let fill = if s.replay_capacity > 0 { s.replay_len as f64 / s.replay_capacity as f64 } else { 0.0 };
+        f.gauge("replay_fill_ratio", "Replay size over capacity", fill)?;
+        f.gauge("weights_version", "Version of the newest published policy weights", s.weights_version as f64)?;
+        let connected = s.workers.iter().filter(|w| w.connected).count();
+        f.gauge("workers_connected", "Workers registered and streaming", connected as f64)?;
+        f.labelled_gauge(
+            "policy_lag_versions",
+            "Weights versions the oldest policy behind a worker's latest batch is behind the newest",
+            "worker",
+            s.workers
+                .iter()
+                .filter(|w| w.connected)
+                .map(|w| (format!("{}/{}", w.worker_id, w.name), w.policy_lag as f64)),
+        )?;
+        f.counter(
+            "rate_limiter_insert_waits",
+            "Transition batches that waited for the rate limiter",
+            waits.insert_waits,
+        )?;
+        f.seconds_counter(
+            "rate_limiter_insert_wait",
+            "Time transition batches waited for the rate limiter",
+            waits.insert_wait_seconds,
+        )?;
+        f.counter("rate_limiter_sample_waits", "Updates that waited for the rate limiter", waits.sample_waits)?;
+        f.seconds_counter(
+            "rate_limiter_sample_wait",
+            "Time updates waited for the rate limiter",
+            waits.sample_wait_seconds,
+        )?;
+        f.labelled_gauge(
+            "selection_fraction",
+            "Share of trained transitions for which the selector chose each signal (select strategy)",
+            "signal",
+            self.signal_names.iter().cloned().zip(s.selection_fraction.iter().copied()),
+        )?;
+        f.gauge("mean_return", "50-episode moving average of the environment's own return", s.recent_mean_return)?;
+        f.gauge("td_loss", "TD loss of the latest reported update", s.td_loss)
+    }
+}
+
 /// A learner bound and ready: its address, and a future that serves until shutdown.
 pub struct RunningLearner {
     /// The address it listens on (useful with port 0).
     pub addr: SocketAddr,
+    /// Its Prometheus metrics, for [`crate::metrics::serve_metrics`].
+    pub metrics: LearnerMetrics,
     /// Serves until the cancellation token fires, the budget is reached, or a `Shutdown` RPC.
     pub serve: Pin<Box<dyn std::future::Future<Output = Result<(), ServiceError>> + Send>>,
     thread: std::thread::JoinHandle<()>,
@@ -705,6 +781,7 @@ pub async fn start_learner(
     health_reporter.set_serving::<LearnerServer<LearnerService>>().await;
     let reflection = crate::reflection_service()?;
     let auth = RequireToken::new(options.token.clone());
+    let metrics = LearnerMetrics { shared: shared.clone(), signal_names: signals.names().map(str::to_owned).collect() };
     let service = LearnerServer::new(LearnerService { shared })
         .max_decoding_message_size(MAX_MESSAGE_BYTES)
         .max_encoding_message_size(MAX_MESSAGE_BYTES);
@@ -727,5 +804,5 @@ pub async fn start_learner(
             .await
             .map_err(ServiceError::from)
     };
-    Ok(RunningLearner { addr, serve: Box::pin(serve), thread })
+    Ok(RunningLearner { addr, metrics, serve: Box::pin(serve), thread })
 }

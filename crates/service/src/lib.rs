@@ -5,6 +5,7 @@
 pub mod auth;
 pub mod convert;
 pub mod learner;
+pub mod metrics;
 pub mod rate_limiter;
 pub mod worker;
 

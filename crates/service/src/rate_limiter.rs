@@ -44,9 +44,24 @@ pub struct RateLimiterState {
     pub samples: u64,
 }
 
+/// How often and how long calls waited, since this process started (not checkpointed: Prometheus
+/// counters restart with the process).
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct WaitStats {
+    /// Insert calls that had to wait.
+    pub insert_waits: u64,
+    /// Seconds insert calls spent waiting.
+    pub insert_wait_seconds: f64,
+    /// Sample calls that had to wait.
+    pub sample_waits: u64,
+    /// Seconds sample calls spent waiting.
+    pub sample_wait_seconds: f64,
+}
+
 #[derive(Debug)]
 struct Inner {
     state: RateLimiterState,
+    waits: WaitStats,
     cancelled: bool,
 }
 
@@ -83,7 +98,11 @@ impl RateLimiter {
             min_size,
             min_diff: centre - error_buffer,
             max_diff: centre + error_buffer,
-            inner: Mutex::new(Inner { state: RateLimiterState::default(), cancelled: false }),
+            inner: Mutex::new(Inner {
+                state: RateLimiterState::default(),
+                waits: WaitStats::default(),
+                cancelled: false,
+            }),
             changed: Condvar::new(),
             changed_async: tokio::sync::Notify::new(),
         })
@@ -118,7 +137,9 @@ impl RateLimiter {
 
     /// Waits (asynchronously) until `n` transitions may be inserted, then counts them as inserted.
     pub async fn await_and_finalize_insert(&self, n: u64, timeout: Duration) -> Result<(), RateLimitError> {
-        let deadline = tokio::time::Instant::now() + timeout;
+        let started = tokio::time::Instant::now();
+        let deadline = started + timeout;
+        let mut waited = false;
         loop {
             let notified = self.changed_async.notified();
             tokio::pin!(notified);
@@ -130,11 +151,16 @@ impl RateLimiter {
                 }
                 if self.insert_allowed(&inner.state) {
                     inner.state.inserts += n;
+                    if waited {
+                        inner.waits.insert_waits += 1;
+                        inner.waits.insert_wait_seconds += started.elapsed().as_secs_f64();
+                    }
                     drop(inner);
                     self.notify_all();
                     return Ok(());
                 }
             }
+            waited = true;
             if tokio::time::timeout_at(deadline, notified).await.is_err() {
                 return Err(RateLimitError::DeadlineExceeded);
             }
@@ -143,14 +169,20 @@ impl RateLimiter {
 
     /// Waits (blocking the calling thread) until one sample may be taken, then counts it.
     pub fn await_and_finalize_sample(&self, timeout: Duration) -> Result<(), RateLimitError> {
-        let deadline = Instant::now() + timeout;
+        let started = Instant::now();
+        let deadline = started + timeout;
         let mut inner = self.inner.lock().expect("rate limiter lock");
+        let mut waited = false;
         loop {
             if inner.cancelled {
                 return Err(RateLimitError::Cancelled);
             }
             if self.sample_allowed(&inner.state) {
                 inner.state.samples += 1;
+                if waited {
+                    inner.waits.sample_waits += 1;
+                    inner.waits.sample_wait_seconds += started.elapsed().as_secs_f64();
+                }
                 drop(inner);
                 self.notify_all();
                 return Ok(());
@@ -159,6 +191,7 @@ impl RateLimiter {
             if now >= deadline {
                 return Err(RateLimitError::DeadlineExceeded);
             }
+            waited = true;
             inner = self.changed.wait_timeout(inner, deadline - now).expect("rate limiter lock").0;
         }
     }
@@ -172,6 +205,11 @@ impl RateLimiter {
     /// The counters, for status and checkpoints.
     pub fn state(&self) -> RateLimiterState {
         self.inner.lock().expect("rate limiter lock").state
+    }
+
+    /// How often and how long inserts and samples waited.
+    pub fn wait_stats(&self) -> WaitStats {
+        self.inner.lock().expect("rate limiter lock").waits
     }
 
     /// Restores counters from a checkpoint.
@@ -269,5 +307,30 @@ mod tests {
             rt.block_on(limiter.await_and_finalize_insert(1, Duration::from_secs(1))),
             Err(RateLimitError::Cancelled)
         );
+    }
+
+    #[test]
+    fn wait_stats_count_the_calls_that_waited_and_for_how_long() {
+        let limiter = Arc::new(RateLimiter::new(1.0, 1, 4.0).unwrap());
+        let rt = tokio::runtime::Builder::new_current_thread().enable_time().build().unwrap();
+        rt.block_on(async {
+            limiter.await_and_finalize_insert(4, Duration::from_secs(1)).await.unwrap();
+            limiter.await_and_finalize_insert(4, Duration::from_secs(1)).await.unwrap();
+        });
+        assert_eq!(limiter.wait_stats(), WaitStats::default(), "admitted at once: no waits");
+        let sampler = {
+            let limiter = limiter.clone();
+            std::thread::spawn(move || {
+                std::thread::sleep(Duration::from_millis(200));
+                for _ in 0..3 {
+                    limiter.await_and_finalize_sample(Duration::from_secs(1)).unwrap();
+                }
+            })
+        };
+        rt.block_on(limiter.await_and_finalize_insert(4, Duration::from_secs(5))).unwrap();
+        sampler.join().unwrap();
+        let waits = limiter.wait_stats();
+        assert_eq!((waits.insert_waits, waits.sample_waits), (1, 0));
+        assert!(waits.insert_wait_seconds >= 0.15, "{waits:?}");
     }
 }

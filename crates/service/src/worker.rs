@@ -60,6 +60,9 @@ impl WorkerOptions {
     }
 }
 
+/// The port of a worker's own status and health server in the Kubernetes manifests (`--listen`).
+pub const DEFAULT_STATUS_PORT: u16 = 50052;
+
 /// Counters a worker serves on its own status endpoint.
 #[derive(Debug, Default)]
 pub struct WorkerCounters {
@@ -371,15 +374,41 @@ pub struct WorkerStatusService {
 #[tonic::async_trait]
 impl WorkerRpc for WorkerStatusService {
     async fn get_status(&self, _: Request<v1::StatusRequest>) -> Result<Response<v1::WorkerStatus>, Status> {
-        let c = &self.counters;
-        Ok(Response::new(v1::WorkerStatus {
-            worker_id: c.worker_id.load(Ordering::Relaxed) as u32,
-            connected: c.connected.load(Ordering::Relaxed),
-            env_steps: c.env_steps.load(Ordering::Relaxed),
-            episodes: c.episodes.load(Ordering::Relaxed),
-            weights_version: c.weights_version.load(Ordering::Relaxed),
-            skipped_nonfinite: c.skipped_nonfinite.load(Ordering::Relaxed),
-        }))
+        Ok(Response::new(self.counters.snapshot()))
+    }
+}
+
+impl WorkerCounters {
+    /// The counters now, as the status RPC reports them.
+    pub fn snapshot(&self) -> v1::WorkerStatus {
+        v1::WorkerStatus {
+            worker_id: self.worker_id.load(Ordering::Relaxed) as u32,
+            connected: self.connected.load(Ordering::Relaxed),
+            env_steps: self.env_steps.load(Ordering::Relaxed),
+            episodes: self.episodes.load(Ordering::Relaxed),
+            weights_version: self.weights_version.load(Ordering::Relaxed),
+            skipped_nonfinite: self.skipped_nonfinite.load(Ordering::Relaxed),
+        }
+    }
+}
+
+/// A worker's Prometheus metrics (`rewardmux_worker_*`), read from its counters at scrape time.
+#[derive(Debug, Clone)]
+pub struct WorkerMetrics(pub Arc<WorkerCounters>);
+
+impl prometheus_client::collector::Collector for WorkerMetrics {
+    fn encode(&self, mut encoder: prometheus_client::encoding::DescriptorEncoder<'_>) -> std::fmt::Result {
+        let s = self.0.snapshot();
+        let mut f = crate::metrics::Families::new(&mut encoder, "rewardmux_worker_");
+        f.counter("env_steps", "Environment steps taken by this worker", s.env_steps)?;
+        f.counter("episodes", "Episodes finished by this worker", s.episodes)?;
+        f.counter(
+            "skipped_nonfinite",
+            "Transitions not sent because a shaping potential was not finite",
+            s.skipped_nonfinite,
+        )?;
+        f.gauge("connected", "1 while registered with the learner", f64::from(u8::from(s.connected)))?;
+        f.gauge("weights_version", "Version of the policy weights the worker acts with", s.weights_version as f64)
     }
 }
 
