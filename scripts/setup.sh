@@ -2,8 +2,9 @@
 # Installs rewardmux's native dependencies into .native/ (ignored by git), from PyPI wheels only:
 #   .native/libtorch/{include,lib}   libtorch 2.13.0, CPU part of the torch==2.13.0 wheel (what tch 0.26 expects)
 #   .native/mujoco/libmujoco.so      MuJoCo 3.17.0 from the mujoco==3.17.0 wheel (what mujoco-rs =7.0.0 expects)
-# Nothing outside the repository is touched: wheels are downloaded with `pip download` (no install) and
-# only the needed members are unpacked. Idempotent: a finished step leaves a stamp file and is skipped.
+#   .native/k8s-validate/            kubernetes-validate 1.37.0 in a venv, for the deploy/k8s tests
+# Nothing outside the repository is touched: libtorch and MuJoCo wheels are downloaded with `pip download`
+# (no install) and only the needed members are unpacked; the one Python tool goes into a venv in .native/. Idempotent: a finished step leaves a stamp file and is skipped.
 set -euo pipefail
 
 root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
@@ -73,4 +74,14 @@ if [ ! -f "$native/mujoco/.done-$mujoco_version" ]; then
   ln -sf "libmujoco.so.$mujoco_version" "$native/mujoco/libmujoco.so"
   rm -f "$wheels"/mujoco-*.whl
   touch "$native/mujoco/.done-$mujoco_version"
+fi
+
+# kubernetes-validate (with the Kubernetes JSON schemas it ships) checks deploy/k8s offline in the tests.
+k8s_validate_version=1.37.0
+if [ ! -f "$native/k8s-validate/.done-$k8s_validate_version" ]; then
+  echo "setup: kubernetes-validate $k8s_validate_version (≈25 MB, a virtual environment)…"
+  rm -rf "$native/k8s-validate"
+  "$python" -m venv "$native/k8s-validate"
+  "$native/k8s-validate/bin/pip" install --quiet "kubernetes-validate==$k8s_validate_version"
+  touch "$native/k8s-validate/.done-$k8s_validate_version"
 fi

@@ -1,10 +1,13 @@
 //! The distributed service with real processes and real sockets on loopback: training with two
 //! workers, a worker killed and replaced, the learner killed and resumed, malformed batches, tokens.
 
-use std::io::{BufRead, BufReader};
+mod support;
+
 use std::path::Path;
-use std::process::{Child, Command, Stdio};
+use std::process::Stdio;
 use std::time::{Duration, Instant};
+
+use support::{Proc, bin, http_get, metrics_host, parse_openmetrics, serving, spawn_announcing};
 
 use rewardmux_proto::v1;
 use rewardmux_proto::v1::learner_client::LearnerClient;
@@ -23,20 +26,6 @@ kind = "select"
 budget = { steps = 100000000 }
 "#;
 
-/// A child process killed (SIGKILL) when dropped.
-struct Proc(Child);
-
-impl Drop for Proc {
-    fn drop(&mut self) {
-        let _ = self.0.kill();
-        let _ = self.0.wait();
-    }
-}
-
-fn bin() -> Command {
-    Command::new(env!("CARGO_BIN_EXE_rewardmux"))
-}
-
 /// Starts a fresh learner on a free loopback port; returns it and its URL.
 fn learner(dir: &Path, extra: &[&str]) -> (Proc, String) {
     learner_at(dir, "127.0.0.1:0", false, extra)
@@ -53,11 +42,8 @@ fn learner_at(dir: &Path, listen: &str, resume: bool, extra: &[&str]) -> (Proc, 
     } else {
         cmd.arg("--run-dir").arg(dir);
     }
-    let mut child = cmd.args(extra).stdout(Stdio::piped()).spawn().unwrap();
-    let mut line = String::new();
-    BufReader::new(child.stdout.take().unwrap()).read_line(&mut line).unwrap();
-    let addr = line.trim().strip_prefix("listening on ").unwrap_or_else(|| panic!("learner said {line:?}")).to_owned();
-    (Proc(child), format!("http://{addr}"))
+    let (child, addr) = spawn_announcing(cmd.args(extra), &["listening on "]);
+    (child, format!("http://{}", addr[0]))
 }
 
 fn worker(url: &str, name: &str) -> Proc {
@@ -277,10 +263,7 @@ fn calls_without_the_token_are_unauthenticated_and_health_is_open() {
         right.metadata_mut().insert("authorization", "Bearer s3cret".parse().unwrap());
         let s = client.get_status(right).await.unwrap().into_inner();
         assert!(s.workers.is_empty(), "the rejected register changed nothing");
-        let channel = tonic::transport::Endpoint::from_shared(url.clone()).unwrap().connect().await.unwrap();
-        let mut health = tonic_health::pb::health_client::HealthClient::new(channel);
-        let reply = health.check(tonic_health::pb::HealthCheckRequest { service: String::new() }).await.unwrap();
-        assert_eq!(reply.into_inner().status, tonic_health::pb::health_check_response::ServingStatus::Serving as i32);
+        assert!(serving(&url).await, "health needs no token");
     });
 }
 
@@ -347,20 +330,14 @@ fn a_fresh_learner_refuses_a_folder_holding_a_run() {
 fn a_worker_serves_its_own_status_and_health() {
     let dir = tempfile::tempdir().unwrap();
     let (_learner, url) = learner(dir.path(), &[]);
-    let mut child = bin()
-        .args(["worker", "--learner", &url, "--num-envs", "1", "--listen", "127.0.0.1:0"])
-        .stdout(Stdio::piped())
-        .spawn()
-        .unwrap();
-    let mut line = String::new();
-    BufReader::new(child.stdout.take().unwrap()).read_line(&mut line).unwrap();
-    let _worker = Proc(child);
-    let addr =
-        line.trim().strip_prefix("worker status on ").unwrap_or_else(|| panic!("worker said {line:?}")).to_owned();
+    let mut cmd = bin();
+    cmd.args(["worker", "--learner", &url, "--num-envs", "1", "--listen", "127.0.0.1:0"]);
+    let (_worker, addr) = spawn_announcing(&mut cmd, &["worker status on "]);
+    let addr = &addr[0];
     runtime().block_on(async {
         let channel =
             tonic::transport::Endpoint::from_shared(format!("http://{addr}")).unwrap().connect().await.unwrap();
-        let mut worker = v1::worker_client::WorkerClient::new(channel.clone());
+        let mut worker = v1::worker_client::WorkerClient::new(channel);
         let start = Instant::now();
         loop {
             let s = worker.get_status(v1::StatusRequest {}).await.unwrap().into_inner();
@@ -372,9 +349,7 @@ fn a_worker_serves_its_own_status_and_health() {
             assert!(start.elapsed() < Duration::from_secs(60), "worker never streamed: {s:?}");
             tokio::time::sleep(Duration::from_millis(100)).await;
         }
-        let mut health = tonic_health::pb::health_client::HealthClient::new(channel);
-        let reply = health.check(tonic_health::pb::HealthCheckRequest { service: String::new() }).await.unwrap();
-        assert_eq!(reply.into_inner().status, tonic_health::pb::health_check_response::ServingStatus::Serving as i32);
+        assert!(serving(&format!("http://{addr}")).await);
     });
 }
 
@@ -403,96 +378,25 @@ fn reflection_lists_the_learner_and_health_services() {
     });
 }
 
-/// Reads the `metrics on http://ADDR/metrics` line a process prints after `skip` other lines; keeps
-/// the pipe's reader alive in the returned thread so later output never hits a closed pipe.
-fn metrics_addr(child: &mut Child, skip: usize) -> String {
-    let mut reader = BufReader::new(child.stdout.take().unwrap());
-    let mut line = String::new();
-    for _ in 0..=skip {
-        line.clear();
-        reader.read_line(&mut line).unwrap();
-    }
-    std::thread::spawn(move || std::io::copy(&mut reader, &mut std::io::sink()));
-    let url = line.trim().strip_prefix("metrics on http://").unwrap_or_else(|| panic!("said {line:?}"));
-    url.strip_suffix("/metrics").unwrap().to_owned()
-}
-
-/// One HTTP/1.1 GET; the status line and the body.
-fn http_get(addr: &str, path: &str) -> (String, String, String) {
-    use std::io::{Read, Write};
-    let mut stream = std::net::TcpStream::connect(addr).unwrap();
-    write!(stream, "GET {path} HTTP/1.1\r\nHost: {addr}\r\nConnection: close\r\n\r\n").unwrap();
-    let mut response = String::new();
-    stream.read_to_string(&mut response).unwrap();
-    let (head, body) = response.split_once("\r\n\r\n").unwrap();
-    let status = head.lines().next().unwrap().to_owned();
-    let content_type = head
-        .lines()
-        .find_map(|l| l.to_ascii_lowercase().strip_prefix("content-type: ").map(str::to_owned))
-        .unwrap_or_default();
-    (status, content_type, body.to_owned())
-}
-
-/// Parses OpenMetrics text: every sample as `name{labels}` → value, checking that each sample's family
-/// was declared with `# TYPE` and `# HELP` first and that the text ends with `# EOF`.
-fn parse_openmetrics(text: &str) -> std::collections::BTreeMap<String, f64> {
-    let (mut typed, mut helped) = (std::collections::BTreeMap::new(), std::collections::BTreeSet::new());
-    let mut samples = std::collections::BTreeMap::new();
-    assert_eq!(text.lines().last(), Some("# EOF"), "{text}");
-    for line in text.lines() {
-        if let Some(rest) = line.strip_prefix("# TYPE ") {
-            let (family, kind) = rest.split_once(' ').unwrap();
-            typed.insert(family.to_owned(), kind.to_owned());
-        } else if let Some(rest) = line.strip_prefix("# HELP ") {
-            helped.insert(rest.split_once(' ').unwrap().0.to_owned());
-        } else if !line.starts_with('#') {
-            let (key, value) = line.rsplit_once(' ').unwrap();
-            let name = key.split('{').next().unwrap();
-            let family = typed.keys().filter(|f| name.starts_with(f.as_str())).max_by_key(|f| f.len());
-            let family = family.unwrap_or_else(|| panic!("{name} has no # TYPE"));
-            assert!(helped.contains(family), "{family} has no # HELP");
-            if typed[family] == "counter" {
-                assert!(name.ends_with("_total"), "counter sample {name}");
-            }
-            samples.insert(key.to_owned(), value.parse::<f64>().unwrap_or_else(|_| panic!("{line}")));
-        }
-    }
-    samples
-}
-
 #[test]
 fn learner_and_worker_metrics_scrape_and_parse() {
     let dir = tempfile::tempdir().unwrap();
     let config = dir.path().join("config-in.toml");
     std::fs::write(&config, CONFIG).unwrap();
-    let mut learner = bin()
-        .args(["learner", "--listen", "127.0.0.1:0", "--metrics-listen", "127.0.0.1:0", "--config"])
+    let mut cmd = bin();
+    cmd.args(["learner", "--listen", "127.0.0.1:0", "--metrics-listen", "127.0.0.1:0", "--config"])
         .arg(&config)
         .arg("--run-dir")
-        .arg(dir.path())
-        .stdout(Stdio::piped())
-        .spawn()
-        .unwrap();
-    let mut first = String::new();
-    let mut reader = BufReader::new(learner.stdout.take().unwrap());
-    reader.read_line(&mut first).unwrap();
-    learner.stdout = None;
-    let url = format!("http://{}", first.trim().strip_prefix("listening on ").unwrap());
-    let mut second = String::new();
-    reader.read_line(&mut second).unwrap();
-    std::thread::spawn(move || std::io::copy(&mut reader, &mut std::io::sink()));
-    let _learner = Proc(learner);
-    let learner_metrics = second.trim().strip_prefix("metrics on http://").unwrap().strip_suffix("/metrics").unwrap();
-    let mut worker = bin()
-        .args(["worker", "--learner", &url, "--name", "w", "--metrics-listen", "127.0.0.1:0"])
-        .stdout(Stdio::piped())
-        .spawn()
-        .unwrap();
-    let worker_metrics = metrics_addr(&mut worker, 0);
-    let _worker = Proc(worker);
+        .arg(dir.path());
+    let (_learner, lines) = spawn_announcing(&mut cmd, &["listening on ", "metrics on http://"]);
+    let (url, learner_metrics) = (format!("http://{}", lines[0]), metrics_host(&lines[1]));
+    let mut cmd = bin();
+    cmd.args(["worker", "--learner", &url, "--name", "w", "--metrics-listen", "127.0.0.1:0"]);
+    let (_worker, lines) = spawn_announcing(&mut cmd, &["metrics on http://"]);
+    let worker_metrics = metrics_host(&lines[0]);
     runtime().block_on(wait_for(&url, Duration::from_secs(60), "updates", |s| s.updates > 300));
 
-    let (status, content_type, body) = http_get(learner_metrics, "/metrics");
+    let (status, content_type, body) = http_get(&learner_metrics, "/metrics");
     assert!(status.contains("200"), "{status}");
     assert!(content_type.starts_with("application/openmetrics-text"), "{content_type}");
     let m = parse_openmetrics(&body);

@@ -1,0 +1,40 @@
+# syntax=docker/dockerfile:1
+# The rewardmux binary with the native libraries it loads (libtorch 2.13 CPU, MuJoCo 3.17), fetched by
+# the project's own scripts/setup.sh from PyPI wheels, on a slim runtime image as a non-root user.
+#   docker build -f deploy/docker/Dockerfile -t rewardmux:0.1.0 .
+# The build stage needs crates.io and PyPI; the runtime image needs nothing from outside.
+
+FROM rust:1.95-bookworm AS build
+RUN apt-get update \
+ && apt-get install -y --no-install-recommends python3 python3-pip \
+ && rm -rf /var/lib/apt/lists/*
+WORKDIR /src
+COPY . .
+RUN scripts/setup.sh \
+ && cargo build --release --locked -p rewardmux
+# The binary's rpath names /src/.native, which the runtime image does not have: the libraries it
+# needs (see `ldd target/release/rewardmux`) move to /opt/rewardmux/lib and LD_LIBRARY_PATH finds them.
+RUN mkdir -p /out/lib \
+ && cp target/release/rewardmux /out/ \
+ && cp -L .native/libtorch/lib/libtorch_cpu.so .native/libtorch/lib/libc10.so .native/libtorch/lib/libtorch.so \
+          .native/libtorch/lib/libgomp.so.1 .native/libtorch/lib/libcudart.so.13 .native/libtorch/lib/libcupti.so.13 \
+          .native/mujoco/libmujoco.so.3.17.0 /out/lib/
+
+FROM debian:bookworm-slim AS runtime
+# fonts-dejavu-core: the text of `rewardmux report`'s figures.
+RUN apt-get update \
+ && apt-get install -y --no-install-recommends ca-certificates fonts-dejavu-core \
+ && rm -rf /var/lib/apt/lists/* \
+ && useradd --uid 10001 --user-group --no-create-home --home-dir /var/lib/rewardmux rewardmux \
+ && mkdir -p /var/lib/rewardmux \
+ && chown rewardmux:rewardmux /var/lib/rewardmux
+COPY --from=build /out/lib/ /opt/rewardmux/lib/
+COPY --from=build /out/rewardmux /usr/local/bin/rewardmux
+COPY configs/ /etc/rewardmux/configs/
+ENV LD_LIBRARY_PATH=/opt/rewardmux/lib
+USER 10001:10001
+WORKDIR /var/lib/rewardmux
+# gRPC (learner), worker status, Prometheus metrics.
+EXPOSE 50051 50052 9464
+ENTRYPOINT ["rewardmux"]
+CMD ["--help"]

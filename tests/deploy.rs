@@ -1,0 +1,291 @@
+//! deploy/: the Kubernetes manifests are valid objects (checked offline against the Kubernetes schemas
+//! by kubernetes-validate, installed by scripts/setup.sh), every port, probe and path in them is what
+//! the binary serves, and the binary started with the manifests' own arguments serves the probes and
+//! the metrics path.
+
+mod support;
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::process::Command;
+use std::time::{Duration, Instant};
+
+use rewardmux_service::learner::DEFAULT_PORT as LEARNER_PORT;
+use rewardmux_service::metrics::{DEFAULT_METRICS_PORT, METRICS_PATH};
+use rewardmux_service::worker::DEFAULT_STATUS_PORT as WORKER_STATUS_PORT;
+use serde_json::Value;
+use support::{bin, http_get, metrics_host, serving, spawn_announcing};
+
+fn root() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../..")
+}
+
+fn k8s() -> PathBuf {
+    root().join("deploy/k8s")
+}
+
+fn validator_bin(name: &str) -> PathBuf {
+    let path = root().join(".native/k8s-validate/bin").join(name);
+    assert!(path.exists(), "{} is missing: run scripts/setup.sh", path.display());
+    path
+}
+
+/// Every manifest file but the kustomization.
+fn manifest_files() -> Vec<PathBuf> {
+    let mut files: Vec<PathBuf> = std::fs::read_dir(k8s())
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .filter(|p| p.extension().is_some_and(|e| e == "yaml") && !p.ends_with("kustomization.yaml"))
+        .collect();
+    files.sort();
+    files
+}
+
+/// YAML documents of `files` as JSON, through the validator's own PyYAML (no YAML parser of ours).
+fn load_yaml(files: &[PathBuf]) -> Vec<Value> {
+    let script =
+        "import json, sys, yaml\nprint(json.dumps([d for f in sys.argv[1:] for d in yaml.safe_load_all(open(f))]))";
+    let out = Command::new(validator_bin("python")).arg("-c").arg(script).args(files).output().unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    serde_json::from_slice::<Vec<Value>>(&out.stdout).unwrap()
+}
+
+#[test]
+fn manifests_are_valid_kubernetes_objects() {
+    let files = manifest_files();
+    assert!(files.len() >= 5, "{files:?}");
+    let out = Command::new(validator_bin("kubernetes-validate")).arg("--strict").args(&files).output().unwrap();
+    let report = String::from_utf8_lossy(&out.stdout).into_owned() + &String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{report}");
+    assert_eq!(report.matches(" passed for resource ").count(), files.len(), "{report}");
+    // The validator does catch mistakes (a misspelt field), so passing means something.
+    let dir = tempfile::tempdir().unwrap();
+    let bad = dir.path().join("bad.yaml");
+    std::fs::write(&bad, "apiVersion: v1\nkind: Service\nmetadata:\n  name: x\nspec:\n  portz: []\n").unwrap();
+    let out = Command::new(validator_bin("kubernetes-validate")).arg("--strict").arg(&bad).output().unwrap();
+    assert!(!out.status.success());
+}
+
+/// The manifests by kind.
+struct Manifests {
+    by_kind: BTreeMap<String, Value>,
+}
+
+impl Manifests {
+    fn load() -> Self {
+        let mut by_kind = BTreeMap::new();
+        for doc in load_yaml(&manifest_files()) {
+            let kind = doc["kind"].as_str().unwrap().to_owned();
+            assert!(by_kind.insert(kind.clone(), doc).is_none(), "one {kind} expected");
+        }
+        Self { by_kind }
+    }
+
+    fn get(&self, kind: &str) -> &Value {
+        self.by_kind.get(kind).unwrap_or_else(|| panic!("no {kind}"))
+    }
+
+    fn container(&self, kind: &str) -> &Value {
+        &self.get(kind)["spec"]["template"]["spec"]["containers"][0]
+    }
+}
+
+/// `--name=value` arguments (and bare flags, as "") of a container.
+fn flags(container: &Value) -> BTreeMap<String, String> {
+    container["args"].as_array().unwrap()[1..]
+        .iter()
+        .map(|a| {
+            let a = a.as_str().unwrap();
+            let (name, value) = a.split_once('=').unwrap_or((a, ""));
+            (name.to_owned(), value.to_owned())
+        })
+        .collect()
+}
+
+fn port_of(addr: &str) -> u16 {
+    addr.rsplit_once(':').unwrap().1.parse().unwrap()
+}
+
+fn container_port(container: &Value, name: &str) -> u16 {
+    let ports = container["ports"].as_array().unwrap();
+    let port = ports.iter().find(|p| p["name"] == name).unwrap_or_else(|| panic!("no port {name}"));
+    port["containerPort"].as_u64().unwrap() as u16
+}
+
+/// The mount path of `volume` and what backs it in the pod spec.
+fn mount<'a>(pod: &'a Value, container: &Value, volume: &str) -> (String, Option<&'a Value>) {
+    let mounts = container["volumeMounts"].as_array().unwrap();
+    let path = mounts.iter().find(|m| m["name"] == volume).unwrap_or_else(|| panic!("no mount {volume}"));
+    let source = pod["volumes"].as_array().and_then(|v| v.iter().find(|v| v["name"] == volume));
+    (path["mountPath"].as_str().unwrap().to_owned(), source)
+}
+
+#[test]
+fn every_port_probe_and_path_matches_what_the_binary_serves() {
+    let m = Manifests::load();
+    let kustomization = load_yaml(&[k8s().join("kustomization.yaml")]).remove(0);
+    let listed: Vec<&str> =
+        kustomization["resources"].as_array().unwrap().iter().map(|r| r.as_str().unwrap()).collect();
+    for file in manifest_files() {
+        let name = file.file_name().unwrap().to_str().unwrap();
+        // The example Secret must never be applied: its token is public.
+        assert_eq!(listed.contains(&name), name != "secret.example.yaml", "{name} in kustomization: {listed:?}");
+    }
+
+    let (sts, service) = (m.get("StatefulSet"), m.get("Service"));
+    assert_eq!(service["spec"]["clusterIP"], "None", "headless, so workers dial the learner pod");
+    assert_eq!(sts["spec"]["serviceName"], service["metadata"]["name"]);
+    let pod_labels = &sts["spec"]["template"]["metadata"]["labels"];
+    for (k, v) in service["spec"]["selector"].as_object().unwrap() {
+        assert_eq!(&pod_labels[k], v, "the Service selects the learner pod");
+    }
+    let learner = m.container("StatefulSet");
+    let args = flags(learner);
+    assert_eq!(learner["args"][0], "learner");
+    let grpc = port_of(&args["--listen"]);
+    let metrics = port_of(&args["--metrics-listen"]);
+    assert_eq!((grpc, metrics), (LEARNER_PORT, DEFAULT_METRICS_PORT), "the CLI's defaults");
+    assert_eq!((container_port(learner, "grpc"), container_port(learner, "metrics")), (grpc, metrics));
+    for probe in ["readinessProbe", "livenessProbe"] {
+        assert_eq!(learner[probe]["grpc"]["port"].as_u64(), Some(u64::from(grpc)), "{probe}");
+    }
+    let service_ports: BTreeMap<&str, u64> = service["spec"]["ports"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|p| (p["name"].as_str().unwrap(), p["port"].as_u64().unwrap()))
+        .collect();
+    assert_eq!(service_ports, BTreeMap::from([("grpc", u64::from(grpc)), ("metrics", u64::from(metrics))]));
+    for pod in [sts, m.get("Deployment")] {
+        let annotations = &pod["spec"]["template"]["metadata"]["annotations"];
+        assert_eq!(annotations["prometheus.io/port"], metrics.to_string());
+        assert_eq!(annotations["prometheus.io/path"], METRICS_PATH);
+    }
+    assert!(args.contains_key("--auto-resume"), "a restarted learner pod continues its run");
+
+    // Paths: the config is the ConfigMap's key and equals configs/default.toml; the token is the Secret's
+    // key; the run folder is on the claimed volume.
+    let pod = &sts["spec"]["template"]["spec"];
+    let (config_dir, config_volume) = mount(pod, learner, "config");
+    let configmap = m.get("ConfigMap");
+    assert_eq!(config_volume.unwrap()["configMap"]["name"], configmap["metadata"]["name"]);
+    let key = args["--config"].strip_prefix(&format!("{config_dir}/")).expect("--config under the ConfigMap mount");
+    let shipped = std::fs::read_to_string(root().join("configs/default.toml")).unwrap();
+    assert_eq!(configmap["data"][key].as_str(), Some(shipped.as_str()), "the ConfigMap is configs/default.toml");
+    let secret = m.get("Secret");
+    let check_token = |pod: &Value, container: &Value, args: &BTreeMap<String, String>| {
+        let (dir, volume) = mount(pod, container, "token");
+        assert_eq!(volume.unwrap()["secret"]["secretName"], secret["metadata"]["name"]);
+        let key = args["--token-file"].strip_prefix(&format!("{dir}/")).expect("--token-file under the Secret mount");
+        assert!(secret["stringData"][key].is_string(), "the Secret has key {key}");
+    };
+    check_token(pod, learner, &args);
+    let (data_dir, _) = mount(pod, learner, "data");
+    assert_eq!(sts["spec"]["volumeClaimTemplates"][0]["metadata"]["name"], "data");
+    assert!(args["--run-dir"].starts_with(&format!("{data_dir}/")), "checkpoints on the persistent volume");
+
+    let deployment = m.get("Deployment");
+    let worker = m.container("Deployment");
+    let worker_args = flags(worker);
+    assert_eq!(worker["args"][0], "worker");
+    let learner_url = format!(
+        "http://{}-0.{}:{grpc}",
+        sts["metadata"]["name"].as_str().unwrap(),
+        service["metadata"]["name"].as_str().unwrap()
+    );
+    assert_eq!(worker_args["--learner"], learner_url, "the learner pod's stable DNS name");
+    let status = port_of(&worker_args["--listen"]);
+    assert_eq!((status, port_of(&worker_args["--metrics-listen"])), (WORKER_STATUS_PORT, DEFAULT_METRICS_PORT));
+    assert_eq!((container_port(worker, "status"), container_port(worker, "metrics")), (status, DEFAULT_METRICS_PORT));
+    for probe in ["readinessProbe", "livenessProbe"] {
+        assert_eq!(worker[probe]["grpc"]["port"].as_u64(), Some(u64::from(status)), "{probe}");
+    }
+    check_token(&deployment["spec"]["template"]["spec"], worker, &worker_args);
+    assert_eq!(learner["image"], worker["image"]);
+
+    // The image runs as the user the pods demand and exposes these ports.
+    let dockerfile = std::fs::read_to_string(root().join("deploy/docker/Dockerfile")).unwrap();
+    let user = pod["securityContext"]["runAsUser"].as_u64().unwrap();
+    assert!(dockerfile.contains(&format!("USER {user}:{user}")), "Dockerfile USER is {user}");
+    assert!(dockerfile.contains(&format!("EXPOSE {grpc} {status} {metrics}")));
+}
+
+/// `arg` with the container's addresses and paths mapped onto this machine.
+fn local(arg: &str, paths: &[(String, PathBuf)]) -> String {
+    let Some((flag, value)) = arg.split_once('=') else { return arg.to_owned() };
+    if value.starts_with("0.0.0.0:") {
+        return format!("{flag}=127.0.0.1:0");
+    }
+    for (container_path, here) in paths {
+        if let Some(rest) = value.strip_prefix(&format!("{container_path}/")) {
+            return format!("{flag}={}", here.join(rest).display());
+        }
+    }
+    arg.replace("$(POD_NAME)", "pod-0")
+}
+
+#[test]
+fn the_binary_serves_the_probes_and_metrics_with_the_manifests_arguments() {
+    let m = Manifests::load();
+    let dir = tempfile::tempdir().unwrap();
+    let (config_dir, token_dir, data_dir) =
+        (dir.path().join("config"), dir.path().join("token"), dir.path().join("data"));
+    for d in [&config_dir, &token_dir, &data_dir] {
+        std::fs::create_dir_all(d).unwrap();
+    }
+    for (key, value) in m.get("ConfigMap")["data"].as_object().unwrap() {
+        std::fs::write(config_dir.join(key), value.as_str().unwrap()).unwrap();
+    }
+    std::fs::write(token_dir.join("token"), "test-token").unwrap();
+    let pod = |kind: &str| &m.get(kind)["spec"]["template"]["spec"];
+    let mounts = |kind: &str, container: &Value| -> Vec<(String, PathBuf)> {
+        ["config", "token", "data"]
+            .into_iter()
+            .zip([&config_dir, &token_dir, &data_dir])
+            .filter(|(volume, _)| container["volumeMounts"].as_array().unwrap().iter().any(|v| v["name"] == *volume))
+            .map(|(volume, here)| (mount(pod(kind), container, volume).0, here.clone()))
+            .collect()
+    };
+
+    let learner = m.container("StatefulSet");
+    let paths = mounts("StatefulSet", learner);
+    let args: Vec<String> =
+        learner["args"].as_array().unwrap().iter().map(|a| local(a.as_str().unwrap(), &paths)).collect();
+    let (_learner, lines) = spawn_announcing(bin().args(&args), &["listening on ", "metrics on http://"]);
+    let url = format!("http://{}", lines[0]);
+    let learner_metrics = metrics_host(&lines[1]);
+
+    let worker = m.container("Deployment");
+    let paths = mounts("Deployment", worker);
+    let worker_args: Vec<String> = worker["args"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|a| {
+            let a = a.as_str().unwrap();
+            if a.starts_with("--learner=") { format!("--learner={url}") } else { local(a, &paths) }
+        })
+        .collect();
+    let (_worker, lines) = spawn_announcing(bin().args(&worker_args), &["worker status on ", "metrics on http://"]);
+    let worker_status = format!("http://{}", lines[0]);
+    let worker_metrics = metrics_host(&lines[1]);
+
+    let rt = tokio::runtime::Builder::new_current_thread().enable_all().build().unwrap();
+    rt.block_on(async {
+        assert!(serving(&url).await, "the learner answers its gRPC probe");
+        assert!(serving(&worker_status).await, "the worker answers its gRPC probe");
+    });
+    // The worker registers under its pod name and streams with the token; the learner writes to the volume.
+    let start = Instant::now();
+    loop {
+        let (status, _, body) = http_get(&learner_metrics, METRICS_PATH);
+        assert!(status.contains("200"), "{status}");
+        if body.contains("worker=\"1/pod-0\"") && support::parse_openmetrics(&body)["rewardmux_env_steps_total"] > 0.0 {
+            break;
+        }
+        assert!(start.elapsed() < Duration::from_secs(60), "the worker never streamed: {body}");
+        std::thread::sleep(Duration::from_millis(200));
+    }
+    assert!(http_get(&worker_metrics, METRICS_PATH).0.contains("200"));
+    assert!(data_dir.join("run/config.toml").exists(), "the run folder is on the data volume");
+}

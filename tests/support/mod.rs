@@ -1,0 +1,101 @@
+//! What the process-level tests share: the binary, children killed on drop, the address lines the
+//! services print, and an HTTP scrape with an OpenMetrics parser.
+
+#![allow(dead_code)] // Each test file uses its own part.
+
+use std::collections::{BTreeMap, BTreeSet};
+use std::io::{BufRead, BufReader, Read, Write};
+use std::process::{Child, Command, Stdio};
+
+/// A child process killed (SIGKILL) when dropped.
+pub struct Proc(pub Child);
+
+impl Drop for Proc {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
+/// The `rewardmux` binary under test.
+pub fn bin() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_rewardmux"))
+}
+
+/// Spawns `cmd` and reads one stdout line per prefix (`listening on `, `metrics on http://`, …),
+/// returning what follows each prefix. The rest of stdout is drained in a thread, so later output
+/// never meets a closed pipe.
+pub fn spawn_announcing(cmd: &mut Command, prefixes: &[&str]) -> (Proc, Vec<String>) {
+    let mut child = cmd.stdout(Stdio::piped()).spawn().expect("binary runs");
+    let mut reader = BufReader::new(child.stdout.take().expect("piped"));
+    let child = Proc(child);
+    let values = prefixes
+        .iter()
+        .map(|prefix| {
+            let mut line = String::new();
+            reader.read_line(&mut line).expect("stdout readable");
+            line.trim().strip_prefix(prefix).unwrap_or_else(|| panic!("expected {prefix:?}, got {line:?}")).to_owned()
+        })
+        .collect();
+    std::thread::spawn(move || std::io::copy(&mut reader, &mut std::io::sink()));
+    (child, values)
+}
+
+/// `host:port` of a printed `http://host:port/metrics`.
+pub fn metrics_host(url_rest: &str) -> String {
+    url_rest.strip_suffix("/metrics").unwrap_or_else(|| panic!("not a metrics URL: {url_rest}")).to_owned()
+}
+
+/// One HTTP/1.1 GET: status line, content type, body.
+pub fn http_get(addr: &str, path: &str) -> (String, String, String) {
+    let mut stream = std::net::TcpStream::connect(addr).expect("metrics port open");
+    write!(stream, "GET {path} HTTP/1.1\r\nHost: {addr}\r\nConnection: close\r\n\r\n").unwrap();
+    let mut response = String::new();
+    stream.read_to_string(&mut response).unwrap();
+    let (head, body) = response.split_once("\r\n\r\n").expect("an HTTP response");
+    let status = head.lines().next().unwrap_or_default().to_owned();
+    let content_type = head
+        .lines()
+        .find_map(|l| l.to_ascii_lowercase().strip_prefix("content-type: ").map(str::to_owned))
+        .unwrap_or_default();
+    (status, content_type, body.to_owned())
+}
+
+/// Parses OpenMetrics text: every sample as `name{labels}` → value, checking that each sample's family
+/// was declared with `# TYPE` and `# HELP` first, that counter samples end in `_total`, and that the
+/// text ends with `# EOF`.
+pub fn parse_openmetrics(text: &str) -> BTreeMap<String, f64> {
+    let (mut typed, mut helped) = (BTreeMap::new(), BTreeSet::new());
+    let mut samples = BTreeMap::new();
+    assert_eq!(text.lines().last(), Some("# EOF"), "{text}");
+    for line in text.lines() {
+        if let Some(rest) = line.strip_prefix("# TYPE ") {
+            let (family, kind) = rest.split_once(' ').expect("# TYPE name kind");
+            typed.insert(family.to_owned(), kind.to_owned());
+        } else if let Some(rest) = line.strip_prefix("# HELP ") {
+            helped.insert(rest.split_once(' ').expect("# HELP name text").0.to_owned());
+        } else if !line.starts_with('#') {
+            let (key, value) = line.rsplit_once(' ').expect("name value");
+            let name = key.split('{').next().unwrap_or_default();
+            let family = typed.keys().filter(|f| name.starts_with(f.as_str())).max_by_key(|f| f.len());
+            let family = family.unwrap_or_else(|| panic!("{name} has no # TYPE"));
+            assert!(helped.contains(family), "{family} has no # HELP");
+            if typed[family] == "counter" {
+                assert!(name.ends_with("_total"), "counter sample {name}");
+            }
+            samples.insert(key.to_owned(), value.parse::<f64>().unwrap_or_else(|_| panic!("{line}")));
+        }
+    }
+    samples
+}
+
+/// Asks the gRPC health service at `url` about the empty service name, as a Kubernetes gRPC probe does.
+pub async fn serving(url: &str) -> bool {
+    use tonic_health::pb::health_check_response::ServingStatus;
+    let Ok(channel) = tonic::transport::Endpoint::from_shared(url.to_owned()).unwrap().connect().await else {
+        return false;
+    };
+    let mut health = tonic_health::pb::health_client::HealthClient::new(channel);
+    let request = tonic_health::pb::HealthCheckRequest { service: String::new() };
+    health.check(request).await.is_ok_and(|r| r.into_inner().status == ServingStatus::Serving as i32)
+}
