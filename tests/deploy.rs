@@ -289,3 +289,22 @@ fn the_binary_serves_the_probes_and_metrics_with_the_manifests_arguments() {
     assert!(http_get(&worker_metrics, METRICS_PATH).0.contains("200"));
     assert!(data_dir.join("run/config.toml").exists(), "the run folder is on the data volume");
 }
+
+#[test]
+fn the_image_copies_every_native_library_the_binary_loads() {
+    // The runtime stage has no .native/: every library the binary resolves there must be copied.
+    let out = Command::new("ldd").arg(env!("CARGO_BIN_EXE_rewardmux")).output().unwrap();
+    assert!(out.status.success());
+    let ldd = String::from_utf8(out.stdout).unwrap();
+    let native: Vec<&str> = ldd
+        .lines()
+        .filter(|l| l.contains("/.native/"))
+        .map(|l| l.split("=>").nth(1).unwrap().split_whitespace().next().unwrap())
+        .collect();
+    assert!(native.len() >= 5, "libtorch and MuJoCo resolve into .native: {ldd}");
+    let dockerfile = std::fs::read_to_string(root().join("deploy/docker/Dockerfile")).unwrap();
+    for path in native {
+        let relative = &path[path.find(".native/").unwrap()..];
+        assert!(dockerfile.contains(relative), "the Dockerfile does not copy {relative}");
+    }
+}

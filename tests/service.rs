@@ -437,4 +437,17 @@ fn auto_resume_starts_fresh_then_continues_after_a_kill() {
     let (_learner, url) = learner(dir.path(), &["--auto-resume"]);
     let s = runtime().block_on(status(&url));
     assert!(s.updates >= checkpointed && checkpointed > 0, "{} < {checkpointed}", s.updates);
+    // Checkpoints every 200 updates; only the newest three (the default) stay on disk.
+    let _worker = worker(&url, "b");
+    let checkpoints = dir.path().join("checkpoints");
+    runtime().block_on(wait_for(&url, Duration::from_secs(60), "five more checkpoints", |s| {
+        s.updates > checkpointed + 1000
+    }));
+    // Finished checkpoints only: a temporary `.NNN.tmp` folder may be in the middle of being written.
+    let finished = std::fs::read_dir(&checkpoints)
+        .unwrap()
+        .map(|e| e.unwrap())
+        .filter(|e| e.path().is_dir() && !e.file_name().to_string_lossy().starts_with('.'))
+        .count();
+    assert_eq!(finished, 3, "checkpoint folders kept");
 }

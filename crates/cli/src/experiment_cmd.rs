@@ -191,7 +191,7 @@ fn save(trainer: &mut Trainer, dir: &Path, progress: &Progress) -> Result<()> {
     let checkpoints = dir.join("checkpoints");
     trainer.save_checkpoint(&checkpoints)?;
     write_atomically(&dir.join("progress.json"), &serde_json::to_vec(progress)?)?;
-    prune_checkpoints(&checkpoints)?;
+    prune_checkpoints(&checkpoints, 1)?;
     Ok(())
 }
 

@@ -70,6 +70,9 @@ enum Command {
         /// Updates between periodic checkpoints (0: only on shutdown and request).
         #[arg(long, default_value_t = 5000)]
         checkpoint_every: u64,
+        /// Checkpoints kept on disk, newest first (0: all).
+        #[arg(long, default_value_t = 3)]
+        keep_checkpoints: usize,
         /// Serve TLS with this PEM certificate chain (needs --tls-key).
         #[arg(long, requires = "tls_key")]
         tls_cert: Option<PathBuf>,
@@ -255,6 +258,7 @@ fn main() -> ExitCode {
             metrics_listen,
             token_file,
             checkpoint_every,
+            keep_checkpoints,
             tls_cert,
             tls_key,
         } => train_cmd::load_config(&config).and_then(|c| {
@@ -272,6 +276,7 @@ fn main() -> ExitCode {
                 resume,
                 token_file: token_file.as_deref(),
                 checkpoint_every,
+                keep_checkpoints,
                 tls,
                 metrics_listen,
             };

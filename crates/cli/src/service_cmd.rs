@@ -56,6 +56,8 @@ pub struct LearnerArgs<'a> {
     pub token_file: Option<&'a Path>,
     /// Updates between checkpoints.
     pub checkpoint_every: u64,
+    /// Checkpoints kept on disk (0: all).
+    pub keep_checkpoints: usize,
     /// PEM certificate chain and key to serve TLS.
     pub tls: Option<(PathBuf, PathBuf)>,
     /// Where to serve Prometheus metrics, if anywhere.
@@ -69,6 +71,7 @@ pub fn learner(config: RunConfig, args: LearnerArgs<'_>) -> Result<()> {
     options.resume = args.resume;
     options.token = load_token(args.token_file, TOKEN_ENV)?;
     options.checkpoint_every = args.checkpoint_every;
+    options.keep_checkpoints = args.keep_checkpoints;
     options.tls = args.tls;
     runtime()?.block_on(async move {
         let cancel = cancel_on_signals();

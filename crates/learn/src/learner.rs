@@ -176,15 +176,47 @@ pub fn latest_checkpoint(root: &Path) -> Result<std::path::PathBuf, LearnError> 
     Ok(root.join(name.trim()))
 }
 
-/// Removes every checkpoint folder under `root` but the one `latest` points at (and leftover temporary
-/// folders), for runs that only ever resume from the newest.
-pub fn prune_checkpoints(root: &Path) -> Result<(), LearnError> {
-    let keep = latest_checkpoint(root)?;
-    for entry in std::fs::read_dir(root)? {
-        let path = entry?.path();
-        if path.is_dir() && path != keep {
-            std::fs::remove_dir_all(&path)?;
+/// Keeps the newest `keep` checkpoint folders under `root` (at least the one `latest` points at) and
+/// removes the others and any leftover temporary folders, so that a long run's disk use stays bounded.
+pub fn prune_checkpoints(root: &Path, keep: usize) -> Result<(), LearnError> {
+    let latest = latest_checkpoint(root)?;
+    let mut folders: Vec<std::path::PathBuf> = std::fs::read_dir(root)?
+        .map(|e| e.map(|e| e.path()))
+        .collect::<Result<Vec<_>, _>>()?
+        .into_iter()
+        .filter(|p| p.is_dir())
+        .collect();
+    // Names are zero-padded update counts (temporary folders start with '.'), so order is age.
+    folders.sort();
+    let finished: Vec<&std::path::PathBuf> =
+        folders.iter().filter(|p| !p.file_name().is_some_and(|n| n.to_string_lossy().starts_with('.'))).collect();
+    let kept: Vec<&std::path::PathBuf> = finished.iter().rev().take(keep.max(1)).copied().collect();
+    for path in &folders {
+        if *path != latest && !kept.contains(&path) {
+            std::fs::remove_dir_all(path)?;
         }
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn pruning_keeps_the_newest_checkpoints_and_the_latest() {
+        let dir = tempfile::tempdir().unwrap();
+        for label in [100, 200, 300, 400] {
+            write_checkpoint(dir.path(), label, |tmp| Ok(std::fs::write(tmp.join("x"), "x")?)).unwrap();
+        }
+        std::fs::create_dir(dir.path().join(".0000000500.tmp")).unwrap();
+        prune_checkpoints(dir.path(), 2).unwrap();
+        let mut left: Vec<String> =
+            std::fs::read_dir(dir.path()).unwrap().map(|e| e.unwrap().file_name().to_string_lossy().into()).collect();
+        left.sort();
+        assert_eq!(left, ["0000000300", "0000000400", "latest"]);
+        prune_checkpoints(dir.path(), 0).unwrap();
+        assert!(latest_checkpoint(dir.path()).unwrap().join("x").exists(), "the latest always stays");
+        assert!(!dir.path().join("0000000300").exists());
+    }
 }

@@ -17,7 +17,7 @@ use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
 use rewardmux_envs::{Env, SignalSet, make};
 use rewardmux_learn::config::Budget;
-use rewardmux_learn::learner::{latest_checkpoint, write_checkpoint};
+use rewardmux_learn::learner::{latest_checkpoint, prune_checkpoints, write_checkpoint};
 use rewardmux_learn::metrics::{CONVERGENCE_WINDOW, moving_average, peak};
 use rewardmux_learn::replay::TransitionColumns;
 use rewardmux_learn::{Learner, RunConfig, UpdateMetrics};
@@ -68,6 +68,8 @@ pub struct LearnerOptions {
     pub tls: Option<(PathBuf, PathBuf)>,
     /// Updates between periodic checkpoints (0: only on shutdown and on request).
     pub checkpoint_every: u64,
+    /// Checkpoints kept on disk, newest first (0: all).
+    pub keep_checkpoints: usize,
     /// Updates between two published policy versions.
     pub publish_every: u64,
     /// Most transitions per batch.
@@ -86,6 +88,7 @@ impl LearnerOptions {
             token: None,
             tls: None,
             checkpoint_every: 5000,
+            keep_checkpoints: 3,
             publish_every: 10,
             max_batch_transitions: 4096,
             insert_timeout: Duration::from_secs(30),
@@ -564,6 +567,9 @@ impl LearnerThread {
             std::fs::write(dir.join("service.json"), serde_json::to_vec(&file)?)?;
             Ok(())
         })?;
+        if self.options.keep_checkpoints > 0 {
+            prune_checkpoints(&self.checkpoints, self.options.keep_checkpoints)?;
+        }
         Ok((path, updates))
     }
 }
