@@ -1,6 +1,9 @@
 #!/usr/bin/env bash
 # Peak resident memory and CPU use of a learner and one worker on a run config, for sizing the
-# Kubernetes requests and limits (deploy/k8s). Usage: scripts/measure-footprint.sh [CONFIG] [SECONDS]
+# Kubernetes requests and limits (deploy/k8s), and the learner's status (ingest and update rates).
+# Usage: scripts/measure-footprint.sh [CONFIG] [SECONDS]
+# With REPLAY_RATIO=0.002 the rate limiter lets the worker run 500x ahead of training, so the ingest
+# rate shows what one worker can produce (the config's [train] table, with its budget, must come last).
 set -euo pipefail
 config=${1:-configs/default.toml}
 seconds=${2:-30}
@@ -8,9 +11,15 @@ bin=target/release/rewardmux
 dir=$(mktemp -d)
 trap 'kill $learner $worker 2>/dev/null || true; wait 2>/dev/null || true; rm -rf "$dir"' EXIT
 touch "$dir/learner.out"
+if [ -n "${REPLAY_RATIO:-}" ]; then
+  # An endless budget: at that ratio the config's own budget would end within seconds.
+  sed -E 's/^budget = .*/budget = { steps = 1000000000000 }/' "$config" > "$dir/config.toml"
+  echo "replay_ratio = $REPLAY_RATIO" >> "$dir/config.toml"
+  config="$dir/config.toml"
+fi
 "$bin" learner --config "$config" --listen 127.0.0.1:0 --run-dir "$dir/run" > "$dir/learner.out" &
 learner=$!
-until grep -q "listening on" "$dir/learner.out"; do sleep 0.1; done
+until grep -q "listening on" "$dir/learner.out"; do kill -0 $learner || exit 1; sleep 0.1; done
 url="http://$(sed -n 's/^listening on //p' "$dir/learner.out")"
 "$bin" worker --learner "$url" > /dev/null 2>&1 &
 worker=$!

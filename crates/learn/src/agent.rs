@@ -301,13 +301,9 @@ impl Agent {
             }
         };
         let td_loss = q_sa.mse_loss(&td_target(&bootstrap, &shaping), Reduction::Mean);
-        let mut total = td_loss.shallow_clone();
-        if let Some(l) = &actor_loss {
-            total += l;
-        }
-        if let Some(l) = &selector_loss {
-            total += l;
-        }
+        // Out-of-place sums: `+=` on a shallow clone would add into td_loss itself (same storage), and
+        // the reported TD loss would then include the other losses.
+        let total = [&actor_loss, &selector_loss].into_iter().flatten().fold(td_loss.shallow_clone(), |sum, l| sum + l);
         if want_metrics {
             metrics.td_loss = td_loss.double_value(&[]);
             metrics.actor_loss = actor_loss.as_ref().map_or(0.0, |l| l.double_value(&[]));

@@ -224,3 +224,25 @@ fn saved_networks_reload_into_a_fresh_trainer_with_the_same_policy_and_selector(
     assert!(choices.iter().all(|&c| c < 3));
     assert_ne!(before, choices, "300 updates change what an untrained selector picks somewhere on the grid");
 }
+
+#[test]
+fn the_reported_td_loss_is_the_td_loss_alone() {
+    // With the shaping scale at 0, `select` trains the Q network exactly as `none` does (the selector's
+    // parameters are apart, Adam is per element), so their TD losses agree update by update; a TD loss
+    // that also counted the selector's cross-entropy would not.
+    let td_losses = |strategy: &str| {
+        let mut config = cartpole(strategy, r#""paper-cartpole""#, 300);
+        config.train.metrics_interval = 1;
+        let dir = tempfile::tempdir().unwrap();
+        let mut trainer = Trainer::new(config).unwrap();
+        trainer.write_to(dir.path(), false).unwrap();
+        trainer.run(|_| {}).unwrap();
+        let log = std::fs::read_to_string(dir.path().join("updates.jsonl")).unwrap();
+        log.lines()
+            .map(|l| serde_json::from_str::<serde_json::Value>(l).unwrap()["td_loss"].as_f64().unwrap())
+            .collect::<Vec<_>>()
+    };
+    let (none, select) = (td_losses(r#"kind = "none""#), td_losses("kind = \"select\"\nscale = 0.0"));
+    assert_eq!(none.len(), 300 - 63);
+    assert_eq!(none, select);
+}
