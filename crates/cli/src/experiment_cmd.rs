@@ -13,7 +13,6 @@ use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result, bail};
 use indicatif::{MultiProgress, ProgressBar, ProgressStyle};
-use rewardmux_learn::config::Budget;
 use rewardmux_learn::experiment::{ExperimentConfig, PlannedRun};
 use rewardmux_learn::learner::prune_checkpoints;
 use rewardmux_learn::metrics::{CONVERGENCE_WINDOW, RunWriter, moving_average};
@@ -157,14 +156,13 @@ fn train_run(run: &PlannedRun, dir: &Path, checkpoint_every: Duration, bar: &Pro
         std::fs::write(dir.join("config.toml"), &config_text)?;
         trainer.write_to(dir, false)?;
     }
-    let (Budget::Episodes(total) | Budget::Steps(total)) = run.config.train.budget;
-    let by_episodes = matches!(run.config.train.budget, Budget::Episodes(_));
-    bar.set_length(total);
+    let budget = run.config.train.budget;
+    bar.set_length(budget.total());
     let mut since_save = Instant::now();
     let mut since_start = Instant::now();
     while !trainer.done() {
         for record in trainer.step()? {
-            bar.set_position(if by_episodes { record.episode } else { record.env_steps });
+            bar.set_position(budget.used(record.episode, record.env_steps));
             if let Some(&ma) = moving_average(trainer.returns(), CONVERGENCE_WINDOW).last() {
                 bar.set_message(format!("avg50 {ma:.1}"));
             }

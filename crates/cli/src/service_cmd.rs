@@ -10,7 +10,6 @@ use std::time::Duration;
 use anyhow::{Context, Result, bail};
 use indicatif::{ProgressBar, ProgressStyle};
 use rewardmux_learn::RunConfig;
-use rewardmux_learn::config::Budget;
 use rewardmux_proto::v1;
 use rewardmux_service::auth::load_token;
 use rewardmux_service::learner::{LearnerOptions, start_learner};
@@ -272,15 +271,12 @@ pub fn run(config_path: Option<&Path>, config: &RunConfig, workers: usize, out: 
                 .context("starting a worker process")
         })
         .collect::<Result<_>>()?;
-    let (total, by_episodes) = match config.train.budget {
-        Budget::Episodes(n) => (n, true),
-        Budget::Steps(n) => (n, false),
-    };
+    let budget = config.train.budget;
     let start = std::time::Instant::now();
     let last = runtime()?.block_on(async {
         let cancel = cancel_on_signals();
         let mut client = client(&Target { url: &url, token_file: None, tls_ca: None }).await?;
-        let bar = ProgressBar::new(total);
+        let bar = ProgressBar::new(budget.total());
         bar.set_style(ProgressStyle::with_template("{bar:40} {pos}/{len} {msg} [{elapsed_precise}<{eta_precise}]")?);
         let mut stream = client.watch_status(v1::WatchStatusRequest { interval_ms: 500 }).await?.into_inner();
         let mut last = None;
@@ -288,7 +284,7 @@ pub fn run(config_path: Option<&Path>, config: &RunConfig, workers: usize, out: 
             tokio::select! {
                 next = stream.next() => match next {
                     Some(Ok(s)) => {
-                        bar.set_position(if by_episodes { s.episodes } else { s.env_steps });
+                        bar.set_position(budget.used(s.episodes, s.env_steps));
                         bar.set_message(format!("avg return {:.1} | {:.0} updates/s | {:.0} steps/s", s.recent_mean_return, s.updates_per_s, s.ingest_per_s));
                         last = Some(s);
                     }

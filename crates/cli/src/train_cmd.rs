@@ -4,7 +4,6 @@ use std::path::Path;
 
 use anyhow::{Context, Result};
 use indicatif::{ProgressBar, ProgressStyle};
-use rewardmux_learn::config::Budget;
 use rewardmux_learn::{RunConfig, Trainer};
 
 /// Reads and validates a run config file.
@@ -35,20 +34,17 @@ pub fn ensure_new_run_dir(out: &Path) -> Result<()> {
 pub fn train(config: RunConfig, out: &Path, quiet: bool) -> Result<()> {
     ensure_new_run_dir(out)?;
     std::fs::write(out.join("config.toml"), toml::to_string(&config)?)?;
-    let total = match config.train.budget {
-        Budget::Episodes(n) | Budget::Steps(n) => n,
-    };
-    let by_episodes = matches!(config.train.budget, Budget::Episodes(_));
+    let budget = config.train.budget;
     let title = format!("{} - {}", config.env.id, config.strategy.name());
     let mut trainer = Trainer::new(config)?;
     trainer.write_to(out, false)?;
-    let bar = if quiet { ProgressBar::hidden() } else { ProgressBar::new(total) };
+    let bar = if quiet { ProgressBar::hidden() } else { ProgressBar::new(budget.total()) };
     bar.set_style(ProgressStyle::with_template("{bar:40} {pos}/{len} {msg} [{elapsed_precise}<{eta_precise}]")?);
     let start = std::time::Instant::now();
     let mut last_return = 0.0;
     let summary = trainer.run(|record| {
         last_return = record.env_return;
-        bar.set_position(if by_episodes { record.episode } else { record.env_steps });
+        bar.set_position(budget.used(record.episode, record.env_steps));
         bar.set_message(format!("return {:.1}", record.env_return));
     })?;
     bar.finish_and_clear();

@@ -264,6 +264,28 @@ pub enum Budget {
     Steps(u64),
 }
 
+impl Budget {
+    /// Its size, in its own unit (episodes or environment steps).
+    pub fn total(self) -> u64 {
+        match self {
+            Budget::Episodes(n) | Budget::Steps(n) => n,
+        }
+    }
+
+    /// How much of it `episodes` finished episodes and `env_steps` steps have used, in its unit.
+    pub fn used(self, episodes: u64, env_steps: u64) -> u64 {
+        match self {
+            Budget::Episodes(_) => episodes,
+            Budget::Steps(_) => env_steps,
+        }
+    }
+
+    /// Whether that is all of it.
+    pub fn spent(self, episodes: u64, env_steps: u64) -> bool {
+        self.used(episodes, env_steps) >= self.total()
+    }
+}
+
 /// Budget, seed and schedule of a run.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]

@@ -12,7 +12,7 @@ use rand_chacha::ChaCha8Rng;
 use rewardmux_envs::{Env, SignalSet, VecEnv};
 use serde::{Deserialize, Serialize};
 
-use crate::config::{Budget, RunConfig};
+use crate::config::RunConfig;
 use crate::learner::{Learner, latest_checkpoint, write_checkpoint};
 use crate::metrics::{
     CONVERGENCE_WINDOW, Convergence, EpisodeRecord, RunWriter, UpdateRecord, convergence, first_reaching,
@@ -159,10 +159,7 @@ impl Trainer {
 
     /// Whether the budget is spent.
     pub fn done(&self) -> bool {
-        match self.config.train.budget {
-            Budget::Episodes(n) => self.state.episodes >= n,
-            Budget::Steps(n) => self.state.env_steps >= n,
-        }
+        self.config.train.budget.spent(self.state.episodes, self.state.env_steps)
     }
 
     /// Runs to the budget, calling `on_episode` for every finished episode.

@@ -16,7 +16,6 @@ use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
 use rewardmux_envs::{Env, SignalSet, make};
-use rewardmux_learn::config::Budget;
 use rewardmux_learn::learner::{latest_checkpoint, prune_checkpoints, write_checkpoint};
 use rewardmux_learn::metrics::{CONVERGENCE_WINDOW, moving_average, peak};
 use rewardmux_learn::replay::TransitionColumns;
@@ -167,13 +166,6 @@ fn unix_ms() -> u64 {
 impl Shared {
     fn send(&self, command: Command) -> Result<(), ServiceError> {
         self.commands.lock().expect("commands lock").send(command).map_err(|_| ServiceError::Stopping)
-    }
-
-    fn budget_spent(counters: &Counters, budget: Budget) -> bool {
-        match budget {
-            Budget::Episodes(n) => counters.episodes >= n,
-            Budget::Steps(n) => counters.env_steps >= n,
-        }
     }
 
     fn status(&self) -> v1::LearnerStatus {
@@ -449,10 +441,10 @@ impl LearnerThread {
                     Err(TryRecvError::Disconnected) => return,
                 }
             }
-            let spent = Shared::budget_spent(
-                &self.shared.state.lock().expect("state lock").counters,
-                self.options.config.train.budget,
-            );
+            let spent = {
+                let counters = &self.shared.state.lock().expect("state lock").counters;
+                self.options.config.train.budget.spent(counters.episodes, counters.env_steps)
+            };
             if spent || self.shared.cancel.is_cancelled() {
                 break;
             }
