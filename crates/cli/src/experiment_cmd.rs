@@ -14,7 +14,7 @@ use std::time::{Duration, Instant};
 use anyhow::{Context, Result, bail};
 use indicatif::{MultiProgress, ProgressBar, ProgressStyle};
 use rewardmux_learn::experiment::{ExperimentConfig, PlannedRun};
-use rewardmux_learn::learner::prune_checkpoints;
+use rewardmux_learn::learner::{has_checkpoint, prune_checkpoints};
 use rewardmux_learn::metrics::{CONVERGENCE_WINDOW, RunWriter, moving_average};
 use rewardmux_learn::{RunSummary, Trainer};
 use serde::{Deserialize, Serialize};
@@ -139,7 +139,7 @@ fn train_run(run: &PlannedRun, dir: &Path, checkpoint_every: Duration, bar: &Pro
     let checkpoints = dir.join("checkpoints");
     let mut trainer = Trainer::new(run.config.clone())?;
     let mut progress = Progress::default();
-    if checkpoints.join("latest").exists() {
+    if has_checkpoint(&checkpoints) {
         let saved = std::fs::read_to_string(dir.join("config.toml")).unwrap_or_default();
         if saved != config_text {
             bail!("{} was started with another config; move it away or use another --out", dir.display());
@@ -158,8 +158,8 @@ fn train_run(run: &PlannedRun, dir: &Path, checkpoint_every: Duration, bar: &Pro
     }
     let budget = run.config.train.budget;
     bar.set_length(budget.total());
+    // Wall time is added up at every checkpoint, which also starts the next interval.
     let mut since_save = Instant::now();
-    let mut since_start = Instant::now();
     while !trainer.done() {
         for record in trainer.step()? {
             bar.set_position(budget.used(record.episode, record.env_steps));
@@ -168,13 +168,12 @@ fn train_run(run: &PlannedRun, dir: &Path, checkpoint_every: Duration, bar: &Pro
             }
         }
         if since_save.elapsed() >= checkpoint_every {
-            progress.wall_seconds += since_start.elapsed().as_secs_f64();
-            since_start = Instant::now();
-            save(&mut trainer, dir, &progress)?;
+            progress.wall_seconds += since_save.elapsed().as_secs_f64();
             since_save = Instant::now();
+            save(&mut trainer, dir, &progress)?;
         }
     }
-    progress.wall_seconds += since_start.elapsed().as_secs_f64();
+    progress.wall_seconds += since_save.elapsed().as_secs_f64();
     save(&mut trainer, dir, &progress)?;
     // The trained networks alone: what the report draws the selector from, small enough to commit.
     trainer.agent().save_networks(&dir.join(NETWORKS_FILE))?;

@@ -265,7 +265,7 @@ fn main() -> ExitCode {
             let (run_dir, resume) = match resume {
                 Some(dir) => (dir, true),
                 None => {
-                    let checkpointed = run_dir.join("checkpoints/latest").exists();
+                    let checkpointed = rewardmux_learn::learner::has_checkpoint(&run_dir.join("checkpoints"));
                     (run_dir, auto_resume && checkpointed)
                 }
             };

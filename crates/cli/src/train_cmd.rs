@@ -4,6 +4,7 @@ use std::path::Path;
 
 use anyhow::{Context, Result};
 use indicatif::{ProgressBar, ProgressStyle};
+use rewardmux_learn::learner::has_checkpoint;
 use rewardmux_learn::{RunConfig, Trainer};
 
 /// Reads and validates a run config file.
@@ -21,7 +22,7 @@ pub fn fresh_run_dir(kind: &str) -> std::path::PathBuf {
 /// Refuses a run folder that already holds a run: starting afresh there would overwrite its metrics
 /// and checkpoints.
 pub fn ensure_new_run_dir(out: &Path) -> Result<()> {
-    if out.join("checkpoints/latest").exists() || out.join("episodes.csv").exists() {
+    if has_checkpoint(&out.join("checkpoints")) || out.join("episodes.csv").exists() {
         anyhow::bail!(
             "{} already holds a run; choose another folder (or, for a learner, continue it with --resume)",
             out.display()

@@ -169,6 +169,11 @@ pub fn write_checkpoint(
     Ok(target)
 }
 
+/// Whether `root` holds a checkpoint (its `latest` pointer exists).
+pub fn has_checkpoint(root: &Path) -> bool {
+    root.join("latest").exists()
+}
+
 /// The folder `root/latest` points at.
 pub fn latest_checkpoint(root: &Path) -> Result<std::path::PathBuf, LearnError> {
     let name = std::fs::read_to_string(root.join("latest"))

@@ -16,7 +16,7 @@ use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
 use rewardmux_envs::{Env, SignalSet, make};
-use rewardmux_learn::learner::{latest_checkpoint, prune_checkpoints, write_checkpoint};
+use rewardmux_learn::learner::{has_checkpoint, latest_checkpoint, prune_checkpoints, write_checkpoint};
 use rewardmux_learn::metrics::{CONVERGENCE_WINDOW, moving_average, peak};
 use rewardmux_learn::replay::TransitionColumns;
 use rewardmux_learn::{Learner, RunConfig, UpdateMetrics};
@@ -691,7 +691,7 @@ pub async fn start_learner(
     );
     std::fs::create_dir_all(&options.run_dir).map_err(|e| ServiceError::Setup(e.to_string()))?;
     let checkpoints = options.run_dir.join("checkpoints");
-    if !options.resume && checkpoints.join("latest").exists() {
+    if !options.resume && has_checkpoint(&checkpoints) {
         return Err(ServiceError::Setup(format!(
             "{} already holds a run: continue it with --resume {0} or choose another --run-dir",
             options.run_dir.display()
