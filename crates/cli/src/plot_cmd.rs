@@ -42,12 +42,17 @@ pub fn read_returns(csv: &Path) -> Result<Vec<f64>> {
         .collect()
 }
 
+/// The smallest and largest of `values`, widened to a non-empty range (0..1 without values).
+fn value_range(values: impl Iterator<Item = f64>) -> (f64, f64) {
+    let (lo, hi) = values.fold((f64::INFINITY, f64::NEG_INFINITY), |(l, h), v| (l.min(v), h.max(v)));
+    if lo.is_finite() { (lo, if hi > lo { hi } else { lo + 1.0 }) } else { (0.0, 1.0) }
+}
+
 /// Draws `returns` (grey) and their moving average (blue) into a `width × height` PNG at `out`.
 pub fn learning_curve(returns: &[f64], title: &str, out: &Path, (width, height): (u32, u32)) -> Result<()> {
     let root = BitMapBackend::new(out, (width, height)).into_drawing_area();
     root.fill(&WHITE)?;
-    let (lo, hi) = returns.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(l, h), &r| (l.min(r), h.max(r)));
-    let (lo, hi) = if lo.is_finite() { (lo, if hi > lo { hi } else { lo + 1.0 }) } else { (0.0, 1.0) };
+    let (lo, hi) = value_range(returns.iter().copied());
     let episodes = returns.len().max(2) as f64;
     let text = have_font();
     let mut builder = ChartBuilder::on(&root);
@@ -125,8 +130,7 @@ pub fn learning_curve_panels(panels: &[(String, Vec<CurveBand>)], out: &Path) ->
     let text = have_font();
     for ((title, bands), area) in panels.iter().zip(root.split_evenly((rows, columns))) {
         let values = bands.iter().flat_map(|b| b.spreads.iter().flat_map(|s| [s.q1, s.q3]));
-        let (lo, hi) = values.fold((f64::INFINITY, f64::NEG_INFINITY), |(l, h), v| (l.min(v), h.max(v)));
-        let (lo, hi) = if lo.is_finite() { (lo, if hi > lo { hi } else { lo + 1.0 }) } else { (0.0, 1.0) };
+        let (lo, hi) = value_range(values);
         let last = bands.iter().map(|b| b.first_episode + b.spreads.len()).max().unwrap_or(2) as f64;
         let mut builder = ChartBuilder::on(&area);
         builder.margin(14);

@@ -13,7 +13,7 @@ use rewardmux_learn::RunConfig;
 use rewardmux_proto::v1;
 use rewardmux_service::auth::load_token;
 use rewardmux_service::learner::{LearnerOptions, start_learner};
-use rewardmux_service::metrics::{METRICS_PATH, serve_metrics};
+use rewardmux_service::metrics::{Collector, METRICS_PATH, serve_metrics};
 use rewardmux_service::worker::{
     Client, WorkerCounters, WorkerMetrics, WorkerOptions, learner_client, run_worker, serve_worker_status,
 };
@@ -78,13 +78,20 @@ pub fn learner(config: RunConfig, args: LearnerArgs<'_>) -> Result<()> {
         // The first line of stdout: `rewardmux run` and scripts read the bound address from it.
         println!("listening on {}", running.addr);
         if let Some(listen) = args.metrics_listen {
-            let (addr, serve) = serve_metrics(listen, running.metrics.clone(), cancel).await?;
-            println!("metrics on http://{addr}{METRICS_PATH}");
-            tokio::spawn(serve);
+            spawn_metrics(listen, running.metrics.clone(), cancel).await?;
         }
         running.run().await?;
         Ok(())
     })
+}
+
+/// Serves `collector` at `listen` in the background and prints the `metrics on URL` line that scripts
+/// and tests read.
+async fn spawn_metrics(listen: SocketAddr, collector: impl Collector, cancel: CancellationToken) -> Result<()> {
+    let (addr, serve) = serve_metrics(listen, collector, cancel).await?;
+    println!("metrics on http://{addr}{METRICS_PATH}");
+    tokio::spawn(serve);
+    Ok(())
 }
 
 /// Where a worker serves its own status (gRPC, with health) and its Prometheus metrics, if anywhere.
@@ -114,9 +121,7 @@ pub fn worker(target: &Target<'_>, num_envs: usize, listen: WorkerListen, name: 
             tokio::spawn(serve);
         }
         if let Some(metrics) = listen.metrics {
-            let (addr, serve) = serve_metrics(metrics, WorkerMetrics(counters.clone()), cancel.clone()).await?;
-            println!("metrics on http://{addr}{METRICS_PATH}");
-            tokio::spawn(serve);
+            spawn_metrics(metrics, WorkerMetrics(counters.clone()), cancel.clone()).await?;
         }
         run_worker(options, counters, cancel.clone()).await?;
         cancel.cancel();

@@ -5,8 +5,9 @@
 use std::net::SocketAddr;
 
 use axum::http::header::CONTENT_TYPE;
-use prometheus_client::collector::Collector;
+pub use prometheus_client::collector::Collector;
 use prometheus_client::encoding::{DescriptorEncoder, EncodeMetric};
+use prometheus_client::metrics::MetricType;
 use prometheus_client::metrics::counter::ConstCounter;
 use prometheus_client::metrics::gauge::ConstGauge;
 use prometheus_client::registry::{Registry, Unit};
@@ -96,8 +97,7 @@ impl<'a, 'b> Families<'a, 'b> {
         values: impl IntoIterator<Item = (String, f64)>,
     ) -> std::fmt::Result {
         let name = format!("{}{name}", self.prefix);
-        let gauge_type = ConstGauge::new(0.0).metric_type();
-        let mut family = self.encoder.encode_descriptor(&name, help, None, gauge_type)?;
+        let mut family = self.encoder.encode_descriptor(&name, help, None, MetricType::Gauge)?;
         for (value_label, value) in values {
             let labels = [(label.to_owned(), value_label)];
             ConstGauge::new(value).encode(family.encode_family(&labels)?)?;
