@@ -1,10 +1,10 @@
 //! `rewardmux env list` and `rewardmux env trace`, run as a real process.
 
-use std::process::{Command, Output};
+mod support;
 
-fn rewardmux(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_rewardmux")).args(args).output().expect("binary runs")
-}
+use std::process::Output;
+
+use support::rewardmux;
 
 fn lines(out: &Output) -> Vec<serde_json::Value> {
     String::from_utf8_lossy(&out.stdout).lines().map(|l| serde_json::from_str(l).unwrap()).collect()

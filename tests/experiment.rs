@@ -1,13 +1,12 @@
 //! `rewardmux experiment` and `rewardmux report` as real processes: a tiny grid runs, is skipped when
 //! complete, survives a SIGKILL mid-run, and its report and figures come from the saved runs.
 
+mod support;
+
 use std::path::Path;
-use std::process::{Command, Output};
 use std::time::{Duration, Instant};
 
-fn rewardmux(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_rewardmux")).args(args).output().expect("binary runs")
-}
+use support::{bin, rewardmux};
 
 fn configs() -> std::path::PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs/paper")
@@ -94,12 +93,8 @@ fn an_experiment_killed_mid_run_resumes_without_losing_or_repeating_episodes() {
     std::fs::write(&config, grid(120)).unwrap();
     let out = dir.path().join("out");
     let args = ["experiment", "--config", config.to_str().unwrap(), "--out", out.to_str().unwrap(), "--parallel", "1"];
-    let mut child = Command::new(env!("CARGO_BIN_EXE_rewardmux"))
-        .args(args)
-        .stdout(std::process::Stdio::null())
-        .stderr(std::process::Stdio::null())
-        .spawn()
-        .unwrap();
+    let mut child =
+        bin().args(args).stdout(std::process::Stdio::null()).stderr(std::process::Stdio::null()).spawn().unwrap();
     let progress = out.join("runs/CartPole-none-seed0/progress.json");
     let deadline = Instant::now() + Duration::from_secs(120);
     while !progress.exists() {

@@ -5,7 +5,7 @@
 
 use std::collections::{BTreeMap, BTreeSet};
 use std::io::{BufRead, BufReader, Read, Write};
-use std::process::{Child, Command, Stdio};
+use std::process::{Child, Command, Output, Stdio};
 
 /// A child process killed (SIGKILL) when dropped.
 pub struct Proc(pub Child);
@@ -20,6 +20,11 @@ impl Drop for Proc {
 /// The `rewardmux` binary under test.
 pub fn bin() -> Command {
     Command::new(env!("CARGO_BIN_EXE_rewardmux"))
+}
+
+/// Runs the binary with `args` to completion.
+pub fn rewardmux(args: &[&str]) -> Output {
+    bin().args(args).output().expect("binary runs")
 }
 
 /// Spawns `cmd` and reads one stdout line per prefix (`listening on `, `metrics on http://`, …),
