@@ -58,8 +58,16 @@ pub fn first_reaching(returns: &[f64], window: usize, threshold: f64) -> Option<
 /// The `q`-quantile (0 ≤ q ≤ 1) of `values` by linear interpolation between order statistics (NumPy's
 /// default, "type 7"); `None` when empty.
 pub fn quantile(values: &[f64], q: f64) -> Option<f64> {
+    quantile_of_sorted(&sorted(values), q)
+}
+
+fn sorted(values: &[f64]) -> Vec<f64> {
     let mut sorted = values.to_vec();
     sorted.sort_by(f64::total_cmp);
+    sorted
+}
+
+fn quantile_of_sorted(sorted: &[f64], q: f64) -> Option<f64> {
     let last = sorted.len().checked_sub(1)?;
     let position = q.clamp(0.0, 1.0) * last as f64;
     let (below, fraction) = (position.floor() as usize, position.fract());
@@ -81,7 +89,9 @@ pub struct Spread {
 impl Spread {
     /// The spread of `values` (see [`quantile`]); `None` when empty.
     pub fn of(values: &[f64]) -> Option<Self> {
-        Some(Spread { q1: quantile(values, 0.25)?, median: quantile(values, 0.5)?, q3: quantile(values, 0.75)? })
+        let sorted = sorted(values);
+        let at = |q| quantile_of_sorted(&sorted, q);
+        Some(Spread { q1: at(0.25)?, median: at(0.5)?, q3: at(0.75)? })
     }
 }
 
