@@ -337,7 +337,8 @@ impl Agent {
             };
             selector.forward(views, &Tensor::cat(&[&obs, &action], 1)).argmax(1, false)
         });
-        Some(Vec::<i64>::try_from(&choices).ok()?.into_iter().map(|k| k as usize).collect())
+        let choices = Vec::<i64>::try_from(&choices).expect("argmax gives an int64 vector");
+        Some(choices.into_iter().map(|k| k as usize).collect())
     }
 
     /// Writes the online networks (no targets, no optimiser state) to a safetensors file that PyTorch's
