@@ -10,8 +10,8 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::time::{Duration, Instant};
 
-use rewardmux_service::learner::DEFAULT_PORT as LEARNER_PORT;
 use rewardmux_service::metrics::{DEFAULT_METRICS_PORT, METRICS_PATH};
+use rewardmux_service::transport::DEFAULT_PORT as LEARNER_PORT;
 use rewardmux_service::worker::DEFAULT_STATUS_PORT as WORKER_STATUS_PORT;
 use serde_json::Value;
 use support::{bin, http_get, metrics_host, serving, spawn_announcing};

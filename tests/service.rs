@@ -159,7 +159,7 @@ fn a_killed_learner_resumes_and_workers_reconnect() {
         &std::fs::read(dir.path().join("checkpoints").join(latest.trim()).join("service.json")).unwrap(),
     )
     .unwrap();
-    let saved_steps = saved["counters"]["env_steps"].as_u64().unwrap();
+    let saved_steps = saved["progress"]["env_steps"].as_u64().unwrap();
     let saved_version = saved["counters"]["weights_version"].as_u64().unwrap();
     rt.block_on(async {
         // The restored rate limiter may allow updates at once (and the worker may already be back), so

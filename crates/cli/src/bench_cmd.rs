@@ -140,8 +140,9 @@ const STRATEGIES: &[&str] = &["none", "sum", "select", "asr"];
 /// Gradient updates per second (batch 64, sampling and staging included) for each agent and strategy,
 /// on a replay of random transitions of the environment's shapes; `seconds` per row.
 pub fn updates(seconds: f64, json: bool, out: &mut impl Write) -> Result<()> {
-    use rewardmux_learn::replay::{ReplayBuffer, StagedBatch, Transition, TransitionShape};
-    use rewardmux_learn::{Agent, RunConfig};
+    use rewardmux_actor::{RunConfig, Transitions};
+    use rewardmux_learn::Agent;
+    use rewardmux_learn::replay::{ReplayBuffer, StagedBatch, TransitionShape};
 
     let mut cases = Vec::new();
     for case in UPDATE_CASES {
@@ -165,12 +166,13 @@ pub fn updates(seconds: f64, json: bool, out: &mut impl Write) -> Result<()> {
                 let mut floats = || -> Vec<f32> { (0..shape.obs_dim).map(|_| rng.random_range(-1.0..1.0)).collect() };
                 let (obs, next_obs) = (floats(), floats());
                 let phi: [f32; 4] = std::array::from_fn(|_| rng.random_range(-1.0..1.0));
-                replay.insert(&Transition {
+                replay.add(&Transitions {
                     obs: &obs,
                     action,
-                    reward: 1.0,
+                    reward: &[1.0],
                     next_obs: &next_obs,
-                    terminated: rng.random_bool(0.05),
+                    terminated: &[rng.random_bool(0.05)],
+                    truncated: &[false],
                     phi: &phi[..2],
                     next_phi: &phi[2..],
                 });
@@ -211,8 +213,8 @@ pub fn updates(seconds: f64, json: bool, out: &mut impl Write) -> Result<()> {
 /// Transitions per second from a client stream into a real learner's replay over loopback, for
 /// CartPole- and Reacher-shaped batches of `batch` transitions (learning held off, so only ingest runs).
 pub fn ingest(total: usize, batch: usize, json: bool, out: &mut impl Write) -> Result<()> {
+    use rewardmux_learner::{LearnerOptions, start_learner};
     use rewardmux_proto::v1;
-    use rewardmux_service::learner::{LearnerOptions, start_learner};
 
     let rt = tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build()?;
     let mut rows = Vec::new();
@@ -220,7 +222,7 @@ pub fn ingest(total: usize, batch: usize, json: bool, out: &mut impl Write) -> R
         [("CartPole-v1", "paper-cartpole", "kind = \"dqn\""), ("Reacher-v5", "paper-reacher", "kind = \"ddpg\"")]
     {
         // learning_starts above the total: the learner only inserts, and the rate limiter never holds back.
-        let config = rewardmux_learn::RunConfig::from_toml(&format!(
+        let config = rewardmux_actor::RunConfig::from_toml(&format!(
             "signals = \"{signals}\"\n[env]\nid = \"{env_id}\"\n[agent]\n{agent}\nreplay_capacity = {total}\n\
              [train]\nlearning_starts = {}\n",
             total + 1
@@ -238,7 +240,7 @@ pub fn ingest(total: usize, batch: usize, json: bool, out: &mut impl Write) -> R
             let running = start_learner(options, "127.0.0.1:0".parse()?, cancel.clone()).await?;
             let url = format!("http://{}", running.addr);
             let server = tokio::spawn(running.run());
-            let mut client = rewardmux_service::worker::learner_client(&url, None, None).await?;
+            let mut client = rewardmux_service::transport::learner_client(&url, None, None).await?;
             let id = client
                 .register(v1::RegisterRequest { name: "bench".into(), num_envs: 1 })
                 .await?

@@ -14,8 +14,8 @@ use std::time::{Duration, Instant};
 use anyhow::{Context, Result, bail};
 use indicatif::{MultiProgress, ProgressBar, ProgressStyle};
 use rewardmux_learn::experiment::{ExperimentConfig, PlannedRun};
-use rewardmux_learn::learner::{has_checkpoint, prune_checkpoints};
-use rewardmux_learn::metrics::{CONVERGENCE_WINDOW, RunWriter, moving_average};
+use rewardmux_learn::metrics::{CONVERGENCE_WINDOW, moving_average};
+use rewardmux_learn::run_dir::{RunWriter, has_checkpoint, prune_checkpoints};
 use rewardmux_learn::{RunSummary, Trainer};
 use serde::{Deserialize, Serialize};
 

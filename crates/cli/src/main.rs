@@ -14,7 +14,7 @@ use std::net::SocketAddr;
 use std::path::PathBuf;
 
 use clap::{Parser, Subcommand};
-use rewardmux_service::learner;
+use rewardmux_service::transport as learner;
 
 /// Reinforcement learning with dynamically selected reward-shaping signals.
 #[derive(Parser)]
@@ -80,30 +80,8 @@ enum Command {
         #[arg(long, requires = "tls_cert")]
         tls_key: Option<PathBuf>,
     },
-    /// Run a rollout worker for a learner.
-    Worker {
-        /// The learner's URL.
-        #[arg(long, default_value = learner::DEFAULT_URL)]
-        learner: String,
-        /// Environment copies stepped together.
-        #[arg(long, default_value_t = 4)]
-        num_envs: usize,
-        /// Serve this worker's status and health here.
-        #[arg(long)]
-        listen: Option<SocketAddr>,
-        /// Serve Prometheus metrics over HTTP at /metrics on this address (off unless given).
-        #[arg(long)]
-        metrics_listen: Option<SocketAddr>,
-        /// File holding the bearer token (else $REWARDMUX_TOKEN).
-        #[arg(long)]
-        token_file: Option<PathBuf>,
-        /// PEM certificate authority of a TLS learner (use an https:// URL).
-        #[arg(long)]
-        tls_ca: Option<PathBuf>,
-        /// Name shown in the learner's status.
-        #[arg(long)]
-        name: Option<String>,
-    },
+    /// Run a rollout worker for a learner (the lean `rewardmux-worker` binary takes the same flags).
+    Worker(rewardmux_worker::WorkerArgs),
     /// Show a learner's status.
     Status {
         /// The learner's URL.
@@ -230,10 +208,7 @@ const DEFAULT_CONFIG: &str = include_str!("../../../configs/default.toml");
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
-    tracing_subscriber::fmt()
-        .with_writer(std::io::stderr)
-        .with_env_filter(tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "warn".into()))
-        .init();
+    rewardmux_worker::init_logging();
     rewardmux_learn::threads::init_torch_threads(Default::default());
     let mut stdout = std::io::stdout().lock();
     let result = match cli.command {
@@ -244,7 +219,7 @@ fn main() -> ExitCode {
         Command::Run { config, workers, out } => {
             let loaded = match &config {
                 Some(path) => train_cmd::load_config(path),
-                None => rewardmux_learn::RunConfig::from_toml(DEFAULT_CONFIG).map_err(Into::into),
+                None => rewardmux_actor::RunConfig::from_toml(DEFAULT_CONFIG).map_err(Into::into),
             };
             let out = out.unwrap_or_else(|| train_cmd::fresh_run_dir("run"));
             loaded.and_then(|c| service_cmd::run(config.as_deref(), &c, workers, &out))
@@ -265,7 +240,9 @@ fn main() -> ExitCode {
             let (run_dir, resume) = match resume {
                 Some(dir) => (dir, true),
                 None => {
-                    let checkpointed = rewardmux_learn::learner::has_checkpoint(&run_dir.join("checkpoints"));
+                    let checkpointed = rewardmux_learn::run_dir::has_checkpoint(
+                        &run_dir.join(rewardmux_learn::run_dir::CHECKPOINTS_DIR),
+                    );
                     (run_dir, auto_resume && checkpointed)
                 }
             };
@@ -282,16 +259,7 @@ fn main() -> ExitCode {
             };
             service_cmd::learner(c, args)
         }),
-        Command::Worker { learner, num_envs, listen, metrics_listen, token_file, tls_ca, name } => {
-            let target =
-                service_cmd::Target { url: &learner, token_file: token_file.as_deref(), tls_ca: tls_ca.as_deref() };
-            service_cmd::worker(
-                &target,
-                num_envs,
-                service_cmd::WorkerListen { status: listen, metrics: metrics_listen },
-                name,
-            )
-        }
+        Command::Worker(args) => rewardmux_worker::run(args),
         Command::Status { learner, watch, json, token_file, tls_ca } => {
             let target =
                 service_cmd::Target { url: &learner, token_file: token_file.as_deref(), tls_ca: tls_ca.as_deref() };

@@ -9,9 +9,10 @@ use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result};
+use rewardmux_actor::RunConfig;
 use rewardmux_envs::Env;
+use rewardmux_learn::Trainer;
 use rewardmux_learn::metrics::{CONVERGENCE_WINDOW, Convergence, Spread, convergence, moving_average};
-use rewardmux_learn::{RunConfig, Trainer};
 
 use crate::experiment_cmd::{CompletedRun, Invocation, NETWORKS_FILE, completed, load_experiment, run_dir};
 use crate::plot_cmd::{CurveBand, SelectorMap, learning_curve_panels, read_returns, selector_map_figure};

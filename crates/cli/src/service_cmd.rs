@@ -4,44 +4,17 @@ use std::io::{BufRead, BufReader};
 use std::net::SocketAddr;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
-use std::sync::Arc;
 use std::time::Duration;
 
 use anyhow::{Context, Result, bail};
 use indicatif::{ProgressBar, ProgressStyle};
-use rewardmux_learn::RunConfig;
+use rewardmux_actor::RunConfig;
+use rewardmux_learner::{LearnerOptions, start_learner};
 use rewardmux_proto::v1;
 use rewardmux_service::auth::load_token;
-use rewardmux_service::learner::{LearnerOptions, start_learner};
-use rewardmux_service::metrics::{Collector, METRICS_PATH, serve_metrics};
-use rewardmux_service::worker::{
-    Client, WorkerCounters, WorkerMetrics, WorkerOptions, learner_client, run_worker, serve_worker_status,
-};
+use rewardmux_service::transport::{Client, learner_client};
+use rewardmux_worker::{TOKEN_ENV, cancel_on_signals, runtime, spawn_metrics};
 use tokio_stream::StreamExt;
-use tokio_util::sync::CancellationToken;
-
-/// The environment variable a token may come from (else `--token-file`).
-pub const TOKEN_ENV: &str = "REWARDMUX_TOKEN";
-
-fn runtime() -> Result<tokio::runtime::Runtime> {
-    // Two threads for gRPC; libtorch has its own thread.
-    Ok(tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build()?)
-}
-
-/// A cancellation token fired by Ctrl-C or SIGTERM.
-fn cancel_on_signals() -> CancellationToken {
-    let cancel = CancellationToken::new();
-    let c = cancel.clone();
-    tokio::spawn(async move {
-        let mut term = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()).ok();
-        tokio::select! {
-            _ = tokio::signal::ctrl_c() => {}
-            _ = async { match term.as_mut() { Some(t) => { t.recv().await; } None => std::future::pending().await } } => {}
-        }
-        c.cancel();
-    });
-    cancel
-}
 
 /// Runtime settings of `rewardmux learner` beyond the config.
 pub struct LearnerArgs<'a> {
@@ -81,50 +54,6 @@ pub fn learner(config: RunConfig, args: LearnerArgs<'_>) -> Result<()> {
             spawn_metrics(listen, running.metrics.clone(), cancel).await?;
         }
         running.run().await?;
-        Ok(())
-    })
-}
-
-/// Serves `collector` at `listen` in the background and prints the `metrics on URL` line that scripts
-/// and tests read.
-async fn spawn_metrics(listen: SocketAddr, collector: impl Collector, cancel: CancellationToken) -> Result<()> {
-    let (addr, serve) = serve_metrics(listen, collector, cancel).await?;
-    println!("metrics on http://{addr}{METRICS_PATH}");
-    tokio::spawn(serve);
-    Ok(())
-}
-
-/// Where a worker serves its own status (gRPC, with health) and its Prometheus metrics, if anywhere.
-pub struct WorkerListen {
-    /// Status and health.
-    pub status: Option<SocketAddr>,
-    /// Metrics.
-    pub metrics: Option<SocketAddr>,
-}
-
-/// Runs a worker until the run finishes or a signal.
-pub fn worker(target: &Target<'_>, num_envs: usize, listen: WorkerListen, name: Option<String>) -> Result<()> {
-    let mut options = WorkerOptions::new(target.url);
-    options.num_envs = num_envs;
-    options.token = load_token(target.token_file, TOKEN_ENV)?;
-    options.tls_ca = target.tls_ca.map(Path::to_owned);
-    if let Some(name) = name {
-        options.name = name;
-    }
-    runtime()?.block_on(async move {
-        let cancel = cancel_on_signals();
-        let counters = Arc::new(WorkerCounters::default());
-        if let Some(status) = listen.status {
-            let (addr, serve) =
-                serve_worker_status(status, counters.clone(), options.token.clone(), cancel.clone()).await?;
-            println!("worker status on {addr}");
-            tokio::spawn(serve);
-        }
-        if let Some(metrics) = listen.metrics {
-            spawn_metrics(metrics, WorkerMetrics(counters.clone()), cancel.clone()).await?;
-        }
-        run_worker(options, counters, cancel.clone()).await?;
-        cancel.cancel();
         Ok(())
     })
 }

@@ -4,8 +4,9 @@ use std::path::Path;
 
 use anyhow::{Context, Result};
 use indicatif::{ProgressBar, ProgressStyle};
-use rewardmux_learn::learner::has_checkpoint;
-use rewardmux_learn::{RunConfig, Trainer};
+use rewardmux_actor::RunConfig;
+use rewardmux_learn::Trainer;
+use rewardmux_learn::run_dir::has_checkpoint;
 
 /// Reads and validates a run config file.
 pub fn load_config(path: &Path) -> Result<RunConfig> {

@@ -17,14 +17,14 @@ use rand_chacha::ChaCha8Rng;
 use rewardmux_envs::Space;
 use tch::{Kind, Reduction, Tensor};
 
-use crate::config::{AgentConfig, AsrConfig, SelectConfig, StrategyConfig};
 use crate::mlp::{Mlp, OutputActivation};
 use crate::params::{AdamConfig, ParamLayout, ParamStore};
-use crate::policy::PolicyShape;
 use crate::replay::{ActionEncoding, StageSpec, StagedBatch, field};
 use crate::strategy::{
     asr_weights, bootstrap, gradient_alignments, selected_shaping, selector_targets, td_difference, td_target,
 };
+use rewardmux_actor::config::{AgentConfig, AsrConfig, SelectConfig, StrategyConfig};
+use rewardmux_actor::policy::PolicyShape;
 
 /// Losses and selector quality of one update (read only when asked: each costs a libtorch sync).
 #[derive(Debug, Clone, Copy, Default, PartialEq, serde::Serialize)]

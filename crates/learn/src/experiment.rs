@@ -11,7 +11,7 @@ use std::path::{Path, PathBuf};
 use serde::{Deserialize, Serialize};
 
 use crate::LearnError;
-use crate::config::{Budget, ConfigError, RunConfig, StrategyConfig};
+use rewardmux_actor::config::{Budget, ConfigError, RunConfig, StrategyConfig};
 
 /// One experiment file.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -90,7 +90,7 @@ const STRATEGIES: [&str; 4] = ["none", "sum", "select", "asr"];
 impl ExperimentConfig {
     /// Parses and checks an experiment file (the base configs are read by [`ExperimentConfig::plan`]).
     pub fn from_toml(text: &str) -> Result<Self, ConfigError> {
-        let config: Self = toml::from_str(text).map_err(|e| ConfigError::Parse(e.to_string()))?;
+        let config: Self = toml::from_str(text)?;
         let bad = |m: String| Err(ConfigError::Invalid(m));
         if config.seeds.is_empty() || config.cells.is_empty() {
             return bad("an experiment needs at least one seed and one cell".into());
@@ -163,7 +163,7 @@ fn strategy_named(base: &StrategyConfig, name: &str) -> Result<StrategyConfig, C
     if base.name() == name {
         return Ok(base.clone());
     }
-    toml::from_str(&format!("kind = {name:?}")).map_err(|e| ConfigError::Parse(e.to_string()))
+    toml::from_str(&format!("kind = {name:?}")).map_err(ConfigError::from)
 }
 
 fn has_repeats<T: PartialEq>(items: &[T]) -> bool {

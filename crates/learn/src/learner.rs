@@ -1,18 +1,49 @@
 //! The learner without transport: replay, agent and sampling generator, fed transitions from anywhere
-//! (the in-process [`crate::Trainer`] or the gRPC service) and stepped one update at a time.
+//! (the in-process [`crate::Trainer`] or the gRPC service) and stepped one update at a time. It also
+//! keeps the per-episode statistics both paths write to `episodes.csv`, so a run folder reads the same
+//! whichever command made it.
 
 use std::collections::BTreeMap;
 use std::path::Path;
 
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
+use rewardmux_actor::config::RunConfig;
+use rewardmux_actor::policy::PolicyShape;
+use rewardmux_actor::{EpisodeEnd, Transitions, VariableSource};
 use rewardmux_envs::Space;
+use serde::{Deserialize, Serialize};
 use tch::Tensor;
 
-use crate::config::RunConfig;
-use crate::policy::PolicyShape;
-use crate::replay::{ReplayBuffer, StagedBatch, Transition, TransitionShape};
+use crate::replay::{ReplayBuffer, StagedBatch, TransitionShape};
+use crate::run_dir::EpisodeRecord;
 use crate::{Agent, LearnError, UpdateMetrics};
+
+/// What a run has seen: environment steps, finished episodes and their returns (checkpointed).
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct Progress {
+    /// Environment steps (transitions produced, including dropped ones).
+    pub env_steps: u64,
+    /// Finished episodes.
+    pub episodes: u64,
+    /// Their returns in the environment's reward, in order.
+    pub returns: Vec<f64>,
+}
+
+/// Shaping and selection since the last finished episode, and selection over the whole run.
+#[derive(Debug, Default)]
+struct EpisodeStats {
+    shaping_sum: f64,
+    shaping_count: u64,
+    selection: Vec<u64>,
+    selection_total: Vec<u64>,
+}
+
+/// The share of each count in their total (all zero when there is none).
+pub fn fractions(counts: &[u64]) -> Vec<f64> {
+    let total: u64 = counts.iter().sum();
+    counts.iter().map(|&c| if total > 0 { c as f64 / total as f64 } else { 0.0 }).collect()
+}
 
 /// Replay, agent, and the generator that samples minibatches.
 pub struct Learner {
@@ -23,6 +54,7 @@ pub struct Learner {
     learning_starts: usize,
     staged: StagedBatch,
     indices: Vec<usize>,
+    stats: EpisodeStats,
 }
 
 impl std::fmt::Debug for Learner {
@@ -46,8 +78,9 @@ impl Learner {
     /// Builds the agent and an empty replay for `config` on `obs_dim` observations and `action_space`.
     pub fn new(config: &RunConfig, obs_dim: usize, action_space: &Space, num_signals: usize) -> Self {
         let seed = config.train.seed;
-        let agent = Agent::new(&config.agent, &config.strategy, obs_dim, action_space, num_signals, seed);
+        let mut agent = Agent::new(&config.agent, &config.strategy, obs_dim, action_space, num_signals, seed);
         let shape = TransitionShape { obs_dim, action_dim: action_space.flat_dim(), num_signals };
+        let agent_counts = agent.take_selection_counts();
         Self {
             agent,
             replay: ReplayBuffer::new(shape, config.agent.replay_capacity()),
@@ -57,6 +90,12 @@ impl Learner {
             learning_starts: config.train.learning_starts,
             staged: StagedBatch::default(),
             indices: Vec::new(),
+            // `select` reports a (zero) share per signal from the first episode on; the others none.
+            stats: EpisodeStats {
+                selection: agent_counts.clone(),
+                selection_total: agent_counts,
+                ..Default::default()
+            },
         }
     }
 
@@ -65,7 +104,7 @@ impl Learner {
         &self.agent
     }
 
-    /// Mutable access to the agent (selection counts).
+    /// Mutable access to the agent (loading trained networks).
     pub fn agent_mut(&mut self) -> &mut Agent {
         &mut self.agent
     }
@@ -80,9 +119,39 @@ impl Learner {
         self.agent.policy_shape()
     }
 
-    /// Stores one transition.
-    pub fn insert(&mut self, transition: &Transition<'_>) {
-        self.replay.insert(transition);
+    /// Stores transitions in replay.
+    pub fn insert(&mut self, transitions: &Transitions<'_>) {
+        self.replay.add(transitions);
+    }
+
+    /// Counts a finished episode into `progress` and makes its `episodes.csv` row, with the shaping and
+    /// selection of the updates since the previous episode ended (then reset).
+    pub fn finish_episode(&mut self, progress: &mut Progress, end: &EpisodeEnd, worker: u32) -> EpisodeRecord {
+        progress.episodes += 1;
+        progress.returns.push(end.env_return);
+        let stats = &mut self.stats;
+        let record = EpisodeRecord {
+            episode: progress.episodes,
+            env_steps: progress.env_steps,
+            updates: self.agent.updates(),
+            env_return: end.env_return,
+            length: end.length,
+            mean_shaping: if stats.shaping_count > 0 { stats.shaping_sum / stats.shaping_count as f64 } else { 0.0 },
+            exploration: end.exploration,
+            worker,
+            weights_version: end.weights_version,
+            selection: fractions(&stats.selection),
+        };
+        stats.shaping_sum = 0.0;
+        stats.shaping_count = 0;
+        stats.selection.fill(0);
+        record
+    }
+
+    /// Share of trained transitions for which the selector chose each signal, over the whole run
+    /// (`select` only; empty otherwise).
+    pub fn selection_fractions(&self) -> Vec<f64> {
+        fractions(&self.stats.selection_total)
     }
 
     /// Whether replay holds enough transitions to learn (`learning_starts`).
@@ -95,6 +164,16 @@ impl Learner {
         self.replay.sample_indices(&mut self.rng, self.batch_size, &mut self.indices);
         self.replay.stage(&self.indices, &self.agent.stage_spec(), &mut self.staged);
         let (metrics, shaping_sum) = self.agent.update(&self.staged, want_metrics);
+        let stats = &mut self.stats;
+        stats.shaping_sum += shaping_sum;
+        stats.shaping_count += self.batch_size as u64;
+        let counts = self.agent.take_selection_counts();
+        for totals in [&mut stats.selection, &mut stats.selection_total] {
+            totals.resize(counts.len(), 0);
+            for (total, c) in totals.iter_mut().zip(&counts) {
+                *total += c;
+            }
+        }
         UpdateOutcome { metrics, shaping_sum, batch_size: self.batch_size }
     }
 
@@ -143,85 +222,15 @@ impl Learner {
     }
 }
 
-/// Writes a checkpoint folder atomically: `write` fills a temporary folder, which is renamed to
-/// `root/NNNNNNNNNN` (`label`, zero-padded), and then `root/latest` is pointed at it through a temporary
-/// file and a rename. A crash at any point leaves the previous checkpoint and pointer intact.
-pub fn write_checkpoint(
-    root: &Path,
-    label: u64,
-    write: impl FnOnce(&Path) -> Result<(), LearnError>,
-) -> Result<std::path::PathBuf, LearnError> {
-    let name = format!("{label:010}");
-    let target = root.join(&name);
-    let tmp = root.join(format!(".{name}.tmp"));
-    if tmp.exists() {
-        std::fs::remove_dir_all(&tmp)?;
-    }
-    std::fs::create_dir_all(&tmp)?;
-    write(&tmp)?;
-    if target.exists() {
-        std::fs::remove_dir_all(&target)?;
-    }
-    std::fs::rename(&tmp, &target)?;
-    let pointer = root.join(".latest.tmp");
-    std::fs::write(&pointer, &name)?;
-    std::fs::rename(&pointer, root.join("latest"))?;
-    Ok(target)
-}
-
-/// Whether `root` holds a checkpoint (its `latest` pointer exists).
-pub fn has_checkpoint(root: &Path) -> bool {
-    root.join("latest").exists()
-}
-
-/// The folder `root/latest` points at.
-pub fn latest_checkpoint(root: &Path) -> Result<std::path::PathBuf, LearnError> {
-    let name = std::fs::read_to_string(root.join("latest"))
-        .map_err(|e| LearnError::Checkpoint(format!("no checkpoint in {}: {e}", root.display())))?;
-    Ok(root.join(name.trim()))
-}
-
-/// Keeps the newest `keep` checkpoint folders under `root` (at least the one `latest` points at) and
-/// removes the others and any leftover temporary folders, so that a long run's disk use stays bounded.
-pub fn prune_checkpoints(root: &Path, keep: usize) -> Result<(), LearnError> {
-    let latest = latest_checkpoint(root)?;
-    let mut folders: Vec<std::path::PathBuf> = std::fs::read_dir(root)?
-        .map(|e| e.map(|e| e.path()))
-        .collect::<Result<Vec<_>, _>>()?
-        .into_iter()
-        .filter(|p| p.is_dir())
-        .collect();
-    // Names are zero-padded update counts (temporary folders start with '.'), so order is age.
-    folders.sort();
-    let finished: Vec<&std::path::PathBuf> =
-        folders.iter().filter(|p| !p.file_name().is_some_and(|n| n.to_string_lossy().starts_with('.'))).collect();
-    let kept: Vec<&std::path::PathBuf> = finished.iter().rev().take(keep.max(1)).copied().collect();
-    for path in &folders {
-        if *path != latest && !kept.contains(&path) {
-            std::fs::remove_dir_all(path)?;
+/// In one process the agent is the variable source: its version is the update count.
+impl VariableSource for Learner {
+    fn refresh(&mut self, version: &mut u64, params: &mut Vec<f32>) -> bool {
+        let updates = self.agent.updates();
+        let newer = *version != updates;
+        if newer {
+            self.agent.policy_weights(params);
+            *version = updates;
         }
-    }
-    Ok(())
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn pruning_keeps_the_newest_checkpoints_and_the_latest() {
-        let dir = tempfile::tempdir().unwrap();
-        for label in [100, 200, 300, 400] {
-            write_checkpoint(dir.path(), label, |tmp| Ok(std::fs::write(tmp.join("x"), "x")?)).unwrap();
-        }
-        std::fs::create_dir(dir.path().join(".0000000500.tmp")).unwrap();
-        prune_checkpoints(dir.path(), 2).unwrap();
-        let mut left: Vec<String> =
-            std::fs::read_dir(dir.path()).unwrap().map(|e| e.unwrap().file_name().to_string_lossy().into()).collect();
-        left.sort();
-        assert_eq!(left, ["0000000300", "0000000400", "latest"]);
-        prune_checkpoints(dir.path(), 0).unwrap();
-        assert!(latest_checkpoint(dir.path()).unwrap().join("x").exists(), "the latest always stays");
-        assert!(!dir.path().join("0000000300").exists());
+        newer
     }
 }

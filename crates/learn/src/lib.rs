@@ -3,11 +3,12 @@
 //! transport-free trainer. No network code: the gRPC learner drives the same [`Agent`] and
 //! [`ReplayBuffer`].
 //!
-//! Main types: [`RunConfig`] (what to train), [`Trainer`] (the single-process loop), [`Agent`] (networks
+//! Main types: `rewardmux_actor::RunConfig` (what to train), [`Trainer`] (the single-process loop), [`Agent`] (networks
 //! and one update), [`ReplayBuffer`], and the paper's equations in [`strategy`].
 //!
 //! ```no_run
-//! use rewardmux_learn::{RunConfig, Trainer, threads};
+//! use rewardmux_actor::RunConfig;
+//! use rewardmux_learn::{Trainer, threads};
 //!
 //! threads::init_torch_threads(Default::default());
 //! let config = RunConfig::from_toml(r#"
@@ -27,21 +28,19 @@
 #![deny(missing_docs)]
 
 mod agent;
-pub mod config;
 pub mod experiment;
 pub mod learner;
 pub mod metrics;
 mod mlp;
 pub mod params;
-pub mod policy;
 pub mod replay;
+pub mod run_dir;
 pub mod strategy;
 pub mod threads;
 mod trainer;
 
 pub use agent::{Agent, UpdateMetrics};
-pub use config::{RunConfig, StrategyConfig};
-pub use learner::{Learner, UpdateOutcome};
+pub use learner::{Learner, Progress, UpdateOutcome};
 pub use replay::{ReplayBuffer, Transition, TransitionShape};
 pub use trainer::{RunSummary, Trainer};
 
@@ -50,7 +49,7 @@ pub use trainer::{RunSummary, Trainer};
 pub enum LearnError {
     /// The run configuration is invalid.
     #[error(transparent)]
-    Config(#[from] config::ConfigError),
+    Config(#[from] rewardmux_actor::ConfigError),
     /// An environment or signal could not be made.
     #[error(transparent)]
     Env(#[from] rewardmux_envs::EnvError),
@@ -66,4 +65,12 @@ pub enum LearnError {
     /// A checkpoint is incomplete or does not fit this run.
     #[error("checkpoint: {0}")]
     Checkpoint(String),
+    /// A checkpoint file is missing, truncated or corrupted.
+    #[error("checkpoint file {}: {reason}", path.display())]
+    CorruptCheckpoint {
+        /// The file.
+        path: std::path::PathBuf,
+        /// What is wrong with it.
+        reason: String,
+    },
 }

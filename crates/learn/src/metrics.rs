@@ -1,8 +1,4 @@
-//! The paper's convergence measure and the run folder's metric files.
-
-use std::fs::File;
-use std::io::{BufWriter, Write};
-use std::path::Path;
+//! The paper's convergence measure and the statistics the reports print.
 
 use serde::Serialize;
 
@@ -95,111 +91,6 @@ impl Spread {
     }
 }
 
-/// One finished episode.
-#[derive(Debug, Clone, PartialEq, Serialize)]
-pub struct EpisodeRecord {
-    /// 1-based episode number.
-    pub episode: u64,
-    /// Environment steps when it ended.
-    pub env_steps: u64,
-    /// Updates when it ended.
-    pub updates: u64,
-    /// Return in the environment's own reward (never the shaped one).
-    pub env_return: f64,
-    /// Steps in the episode.
-    pub length: u32,
-    /// Mean shaping reward F of the transitions trained on since the previous episode ended.
-    pub mean_shaping: f64,
-    /// Exploration parameter at its end (ε for DQN, OU σ for DDPG).
-    pub exploration: f64,
-    /// For `select`: fraction of trained transitions since the previous episode where each signal was
-    /// chosen (empty otherwise).
-    pub selection: Vec<f64>,
-}
-
-/// Update metrics at one update count.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
-pub struct UpdateRecord {
-    /// Updates done.
-    pub update: u64,
-    /// Environment steps done.
-    pub env_steps: u64,
-    /// Losses and selector quality.
-    #[serde(flatten)]
-    pub metrics: crate::UpdateMetrics,
-}
-
-/// `episodes.csv` and `updates.jsonl` in a run folder.
-#[derive(Debug)]
-pub struct RunWriter {
-    episodes: BufWriter<File>,
-    updates: BufWriter<File>,
-}
-
-impl RunWriter {
-    /// Creates (or appends to, when resuming) the files in `dir`, with a CSV header naming the signals.
-    pub fn open(dir: &Path, signal_names: &[String], append: bool) -> std::io::Result<Self> {
-        std::fs::create_dir_all(dir)?;
-        let open = |name: &str| {
-            std::fs::OpenOptions::new().create(true).append(append).write(true).truncate(!append).open(dir.join(name))
-        };
-        let mut episodes = BufWriter::new(open("episodes.csv")?);
-        if !append {
-            let selection: String = signal_names.iter().map(|n| format!(",selected_{n}")).collect();
-            writeln!(episodes, "episode,env_steps,updates,env_return,length,mean_shaping,exploration{selection}")?;
-        }
-        Ok(Self { episodes, updates: BufWriter::new(open("updates.jsonl")?) })
-    }
-
-    /// Cuts the files in `dir` back to what a checkpoint holds: the header and `episodes` rows of
-    /// `episodes.csv`, and the `updates.jsonl` rows up to update `updates`. Rows written after the
-    /// checkpoint would otherwise be repeated when a resumed run writes them again.
-    pub fn truncate(dir: &Path, episodes: u64, updates: u64) -> std::io::Result<()> {
-        let keep = |name: &str, keep_line: &dyn Fn(usize, &str) -> bool| -> std::io::Result<()> {
-            let path = dir.join(name);
-            let text = std::fs::read_to_string(&path)?;
-            let kept: String =
-                text.lines().enumerate().filter(|(i, l)| keep_line(*i, l)).map(|(_, l)| format!("{l}\n")).collect();
-            std::fs::write(&path, kept)
-        };
-        keep("episodes.csv", &|i, _| i as u64 <= episodes)?;
-        keep("updates.jsonl", &|_, line| {
-            serde_json::from_str::<serde_json::Value>(line)
-                .ok()
-                .and_then(|v| v["update"].as_u64())
-                .is_some_and(|u| u <= updates)
-        })
-    }
-
-    /// Appends one episode row (selection columns left empty for strategies without a selector).
-    pub fn episode(&mut self, r: &EpisodeRecord, num_signals: usize) -> std::io::Result<()> {
-        write!(
-            self.episodes,
-            "{},{},{},{},{},{},{}",
-            r.episode, r.env_steps, r.updates, r.env_return, r.length, r.mean_shaping, r.exploration
-        )?;
-        for i in 0..num_signals {
-            match r.selection.get(i) {
-                Some(f) => write!(self.episodes, ",{f}")?,
-                None => write!(self.episodes, ",")?,
-            }
-        }
-        writeln!(self.episodes)
-    }
-
-    /// Appends one update row.
-    pub fn update(&mut self, r: &UpdateRecord) -> std::io::Result<()> {
-        serde_json::to_writer(&mut self.updates, r)?;
-        writeln!(self.updates)
-    }
-
-    /// Flushes both files.
-    pub fn flush(&mut self) -> std::io::Result<()> {
-        self.episodes.flush()?;
-        self.updates.flush()
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -230,34 +121,6 @@ mod tests {
         assert_eq!((s.q1, s.median, s.q3), (17.5, 25.0, 32.5));
         assert_eq!(quantile(&[7.0], 0.9), Some(7.0));
         assert_eq!(Spread::of(&[]), None);
-    }
-
-    #[test]
-    fn truncate_keeps_what_the_checkpoint_holds() {
-        let dir = tempfile::tempdir().unwrap();
-        let mut writer = RunWriter::open(dir.path(), &["a".into()], false).unwrap();
-        for k in 1..=5u64 {
-            let record = EpisodeRecord {
-                episode: k,
-                env_steps: 10 * k,
-                updates: 10 * k,
-                env_return: k as f64,
-                length: 10,
-                mean_shaping: 0.0,
-                exploration: 0.5,
-                selection: vec![1.0],
-            };
-            writer.episode(&record, 1).unwrap();
-            let metrics = crate::UpdateMetrics::default();
-            writer.update(&UpdateRecord { update: 10 * k, env_steps: 10 * k, metrics }).unwrap();
-        }
-        writer.flush().unwrap();
-        RunWriter::truncate(dir.path(), 3, 30).unwrap();
-        let episodes = std::fs::read_to_string(dir.path().join("episodes.csv")).unwrap();
-        assert_eq!(episodes.lines().count(), 4);
-        assert!(episodes.lines().last().unwrap().starts_with("3,30,"));
-        let updates = std::fs::read_to_string(dir.path().join("updates.jsonl")).unwrap();
-        assert_eq!(updates.lines().count(), 3);
     }
 
     #[test]

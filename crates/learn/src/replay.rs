@@ -1,9 +1,10 @@
 //! The replay buffer: a preallocated ring of transitions with their shaping potentials.
 
 use rand::Rng;
+use rewardmux_actor::Transitions;
 use rewardmux_envs::potential_difference;
 
-/// A transition as the buffer takes it (borrowed from the producer's buffers).
+/// One stored transition, borrowed from the buffer's columns.
 #[derive(Debug, Clone, Copy)]
 pub struct Transition<'a> {
     /// State acted in.
@@ -20,42 +21,6 @@ pub struct Transition<'a> {
     pub phi: &'a [f32],
     /// φᵢ(s′) per signal.
     pub next_phi: &'a [f32],
-}
-
-/// Transitions held column by column (a vector environment's step, a wire batch): field `i` of row `t`
-/// is at `[t · width + i]`.
-#[derive(Debug, Clone, Copy)]
-pub struct TransitionColumns<'a> {
-    /// States acted in.
-    pub obs: &'a [f32],
-    /// Actions taken.
-    pub action: &'a [f32],
-    /// Environment rewards.
-    pub reward: &'a [f32],
-    /// States reached.
-    pub next_obs: &'a [f32],
-    /// Terminal flags.
-    pub terminated: &'a [bool],
-    /// φᵢ(s).
-    pub phi: &'a [f32],
-    /// φᵢ(s′).
-    pub next_phi: &'a [f32],
-}
-
-impl<'a> TransitionColumns<'a> {
-    /// Row `t`, with the field widths of `shape`.
-    pub fn row(&self, t: usize, shape: TransitionShape) -> Transition<'a> {
-        let TransitionShape { obs_dim: d, action_dim: a, num_signals: n } = shape;
-        Transition {
-            obs: &self.obs[t * d..(t + 1) * d],
-            action: &self.action[t * a..(t + 1) * a],
-            reward: self.reward[t],
-            next_obs: &self.next_obs[t * d..(t + 1) * d],
-            terminated: self.terminated[t],
-            phi: &self.phi[t * n..(t + 1) * n],
-            next_phi: &self.next_phi[t * n..(t + 1) * n],
-        }
-    }
 }
 
 /// Widths of one transition's fields.
@@ -151,22 +116,35 @@ impl ReplayBuffer {
             + self.terminated.len()
     }
 
-    /// Inserts one transition, overwriting the oldest when full. Lengths must match the shape.
-    pub fn insert(&mut self, t: &Transition<'_>) {
+    /// Inserts transitions column by column, overwriting the oldest when full (Acme's adder into the
+    /// replay table). Column widths must match the shape.
+    pub fn add(&mut self, t: &Transitions<'_>) {
         let TransitionShape { obs_dim: d, action_dim: a, num_signals: n } = self.shape;
-        debug_assert!(t.obs.len() == d && t.next_obs.len() == d && t.action.len() == a);
-        debug_assert!(t.phi.len() == n && t.next_phi.len() == n);
-        let i = self.cursor;
-        self.obs[i * d..(i + 1) * d].copy_from_slice(t.obs);
-        self.action[i * a..(i + 1) * a].copy_from_slice(t.action);
-        self.reward[i] = t.reward;
-        self.next_obs[i * d..(i + 1) * d].copy_from_slice(t.next_obs);
-        self.terminated[i] = u8::from(t.terminated);
-        self.phi[i * n..(i + 1) * n].copy_from_slice(t.phi);
-        self.next_phi[i * n..(i + 1) * n].copy_from_slice(t.next_phi);
-        self.cursor = (self.cursor + 1) % self.capacity;
-        self.len = (self.len + 1).min(self.capacity);
-        self.inserted += 1;
+        let rows = t.len();
+        debug_assert!(t.obs.len() == rows * d && t.next_obs.len() == rows * d && t.action.len() == rows * a);
+        debug_assert!(t.phi.len() == rows * n && t.next_phi.len() == rows * n && t.terminated.len() == rows);
+        let mut done = 0;
+        while done < rows {
+            // The rows up to the ring's end, then the rest from its start.
+            let (at, count) = (self.cursor, (rows - done).min(self.capacity - self.cursor));
+            let copy = |dst: &mut [f32], src: &[f32], width: usize| {
+                dst[at * width..(at + count) * width].copy_from_slice(&src[done * width..(done + count) * width]);
+            };
+            copy(&mut self.obs, t.obs, d);
+            copy(&mut self.action, t.action, a);
+            copy(&mut self.reward, t.reward, 1);
+            copy(&mut self.next_obs, t.next_obs, d);
+            copy(&mut self.phi, t.phi, n);
+            copy(&mut self.next_phi, t.next_phi, n);
+            for (flag, &terminated) in self.terminated[at..at + count].iter_mut().zip(&t.terminated[done..done + count])
+            {
+                *flag = u8::from(terminated);
+            }
+            self.cursor = (self.cursor + count) % self.capacity;
+            self.len = (self.len + count).min(self.capacity);
+            self.inserted += count as u64;
+            done += count;
+        }
     }
 
     /// Draws `batch` indices uniformly, with replacement, from the transitions held.
@@ -400,15 +378,47 @@ mod tests {
 
     fn insert_numbered(buf: &mut ReplayBuffer, k: usize) {
         let v = k as f32;
-        buf.insert(&Transition {
+        buf.add(&Transitions {
             obs: &[v, v],
             action: &[(k % 3) as f32],
-            reward: v,
+            reward: &[v],
             next_obs: &[v + 0.5, v + 0.5],
-            terminated: k.is_multiple_of(2),
+            terminated: &[k.is_multiple_of(2)],
+            truncated: &[false],
             phi: &[v, -v],
             next_phi: &[v + 1.0, 1.0 - v],
         });
+    }
+
+    #[test]
+    fn a_column_batch_wraps_like_rows_one_by_one() {
+        let (mut by_rows, mut by_columns) = (ReplayBuffer::new(shape(), 5), ReplayBuffer::new(shape(), 5));
+        for k in 0..3 {
+            insert_numbered(&mut by_rows, k);
+            insert_numbered(&mut by_columns, k);
+        }
+        // Seven rows in one call: past the ring's end twice over.
+        let rows: Vec<usize> = (3..10).collect();
+        let f = |g: &dyn Fn(usize) -> Vec<f32>| rows.iter().flat_map(|&k| g(k)).collect::<Vec<f32>>();
+        let (obs, action, reward) = (f(&|k| vec![k as f32; 2]), f(&|k| vec![(k % 3) as f32]), f(&|k| vec![k as f32]));
+        let next_obs = f(&|k| vec![k as f32 + 0.5; 2]);
+        let (phi, next_phi) = (f(&|k| vec![k as f32, -(k as f32)]), f(&|k| vec![k as f32 + 1.0, 1.0 - k as f32]));
+        let terminated: Vec<bool> = rows.iter().map(|k| k.is_multiple_of(2)).collect();
+        by_columns.add(&Transitions {
+            obs: &obs,
+            action: &action,
+            reward: &reward,
+            next_obs: &next_obs,
+            terminated: &terminated,
+            truncated: &vec![false; rows.len()],
+            phi: &phi,
+            next_phi: &next_phi,
+        });
+        for k in rows {
+            insert_numbered(&mut by_rows, k);
+        }
+        assert_eq!(by_columns, by_rows);
+        assert_eq!(by_columns.counters(), (0, 5, 10));
     }
 
     #[test]

@@ -16,7 +16,7 @@
 
 use tch::{Kind, Tensor};
 
-use crate::config::{AsrMode, SelectShaping};
+use rewardmux_actor::config::{AsrMode, SelectShaping};
 
 /// The bootstrapped environment return r + γ(1 − terminated)·V(s′), from `discount` = γ(1 − terminated).
 /// All `[B]`; shared by the TD target and the selector's δ.

@@ -9,34 +9,40 @@ use std::path::{Path, PathBuf};
 
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
-use rewardmux_envs::{Env, SignalSet, VecEnv};
+use rewardmux_actor::config::RunConfig;
+use rewardmux_actor::policy::{Actor, Exploration};
+use rewardmux_actor::{ActingState, Adder, EnvironmentLoop, EpisodeEnd, Transitions};
+use rewardmux_envs::Env;
 use serde::{Deserialize, Serialize};
 
-use crate::config::RunConfig;
-use crate::learner::{Learner, latest_checkpoint, write_checkpoint};
-use crate::metrics::{
-    CONVERGENCE_WINDOW, Convergence, EpisodeRecord, RunWriter, UpdateRecord, convergence, first_reaching,
-};
-use crate::policy::{Actor, Exploration};
-use crate::replay::{ReplayBuffer, TransitionColumns};
-use crate::{Agent, LearnError};
+use crate::learner::{Learner, Progress};
+use crate::metrics::{CONVERGENCE_WINDOW, Convergence, convergence, first_reaching};
+use crate::run_dir::{EpisodeRecord, RunWriter, UpdateRecord, open_checkpoint, write_checkpoint};
+use crate::{Agent, LearnError, ReplayBuffer};
 
 /// Counters and generator state that, with the agent and replay, make a run resumable.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-struct TrainerState {
-    env_steps: u64,
-    episodes: u64,
+struct TrainerFile {
+    progress: Progress,
     update_credit: f64,
-    skipped_nonfinite: u64,
-    rng: ChaCha8Rng,
-    returns: Vec<f64>,
+    acting: ActingState,
 }
 
-/// `trainer.json` of a checkpoint.
-#[derive(Serialize, Deserialize)]
-struct TrainerFile {
-    state: TrainerState,
-    exploration: Exploration,
+/// The in-process adder: transitions go straight into the learner's replay; finished episodes wait
+/// until the step's updates are done, so their rows carry the update count after them.
+struct ReplayAdder<'a> {
+    learner: &'a mut Learner,
+    finished: &'a mut Vec<EpisodeEnd>,
+}
+
+impl Adder for ReplayAdder<'_> {
+    fn add(&mut self, transitions: &Transitions<'_>, _weights_version: u64) {
+        self.learner.insert(transitions);
+    }
+
+    fn end_episode(&mut self, episode: EpisodeEnd) {
+        self.finished.push(episode);
+    }
 }
 
 /// What a finished (or interrupted) run measured.
@@ -56,16 +62,16 @@ pub struct RunSummary {
     pub skipped_nonfinite: u64,
 }
 
-/// One run in one process.
+/// One run in one process: the distributed path with the transport swapped. The same
+/// [`EnvironmentLoop`] a worker runs feeds the learner's replay directly, and the learner is the
+/// actor's variable source.
 pub struct Trainer {
     config: RunConfig,
-    envs: VecEnv,
+    acting: EnvironmentLoop,
     learner: Learner,
-    actor: Actor,
-    state: TrainerState,
-    actions: Vec<f32>,
-    shaping_sum: f64,
-    shaping_count: u64,
+    progress: Progress,
+    update_credit: f64,
+    finished: Vec<EpisodeEnd>,
     signal_names: Vec<String>,
     writer: Option<RunWriter>,
 }
@@ -73,8 +79,8 @@ pub struct Trainer {
 impl std::fmt::Debug for Trainer {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.debug_struct("Trainer")
-            .field("env_steps", &self.state.env_steps)
-            .field("episodes", &self.state.episodes)
+            .field("env_steps", &self.progress.env_steps)
+            .field("episodes", &self.progress.episodes)
             .finish()
     }
 }
@@ -83,35 +89,24 @@ impl Trainer {
     /// Builds environments, agent and replay from a validated config.
     pub fn new(config: RunConfig) -> Result<Self, LearnError> {
         config.validate()?;
-        let defs = config.signals.definitions()?;
-        let signals = SignalSet::compile(&config.env.id, &defs)?;
-        let signal_names: Vec<String> = signals.names().map(str::to_owned).collect();
-        let seed = config.train.seed;
-        let envs = VecEnv::new(&config.env, signals, config.train.num_envs, seed)?;
+        let (seed, copies) = (config.train.seed, config.train.num_envs);
+        let envs = config.make_envs(copies, seed)?;
+        let signal_names: Vec<String> = envs.signals().names().map(str::to_owned).collect();
         let action_space = envs.first().action_space().clone();
         let learner = Learner::new(&config, envs.obs_dim(), &action_space, signal_names.len());
-        let action_dim = action_space.flat_dim();
         let mut policy_params = Vec::new();
         learner.agent().policy_weights(&mut policy_params);
-        let exploration = Exploration::of(&config.agent, config.train.num_envs, action_dim);
+        let exploration = Exploration::of(&config.agent, copies, action_space.flat_dim());
         let actor = Actor::new(learner.policy_shape().clone(), policy_params, exploration);
+        // The actors' stream, apart from the learner's sampling and the initialisation.
+        let rng = ChaCha8Rng::seed_from_u64(seed ^ 0x5eed_5eed);
         Ok(Self {
-            actions: vec![0.0; config.train.num_envs * action_dim],
-            state: TrainerState {
-                env_steps: 0,
-                episodes: 0,
-                update_credit: 0.0,
-                skipped_nonfinite: 0,
-                // The actors' stream, apart from the learner's sampling and the initialisation.
-                rng: ChaCha8Rng::seed_from_u64(seed ^ 0x5eed_5eed),
-                returns: Vec::new(),
-            },
+            acting: EnvironmentLoop::new(envs, actor, learner.agent().updates(), rng),
             config,
-            envs,
             learner,
-            actor,
-            shaping_sum: 0.0,
-            shaping_count: 0,
+            progress: Progress::default(),
+            update_credit: 0.0,
+            finished: Vec::new(),
             signal_names,
             writer: None,
         })
@@ -135,7 +130,7 @@ impl Trainer {
 
     /// Returns of the finished episodes, in order.
     pub fn returns(&self) -> &[f64] {
-        &self.state.returns
+        &self.progress.returns
     }
 
     /// Names of the shaping signals, in the selector's output order.
@@ -145,7 +140,7 @@ impl Trainer {
 
     /// Observation width.
     pub fn obs_dim(&self) -> usize {
-        self.envs.obs_dim()
+        self.acting.envs().obs_dim()
     }
 
     /// Writes buffered metric rows to the run folder (before a checkpoint, so that the files hold at
@@ -159,7 +154,7 @@ impl Trainer {
 
     /// Whether the budget is spent.
     pub fn done(&self) -> bool {
-        self.config.train.budget.spent(self.state.episodes, self.state.env_steps)
+        self.config.train.budget.spent(self.progress.episodes, self.progress.env_steps)
     }
 
     /// Runs to the budget, calling `on_episode` for every finished episode.
@@ -181,62 +176,27 @@ impl Trainer {
             .return_threshold
             .or_else(|| rewardmux_envs::spec(&self.config.env.id).ok().and_then(|s| s.reward_threshold));
         RunSummary {
-            episodes: self.state.episodes,
-            env_steps: self.state.env_steps,
+            episodes: self.progress.episodes,
+            env_steps: self.progress.env_steps,
             updates: self.learner.agent().updates(),
-            convergence: convergence(&self.state.returns, CONVERGENCE_WINDOW),
-            first_at_threshold: threshold.and_then(|t| first_reaching(&self.state.returns, CONVERGENCE_WINDOW, t)),
-            skipped_nonfinite: self.state.skipped_nonfinite,
+            convergence: convergence(&self.progress.returns, CONVERGENCE_WINDOW),
+            first_at_threshold: threshold.and_then(|t| first_reaching(&self.progress.returns, CONVERGENCE_WINDOW, t)),
+            skipped_nonfinite: self.acting.skipped_nonfinite(),
         }
     }
 
     /// One step of every environment copy and the updates it pays for; returns finished episodes.
     pub fn step(&mut self) -> Result<Vec<EpisodeRecord>, LearnError> {
-        self.actor.act(self.envs.obs(), &mut self.actions, &mut self.state.rng);
-        let (n, copies) = (self.signal_names.len(), self.envs.len());
-        let step = self.envs.step(&self.actions);
-        let columns = TransitionColumns {
-            obs: &step.obs,
-            action: &self.actions,
-            reward: &step.reward,
-            next_obs: &step.next_obs,
-            terminated: &step.terminated,
-            phi: &step.phi,
-            next_phi: &step.next_phi,
-        };
-        let shape = self.learner.replay().shape();
-        for k in 0..copies {
-            if step.phi_finite[k] {
-                self.learner.insert(&columns.row(k, shape));
-            } else {
-                self.state.skipped_nonfinite += 1;
-            }
-        }
-        let finished = step.finished.clone();
-        self.state.env_steps += copies as u64;
+        self.acting.refresh(&mut self.learner);
+        let mut adder = ReplayAdder { learner: &mut self.learner, finished: &mut self.finished };
+        let copies = self.acting.step(&mut adder);
+        self.progress.env_steps += copies as u64;
         self.train_for_new_steps(copies)?;
-        let mut records = Vec::with_capacity(finished.len());
-        for (k, env_return, length) in finished {
-            self.state.episodes += 1;
-            self.state.returns.push(env_return);
-            let exploration_level = self.actor.exploration.level();
-            self.actor.end_episode(k);
-            let counts = self.learner.agent_mut().take_selection_counts();
-            let total: u64 = counts.iter().sum();
-            let record = EpisodeRecord {
-                episode: self.state.episodes,
-                env_steps: self.state.env_steps,
-                updates: self.learner.agent().updates(),
-                env_return,
-                length,
-                mean_shaping: if self.shaping_count > 0 { self.shaping_sum / self.shaping_count as f64 } else { 0.0 },
-                exploration: exploration_level,
-                selection: counts.iter().map(|&c| if total > 0 { c as f64 / total as f64 } else { 0.0 }).collect(),
-            };
-            self.shaping_sum = 0.0;
-            self.shaping_count = 0;
+        let mut records = Vec::with_capacity(self.finished.len());
+        for end in std::mem::take(&mut self.finished) {
+            let record = self.learner.finish_episode(&mut self.progress, &end, 0);
             if let Some(w) = &mut self.writer {
-                w.episode(&record, n)?;
+                w.episode(&record, self.signal_names.len())?;
             }
             records.push(record);
         }
@@ -248,15 +208,10 @@ impl Trainer {
         if !self.learner.ready() {
             return Ok(());
         }
-        self.state.update_credit += self.config.train.replay_ratio * new_steps as f64;
-        let mut updated = false;
-        while self.state.update_credit >= 1.0 {
-            self.state.update_credit -= 1.0;
+        self.update_credit += self.config.train.replay_ratio * new_steps as f64;
+        while self.update_credit >= 1.0 {
+            self.update_credit -= 1.0;
             self.update()?;
-            updated = true;
-        }
-        if updated {
-            self.learner.agent().policy_weights(self.actor.params_mut());
         }
         Ok(())
     }
@@ -265,11 +220,9 @@ impl Trainer {
         let interval = self.config.train.metrics_interval.max(1);
         let want_metrics = self.writer.is_some() && (self.learner.agent().updates() + 1).is_multiple_of(interval);
         let outcome = self.learner.update(want_metrics);
-        self.shaping_sum += outcome.shaping_sum;
-        self.shaping_count += outcome.batch_size as u64;
         if let (Some(metrics), Some(w)) = (outcome.metrics, &mut self.writer) {
             let update = self.learner.agent().updates();
-            w.update(&UpdateRecord { update, env_steps: self.state.env_steps, metrics })?;
+            w.update(&UpdateRecord { update, env_steps: self.progress.env_steps, metrics })?;
         }
         Ok(())
     }
@@ -278,7 +231,9 @@ impl Trainer {
     /// are not restored).
     pub fn load_networks(&mut self, path: &Path) -> Result<(), LearnError> {
         self.learner.agent_mut().load_networks(path).map_err(LearnError::Checkpoint)?;
-        self.learner.agent().policy_weights(self.actor.params_mut());
+        let mut params = Vec::new();
+        self.learner.agent().policy_weights(&mut params);
+        self.acting.set_weights(self.learner.agent().updates(), &params);
         Ok(())
     }
 
@@ -286,7 +241,11 @@ impl Trainer {
     pub fn save_checkpoint(&self, dir: &Path) -> Result<PathBuf, LearnError> {
         write_checkpoint(dir, self.learner.agent().updates(), |tmp| {
             self.learner.save(tmp)?;
-            let file = TrainerFile { state: self.state.clone(), exploration: self.actor.exploration.clone() };
+            let file = TrainerFile {
+                progress: self.progress.clone(),
+                update_credit: self.update_credit,
+                acting: self.acting.state(),
+            };
             std::fs::write(tmp.join("trainer.json"), serde_json::to_vec(&file)?)?;
             Ok(())
         })
@@ -295,12 +254,13 @@ impl Trainer {
     /// Restores the checkpoint `dir/latest` points at. Episodes in progress are not saved: every
     /// environment copy starts a fresh episode.
     pub fn load_checkpoint(&mut self, dir: &Path) -> Result<(), LearnError> {
-        let folder = latest_checkpoint(dir)?;
+        let folder = open_checkpoint(dir)?;
         self.learner.load(&folder)?;
         let file: TrainerFile = serde_json::from_slice(&std::fs::read(folder.join("trainer.json"))?)?;
-        self.state = file.state;
-        self.actor.exploration = file.exploration;
-        self.learner.agent().policy_weights(self.actor.params_mut());
+        self.progress = file.progress;
+        self.update_credit = file.update_credit;
+        self.acting.restore(file.acting);
+        self.acting.refresh(&mut self.learner);
         Ok(())
     }
 }

@@ -1,6 +1,7 @@
 //! Every shipped run config parses, validates and builds a trainer; bad configs fail with reasons.
 
-use rewardmux_learn::{RunConfig, Trainer};
+use rewardmux_actor::RunConfig;
+use rewardmux_learn::Trainer;
 
 #[test]
 fn every_shipped_config_builds_a_trainer() {

@@ -1,9 +1,10 @@
 //! The trainer on real environments and real libtorch: strategies that must agree do, runs repeat
 //! bit for bit from a seed, checkpoints round-trip, and a short run learns (generous smoke bound).
 
-use rewardmux_learn::config::Budget;
+use rewardmux_actor::RunConfig;
+use rewardmux_actor::config::Budget;
+use rewardmux_learn::Trainer;
 use rewardmux_learn::threads::init_torch_threads;
-use rewardmux_learn::{RunConfig, Trainer};
 
 fn cartpole(strategy: &str, signals: &str, steps: u64) -> RunConfig {
     init_torch_threads(Default::default());
@@ -112,7 +113,7 @@ fn checkpoint_round_trip_continues_bit_identically() {
 fn truncation_is_not_termination_in_replay() {
     let mut config = cartpole(r#"kind = "none""#, r#""paper-cartpole""#, 40);
     config.env.max_episode_steps = Some(5);
-    config.agent = rewardmux_learn::config::AgentConfig::Dqn(rewardmux_learn::config::DqnConfig {
+    config.agent = rewardmux_actor::config::AgentConfig::Dqn(rewardmux_actor::config::DqnConfig {
         epsilon_start: 0.0,
         epsilon_min: 0.0,
         batch_size: 8,

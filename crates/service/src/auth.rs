@@ -44,7 +44,7 @@ impl AttachToken {
             .map(|t| {
                 format!("Bearer {t}")
                     .parse()
-                    .map_err(|_| crate::ServiceError::Setup("the token must be printable ASCII".into()))
+                    .map_err(|_| crate::ServiceError::Token("the token must be printable ASCII".into()))
             })
             .transpose()
             .map(Self)
@@ -69,11 +69,10 @@ fn constant_time_eq(a: &[u8], b: &[u8]) -> bool {
 /// a command-line argument, which other users of the machine can read.
 pub fn load_token(file: Option<&std::path::Path>, env_var: &str) -> Result<Option<String>, crate::ServiceError> {
     if let Some(path) = file {
-        let text = std::fs::read_to_string(path)
-            .map_err(|e| crate::ServiceError::Setup(format!("reading token file {}: {e}", path.display())))?;
+        let text = std::fs::read_to_string(path).map_err(crate::ServiceError::read(path))?;
         let token = text.trim_end_matches(['\n', '\r']).to_owned();
         if token.is_empty() {
-            return Err(crate::ServiceError::Setup(format!("token file {} is empty", path.display())));
+            return Err(crate::ServiceError::Token(format!("token file {} is empty", path.display())));
         }
         return Ok(Some(token));
     }

@@ -1,5 +1,6 @@
 //! Wire types to domain types and back: every proto ↔ domain conversion lives here.
 
+use rewardmux_actor::{Adder, EpisodeEnd, Transitions};
 use rewardmux_envs::Space;
 use rewardmux_proto::v1;
 
@@ -77,30 +78,79 @@ pub fn validate_batch(batch: &v1::TransitionBatch, shape: &BatchShape) -> Result
     Ok(n)
 }
 
-/// Appends one transition (columns of row `t` of the worker's step buffers) to a batch.
-#[allow(clippy::too_many_arguments)]
-pub fn push_transition(
-    batch: &mut v1::TransitionBatch,
-    obs: &[f32],
-    action: &[f32],
-    reward: f32,
-    next_obs: &[f32],
-    terminated: bool,
-    truncated: bool,
-    phi: &[f32],
-    next_phi: &[f32],
-    weights_version: u64,
-) {
-    batch.len += 1;
-    batch.obs.extend_from_slice(obs);
-    batch.action.extend_from_slice(action);
-    batch.reward.push(reward);
-    batch.next_obs.extend_from_slice(next_obs);
-    batch.terminated.push(terminated);
-    batch.truncated.push(truncated);
-    batch.phi.extend_from_slice(phi);
-    batch.next_phi.extend_from_slice(next_phi);
-    batch.weights_version.push(weights_version);
+/// The columns of a validated batch, borrowed.
+pub fn transitions(batch: &v1::TransitionBatch) -> Transitions<'_> {
+    Transitions {
+        obs: &batch.obs,
+        action: &batch.action,
+        reward: &batch.reward,
+        next_obs: &batch.next_obs,
+        terminated: &batch.terminated,
+        truncated: &batch.truncated,
+        phi: &batch.phi,
+        next_phi: &batch.next_phi,
+    }
+}
+
+/// A finished episode as the wire carries it, and back.
+pub fn episode_summary(end: &EpisodeEnd) -> v1::EpisodeSummary {
+    v1::EpisodeSummary {
+        env_return: end.env_return,
+        length: end.length,
+        weights_version: end.weights_version,
+        exploration: end.exploration,
+    }
+}
+
+/// The domain form of a wire episode summary.
+pub fn episode_end(summary: &v1::EpisodeSummary) -> EpisodeEnd {
+    EpisodeEnd {
+        env_return: summary.env_return,
+        length: summary.length,
+        exploration: summary.exploration,
+        weights_version: summary.weights_version,
+    }
+}
+
+/// The worker's adder: appends the environment loop's columns to the batch being filled, column by
+/// column, with the policy version of every transition.
+#[derive(Debug)]
+pub struct WireAdder {
+    /// The batch being filled.
+    pub batch: v1::TransitionBatch,
+}
+
+impl WireAdder {
+    /// An empty batch of `worker_id`.
+    pub fn new(worker_id: u32) -> Self {
+        Self { batch: v1::TransitionBatch { worker_id, ..Default::default() } }
+    }
+
+    /// The filled batch; an empty one of the same worker takes its place.
+    pub fn take(&mut self) -> v1::TransitionBatch {
+        let fresh = v1::TransitionBatch { worker_id: self.batch.worker_id, ..Default::default() };
+        std::mem::replace(&mut self.batch, fresh)
+    }
+}
+
+impl Adder for WireAdder {
+    fn add(&mut self, t: &Transitions<'_>, weights_version: u64) {
+        let b = &mut self.batch;
+        b.len += t.len() as u32;
+        b.obs.extend_from_slice(t.obs);
+        b.action.extend_from_slice(t.action);
+        b.reward.extend_from_slice(t.reward);
+        b.next_obs.extend_from_slice(t.next_obs);
+        b.terminated.extend_from_slice(t.terminated);
+        b.truncated.extend_from_slice(t.truncated);
+        b.phi.extend_from_slice(t.phi);
+        b.next_phi.extend_from_slice(t.next_phi);
+        b.weights_version.extend(std::iter::repeat_n(weights_version, t.len()));
+    }
+
+    fn end_episode(&mut self, episode: EpisodeEnd) {
+        self.batch.episodes.push(episode_summary(&episode));
+    }
 }
 
 impl From<ServiceError> for tonic::Status {
@@ -125,10 +175,35 @@ mod tests {
     }
 
     fn good() -> v1::TransitionBatch {
-        let mut b = v1::TransitionBatch { worker_id: 1, ..Default::default() };
-        push_transition(&mut b, &[0.0, 1.0], &[1.0], 1.0, &[0.5, 0.5], false, false, &[0.1], &[0.2], 3);
-        push_transition(&mut b, &[0.0, 1.0], &[0.0], 1.0, &[0.5, 0.5], true, false, &[0.1], &[0.2], 3);
-        b
+        let mut adder = WireAdder::new(1);
+        adder.add(
+            &Transitions {
+                obs: &[0.0, 1.0, 0.0, 1.0],
+                action: &[1.0, 0.0],
+                reward: &[1.0, 1.0],
+                next_obs: &[0.5, 0.5, 0.5, 0.5],
+                terminated: &[false, true],
+                truncated: &[false, false],
+                phi: &[0.1, 0.1],
+                next_phi: &[0.2, 0.2],
+            },
+            3,
+        );
+        adder.take()
+    }
+
+    #[test]
+    fn the_wire_adder_round_trips_columns_and_episodes() {
+        let mut adder = WireAdder::new(7);
+        let batch = good();
+        adder.add(&transitions(&batch), 3);
+        let end = EpisodeEnd { env_return: 12.5, length: 9, exploration: 0.25, weights_version: 3 };
+        adder.end_episode(end);
+        let sent = adder.take();
+        assert_eq!((sent.worker_id, sent.len, &sent.weights_version), (7, 2, &vec![3, 3]));
+        assert_eq!((&sent.obs, &sent.terminated, &sent.next_phi), (&batch.obs, &batch.terminated, &batch.next_phi));
+        assert_eq!(episode_end(&sent.episodes[0]), end);
+        assert_eq!((adder.batch.worker_id, adder.batch.len), (7, 0), "an empty batch takes its place");
     }
 
     #[test]
@@ -150,7 +225,12 @@ mod tests {
             (
                 |b| {
                     *b = v1::TransitionBatch { worker_id: 1, ..Default::default() };
-                    b.episodes.push(v1::EpisodeSummary { env_return: f64::NAN, length: 3, weights_version: 1 });
+                    b.episodes.push(v1::EpisodeSummary {
+                        env_return: f64::NAN,
+                        length: 3,
+                        weights_version: 1,
+                        exploration: 0.0,
+                    });
                 },
                 "episode 0 return is not finite",
             ),

@@ -1,12 +1,18 @@
-//! The rewardmux services: a learner that holds replay and trains, and rollout workers that step
-//! environments and stream transitions to it over gRPC (`proto/rewardmux/v1`).
+//! What every rewardmux gRPC process shares, and the rollout worker; no libtorch here (the learner
+//! service, which needs it, is `rewardmux-learner`). Main parts: [`transport`] (ports, message and
+//! window sizes, the learner client, reflection), [`auth`] (the bearer token), [`convert`] (wire ↔
+//! domain: batch validation and the wire adder), [`rate_limiter`] (Reverb's samples-per-insert),
+//! [`metrics`] (the Prometheus endpoint) and [`worker`].
 #![deny(missing_docs)]
+
+use std::net::SocketAddr;
+use std::path::PathBuf;
 
 pub mod auth;
 pub mod convert;
-pub mod learner;
 pub mod metrics;
 pub mod rate_limiter;
+pub mod transport;
 pub mod worker;
 
 /// Errors of the services.
@@ -21,32 +27,51 @@ pub enum ServiceError {
     /// The learner is shutting down.
     #[error("the learner is shutting down")]
     Stopping,
-    /// Something failed inside the learner (checkpoint I/O, libtorch).
-    #[error("{0}")]
-    Internal(String),
     /// The server could not start or stopped with an error.
     #[error("transport: {0}")]
     Transport(#[from] tonic::transport::Error),
-    /// The run cannot start (config, environment, resume folder).
-    #[error("setup: {0}")]
-    Setup(String),
+    /// An address could not be bound.
+    #[error("binding {addr}: {source}")]
+    Bind {
+        /// The address.
+        addr: SocketAddr,
+        /// Why.
+        source: std::io::Error,
+    },
+    /// A file the service needs could not be read.
+    #[error("reading {}: {source}", path.display())]
+    Read {
+        /// The file.
+        path: PathBuf,
+        /// Why.
+        source: std::io::Error,
+    },
+    /// A run config (given, or received from the learner) is invalid.
+    #[error(transparent)]
+    Config(#[from] rewardmux_actor::ConfigError),
+    /// The environment or its signals cannot be made.
+    #[error(transparent)]
+    Env(#[from] rewardmux_envs::EnvError),
+    /// The reflection service could not be built.
+    #[error("reflection: {0}")]
+    Reflection(#[from] tonic_reflection::server::Error),
+    /// The learner refused this client for good (a wrong token, a policy of another shape).
+    #[error("refused: {0}")]
+    Refused(String),
+    /// A token that cannot be sent or used.
+    #[error("token: {0}")]
+    Token(String),
 }
 
-/// Server reflection for `rewardmux.v1` and `grpc.health.v1`, so stock clients (grpcurl, grpcio) can
-/// discover both services.
-pub(crate) fn reflection_service() -> Result<
-    tonic_reflection::server::v1::ServerReflectionServer<impl tonic_reflection::server::v1::ServerReflection>,
-    ServiceError,
-> {
-    tonic_reflection::server::Builder::configure()
-        .register_encoded_file_descriptor_set(rewardmux_proto::FILE_DESCRIPTOR_SET)
-        .register_encoded_file_descriptor_set(tonic_health::pb::FILE_DESCRIPTOR_SET)
-        .build_v1()
-        .map_err(|e| ServiceError::Setup(e.to_string()))
-}
+impl ServiceError {
+    /// A [`ServiceError::Read`] of `path`.
+    pub fn read(path: impl Into<PathBuf>) -> impl FnOnce(std::io::Error) -> Self {
+        let path = path.into();
+        move |source| ServiceError::Read { path, source }
+    }
 
-impl From<rewardmux_learn::LearnError> for ServiceError {
-    fn from(e: rewardmux_learn::LearnError) -> Self {
-        ServiceError::Internal(e.to_string())
+    /// A [`ServiceError::Bind`] of `addr`.
+    pub fn bind(addr: SocketAddr) -> impl FnOnce(std::io::Error) -> Self {
+        move |source| ServiceError::Bind { addr, source }
     }
 }

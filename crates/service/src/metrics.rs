@@ -32,10 +32,8 @@ pub async fn serve_metrics(
     let mut registry = Registry::default();
     registry.register_collector(Box::new(collector));
     let registry = std::sync::Arc::new(registry);
-    let listener = tokio::net::TcpListener::bind(listen)
-        .await
-        .map_err(|e| ServiceError::Setup(format!("binding metrics {listen}: {e}")))?;
-    let addr = listener.local_addr().map_err(|e| ServiceError::Setup(e.to_string()))?;
+    let listener = tokio::net::TcpListener::bind(listen).await.map_err(ServiceError::bind(listen))?;
+    let addr = listener.local_addr().map_err(ServiceError::bind(listen))?;
     let app = axum::Router::new().route(
         METRICS_PATH,
         axum::routing::get(move || async move {
@@ -50,20 +48,21 @@ pub async fn serve_metrics(
         axum::serve(listener, app)
             .with_graceful_shutdown(async move { cancel.cancelled().await })
             .await
-            .map_err(|e| ServiceError::Setup(format!("metrics server: {e}")))
+            .map_err(ServiceError::bind(addr))
     };
     Ok((addr, serve))
 }
 
 /// Writes metric families into a scrape, with Prometheus naming: counters get `_total`, a unit its
 /// suffix (`_seconds`), all under one prefix (`rewardmux_`, `rewardmux_worker_`).
-pub(crate) struct Families<'a, 'b> {
+pub struct Families<'a, 'b> {
     encoder: &'a mut DescriptorEncoder<'b>,
     prefix: &'static str,
 }
 
 impl<'a, 'b> Families<'a, 'b> {
-    pub(crate) fn new(encoder: &'a mut DescriptorEncoder<'b>, prefix: &'static str) -> Self {
+    /// Families written into `encoder`, each name under `prefix`.
+    pub fn new(encoder: &'a mut DescriptorEncoder<'b>, prefix: &'static str) -> Self {
         Self { encoder, prefix }
     }
 
@@ -74,22 +73,22 @@ impl<'a, 'b> Families<'a, 'b> {
     }
 
     /// A monotonic count.
-    pub(crate) fn counter(&mut self, name: &str, help: &str, value: u64) -> std::fmt::Result {
+    pub fn counter(&mut self, name: &str, help: &str, value: u64) -> std::fmt::Result {
         self.one(name, help, None, ConstCounter::new(value))
     }
 
     /// A monotonic sum of seconds.
-    pub(crate) fn seconds_counter(&mut self, name: &str, help: &str, value: f64) -> std::fmt::Result {
+    pub fn seconds_counter(&mut self, name: &str, help: &str, value: f64) -> std::fmt::Result {
         self.one(name, help, Some(&Unit::Seconds), ConstCounter::new(value))
     }
 
     /// A value that goes up and down.
-    pub(crate) fn gauge(&mut self, name: &str, help: &str, value: f64) -> std::fmt::Result {
+    pub fn gauge(&mut self, name: &str, help: &str, value: f64) -> std::fmt::Result {
         self.one(name, help, None, ConstGauge::new(value))
     }
 
     /// One gauge per `label` value.
-    pub(crate) fn labelled_gauge(
+    pub fn labelled_gauge(
         &mut self,
         name: &str,
         help: &str,

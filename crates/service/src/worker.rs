@@ -9,22 +9,20 @@ use std::time::Duration;
 
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
-use rewardmux_envs::{Env, SignalSet, VecEnv};
-use rewardmux_learn::RunConfig;
-use rewardmux_learn::policy::{Actor, Exploration, PolicyShape};
+use rewardmux_actor::policy::{Actor, Exploration, PolicyShape};
+use rewardmux_actor::{EnvironmentLoop, RunConfig, VariableSource};
+use rewardmux_envs::Env;
 use rewardmux_proto::v1;
-use rewardmux_proto::v1::learner_client::LearnerClient;
 use rewardmux_proto::v1::worker_server::{Worker as WorkerRpc, WorkerServer};
 use tokio_stream::StreamExt;
 use tokio_util::sync::CancellationToken;
 use tonic::service::interceptor::InterceptedService;
-use tonic::transport::Channel;
-use tonic::{Request, Response, Status};
+use tonic::{Request, Response, Status, Streaming};
 
 use crate::ServiceError;
-use crate::auth::{AttachToken, RequireToken};
-use crate::convert::push_transition;
-use crate::learner::{CONNECTION_WINDOW_BYTES, MAX_MESSAGE_BYTES, STREAM_WINDOW_BYTES};
+use crate::auth::RequireToken;
+use crate::convert::WireAdder;
+use crate::transport::{Client, learner_client};
 
 /// Runtime settings of a worker.
 #[derive(Debug, Clone)]
@@ -74,32 +72,6 @@ pub struct WorkerCounters {
     skipped_nonfinite: AtomicU64,
 }
 
-/// A learner client that attaches the bearer token.
-pub type Client = LearnerClient<InterceptedService<Channel, AttachToken>>;
-
-/// A learner client over one connection to `url`: the learner's flow-control windows and message
-/// limit, TLS verified against `tls_ca` when given, and the bearer token on every request.
-pub async fn learner_client(
-    url: &str,
-    token: Option<&str>,
-    tls_ca: Option<&std::path::Path>,
-) -> Result<Client, ServiceError> {
-    let mut endpoint = tonic::transport::Endpoint::from_shared(url.to_owned())
-        .map_err(|e| ServiceError::Setup(format!("learner URL {url:?}: {e}")))?
-        .connect_timeout(Duration::from_secs(5))
-        .initial_stream_window_size(STREAM_WINDOW_BYTES)
-        .initial_connection_window_size(CONNECTION_WINDOW_BYTES);
-    if let Some(ca) = tls_ca {
-        let pem = std::fs::read(ca).map_err(|e| ServiceError::Setup(format!("reading {}: {e}", ca.display())))?;
-        let tls = tonic::transport::ClientTlsConfig::new().ca_certificate(tonic::transport::Certificate::from_pem(pem));
-        endpoint = endpoint.tls_config(tls)?;
-    }
-    let channel = endpoint.connect().await?;
-    Ok(LearnerClient::with_interceptor(channel, AttachToken::new(token)?)
-        .max_decoding_message_size(MAX_MESSAGE_BYTES)
-        .max_encoding_message_size(MAX_MESSAGE_BYTES))
-}
-
 async fn connect(options: &WorkerOptions) -> Result<Client, ServiceError> {
     learner_client(&options.learner, options.token.as_deref(), options.tls_ca.as_deref()).await
 }
@@ -140,12 +112,43 @@ pub async fn run_worker(
     Ok(())
 }
 
-/// The latest policy version pushed by the learner.
+/// The newest policy the learner pushed, shared by the weights task and the acting thread.
 #[derive(Default)]
 struct LatestWeights {
     version: u64,
     params: Vec<f32>,
     finished: bool,
+}
+
+/// The acting thread's variable source: the newest weights the stream delivered.
+struct PushedWeights<'a>(&'a Mutex<LatestWeights>);
+
+impl VariableSource for PushedWeights<'_> {
+    fn refresh(&mut self, version: &mut u64, params: &mut Vec<f32>) -> bool {
+        let latest = self.0.lock().expect("weights lock");
+        let newer = latest.version != *version;
+        if newer {
+            params.clone_from(&latest.params);
+            *version = latest.version;
+        }
+        newer
+    }
+}
+
+fn lost(e: &Status) -> SessionEnd {
+    SessionEnd::Lost(format!("{}: {}", e.code(), e.message()))
+}
+
+/// Refuses to act when this worker's environment does not produce what the learner's replay holds.
+fn check_matches(registration: &v1::RegisterResponse, envs: &rewardmux_envs::VecEnv) -> Result<(), ServiceError> {
+    let ours = (envs.obs_dim(), envs.first().action_space().flat_dim(), envs.signals().len());
+    let theirs = (registration.obs_dim as usize, registration.action_dim as usize, registration.num_signals as usize);
+    if ours != theirs {
+        return Err(ServiceError::Refused(format!(
+            "the learner expects (observation, action, signals) widths {theirs:?}, this worker's environment has {ours:?}"
+        )));
+    }
+    Ok(())
 }
 
 async fn session(
@@ -154,73 +157,45 @@ async fn session(
     counters: &Arc<WorkerCounters>,
     cancel: &CancellationToken,
 ) -> Result<SessionEnd, ServiceError> {
-    let lost = |e: Status| Ok(SessionEnd::Lost(format!("{}: {}", e.code(), e.message())));
-    let registration = match client
-        .register(v1::RegisterRequest { name: options.name.clone(), num_envs: options.num_envs as u32 })
-        .await
-    {
+    let request = v1::RegisterRequest { name: options.name.clone(), num_envs: options.num_envs as u32 };
+    let registration = match client.register(request).await {
         Ok(r) => r.into_inner(),
-        Err(e) if e.code() == tonic::Code::Unauthenticated => return Err(ServiceError::Setup(e.message().into())),
-        Err(e) => return lost(e),
+        Err(e) if e.code() == tonic::Code::Unauthenticated => return Err(ServiceError::Refused(e.message().into())),
+        Err(e) => return Ok(lost(&e)),
     };
-    let config = RunConfig::from_toml(&registration.run_config_toml)
-        .map_err(|e| ServiceError::Setup(format!("the learner's config: {e}")))?;
-    let defs = config.signals.definitions().map_err(|e| ServiceError::Setup(e.to_string()))?;
-    let signals = SignalSet::compile(&config.env.id, &defs).map_err(|e| ServiceError::Setup(e.to_string()))?;
-    let envs = VecEnv::new(&config.env, signals, options.num_envs, registration.seed)
-        .map_err(|e| ServiceError::Setup(e.to_string()))?;
-    let action_space = envs.first().action_space().clone();
-    let shape = PolicyShape::of(&config.agent, envs.obs_dim(), &action_space);
-    let exploration = Exploration::of(&config.agent, options.num_envs, action_space.flat_dim());
+    let config = RunConfig::from_toml(&registration.run_config_toml)?;
+    let envs = config.make_envs(options.num_envs, registration.seed)?;
+    check_matches(&registration, &envs)?;
+    let action_dim = envs.first().action_space().flat_dim();
+    let shape = PolicyShape::of(&config.agent, envs.obs_dim(), envs.first().action_space());
     counters.worker_id.store(u64::from(registration.worker_id), Ordering::Relaxed);
     counters.connected.store(true, Ordering::Relaxed);
 
-    let mut weights_stream =
-        match client.watch_weights(v1::WatchWeightsRequest { worker_id: registration.worker_id }).await {
-            Ok(s) => s.into_inner(),
-            Err(e) => return lost(e),
-        };
-    let first = match weights_stream.next().await {
+    let request = v1::WatchWeightsRequest { worker_id: registration.worker_id };
+    let mut weights = match client.watch_weights(request).await {
+        Ok(s) => s.into_inner(),
+        Err(e) => return Ok(lost(&e)),
+    };
+    let first = match weights.next().await {
         Some(Ok(w)) => w,
-        Some(Err(e)) => return lost(e),
+        Some(Err(e)) => return Ok(lost(&e)),
         None => return Ok(SessionEnd::Lost("weights stream closed".into())),
     };
     if first.finished {
         return Ok(SessionEnd::Finished);
     }
     if first.params.len() != shape.num_params() {
-        return Err(ServiceError::Setup(format!(
-            "the learner's policy has {} parameters, this worker expects {}",
-            first.params.len(),
-            shape.num_params()
+        let (got, want) = (first.params.len(), shape.num_params());
+        return Err(ServiceError::Refused(format!(
+            "the learner's policy has {got} parameters, this worker expects {want}"
         )));
     }
+    let actor = Actor::new(shape, first.params.clone(), Exploration::of(&config.agent, options.num_envs, action_dim));
+    let rng = ChaCha8Rng::seed_from_u64(registration.seed ^ 0xac70);
+    let acting = EnvironmentLoop::new(envs, actor, first.version, rng);
     let latest = Arc::new(Mutex::new(LatestWeights { version: first.version, params: first.params, finished: false }));
     let session_over = cancel.child_token();
-
-    // Weights: keep the newest version; the stream ends when the learner stops.
-    let weights_task = {
-        let (latest, session_over) = (latest.clone(), session_over.clone());
-        tokio::spawn(async move {
-            loop {
-                let next = tokio::select! {
-                    next = weights_stream.next() => next,
-                    () = session_over.cancelled() => break,
-                };
-                match next {
-                    Some(Ok(w)) => {
-                        let mut l = latest.lock().expect("weights lock");
-                        *l = LatestWeights { version: w.version, params: w.params, finished: w.finished };
-                        if w.finished {
-                            break;
-                        }
-                    }
-                    _ => break,
-                }
-            }
-            session_over.cancel();
-        })
-    };
+    let weights_task = tokio::spawn(follow_weights(weights, latest.clone(), session_over.clone()));
 
     // Acting on a dedicated thread (CPU-bound). A batch is sent only with a credit, and the learner
     // acknowledges a batch once its rate limiter has admitted it, each ack returning one credit: the
@@ -228,55 +203,90 @@ async fn session(
     let (batch_tx, batch_rx) = tokio::sync::mpsc::channel::<v1::TransitionBatch>(BATCHES_IN_FLIGHT);
     let (credit_tx, credit_rx) = std::sync::mpsc::sync_channel::<()>(BATCHES_IN_FLIGHT);
     for _ in 0..BATCHES_IN_FLIGHT {
-        let _ = credit_tx.try_send(());
+        credit_tx.try_send(()).expect("the credit channel holds BATCHES_IN_FLIGHT");
     }
-    let acting = {
+    let acting_thread = {
         let (latest, session_over, counters) = (latest.clone(), session_over.clone(), counters.clone());
+        let batch = options.batch_transitions.min(registration.max_batch_transitions as usize).max(1);
         let worker_id = registration.worker_id;
-        let batch_transitions = options.batch_transitions.min(registration.max_batch_transitions as usize).max(1);
-        let params = latest.lock().expect("weights lock").params.clone();
-        let actor = Actor::new(shape, params, exploration);
-        let seed = registration.seed;
         tokio::task::spawn_blocking(move || {
             let link = Link { latest: &latest, batches: &batch_tx, credits: &credit_rx, session_over: &session_over };
-            act_loop(envs, actor, seed, worker_id, batch_transitions, &link, &counters)
+            act_loop(acting, worker_id, batch, &link, &counters)
         })
     };
-
-    let outcome = match client.stream_transitions(tokio_stream::wrappers::ReceiverStream::new(batch_rx)).await {
-        Ok(acks) => {
-            let mut acks = acks.into_inner();
-            loop {
-                let next = tokio::select! {
-                    next = acks.next() => next,
-                    () = session_over.cancelled() => break None,
-                };
-                match next {
-                    Some(Ok(ack)) => {
-                        counters.weights_version.store(ack.weights_version, Ordering::Relaxed);
-                        let _ = credit_tx.try_send(());
-                    }
-                    Some(Err(e)) => break Some(format!("{}: {}", e.code(), e.message())),
-                    None => break Some("transition stream closed".into()),
-                }
-            }
-        }
-        Err(e) => Some(format!("{}: {}", e.code(), e.message())),
-    };
+    let outcome = stream_batches(&mut client, batch_rx, &credit_tx, counters, &session_over).await;
     // When the learner ends the run, the transition stream may close before the final weights message
     // (`finished`) is read: give the weights stream a moment to deliver it, so the worker stops instead
     // of reconnecting.
     let mut weights_task = weights_task;
-    if tokio::time::timeout(Duration::from_secs(2), &mut weights_task).await.is_err() {
-        session_over.cancel();
-        let _ = weights_task.await;
-    }
+    let weights_joined = match tokio::time::timeout(Duration::from_secs(2), &mut weights_task).await {
+        Ok(joined) => joined,
+        Err(_) => {
+            session_over.cancel();
+            weights_task.await
+        }
+    };
     session_over.cancel();
-    let _ = acting.await;
+    for joined in [weights_joined, acting_thread.await] {
+        if let Err(e) = joined {
+            tracing::error!("a worker task failed: {e}");
+        }
+    }
     if latest.lock().expect("weights lock").finished {
         return Ok(SessionEnd::Finished);
     }
     Ok(SessionEnd::Lost(outcome.unwrap_or_else(|| "stopped".into())))
+}
+
+/// Keeps the newest pushed version until the stream ends or the session is over; then ends the session.
+async fn follow_weights(
+    mut weights: Streaming<v1::Weights>,
+    latest: Arc<Mutex<LatestWeights>>,
+    over: CancellationToken,
+) {
+    loop {
+        let next = tokio::select! {
+            next = weights.next() => next,
+            () = over.cancelled() => break,
+        };
+        let Some(Ok(w)) = next else { break };
+        let finished = w.finished;
+        *latest.lock().expect("weights lock") = LatestWeights { version: w.version, params: w.params, finished };
+        if finished {
+            break;
+        }
+    }
+    over.cancel();
+}
+
+/// Streams the acting thread's batches and turns each ack into a credit; returns why the stream ended
+/// (`None` when the session was over first).
+async fn stream_batches(
+    client: &mut Client,
+    batches: tokio::sync::mpsc::Receiver<v1::TransitionBatch>,
+    credits: &std::sync::mpsc::SyncSender<()>,
+    counters: &WorkerCounters,
+    over: &CancellationToken,
+) -> Option<String> {
+    let mut acks = match client.stream_transitions(tokio_stream::wrappers::ReceiverStream::new(batches)).await {
+        Ok(acks) => acks.into_inner(),
+        Err(e) => return Some(format!("{}: {}", e.code(), e.message())),
+    };
+    loop {
+        let next = tokio::select! {
+            next = acks.next() => next,
+            () = over.cancelled() => return None,
+        };
+        match next {
+            Some(Ok(ack)) => {
+                counters.weights_version.store(ack.weights_version, Ordering::Relaxed);
+                // Full only if the learner acknowledged more than was sent: nothing to return then.
+                let _ = credits.try_send(());
+            }
+            Some(Err(e)) => return Some(format!("{}: {}", e.code(), e.message())),
+            None => return Some("transition stream closed".into()),
+        }
+    }
 }
 
 /// Batches a worker may have sent and not yet seen acknowledged.
@@ -306,61 +316,26 @@ impl Link<'_> {
     }
 }
 
+/// The worker's side of the one acting path: the environment loop with the wire as its adder and the
+/// pushed weights as its variable source.
 fn act_loop(
-    mut envs: VecEnv,
-    mut actor: Actor,
-    seed: u64,
+    mut acting: EnvironmentLoop,
     worker_id: u32,
     batch_transitions: usize,
     link: &Link<'_>,
     counters: &WorkerCounters,
 ) {
-    let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0xac70);
-    let (d, n, k) = (envs.obs_dim(), envs.signals().len(), envs.len());
-    let a_dim = envs.first().action_space().flat_dim();
-    let mut actions = vec![0.0f32; k * a_dim];
-    let mut version = 0;
-    let mut batch = v1::TransitionBatch { worker_id, ..Default::default() };
+    let mut adder = WireAdder::new(worker_id);
+    let mut weights = PushedWeights(link.latest);
     while !link.session_over.is_cancelled() {
-        {
-            let l = link.latest.lock().expect("weights lock");
-            if l.version != version {
-                actor.params_mut().clone_from(&l.params);
-                version = l.version;
-            }
-        }
-        actor.act(envs.obs(), &mut actions, &mut rng);
-        let step = envs.step(&actions);
-        for j in 0..k {
-            // A transition whose potential is not finite is never sent; it is counted in the status.
-            if !step.phi_finite[j] {
-                counters.skipped_nonfinite.fetch_add(1, Ordering::Relaxed);
-                continue;
-            }
-            push_transition(
-                &mut batch,
-                &step.obs[j * d..(j + 1) * d],
-                &actions[j * a_dim..(j + 1) * a_dim],
-                step.reward[j],
-                &step.next_obs[j * d..(j + 1) * d],
-                step.terminated[j],
-                step.truncated[j],
-                &step.phi[j * n..(j + 1) * n],
-                &step.next_phi[j * n..(j + 1) * n],
-                version,
-            );
-        }
-        for &(j, env_return, length) in &step.finished {
-            batch.episodes.push(v1::EpisodeSummary { env_return, length, weights_version: version });
-            counters.episodes.fetch_add(1, Ordering::Relaxed);
-            actor.end_episode(j);
-        }
-        counters.env_steps.fetch_add(k as u64, Ordering::Relaxed);
-        if batch.len as usize >= batch_transitions {
-            let full = std::mem::replace(&mut batch, v1::TransitionBatch { worker_id, ..Default::default() });
-            if !link.send(full) {
-                return;
-            }
+        acting.refresh(&mut weights);
+        let episodes_before = adder.batch.episodes.len();
+        let steps = acting.step(&mut adder);
+        counters.episodes.fetch_add((adder.batch.episodes.len() - episodes_before) as u64, Ordering::Relaxed);
+        counters.env_steps.fetch_add(steps as u64, Ordering::Relaxed);
+        counters.skipped_nonfinite.store(acting.skipped_nonfinite(), Ordering::Relaxed);
+        if adder.batch.len as usize >= batch_transitions && !link.send(adder.take()) {
+            return;
         }
     }
 }
@@ -420,15 +395,13 @@ pub async fn serve_worker_status(
     token: Option<String>,
     cancel: CancellationToken,
 ) -> Result<(SocketAddr, impl std::future::Future<Output = Result<(), ServiceError>>), ServiceError> {
-    let listener = tokio::net::TcpListener::bind(listen)
-        .await
-        .map_err(|e| ServiceError::Setup(format!("binding {listen}: {e}")))?;
-    let addr = listener.local_addr().map_err(|e| ServiceError::Setup(e.to_string()))?;
+    let listener = tokio::net::TcpListener::bind(listen).await.map_err(ServiceError::bind(listen))?;
+    let addr = listener.local_addr().map_err(ServiceError::bind(listen))?;
     let (reporter, health) = tonic_health::server::health_reporter();
     reporter.set_serving::<WorkerServer<WorkerStatusService>>().await;
     let auth = RequireToken::new(token);
     let service = InterceptedService::new(WorkerServer::new(WorkerStatusService { counters }), auth.clone());
-    let reflection = InterceptedService::new(crate::reflection_service()?, auth);
+    let reflection = InterceptedService::new(crate::transport::reflection_service()?, auth);
     let serve = async move {
         tonic::transport::Server::builder()
             .add_service(health)

@@ -2,7 +2,7 @@
 //!
 //! Acting evaluates one observation at a time; through libtorch that is ~20 operations (~150 µs here),
 //! while the same MLP in Rust takes a few microseconds for 64-wide layers. The learner hands the
-//! policy's parameters over as one `f32` vector (see [`crate::Agent::policy_weights`]), which is also
+//! policy's parameters over as one `f32` vector (`rewardmux_learn::Agent::policy_weights`), which is also
 //! what a remote worker receives.
 
 use rand::Rng;

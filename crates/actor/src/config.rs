@@ -7,7 +7,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use rewardmux_envs::{Env, EnvConfig, SignalsConfig};
+use rewardmux_envs::{Env, EnvConfig, EnvError, SignalSet, SignalsConfig, VecEnv};
 
 /// One training run: what to train on, how, and for how long.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -326,7 +326,10 @@ impl Default for TrainConfig {
 pub enum ConfigError {
     /// The TOML text does not parse or has unknown fields.
     #[error("config: {0}")]
-    Parse(String),
+    Parse(#[from] toml::de::Error),
+    /// The environment or a signal it names cannot be made.
+    #[error("config: {0}")]
+    Env(#[from] EnvError),
     /// The values do not fit together.
     #[error("config: {0}")]
     Invalid(String),
@@ -335,19 +338,28 @@ pub enum ConfigError {
 impl RunConfig {
     /// Parses and validates a TOML run config (no I/O).
     pub fn from_toml(text: &str) -> Result<Self, ConfigError> {
-        let config: RunConfig = toml::from_str(text).map_err(|e| ConfigError::Parse(e.to_string()))?;
+        let config: RunConfig = toml::from_str(text)?;
         config.validate()?;
         Ok(config)
+    }
+
+    /// The run's shaping signals, compiled against its environment's features (the learner, the
+    /// trainer and every worker compile them this one way).
+    pub fn signal_set(&self) -> Result<SignalSet, EnvError> {
+        SignalSet::compile(&self.env.id, &self.signals.definitions()?)
+    }
+
+    /// `copies` copies of the run's environment with its signals, reset with seeds `seed, seed + 1, …`.
+    pub fn make_envs(&self, copies: usize, seed: u64) -> Result<VecEnv, EnvError> {
+        VecEnv::new(&self.env, self.signal_set()?, copies, seed)
     }
 
     /// Checks what serde cannot: value ranges and agreement between sections.
     pub fn validate(&self) -> Result<(), ConfigError> {
         let bad = |m: String| Err(ConfigError::Invalid(m));
-        let spec = rewardmux_envs::spec(&self.env.id).map_err(|e| ConfigError::Invalid(e.to_string()))?;
-        let discrete = matches!(
-            rewardmux_envs::make(&self.env).map_err(|e| ConfigError::Invalid(e.to_string()))?.action_space(),
-            rewardmux_envs::Space::Discrete { .. }
-        );
+        let spec = rewardmux_envs::spec(&self.env.id)?;
+        let discrete =
+            matches!(rewardmux_envs::make(&self.env)?.action_space(), rewardmux_envs::Space::Discrete { .. });
         match (&self.agent, discrete) {
             (AgentConfig::Dqn(_), false) => {
                 return bad(format!("dqn needs discrete actions; {} has continuous ones", spec.id));
@@ -357,7 +369,7 @@ impl RunConfig {
             }
             _ => {}
         }
-        let n = self.signals.definitions().map_err(|e| ConfigError::Invalid(e.to_string()))?.len();
+        let n = self.signals.definitions()?.len();
         if n == 0 && !matches!(self.strategy, StrategyConfig::None) {
             return bad(format!("strategy {} needs at least one shaping signal", self.strategy.name()));
         }

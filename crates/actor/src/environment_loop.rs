@@ -1,0 +1,243 @@
+//! The one acting path: act with the policy and exploration → step K environment copies → drop
+//! transitions whose φ is not finite → hand the rest to an [`Adder`] as columns → end episodes. The
+//! in-process trainer and the remote worker both run it; only their adder and variable source differ.
+
+use rand_chacha::ChaCha8Rng;
+use rewardmux_envs::{Env, VecEnv};
+use serde::{Deserialize, Serialize};
+
+use crate::adder::{Adder, EpisodeEnd, TransitionBuffer, Transitions, VariableSource};
+use crate::policy::{Actor, Exploration};
+
+/// What makes acting resumable besides the policy weights: the exploration state, the generator that
+/// draws exploration noise, and the count of dropped transitions.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ActingState {
+    /// ε or the OU processes.
+    pub exploration: Exploration,
+    /// The actor's random stream.
+    pub rng: ChaCha8Rng,
+    /// Transitions dropped because a φ was not finite.
+    pub skipped_nonfinite: u64,
+}
+
+/// K environment copies, their signals and the actor that drives them.
+pub struct EnvironmentLoop {
+    envs: VecEnv,
+    actor: Actor,
+    rng: ChaCha8Rng,
+    actions: Vec<f32>,
+    version: u64,
+    kept: TransitionBuffer,
+    skipped_nonfinite: u64,
+}
+
+impl std::fmt::Debug for EnvironmentLoop {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("EnvironmentLoop").field("envs", &self.envs).field("version", &self.version).finish()
+    }
+}
+
+impl EnvironmentLoop {
+    /// A loop over `envs` acting with `actor` (weights `version`) and drawing noise from `rng`.
+    pub fn new(envs: VecEnv, actor: Actor, version: u64, rng: ChaCha8Rng) -> Self {
+        let action_dim = envs.first().action_space().flat_dim();
+        Self {
+            actions: vec![0.0; envs.len() * action_dim],
+            envs,
+            actor,
+            rng,
+            version,
+            kept: TransitionBuffer::default(),
+            skipped_nonfinite: 0,
+        }
+    }
+
+    /// One step of every copy; returns the number of environment steps taken (K).
+    pub fn step(&mut self, adder: &mut impl Adder) -> usize {
+        self.actor.act(self.envs.obs(), &mut self.actions, &mut self.rng);
+        let step = self.envs.step(&self.actions);
+        let transitions = Transitions {
+            obs: &step.obs,
+            action: &self.actions,
+            reward: &step.reward,
+            next_obs: &step.next_obs,
+            terminated: &step.terminated,
+            truncated: &step.truncated,
+            phi: &step.phi,
+            next_phi: &step.next_phi,
+        };
+        if step.phi_finite.iter().all(|&finite| finite) {
+            adder.add(&transitions, self.version);
+        } else {
+            // A transition whose potential is not finite is never trained on; it is counted.
+            self.kept.clear();
+            for (t, _) in step.phi_finite.iter().enumerate().filter(|(_, finite)| **finite) {
+                self.kept.push_row(&transitions, t);
+            }
+            self.skipped_nonfinite += step.phi_finite.iter().filter(|finite| !**finite).count() as u64;
+            if !self.kept.view().is_empty() {
+                adder.add(&self.kept.view(), self.version);
+            }
+        }
+        for &(k, env_return, length) in &step.finished {
+            let exploration = self.actor.exploration.level();
+            self.actor.end_episode(k);
+            adder.end_episode(EpisodeEnd { env_return, length, exploration, weights_version: self.version });
+        }
+        self.envs.len()
+    }
+
+    /// Takes newer policy weights from `source`, if it has any.
+    pub fn refresh(&mut self, source: &mut impl VariableSource) -> bool {
+        source.refresh(&mut self.version, self.actor.params_mut())
+    }
+
+    /// Acts with `params` as policy version `version` from now on (trained networks loaded from a file).
+    pub fn set_weights(&mut self, version: u64, params: &[f32]) {
+        self.version = version;
+        self.actor.params_mut().clear();
+        self.actor.params_mut().extend_from_slice(params);
+    }
+
+    /// The policy version acting now.
+    pub fn version(&self) -> u64 {
+        self.version
+    }
+
+    /// The environment copies.
+    pub fn envs(&self) -> &VecEnv {
+        &self.envs
+    }
+
+    /// Transitions dropped so far because a φ was not finite.
+    pub fn skipped_nonfinite(&self) -> u64 {
+        self.skipped_nonfinite
+    }
+
+    /// The state to checkpoint (episodes in progress are not part of it).
+    pub fn state(&self) -> ActingState {
+        ActingState {
+            exploration: self.actor.exploration.clone(),
+            rng: self.rng.clone(),
+            skipped_nonfinite: self.skipped_nonfinite,
+        }
+    }
+
+    /// Restores what [`EnvironmentLoop::state`] returned.
+    pub fn restore(&mut self, state: ActingState) {
+        self.actor.exploration = state.exploration;
+        self.rng = state.rng;
+        self.skipped_nonfinite = state.skipped_nonfinite;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::RunConfig;
+    use crate::policy::PolicyShape;
+    use rand::SeedableRng;
+    use rewardmux_envs::{SignalDef, SignalSet};
+
+    /// Keeps what it was given.
+    #[derive(Default)]
+    struct Recorder {
+        rows: TransitionBuffer,
+        versions: Vec<u64>,
+        episodes: Vec<EpisodeEnd>,
+    }
+
+    impl Adder for Recorder {
+        fn add(&mut self, transitions: &Transitions<'_>, weights_version: u64) {
+            for t in 0..transitions.len() {
+                self.rows.push_row(transitions, t);
+                self.versions.push(weights_version);
+            }
+        }
+
+        fn end_episode(&mut self, episode: EpisodeEnd) {
+            self.episodes.push(episode);
+        }
+    }
+
+    struct Fixed(u64, Vec<f32>);
+
+    impl VariableSource for Fixed {
+        fn refresh(&mut self, version: &mut u64, params: &mut Vec<f32>) -> bool {
+            let newer = *version != self.0;
+            if newer {
+                *version = self.0;
+                params.clone_from(&self.1);
+            }
+            newer
+        }
+    }
+
+    fn cartpole_loop(signal: &str, copies: usize) -> EnvironmentLoop {
+        let config = RunConfig::from_toml(
+            "[env]\nid = \"CartPole-v1\"\n[agent]\nkind = \"dqn\"\nepsilon_start = 0.5\n[strategy]\nkind = \"none\"",
+        )
+        .unwrap();
+        let defs = [SignalDef { name: "s".into(), expr: signal.into() }];
+        let signals = SignalSet::compile("CartPole-v1", &defs).unwrap();
+        let envs = VecEnv::new(&config.env, signals, copies, 7).unwrap();
+        let shape = PolicyShape::of(&config.agent, 4, envs.first().action_space());
+        let params = vec![0.0; shape.num_params()];
+        let exploration = Exploration::of(&config.agent, copies, 1);
+        EnvironmentLoop::new(envs, Actor::new(shape, params, exploration), 0, ChaCha8Rng::seed_from_u64(1))
+    }
+
+    #[test]
+    fn every_step_reaches_the_adder_as_columns_and_episodes_end_in_order() {
+        let mut acting = cartpole_loop("-abs(pole_angle)", 3);
+        let mut adder = Recorder::default();
+        let mut steps = 0;
+        while adder.episodes.len() < 5 {
+            steps += acting.step(&mut adder);
+        }
+        let rows = adder.rows.view();
+        assert_eq!(rows.len(), steps, "every transition reached the adder");
+        assert_eq!((rows.obs.len(), rows.phi.len()), (4 * steps, steps));
+        // φ(s′) of a non-terminal transition is φ(s) of the next one of the same copy (copy 0 here).
+        let (first, next) = (0, 3);
+        if !rows.terminated[first] && !rows.truncated[first] {
+            assert_eq!(rows.next_phi[first], rows.phi[next]);
+            assert_eq!(&rows.next_obs[..4], &rows.obs[4 * next..4 * next + 4]);
+        }
+        let lengths: u32 = adder.episodes.iter().map(|e| e.length).sum();
+        let ends = rows.terminated.iter().zip(rows.truncated).filter(|(a, b)| **a || **b).count();
+        assert_eq!(ends, adder.episodes.len(), "one episode end per terminal or truncated transition");
+        assert!(lengths as usize <= steps);
+        assert_eq!(adder.episodes[0].exploration, 0.5, "ε is read before the episode's decay");
+        assert!(adder.episodes[1].exploration < 0.5);
+    }
+
+    #[test]
+    fn nonfinite_potentials_are_dropped_and_counted() {
+        // ln of a negative number is NaN on about half the states.
+        let mut acting = cartpole_loop("ln(pole_angle)", 4);
+        let mut adder = Recorder::default();
+        let mut steps = 0;
+        for _ in 0..50 {
+            steps += acting.step(&mut adder);
+        }
+        let kept = adder.rows.view();
+        assert!(acting.skipped_nonfinite() > 0 && !kept.is_empty());
+        assert_eq!(kept.len() as u64 + acting.skipped_nonfinite(), steps as u64);
+        assert!(kept.phi.iter().chain(kept.next_phi).all(|p| p.is_finite()));
+    }
+
+    #[test]
+    fn refreshed_weights_act_and_tag_the_transitions() {
+        let mut acting = cartpole_loop("-abs(pole_angle)", 1);
+        let mut adder = Recorder::default();
+        acting.step(&mut adder);
+        let n = PolicyShape { widths: vec![4, 64, 64, 2], action_bounds: None }.num_params();
+        assert!(acting.refresh(&mut Fixed(3, vec![0.5; n])));
+        assert!(!acting.refresh(&mut Fixed(3, vec![0.0; n])), "the same version is not copied again");
+        acting.step(&mut adder);
+        assert_eq!(adder.versions, [0, 3]);
+        assert_eq!(acting.version(), 3);
+    }
+}

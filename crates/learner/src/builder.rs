@@ -1,0 +1,199 @@
+//! Builds a learner from its options: the only place that reads the run config. It restores a run if
+//! asked, starts the learner thread with explicit values, and binds the gRPC server.
+
+use std::net::SocketAddr;
+use std::path::{Path, PathBuf};
+use std::pin::Pin;
+use std::sync::{Arc, Mutex};
+
+use rewardmux_envs::Env;
+use rewardmux_learn::run_dir::{CHECKPOINTS_DIR, CONFIG_FILE, RunWriter, has_checkpoint, open_checkpoint};
+use rewardmux_learn::{Learner, Progress};
+use rewardmux_proto::v1::learner_server::LearnerServer;
+use rewardmux_service::ServiceError;
+use rewardmux_service::auth::RequireToken;
+use rewardmux_service::convert::BatchShape;
+use rewardmux_service::rate_limiter::RateLimiter;
+use rewardmux_service::transport::{
+    CONNECTION_WINDOW_BYTES, MAX_MESSAGE_BYTES, STREAM_WINDOW_BYTES, reflection_service,
+};
+use tokio::sync::watch;
+use tokio_stream::wrappers::TcpListenerStream;
+use tokio_util::sync::CancellationToken;
+use tonic::service::interceptor::InterceptedService;
+
+use crate::metrics::LearnerMetrics;
+use crate::rpc::LearnerService;
+use crate::state::{LearnerFigures, Rates, ServiceCounters, Shared, State, WorkerRegistry};
+use crate::thread::{LearnerThread, Schedule, ServiceFile};
+use crate::{LearnerError, LearnerOptions, status};
+
+/// Transitions the workers may run ahead of (or behind) the configured replay ratio: one default
+/// worker batch, so the ratio holds within a batch whatever the relative speeds.
+pub const RATE_LIMITER_SLACK: f64 = 256.0;
+
+/// A learner bound and ready: its address, and a future that serves until shutdown.
+pub struct RunningLearner {
+    /// The address it listens on (useful with port 0).
+    pub addr: SocketAddr,
+    /// Its Prometheus metrics, for `rewardmux_service::metrics::serve_metrics`.
+    pub metrics: LearnerMetrics,
+    /// Serves until the cancellation token fires, the budget is reached, or a `Shutdown` RPC.
+    pub serve: Pin<Box<dyn std::future::Future<Output = Result<(), ServiceError>> + Send>>,
+    thread: std::thread::JoinHandle<()>,
+}
+
+impl RunningLearner {
+    /// Serves to the end and waits for the learner thread (and its final checkpoint).
+    pub async fn run(self) -> Result<(), LearnerError> {
+        let served = self.serve.await;
+        let thread = self.thread;
+        match tokio::task::spawn_blocking(move || thread.join()).await {
+            Ok(Ok(())) => {}
+            Ok(Err(_)) => tracing::error!("the learner thread panicked"),
+            Err(e) => tracing::error!("waiting for the learner thread failed: {e}"),
+        }
+        Ok(served?)
+    }
+}
+
+/// Restores `learner`, the limiter, the progress and the counters from the run folder's latest
+/// checkpoint (and cuts its row files back to it), or checks that the folder holds no run yet.
+fn restore_or_start(
+    options: &LearnerOptions,
+    learner: &mut Learner,
+    limiter: &RateLimiter,
+) -> Result<(Progress, ServiceCounters), LearnerError> {
+    let checkpoints = options.run_dir.join(CHECKPOINTS_DIR);
+    if !options.resume {
+        if has_checkpoint(&checkpoints) {
+            return Err(LearnerError::RunExists(options.run_dir.clone()));
+        }
+        return Ok(Default::default());
+    }
+    let folder = open_checkpoint(&checkpoints)?;
+    learner.load(&folder)?;
+    let text = std::fs::read(folder.join("service.json")).map_err(ServiceError::read(folder.join("service.json")))?;
+    let file: ServiceFile = serde_json::from_slice(&text).map_err(rewardmux_learn::LearnError::from)?;
+    limiter.restore(file.limiter);
+    RunWriter::truncate(&options.run_dir, file.progress.episodes, learner.agent().updates())
+        .map_err(rewardmux_learn::LearnError::from)?;
+    Ok((file.progress, file.counters))
+}
+
+fn write_file(path: PathBuf, text: &str) -> Result<(), LearnerError> {
+    std::fs::write(&path, text).map_err(|source| LearnerError::Write { path, source })
+}
+
+/// Binds `listen`, restores the run if asked, starts the learner thread and returns the server future.
+pub async fn start_learner(
+    options: LearnerOptions,
+    listen: SocketAddr,
+    cancel: CancellationToken,
+) -> Result<RunningLearner, LearnerError> {
+    let config = &options.config;
+    config.validate().map_err(ServiceError::from)?;
+    let env = rewardmux_envs::make(&config.env).map_err(ServiceError::from)?;
+    let signal_names: Vec<String> =
+        config.signal_set().map_err(ServiceError::from)?.names().map(str::to_owned).collect();
+    let shape = BatchShape {
+        obs_dim: env.observation_space().flat_dim(),
+        action_space: env.action_space().clone(),
+        num_signals: signal_names.len(),
+        max_transitions: options.max_batch_transitions,
+    };
+    let mut learner = Learner::new(config, shape.obs_dim, &shape.action_space, shape.num_signals);
+    let train = &config.train;
+    let slack = train.replay_ratio * RATE_LIMITER_SLACK;
+    let limiter = Arc::new(RateLimiter::new(train.replay_ratio, train.learning_starts as u64, slack)?);
+    std::fs::create_dir_all(&options.run_dir)
+        .map_err(|source| LearnerError::Write { path: options.run_dir.clone(), source })?;
+    let (progress, mut counters) = restore_or_start(&options, &mut learner, &limiter)?;
+    let mut params = Vec::new();
+    learner.agent().policy_weights(&mut params);
+    counters.weights_version += 1;
+    let (publish, weights) = watch::channel(Arc::new(status::weights(counters.weights_version, params, false)));
+    let writer =
+        RunWriter::open(&options.run_dir, &signal_names, options.resume).map_err(rewardmux_learn::LearnError::from)?;
+    let config_toml = toml::to_string(config)?;
+    write_file(options.run_dir.join(CONFIG_FILE), &config_toml)?;
+    let (command_tx, command_rx) = std::sync::mpsc::channel();
+    let figures = LearnerFigures {
+        updates: learner.agent().updates(),
+        replay_len: learner.replay().len() as u64,
+        replay_capacity: learner.replay().capacity() as u64,
+        ..Default::default()
+    };
+    let shared = Arc::new(Shared {
+        config_toml,
+        seed: train.seed,
+        shape,
+        limiter,
+        commands: Mutex::new(command_tx),
+        weights,
+        state: Mutex::new(State {
+            rates: Rates::starting(progress.env_steps, figures.updates),
+            progress,
+            counters,
+            learner: figures,
+            workers: WorkerRegistry::default(),
+        }),
+        insert_timeout: options.insert_timeout,
+        cancel: cancel.clone(),
+        signal_names,
+    });
+    let schedule = Schedule {
+        budget: train.budget,
+        metrics_interval: train.metrics_interval,
+        publish_every: options.publish_every,
+        checkpoint_every: options.checkpoint_every,
+        keep_checkpoints: options.keep_checkpoints,
+    };
+    let checkpoints = options.run_dir.join(CHECKPOINTS_DIR);
+    let thread =
+        LearnerThread { learner, shared: shared.clone(), commands: command_rx, publish, checkpoints, writer, schedule };
+    let thread =
+        std::thread::Builder::new().name("learner".into()).spawn(move || thread.run()).map_err(LearnerError::Thread)?;
+    let (addr, serve) = serve_grpc(shared.clone(), listen, options.token.clone(), options.tls.as_ref(), cancel).await?;
+    Ok(RunningLearner { addr, metrics: LearnerMetrics::new(shared), serve, thread })
+}
+
+type ServeFuture = Pin<Box<dyn std::future::Future<Output = Result<(), ServiceError>> + Send>>;
+
+/// Binds `listen` and returns the address and the server future: health, the learner service and
+/// reflection, the last two behind the token.
+async fn serve_grpc(
+    shared: Arc<Shared>,
+    listen: SocketAddr,
+    token: Option<String>,
+    tls: Option<&(PathBuf, PathBuf)>,
+    cancel: CancellationToken,
+) -> Result<(SocketAddr, ServeFuture), ServiceError> {
+    let listener = tokio::net::TcpListener::bind(listen).await.map_err(ServiceError::bind(listen))?;
+    let addr = listener.local_addr().map_err(ServiceError::bind(listen))?;
+    let (health_reporter, health) = tonic_health::server::health_reporter();
+    health_reporter.set_serving::<LearnerServer<LearnerService>>().await;
+    let auth = RequireToken::new(token);
+    let service = LearnerServer::new(LearnerService::new(shared))
+        .max_decoding_message_size(MAX_MESSAGE_BYTES)
+        .max_encoding_message_size(MAX_MESSAGE_BYTES);
+    let mut builder = tonic::transport::Server::builder();
+    if let Some((cert, key)) = tls {
+        let read = |p: &Path| std::fs::read(p).map_err(ServiceError::read(p));
+        let identity = tonic::transport::Identity::from_pem(read(cert)?, read(key)?);
+        builder = builder.tls_config(tonic::transport::ServerTlsConfig::new().identity(identity))?;
+    }
+    let router = builder
+        .initial_stream_window_size(STREAM_WINDOW_BYTES)
+        .initial_connection_window_size(CONNECTION_WINDOW_BYTES)
+        .add_service(health)
+        .add_service(InterceptedService::new(service, auth.clone()))
+        .add_service(InterceptedService::new(reflection_service()?, auth));
+    let serve = async move {
+        router
+            .serve_with_incoming_shutdown(TcpListenerStream::new(listener), async move { cancel.cancelled().await })
+            .await
+            .map_err(ServiceError::from)
+    };
+    Ok((addr, Box::pin(serve)))
+}

@@ -1,0 +1,55 @@
+//! The learner service: registration, the transition stream with rate-limited backpressure, the
+//! weights push, status, checkpoints and shutdown, over gRPC (`proto/rewardmux/v1`).
+//!
+//! One path of a transition, in Acme's words: a worker's adder fills a wire batch → [`rpc`] validates
+//! it and waits for the rate limiter ([`state::Shared::ingest`]) → the [`thread`] that owns libtorch
+//! inserts it into the replay table and takes the updates the limiter allows → new weights go out
+//! through a `watch` channel to every worker's weights stream. [`builder::start_learner`] reads the
+//! config once and hands each part explicit values; [`status`] builds every `v1` message the learner
+//! sends; [`metrics`] reads the same state for Prometheus. One cancellation token stops the server,
+//! the learner thread and the waits.
+#![deny(missing_docs)]
+
+pub mod builder;
+pub mod metrics;
+pub mod options;
+pub mod rpc;
+pub mod state;
+pub mod status;
+pub mod thread;
+
+pub use builder::{RunningLearner, start_learner};
+pub use options::LearnerOptions;
+
+use std::path::PathBuf;
+
+/// What can stop a learner from starting or running.
+#[derive(Debug, thiserror::Error)]
+pub enum LearnerError {
+    /// Transport, configuration, environment or reading inputs.
+    #[error(transparent)]
+    Service(#[from] rewardmux_service::ServiceError),
+    /// The learning core (libtorch, checkpoints, run files).
+    #[error(transparent)]
+    Learn(#[from] rewardmux_learn::LearnError),
+    /// The run config cannot be written out as TOML.
+    #[error("writing the run config: {0}")]
+    ConfigToml(#[from] toml::ser::Error),
+    /// The run folder already holds a run that this learner was not asked to resume.
+    #[error("{dir} already holds a run: continue it with --resume {dir} or choose another --run-dir", dir = .0.display())]
+    RunExists(PathBuf),
+    /// A file of the run folder could not be written.
+    #[error("writing {}: {source}", path.display())]
+    Write {
+        /// The file.
+        path: PathBuf,
+        /// Why.
+        source: std::io::Error,
+    },
+    /// The rate limiter's settings cannot work.
+    #[error(transparent)]
+    RateLimiter(#[from] rewardmux_service::rate_limiter::RateLimitError),
+    /// The learner thread could not be started.
+    #[error("starting the learner thread: {0}")]
+    Thread(std::io::Error),
+}

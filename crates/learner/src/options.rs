@@ -1,0 +1,50 @@
+//! Runtime settings of a learner: where it writes, how it serves, how often it checkpoints. The
+//! hyperparameters are in the run config.
+
+use std::path::PathBuf;
+use std::time::Duration;
+
+use rewardmux_actor::RunConfig;
+
+/// Runtime settings of the learner (the hyperparameters are in the run config).
+#[derive(Debug, Clone)]
+pub struct LearnerOptions {
+    /// The run.
+    pub config: RunConfig,
+    /// Run folder (`rewardmux_learn::run_dir`'s layout).
+    pub run_dir: PathBuf,
+    /// Continue from `run_dir/checkpoints/latest`.
+    pub resume: bool,
+    /// Bearer token required on every RPC but health.
+    pub token: Option<String>,
+    /// Serve TLS with this PEM certificate chain and private key.
+    pub tls: Option<(PathBuf, PathBuf)>,
+    /// Updates between periodic checkpoints (0: only on shutdown and on request).
+    pub checkpoint_every: u64,
+    /// Checkpoints kept on disk, newest first (0: all).
+    pub keep_checkpoints: usize,
+    /// Updates between two published policy versions.
+    pub publish_every: u64,
+    /// Most transitions per batch.
+    pub max_batch_transitions: usize,
+    /// How long a batch may wait for the rate limiter before its stream is told to retry.
+    pub insert_timeout: Duration,
+}
+
+impl LearnerOptions {
+    /// Options with the defaults for `config` writing to `run_dir`.
+    pub fn new(config: RunConfig, run_dir: PathBuf) -> Self {
+        Self {
+            config,
+            run_dir,
+            resume: false,
+            token: None,
+            tls: None,
+            checkpoint_every: 5000,
+            keep_checkpoints: 3,
+            publish_every: 10,
+            max_batch_transitions: 4096,
+            insert_timeout: Duration::from_secs(30),
+        }
+    }
+}

@@ -1,0 +1,283 @@
+//! What the async handlers and the learner thread share: the worker registry, the run's progress and
+//! counters (checkpointed), the learner thread's latest figures, and the admission path of a batch.
+
+use std::collections::BTreeMap;
+use std::sync::mpsc::Sender;
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
+
+use rewardmux_learn::{Progress, UpdateMetrics};
+use rewardmux_proto::v1;
+use rewardmux_service::ServiceError;
+use rewardmux_service::convert::{BatchShape, validate_batch};
+use rewardmux_service::rate_limiter::{RateLimitError, RateLimiter};
+use serde::{Deserialize, Serialize};
+use tokio::sync::{oneshot, watch};
+use tokio_util::sync::CancellationToken;
+use tonic::Status;
+
+/// What the handlers ask of the learner thread.
+pub enum Command {
+    /// Insert an admitted batch (transitions and finished episodes).
+    Insert(Box<v1::TransitionBatch>),
+    /// Write a checkpoint now; the reply is its folder and update count.
+    Checkpoint(oneshot::Sender<Result<(std::path::PathBuf, u64), String>>),
+}
+
+/// One registered worker as the status shows it.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct WorkerEntry {
+    /// Name it registered with.
+    pub name: String,
+    /// Environment copies it steps.
+    pub num_envs: u32,
+    /// Whether its transition stream is open.
+    pub connected: bool,
+    /// When a batch or registration last came from it.
+    pub last_seen_unix_ms: u64,
+    /// Transitions admitted from it.
+    pub env_steps: u64,
+    /// Weights versions its oldest transition of the latest batch is behind the newest.
+    pub policy_lag: u64,
+}
+
+/// The workers that registered since the learner started, by id.
+#[derive(Debug, Default)]
+pub struct WorkerRegistry {
+    workers: BTreeMap<u32, WorkerEntry>,
+}
+
+impl WorkerRegistry {
+    /// Adds worker `id` (connected, seen now).
+    pub fn register(&mut self, id: u32, name: String, num_envs: u32, now_ms: u64) {
+        let entry = WorkerEntry { name, num_envs, connected: true, last_seen_unix_ms: now_ms, ..Default::default() };
+        self.workers.insert(id, entry);
+    }
+
+    /// Whether `id` registered.
+    pub fn contains(&self, id: u32) -> bool {
+        self.workers.contains_key(&id)
+    }
+
+    /// Counts an admitted batch of `transitions` whose oldest policy version is `oldest` when the newest
+    /// published one is `newest`.
+    pub fn saw_batch(&mut self, id: u32, transitions: u64, oldest: u64, newest: u64, now_ms: u64) {
+        if let Some(w) = self.workers.get_mut(&id) {
+            w.env_steps += transitions;
+            w.last_seen_unix_ms = now_ms;
+            w.connected = true;
+            w.policy_lag = newest.saturating_sub(oldest);
+        }
+    }
+
+    /// Marks `id`'s stream closed.
+    pub fn disconnected(&mut self, id: u32) {
+        if let Some(w) = self.workers.get_mut(&id) {
+            w.connected = false;
+        }
+    }
+
+    /// Every worker, by id.
+    pub fn iter(&self) -> impl Iterator<Item = (&u32, &WorkerEntry)> {
+        self.workers.iter()
+    }
+}
+
+/// Counters of the service itself, checkpointed with the run.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct ServiceCounters {
+    /// Batches refused (malformed, unknown worker).
+    pub rejected_batches: u64,
+    /// The last worker id handed out (ids stay unique across restarts).
+    pub next_worker_id: u32,
+    /// The newest published policy version.
+    pub weights_version: u64,
+}
+
+/// The learner thread's latest figures.
+#[derive(Debug, Default)]
+pub struct LearnerFigures {
+    /// Updates done.
+    pub updates: u64,
+    /// Transitions in replay.
+    pub replay_len: u64,
+    /// Replay capacity.
+    pub replay_capacity: u64,
+    /// Losses of the latest reported update.
+    pub metrics: UpdateMetrics,
+    /// Share of trained transitions for which the selector chose each signal, over the run.
+    pub selection_fraction: Vec<f64>,
+}
+
+/// Ingest and update rates, recomputed at most once a second when status is read.
+#[derive(Debug)]
+pub struct Rates {
+    /// When they were computed.
+    pub at: Instant,
+    /// Environment steps then.
+    pub env_steps: u64,
+    /// Updates then.
+    pub updates: u64,
+    /// Transitions per second since the previous computation.
+    pub ingest_per_s: f64,
+    /// Updates per second since the previous computation.
+    pub updates_per_s: f64,
+}
+
+impl Rates {
+    /// Zero rates from `env_steps` and `updates` now.
+    pub fn starting(env_steps: u64, updates: u64) -> Self {
+        Self { at: Instant::now(), env_steps, updates, ingest_per_s: 0.0, updates_per_s: 0.0 }
+    }
+
+    /// Recomputes the rates when a second has passed since the last time.
+    pub fn advance(&mut self, env_steps: u64, updates: u64) {
+        let now = Instant::now();
+        let elapsed = now.duration_since(self.at).as_secs_f64();
+        if elapsed >= 1.0 {
+            *self = Rates {
+                at: now,
+                env_steps,
+                updates,
+                ingest_per_s: env_steps.saturating_sub(self.env_steps) as f64 / elapsed,
+                updates_per_s: updates.saturating_sub(self.updates) as f64 / elapsed,
+            };
+        }
+    }
+}
+
+/// Everything behind the state lock.
+#[derive(Debug)]
+pub struct State {
+    /// Steps, episodes and returns (the learner thread counts them as it inserts).
+    pub progress: Progress,
+    /// The service's own counters.
+    pub counters: ServiceCounters,
+    /// The learner thread's figures.
+    pub learner: LearnerFigures,
+    /// Registered workers.
+    pub workers: WorkerRegistry,
+    /// Rates for status.
+    pub rates: Rates,
+}
+
+/// Shared by the handlers, the learner thread and the metrics collector.
+pub struct Shared {
+    /// The run config as TOML, sent to every worker at registration.
+    pub config_toml: String,
+    /// Seed of the run; each worker's seed is derived from it and its id.
+    pub seed: u64,
+    /// What a batch must look like.
+    pub shape: BatchShape,
+    /// The samples-per-insert rate limiter.
+    pub limiter: Arc<RateLimiter>,
+    /// Commands to the learner thread.
+    pub commands: Mutex<Sender<Command>>,
+    /// The newest published weights.
+    pub weights: watch::Receiver<Arc<v1::Weights>>,
+    /// The state behind the lock.
+    pub state: Mutex<State>,
+    /// How long a batch may wait for admission.
+    pub insert_timeout: Duration,
+    /// Stops everything.
+    pub cancel: CancellationToken,
+    /// Signal names, in the selector's output order.
+    pub signal_names: Vec<String>,
+}
+
+/// Milliseconds since the Unix epoch.
+pub fn unix_ms() -> u64 {
+    SystemTime::now().duration_since(UNIX_EPOCH).map_or(0, |d| d.as_millis() as u64)
+}
+
+impl Shared {
+    /// The state, locked.
+    pub fn lock(&self) -> std::sync::MutexGuard<'_, State> {
+        self.state.lock().expect("state lock")
+    }
+
+    /// Hands `command` to the learner thread.
+    pub fn send(&self, command: Command) -> Result<(), ServiceError> {
+        self.commands.lock().expect("commands lock").send(command).map_err(|_| ServiceError::Stopping)
+    }
+
+    /// Validates a batch completely, counting a refusal; returns its number of transitions.
+    pub fn check(&self, batch: &v1::TransitionBatch) -> Result<usize, ServiceError> {
+        let mut state = self.lock();
+        let checked = if state.workers.contains(batch.worker_id) {
+            validate_batch(batch, &self.shape)
+        } else {
+            Err(ServiceError::UnknownWorker(batch.worker_id))
+        };
+        if checked.is_err() {
+            state.counters.rejected_batches += 1;
+        }
+        checked
+    }
+
+    /// Validates, waits for admission, and hands one batch to the learner thread.
+    pub async fn ingest(&self, batch: v1::TransitionBatch) -> Result<v1::BatchAck, Status> {
+        let n = self.check(&batch)?;
+        match self.limiter.await_and_finalize_insert(n as u64, self.insert_timeout).await {
+            Ok(()) => {}
+            Err(RateLimitError::Cancelled) => return Err(ServiceError::Stopping.into()),
+            Err(e) => return Err(Status::deadline_exceeded(e.to_string())),
+        }
+        let version = self.weights.borrow().version;
+        let oldest = batch.weights_version.iter().copied().min().unwrap_or(version);
+        self.lock().workers.saw_batch(batch.worker_id, n as u64, oldest, version, unix_ms());
+        if n > 0 || !batch.episodes.is_empty() {
+            self.send(Command::Insert(Box::new(batch)))?;
+        }
+        Ok(v1::BatchAck { accepted: n as u64, weights_version: version })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_registry_counts_batches_and_lag_per_worker() {
+        let mut registry = WorkerRegistry::default();
+        registry.register(1, "a".into(), 4, 10);
+        registry.register(2, "b".into(), 2, 11);
+        registry.saw_batch(1, 256, 3, 7, 20);
+        registry.saw_batch(1, 100, 7, 7, 30);
+        registry.saw_batch(9, 5, 0, 7, 40);
+        registry.disconnected(2);
+        let entries: Vec<(u32, WorkerEntry)> = registry.iter().map(|(&id, w)| (id, w.clone())).collect();
+        let a = WorkerEntry {
+            name: "a".into(),
+            num_envs: 4,
+            connected: true,
+            last_seen_unix_ms: 30,
+            env_steps: 356,
+            policy_lag: 0,
+        };
+        let b = WorkerEntry {
+            name: "b".into(),
+            num_envs: 2,
+            connected: false,
+            last_seen_unix_ms: 11,
+            env_steps: 0,
+            policy_lag: 0,
+        };
+        assert_eq!(entries, vec![(1, a), (2, b)], "an unknown id changes nothing");
+        registry.saw_batch(2, 1, 2, 7, 50);
+        assert_eq!(registry.iter().nth(1).unwrap().1.policy_lag, 5);
+        assert!(registry.iter().nth(1).unwrap().1.connected, "a batch reconnects");
+        assert!(registry.contains(2) && !registry.contains(3));
+    }
+
+    #[test]
+    fn rates_are_per_second_since_the_last_reading() {
+        let mut rates = Rates::starting(100, 10);
+        rates.advance(200, 20);
+        assert_eq!((rates.ingest_per_s, rates.env_steps), (0.0, 100), "under a second: unchanged");
+        rates.at -= Duration::from_secs(2);
+        rates.advance(300, 30);
+        assert!((rates.ingest_per_s - 100.0).abs() < 1.0 && (rates.updates_per_s - 10.0).abs() < 0.1, "{rates:?}");
+        assert_eq!((rates.env_steps, rates.updates), (300, 30));
+    }
+}

@@ -1,0 +1,199 @@
+//! The learner thread: owns libtorch; inserts admitted batches into replay, takes the updates the rate
+//! limiter allows, publishes weights, writes the run folder's rows and checkpoints.
+
+use std::path::PathBuf;
+use std::sync::Arc;
+use std::sync::mpsc::{Receiver, RecvTimeoutError, TryRecvError};
+use std::time::Duration;
+
+use rewardmux_actor::config::Budget;
+use rewardmux_learn::run_dir::{RunWriter, UpdateRecord, prune_checkpoints, write_checkpoint};
+use rewardmux_learn::{LearnError, Learner, Progress};
+use rewardmux_proto::v1;
+use rewardmux_service::convert::{episode_end, transitions};
+use rewardmux_service::rate_limiter::{RateLimitError, RateLimiterState};
+use serde::{Deserialize, Serialize};
+use tokio::sync::watch;
+
+use crate::state::{Command, ServiceCounters, Shared};
+use crate::status;
+
+/// What a checkpoint saves besides the learner: `service.json`.
+#[derive(Debug, Serialize, Deserialize)]
+pub struct ServiceFile {
+    /// Steps, episodes, returns.
+    pub progress: Progress,
+    /// The service's counters.
+    pub counters: ServiceCounters,
+    /// The rate limiter's counts.
+    pub limiter: RateLimiterState,
+}
+
+/// The schedule the thread keeps, read from the config and options once by the builder.
+#[derive(Debug, Clone, Copy)]
+pub struct Schedule {
+    /// When the run stops.
+    pub budget: Budget,
+    /// Updates between two rows of `updates.jsonl`.
+    pub metrics_interval: u64,
+    /// Updates between two published policy versions.
+    pub publish_every: u64,
+    /// Updates between periodic checkpoints (0: none).
+    pub checkpoint_every: u64,
+    /// Checkpoints kept (0: all).
+    pub keep_checkpoints: usize,
+}
+
+/// The thread's parts.
+pub struct LearnerThread {
+    /// Replay, agent, sampler.
+    pub learner: Learner,
+    /// State shared with the handlers.
+    pub shared: Arc<Shared>,
+    /// Commands from the handlers.
+    pub commands: Receiver<Command>,
+    /// Where new weights go out.
+    pub publish: watch::Sender<Arc<v1::Weights>>,
+    /// The checkpoints folder.
+    pub checkpoints: PathBuf,
+    /// `episodes.csv` and `updates.jsonl`.
+    pub writer: RunWriter,
+    /// The schedule.
+    pub schedule: Schedule,
+}
+
+impl LearnerThread {
+    /// Runs until the budget is spent or the cancellation token fires; then a final checkpoint, the
+    /// final weights (`finished`), and everything stops.
+    pub fn run(mut self) {
+        if let Err(e) = self.serve() {
+            tracing::error!("the learner thread stopped: {e}");
+        }
+        // Budget reached or shutdown: a final checkpoint, then tell the workers and stop everything.
+        if let Err(e) = self.checkpoint() {
+            tracing::error!("final checkpoint failed: {e}");
+        }
+        self.publish_weights(true);
+        self.shared.limiter.cancel();
+        self.shared.cancel.cancel();
+    }
+
+    fn serve(&mut self) -> Result<(), LearnError> {
+        loop {
+            loop {
+                match self.commands.try_recv() {
+                    Ok(command) => self.handle(command)?,
+                    Err(TryRecvError::Empty) => break,
+                    Err(TryRecvError::Disconnected) => return Ok(()),
+                }
+            }
+            let spent = {
+                let progress = &self.shared.lock().progress;
+                self.schedule.budget.spent(progress.episodes, progress.env_steps)
+            };
+            if spent || self.shared.cancel.is_cancelled() {
+                return Ok(());
+            }
+            if self.learner.ready() {
+                match self.shared.limiter.await_and_finalize_sample(Duration::from_millis(5)) {
+                    Ok(()) => {
+                        self.update()?;
+                        continue;
+                    }
+                    Err(RateLimitError::Cancelled) => return Ok(()),
+                    Err(_) => {}
+                }
+            }
+            match self.commands.recv_timeout(Duration::from_millis(5)) {
+                Ok(command) => self.handle(command)?,
+                Err(RecvTimeoutError::Timeout) => {}
+                Err(RecvTimeoutError::Disconnected) => return Ok(()),
+            }
+        }
+    }
+
+    fn handle(&mut self, command: Command) -> Result<(), LearnError> {
+        match command {
+            Command::Insert(batch) => self.insert(&batch)?,
+            Command::Checkpoint(reply) => {
+                // The caller may have given up waiting; the checkpoint is written either way.
+                let _ = reply.send(self.checkpoint().map_err(|e| e.to_string()));
+            }
+        }
+        Ok(())
+    }
+
+    /// Puts a batch's transitions into replay and its finished episodes into `episodes.csv`.
+    fn insert(&mut self, batch: &v1::TransitionBatch) -> Result<(), LearnError> {
+        self.learner.insert(&transitions(batch));
+        let mut state = self.shared.lock();
+        state.progress.env_steps += u64::from(batch.len);
+        for summary in &batch.episodes {
+            let record = self.learner.finish_episode(&mut state.progress, &episode_end(summary), batch.worker_id);
+            self.writer.episode(&record, self.shared.signal_names.len())?;
+        }
+        state.learner.replay_len = self.learner.replay().len() as u64;
+        Ok(())
+    }
+
+    fn update(&mut self) -> Result<(), LearnError> {
+        let interval = self.schedule.metrics_interval.max(1);
+        let want_metrics = (self.learner.agent().updates() + 1).is_multiple_of(interval);
+        let outcome = self.learner.update(want_metrics);
+        let updates = self.learner.agent().updates();
+        {
+            let mut state = self.shared.lock();
+            state.learner.updates = updates;
+            state.learner.selection_fraction = self.learner.selection_fractions();
+            if let Some(metrics) = outcome.metrics {
+                state.learner.metrics = metrics;
+                self.writer.update(&UpdateRecord { update: updates, env_steps: state.progress.env_steps, metrics })?;
+            }
+        }
+        if updates.is_multiple_of(self.schedule.publish_every.max(1)) {
+            self.publish_weights(false);
+        }
+        if self.schedule.checkpoint_every > 0
+            && updates.is_multiple_of(self.schedule.checkpoint_every)
+            && let Err(e) = self.checkpoint()
+        {
+            tracing::error!("periodic checkpoint failed: {e}");
+        }
+        Ok(())
+    }
+
+    fn publish_weights(&mut self, finished: bool) {
+        let mut params = Vec::new();
+        self.learner.agent().policy_weights(&mut params);
+        let version = {
+            let mut state = self.shared.lock();
+            state.counters.weights_version += 1;
+            state.counters.weights_version
+        };
+        self.publish.send_replace(Arc::new(status::weights(version, params, finished)));
+    }
+
+    /// Writes a checkpoint of the learner, the progress, the counters and the rate limiter, with the run
+    /// folder's rows flushed first so that they hold at least what it holds.
+    fn checkpoint(&mut self) -> Result<(PathBuf, u64), LearnError> {
+        let updates = self.learner.agent().updates();
+        let file = {
+            let state = self.shared.lock();
+            ServiceFile {
+                progress: state.progress.clone(),
+                counters: state.counters.clone(),
+                limiter: self.shared.limiter.state(),
+            }
+        };
+        self.writer.flush()?;
+        let path = write_checkpoint(&self.checkpoints, updates, |dir| {
+            self.learner.save(dir)?;
+            std::fs::write(dir.join("service.json"), serde_json::to_vec(&file)?)?;
+            Ok(())
+        })?;
+        if self.schedule.keep_checkpoints > 0 {
+            prune_checkpoints(&self.checkpoints, self.schedule.keep_checkpoints)?;
+        }
+        Ok((path, updates))
+    }
+}

@@ -1,0 +1,59 @@
+//! What a learner and its clients agree on: the default port and URL, the largest message, the
+//! HTTP/2 windows, and the one way a client connects (TLS, token, limits); and server reflection.
+
+use std::path::Path;
+use std::time::Duration;
+
+use rewardmux_proto::v1::learner_client::LearnerClient;
+use tonic::service::interceptor::InterceptedService;
+use tonic::transport::Channel;
+
+use crate::ServiceError;
+use crate::auth::AttachToken;
+
+/// Largest gRPC message the learner accepts (a batch of 4096 Reacher transitions is ~0.5 MB).
+pub const MAX_MESSAGE_BYTES: usize = 16 << 20;
+
+/// The learner's gRPC port unless told otherwise (the CLI's default, the Kubernetes manifests').
+pub const DEFAULT_PORT: u16 = 50051;
+/// Where clients look for a learner unless told otherwise.
+pub const DEFAULT_URL: &str = "http://127.0.0.1:50051";
+
+/// HTTP/2 flow-control windows of the learner's connections. The 64 KiB default needs several round
+/// trips per large batch; flow control toward the rate limiter is the workers' credits, not these.
+pub const STREAM_WINDOW_BYTES: u32 = 4 << 20;
+/// Connection-wide window (all streams of one worker).
+pub const CONNECTION_WINDOW_BYTES: u32 = 16 << 20;
+
+/// A learner client that attaches the bearer token.
+pub type Client = LearnerClient<InterceptedService<Channel, AttachToken>>;
+
+/// A learner client over one connection to `url`: the learner's flow-control windows and message
+/// limit, TLS verified against `tls_ca` when given, and the bearer token on every request.
+pub async fn learner_client(url: &str, token: Option<&str>, tls_ca: Option<&Path>) -> Result<Client, ServiceError> {
+    let mut endpoint = tonic::transport::Endpoint::from_shared(url.to_owned())?
+        .connect_timeout(Duration::from_secs(5))
+        .initial_stream_window_size(STREAM_WINDOW_BYTES)
+        .initial_connection_window_size(CONNECTION_WINDOW_BYTES);
+    if let Some(ca) = tls_ca {
+        let pem = std::fs::read(ca).map_err(ServiceError::read(ca))?;
+        let tls = tonic::transport::ClientTlsConfig::new().ca_certificate(tonic::transport::Certificate::from_pem(pem));
+        endpoint = endpoint.tls_config(tls)?;
+    }
+    let channel = endpoint.connect().await?;
+    Ok(LearnerClient::with_interceptor(channel, AttachToken::new(token)?)
+        .max_decoding_message_size(MAX_MESSAGE_BYTES)
+        .max_encoding_message_size(MAX_MESSAGE_BYTES))
+}
+
+/// Server reflection for `rewardmux.v1` and `grpc.health.v1`, so stock clients (grpcurl, grpcio) can
+/// discover both services.
+pub fn reflection_service() -> Result<
+    tonic_reflection::server::v1::ServerReflectionServer<impl tonic_reflection::server::v1::ServerReflection>,
+    ServiceError,
+> {
+    Ok(tonic_reflection::server::Builder::configure()
+        .register_encoded_file_descriptor_set(rewardmux_proto::FILE_DESCRIPTOR_SET)
+        .register_encoded_file_descriptor_set(tonic_health::pb::FILE_DESCRIPTOR_SET)
+        .build_v1()?)
+}
