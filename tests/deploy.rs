@@ -14,7 +14,7 @@ use rewardmux_service::metrics::{DEFAULT_METRICS_PORT, METRICS_PATH};
 use rewardmux_service::transport::DEFAULT_PORT as LEARNER_PORT;
 use rewardmux_service::worker::DEFAULT_STATUS_PORT as WORKER_STATUS_PORT;
 use serde_json::Value;
-use support::{bin, http_get, metrics_host, serving, spawn_announcing};
+use support::{bin, http_get, lean_worker, metrics_host, serving, spawn_announcing};
 
 fn root() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../..")
@@ -92,8 +92,12 @@ impl Manifests {
 
 /// `--name=value` arguments (and bare flags, as "") of a container.
 fn flags(container: &Value) -> BTreeMap<String, String> {
-    container["args"].as_array().unwrap()[1..]
+    // The learner's first argument is its subcommand; the lean worker has none.
+    container["args"]
+        .as_array()
+        .unwrap()
         .iter()
+        .filter(|a| a.as_str().unwrap().starts_with("--"))
         .map(|a| {
             let a = a.as_str().unwrap();
             let (name, value) = a.split_once('=').unwrap_or((a, ""));
@@ -187,7 +191,7 @@ fn every_port_probe_and_path_matches_what_the_binary_serves() {
     let deployment = m.get("Deployment");
     let worker = m.container("Deployment");
     let worker_args = flags(worker);
-    assert_eq!(worker["args"][0], "worker");
+    assert!(worker["args"][0].as_str().unwrap().starts_with("--"), "the lean binary takes no subcommand");
     let learner_url = format!(
         "http://{}-0.{}:{grpc}",
         sts["metadata"]["name"].as_str().unwrap(),
@@ -201,13 +205,18 @@ fn every_port_probe_and_path_matches_what_the_binary_serves() {
         assert_eq!(worker[probe]["grpc"]["port"].as_u64(), Some(u64::from(status)), "{probe}");
     }
     check_token(&deployment["spec"]["template"]["spec"], worker, &worker_args);
-    assert_eq!(learner["image"], worker["image"]);
+    let tag = |image: &Value| image.as_str().unwrap().split_once(':').unwrap().1.to_owned();
+    assert_eq!(worker["image"].as_str().unwrap().split(':').next(), Some("rewardmux-worker"));
+    assert_eq!(tag(&learner["image"]), tag(&worker["image"]), "both images from one build");
 
-    // The image runs as the user the pods demand and exposes these ports.
+    // Both images run as the user the pods demand and expose these ports.
     let dockerfile = std::fs::read_to_string(root().join("deploy/docker/Dockerfile")).unwrap();
     let user = pod["securityContext"]["runAsUser"].as_u64().unwrap();
-    assert!(dockerfile.contains(&format!("USER {user}:{user}")), "Dockerfile USER is {user}");
+    assert_eq!(dockerfile.matches(&format!("USER {user}:{user}")).count(), 2, "Dockerfile USER is {user}");
     assert!(dockerfile.contains(&format!("EXPOSE {grpc} {status} {metrics}")));
+    let worker_stage = &dockerfile[dockerfile.find("FROM scratch AS worker").expect("a worker target")..];
+    assert!(worker_stage.contains(&format!("EXPOSE {status} {metrics}")));
+    assert!(worker_stage.contains("ENTRYPOINT [\"/usr/local/bin/rewardmux-worker\"]"));
 }
 
 /// `arg` with the container's addresses and paths mapped onto this machine.
@@ -266,7 +275,8 @@ fn the_binary_serves_the_probes_and_metrics_with_the_manifests_arguments() {
             if a.starts_with("--learner=") { format!("--learner={url}") } else { local(a, &paths) }
         })
         .collect();
-    let (_worker, lines) = spawn_announcing(bin().args(&worker_args), &["worker status on ", "metrics on http://"]);
+    let (_worker, lines) =
+        spawn_announcing(lean_worker().args(&worker_args), &["worker status on ", "metrics on http://"]);
     let worker_status = format!("http://{}", lines[0]);
     let worker_metrics = metrics_host(&lines[1]);
 
@@ -306,5 +316,40 @@ fn the_image_copies_every_native_library_the_binary_loads() {
     for path in native {
         let relative = &path[path.find(".native/").unwrap()..];
         assert!(dockerfile.contains(relative), "the Dockerfile does not copy {relative}");
+    }
+}
+
+#[test]
+fn the_worker_image_root_streams_to_a_real_learner() {
+    // The worker image is scratch plus what scripts/worker-image-root.sh assembles: run the worker from
+    // that folder as its root (chroot, as root in CI), against a learner on loopback.
+    let image = tempfile::tempdir().unwrap();
+    let worker_bin = lean_worker().get_program().to_owned();
+    let out =
+        Command::new(root().join("scripts/worker-image-root.sh")).arg(&worker_bin).arg(image.path()).output().unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let bytes: u64 = String::from_utf8(out.stdout).unwrap().trim().parse().unwrap();
+    assert!(bytes < 60 << 20, "the worker image is {bytes} bytes");
+    let run = tempfile::tempdir().unwrap();
+    let config = root().join("configs/default.toml");
+    let learner_args = ["learner", "--listen", "127.0.0.1:0", "--run-dir"];
+    let (_learner, lines) =
+        spawn_announcing(bin().args(learner_args).arg(run.path()).arg("--config").arg(&config), &["listening on "]);
+    let url = format!("http://{}", lines[0]);
+    let mut chrooted = Command::new("chroot");
+    chrooted.arg(image.path()).args(["/usr/local/bin/rewardmux-worker", "--learner", &url, "--name", "chrooted"]);
+    let _worker = support::Proc(chrooted.env("LD_LIBRARY_PATH", "/opt/rewardmux/lib").spawn().unwrap());
+    let start = Instant::now();
+    loop {
+        let out = bin().args(["status", "--json", "--learner", &url]).output().unwrap();
+        let status: Value = serde_json::from_slice(&out.stdout).unwrap_or(Value::Null);
+        let streamed = status["workers"]
+            .as_array()
+            .is_some_and(|w| w.iter().any(|w| w["name"] == "chrooted" && w["env_steps"].as_u64().unwrap_or(0) > 0));
+        if streamed {
+            break;
+        }
+        assert!(start.elapsed() < Duration::from_secs(60), "the chrooted worker never streamed: {status}");
+        std::thread::sleep(Duration::from_millis(200));
     }
 }

@@ -1,7 +1,12 @@
 # syntax=docker/dockerfile:1
-# The rewardmux binary with the native libraries it loads (libtorch 2.13 CPU, MuJoCo 3.17), fetched by
-# the project's own scripts/setup.sh from PyPI wheels, on a slim runtime image as a non-root user.
-#   docker build -f deploy/docker/Dockerfile -t rewardmux:0.1.0 .
+# Two images from one build:
+# - rewardmux (the default target): the rewardmux binary with the native libraries it loads (libtorch 2.13
+#   CPU, MuJoCo 3.17), fetched by scripts/setup.sh from PyPI wheels, on a slim runtime image, non-root;
+#   the learner, experiments and every other command.
+#     docker build -f deploy/docker/Dockerfile -t rewardmux:0.1.0 .
+# - rewardmux-worker (target `worker`): the lean rollout worker alone, FROM scratch with exactly the
+#   libraries it loads (no libtorch, no shell); see scripts/worker-image-root.sh.
+#     docker build -f deploy/docker/Dockerfile --target worker -t rewardmux-worker:0.1.0 .
 # The build stage needs crates.io and PyPI; the runtime image needs nothing from outside.
 
 FROM rust:1.95-bookworm AS build
@@ -11,7 +16,8 @@ RUN apt-get update \
 WORKDIR /src
 COPY . .
 RUN scripts/setup.sh \
- && cargo build --release --locked -p rewardmux
+ && cargo build --release --locked -p rewardmux -p rewardmux-worker \
+ && scripts/worker-image-root.sh target/release/rewardmux-worker /out/worker-root
 # The binary's rpath names /src/.native, which the runtime image does not have: the libraries it
 # needs (see `ldd target/release/rewardmux`) move to /opt/rewardmux/lib and LD_LIBRARY_PATH finds them.
 RUN mkdir -p /out/lib \
@@ -19,6 +25,15 @@ RUN mkdir -p /out/lib \
  && cp -L .native/libtorch/lib/libtorch_cpu.so .native/libtorch/lib/libc10.so .native/libtorch/lib/libtorch.so \
           .native/libtorch/lib/libgomp.so.1 .native/libtorch/lib/libcudart.so.13 .native/libtorch/lib/libcupti.so.13 \
           .native/mujoco/libmujoco.so.3.17.0 /out/lib/
+
+FROM scratch AS worker
+COPY --from=build /out/worker-root/ /
+ENV LD_LIBRARY_PATH=/opt/rewardmux/lib
+USER 10001:10001
+# Worker status and health, Prometheus metrics.
+EXPOSE 50052 9464
+ENTRYPOINT ["/usr/local/bin/rewardmux-worker"]
+CMD ["--help"]
 
 FROM debian:bookworm-slim AS runtime
 # fonts-dejavu-core: the text of `rewardmux report`'s figures.

@@ -1,8 +1,10 @@
 # Rollout workers: the replica count is the scaling knob. Each registers with the learner pod, streams
 # transitions and receives weights; a restarted or rescheduled worker simply registers again.
 #
-# Sizing (scripts/measure-footprint.sh, 2 cores, noisy): peak RSS 120-126 MiB; CPU 0.03 cores at
-# CartPole's 680 steps/s and 0.07 at Reacher's: the learner's update rate, not the workers, bounds a run.
+# The image is the lean worker (deploy/docker/Dockerfile, target `worker`): no libtorch, ~19.5 MB.
+# Sizing (scripts/measure-footprint.sh, 2 cores, noisy): peak RSS 11 MiB for CartPole (the libtorch-linked
+# `rewardmux worker` took 119 MiB in the same run); CPU 0.01-0.07 cores: the learner's update rate, not
+# the workers, bounds a run.
 apiVersion: apps/v1
 kind: Deployment
 metadata:
@@ -32,9 +34,8 @@ spec:
         runAsGroup: 10001
       containers:
         - name: worker
-          image: rewardmux:0.1.0
+          image: rewardmux-worker:0.1.0
           args:
-            - worker
             - --learner=http://rewardmux-learner-0.rewardmux-learner:50051
             - --num-envs=4
             - --listen=0.0.0.0:50052
@@ -63,10 +64,10 @@ spec:
           resources:
             requests:
               cpu: 250m
-              memory: 256Mi
+              memory: 32Mi
             limits:
               cpu: "1"
-              memory: 512Mi
+              memory: 128Mi
           securityContext:
             allowPrivilegeEscalation: false
             readOnlyRootFilesystem: true

@@ -22,6 +22,14 @@ pub fn bin() -> Command {
     Command::new(env!("CARGO_BIN_EXE_rewardmux"))
 }
 
+/// The lean `rewardmux-worker` binary, built beside `rewardmux` by `cargo test --workspace` (its own
+/// package's tests need it).
+pub fn lean_worker() -> Command {
+    let path = std::path::Path::new(env!("CARGO_BIN_EXE_rewardmux")).with_file_name("rewardmux-worker");
+    assert!(path.exists(), "{} is missing: run the tests with --workspace", path.display());
+    Command::new(path)
+}
+
 /// Runs the binary with `args` to completion.
 pub fn rewardmux(args: &[&str]) -> Output {
     bin().args(args).output().expect("binary runs")

@@ -1,6 +1,6 @@
 //! `rewardmux learner | worker | status | checkpoint | run`: the distributed service from the shell.
 
-use std::io::{BufRead, BufReader};
+use std::io::{BufRead, BufReader, Write};
 use std::net::SocketAddr;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
@@ -9,6 +9,8 @@ use std::time::Duration;
 use anyhow::{Context, Result, bail};
 use indicatif::{ProgressBar, ProgressStyle};
 use rewardmux_actor::RunConfig;
+use rewardmux_actor::config::Budget;
+use rewardmux_learn::metrics::{CONVERGENCE_WINDOW, convergence};
 use rewardmux_learner::{LearnerOptions, start_learner};
 use rewardmux_proto::v1;
 use rewardmux_service::auth::load_token;
@@ -75,12 +77,13 @@ async fn client(target: &Target<'_>) -> Result<Client> {
         .with_context(|| format!("connecting to {}", target.url))
 }
 
-fn print_status(s: &v1::LearnerStatus, json: bool) -> Result<()> {
+fn print_status(out: &mut impl Write, s: &v1::LearnerStatus, json: bool) -> std::io::Result<()> {
     if json {
-        println!("{}", serde_json::to_string(&status_json(s))?);
+        writeln!(out, "{}", status_json(s))?;
         return Ok(());
     }
-    println!(
+    writeln!(
+        out,
         "env steps {} | updates {} | episodes {} | moving avg {:.1} (best {:.1}, peak at episode {}) | replay {}/{}",
         s.env_steps,
         s.updates,
@@ -90,17 +93,20 @@ fn print_status(s: &v1::LearnerStatus, json: bool) -> Result<()> {
         s.convergence_episode,
         s.replay_len,
         s.replay_capacity
-    );
-    println!(
+    )?;
+    writeln!(
+        out,
         "ingest {:.0}/s | updates {:.0}/s | weights v{} | rejected {} | selection {:?}",
         s.ingest_per_s, s.updates_per_s, s.weights_version, s.rejected_batches, s.selection_fraction
-    );
-    println!(
+    )?;
+    writeln!(
+        out,
         "losses: td {:.4} actor {:.4} selector {:.4} | rate limiter: {}",
         s.td_loss, s.actor_loss, s.selector_loss, s.rate_limiter
-    );
+    )?;
     for w in &s.workers {
-        println!(
+        writeln!(
+            out,
             "  worker {} {:<20} {} envs {} steps {} lag {}",
             w.worker_id,
             w.name,
@@ -108,7 +114,7 @@ fn print_status(s: &v1::LearnerStatus, json: bool) -> Result<()> {
             w.num_envs,
             w.env_steps,
             w.policy_lag
-        );
+        )?;
     }
     Ok(())
 }
@@ -130,16 +136,25 @@ fn status_json(s: &v1::LearnerStatus) -> serde_json::Value {
     })
 }
 
+/// A reader that stopped reading (`rewardmux status --watch | head`) ends the command quietly.
+fn quiet_broken_pipe(written: std::io::Result<()>) -> Result<()> {
+    match written {
+        Err(e) if e.kind() == std::io::ErrorKind::BrokenPipe => std::process::exit(0),
+        other => Ok(other?),
+    }
+}
+
 /// Prints the learner's status once, or every second with `watch`.
 pub fn status(target: &Target<'_>, watch: bool, json: bool) -> Result<()> {
     runtime()?.block_on(async move {
         let mut client = client(target).await?;
         if !watch {
-            return print_status(&client.get_status(v1::StatusRequest {}).await?.into_inner(), json);
+            let status = client.get_status(v1::StatusRequest {}).await?.into_inner();
+            return quiet_broken_pipe(print_status(&mut std::io::stdout().lock(), &status, json));
         }
         let mut stream = client.watch_status(v1::WatchStatusRequest { interval_ms: 1000 }).await?.into_inner();
         while let Some(s) = stream.next().await {
-            print_status(&s?, json)?;
+            quiet_broken_pipe(print_status(&mut std::io::stdout().lock(), &s?, json))?;
         }
         Ok(())
     })
@@ -164,6 +179,79 @@ impl Drop for ChildGuard {
     }
 }
 
+/// Starts `rewardmux learner` on a free loopback port writing to `out`; returns it and its URL.
+fn spawn_learner(exe: &Path, config_file: &Path, out: &Path) -> Result<(ChildGuard, String)> {
+    let mut learner = Command::new(exe)
+        .args(["learner", "--listen", "127.0.0.1:0", "--config"])
+        .arg(config_file)
+        .arg("--run-dir")
+        .arg(out)
+        .stdout(Stdio::piped())
+        .spawn()
+        .context("starting the learner process")?;
+    let stdout = learner.stdout.take().context("learner stdout")?;
+    let learner = ChildGuard(learner);
+    let mut first = String::new();
+    BufReader::new(stdout).read_line(&mut first)?;
+    let addr =
+        first.trim().strip_prefix("listening on ").with_context(|| format!("learner said {first:?}"))?.to_owned();
+    Ok((learner, format!("http://{addr}")))
+}
+
+/// Shows the learner's progress toward `budget` until the run ends; Ctrl-C asks it to shut down
+/// gracefully (final checkpoint) instead.
+fn follow_progress(url: &str, budget: Budget) -> Result<()> {
+    runtime()?.block_on(async {
+        let cancel = cancel_on_signals();
+        let mut client = client(&Target { url, token_file: None, tls_ca: None }).await?;
+        let bar = ProgressBar::new(budget.total());
+        bar.set_style(ProgressStyle::with_template("{bar:40} {pos}/{len} {msg} [{elapsed_precise}<{eta_precise}]")?);
+        let mut stream = client.watch_status(v1::WatchStatusRequest { interval_ms: 500 }).await?.into_inner();
+        loop {
+            tokio::select! {
+                next = stream.next() => match next {
+                    Some(Ok(s)) => {
+                        bar.set_position(budget.used(s.episodes, s.env_steps));
+                        bar.set_message(format!("avg return {:.1} | {:.0} updates/s | {:.0} steps/s", s.recent_mean_return, s.updates_per_s, s.ingest_per_s));
+                    }
+                    _ => break,
+                },
+                () = cancel.cancelled() => {
+                    bar.set_message("stopping: final checkpoint…");
+                    // The learner may already be gone; the wait below tells how it ended.
+                    let _ = client.shutdown(v1::ShutdownRequest {}).await;
+                    break;
+                }
+            }
+        }
+        bar.finish_and_clear();
+        Ok(())
+    })
+}
+
+/// The run's final counts, from its final checkpoint (the last status streamed may be a moment older).
+fn report_counts(out: &Path, budget: Budget, seconds: f64) -> Result<()> {
+    let (progress, updates) = rewardmux_learner::final_progress(out)?;
+    let counted = budget.used(progress.episodes, progress.env_steps);
+    let why = if counted > budget.total() {
+        format!(
+            " ({counted} of a budget of {}: the episodes of the learner's last batch count together)",
+            budget.total()
+        )
+    } else {
+        String::new()
+    };
+    let peak = convergence(&progress.returns, CONVERGENCE_WINDOW)
+        .map_or(String::new(), |c| format!("; best 50-episode average {:.1} (peak at episode {})", c.value, c.episode));
+    println!(
+        "{} episodes, {} env steps, {updates} updates in {seconds:.1} s ({:.0} updates/s){peak}{why}",
+        progress.episodes,
+        progress.env_steps,
+        updates as f64 / seconds,
+    );
+    Ok(())
+}
+
 /// Starts a learner and `workers` workers as separate processes on loopback, shows progress, and stops
 /// at the budget or on Ctrl-C (gracefully: the learner writes its final checkpoint).
 pub fn run(config_path: Option<&Path>, config: &RunConfig, workers: usize, out: &Path) -> Result<()> {
@@ -180,21 +268,7 @@ pub fn run(config_path: Option<&Path>, config: &RunConfig, workers: usize, out: 
         }
     };
     let exe = std::env::current_exe()?;
-    let mut learner = Command::new(&exe)
-        .args(["learner", "--listen", "127.0.0.1:0", "--config"])
-        .arg(&config_file)
-        .arg("--run-dir")
-        .arg(out)
-        .stdout(Stdio::piped())
-        .spawn()
-        .context("starting the learner process")?;
-    let stdout = learner.stdout.take().context("learner stdout")?;
-    let mut learner = ChildGuard(learner);
-    let mut first = String::new();
-    BufReader::new(stdout).read_line(&mut first)?;
-    let addr =
-        first.trim().strip_prefix("listening on ").with_context(|| format!("learner said {first:?}"))?.to_owned();
-    let url = format!("http://{addr}");
+    let (mut learner, url) = spawn_learner(&exe, &config_file, out)?;
     let mut children: Vec<ChildGuard> = (0..workers)
         .map(|i| {
             Command::new(&exe)
@@ -205,35 +279,8 @@ pub fn run(config_path: Option<&Path>, config: &RunConfig, workers: usize, out: 
                 .context("starting a worker process")
         })
         .collect::<Result<_>>()?;
-    let budget = config.train.budget;
     let start = std::time::Instant::now();
-    let last = runtime()?.block_on(async {
-        let cancel = cancel_on_signals();
-        let mut client = client(&Target { url: &url, token_file: None, tls_ca: None }).await?;
-        let bar = ProgressBar::new(budget.total());
-        bar.set_style(ProgressStyle::with_template("{bar:40} {pos}/{len} {msg} [{elapsed_precise}<{eta_precise}]")?);
-        let mut stream = client.watch_status(v1::WatchStatusRequest { interval_ms: 500 }).await?.into_inner();
-        let mut last = None;
-        loop {
-            tokio::select! {
-                next = stream.next() => match next {
-                    Some(Ok(s)) => {
-                        bar.set_position(budget.used(s.episodes, s.env_steps));
-                        bar.set_message(format!("avg return {:.1} | {:.0} updates/s | {:.0} steps/s", s.recent_mean_return, s.updates_per_s, s.ingest_per_s));
-                        last = Some(s);
-                    }
-                    _ => break,
-                },
-                () = cancel.cancelled() => {
-                    bar.set_message("stopping: final checkpoint…");
-                    let _ = client.shutdown(v1::ShutdownRequest {}).await;
-                    break;
-                }
-            }
-        }
-        bar.finish_and_clear();
-        anyhow::Ok(last)
-    })?;
+    follow_progress(&url, config.train.budget)?;
     let status = learner.0.wait()?;
     for child in &mut children {
         // Workers stop when the learner announces the end; give them a moment, then stop them.
@@ -248,19 +295,7 @@ pub fn run(config_path: Option<&Path>, config: &RunConfig, workers: usize, out: 
     if !status.success() {
         bail!("the learner exited with {status}");
     }
-    if let Some(s) = last {
-        let seconds = start.elapsed().as_secs_f64();
-        println!(
-            "{} episodes, {} env steps, {} updates in {seconds:.1} s ({:.0} updates/s); best 50-episode average {:.1} \
-             (peak at episode {})",
-            s.episodes,
-            s.env_steps,
-            s.updates,
-            s.updates as f64 / seconds,
-            s.best_mean_return,
-            s.convergence_episode
-        );
-    }
+    report_counts(out, config.train.budget, start.elapsed().as_secs_f64())?;
     let title = format!("{} - {}", config.env.id, config.strategy.name());
     match crate::plot_cmd::run_folder_curve(out, &title) {
         Ok(png) => println!("learning curve: {}", png.display()),

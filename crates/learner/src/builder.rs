@@ -81,6 +81,15 @@ fn restore_or_start(
     Ok((file.progress, file.counters))
 }
 
+/// The progress and update count a finished (or stopped) run's latest checkpoint holds.
+pub fn final_progress(run_dir: &Path) -> Result<(Progress, u64), LearnerError> {
+    let folder = open_checkpoint(&run_dir.join(CHECKPOINTS_DIR))?;
+    let path = folder.join("service.json");
+    let text = std::fs::read(&path).map_err(ServiceError::read(path))?;
+    let file: ServiceFile = serde_json::from_slice(&text).map_err(rewardmux_learn::LearnError::from)?;
+    Ok((file.progress, file.updates))
+}
+
 fn write_file(path: PathBuf, text: &str) -> Result<(), LearnerError> {
     std::fs::write(&path, text).map_err(|source| LearnerError::Write { path, source })
 }

@@ -18,7 +18,7 @@ pub mod state;
 pub mod status;
 pub mod thread;
 
-pub use builder::{RunningLearner, start_learner};
+pub use builder::{RunningLearner, final_progress, start_learner};
 pub use options::LearnerOptions;
 
 use std::path::PathBuf;

@@ -27,6 +27,8 @@ pub struct ServiceFile {
     pub counters: ServiceCounters,
     /// The rate limiter's counts.
     pub limiter: RateLimiterState,
+    /// Updates done (also in the agent's tensors; here for readers without libtorch).
+    pub updates: u64,
 }
 
 /// The schedule the thread keeps, read from the config and options once by the builder.
@@ -183,6 +185,7 @@ impl LearnerThread {
                 progress: state.progress.clone(),
                 counters: state.counters.clone(),
                 limiter: self.shared.limiter.state(),
+                updates,
             }
         };
         self.writer.flush()?;

@@ -1,0 +1,161 @@
+//! How a run ends, with real processes on loopback: `rewardmux run` to its budget, the budget reached
+//! → final checkpoint → finished weights → workers exit by themselves, a graceful SIGTERM, the
+//! Checkpoint and Shutdown RPCs, and `rewardmux status` into a closed pipe.
+
+mod support;
+
+use std::io::{BufRead, BufReader};
+use std::path::Path;
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+
+use rewardmux_proto::v1;
+use rewardmux_proto::v1::learner_client::LearnerClient;
+use support::{Proc, bin, spawn_announcing};
+
+fn config(dir: &Path, budget: &str) -> std::path::PathBuf {
+    let path = dir.join("config-in.toml");
+    let text = format!(
+        "signals = \"paper-cartpole\"\n[env]\nid = \"CartPole-v1\"\n[agent]\nkind = \"dqn\"\nhidden = [16, 16]\n\
+         [strategy]\nkind = \"select\"\n[train]\nbudget = {budget}\n"
+    );
+    std::fs::write(&path, text).unwrap();
+    path
+}
+
+fn learner(dir: &Path, budget: &str, extra: &[&str]) -> (Proc, String) {
+    let config = config(dir, budget);
+    let run_dir = dir.join("run");
+    let mut cmd = bin();
+    cmd.args(["learner", "--listen", "127.0.0.1:0", "--config"]).arg(config).arg("--run-dir").arg(run_dir);
+    let (child, addr) = spawn_announcing(cmd.args(extra), &["listening on "]);
+    (child, format!("http://{}", addr[0]))
+}
+
+fn worker(url: &str) -> Proc {
+    Proc(bin().args(["worker", "--learner", url, "--num-envs", "2"]).stdout(Stdio::null()).spawn().unwrap())
+}
+
+/// Waits for `proc` to exit by itself within `limit`; its exit status.
+fn exits_within(proc: &mut Proc, limit: Duration, what: &str) -> std::process::ExitStatus {
+    let start = Instant::now();
+    loop {
+        if let Some(status) = proc.0.try_wait().unwrap() {
+            return status;
+        }
+        assert!(start.elapsed() < limit, "{what} did not exit within {limit:?}");
+        std::thread::sleep(Duration::from_millis(50));
+    }
+}
+
+async fn client(url: &str) -> LearnerClient<tonic::transport::Channel> {
+    LearnerClient::connect(url.to_owned()).await.unwrap()
+}
+
+fn rt() -> tokio::runtime::Runtime {
+    tokio::runtime::Builder::new_current_thread().enable_all().build().unwrap()
+}
+
+/// The latest checkpoint's `service.json`, after checking its manifest.
+fn final_service_file(run_dir: &Path) -> serde_json::Value {
+    let folder = rewardmux_learn::run_dir::open_checkpoint(&run_dir.join("checkpoints")).unwrap();
+    serde_json::from_slice(&std::fs::read(folder.join("service.json")).unwrap()).unwrap()
+}
+
+#[test]
+fn run_trains_to_its_budget_and_its_output_agrees_with_the_run_folder() {
+    let dir = tempfile::tempdir().unwrap();
+    let (config, out) = (config(dir.path(), "{ episodes = 40 }"), dir.path().join("run"));
+    let output =
+        bin().args(["run", "--workers", "2", "--config"]).arg(&config).arg("--out").arg(&out).output().unwrap();
+    let stdout = String::from_utf8(output.stdout).unwrap();
+    assert!(output.status.success(), "{stdout}{}", String::from_utf8_lossy(&output.stderr));
+    let said: u64 = stdout.split(" episodes,").next().unwrap().trim().parse().unwrap();
+    let rows = std::fs::read_to_string(out.join("episodes.csv")).unwrap();
+    let header = rows.lines().next().unwrap();
+    assert!(header.starts_with(rewardmux_learn::run_dir::EPISODE_COLUMNS), "{header}");
+    assert_eq!(rows.lines().count() as u64 - 1, said, "one row per episode the output counts");
+    assert_eq!(final_service_file(&out)["progress"]["episodes"], said);
+    assert!(said >= 40, "{stdout}");
+    assert_eq!(said > 40, stdout.contains("of a budget of 40"), "a count past the budget says why: {stdout}");
+    assert!(out.join("learning-curve.png").exists());
+}
+
+#[test]
+fn at_the_budget_the_learner_checkpoints_and_its_workers_exit_by_themselves() {
+    let dir = tempfile::tempdir().unwrap();
+    let (mut learner, url) = learner(dir.path(), "{ steps = 3000 }", &["--checkpoint-every", "0"]);
+    let mut workers = [worker(&url), worker(&url)];
+    assert!(exits_within(&mut learner, Duration::from_secs(120), "the learner").success());
+    for w in &mut workers {
+        assert!(exits_within(w, Duration::from_secs(20), "a worker").success(), "finished, not failed");
+    }
+    let saved = final_service_file(&dir.path().join("run"));
+    assert!(saved["progress"]["env_steps"].as_u64().unwrap() >= 3000, "{saved}");
+    assert!(saved["updates"].as_u64().unwrap() > 0);
+}
+
+#[test]
+fn sigterm_stops_the_learner_gracefully_with_a_final_checkpoint() {
+    let dir = tempfile::tempdir().unwrap();
+    let (mut learner, url) = learner(dir.path(), "{ steps = 100000000 }", &["--checkpoint-every", "0"]);
+    let mut w = worker(&url);
+    let start = Instant::now();
+    let updates = rt().block_on(async {
+        let mut c = client(&url).await;
+        loop {
+            let s = c.get_status(v1::StatusRequest {}).await.unwrap().into_inner();
+            if s.updates > 200 {
+                return s.updates;
+            }
+            assert!(start.elapsed() < Duration::from_secs(60), "no updates: {s:?}");
+            tokio::time::sleep(Duration::from_millis(100)).await;
+        }
+    });
+    let pid = learner.0.id().to_string();
+    assert!(Command::new("kill").args(["-TERM", &pid]).status().unwrap().success());
+    assert!(exits_within(&mut learner, Duration::from_secs(30), "the learner after SIGTERM").success());
+    assert!(exits_within(&mut w, Duration::from_secs(20), "the worker").success(), "told the run finished");
+    let saved = final_service_file(&dir.path().join("run"));
+    assert!(saved["updates"].as_u64().unwrap() >= updates, "the final checkpoint is from the stop: {saved}");
+}
+
+#[test]
+fn checkpoint_and_shutdown_rpcs_do_what_they_say() {
+    let dir = tempfile::tempdir().unwrap();
+    let (mut learner, url) = learner(dir.path(), "{ steps = 100000000 }", &["--checkpoint-every", "0"]);
+    let _w = worker(&url);
+    rt().block_on(async {
+        let mut c = client(&url).await;
+        let start = Instant::now();
+        while c.get_status(v1::StatusRequest {}).await.unwrap().into_inner().updates < 50 {
+            assert!(start.elapsed() < Duration::from_secs(60));
+            tokio::time::sleep(Duration::from_millis(100)).await;
+        }
+        let made = c.checkpoint(v1::CheckpointRequest {}).await.unwrap().into_inner();
+        let folder = std::path::PathBuf::from(&made.path);
+        rewardmux_learn::run_dir::verify_checkpoint(&folder).unwrap();
+        assert_eq!(folder.file_name().unwrap().to_str().unwrap(), format!("{:010}", made.updates));
+        c.shutdown(v1::ShutdownRequest {}).await.unwrap();
+    });
+    assert!(exits_within(&mut learner, Duration::from_secs(30), "the learner after Shutdown").success());
+}
+
+#[test]
+fn status_into_a_closed_pipe_ends_quietly() {
+    let dir = tempfile::tempdir().unwrap();
+    let (_learner, url) = learner(dir.path(), "{ steps = 100000000 }", &[]);
+    let mut status = bin()
+        .args(["status", "--watch", "--learner", &url])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut first = String::new();
+    BufReader::new(status.stdout.take().unwrap()).read_line(&mut first).unwrap();
+    assert!(first.starts_with("env steps "), "{first}");
+    // The reader is gone (as with `| head -1`): the next status line meets a closed pipe.
+    let output = status.wait_with_output().unwrap();
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert!(output.status.success() && !stderr.contains("panicked"), "{:?}: {stderr}", output.status);
+}
