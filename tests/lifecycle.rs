@@ -17,7 +17,7 @@ fn config(dir: &Path, budget: &str) -> std::path::PathBuf {
     let path = dir.join("config-in.toml");
     let text = format!(
         "signals = \"paper-cartpole\"\n[env]\nid = \"CartPole-v1\"\n[agent]\nkind = \"dqn\"\nhidden = [16, 16]\n\
-         [strategy]\nkind = \"select\"\n[train]\nbudget = {budget}\n"
+         [strategy]\nkind = \"select\"\n[train]\nnum_envs = 3\nbudget = {budget}\n"
     );
     std::fs::write(&path, text).unwrap();
     path
@@ -33,7 +33,8 @@ fn learner(dir: &Path, budget: &str, extra: &[&str]) -> (Proc, String) {
 }
 
 fn worker(url: &str) -> Proc {
-    Proc(bin().args(["worker", "--learner", url, "--num-envs", "2"]).stdout(Stdio::null()).spawn().unwrap())
+    // No --num-envs: the worker steps the run config's train.num_envs copies.
+    Proc(bin().args(["worker", "--learner", url]).stdout(Stdio::null()).spawn().unwrap())
 }
 
 /// Waits for `proc` to exit by itself within `limit`; its exit status.
@@ -128,10 +129,15 @@ fn checkpoint_and_shutdown_rpcs_do_what_they_say() {
     rt().block_on(async {
         let mut c = client(&url).await;
         let start = Instant::now();
-        while c.get_status(v1::StatusRequest {}).await.unwrap().into_inner().updates < 50 {
+        let status = loop {
+            let s = c.get_status(v1::StatusRequest {}).await.unwrap().into_inner();
+            if s.updates >= 50 {
+                break s;
+            }
             assert!(start.elapsed() < Duration::from_secs(60));
             tokio::time::sleep(Duration::from_millis(100)).await;
-        }
+        };
+        assert_eq!(status.workers[0].num_envs, 3, "the run config's num_envs reaches the worker");
         let made = c.checkpoint(v1::CheckpointRequest {}).await.unwrap().into_inner();
         let folder = std::path::PathBuf::from(&made.path);
         rewardmux_learn::run_dir::verify_checkpoint(&folder).unwrap();

@@ -6,65 +6,26 @@
 //! from its newest checkpoint (episodes in progress restart; rows written after that checkpoint are cut
 //! away first). `DIR/invocations.jsonl` records every invocation's command, cores and wall time.
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::sync::Mutex;
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result, bail};
 use indicatif::{MultiProgress, ProgressBar, ProgressStyle};
-use rewardmux_learn::experiment::{ExperimentConfig, PlannedRun};
+use rewardmux_learn::experiment::PlannedRun;
 use rewardmux_learn::metrics::{CONVERGENCE_WINDOW, moving_average};
-use rewardmux_learn::run_dir::{RunWriter, has_checkpoint, prune_checkpoints};
+use rewardmux_learn::run_dir::{NETWORKS_FILE, RunWriter, SUMMARY_FILE, has_checkpoint, prune_checkpoints};
+
+use crate::experiment_dir::{CompletedRun, Invocation, completed, load_experiment, run_dir};
 use rewardmux_learn::{RunSummary, Trainer};
 use serde::{Deserialize, Serialize};
-
-/// `summary.json` of a complete run: the trainer's summary and the wall time over all invocations.
-#[derive(Debug, Serialize, Deserialize)]
-pub struct CompletedRun {
-    /// Episodes finished.
-    pub episodes: u64,
-    /// Environment steps.
-    pub env_steps: u64,
-    /// Gradient updates.
-    pub updates: u64,
-    /// Seconds of training, summed over resumptions.
-    pub wall_seconds: f64,
-    /// How often the run was resumed from a checkpoint.
-    pub resumes: u32,
-}
-
-/// The trained networks of a complete run (see `Agent::save_networks`).
-pub const NETWORKS_FILE: &str = "networks.safetensors";
 
 /// `progress.json`, written with every checkpoint: what [`CompletedRun`] adds up across resumptions.
 #[derive(Debug, Default, Serialize, Deserialize)]
 struct Progress {
     wall_seconds: f64,
     resumes: u32,
-}
-
-/// Reads and checks an experiment file.
-pub fn load_experiment(path: &Path) -> Result<(String, ExperimentConfig)> {
-    let text = std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
-    let config = ExperimentConfig::from_toml(&text).with_context(|| format!("in {}", path.display()))?;
-    Ok((text, config))
-}
-
-/// Where run `name` of the experiment in `dir` lives.
-pub fn run_dir(dir: &Path, name: &str) -> PathBuf {
-    dir.join("runs").join(name)
-}
-
-/// Whether a run finished (its `summary.json` exists and parses).
-pub fn completed(dir: &Path) -> Option<CompletedRun> {
-    serde_json::from_slice(&std::fs::read(dir.join("summary.json")).ok()?).ok()
-}
-
-/// `runs/<file stem>`: the same experiment file resumes into the same folder by default.
-pub fn default_out(config: &Path) -> PathBuf {
-    let stem = config.file_stem().map_or_else(|| "experiment".into(), |s| s.to_string_lossy().into_owned());
-    PathBuf::from("runs").join(stem)
 }
 
 /// Runs every incomplete run of the experiment at `config_path` into `out`, then writes the report.
@@ -180,7 +141,7 @@ fn train_run(run: &PlannedRun, dir: &Path, checkpoint_every: Duration, bar: &Pro
     let RunSummary { episodes, env_steps, updates, .. } = trainer.summary();
     let done =
         CompletedRun { episodes, env_steps, updates, wall_seconds: progress.wall_seconds, resumes: progress.resumes };
-    write_atomically(&dir.join("summary.json"), &serde_json::to_vec_pretty(&done)?)
+    write_atomically(&dir.join(SUMMARY_FILE), &serde_json::to_vec_pretty(&done)?)
 }
 
 fn save(trainer: &mut Trainer, dir: &Path, progress: &Progress) -> Result<()> {
@@ -196,21 +157,6 @@ fn write_atomically(path: &Path, bytes: &[u8]) -> Result<()> {
     let tmp = path.with_extension("tmp");
     std::fs::write(&tmp, bytes)?;
     std::fs::rename(&tmp, path).with_context(|| format!("writing {}", path.display()))
-}
-
-/// One line of `invocations.jsonl`.
-#[derive(Debug, Serialize, Deserialize)]
-pub struct Invocation {
-    /// The command line.
-    pub command: String,
-    /// Cores this machine reports.
-    pub cores: usize,
-    /// Runs trained at the same time.
-    pub parallel: usize,
-    /// Runs this invocation started or continued.
-    pub runs: usize,
-    /// Wall-clock seconds of the invocation.
-    pub wall_seconds: f64,
 }
 
 fn record_invocation(out: &Path, elapsed: Duration, parallel: usize, runs: usize) -> Result<()> {

@@ -3,6 +3,7 @@
 mod bench_cmd;
 mod env_cmd;
 mod experiment_cmd;
+mod experiment_dir;
 mod plot_cmd;
 mod report_cmd;
 mod service_cmd;
@@ -44,42 +45,7 @@ enum Command {
         out: Option<PathBuf>,
     },
     /// Serve a learner: replay, training, weights push, status (gRPC).
-    Learner {
-        /// Run config (TOML).
-        #[arg(long)]
-        config: PathBuf,
-        /// Address to listen on (port 0 picks a free port; the first stdout line names it).
-        #[arg(long, default_value_t = SocketAddr::from(([127, 0, 0, 1], learner::DEFAULT_PORT)))]
-        listen: SocketAddr,
-        /// Run folder for metrics and checkpoints (a fresh run).
-        #[arg(long, default_value = "runs/learner", conflicts_with = "resume")]
-        run_dir: PathBuf,
-        /// Continue the run in this folder from its latest checkpoint.
-        #[arg(long)]
-        resume: Option<PathBuf>,
-        /// With --run-dir: continue from its latest checkpoint when it has one, else start there (for
-        /// supervisors such as Kubernetes that restart the same command).
-        #[arg(long, conflicts_with = "resume")]
-        auto_resume: bool,
-        /// Serve Prometheus metrics over HTTP at /metrics on this address (off unless given).
-        #[arg(long)]
-        metrics_listen: Option<SocketAddr>,
-        /// File holding the bearer token clients must send (else $REWARDMUX_TOKEN, else none).
-        #[arg(long)]
-        token_file: Option<PathBuf>,
-        /// Updates between periodic checkpoints (0: only on shutdown and request).
-        #[arg(long, default_value_t = 5000)]
-        checkpoint_every: u64,
-        /// Checkpoints kept on disk, newest first (0: all).
-        #[arg(long, default_value_t = 3)]
-        keep_checkpoints: usize,
-        /// Serve TLS with this PEM certificate chain (needs --tls-key).
-        #[arg(long, requires = "tls_key")]
-        tls_cert: Option<PathBuf>,
-        /// The PEM private key of --tls-cert.
-        #[arg(long, requires = "tls_cert")]
-        tls_key: Option<PathBuf>,
-    },
+    Learner(LearnerFlags),
     /// Run a rollout worker for a learner (the lean `rewardmux-worker` binary takes the same flags).
     Worker(rewardmux_worker::WorkerArgs),
     /// Show a learner's status.
@@ -148,6 +114,45 @@ enum Command {
     },
 }
 
+/// The flags of `rewardmux learner`.
+#[derive(clap::Args)]
+struct LearnerFlags {
+    /// Run config (TOML).
+    #[arg(long)]
+    config: PathBuf,
+    /// Address to listen on (port 0 picks a free port; the first stdout line names it).
+    #[arg(long, default_value_t = SocketAddr::from(([127, 0, 0, 1], learner::DEFAULT_PORT)))]
+    listen: SocketAddr,
+    /// Run folder for metrics and checkpoints (a fresh run).
+    #[arg(long, default_value = "runs/learner", conflicts_with = "resume")]
+    run_dir: PathBuf,
+    /// Continue the run in this folder from its latest checkpoint.
+    #[arg(long)]
+    resume: Option<PathBuf>,
+    /// With --run-dir: continue from its latest checkpoint when it has one, else start there (for
+    /// supervisors such as Kubernetes that restart the same command).
+    #[arg(long, conflicts_with = "resume")]
+    auto_resume: bool,
+    /// Serve Prometheus metrics over HTTP at /metrics on this address (off unless given).
+    #[arg(long)]
+    metrics_listen: Option<SocketAddr>,
+    /// File holding the bearer token clients must send (else $REWARDMUX_TOKEN, else none).
+    #[arg(long)]
+    token_file: Option<PathBuf>,
+    /// Updates between periodic checkpoints (0: only on shutdown and request).
+    #[arg(long, default_value_t = 5000)]
+    checkpoint_every: u64,
+    /// Checkpoints kept on disk, newest first (0: all).
+    #[arg(long, default_value_t = 3)]
+    keep_checkpoints: usize,
+    /// Serve TLS with this PEM certificate chain (needs --tls-key).
+    #[arg(long, requires = "tls_key")]
+    tls_cert: Option<PathBuf>,
+    /// The PEM private key of --tls-cert.
+    #[arg(long, requires = "tls_cert")]
+    tls_key: Option<PathBuf>,
+}
+
 #[derive(Subcommand)]
 enum BenchCommand {
     /// Transitions per second streamed into a real learner's replay over loopback.
@@ -203,6 +208,30 @@ enum EnvCommand {
     },
 }
 
+/// `rewardmux learner`: reads the config, resolves `--resume`/`--auto-resume`, serves.
+fn learner(flags: LearnerFlags) -> anyhow::Result<()> {
+    let config = train_cmd::load_config(&flags.config)?;
+    let (run_dir, resume) = match flags.resume {
+        Some(dir) => (dir, true),
+        None => {
+            let checkpoints = flags.run_dir.join(rewardmux_learn::run_dir::CHECKPOINTS_DIR);
+            let checkpointed = rewardmux_learn::run_dir::has_checkpoint(&checkpoints);
+            (flags.run_dir, flags.auto_resume && checkpointed)
+        }
+    };
+    let args = service_cmd::LearnerArgs {
+        listen: flags.listen,
+        run_dir,
+        resume,
+        token_file: flags.token_file.as_deref(),
+        checkpoint_every: flags.checkpoint_every,
+        keep_checkpoints: flags.keep_checkpoints,
+        tls: flags.tls_cert.zip(flags.tls_key),
+        metrics_listen: flags.metrics_listen,
+    };
+    service_cmd::learner(config, args)
+}
+
 /// `rewardmux run`'s config when none is given.
 const DEFAULT_CONFIG: &str = include_str!("../../../configs/default.toml");
 
@@ -224,41 +253,7 @@ fn main() -> ExitCode {
             let out = out.unwrap_or_else(|| train_cmd::fresh_run_dir("run"));
             loaded.and_then(|c| service_cmd::run(config.as_deref(), &c, workers, &out))
         }
-        Command::Learner {
-            config,
-            listen,
-            run_dir,
-            resume,
-            auto_resume,
-            metrics_listen,
-            token_file,
-            checkpoint_every,
-            keep_checkpoints,
-            tls_cert,
-            tls_key,
-        } => train_cmd::load_config(&config).and_then(|c| {
-            let (run_dir, resume) = match resume {
-                Some(dir) => (dir, true),
-                None => {
-                    let checkpointed = rewardmux_learn::run_dir::has_checkpoint(
-                        &run_dir.join(rewardmux_learn::run_dir::CHECKPOINTS_DIR),
-                    );
-                    (run_dir, auto_resume && checkpointed)
-                }
-            };
-            let tls = tls_cert.zip(tls_key);
-            let args = service_cmd::LearnerArgs {
-                listen,
-                run_dir,
-                resume,
-                token_file: token_file.as_deref(),
-                checkpoint_every,
-                keep_checkpoints,
-                tls,
-                metrics_listen,
-            };
-            service_cmd::learner(c, args)
-        }),
+        Command::Learner(flags) => learner(flags),
         Command::Worker(args) => rewardmux_worker::run(args),
         Command::Status { learner, watch, json, token_file, tls_ca } => {
             let target =
@@ -275,7 +270,7 @@ fn main() -> ExitCode {
             train_cmd::load_config(&config).and_then(|c| train_cmd::train(c, &out, quiet))
         }
         Command::Experiment { config, out, parallel } => {
-            let out = out.unwrap_or_else(|| experiment_cmd::default_out(&config));
+            let out = out.unwrap_or_else(|| experiment_dir::default_out(&config));
             experiment_cmd::experiment(&config, &out, parallel)
         }
         Command::Report { dir } => report_cmd::report(&dir).map(|path| println!("report: {}", path.display())),

@@ -12,9 +12,12 @@ use anyhow::{Context, Result};
 use rewardmux_actor::RunConfig;
 use rewardmux_envs::Env;
 use rewardmux_learn::Trainer;
+use rewardmux_learn::experiment::ExperimentConfig;
 use rewardmux_learn::metrics::{CONVERGENCE_WINDOW, Convergence, Spread, convergence, moving_average};
 
-use crate::experiment_cmd::{CompletedRun, Invocation, NETWORKS_FILE, completed, load_experiment, run_dir};
+use rewardmux_learn::run_dir::{EPISODES_FILE, NETWORKS_FILE};
+
+use crate::experiment_dir::{CompletedRun, completed, load_experiment, read_invocations, run_dir};
 use crate::plot_cmd::{CurveBand, SelectorMap, learning_curve_panels, read_returns, selector_map_figure};
 
 /// One complete run of a (cell, strategy).
@@ -32,9 +35,26 @@ struct StrategyResult {
     missing: usize,
 }
 
+/// Results of every (cell, strategy), in the experiment file's order.
+type Cells = Vec<Vec<StrategyResult>>;
+
 /// Writes `report.md`, `learning-curves.png` and the selector maps into `dir`; returns the report's path.
 pub fn report(dir: &Path) -> Result<PathBuf> {
     let (_, experiment) = load_experiment(&dir.join("experiment.toml"))?;
+    let cells = load_results(dir, &experiment)?;
+    let mut md = String::new();
+    convergence_table(&mut md, &experiment, &cells)?;
+    curves_section(&mut md, dir, &experiment, &cells)?;
+    selector_maps_section(&mut md, dir, &experiment, &cells)?;
+    runs_section(&mut md, &experiment, &cells)?;
+    invocations_section(&mut md, dir)?;
+    let path = dir.join("report.md");
+    std::fs::write(&path, md)?;
+    Ok(path)
+}
+
+/// The complete runs of every (cell, strategy, seed) under `dir`.
+fn load_results(dir: &Path, experiment: &ExperimentConfig) -> Result<Cells> {
     let mut cells = Vec::new();
     for (index, cell) in experiment.cells.iter().enumerate() {
         let mut strategies = Vec::new();
@@ -46,7 +66,7 @@ pub fn report(dir: &Path) -> Result<PathBuf> {
                     result.missing += 1;
                     continue;
                 };
-                let returns = read_returns(&folder.join("episodes.csv"))?;
+                let returns = read_returns(&folder.join(EPISODES_FILE))?;
                 let convergence = convergence(&returns, CONVERGENCE_WINDOW);
                 result.seeds.push(SeedResult { seed, returns, convergence, run });
             }
@@ -55,7 +75,11 @@ pub fn report(dir: &Path) -> Result<PathBuf> {
         cells.push(strategies);
     }
 
-    let mut md = String::new();
+    Ok(cells)
+}
+
+/// The introduction and the paper's convergence table.
+fn convergence_table(md: &mut String, experiment: &ExperimentConfig, cells: &Cells) -> Result<()> {
     writeln!(md, "# Experiment report\n")?;
     if !experiment.description.is_empty() {
         writeln!(md, "{}\n", experiment.description.trim())?;
@@ -74,7 +98,7 @@ pub fn report(dir: &Path) -> Result<PathBuf> {
          Converged return: median [IQR] | Best seed: episodes, return | Paper: episodes, return |"
     )?;
     writeln!(md, "|---|---|---|---|---|---|---|---|")?;
-    for (cell, strategies) in experiment.cells.iter().zip(&cells) {
+    for (cell, strategies) in experiment.cells.iter().zip(cells) {
         for s in strategies {
             let converged: Vec<Convergence> = s.seeds.iter().filter_map(|r| r.convergence).collect();
             let episodes: Vec<f64> = converged.iter().map(|c| c.episode as f64).collect();
@@ -100,11 +124,16 @@ pub fn report(dir: &Path) -> Result<PathBuf> {
         }
     }
 
+    Ok(())
+}
+
+/// The learning-curve figure and its section.
+fn curves_section(md: &mut String, dir: &Path, experiment: &ExperimentConfig, cells: &Cells) -> Result<()> {
     let curves = dir.join("learning-curves.png");
     let panels: Vec<(String, Vec<CurveBand>)> = experiment
         .cells
         .iter()
-        .zip(&cells)
+        .zip(cells)
         .map(|(cell, strategies)| (cell.label.clone(), strategies.iter().filter_map(curve_band).collect()))
         .collect();
     learning_curve_panels(&panels, &curves)?;
@@ -115,7 +144,12 @@ pub fn report(dir: &Path) -> Result<PathBuf> {
          range (over the episodes every complete seed has).\n\n![learning curves](learning-curves.png)"
     )?;
 
-    for (index, (cell, strategies)) in experiment.cells.iter().zip(&cells).enumerate() {
+    Ok(())
+}
+
+/// One selector-map figure and share table per cell with a 2-D state picture and `select` runs.
+fn selector_maps_section(md: &mut String, dir: &Path, experiment: &ExperimentConfig, cells: &Cells) -> Result<()> {
+    for (index, (cell, strategies)) in experiment.cells.iter().zip(cells).enumerate() {
         let Some(select) = strategies.iter().find(|s| s.strategy == "select") else { continue };
         let mut maps = Vec::new();
         for seed in &select.seeds {
@@ -148,6 +182,11 @@ pub fn report(dir: &Path) -> Result<PathBuf> {
         writeln!(md, "\n![selector map]({file})")?;
     }
 
+    Ok(())
+}
+
+/// One row per complete run.
+fn runs_section(md: &mut String, experiment: &ExperimentConfig, cells: &Cells) -> Result<()> {
     writeln!(md, "\n## Runs\n")?;
     writeln!(md, "| Run | Episodes | Env steps | Updates | Training wall time (s) | Resumed | Converged at, return |")?;
     writeln!(md, "|---|---|---|---|---|---|---|")?;
@@ -168,6 +207,11 @@ pub fn report(dir: &Path) -> Result<PathBuf> {
             }
         }
     }
+    Ok(())
+}
+
+/// What each invocation of the experiment ran, and the total wall time.
+fn invocations_section(md: &mut String, dir: &Path) -> Result<()> {
     let invocations = read_invocations(dir)?;
     if !invocations.is_empty() {
         writeln!(md, "\n## Invocations\n")?;
@@ -187,9 +231,7 @@ pub fn report(dir: &Path) -> Result<PathBuf> {
         let total: f64 = invocations.iter().map(|i| i.wall_seconds).sum();
         writeln!(md, "\nTotal wall time: {:.1} min.", total / 60.0)?;
     }
-    let path = dir.join("report.md");
-    std::fs::write(&path, md)?;
-    Ok(path)
+    Ok(())
 }
 
 /// `median [q1, q3]` with `digits` decimals, or a dash without data.
@@ -287,11 +329,6 @@ impl StateGrid {
         let at = |(lo, hi): (f64, f64), k: usize| lo + (hi - lo) * (k as f64 + 0.5) / self.cells as f64;
         (at(self.x_range, i), at(self.y_range, j))
     }
-}
-
-fn read_invocations(dir: &Path) -> Result<Vec<Invocation>> {
-    let Ok(text) = std::fs::read_to_string(dir.join("invocations.jsonl")) else { return Ok(Vec::new()) };
-    text.lines().map(|l| serde_json::from_str(l).context("invocations.jsonl")).collect()
 }
 
 #[cfg(test)]

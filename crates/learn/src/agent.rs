@@ -15,13 +15,14 @@ use std::collections::BTreeMap;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rewardmux_envs::Space;
-use tch::{Kind, Reduction, Tensor};
+use tch::{Kind, Tensor};
 
 use crate::mlp::{Mlp, OutputActivation};
 use crate::params::{AdamConfig, ParamLayout, ParamStore};
 use crate::replay::{ActionEncoding, StageSpec, StagedBatch, field};
 use crate::strategy::{
-    asr_weights, bootstrap, gradient_alignments, selected_shaping, selector_targets, td_difference, td_target,
+    asr_weights, bootstrap, ddpg_actor_loss, gradient_alignments, selected_shaping, selector_loss, selector_targets,
+    td_difference, td_loss, td_target,
 };
 use rewardmux_actor::config::{AgentConfig, AsrConfig, SelectConfig, StrategyConfig};
 use rewardmux_actor::policy::PolicyShape;
@@ -67,6 +68,33 @@ struct SelectScratch {
     shaping: Vec<f32>,
     choice: Vec<i64>,
     target: Vec<i64>,
+}
+
+/// What the value networks give one update.
+struct ValueTerms {
+    q_sa: Tensor,
+    next_value: Tensor,
+    actor_loss: Option<Tensor>,
+}
+
+/// What the strategy gives one update: F per transition, the selector's loss, and ΣF.
+struct ShapingTerms {
+    shaping: Tensor,
+    selector_loss: Option<Tensor>,
+    sum: f64,
+}
+
+/// Per-transition results of the last `select` update (see [`Agent::last_selection`]).
+#[derive(Debug, Clone, Copy)]
+pub struct SelectionExtras<'a> {
+    /// The selector's most probable signal per transition.
+    pub choice: &'a [i64],
+    /// The Eq. 6 target per transition.
+    pub target: &'a [i64],
+    /// The shaping reward F applied per transition.
+    pub shaping: &'a [f32],
+    /// The TD difference δ per transition.
+    pub delta: &'a [f32],
 }
 
 /// The networks and optimiser state of one run, and its update rule.
@@ -139,32 +167,8 @@ impl Agent {
             }
             _ => panic!("agent and action space disagree (RunConfig::validate rejects this)"),
         };
-        let action_width = encoding.width(action_space.flat_dim()) as i64;
-        let shaping = match strategy {
-            StrategyConfig::None => Shaping::Fixed { weights: vec![0.0; num_signals], scale: 0.0, asr: None },
-            StrategyConfig::Sum { weights, scale } => Shaping::Fixed {
-                weights: weights.clone().unwrap_or_else(|| vec![1.0; num_signals]),
-                scale: *scale,
-                asr: None,
-            },
-            StrategyConfig::Asr(c) => Shaping::Fixed {
-                // Until the first recomputation: equal weights, L2-normalised.
-                weights: vec![1.0 / (num_signals as f32).sqrt(); num_signals],
-                scale: c.scale,
-                asr: Some(c.clone()),
-            },
-            StrategyConfig::Select(c) => {
-                let selector_widths = widths(d + action_width, &c.hidden, num_signals as i64);
-                let selector =
-                    Mlp::build(&mut layout, "selector", &selector_widths, OutputActivation::Linear, c.lr, &mut rng);
-                Shaping::Select {
-                    selector,
-                    config: c.clone(),
-                    counts: vec![0; num_signals],
-                    scratch: SelectScratch::default(),
-                }
-            }
-        };
+        let selector_inputs = d + encoding.width(action_space.flat_dim()) as i64;
+        let shaping = build_shaping(strategy, num_signals, selector_inputs, &mut layout, &mut rng);
         Self {
             store: ParamStore::new(layout, AdamConfig::default(), with_target),
             values,
@@ -208,106 +212,32 @@ impl Agent {
 
     /// What staging must compute on the CPU for this agent (see [`StageSpec`]).
     pub fn stage_spec(&self) -> StageSpec<'_> {
-        let (scale, weights, c_eps) = match &self.shaping {
-            Shaping::Fixed { weights, scale, .. } => (*scale, Some(weights.as_slice()), None),
-            Shaping::Select { config, .. } => (config.scale, None, Some(config.c_eps)),
+        let (scale, weights) = match &self.shaping {
+            Shaping::Fixed { weights, scale, .. } => (*scale, Some(weights.as_slice())),
+            Shaping::Select { config, .. } => (config.scale, None),
         };
-        StageSpec { gamma: self.gamma, encoding: self.encoding, scale, weights, c_eps }
+        StageSpec { gamma: self.gamma, encoding: self.encoding, scale, weights }
     }
 
     /// One gradient update on a batch staged with [`Agent::stage_spec`]; returns metrics when
     /// `want_metrics`, and the sum of the shaping rewards F applied to the batch.
     pub fn update(&mut self, batch: &StagedBatch, want_metrics: bool) -> (Option<UpdateMetrics>, f64) {
-        let (b, d, n) = (batch.batch as i64, batch.obs_dim as i64, batch.num_signals as i64);
         let sizes = batch.field_sizes().map(|size| size as i64);
         let fields = Tensor::from_slice(&batch.floats).split_with_sizes(sizes, 0);
-        let obs_action = fields[field::OBS_ACTION].view([b, d + batch.action_width as i64]);
+        let values = self.values(batch, &fields);
         let (reward, discount) = (&fields[field::REWARD], &fields[field::DISCOUNT]);
-        let dphi = fields[field::DPHI].view([b, n]);
-        let (online, flat) = (self.store.online_views(), self.store.flat());
-
-        let (q_sa, next_value, actor_loss) = match &self.values {
-            Values::Dqn { q, target_tau, .. } => {
-                // s′ is evaluated in its own pass without grad: a shared 2B-row pass would double the
-                // backward's matrix products for no gradient.
-                let next_params = if target_tau.is_some() { self.store.target_views() } else { online };
-                let next_obs = fields[field::NEXT_OBS].view([b, d]);
-                let q_next = tch::no_grad(|| q.forward(next_params, &next_obs));
-                let q_s = q.forward(online, &fields[field::OBS].view([b, d]));
-                let actions = Tensor::from_slice(&batch.action_index).unsqueeze(1);
-                (q_s.gather(1, &actions, false).squeeze_dim(1), q_next.max_dim(1, false).0, None)
-            }
-            Values::Ddpg { actor, critic, half_range, mid, .. } => {
-                let to_bounds = |raw: Tensor| raw * half_range + mid;
-                let q_sa = critic.forward(online, &obs_action).squeeze_dim(1);
-                let (obs, next_obs) = (fields[field::OBS].view([b, d]), fields[field::NEXT_OBS].view([b, d]));
-                let target = self.store.target_views();
-                let next_value = tch::no_grad(|| {
-                    let next_action = to_bounds(actor.forward(target, &next_obs));
-                    critic.forward(target, &Tensor::cat(&[&next_obs, &next_action], 1)).squeeze_dim(1)
-                });
-                let action = to_bounds(actor.forward(online, &obs));
-                let q_pi = critic.forward(self.store.frozen_views(), &Tensor::cat(&[&obs, &action], 1));
-                (q_sa, next_value, Some(-q_pi.mean(Kind::Float)))
-            }
-        };
-
-        let bootstrap = bootstrap(reward, discount, &next_value);
+        let bootstrap = bootstrap(reward, discount, &values.next_value);
         let mut metrics = UpdateMetrics::default();
-        let (shaping, selector_loss, shaping_sum) = match &mut self.shaping {
-            Shaping::Fixed { weights, asr, .. } => {
-                if let Some(asr) = asr
-                    && self.updates.is_multiple_of(asr.interval)
-                {
-                    *weights =
-                        asr_weights(&gradient_alignments(flat, &q_sa, reward, discount, &next_value, &dphi), asr.mode);
-                }
-                let offset = batch.offsets()[field::FIXED_SHAPING];
-                let fixed = &batch.floats[offset..offset + batch.batch];
-                (fields[field::FIXED_SHAPING].shallow_clone(), None, fixed.iter().map(|&f| f64::from(f)).sum())
-            }
-            Shaping::Select { selector, config, counts, scratch } => {
-                // The choice, F and the target need B·n numbers: they are computed on the CPU from two
-                // copies (logits, δ) and the staged ΔΦ, cheaper than the libtorch operations they replace.
-                let logits = selector.forward(online, &obs_action);
-                let (rows, offsets) = (batch.batch, batch.offsets());
-                let staged = |f: usize| &batch.floats[offsets[f]..offsets[f] + rows * batch.num_signals];
-                scratch.logits.resize(rows * batch.num_signals, 0.0);
-                logits.copy_data(&mut scratch.logits, rows * batch.num_signals);
-                selected_shaping(
-                    &scratch.logits,
-                    staged(field::DPHI),
-                    batch.num_signals,
-                    config.shaping,
-                    &mut scratch.shaping,
-                    &mut scratch.choice,
-                );
-                scratch.delta.resize(rows, 0.0);
-                td_difference(&bootstrap, &q_sa).copy_data(&mut scratch.delta, rows);
-                selector_targets(
-                    &scratch.delta,
-                    staged(field::DPHI),
-                    staged(field::INV_DENOMINATOR),
-                    &mut scratch.target,
-                );
-                for &k in &scratch.choice {
-                    counts[k as usize] += 1;
-                }
-                let agree = scratch.choice.iter().zip(&scratch.target).filter(|(c, t)| c == t).count();
-                metrics.selector_accuracy = agree as f64 / rows as f64;
-                let target = Tensor::from_slice(&scratch.target);
-                let sum = scratch.shaping.iter().map(|&f| f64::from(f)).sum();
-                (Tensor::from_slice(&scratch.shaping), Some(logits.cross_entropy_for_logits(&target)), sum)
-            }
-        };
-        let td_loss = q_sa.mse_loss(&td_target(&bootstrap, &shaping), Reduction::Mean);
+        let shaped = self.shaping(batch, &fields, &values, &bootstrap, &mut metrics);
+        let td_loss = td_loss(&values.q_sa, &td_target(&bootstrap, &shaped.shaping));
         // Out-of-place sums: `+=` on a shallow clone would add into td_loss itself (same storage), and
         // the reported TD loss would then include the other losses.
-        let total = [&actor_loss, &selector_loss].into_iter().flatten().fold(td_loss.shallow_clone(), |sum, l| sum + l);
+        let others = [&values.actor_loss, &shaped.selector_loss];
+        let total = others.into_iter().flatten().fold(td_loss.shallow_clone(), |sum, l| sum + l);
         if want_metrics {
             metrics.td_loss = td_loss.double_value(&[]);
-            metrics.actor_loss = actor_loss.as_ref().map_or(0.0, |l| l.double_value(&[]));
-            metrics.selector_loss = selector_loss.as_ref().map_or(0.0, |l| l.double_value(&[]));
+            metrics.actor_loss = values.actor_loss.as_ref().map_or(0.0, |l| l.double_value(&[]));
+            metrics.selector_loss = shaped.selector_loss.as_ref().map_or(0.0, |l| l.double_value(&[]));
         }
         self.store.minimize(&total);
         match self.values {
@@ -315,7 +245,102 @@ impl Agent {
             Values::Dqn { target_tau: None, .. } => {}
         }
         self.updates += 1;
-        (want_metrics.then_some(metrics), shaping_sum)
+        (want_metrics.then_some(metrics), shaped.sum)
+    }
+
+    /// Q(s, a) with its graph, the detached V(s′) of the bootstrap, and the DDPG actor's loss.
+    fn values(&self, batch: &StagedBatch, fields: &[Tensor]) -> ValueTerms {
+        let (b, d) = (batch.batch as i64, batch.obs_dim as i64);
+        let (obs, next_obs) = (fields[field::OBS].view([b, d]), fields[field::NEXT_OBS].view([b, d]));
+        let online = self.store.online_views();
+        match &self.values {
+            Values::Dqn { q, target_tau, .. } => {
+                // s′ is evaluated in its own pass without grad: a shared 2B-row pass would double the
+                // backward's matrix products for no gradient.
+                let next_params = if target_tau.is_some() { self.store.target_views() } else { online };
+                let q_next = tch::no_grad(|| q.forward(next_params, &next_obs));
+                let actions = Tensor::from_slice(&batch.action_index).unsqueeze(1);
+                let q_sa = q.forward(online, &obs).gather(1, &actions, false).squeeze_dim(1);
+                ValueTerms { q_sa, next_value: q_next.max_dim(1, false).0, actor_loss: None }
+            }
+            Values::Ddpg { actor, critic, half_range, mid, .. } => {
+                let to_bounds = |raw: Tensor| raw * half_range + mid;
+                let obs_action = fields[field::OBS_ACTION].view([b, d + batch.action_width as i64]);
+                let q_sa = critic.forward(online, &obs_action).squeeze_dim(1);
+                let target = self.store.target_views();
+                let next_value = tch::no_grad(|| {
+                    let next_action = to_bounds(actor.forward(target, &next_obs));
+                    critic.forward(target, &Tensor::cat(&[&next_obs, &next_action], 1)).squeeze_dim(1)
+                });
+                let action = to_bounds(actor.forward(online, &obs));
+                let q_pi = critic.forward(self.store.frozen_views(), &Tensor::cat(&[&obs, &action], 1));
+                ValueTerms { q_sa, next_value, actor_loss: Some(ddpg_actor_loss(&q_pi)) }
+            }
+        }
+    }
+
+    /// The shaping reward F of every transition, and for `select` the selector's loss toward its Eq. 6
+    /// targets (with its accuracy into `metrics`).
+    fn shaping(
+        &mut self,
+        batch: &StagedBatch,
+        fields: &[Tensor],
+        values: &ValueTerms,
+        bootstrap: &Tensor,
+        metrics: &mut UpdateMetrics,
+    ) -> ShapingTerms {
+        let (rows, n, offsets) = (batch.batch, batch.num_signals, batch.offsets());
+        match &mut self.shaping {
+            Shaping::Fixed { weights, asr, .. } => {
+                if let Some(asr) = asr
+                    && self.updates.is_multiple_of(asr.interval)
+                {
+                    let dphi = fields[field::DPHI].view([rows as i64, n as i64]);
+                    let (reward, discount) = (&fields[field::REWARD], &fields[field::DISCOUNT]);
+                    let flat = self.store.flat();
+                    let alignments =
+                        gradient_alignments(flat, &values.q_sa, reward, discount, &values.next_value, &dphi);
+                    *weights = asr_weights(&alignments, asr.mode);
+                }
+                let fixed = &batch.floats[offsets[field::FIXED_SHAPING]..offsets[field::FIXED_SHAPING] + rows];
+                let sum = fixed.iter().map(|&f| f64::from(f)).sum();
+                ShapingTerms { shaping: fields[field::FIXED_SHAPING].shallow_clone(), selector_loss: None, sum }
+            }
+            Shaping::Select { selector, config, counts, scratch } => {
+                // The choice, F and the target need B·n numbers: they are computed on the CPU from two
+                // copies (logits, δ) and the staged ΔΦ, cheaper than the libtorch operations they replace.
+                let obs_action =
+                    fields[field::OBS_ACTION].view([rows as i64, (batch.obs_dim + batch.action_width) as i64]);
+                let logits = selector.forward(self.store.online_views(), &obs_action);
+                let dphi = &batch.floats[offsets[field::DPHI]..offsets[field::DPHI] + rows * n];
+                scratch.logits.resize(rows * n, 0.0);
+                logits.copy_data(&mut scratch.logits, rows * n);
+                selected_shaping(&scratch.logits, dphi, n, config.shaping, &mut scratch.shaping, &mut scratch.choice);
+                scratch.delta.resize(rows, 0.0);
+                td_difference(bootstrap, &values.q_sa).copy_data(&mut scratch.delta, rows);
+                selector_targets(&scratch.delta, dphi, config.c_eps, &mut scratch.target);
+                for &k in &scratch.choice {
+                    counts[k as usize] += 1;
+                }
+                let agree = scratch.choice.iter().zip(&scratch.target).filter(|(c, t)| c == t).count();
+                metrics.selector_accuracy = agree as f64 / rows as f64;
+                let loss = selector_loss(&logits, &Tensor::from_slice(&scratch.target));
+                let sum = scratch.shaping.iter().map(|&f| f64::from(f)).sum();
+                ShapingTerms { shaping: Tensor::from_slice(&scratch.shaping), selector_loss: Some(loss), sum }
+            }
+        }
+    }
+
+    /// For `select`, what the last update computed per transition: the selector's most probable signal,
+    /// its Eq. 6 target, the shaping reward F and the TD difference δ (for inspection and tests).
+    pub fn last_selection(&self) -> Option<SelectionExtras<'_>> {
+        let Shaping::Select { scratch, .. } = &self.shaping else { return None };
+        Some(SelectionExtras {
+            choice: &scratch.choice,
+            target: &scratch.target,
+            shaping: &scratch.shaping,
+            delta: &scratch.delta,
+        })
     }
 
     /// For `select`: the signal the selector picks, Σ(s, π(s)), at each of the `obs.len() / obs_dim`
@@ -374,6 +399,41 @@ impl Agent {
         let updates = tensors.get("agent/updates").ok_or("checkpoint lacks agent/updates")?;
         self.updates = updates.int64_value(&[0]) as u64;
         Ok(())
+    }
+}
+
+/// The strategy's shaping: fixed weights (`none`, `sum`, `asr`) or the selector network, built into
+/// `layout` after the value networks.
+fn build_shaping(
+    strategy: &StrategyConfig,
+    num_signals: usize,
+    selector_inputs: i64,
+    layout: &mut ParamLayout,
+    rng: &mut ChaCha8Rng,
+) -> Shaping {
+    match strategy {
+        StrategyConfig::None => Shaping::Fixed { weights: vec![0.0; num_signals], scale: 0.0, asr: None },
+        StrategyConfig::Sum { weights, scale } => Shaping::Fixed {
+            weights: weights.clone().unwrap_or_else(|| vec![1.0; num_signals]),
+            scale: *scale,
+            asr: None,
+        },
+        StrategyConfig::Asr(c) => Shaping::Fixed {
+            // Until the first recomputation: equal weights, L2-normalised.
+            weights: vec![1.0 / (num_signals as f32).sqrt(); num_signals],
+            scale: c.scale,
+            asr: Some(c.clone()),
+        },
+        StrategyConfig::Select(c) => {
+            let selector_widths = widths(selector_inputs, &c.hidden, num_signals as i64);
+            let selector = Mlp::build(layout, "selector", &selector_widths, OutputActivation::Linear, c.lr, rng);
+            Shaping::Select {
+                selector,
+                config: c.clone(),
+                counts: vec![0; num_signals],
+                scratch: SelectScratch::default(),
+            }
+        }
     }
 }
 

@@ -39,7 +39,7 @@ pub mod strategy;
 pub mod threads;
 mod trainer;
 
-pub use agent::{Agent, UpdateMetrics};
+pub use agent::{Agent, SelectionExtras, UpdateMetrics};
 pub use learner::{Learner, Progress, UpdateOutcome};
 pub use replay::{ReplayBuffer, Transition, TransitionShape};
 pub use trainer::{RunSummary, Trainer};

@@ -248,8 +248,6 @@ pub struct StageSpec<'a> {
     pub scale: f32,
     /// Weights wᵢ of a fixed combination (`sum`, `asr`): the fixed shaping is Σᵢ wᵢ·λΔΦᵢ.
     pub weights: Option<&'a [f32]>,
-    /// c of Eq. 6 (`select`): stages 1 / (|λΔΦᵢ| + c) for the selector's target.
-    pub c_eps: Option<f32>,
 }
 
 /// A sampled batch laid out for one upload to libtorch: every float field of the B transitions in one
@@ -265,8 +263,6 @@ pub struct StagedBatch {
     pub action_width: usize,
     /// Number of signals n.
     pub num_signals: usize,
-    /// Whether the inverse distance denominators are staged.
-    pub has_inverse_denominator: bool,
     /// The fields, in the order of [`StagedBatch::field_sizes`].
     pub floats: Vec<f32>,
     /// Discrete action indices (B), empty for continuous actions.
@@ -287,23 +283,20 @@ pub mod field {
     pub const DISCOUNT: usize = 4;
     /// λ·ΔΦᵢ, `B × n`.
     pub const DPHI: usize = 5;
-    /// 1 / (|λΔΦᵢ| + c), `B × n` (empty unless staged for `select`).
-    pub const INV_DENOMINATOR: usize = 6;
     /// Σᵢ wᵢ·λΔΦᵢ, `B` (zero without fixed weights).
-    pub const FIXED_SHAPING: usize = 7;
+    pub const FIXED_SHAPING: usize = 6;
 }
 
 impl StagedBatch {
     /// Number of floats of each field, in layout order (see [`field`]).
-    pub fn field_sizes(&self) -> [usize; 8] {
+    pub fn field_sizes(&self) -> [usize; 7] {
         let (b, d, w, n) = (self.batch, self.obs_dim, self.action_width, self.num_signals);
-        let inv = if self.has_inverse_denominator { b * n } else { 0 };
-        [b * d, b * d, b * (d + w), b, b, b * n, inv, b]
+        [b * d, b * d, b * (d + w), b, b, b * n, b]
     }
 
     /// Offset of each field in `floats`.
-    pub fn offsets(&self) -> [usize; 8] {
-        let mut offsets = [0; 8];
+    pub fn offsets(&self) -> [usize; 7] {
+        let mut offsets = [0; 7];
         let mut at = 0;
         for (o, size) in offsets.iter_mut().zip(self.field_sizes()) {
             *o = at;
@@ -316,7 +309,7 @@ impl StagedBatch {
 impl ReplayBuffer {
     /// Gathers the transitions at `indices` into `out`, computing on the CPU what needs no network
     /// (see [`StageSpec`]): γ·(1 − terminated), λΔΦᵢ with ΔΦᵢ = γ·φᵢ(s′)·(1 − terminated) − φᵢ(s)
-    /// (Eq. 3), and the fixed shaping or the selector's inverse denominators.
+    /// (Eq. 3), and the fixed shaping.
     pub fn stage(&self, indices: &[usize], spec: &StageSpec<'_>, out: &mut StagedBatch) {
         let TransitionShape { obs_dim: d, action_dim: a, num_signals: n } = self.shape;
         let w = spec.encoding.width(a);
@@ -325,12 +318,11 @@ impl ReplayBuffer {
             obs_dim: d,
             action_width: w,
             num_signals: n,
-            has_inverse_denominator: spec.c_eps.is_some(),
             floats: std::mem::take(&mut out.floats),
             action_index: std::mem::take(&mut out.action_index),
         };
         let total: usize = out.field_sizes().iter().sum();
-        let [o_obs, o_next, o_oa, o_rew, o_disc, o_dphi, o_inv, o_fixed] = out.offsets();
+        let [o_obs, o_next, o_oa, o_rew, o_disc, o_dphi, o_fixed] = out.offsets();
         out.floats.clear();
         out.floats.resize(total, 0.0);
         out.action_index.clear();
@@ -355,9 +347,6 @@ impl ReplayBuffer {
             for s in 0..n {
                 let dphi = spec.scale * potential_difference(t.phi[s], t.next_phi[s], spec.gamma, t.terminated);
                 f[o_dphi + row * n + s] = dphi;
-                if let Some(c) = spec.c_eps {
-                    f[o_inv + row * n + s] = 1.0 / (dphi.abs() + c);
-                }
                 if let Some(weights) = spec.weights {
                     fixed += weights[s] * dphi;
                 }
@@ -468,15 +457,10 @@ mod tests {
         insert_numbered(&mut buf, 1); // not terminal: φ = [1, -1], φ′ = [2, 0]
         insert_numbered(&mut buf, 2); // terminal: φ = [2, -2]
         let mut staged = StagedBatch::default();
-        let spec = StageSpec {
-            gamma: 0.5,
-            encoding: ActionEncoding::OneHot(3),
-            scale: 10.0,
-            weights: Some(&[1.0, 2.0]),
-            c_eps: Some(1.0),
-        };
+        let spec =
+            StageSpec { gamma: 0.5, encoding: ActionEncoding::OneHot(3), scale: 10.0, weights: Some(&[1.0, 2.0]) };
         buf.stage(&[0, 1], &spec, &mut staged);
-        let [o_obs, o_next, o_oa, o_rew, o_disc, o_dphi, o_inv, o_fixed] = staged.offsets();
+        let [o_obs, o_next, o_oa, o_rew, o_disc, o_dphi, o_fixed] = staged.offsets();
         let f = &staged.floats;
         assert_eq!(&f[o_obs..o_next], &[1.0, 1.0, 2.0, 2.0]);
         assert_eq!(&f[o_oa..o_oa + 5], &[1.0, 1.0, 0.0, 1.0, 0.0], "obs then one-hot of action 1");
@@ -484,8 +468,6 @@ mod tests {
         assert_eq!(&f[o_disc..o_disc + 2], &[0.5, 0.0]);
         // λΔΦ = 10·(γφ′ − φ): 10·[0.5·2 − 1, 0.5·0 + 1] = [0, 10]; terminal: φ′ = 0 → 10·[−2, 2].
         assert_eq!(&f[o_dphi..o_dphi + 4], &[0.0, 10.0, -20.0, 20.0]);
-        // 1 / (|λΔΦ| + c) with c = 1.
-        assert_eq!(&f[o_inv..o_inv + 4], &[1.0, 1.0 / 11.0, 1.0 / 21.0, 1.0 / 21.0]);
         // Σ wᵢλΔΦᵢ: 0 + 2·10 = 20; −20 + 40 = 20.
         assert_eq!(&f[o_fixed..o_fixed + 2], &[20.0, 20.0]);
         assert_eq!(staged.action_index, vec![1, 2]);

@@ -35,17 +35,36 @@ pub fn td_difference(bootstrap: &Tensor, q_sa: &Tensor) -> Tensor {
     (bootstrap - q_sa).detach()
 }
 
-/// The selector's target (Eq. 6, Algorithm 1 lines 9–10): for each transition the index of the signal
-/// minimising |δ − ΔΦᵢ| / (|ΔΦᵢ| + c) (first on ties). `delta` has B values; `dphi` and `inv_denominator`
-/// = 1 / (|ΔΦᵢ| + c) are `B × n`, row-major. Computed on the CPU: B·n is tiny, and each libtorch
-/// operation it replaces costs more than the whole loop.
-pub fn selector_targets(delta: &[f32], dphi: &[f32], inv_denominator: &[f32], out: &mut Vec<i64>) {
+/// The selector's target (Eq. 6, Algorithm 1 lines 9–10), the whole equation: for each transition the
+/// index of the signal minimising |δ − ΔΦᵢ| / (|ΔΦᵢ| + c) (first on ties). `delta` has B values; `dphi`
+/// is `B × n`, row-major, as applied (λΔΦᵢ); `c` the paper's small constant. Computed on the CPU: B·n is
+/// tiny, and each libtorch operation it replaces costs more than the whole loop. (The reciprocal is
+/// taken first and multiplied, as the committed runs computed it, so they reproduce bit for bit.)
+pub fn selector_targets(delta: &[f32], dphi: &[f32], c: f32, out: &mut Vec<i64>) {
     let n = dphi.len() / delta.len().max(1);
     out.clear();
-    out.extend(delta.iter().enumerate().map(|(row, &d)| {
-        let distances = (0..n).map(|i| (d - dphi[row * n + i]).abs() * inv_denominator[row * n + i]);
+    out.extend(delta.iter().zip(dphi.chunks_exact(n.max(1))).map(|(&d, row)| {
+        let distances = row.iter().map(|&p| (d - p).abs() * (1.0 / (p.abs() + c)));
         first_extreme(distances, |candidate, best| candidate < best)
     }));
+}
+
+/// The TD loss (Eq. 2 as a regression): mean of (Q(s, a) − y)² over the batch, `q_sa` and `target` `[B]`;
+/// the target is detached (no gradient flows into y).
+pub fn td_loss(q_sa: &Tensor, target: &Tensor) -> Tensor {
+    q_sa.mse_loss(&target.detach(), tch::Reduction::Mean)
+}
+
+/// The selector's loss (Algorithm 1, line 11): cross-entropy of its logits `[B, n]` toward the Eq. 6
+/// targets `[B]` (int64 indices), averaged over the batch.
+pub fn selector_loss(logits: &Tensor, targets: &Tensor) -> Tensor {
+    logits.cross_entropy_for_logits(targets)
+}
+
+/// The DDPG actor's loss (Lillicrap et al. 2016): −mean Q(s, μ(s)) over the batch, `q_pi` `[B]` or
+/// `[B, 1]`, through a critic whose parameters take no gradient from it.
+pub fn ddpg_actor_loss(q_pi: &Tensor) -> Tensor {
+    -q_pi.mean(Kind::Float)
 }
 
 /// The shaping reward F from the selector's logits and ΔΦ (both `B × n`, row-major) under `mode`
@@ -172,10 +191,32 @@ mod tests {
         // 1/2.001 ≈ 0.4998 → signal 1 although 0.5 and 2 are equally far from 1 on a log scale.
         let delta = [1.0, 1.0, -2.0, 1.0];
         let dphi = [0.9, 3.0, 0.0, 1.5, -1.0, 1.0, 0.5, 2.0];
-        let inv: Vec<f32> = dphi.iter().map(|d: &f32| 1.0 / (d.abs() + 0.001)).collect();
         let mut target = Vec::new();
-        selector_targets(&delta, &dphi, &inv, &mut target);
+        selector_targets(&delta, &dphi, 0.001, &mut target);
         assert_eq!(target, vec![0, 1, 0, 1]);
+        // c keeps a zero ΔΦ finite: δ = 0.01, ΔΦ = [0, 0.02]: distances 0.01/0.001 = 10 and
+        // 0.01/0.021 ≈ 0.48 → signal 1. Equal distances (δ = 0, ΔΦ = ±1) pick the first.
+        selector_targets(&[0.01], &[0.0, 0.02], 0.001, &mut target);
+        assert_eq!(target, vec![1]);
+        selector_targets(&[0.0], &[1.0, -1.0], 0.001, &mut target);
+        assert_eq!(target, vec![0]);
+    }
+
+    #[test]
+    fn losses_by_hand() {
+        // TD: Q = [1, 2], y = [0, 4] → ((1 − 0)² + (2 − 4)²) / 2 = 2.5.
+        let q = t(&[1.0, 2.0]).set_requires_grad(true);
+        let loss = td_loss(&q, &t(&[0.0, 4.0]));
+        assert!((loss.double_value(&[]) - 2.5).abs() < 1e-6);
+        // ∂/∂Q = 2(Q − y)/B = [1, −2]; the target takes no gradient.
+        loss.backward();
+        assert_eq!(values(&q.grad()), vec![1.0, -2.0]);
+        // Cross-entropy: logits [0, ln 3] (probabilities [0.25, 0.75]), target 1 → −ln 0.75; target 0 → −ln 0.25.
+        let logits = t(&[0.0, 3.0f32.ln(), 0.0, 3.0f32.ln()]).view([2, 2]);
+        let ce = selector_loss(&logits, &Tensor::from_slice(&[1i64, 0])).double_value(&[]);
+        assert!((ce - (-(0.75f64.ln()) - 0.25f64.ln()) / 2.0).abs() < 1e-6, "{ce}");
+        // Actor: Q(s, μ(s)) = [1, 3] → −2.
+        assert!((ddpg_actor_loss(&t(&[1.0, 3.0])).double_value(&[]) + 2.0).abs() < 1e-6);
     }
 
     #[test]

@@ -150,6 +150,7 @@ pub async fn start_learner(
         insert_timeout: options.insert_timeout,
         cancel: cancel.clone(),
         signal_names,
+        num_envs: train.num_envs as u32,
     });
     let schedule = Schedule {
         budget: train.budget,

@@ -70,7 +70,8 @@ impl LearnerRpc for LearnerService {
         let mut state = self.shared.lock();
         state.counters.next_worker_id += 1;
         let worker_id = state.counters.next_worker_id;
-        state.workers.register(worker_id, request.name, request.num_envs, unix_ms());
+        let num_envs = if request.num_envs == 0 { self.shared.num_envs } else { request.num_envs };
+        state.workers.register(worker_id, request.name, num_envs, unix_ms());
         Ok(Response::new(status::registration(&self.shared, worker_id, state.counters.weights_version)))
     }
 

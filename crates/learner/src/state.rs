@@ -183,6 +183,8 @@ pub struct Shared {
     pub cancel: CancellationToken,
     /// Signal names, in the selector's output order.
     pub signal_names: Vec<String>,
+    /// Environment copies of a worker that asks for the run's default (`train.num_envs`).
+    pub num_envs: u32,
 }
 
 /// Milliseconds since the Unix epoch.

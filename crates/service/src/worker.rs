@@ -31,8 +31,8 @@ pub struct WorkerOptions {
     pub learner: String,
     /// Name shown in the learner's status.
     pub name: String,
-    /// Environment copies stepped together.
-    pub num_envs: usize,
+    /// Environment copies stepped together (`None`: the run config's `train.num_envs`).
+    pub num_envs: Option<usize>,
     /// Transitions per batch sent.
     pub batch_transitions: usize,
     /// Bearer token for the learner (and required by this worker's own status server).
@@ -49,7 +49,7 @@ impl WorkerOptions {
         Self {
             learner: learner.to_owned(),
             name: format!("worker-{}", std::process::id()),
-            num_envs: 4,
+            num_envs: None,
             batch_transitions: 256,
             token: None,
             tls_ca: None,
@@ -151,20 +151,34 @@ fn check_matches(registration: &v1::RegisterResponse, envs: &rewardmux_envs::Vec
     Ok(())
 }
 
-async fn session(
-    mut client: Client,
-    options: &WorkerOptions,
-    counters: &Arc<WorkerCounters>,
-    cancel: &CancellationToken,
-) -> Result<SessionEnd, ServiceError> {
-    let request = v1::RegisterRequest { name: options.name.clone(), num_envs: options.num_envs as u32 };
+/// A session's start: registered, environments built from the learner's config, first weights in.
+struct Joined {
+    worker_id: u32,
+    max_batch_transitions: usize,
+    acting: EnvironmentLoop,
+    latest: Arc<Mutex<LatestWeights>>,
+    weights: Streaming<v1::Weights>,
+}
+
+/// How joining went: ready to act, or the session is already over.
+enum Join {
+    Ready(Box<Joined>),
+    Over(SessionEnd),
+}
+
+/// Registers, builds the environment loop from the run config the learner sends, and waits for the
+/// first weights. A refusal that retrying cannot fix is an error; a lost connection ends the session.
+async fn join(client: &mut Client, options: &WorkerOptions, counters: &WorkerCounters) -> Result<Join, ServiceError> {
+    let requested = options.num_envs.unwrap_or(0) as u32;
+    let request = v1::RegisterRequest { name: options.name.clone(), num_envs: requested };
     let registration = match client.register(request).await {
         Ok(r) => r.into_inner(),
         Err(e) if e.code() == tonic::Code::Unauthenticated => return Err(ServiceError::Refused(e.message().into())),
-        Err(e) => return Ok(lost(&e)),
+        Err(e) => return Ok(Join::Over(lost(&e))),
     };
     let config = RunConfig::from_toml(&registration.run_config_toml)?;
-    let envs = config.make_envs(options.num_envs, registration.seed)?;
+    let copies = options.num_envs.unwrap_or(config.train.num_envs);
+    let envs = config.make_envs(copies, registration.seed)?;
     check_matches(&registration, &envs)?;
     let action_dim = envs.first().action_space().flat_dim();
     let shape = PolicyShape::of(&config.agent, envs.obs_dim(), envs.first().action_space());
@@ -174,15 +188,15 @@ async fn session(
     let request = v1::WatchWeightsRequest { worker_id: registration.worker_id };
     let mut weights = match client.watch_weights(request).await {
         Ok(s) => s.into_inner(),
-        Err(e) => return Ok(lost(&e)),
+        Err(e) => return Ok(Join::Over(lost(&e))),
     };
     let first = match weights.next().await {
         Some(Ok(w)) => w,
-        Some(Err(e)) => return Ok(lost(&e)),
-        None => return Ok(SessionEnd::Lost("weights stream closed".into())),
+        Some(Err(e)) => return Ok(Join::Over(lost(&e))),
+        None => return Ok(Join::Over(SessionEnd::Lost("weights stream closed".into()))),
     };
     if first.finished {
-        return Ok(SessionEnd::Finished);
+        return Ok(Join::Over(SessionEnd::Finished));
     }
     if first.params.len() != shape.num_params() {
         let (got, want) = (first.params.len(), shape.num_params());
@@ -190,10 +204,28 @@ async fn session(
             "the learner's policy has {got} parameters, this worker expects {want}"
         )));
     }
-    let actor = Actor::new(shape, first.params.clone(), Exploration::of(&config.agent, options.num_envs, action_dim));
+    let actor = Actor::new(shape, first.params.clone(), Exploration::of(&config.agent, copies, action_dim));
     let rng = ChaCha8Rng::seed_from_u64(registration.seed ^ 0xac70);
-    let acting = EnvironmentLoop::new(envs, actor, first.version, rng);
-    let latest = Arc::new(Mutex::new(LatestWeights { version: first.version, params: first.params, finished: false }));
+    Ok(Join::Ready(Box::new(Joined {
+        worker_id: registration.worker_id,
+        max_batch_transitions: registration.max_batch_transitions as usize,
+        acting: EnvironmentLoop::new(envs, actor, first.version, rng),
+        latest: Arc::new(Mutex::new(LatestWeights { version: first.version, params: first.params, finished: false })),
+        weights,
+    })))
+}
+
+async fn session(
+    mut client: Client,
+    options: &WorkerOptions,
+    counters: &Arc<WorkerCounters>,
+    cancel: &CancellationToken,
+) -> Result<SessionEnd, ServiceError> {
+    let Joined { worker_id, max_batch_transitions, acting, latest, weights } =
+        match join(&mut client, options, counters).await? {
+            Join::Ready(joined) => *joined,
+            Join::Over(end) => return Ok(end),
+        };
     let session_over = cancel.child_token();
     let weights_task = tokio::spawn(follow_weights(weights, latest.clone(), session_over.clone()));
 
@@ -207,8 +239,7 @@ async fn session(
     }
     let acting_thread = {
         let (latest, session_over, counters) = (latest.clone(), session_over.clone(), counters.clone());
-        let batch = options.batch_transitions.min(registration.max_batch_transitions as usize).max(1);
-        let worker_id = registration.worker_id;
+        let batch = options.batch_transitions.min(max_batch_transitions).max(1);
         tokio::task::spawn_blocking(move || {
             let link = Link { latest: &latest, batches: &batch_tx, credits: &credit_rx, session_over: &session_over };
             act_loop(acting, worker_id, batch, &link, &counters)

@@ -23,9 +23,9 @@ pub struct WorkerArgs {
     /// The learner's URL.
     #[arg(long, default_value = DEFAULT_URL)]
     pub learner: String,
-    /// Environment copies stepped together.
-    #[arg(long, default_value_t = 4)]
-    pub num_envs: usize,
+    /// Environment copies stepped together (default: the run config's `train.num_envs`).
+    #[arg(long)]
+    pub num_envs: Option<usize>,
     /// Serve this worker's status and health here.
     #[arg(long)]
     pub listen: Option<SocketAddr>,

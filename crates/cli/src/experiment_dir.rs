@@ -1,0 +1,69 @@
+//! An experiment folder as the experiment runner writes it and the report reads it: the experiment
+//! file, one run folder per (cell, strategy, seed) in `rewardmux_learn::run_dir`'s layout with a
+//! `summary.json` once complete, and `invocations.jsonl`.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, Result};
+use rewardmux_learn::experiment::ExperimentConfig;
+use rewardmux_learn::run_dir::SUMMARY_FILE;
+use serde::{Deserialize, Serialize};
+
+/// `summary.json` of a complete run: the trainer's summary and the wall time over all invocations.
+#[derive(Debug, Serialize, Deserialize)]
+pub struct CompletedRun {
+    /// Episodes finished.
+    pub episodes: u64,
+    /// Environment steps.
+    pub env_steps: u64,
+    /// Gradient updates.
+    pub updates: u64,
+    /// Seconds of training, summed over resumptions.
+    pub wall_seconds: f64,
+    /// How often the run was resumed from a checkpoint.
+    pub resumes: u32,
+}
+
+/// Reads and checks an experiment file.
+pub fn load_experiment(path: &Path) -> Result<(String, ExperimentConfig)> {
+    let text = std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+    let config = ExperimentConfig::from_toml(&text).with_context(|| format!("in {}", path.display()))?;
+    Ok((text, config))
+}
+
+/// Where run `name` of the experiment in `dir` lives.
+pub fn run_dir(dir: &Path, name: &str) -> PathBuf {
+    dir.join("runs").join(name)
+}
+
+/// Whether a run finished (its `summary.json` exists and parses).
+pub fn completed(dir: &Path) -> Option<CompletedRun> {
+    serde_json::from_slice(&std::fs::read(dir.join(SUMMARY_FILE)).ok()?).ok()
+}
+
+/// One line of `invocations.jsonl`.
+#[derive(Debug, Serialize, Deserialize)]
+pub struct Invocation {
+    /// The command line.
+    pub command: String,
+    /// Cores this machine reports.
+    pub cores: usize,
+    /// Runs trained at the same time.
+    pub parallel: usize,
+    /// Runs this invocation started or continued.
+    pub runs: usize,
+    /// Wall-clock seconds of the invocation.
+    pub wall_seconds: f64,
+}
+
+/// `runs/<file stem>`: the same experiment file resumes into the same folder by default.
+pub fn default_out(config: &Path) -> PathBuf {
+    let stem = config.file_stem().map_or_else(|| "experiment".into(), |s| s.to_string_lossy().into_owned());
+    PathBuf::from("runs").join(stem)
+}
+
+/// Every invocation recorded in `dir`, in order.
+pub fn read_invocations(dir: &Path) -> Result<Vec<Invocation>> {
+    let Ok(text) = std::fs::read_to_string(dir.join("invocations.jsonl")) else { return Ok(Vec::new()) };
+    text.lines().map(|l| serde_json::from_str(l).context("invocations.jsonl")).collect()
+}
