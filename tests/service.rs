@@ -204,7 +204,7 @@ fn malformed_batches_are_rejected_with_the_right_code_and_change_nothing() {
     type Breaker = fn(&mut v1::TransitionBatch);
     let cases: Vec<(&str, Breaker, Code, &str)> = vec![
         ("short obs", |b| b.obs.truncate(7), Code::InvalidArgument, "obs has 7 values"),
-        ("wrong len", |b| b.len = 3, Code::InvalidArgument, "expected"),
+        ("wrong len", |b| b.len = 3, Code::InvalidArgument, "obs has 8 values, expected 12 (3 transitions)"),
         ("NaN reward", |b| b.reward[0] = f32::NAN, Code::InvalidArgument, "reward[0] = NaN"),
         ("infinite obs", |b| b.next_obs[5] = f32::INFINITY, Code::InvalidArgument, "next_obs[5] = inf"),
         ("action outside the space", |b| b.action[1] = 2.0, Code::InvalidArgument, "transition 1: bad action"),
@@ -267,43 +267,78 @@ fn calls_without_the_token_are_unauthenticated_and_health_is_open() {
     });
 }
 
+/// `rewardmux status` at `url` with `extra` arguments: (success, stdout, stderr).
+fn status_command(url: &str, extra: &[&std::ffi::OsStr]) -> (bool, String, String) {
+    let out = bin().args(["status", "--json", "--learner", url]).args(extra).output().unwrap();
+    let text = |b: Vec<u8>| String::from_utf8(b).unwrap();
+    (out.status.success(), text(out.stdout), text(out.stderr))
+}
+
 #[test]
 fn tls_learner_serves_verified_clients_only() {
     let dir = tempfile::tempdir().unwrap();
-    let key = rcgen::generate_simple_self_signed(vec!["localhost".to_owned()]).unwrap();
-    let (cert, private) = (dir.path().join("cert.pem"), dir.path().join("key.pem"));
-    std::fs::write(&cert, key.cert.pem()).unwrap();
-    std::fs::write(&private, key.signing_key.serialize_pem()).unwrap();
+    let tls = dir.path().join("tls");
+    assert!(bin().args(["tls", "init"]).arg(&tls).output().unwrap().status.success());
+    let (cert, key, ca) = (tls.join("server.pem"), tls.join("server-key.pem"), tls.join("ca.pem"));
     let (_learner, url) =
-        learner(dir.path(), &["--tls-cert", cert.to_str().unwrap(), "--tls-key", private.to_str().unwrap()]);
+        learner(dir.path(), &["--tls-cert", cert.to_str().unwrap(), "--tls-key", key.to_str().unwrap()]);
     let port = url.rsplit(':').next().unwrap();
+    let (ca_flag, ca_arg) = (std::ffi::OsStr::new("--tls-ca"), ca.as_os_str());
+    for host in ["localhost", "127.0.0.1"] {
+        let (ok, stdout, stderr) = status_command(&format!("https://{host}:{port}"), &[ca_flag, ca_arg]);
+        assert!(ok, "{host}: {stderr}");
+        let status: serde_json::Value = serde_json::from_str(&stdout).unwrap();
+        assert_eq!(status["env_steps"], 0);
+    }
     let https = format!("https://localhost:{port}");
-    let out = bin().args(["status", "--json", "--learner", &https, "--tls-ca"]).arg(&cert).output().unwrap();
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
-    let status: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
-    assert_eq!(status["env_steps"], 0);
-    // Plain HTTP/2 to a TLS port, and TLS without the CA, both fail.
-    assert!(!bin().args(["status", "--learner", &url]).output().unwrap().status.success());
-    assert!(!bin().args(["status", "--learner", &https]).output().unwrap().status.success());
+    // Plain HTTP/2 to a TLS port, TLS without a CA, and TLS with another CA all fail, each saying why.
+    // (hyper reports this one as a protocol error or a closed connection, depending on timing.)
+    let (ok, _, stderr) = status_command(&url, &[]);
+    assert!(!ok && stderr.contains("transport error"), "{stderr}");
+    let (ok, _, stderr) = status_command(&https, &[]);
+    assert!(!ok && stderr.contains("an https:// learner needs --tls-ca"), "{stderr}");
+    let other = rcgen::generate_simple_self_signed(vec!["localhost".to_owned()]).unwrap();
+    let other_ca = dir.path().join("other.pem");
+    std::fs::write(&other_ca, other.cert.pem()).unwrap();
+    let (ok, _, stderr) = status_command(&https, &[ca_flag, other_ca.as_os_str()]);
+    assert!(!ok && stderr.contains("UnknownIssuer"), "{stderr}");
     // A worker over TLS streams transitions.
     let _worker = Proc(
         bin()
             .args(["worker", "--learner", &https, "--num-envs", "1", "--tls-ca"])
-            .arg(&cert)
+            .arg(&ca)
             .stdout(Stdio::null())
             .spawn()
             .unwrap(),
     );
     let start = Instant::now();
     loop {
-        let out = bin().args(["status", "--json", "--learner", &https, "--tls-ca"]).arg(&cert).output().unwrap();
-        let status: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+        let (_, stdout, _) = status_command(&https, &[ca_flag, ca_arg]);
+        let status: serde_json::Value = serde_json::from_str(&stdout).unwrap();
         if status["env_steps"].as_u64().unwrap() > 0 {
             break;
         }
         assert!(start.elapsed() < Duration::from_secs(60), "no transitions over TLS");
         std::thread::sleep(Duration::from_millis(200));
     }
+}
+
+#[test]
+fn a_self_signed_ca_certificate_as_the_servers_own_is_refused_with_advice() {
+    // What `openssl req -x509 -subj /CN=localhost` makes: a self-signed certificate with CA:TRUE.
+    let dir = tempfile::tempdir().unwrap();
+    let mut params = rcgen::CertificateParams::new(vec!["localhost".to_owned()]).unwrap();
+    params.is_ca = rcgen::IsCa::Ca(rcgen::BasicConstraints::Unconstrained);
+    let key = rcgen::KeyPair::generate().unwrap();
+    let cert = params.self_signed(&key).unwrap();
+    let (cert_file, key_file) = (dir.path().join("cert.pem"), dir.path().join("key.pem"));
+    std::fs::write(&cert_file, cert.pem()).unwrap();
+    std::fs::write(&key_file, key.serialize_pem()).unwrap();
+    let (_learner, url) =
+        learner(dir.path(), &["--tls-cert", cert_file.to_str().unwrap(), "--tls-key", key_file.to_str().unwrap()]);
+    let https = format!("https://localhost:{}", url.rsplit(':').next().unwrap());
+    let (ok, _, stderr) = status_command(&https, &[std::ffi::OsStr::new("--tls-ca"), cert_file.as_os_str()]);
+    assert!(!ok && stderr.contains("is a CA certificate") && stderr.contains("rewardmux tls init"), "{stderr}");
 }
 
 #[test]
@@ -394,22 +429,32 @@ fn learner_and_worker_metrics_scrape_and_parse() {
     cmd.args(["worker", "--learner", &url, "--name", "w", "--metrics-listen", "127.0.0.1:0"]);
     let (_worker, lines) = spawn_announcing(&mut cmd, &["metrics on http://"]);
     let worker_metrics = metrics_host(&lines[0]);
-    runtime().block_on(wait_for(&url, Duration::from_secs(60), "updates", |s| s.updates > 300));
-
-    let (status, content_type, body) = http_get(&learner_metrics, "/metrics");
-    assert!(status.contains("200"), "{status}");
+    let before = runtime().block_on(wait_for(&url, Duration::from_secs(60), "updates", |s| s.updates > 300));
+    let (http_status, content_type, body) = http_get(&learner_metrics, "/metrics");
+    let after = runtime().block_on(status(&url));
+    assert!(http_status.contains("200"), "{http_status}");
     assert!(content_type.starts_with("application/openmetrics-text"), "{content_type}");
     let m = parse_openmetrics(&body);
+    // The scrape reads the state GetStatus reads: its counters lie between a status before and one after.
+    for (key, low, high) in [
+        ("rewardmux_env_steps_total", before.env_steps, after.env_steps),
+        ("rewardmux_updates_total", before.updates, after.updates),
+        ("rewardmux_episodes_total", before.episodes, after.episodes),
+        ("rewardmux_weights_version", before.weights_version, after.weights_version),
+    ] {
+        assert!((low as f64..=high as f64).contains(&m[key]), "{key} = {} outside [{low}, {high}]", m[key]);
+    }
     let (steps, updates) = (m["rewardmux_env_steps_total"], m["rewardmux_updates_total"]);
     assert!(updates > 300.0 && steps >= updates - 256.0, "{body}");
     let fill = m["rewardmux_replay_fill_ratio"];
     assert!(fill > 0.0 && fill <= 1.0 && m["rewardmux_replay_size"] <= steps);
+    assert_eq!(m["rewardmux_replay_capacity"], after.replay_capacity as f64);
     assert_eq!(m["rewardmux_workers_connected"], 1.0);
     assert_eq!(m["rewardmux_rejected_batches_total"], 0.0);
     assert!(m.keys().any(|k| k.starts_with("rewardmux_policy_lag_versions{worker=\"1/w\"}")), "{body}");
-    for key in ["rewardmux_rate_limiter_insert_wait_seconds_total", "rewardmux_rate_limiter_sample_waits_total"] {
-        assert!(m[key] >= 0.0, "{key}");
-    }
+    // A CartPole worker outruns the learner: its batches wait for the rate limiter.
+    assert!(m["rewardmux_rate_limiter_insert_waits_total"] > 0.0, "{body}");
+    assert!(m["rewardmux_rate_limiter_insert_wait_seconds_total"] > 0.0, "{body}");
     // The paper's CartPole signals, by name, with fractions that sum to one.
     let selection: Vec<(&String, &f64)> =
         m.iter().filter(|(k, _)| k.starts_with("rewardmux_selection_fraction{")).collect();

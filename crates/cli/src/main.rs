@@ -7,6 +7,7 @@ mod experiment_dir;
 mod plot_cmd;
 mod report_cmd;
 mod service_cmd;
+mod tls_cmd;
 mod train_cmd;
 
 use std::process::ExitCode;
@@ -107,6 +108,11 @@ enum Command {
         /// The experiment folder.
         dir: PathBuf,
     },
+    /// Make TLS certificates that every client accepts.
+    Tls {
+        #[command(subcommand)]
+        command: TlsCommand,
+    },
     /// Benchmarks (timings are noisy: compare rows of one run).
     Bench {
         #[command(subcommand)]
@@ -184,6 +190,18 @@ enum BenchCommand {
         /// Print one JSON list instead of a Markdown table.
         #[arg(long)]
         json: bool,
+    },
+}
+
+#[derive(Subcommand)]
+enum TlsCommand {
+    /// Write a CA (ca.pem, ca-key.pem) and a server certificate signed by it (server.pem, server-key.pem).
+    Init {
+        /// Folder to write into.
+        dir: PathBuf,
+        /// A name the learner is reached by (DNS name or IP address); repeat for several.
+        #[arg(long = "name", default_values_t = ["localhost".to_owned(), "127.0.0.1".to_owned()])]
+        names: Vec<String>,
     },
 }
 
@@ -273,6 +291,7 @@ fn main() -> ExitCode {
             let out = out.unwrap_or_else(|| experiment_dir::default_out(&config));
             experiment_cmd::experiment(&config, &out, parallel)
         }
+        Command::Tls { command: TlsCommand::Init { dir, names } } => tls_cmd::init(&dir, &names),
         Command::Report { dir } => report_cmd::report(&dir).map(|path| println!("report: {}", path.display())),
         Command::Bench { command: BenchCommand::Envs { seconds, json } } => bench_cmd::envs(seconds, json, &mut stdout),
         Command::Bench { command: BenchCommand::Ingest { total, batch, json } } => {

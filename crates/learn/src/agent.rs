@@ -17,6 +17,7 @@ use rand_chacha::ChaCha8Rng;
 use rewardmux_envs::Space;
 use tch::{Kind, Tensor};
 
+use crate::LearnError;
 use crate::mlp::{Mlp, OutputActivation};
 use crate::params::{AdamConfig, ParamLayout, ParamStore};
 use crate::replay::{ActionEncoding, StageSpec, StagedBatch, field};
@@ -374,8 +375,8 @@ impl Agent {
     }
 
     /// Loads what [`Agent::save_networks`] wrote.
-    pub fn load_networks(&mut self, path: &std::path::Path) -> Result<(), String> {
-        let tensors = Tensor::read_safetensors(path).map_err(|e| e.to_string())?;
+    pub fn load_networks(&mut self, path: &std::path::Path) -> Result<(), LearnError> {
+        let tensors = Tensor::read_safetensors(path)?;
         self.store.load_online(&tensors.into_iter().collect())
     }
 
@@ -390,13 +391,14 @@ impl Agent {
     }
 
     /// Restores what [`Agent::named_tensors`] wrote.
-    pub fn load_named(&mut self, tensors: &BTreeMap<String, Tensor>) -> Result<(), String> {
+    pub fn load_named(&mut self, tensors: &BTreeMap<String, Tensor>) -> Result<(), LearnError> {
         self.store.load_named(tensors)?;
         if let Shaping::Fixed { weights, asr: Some(_), .. } = &mut self.shaping {
-            let saved = tensors.get("asr/weights").ok_or("checkpoint lacks asr/weights")?;
-            *weights = Vec::<f32>::try_from(saved).map_err(|e| e.to_string())?;
+            let lacks = || LearnError::Checkpoint("checkpoint lacks asr/weights".into());
+            *weights = Vec::<f32>::try_from(tensors.get("asr/weights").ok_or_else(lacks)?)?;
         }
-        let updates = tensors.get("agent/updates").ok_or("checkpoint lacks agent/updates")?;
+        let lacks = || LearnError::Checkpoint("checkpoint lacks agent/updates".into());
+        let updates = tensors.get("agent/updates").ok_or_else(lacks)?;
         self.updates = updates.int64_value(&[0]) as u64;
         Ok(())
     }

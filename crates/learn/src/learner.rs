@@ -197,7 +197,7 @@ impl Learner {
         let read = |file: &str| -> Result<BTreeMap<String, Tensor>, LearnError> {
             Ok(Tensor::read_safetensors(dir.join(file))?.into_iter().collect())
         };
-        self.agent.load_named(&read("agent.safetensors")?).map_err(LearnError::Checkpoint)?;
+        self.agent.load_named(&read("agent.safetensors")?)?;
         let replay = read("replay.safetensors")?;
         let missing = |name: &str| LearnError::Checkpoint(format!("replay lacks {name}"));
         let counters = Vec::<i64>::try_from(replay.get("counters").ok_or_else(|| missing("counters"))?)?;
@@ -206,17 +206,16 @@ impl Learner {
             self.replay.shape(),
             self.replay.capacity(),
             |name, expected| {
-                let t = replay.get(name).ok_or_else(|| format!("replay lacks {name}"))?;
-                let v = Vec::<f32>::try_from(t).map_err(|e| e.to_string())?;
+                let v = Vec::<f32>::try_from(replay.get(name).ok_or_else(|| missing(name))?)?;
                 if v.len() != expected {
-                    return Err(format!("replay {name} has {} values, expected {expected}", v.len()));
+                    let reason = format!("replay {name} has {} values, expected {expected}", v.len());
+                    return Err(LearnError::Checkpoint(reason));
                 }
                 Ok(v)
             },
             terminated,
             (counters[0] as usize, counters[1] as usize, counters[2] as u64),
-        )
-        .map_err(LearnError::Checkpoint)?;
+        )?;
         self.rng = serde_json::from_slice(&std::fs::read(dir.join("sampler.json"))?)?;
         Ok(())
     }

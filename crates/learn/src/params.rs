@@ -14,6 +14,8 @@ use std::collections::BTreeMap;
 
 use tch::Tensor;
 
+use crate::LearnError;
+
 /// Where one named parameter (a weight matrix or bias) sits in the flat tensor.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Segment {
@@ -206,12 +208,12 @@ impl ParamStore {
     }
 
     /// Restores what [`ParamStore::online_tensors`] wrote (targets and Adam state are left as they are).
-    pub fn load_online(&mut self, tensors: &BTreeMap<String, Tensor>) -> Result<(), String> {
+    pub fn load_online(&mut self, tensors: &BTreeMap<String, Tensor>) -> Result<(), LearnError> {
         tch::no_grad(|| {
             for s in &self.segments {
-                let t = tensors.get(&s.name).ok_or_else(|| format!("weights lack {}", s.name))?;
+                let t = tensors.get(&s.name).ok_or_else(|| mismatch(format!("weights lack {}", s.name)))?;
                 if t.size() != s.shape {
-                    return Err(format!("{} has shape {:?}, expected {:?}", s.name, t.size(), s.shape));
+                    return Err(mismatch(format!("{} has shape {:?}, expected {:?}", s.name, t.size(), s.shape)));
                 }
                 s.view(&self.flat).copy_(t);
             }
@@ -220,15 +222,15 @@ impl ParamStore {
     }
 
     /// Restores what [`ParamStore::named_tensors`] wrote; every tensor must be present with its shape.
-    pub fn load_named(&mut self, tensors: &BTreeMap<String, Tensor>) -> Result<(), String> {
-        let get = |name: &str, shape: &[i64]| -> Result<&Tensor, String> {
-            let t = tensors.get(name).ok_or_else(|| format!("checkpoint lacks {name}"))?;
+    pub fn load_named(&mut self, tensors: &BTreeMap<String, Tensor>) -> Result<(), LearnError> {
+        let get = |name: &str, shape: &[i64]| -> Result<&Tensor, LearnError> {
+            let t = tensors.get(name).ok_or_else(|| mismatch(format!("checkpoint lacks {name}")))?;
             if t.size() != shape {
-                return Err(format!("{name} has shape {:?}, expected {shape:?}", t.size()));
+                return Err(mismatch(format!("{name} has shape {:?}, expected {shape:?}", t.size())));
             }
             Ok(t)
         };
-        tch::no_grad(|| -> Result<(), String> {
+        tch::no_grad(|| -> Result<(), LearnError> {
             for s in &self.segments {
                 s.view(&self.flat).copy_(get(&s.name, &s.shape)?);
                 if let Some(target) = &self.target {
@@ -242,6 +244,11 @@ impl ParamStore {
         self.steps = get("adam/steps", &[1])?.int64_value(&[0]);
         Ok(())
     }
+}
+
+/// Saved tensors that do not fit this network.
+fn mismatch(reason: String) -> LearnError {
+    LearnError::Checkpoint(reason)
 }
 
 #[cfg(test)]

@@ -193,13 +193,13 @@ impl ReplayBuffer {
     pub fn from_columns(
         shape: TransitionShape,
         capacity: usize,
-        mut column: impl FnMut(&str, usize) -> Result<Vec<f32>, String>,
+        mut column: impl FnMut(&str, usize) -> Result<Vec<f32>, crate::LearnError>,
         terminated: Vec<u8>,
         (cursor, len, inserted): (usize, usize, u64),
-    ) -> Result<Self, String> {
+    ) -> Result<Self, crate::LearnError> {
         let TransitionShape { obs_dim: d, action_dim: a, num_signals: n } = shape;
         if terminated.len() != capacity || cursor >= capacity || len > capacity {
-            return Err("replay checkpoint does not match its capacity".into());
+            return Err(crate::LearnError::Checkpoint("replay checkpoint does not match its capacity".into()));
         }
         Ok(Self {
             shape,

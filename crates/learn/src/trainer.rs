@@ -230,7 +230,7 @@ impl Trainer {
     /// Loads trained networks written by [`Agent::save_networks`] (for evaluation; counters and replay
     /// are not restored).
     pub fn load_networks(&mut self, path: &Path) -> Result<(), LearnError> {
-        self.learner.agent_mut().load_networks(path).map_err(LearnError::Checkpoint)?;
+        self.learner.agent_mut().load_networks(path)?;
         let mut params = Vec::new();
         self.learner.agent().policy_weights(&mut params);
         self.acting.set_weights(self.learner.agent().updates(), &params);

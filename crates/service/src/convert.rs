@@ -216,7 +216,7 @@ mod tests {
         type Breaker = fn(&mut v1::TransitionBatch);
         let cases: [(Breaker, &str); 8] = [
             (|b| b.obs.pop().map(drop).unwrap_or(()), "obs has 3 values, expected 4"),
-            (|b| b.len = 3, "expected"),
+            (|b| b.len = 3, "obs has 4 values, expected 6 (3 transitions)"),
             (|b| b.reward[1] = f32::NAN, "reward[1] = NaN is not finite"),
             (|b| b.next_phi[0] = f32::INFINITY, "next_phi[0] = inf is not finite"),
             (|b| b.action[0] = 2.0, "transition 0: bad action"),

@@ -58,6 +58,9 @@ pub enum ServiceError {
     /// The learner refused this client for good (a wrong token, a policy of another shape).
     #[error("refused: {0}")]
     Refused(String),
+    /// TLS is set up in a way that cannot work; the message says what to do.
+    #[error("TLS: {0}")]
+    Tls(String),
     /// A token that cannot be sent or used.
     #[error("token: {0}")]
     Token(String),

@@ -35,15 +35,41 @@ pub async fn learner_client(url: &str, token: Option<&str>, tls_ca: Option<&Path
         .connect_timeout(Duration::from_secs(5))
         .initial_stream_window_size(STREAM_WINDOW_BYTES)
         .initial_connection_window_size(CONNECTION_WINDOW_BYTES);
-    if let Some(ca) = tls_ca {
-        let pem = std::fs::read(ca).map_err(ServiceError::read(ca))?;
-        let tls = tonic::transport::ClientTlsConfig::new().ca_certificate(tonic::transport::Certificate::from_pem(pem));
-        endpoint = endpoint.tls_config(tls)?;
+    match tls_ca {
+        Some(ca) => {
+            let pem = std::fs::read(ca).map_err(ServiceError::read(ca))?;
+            let certificate = tonic::transport::Certificate::from_pem(pem);
+            endpoint = endpoint.tls_config(tonic::transport::ClientTlsConfig::new().ca_certificate(certificate))?;
+        }
+        None if url.starts_with("https://") => {
+            let hint = "an https:// learner needs --tls-ca: the PEM certificate of the CA that signed its certificate";
+            return Err(ServiceError::Tls(hint.into()));
+        }
+        None => {}
     }
-    let channel = endpoint.connect().await?;
+    let channel = endpoint.connect().await.map_err(explain_tls)?;
     Ok(LearnerClient::with_interceptor(channel, AttachToken::new(token)?)
         .max_decoding_message_size(MAX_MESSAGE_BYTES)
         .max_encoding_message_size(MAX_MESSAGE_BYTES))
+}
+
+/// Turns rustls' refusal of a self-signed certificate used as the server's own into advice.
+fn explain_tls(e: tonic::transport::Error) -> ServiceError {
+    let mut text = e.to_string();
+    let mut source = std::error::Error::source(&e);
+    while let Some(s) = source {
+        text.push_str(&s.to_string());
+        source = s.source();
+    }
+    if text.contains("CaUsedAsEndEntity") {
+        return ServiceError::Tls(
+            "the learner's certificate is a CA certificate (self-signed with CA:TRUE, as `openssl req -x509` \
+             makes by default); serve a certificate signed by a CA and pass that CA to --tls-ca \
+             (`rewardmux tls init DIR` writes both)"
+                .into(),
+        );
+    }
+    ServiceError::Transport(e)
 }
 
 /// Server reflection for `rewardmux.v1` and `grpc.health.v1`, so stock clients (grpcurl, grpcio) can
