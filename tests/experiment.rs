@@ -104,6 +104,19 @@ fn an_experiment_killed_mid_run_resumes_without_losing_or_repeating_episodes() {
     child.kill().unwrap();
     child.wait().unwrap();
     assert!(!out.join("runs/CartPole-none-seed0/summary.json").exists(), "killed before the run finished");
+    // The rows the checkpoint covers, as written before the kill.
+    let folder = out.join("runs/CartPole-none-seed0");
+    let checkpoint = rewardmux_learn::run_dir::open_checkpoint(&folder.join("checkpoints")).unwrap();
+    let trainer: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(checkpoint.join("trainer.json")).unwrap()).unwrap();
+    let covered = trainer["progress"]["episodes"].as_u64().unwrap() as usize;
+    let before: Vec<String> = std::fs::read_to_string(folder.join("episodes.csv"))
+        .unwrap()
+        .lines()
+        .take(1 + covered)
+        .map(String::from)
+        .collect();
+    assert_eq!(before.len(), 1 + covered, "the rows up to the checkpoint were on disk at the kill");
 
     // A second invocation with fewer episodes is a different experiment: refused, nothing touched.
     let other = dir.path().join("short.toml");
@@ -114,7 +127,9 @@ fn an_experiment_killed_mid_run_resumes_without_losing_or_repeating_episodes() {
 
     let resumed = rewardmux(&args);
     assert!(resumed.status.success(), "{}", String::from_utf8_lossy(&resumed.stderr));
-    let folder = out.join("runs/CartPole-none-seed0");
+    let after = std::fs::read_to_string(folder.join("episodes.csv")).unwrap();
+    let after: Vec<&str> = after.lines().take(before.len()).collect();
+    assert_eq!(after, before, "the rows written before the kill survive unchanged");
     let summary: serde_json::Value =
         serde_json::from_slice(&std::fs::read(folder.join("summary.json")).unwrap()).unwrap();
     assert_eq!(summary["resumes"], 1);

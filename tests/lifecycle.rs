@@ -165,3 +165,44 @@ fn status_into_a_closed_pipe_ends_quietly() {
     let stderr = String::from_utf8_lossy(&output.stderr);
     assert!(output.status.success() && !stderr.contains("panicked"), "{:?}: {stderr}", output.status);
 }
+
+#[test]
+fn ddpg_with_continuous_actions_trains_over_grpc() {
+    let dir = tempfile::tempdir().unwrap();
+    let config = dir.path().join("pendulum.toml");
+    std::fs::write(
+        &config,
+        "signals = \"paper-pendulum\"\n[env]\nid = \"Pendulum-v1\"\n[agent]\nkind = \"ddpg\"\nhidden = [32, 32]\n\
+         [strategy]\nkind = \"select\"\n[train]\nbudget = { steps = 100000000 }\n",
+    )
+    .unwrap();
+    let mut cmd = bin();
+    cmd.args(["learner", "--listen", "127.0.0.1:0", "--config"])
+        .arg(&config)
+        .arg("--run-dir")
+        .arg(dir.path().join("run"));
+    let (_learner, addr) = spawn_announcing(&mut cmd, &["listening on "]);
+    let url = format!("http://{}", addr[0]);
+    let _worker = worker(&url);
+    let s = rt().block_on(async {
+        let mut c = client(&url).await;
+        let start = Instant::now();
+        loop {
+            let s = c.get_status(v1::StatusRequest {}).await.unwrap().into_inner();
+            if s.updates > 300 && s.episodes >= 1 {
+                // A checkpoint flushes the run folder's rows first.
+                c.checkpoint(v1::CheckpointRequest {}).await.unwrap();
+                return s;
+            }
+            assert!(start.elapsed() < Duration::from_secs(90), "DDPG did not train over gRPC: {s:?}");
+            tokio::time::sleep(Duration::from_millis(100)).await;
+        }
+    });
+    assert_eq!(s.rejected_batches, 0, "every continuous action was inside the box");
+    assert!(s.td_loss.is_finite() && s.actor_loss != 0.0, "{s:?}");
+    assert_eq!(s.selection_fraction.len(), 2);
+    // Pendulum episodes are 200 steps (truncated, never terminated): the first has its full length.
+    let rows = std::fs::read_to_string(dir.path().join("run/episodes.csv")).unwrap();
+    let first = rows.lines().nth(1).unwrap();
+    assert_eq!(first.split(',').nth(4), Some("200"), "{first}");
+}

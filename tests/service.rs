@@ -264,6 +264,31 @@ fn calls_without_the_token_are_unauthenticated_and_health_is_open() {
         let s = client.get_status(right).await.unwrap().into_inner();
         assert!(s.workers.is_empty(), "the rejected register changed nothing");
         assert!(serving(&url).await, "health needs no token");
+        // Every other RPC, streams included, refuses a call without the token.
+        let unauthenticated = |r: Result<(), tonic::Status>, what: &str| {
+            assert_eq!(r.expect_err(what).code(), Code::Unauthenticated, "{what}");
+        };
+        let batches = tokio_stream::iter(vec![batch(1, 1)]);
+        unauthenticated(client.stream_transitions(batches).await.map(drop), "StreamTransitions");
+        unauthenticated(client.watch_weights(v1::WatchWeightsRequest { worker_id: 1 }).await.map(drop), "WatchWeights");
+        unauthenticated(
+            client.watch_status(v1::WatchStatusRequest { interval_ms: 100 }).await.map(drop),
+            "WatchStatus",
+        );
+        unauthenticated(client.checkpoint(v1::CheckpointRequest {}).await.map(drop), "Checkpoint");
+        unauthenticated(client.shutdown(v1::ShutdownRequest {}).await.map(drop), "Shutdown");
+        let channel = tonic::transport::Endpoint::from_shared(url.clone()).unwrap().connect().await.unwrap();
+        let mut reflection = tonic_reflection::pb::v1::server_reflection_client::ServerReflectionClient::new(channel);
+        let request = tonic_reflection::pb::v1::ServerReflectionRequest {
+            host: String::new(),
+            message_request: Some(tonic_reflection::pb::v1::server_reflection_request::MessageRequest::ListServices(
+                String::new(),
+            )),
+        };
+        let refused = reflection.server_reflection_info(tokio_stream::iter(vec![request])).await;
+        unauthenticated(refused.map(drop), "reflection");
+        tokio::time::sleep(Duration::from_millis(200)).await;
+        assert!(serving(&url).await, "a refused Shutdown stops nothing");
     });
 }
 

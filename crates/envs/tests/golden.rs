@@ -35,7 +35,11 @@ fn check_env(env_id: &str) -> usize {
             };
             let step = env.step(&action, &mut obs);
             let at = format!("{env_id} case {c} step {}", t + 1);
-            for (i, (o, e)) in obs.iter().zip(expected["obs"].as_array().unwrap()).enumerate() {
+            let (expected_obs, expected_state) =
+                (expected["obs"].as_array().unwrap(), expected["state"].as_array().unwrap());
+            assert_eq!(obs.len(), expected_obs.len(), "{at}: observation width");
+            assert_eq!(env.state().len(), expected_state.len(), "{at}: state width");
+            for (i, (o, e)) in obs.iter().zip(expected_obs).enumerate() {
                 let e = e.as_f64().unwrap();
                 assert!(close(f64::from(*o), e, OBS_TOL), "{at}: obs[{i}] = {o}, Gymnasium {e}");
             }
@@ -43,7 +47,7 @@ fn check_env(env_id: &str) -> usize {
             assert!(close(step.reward, e_reward, REWARD_TOL), "{at}: reward {} vs {e_reward}", step.reward);
             assert_eq!(step.terminated, expected["terminated"].as_bool().unwrap(), "{at}: terminated");
             assert_eq!(step.truncated, expected["truncated"].as_bool().unwrap(), "{at}: truncated");
-            for (i, (s, e)) in env.state().iter().zip(expected["state"].as_array().unwrap()).enumerate() {
+            for (i, (s, e)) in env.state().iter().zip(expected_state).enumerate() {
                 let e = e.as_f64().unwrap();
                 assert!(close(*s, e, STATE_TOL), "{at}: state[{i}] = {s}, Gymnasium {e}");
             }

@@ -344,6 +344,21 @@ impl Agent {
         })
     }
 
+    /// The policy network's outputs through libtorch at each of the `obs.len() / obs_dim` observations:
+    /// Q values (DQN) or the action within its bounds (DDPG), row after row. What a worker computes in
+    /// plain Rust from [`Agent::policy_weights`]; here for evaluation and to check that the two agree.
+    pub fn policy_outputs(&self, obs: &[f32]) -> Vec<f32> {
+        let obs_dim = self.policy.widths[0];
+        let rows = (obs.len() / obs_dim) as i64;
+        let obs = Tensor::from_slice(obs).view([rows, obs_dim as i64]);
+        let views = self.store.online_views();
+        let out = tch::no_grad(|| match &self.values {
+            Values::Dqn { q, .. } => q.forward(views, &obs),
+            Values::Ddpg { actor, half_range, mid, .. } => actor.forward(views, &obs) * half_range + mid,
+        });
+        Vec::<f32>::try_from(out.flatten(0, -1)).expect("the outputs are a float tensor")
+    }
+
     /// For `select`: the signal the selector picks, Σ(s, π(s)), at each of the `obs.len() / obs_dim`
     /// observations, with π the greedy policy (argmax Q for DQN, the actor for DDPG). `None` for the
     /// other strategies. Used to draw what a trained selector learned.

@@ -93,3 +93,31 @@ fn a_restored_trainer_holds_every_tensor_generator_and_counter_of_the_original()
     }
     assert_eq!(restored.summary(), original.summary());
 }
+
+#[test]
+fn the_libtorch_policy_and_the_workers_plain_rust_policy_agree() {
+    init_torch_threads(Default::default());
+    let cases = [
+        ("[agent]\nkind = \"dqn\"", Space::Discrete { n: 2 }, 4),
+        ("[agent]\nkind = \"ddpg\"", Space::Box { low: vec![-2.0], high: vec![2.0] }, 3),
+    ];
+    for (agent_toml, space, obs_dim) in cases {
+        let env = if obs_dim == 4 { "CartPole-v1" } else { "Pendulum-v1" };
+        let config =
+            RunConfig::from_toml(&format!("[env]\nid = \"{env}\"\n{agent_toml}\n[strategy]\nkind = \"none\"")).unwrap();
+        let agent = Agent::new(&config.agent, &config.strategy, obs_dim, &space, 0, 11);
+        let shape = rewardmux_actor::policy::PolicyShape::of(&config.agent, obs_dim, &space);
+        let mut params = Vec::new();
+        agent.policy_weights(&mut params);
+        let obs: Vec<f32> = (0..10 * obs_dim).map(|i| ((i * 37 % 23) as f32 - 11.0) / 7.0).collect();
+        let torch = agent.policy_outputs(&obs);
+        let outputs = shape.widths.last().copied().unwrap();
+        let (mut hidden, mut out) = ([Vec::new(), Vec::new()], vec![0.0; outputs]);
+        for (row, x) in obs.chunks_exact(obs_dim).enumerate() {
+            shape.forward(&params, x, &mut hidden, &mut out);
+            for (k, (a, b)) in out.iter().zip(&torch[row * outputs..(row + 1) * outputs]).enumerate() {
+                assert!((a - b).abs() <= 1e-5 * (1.0 + b.abs()), "{env} row {row} output {k}: {a} vs {b}");
+            }
+        }
+    }
+}
