@@ -12,6 +12,8 @@
 
 use std::collections::BTreeMap;
 
+mod update;
+
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rewardmux_envs::Space;
@@ -20,11 +22,7 @@ use tch::{Kind, Tensor};
 use crate::LearnError;
 use crate::mlp::{Mlp, OutputActivation};
 use crate::params::{AdamConfig, ParamLayout, ParamStore};
-use crate::replay::{ActionEncoding, StageSpec, StagedBatch, field};
-use crate::strategy::{
-    asr_weights, bootstrap, ddpg_actor_loss, gradient_alignments, selected_shaping, selector_loss, selector_targets,
-    td_difference, td_loss, td_target,
-};
+use crate::replay::{ActionEncoding, StageSpec};
 use rewardmux_actor::config::{AgentConfig, AsrConfig, SelectConfig, StrategyConfig};
 use rewardmux_actor::policy::PolicyShape;
 
@@ -71,20 +69,6 @@ struct SelectScratch {
     target: Vec<i64>,
 }
 
-/// What the value networks give one update.
-struct ValueTerms {
-    q_sa: Tensor,
-    next_value: Tensor,
-    actor_loss: Option<Tensor>,
-}
-
-/// What the strategy gives one update: F per transition, the selector's loss, and ΣF.
-struct ShapingTerms {
-    shaping: Tensor,
-    selector_loss: Option<Tensor>,
-    sum: f64,
-}
-
 /// Per-transition results of the last `select` update (see [`Agent::last_selection`]).
 #[derive(Debug, Clone, Copy)]
 pub struct SelectionExtras<'a> {
@@ -107,6 +91,8 @@ pub struct Agent {
     encoding: ActionEncoding,
     policy: PolicyShape,
     updates: u64,
+    /// The update's buffers, made at the first update (for its batch size).
+    work: Option<update::Workspace>,
 }
 
 impl std::fmt::Debug for Agent {
@@ -178,6 +164,7 @@ impl Agent {
             encoding,
             policy,
             updates: 0,
+            work: None,
         }
     }
 
@@ -218,118 +205,6 @@ impl Agent {
             Shaping::Select { config, .. } => (config.scale, None),
         };
         StageSpec { gamma: self.gamma, encoding: self.encoding, scale, weights }
-    }
-
-    /// One gradient update on a batch staged with [`Agent::stage_spec`]; returns metrics when
-    /// `want_metrics`, and the sum of the shaping rewards F applied to the batch.
-    pub fn update(&mut self, batch: &StagedBatch, want_metrics: bool) -> (Option<UpdateMetrics>, f64) {
-        let sizes = batch.field_sizes().map(|size| size as i64);
-        let fields = Tensor::from_slice(&batch.floats).split_with_sizes(sizes, 0);
-        let values = self.values(batch, &fields);
-        let (reward, discount) = (&fields[field::REWARD], &fields[field::DISCOUNT]);
-        let bootstrap = bootstrap(reward, discount, &values.next_value);
-        let mut metrics = UpdateMetrics::default();
-        let shaped = self.shaping(batch, &fields, &values, &bootstrap, &mut metrics);
-        let td_loss = td_loss(&values.q_sa, &td_target(&bootstrap, &shaped.shaping));
-        // Out-of-place sums: `+=` on a shallow clone would add into td_loss itself (same storage), and
-        // the reported TD loss would then include the other losses.
-        let others = [&values.actor_loss, &shaped.selector_loss];
-        let total = others.into_iter().flatten().fold(td_loss.shallow_clone(), |sum, l| sum + l);
-        if want_metrics {
-            metrics.td_loss = td_loss.double_value(&[]);
-            metrics.actor_loss = values.actor_loss.as_ref().map_or(0.0, |l| l.double_value(&[]));
-            metrics.selector_loss = shaped.selector_loss.as_ref().map_or(0.0, |l| l.double_value(&[]));
-        }
-        self.store.minimize(&total);
-        match self.values {
-            Values::Dqn { target_tau: Some(tau), .. } | Values::Ddpg { tau, .. } => self.store.polyak_update(tau),
-            Values::Dqn { target_tau: None, .. } => {}
-        }
-        self.updates += 1;
-        (want_metrics.then_some(metrics), shaped.sum)
-    }
-
-    /// Q(s, a) with its graph, the detached V(s′) of the bootstrap, and the DDPG actor's loss.
-    fn values(&self, batch: &StagedBatch, fields: &[Tensor]) -> ValueTerms {
-        let (b, d) = (batch.batch as i64, batch.obs_dim as i64);
-        let (obs, next_obs) = (fields[field::OBS].view([b, d]), fields[field::NEXT_OBS].view([b, d]));
-        let online = self.store.online_views();
-        match &self.values {
-            Values::Dqn { q, target_tau, .. } => {
-                // s′ is evaluated in its own pass without grad: a shared 2B-row pass would double the
-                // backward's matrix products for no gradient.
-                let next_params = if target_tau.is_some() { self.store.target_views() } else { online };
-                let q_next = tch::no_grad(|| q.forward(next_params, &next_obs));
-                let actions = Tensor::from_slice(&batch.action_index).unsqueeze(1);
-                let q_sa = q.forward(online, &obs).gather(1, &actions, false).squeeze_dim(1);
-                ValueTerms { q_sa, next_value: q_next.max_dim(1, false).0, actor_loss: None }
-            }
-            Values::Ddpg { actor, critic, half_range, mid, .. } => {
-                let to_bounds = |raw: Tensor| raw * half_range + mid;
-                let obs_action = fields[field::OBS_ACTION].view([b, d + batch.action_width as i64]);
-                let q_sa = critic.forward(online, &obs_action).squeeze_dim(1);
-                let target = self.store.target_views();
-                let next_value = tch::no_grad(|| {
-                    let next_action = to_bounds(actor.forward(target, &next_obs));
-                    critic.forward(target, &Tensor::cat(&[&next_obs, &next_action], 1)).squeeze_dim(1)
-                });
-                let action = to_bounds(actor.forward(online, &obs));
-                let q_pi = critic.forward(self.store.frozen_views(), &Tensor::cat(&[&obs, &action], 1));
-                ValueTerms { q_sa, next_value, actor_loss: Some(ddpg_actor_loss(&q_pi)) }
-            }
-        }
-    }
-
-    /// The shaping reward F of every transition, and for `select` the selector's loss toward its Eq. 6
-    /// targets (with its accuracy into `metrics`).
-    fn shaping(
-        &mut self,
-        batch: &StagedBatch,
-        fields: &[Tensor],
-        values: &ValueTerms,
-        bootstrap: &Tensor,
-        metrics: &mut UpdateMetrics,
-    ) -> ShapingTerms {
-        let (rows, n, offsets) = (batch.batch, batch.num_signals, batch.offsets());
-        match &mut self.shaping {
-            Shaping::Fixed { weights, asr, .. } => {
-                if let Some(asr) = asr
-                    && self.updates.is_multiple_of(asr.interval)
-                {
-                    let dphi = fields[field::DPHI].view([rows as i64, n as i64]);
-                    let (reward, discount) = (&fields[field::REWARD], &fields[field::DISCOUNT]);
-                    let flat = self.store.flat();
-                    let alignments =
-                        gradient_alignments(flat, &values.q_sa, reward, discount, &values.next_value, &dphi);
-                    *weights = asr_weights(&alignments, asr.mode);
-                }
-                let fixed = &batch.floats[offsets[field::FIXED_SHAPING]..offsets[field::FIXED_SHAPING] + rows];
-                let sum = fixed.iter().map(|&f| f64::from(f)).sum();
-                ShapingTerms { shaping: fields[field::FIXED_SHAPING].shallow_clone(), selector_loss: None, sum }
-            }
-            Shaping::Select { selector, config, counts, scratch } => {
-                // The choice, F and the target need B·n numbers: they are computed on the CPU from two
-                // copies (logits, δ) and the staged ΔΦ, cheaper than the libtorch operations they replace.
-                let obs_action =
-                    fields[field::OBS_ACTION].view([rows as i64, (batch.obs_dim + batch.action_width) as i64]);
-                let logits = selector.forward(self.store.online_views(), &obs_action);
-                let dphi = &batch.floats[offsets[field::DPHI]..offsets[field::DPHI] + rows * n];
-                scratch.logits.resize(rows * n, 0.0);
-                logits.copy_data(&mut scratch.logits, rows * n);
-                selected_shaping(&scratch.logits, dphi, n, config.shaping, &mut scratch.shaping, &mut scratch.choice);
-                scratch.delta.resize(rows, 0.0);
-                td_difference(bootstrap, &values.q_sa).copy_data(&mut scratch.delta, rows);
-                selector_targets(&scratch.delta, dphi, config.c_eps, &mut scratch.target);
-                for &k in &scratch.choice {
-                    counts[k as usize] += 1;
-                }
-                let agree = scratch.choice.iter().zip(&scratch.target).filter(|(c, t)| c == t).count();
-                metrics.selector_accuracy = agree as f64 / rows as f64;
-                let loss = selector_loss(&logits, &Tensor::from_slice(&scratch.target));
-                let sum = scratch.shaping.iter().map(|&f| f64::from(f)).sum();
-                ShapingTerms { shaping: Tensor::from_slice(&scratch.shaping), selector_loss: Some(loss), sum }
-            }
-        }
     }
 
     /// For `select`, what the last update computed per transition: the selector's most probable signal,

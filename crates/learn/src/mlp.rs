@@ -1,7 +1,14 @@
-//! Multi-layer perceptrons whose parameters live in a [`ParamStore`](crate::params::ParamStore).
+//! Multi-layer perceptrons whose parameters live in a [`ParamStore`](crate::params::ParamStore), with
+//! their forward and backward passes written out.
+//!
+//! Why not autograd: the parameters are views of one flat tensor, and the backward of each view
+//! (`narrow`) allocates a zero tensor the size of *all* parameters and adds into it — a dozen full
+//! passes over ~134k floats per DDPG update, more than the matrix products cost. Written out, a layer
+//! is one `addmm` forward and three products backward (weight, bias as a product with a ones row,
+//! input), each into a buffer allocated once ([`Pass`]) or straight into the gradient's view.
 
 use rand::Rng;
-use tch::Tensor;
+use tch::{Kind, Tensor};
 
 use crate::params::ParamLayout;
 
@@ -14,11 +21,22 @@ pub enum OutputActivation {
     Tanh,
 }
 
-/// A ReLU MLP: the segment indices of each layer's weight and bias.
+/// A ReLU MLP: the segment indices of each layer's weight and bias, and its widths.
 #[derive(Debug, Clone)]
 pub struct Mlp {
     layers: Vec<(usize, usize)>,
+    widths: Vec<i64>,
     output: OutputActivation,
+}
+
+/// The buffers of one batch through an [`Mlp`], allocated once: each layer's output (after ReLU for
+/// hidden layers, before the output activation for the last) and the backward's gradients.
+#[derive(Debug)]
+pub struct Pass {
+    outputs: Vec<Tensor>,
+    pre_grads: Vec<Tensor>,
+    input_grads: Vec<Tensor>,
+    ones: Tensor,
 }
 
 impl Mlp {
@@ -37,11 +55,23 @@ impl Mlp {
             .enumerate()
             .map(|(i, w)| layout.add_linear(&format!("{name}.{}", 2 * i), w[0], w[1], lr, rng))
             .collect();
-        Self { layers, output }
+        Self { layers, widths: widths.to_vec(), output }
+    }
+
+    /// Buffers for batches of `batch` rows.
+    pub fn pass(&self, batch: i64) -> Pass {
+        let zeros = |w: i64| Tensor::zeros([batch, w], (Kind::Float, tch::Device::Cpu));
+        Pass {
+            outputs: self.widths[1..].iter().map(|&w| zeros(w)).collect(),
+            pre_grads: self.widths[1..].iter().map(|&w| zeros(w)).collect(),
+            input_grads: self.widths[..self.widths.len() - 1].iter().map(|&w| zeros(w)).collect(),
+            ones: Tensor::ones([1, batch], (Kind::Float, tch::Device::Cpu)),
+        }
     }
 
     /// `x` (`B × inputs`) through the network with the parameter `views` of a store (online, frozen or
-    /// target; see [`crate::params::ParamStore::online_views`]).
+    /// target; see [`crate::params::ParamStore::online_views`]), output activation applied. Builds an
+    /// autograd graph when the views carry gradients (ASR's gradient alignments need one).
     pub fn forward(&self, views: &[Tensor], x: &Tensor) -> Tensor {
         let last = self.layers.len() - 1;
         let mut h = x.shallow_clone();
@@ -55,5 +85,102 @@ impl Mlp {
             OutputActivation::Linear => h,
             OutputActivation::Tanh => h.tanh(),
         }
+    }
+
+    /// `x` through the network into `pass`'s buffers, without autograd; returns the last layer's linear
+    /// output (the caller applies the output activation, whose derivative it owns).
+    pub fn forward_into<'p>(&self, views: &[Tensor], x: &Tensor, pass: &'p mut Pass) -> &'p Tensor {
+        let last = self.layers.len() - 1;
+        for (i, &(w, b)) in self.layers.iter().enumerate() {
+            let (done, rest) = pass.outputs.split_at_mut(i);
+            let input = if i == 0 { x } else { &done[i - 1] };
+            let out = &mut rest[0];
+            // out = b + input · Wᵀ, broadcasting the bias over the rows.
+            let _ = views[b].addmm_out(out, input, &views[w].tr());
+            if i < last {
+                let _ = out.relu_();
+            }
+        }
+        &pass.outputs[last]
+    }
+
+    /// Back-propagates `grad_out` (`B × outputs`, the gradient of the loss with respect to the last
+    /// layer's linear output of the [`Mlp::forward_into`] that filled `pass` from `x`). Writes the
+    /// parameter gradients into `grads` (views of the gradient, as [`Mlp::forward`]'s views are of the
+    /// parameters) when given, and returns the gradient with respect to `x` when `input_grad`.
+    pub fn backward<'p>(
+        &self,
+        views: &[Tensor],
+        x: &Tensor,
+        pass: &'p mut Pass,
+        grad_out: &Tensor,
+        grads: Option<&[Tensor]>,
+        input_grad: bool,
+    ) -> Option<&'p Tensor> {
+        let last = self.layers.len() - 1;
+        for i in (0..=last).rev() {
+            let (w, b) = self.layers[i];
+            // The gradient at this layer's linear output: from the caller, or the next layer's input
+            // gradient through the ReLU (zero where the output was clamped).
+            if i < last {
+                let (from_above, output) = (&pass.input_grads[i + 1], &pass.outputs[i]);
+                let _ = output.threshold_backward_grad_input(&pass.pre_grads[i], from_above, 0.0);
+            } else {
+                pass.pre_grads[i].copy_(grad_out);
+            }
+            let g = &pass.pre_grads[i];
+            let input = if i == 0 { x } else { &pass.outputs[i - 1] };
+            if let Some(grads) = grads {
+                // ∂L/∂W = gᵀ · input (`outputs × inputs`); ∂L/∂b = 1ᵀ · g.
+                let _ = g.tr().mm_out(&grads[w], input);
+                let bias = grads[b].view([1, -1]);
+                let _ = pass.ones.mm_out(&bias, g);
+            }
+            if i > 0 || input_grad {
+                let _ = g.mm_out(&pass.input_grads[i], &views[w]);
+            }
+        }
+        input_grad.then_some(&pass.input_grads[0])
+    }
+}
+
+impl Pass {
+    /// The last layer's linear output of the latest [`Mlp::forward_into`].
+    pub fn output(&self) -> &Tensor {
+        self.outputs.last().expect("an MLP has layers")
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::params::{AdamConfig, ParamStore};
+    use rand::SeedableRng;
+
+    /// The written-out passes give what autograd gives, for the parameters and the input.
+    #[test]
+    fn backward_matches_autograd() {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
+        let mut layout = ParamLayout::default();
+        let mlp = Mlp::build(&mut layout, "n", &[3, 5, 4, 2], OutputActivation::Linear, 0.1, &mut rng);
+        let store = ParamStore::new(layout, AdamConfig::default(), false);
+        let x = Tensor::from_slice(&[0.5f32, -1.0, 2.0, 0.1, 0.2, -0.3, -2.0, 1.5, 0.7, 0.0, 0.4, -0.8]).view([4, 3]);
+        let upstream = Tensor::from_slice(&[1.0f32, -0.5, 0.25, 2.0, -1.0, 0.0, 0.3, 0.6]).view([4, 2]);
+        let x_leaf = x.copy().set_requires_grad(true);
+        let reference = mlp.forward(store.online_views(), &x_leaf);
+        (&reference * &upstream).sum(Kind::Float).backward();
+        let param_grad = store.flat().grad();
+
+        let mut pass = mlp.pass(4);
+        let grads = tch::no_grad(|| {
+            let out = mlp.forward_into(store.frozen_views(), &x, &mut pass).copy();
+            assert!(out.allclose(&reference.detach(), 1e-6, 1e-6, false));
+            let grad = store.flat().zeros_like();
+            let views: Vec<Tensor> = (0..6).map(|i| store.segment(i).view(&grad)).collect();
+            let input = mlp.backward(store.frozen_views(), &x, &mut pass, &upstream, Some(&views), true).unwrap();
+            assert!(input.allclose(&x_leaf.grad(), 1e-6, 1e-6, false), "input gradient");
+            grad
+        });
+        assert!(grads.allclose(&param_grad, 1e-6, 1e-6, false), "{grads} vs {param_grad}");
     }
 }

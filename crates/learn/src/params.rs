@@ -99,14 +99,21 @@ pub struct ParamStore {
     flat: Tensor,
     /// Polyak-averaged copy (target networks), if the agent uses one.
     target: Option<Tensor>,
-    lr: Tensor,
-    exp_avg: Tensor,
-    exp_avg_sq: Tensor,
+    /// Adam's state and the per-element learning rate, on the host: one fused pass updates them.
+    lr: Vec<f32>,
+    exp_avg: Vec<f32>,
+    exp_avg_sq: Vec<f32>,
+    /// Host copies of the gradient and the parameters for that pass.
+    host_grad: Vec<f32>,
+    host_params: Vec<f32>,
     steps: i64,
     adam: AdamConfig,
     online_views: Vec<Tensor>,
     frozen_views: Vec<Tensor>,
     target_views: Vec<Tensor>,
+    /// The gradient of every parameter, written by the passes of [`crate::mlp::Mlp::backward`].
+    grad: Tensor,
+    grad_views: Vec<Tensor>,
 }
 
 impl ParamStore {
@@ -118,14 +125,20 @@ impl ParamStore {
         let online_views = views_of(&flat);
         let frozen_views = views_of(&flat.detach());
         let target_views = target.as_ref().map(views_of).unwrap_or_default();
+        let grad = flat.detach().zeros_like();
+        let grad_views = views_of(&grad);
         Self {
             online_views,
             frozen_views,
             target_views,
+            grad,
+            grad_views,
             segments: layout.segments,
-            exp_avg: flat.zeros_like(),
-            exp_avg_sq: flat.zeros_like(),
-            lr: Tensor::from_slice(&layout.lr),
+            exp_avg: vec![0.0; layout.lr.len()],
+            exp_avg_sq: vec![0.0; layout.lr.len()],
+            host_grad: vec![0.0; layout.lr.len()],
+            host_params: vec![0.0; layout.lr.len()],
+            lr: layout.lr,
             flat,
             target,
             steps: 0,
@@ -159,22 +172,54 @@ impl ParamStore {
         &self.segments[index]
     }
 
-    /// Backpropagates `loss` into the flat gradient and applies one Adam step with bias correction:
-    /// m ← β₁m + (1−β₁)g, v ← β₂v + (1−β₂)g², θ ← θ − lr·√(1−β₂ᵗ)/(1−β₁ᵗ) · m / (√v + ε·√(1−β₂ᵗ)).
+    /// The gradient the latest backward passes wrote (all parameters, flat).
+    pub fn grad(&self) -> &Tensor {
+        &self.grad
+    }
+
+    /// Views of the gradient, one per segment, for the backward passes to write into.
+    pub fn grad_views(&self) -> &[Tensor] {
+        &self.grad_views
+    }
+
+    /// Backpropagates `loss` with autograd into the gradient and takes an Adam step (for losses
+    /// without a written-out backward).
     pub fn minimize(&mut self, loss: &Tensor) {
         self.flat.zero_grad();
         loss.backward();
+        tch::no_grad(|| self.grad.copy_(&self.flat.grad()));
+        self.adam_step();
+    }
+
+    /// One Adam step with bias correction on the gradient the backward passes wrote:
+    /// m ← β₁m + (1−β₁)g, v ← β₂v + (1−β₂)g², θ ← θ − lr·√(1−β₂ᵗ)/(1−β₁ᵗ) · m / (√v + ε·√(1−β₂ᵗ)).
+    ///
+    /// One pass on the host over every parameter, with a copy of the gradient and the parameters out and
+    /// of the parameters back: libtorch has no fused Adam that tch exposes, and its unfused form is
+    /// seven passes over the parameters plus allocations, which cost as much as the matrix products.
+    pub fn adam_step(&mut self) {
         self.steps += 1;
         let AdamConfig { beta1, beta2, eps } = self.adam;
         let bias1 = 1.0 - beta1.powi(self.steps as i32);
         let bias2_sqrt = (1.0 - beta2.powi(self.steps as i32)).sqrt();
-        tch::no_grad(|| {
-            let grad = self.flat.grad();
-            let _ = self.exp_avg.lerp_(&grad, 1.0 - beta1);
-            let _ = self.exp_avg_sq.lerp_(&grad.square(), 1.0 - beta2);
-            let denom = self.exp_avg_sq.sqrt().g_add_scalar_(eps * bias2_sqrt);
-            let _ = self.flat.addcmul_(&(&self.exp_avg / denom), &self.lr.g_mul_scalar(-bias2_sqrt / bias1));
-        });
+        let (scale, eps) = ((-bias2_sqrt / bias1) as f32, (eps * bias2_sqrt) as f32);
+        let (beta1, beta2) = (beta1 as f32, beta2 as f32);
+        let n = self.lr.len();
+        let mut flat = self.flat.detach();
+        self.grad.copy_data(&mut self.host_grad, n);
+        flat.copy_data(&mut self.host_params, n);
+        let moments = self.exp_avg.iter_mut().zip(self.exp_avg_sq.iter_mut());
+        let rest = self.host_params.iter_mut().zip(self.host_grad.iter().zip(&self.lr));
+        // Moments of parameters whose gradient stays zero (a dead ReLU unit) decay into subnormal
+        // floats, which cost the CPU a hundred cycles per operation: they are flushed to zero, a change
+        // below 1.2e-38 in m and v and below 1e-30 in a step.
+        let flush = |x: f32| if x.abs() < f32::MIN_POSITIVE { 0.0 } else { x };
+        for ((m, v), (theta, (&g, &lr))) in moments.zip(rest) {
+            *m = flush(beta1 * *m + (1.0 - beta1) * g);
+            *v = flush(beta2 * *v + (1.0 - beta2) * g * g);
+            *theta += lr * scale * *m / (v.sqrt() + eps);
+        }
+        tch::no_grad(|| flat.copy_(&Tensor::from_slice(&self.host_params)));
     }
 
     /// Moves the targets toward the online parameters: θ′ ← θ′ + τ(θ − θ′) (τ = 1 copies).
@@ -195,8 +240,8 @@ impl ParamStore {
             if let Some(target) = &self.target {
                 out.push((format!("target/{}", s.name), s.view(target).copy()));
             }
-            out.push((format!("adam/exp_avg/{}", s.name), s.view(&self.exp_avg).copy()));
-            out.push((format!("adam/exp_avg_sq/{}", s.name), s.view(&self.exp_avg_sq).copy()));
+            out.push((format!("adam/exp_avg/{}", s.name), s.view(&Tensor::from_slice(&self.exp_avg))));
+            out.push((format!("adam/exp_avg_sq/{}", s.name), s.view(&Tensor::from_slice(&self.exp_avg_sq))));
         }
         out.push(("adam/steps".into(), Tensor::from_slice(&[self.steps])));
         out
@@ -236,8 +281,11 @@ impl ParamStore {
                 if let Some(target) = &self.target {
                     s.view(target).copy_(get(&format!("target/{}", s.name), &s.shape)?);
                 }
-                s.view(&self.exp_avg).copy_(get(&format!("adam/exp_avg/{}", s.name), &s.shape)?);
-                s.view(&self.exp_avg_sq).copy_(get(&format!("adam/exp_avg_sq/{}", s.name), &s.shape)?);
+                let range = s.offset as usize..(s.offset + s.numel()) as usize;
+                let m = get(&format!("adam/exp_avg/{}", s.name), &s.shape)?.flatten(0, -1);
+                m.copy_data(&mut self.exp_avg[range.clone()], range.len());
+                let v = get(&format!("adam/exp_avg_sq/{}", s.name), &s.shape)?.flatten(0, -1);
+                v.copy_data(&mut self.exp_avg_sq[range.clone()], range.len());
             }
             Ok(())
         })?;

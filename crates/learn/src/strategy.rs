@@ -18,21 +18,24 @@ use tch::{Kind, Tensor};
 
 use rewardmux_actor::config::{AsrMode, SelectShaping};
 
-/// The bootstrapped environment return r + γ(1 − terminated)·V(s′), from `discount` = γ(1 − terminated).
-/// All `[B]`; shared by the TD target and the selector's δ.
-pub fn bootstrap(reward: &Tensor, discount: &Tensor, next_value: &Tensor) -> Tensor {
-    reward.addcmul(discount, next_value)
+/// The bootstrapped environment return r + γ(1 − terminated)·V(s′), from `discount` = γ(1 − terminated),
+/// per transition (all `[B]`); shared by the TD target and the selector's δ.
+pub fn bootstrap(reward: &[f32], discount: &[f32], next_value: &[f32], out: &mut Vec<f32>) {
+    out.clear();
+    out.extend(reward.iter().zip(discount).zip(next_value).map(|((&r, &g), &v)| r + g * v));
 }
 
-/// TD target y = r + F + γ(1 − terminated)·V(s′) (Eq. 2). All `[B]`.
-pub fn td_target(bootstrap: &Tensor, shaping: &Tensor) -> Tensor {
-    bootstrap + shaping
+/// TD target y = r + F + γ(1 − terminated)·V(s′) (Eq. 2), from the bootstrap and F (all `[B]`).
+pub fn td_target(bootstrap: &[f32], shaping: &[f32], out: &mut Vec<f32>) {
+    out.clear();
+    out.extend(bootstrap.iter().zip(shaping).map(|(&b, &f)| b + f));
 }
 
-/// The TD difference δ = r + γ(1 − terminated)·V(s′) − Q(s, a) that the selector matches (Section 4.1).
-/// All `[B]`; no gradient flows through it.
-pub fn td_difference(bootstrap: &Tensor, q_sa: &Tensor) -> Tensor {
-    (bootstrap - q_sa).detach()
+/// The TD difference δ = r + γ(1 − terminated)·V(s′) − Q(s, a) that the selector matches (Section 4.1),
+/// all `[B]`.
+pub fn td_difference(bootstrap: &[f32], q_sa: &[f32], out: &mut Vec<f32>) {
+    out.clear();
+    out.extend(bootstrap.iter().zip(q_sa).map(|(&b, &q)| b - q));
 }
 
 /// The selector's target (Eq. 6, Algorithm 1 lines 9–10), the whole equation: for each transition the
@@ -49,22 +52,43 @@ pub fn selector_targets(delta: &[f32], dphi: &[f32], c: f32, out: &mut Vec<i64>)
     }));
 }
 
-/// The TD loss (Eq. 2 as a regression): mean of (Q(s, a) − y)² over the batch, `q_sa` and `target` `[B]`;
-/// the target is detached (no gradient flows into y).
-pub fn td_loss(q_sa: &Tensor, target: &Tensor) -> Tensor {
-    q_sa.mse_loss(&target.detach(), tch::Reduction::Mean)
+/// The TD loss (Eq. 2 as a regression): the mean of (Q(s, a) − y)² over the batch, and into `grad` its
+/// gradient with respect to Q(s, a), 2(Q(s, a) − y)/B. The target takes no gradient.
+pub fn td_loss(q_sa: &[f32], target: &[f32], grad: &mut Vec<f32>) -> f64 {
+    let scale = 2.0 / q_sa.len() as f32;
+    grad.clear();
+    grad.extend(q_sa.iter().zip(target).map(|(&q, &y)| scale * (q - y)));
+    let sum: f64 = q_sa.iter().zip(target).map(|(&q, &y)| f64::from(q - y).powi(2)).sum();
+    sum / q_sa.len() as f64
 }
 
-/// The selector's loss (Algorithm 1, line 11): cross-entropy of its logits `[B, n]` toward the Eq. 6
-/// targets `[B]` (int64 indices), averaged over the batch.
-pub fn selector_loss(logits: &Tensor, targets: &Tensor) -> Tensor {
-    logits.cross_entropy_for_logits(targets)
+/// The selector's loss (Algorithm 1, line 11): the batch mean of the cross-entropy of its logits
+/// (`B × n`, row-major) toward the Eq. 6 targets, and into `grad` its gradient with respect to the
+/// logits, (softmax − one-hot)/B.
+pub fn selector_loss(logits: &[f32], targets: &[i64], n: usize, grad: &mut Vec<f32>) -> f64 {
+    let rows = targets.len();
+    grad.clear();
+    let mut loss = 0.0;
+    for (row, &target) in logits.chunks_exact(n).zip(targets) {
+        let max = row.iter().copied().fold(f32::NEG_INFINITY, f32::max);
+        let weights: Vec<f32> = row.iter().map(|&l| (l - max).exp()).collect();
+        let total: f32 = weights.iter().sum();
+        loss += f64::from(total.ln() + max - row[target as usize]);
+        grad.extend(weights.iter().enumerate().map(|(k, &w)| {
+            let p = w / total;
+            (if k as i64 == target { p - 1.0 } else { p }) / rows as f32
+        }));
+    }
+    loss / rows as f64
 }
 
-/// The DDPG actor's loss (Lillicrap et al. 2016): −mean Q(s, μ(s)) over the batch, `q_pi` `[B]` or
-/// `[B, 1]`, through a critic whose parameters take no gradient from it.
-pub fn ddpg_actor_loss(q_pi: &Tensor) -> Tensor {
-    -q_pi.mean(Kind::Float)
+/// The DDPG actor's loss (Lillicrap et al. 2016): −mean Q(s, μ(s)) over the batch, and into `grad` its
+/// gradient with respect to each Q(s, μ(s)), −1/B; it reaches the actor through a critic whose
+/// parameters take no gradient from it.
+pub fn ddpg_actor_loss(q_pi: &[f32], grad: &mut Vec<f32>) -> f64 {
+    grad.clear();
+    grad.extend(std::iter::repeat_n(-1.0 / q_pi.len() as f32, q_pi.len()));
+    -q_pi.iter().map(|&q| f64::from(q)).sum::<f64>() / q_pi.len() as f64
 }
 
 /// The shaping reward F from the selector's logits and ΔΦ (both `B × n`, row-major) under `mode`
@@ -175,10 +199,11 @@ mod tests {
     #[test]
     fn td_target_and_difference_by_hand() {
         // r = 1, F = 0.5, γ = 0.9 not terminal / terminal, V(s′) = 2, Q(s, a) = 1.5.
-        let (r, f, disc, v, q) = (t(&[1.0, 1.0]), t(&[0.5, 0.5]), t(&[0.9, 0.0]), t(&[2.0, 2.0]), t(&[1.5, 1.5]));
-        let boot = bootstrap(&r, &disc, &v);
-        assert_eq!(values(&td_target(&boot, &f)), vec![1.0 + 0.5 + 1.8, 1.5]);
-        let delta = values(&td_difference(&boot, &q));
+        let (mut boot, mut y, mut delta) = (Vec::new(), Vec::new(), Vec::new());
+        bootstrap(&[1.0, 1.0], &[0.9, 0.0], &[2.0, 2.0], &mut boot);
+        td_target(&boot, &[0.5, 0.5], &mut y);
+        assert_eq!(y, vec![1.0 + 0.5 + 1.8, 1.5]);
+        td_difference(&boot, &[1.5, 1.5], &mut delta);
         assert!((delta[0] - 1.3).abs() < 1e-6 && (delta[1] - -0.5).abs() < 1e-6, "{delta:?}");
     }
 
@@ -203,20 +228,35 @@ mod tests {
     }
 
     #[test]
-    fn losses_by_hand() {
-        // TD: Q = [1, 2], y = [0, 4] → ((1 − 0)² + (2 − 4)²) / 2 = 2.5.
-        let q = t(&[1.0, 2.0]).set_requires_grad(true);
-        let loss = td_loss(&q, &t(&[0.0, 4.0]));
-        assert!((loss.double_value(&[]) - 2.5).abs() < 1e-6);
-        // ∂/∂Q = 2(Q − y)/B = [1, −2]; the target takes no gradient.
-        loss.backward();
-        assert_eq!(values(&q.grad()), vec![1.0, -2.0]);
-        // Cross-entropy: logits [0, ln 3] (probabilities [0.25, 0.75]), target 1 → −ln 0.75; target 0 → −ln 0.25.
-        let logits = t(&[0.0, 3.0f32.ln(), 0.0, 3.0f32.ln()]).view([2, 2]);
-        let ce = selector_loss(&logits, &Tensor::from_slice(&[1i64, 0])).double_value(&[]);
+    fn losses_and_their_gradients_by_hand() {
+        let mut grad = Vec::new();
+        // TD: Q = [1, 2], y = [0, 4] → ((1 − 0)² + (2 − 4)²) / 2 = 2.5; ∂/∂Q = 2(Q − y)/B = [1, −2].
+        assert_eq!(td_loss(&[1.0, 2.0], &[0.0, 4.0], &mut grad), 2.5);
+        assert_eq!(grad, vec![1.0, -2.0]);
+        // Cross-entropy: logits [0, ln 3] (probabilities [0.25, 0.75]), targets 1 and 0 → the mean of
+        // −ln 0.75 and −ln 0.25; gradients (p − one-hot)/2.
+        let logits = [0.0, 3.0f32.ln(), 0.0, 3.0f32.ln()];
+        let ce = selector_loss(&logits, &[1, 0], 2, &mut grad);
         assert!((ce - (-(0.75f64.ln()) - 0.25f64.ln()) / 2.0).abs() < 1e-6, "{ce}");
-        // Actor: Q(s, μ(s)) = [1, 3] → −2.
-        assert!((ddpg_actor_loss(&t(&[1.0, 3.0])).double_value(&[]) + 2.0).abs() < 1e-6);
+        let expected = [0.125, -0.125, -0.375, 0.375];
+        assert!(grad.iter().zip(expected).all(|(g, e)| (g - e).abs() < 1e-6), "{grad:?}");
+        // Actor: Q(s, μ(s)) = [1, 3] → −2, gradient −1/B each.
+        assert_eq!(ddpg_actor_loss(&[1.0, 3.0], &mut grad), -2.0);
+        assert_eq!(grad, vec![-0.5, -0.5]);
+    }
+
+    #[test]
+    fn the_loss_gradients_are_libtorchs() {
+        // The written-out gradients against autograd on the same numbers.
+        let logits = t(&[0.3, -1.2, 2.0, 0.5, 0.0, -0.7]).view([2, 3]).set_requires_grad(true);
+        let targets = Tensor::from_slice(&[2i64, 0]);
+        logits.cross_entropy_for_logits(&targets).backward();
+        let mut grad = Vec::new();
+        let ce = selector_loss(&[0.3, -1.2, 2.0, 0.5, 0.0, -0.7], &[2, 0], 3, &mut grad);
+        let reference = logits.detach().cross_entropy_for_logits(&targets).double_value(&[]);
+        assert!((ce - reference).abs() < 1e-6, "{ce} vs {reference}");
+        let autograd = values(&logits.grad());
+        assert!(grad.iter().zip(&autograd).all(|(a, b)| (a - b).abs() < 1e-6), "{grad:?} vs {autograd:?}");
     }
 
     #[test]

@@ -1,0 +1,423 @@
+//! One update, written out: forward passes into preallocated buffers, the losses and their gradients
+//! on the CPU (B·n numbers: each libtorch operation would cost more than the whole loop), backward
+//! passes straight into the gradient's views, one Adam step, the Polyak update.
+//!
+//! The order is CleanRL's: targets → predictions → losses → gradients → optimiser → targets. The losses
+//! share no gradient: the TD target and δ take none, F carries none into the selector, and the actor's
+//! loss reaches the actor through the critic's parameters without giving them any.
+
+use tch::{Kind, Tensor};
+
+use super::{Agent, Shaping, Values};
+use crate::UpdateMetrics;
+use crate::mlp::Pass;
+use crate::replay::{StagedBatch, field};
+use crate::strategy::{
+    asr_weights, bootstrap, ddpg_actor_loss, gradient_alignments, selected_shaping, selector_loss, selector_targets,
+    td_difference, td_loss, td_target,
+};
+
+/// The buffers of every pass of one update, for one batch size.
+pub(super) struct Workspace {
+    batch: usize,
+    /// Q(s) or the critic's Q(s, a), with gradients.
+    value: Pass,
+    /// Q(s′) or the target critic's Q′(s′, μ′(s′)).
+    next_value: Pass,
+    /// DDPG: the target actor's μ′(s′), the actor's μ(s), and the critic at (s, μ(s)).
+    actor_target: Option<Pass>,
+    actor: Option<Pass>,
+    critic_at_policy: Option<Pass>,
+    /// DDPG: the critic's inputs [s′, μ′(s′)] and [s, μ(s)].
+    next_input: Option<Tensor>,
+    policy_input: Option<Tensor>,
+    selector: Option<Pass>,
+    cpu: CpuBuffers,
+}
+
+/// The update's per-transition numbers on the CPU.
+#[derive(Default)]
+struct CpuBuffers {
+    values: Vec<f32>,
+    next_values: Vec<f32>,
+    q_sa: Vec<f32>,
+    v_next: Vec<f32>,
+    bootstrap: Vec<f32>,
+    target: Vec<f32>,
+    grad: Vec<f32>,
+    q_pi: Vec<f32>,
+    actor_grad: Vec<f32>,
+    selector_grad: Vec<f32>,
+}
+
+/// Copies a float tensor's values into `out`.
+fn read(t: &Tensor, out: &mut Vec<f32>) {
+    let n = t.numel();
+    out.resize(n, 0.0);
+    t.copy_data(out, n);
+}
+
+impl Workspace {
+    fn new(agent: &Agent, batch: usize, obs_dim: usize, action_width: usize) -> Self {
+        let b = batch as i64;
+        let input = |width: usize| Some(Tensor::zeros([b, width as i64], (Kind::Float, tch::Device::Cpu)));
+        let (value, next_value, actor_target, actor, critic_at_policy, next_input, policy_input) = match &agent.values {
+            Values::Dqn { q, .. } => (q.pass(b), q.pass(b), None, None, None, None, None),
+            Values::Ddpg { actor, critic, .. } => (
+                critic.pass(b),
+                critic.pass(b),
+                Some(actor.pass(b)),
+                Some(actor.pass(b)),
+                Some(critic.pass(b)),
+                input(obs_dim + action_width),
+                input(obs_dim + action_width),
+            ),
+        };
+        let selector = match &agent.shaping {
+            Shaping::Select { selector, .. } => Some(selector.pass(b)),
+            Shaping::Fixed { .. } => None,
+        };
+        Self {
+            batch,
+            value,
+            next_value,
+            actor_target,
+            actor,
+            critic_at_policy,
+            next_input,
+            policy_input,
+            selector,
+            cpu: CpuBuffers::default(),
+        }
+    }
+}
+
+/// The staged batch as tensors: s, s′ and [s, a].
+struct Inputs {
+    obs: Tensor,
+    next_obs: Tensor,
+    obs_action: Tensor,
+}
+
+impl Agent {
+    /// One gradient update on a batch staged with [`Agent::stage_spec`]; returns metrics when
+    /// `want_metrics`, and the sum of the shaping rewards F applied to the batch.
+    pub fn update(&mut self, batch: &StagedBatch, want_metrics: bool) -> (Option<UpdateMetrics>, f64) {
+        let (b, d, w) = (batch.batch as i64, batch.obs_dim as i64, batch.action_width as i64);
+        let mut work = match self.work.take() {
+            Some(work) if work.batch == batch.batch => work,
+            _ => Workspace::new(self, batch.batch, batch.obs_dim, batch.action_width),
+        };
+        let (metrics, shaping_sum) = tch::no_grad(|| {
+            let sizes = [b * d, b * d, b * (d + w)];
+            let upload = Tensor::from_slice(&batch.floats[..(sizes.iter().sum::<i64>() as usize)]);
+            let parts = upload.split_with_sizes(sizes, 0);
+            let inputs = Inputs {
+                obs: parts[0].view([b, d]),
+                next_obs: parts[1].view([b, d]),
+                obs_action: parts[2].view([b, d + w]),
+            };
+            let mut metrics = UpdateMetrics::default();
+            self.forward_values(&inputs, batch, &mut work);
+            let offsets = batch.offsets();
+            let (reward, discount) = (
+                &batch.floats[offsets[field::REWARD]..][..batch.batch],
+                &batch.floats[offsets[field::DISCOUNT]..][..batch.batch],
+            );
+            let cpu = &mut work.cpu;
+            bootstrap(reward, discount, &cpu.v_next, &mut cpu.bootstrap);
+            let (shaping, sum) = self.shaping_rewards(&inputs, batch, &mut work, &mut metrics);
+            let cpu = &mut work.cpu;
+            td_target(&cpu.bootstrap, &shaping, &mut cpu.target);
+            metrics.td_loss = td_loss(&cpu.q_sa, &cpu.target, &mut cpu.grad);
+            self.backward_values(&inputs, batch, &mut work, &mut metrics);
+            self.store.adam_step();
+            (metrics, sum)
+        });
+        match self.values {
+            Values::Dqn { target_tau: Some(tau), .. } | Values::Ddpg { tau, .. } => self.store.polyak_update(tau),
+            Values::Dqn { target_tau: None, .. } => {}
+        }
+        self.work = Some(work);
+        self.updates += 1;
+        (want_metrics.then_some(metrics), shaping_sum)
+    }
+
+    /// Q(s, a) and V(s′) into the CPU buffers (and, for DDPG, the actor's pass and Q(s, μ(s))).
+    fn forward_values(&self, inputs: &Inputs, batch: &StagedBatch, work: &mut Workspace) {
+        let frozen = self.store.frozen_views();
+        let cpu = &mut work.cpu;
+        match &self.values {
+            Values::Dqn { q, target_tau } => {
+                let next_params = if target_tau.is_some() { self.store.target_views() } else { frozen };
+                read(q.forward_into(next_params, &inputs.next_obs, &mut work.next_value), &mut cpu.next_values);
+                read(q.forward_into(frozen, &inputs.obs, &mut work.value), &mut cpu.values);
+                let n = cpu.values.len() / batch.batch;
+                cpu.v_next.clear();
+                cpu.v_next
+                    .extend(cpu.next_values.chunks_exact(n).map(|row| row.iter().copied().fold(f32::MIN, f32::max)));
+                cpu.q_sa.clear();
+                cpu.q_sa.extend(cpu.values.chunks_exact(n).zip(&batch.action_index).map(|(row, &a)| row[a as usize]));
+            }
+            Values::Ddpg { actor, critic, half_range, mid, .. } => {
+                let target = self.store.target_views();
+                let d = batch.obs_dim as i64;
+                let next_input = work.next_input.as_ref().expect("DDPG buffers");
+                let raw =
+                    actor.forward_into(target, &inputs.next_obs, work.actor_target.as_mut().expect("DDPG buffers"));
+                next_input.narrow(1, 0, d).copy_(&inputs.next_obs);
+                next_input.narrow(1, d, raw.size()[1]).copy_(&(raw.tanh() * half_range + mid));
+                read(critic.forward_into(target, next_input, &mut work.next_value), &mut cpu.v_next);
+                read(critic.forward_into(frozen, &inputs.obs_action, &mut work.value), &mut cpu.q_sa);
+                let policy_input = work.policy_input.as_ref().expect("DDPG buffers");
+                let raw = actor.forward_into(frozen, &inputs.obs, work.actor.as_mut().expect("DDPG buffers"));
+                policy_input.narrow(1, 0, d).copy_(&inputs.obs);
+                policy_input.narrow(1, d, raw.size()[1]).copy_(&(raw.tanh() * half_range + mid));
+                let at_policy = work.critic_at_policy.as_mut().expect("DDPG buffers");
+                read(critic.forward_into(frozen, policy_input, at_policy), &mut cpu.q_pi);
+            }
+        }
+    }
+
+    /// The TD gradient into the Q network or critic, and the actor's loss through the critic into the
+    /// actor.
+    fn backward_values(&self, inputs: &Inputs, batch: &StagedBatch, work: &mut Workspace, metrics: &mut UpdateMetrics) {
+        let (frozen, grads) = (self.store.frozen_views(), self.store.grad_views());
+        let rows = batch.batch as i64;
+        let cpu = &mut work.cpu;
+        match &self.values {
+            Values::Dqn { q, .. } => {
+                // ∂L/∂Q(s, ·) is the TD gradient at the action taken and zero elsewhere.
+                let n = cpu.values.len() / batch.batch;
+                let mut full = vec![0.0f32; cpu.values.len()];
+                for ((row, &a), &g) in full.chunks_exact_mut(n).zip(&batch.action_index).zip(&cpu.grad) {
+                    row[a as usize] = g;
+                }
+                let grad_out = Tensor::from_slice(&full).view([rows, n as i64]);
+                q.backward(frozen, &inputs.obs, &mut work.value, &grad_out, Some(grads), false);
+            }
+            Values::Ddpg { actor, critic, half_range, .. } => {
+                let grad_q = Tensor::from_slice(&cpu.grad).view([rows, 1]);
+                critic.backward(frozen, &inputs.obs_action, &mut work.value, &grad_q, Some(grads), false);
+                metrics.actor_loss = ddpg_actor_loss(&cpu.q_pi, &mut cpu.actor_grad);
+                let grad_q_pi = Tensor::from_slice(&cpu.actor_grad).view([rows, 1]);
+                let policy_input = work.policy_input.as_ref().expect("DDPG buffers");
+                let at_policy = work.critic_at_policy.as_mut().expect("DDPG buffers");
+                let grad_input =
+                    critic.backward(frozen, policy_input, at_policy, &grad_q_pi, None, true).expect("asked");
+                let (d, a) = (batch.obs_dim as i64, half_range.size()[0]);
+                // a = tanh(z)·half + mid: ∂L/∂z = ∂L/∂a · half · (1 − tanh²z).
+                let actor_pass = work.actor.as_mut().expect("DDPG buffers");
+                let squashed = actor_pass.output().tanh();
+                let grad_z = Tensor::tanh_backward(&(grad_input.narrow(1, d, a) * half_range), &squashed);
+                actor.backward(frozen, &inputs.obs, actor_pass, &grad_z, Some(grads), false);
+            }
+        }
+    }
+
+    /// F for every transition and ΣF; for `select`, also the selector's Eq. 6 targets, its loss and
+    /// gradient (into the gradient's views) and its accuracy.
+    fn shaping_rewards(
+        &mut self,
+        inputs: &Inputs,
+        batch: &StagedBatch,
+        work: &mut Workspace,
+        metrics: &mut UpdateMetrics,
+    ) -> (Vec<f32>, f64) {
+        let (rows, n, offsets) = (batch.batch, batch.num_signals, batch.offsets());
+        let dphi = &batch.floats[offsets[field::DPHI]..][..rows * n];
+        let updates = self.updates;
+        match &mut self.shaping {
+            Shaping::Fixed { weights, asr, .. } => {
+                if let Some(asr) = asr
+                    && updates.is_multiple_of(asr.interval)
+                {
+                    *weights = asr_alignment_weights(&self.values, &self.store, inputs, batch, &work.cpu, asr.mode);
+                }
+                let fixed = batch.floats[offsets[field::FIXED_SHAPING]..][..rows].to_vec();
+                let sum = fixed.iter().map(|&f| f64::from(f)).sum();
+                (fixed, sum)
+            }
+            Shaping::Select { selector, config, counts, scratch } => {
+                let pass = work.selector.as_mut().expect("select buffers");
+                read(selector.forward_into(self.store.frozen_views(), &inputs.obs_action, pass), &mut scratch.logits);
+                selected_shaping(&scratch.logits, dphi, n, config.shaping, &mut scratch.shaping, &mut scratch.choice);
+                td_difference(&work.cpu.bootstrap, &work.cpu.q_sa, &mut scratch.delta);
+                selector_targets(&scratch.delta, dphi, config.c_eps, &mut scratch.target);
+                for &k in &scratch.choice {
+                    counts[k as usize] += 1;
+                }
+                let agree = scratch.choice.iter().zip(&scratch.target).filter(|(c, t)| c == t).count();
+                metrics.selector_accuracy = agree as f64 / rows as f64;
+                let cpu = &mut work.cpu;
+                metrics.selector_loss = selector_loss(&scratch.logits, &scratch.target, n, &mut cpu.selector_grad);
+                let grad = Tensor::from_slice(&cpu.selector_grad).view([rows as i64, n as i64]);
+                let grads = self.store.grad_views();
+                selector.backward(self.store.frozen_views(), &inputs.obs_action, pass, &grad, Some(grads), false);
+                let sum = scratch.shaping.iter().map(|&f| f64::from(f)).sum();
+                (scratch.shaping.clone(), sum)
+            }
+        }
+    }
+}
+
+/// Fu et al.'s weights from the gradient alignments, with an autograd pass of Q(s, a) (only every
+/// `interval` updates).
+fn asr_alignment_weights(
+    values: &Values,
+    store: &crate::params::ParamStore,
+    inputs: &Inputs,
+    batch: &StagedBatch,
+    cpu: &CpuBuffers,
+    mode: rewardmux_actor::config::AsrMode,
+) -> Vec<f32> {
+    let offsets = batch.offsets();
+    let (rows, n) = (batch.batch, batch.num_signals);
+    let column = |f: usize, len: usize| Tensor::from_slice(&batch.floats[offsets[f]..][..len]);
+    let (reward, discount) = (column(field::REWARD, rows), column(field::DISCOUNT, rows));
+    let dphi = column(field::DPHI, rows * n).view([rows as i64, n as i64]);
+    let next_value = Tensor::from_slice(&cpu.v_next);
+    let alignments = tch::with_grad(|| {
+        let q_sa = match values {
+            Values::Dqn { q, .. } => {
+                let actions = Tensor::from_slice(&batch.action_index).unsqueeze(1);
+                q.forward(store.online_views(), &inputs.obs).gather(1, &actions, false).squeeze_dim(1)
+            }
+            Values::Ddpg { critic, .. } => critic.forward(store.online_views(), &inputs.obs_action).squeeze_dim(1),
+        };
+        gradient_alignments(store.flat(), &q_sa, &reward, &discount, &next_value, &dphi)
+    });
+    asr_weights(&alignments, mode)
+}
+
+#[cfg(test)]
+mod tests {
+    use rand::{Rng, SeedableRng};
+    use rewardmux_actor::{RunConfig, Transitions};
+    use rewardmux_envs::Space;
+    use tch::{Kind, Reduction, Tensor};
+
+    use super::super::{Agent, Shaping, Values};
+    use crate::replay::{ReplayBuffer, StagedBatch, TransitionShape, field};
+    use crate::strategy::{selected_shaping, selector_targets};
+
+    /// A staged batch of random transitions of `shape`, actions from `space`.
+    fn random_batch(agent: &Agent, shape: TransitionShape, space: &Space) -> StagedBatch {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(4);
+        let mut replay = ReplayBuffer::new(shape, 32);
+        let rows = 32;
+        let mut floats = |n: usize| (0..n).map(|_| rng.random_range(-1.0f32..1.0)).collect::<Vec<_>>();
+        let (obs, next_obs) = (floats(rows * shape.obs_dim), floats(rows * shape.obs_dim));
+        let (phi, next_phi, reward) =
+            (floats(rows * shape.num_signals), floats(rows * shape.num_signals), floats(rows));
+        let action: Vec<f32> = match space {
+            Space::Discrete { n } => (0..rows).map(|i| (i % *n as usize) as f32).collect(),
+            Space::Box { .. } => floats(rows * shape.action_dim).iter().map(|a| 2.0 * a).collect(),
+        };
+        let terminated: Vec<bool> = (0..rows).map(|i| i % 5 == 0).collect();
+        replay.add(&Transitions {
+            obs: &obs,
+            action: &action,
+            reward: &reward,
+            next_obs: &next_obs,
+            terminated: &terminated,
+            truncated: &vec![false; rows],
+            phi: &phi,
+            next_phi: &next_phi,
+        });
+        let mut staged = StagedBatch::default();
+        replay.stage(&(0..rows).collect::<Vec<_>>(), &agent.stage_spec(), &mut staged);
+        staged
+    }
+
+    /// The gradient of every loss of the update by autograd, from the same numbers.
+    fn autograd_gradient(agent: &Agent, batch: &StagedBatch) -> Tensor {
+        let (b, d, w, n) = (batch.batch as i64, batch.obs_dim as i64, batch.action_width as i64, batch.num_signals);
+        let offsets = batch.offsets();
+        let floats = |f: usize, len: i64| Tensor::from_slice(&batch.floats[offsets[f]..][..len as usize]);
+        let (obs, next_obs) = (floats(field::OBS, b * d).view([b, d]), floats(field::NEXT_OBS, b * d).view([b, d]));
+        let obs_action = floats(field::OBS_ACTION, b * (d + w)).view([b, d + w]);
+        let (reward, discount) = (floats(field::REWARD, b), floats(field::DISCOUNT, b));
+        let store = &agent.store;
+        let (online, frozen) = (store.online_views(), store.frozen_views());
+        let (q_sa, next_value, actor_loss) = match &agent.values {
+            Values::Dqn { q, target_tau } => {
+                let next = if target_tau.is_some() { store.target_views() } else { frozen };
+                let v = tch::no_grad(|| q.forward(next, &next_obs).max_dim(1, false).0);
+                let actions = Tensor::from_slice(&batch.action_index).unsqueeze(1);
+                (q.forward(online, &obs).gather(1, &actions, false).squeeze_dim(1), v, None)
+            }
+            Values::Ddpg { actor, critic, half_range, mid, .. } => {
+                let bounds = |raw: Tensor| raw * half_range + mid;
+                let target = store.target_views();
+                let v = tch::no_grad(|| {
+                    let a = bounds(actor.forward(target, &next_obs));
+                    critic.forward(target, &Tensor::cat(&[&next_obs, &a], 1)).squeeze_dim(1)
+                });
+                let q_pi = critic.forward(frozen, &Tensor::cat(&[&obs, &bounds(actor.forward(online, &obs))], 1));
+                (critic.forward(online, &obs_action).squeeze_dim(1), v, Some(-q_pi.mean(Kind::Float)))
+            }
+        };
+        let bootstrap = reward.addcmul(&discount, &next_value);
+        let (shaping, selector_loss) = match &agent.shaping {
+            Shaping::Fixed { .. } => (floats(field::FIXED_SHAPING, b), None),
+            Shaping::Select { selector, config, .. } => {
+                let logits = selector.forward(online, &obs_action);
+                let host = Vec::<f32>::try_from(logits.detach().flatten(0, -1)).unwrap();
+                let dphi = &batch.floats[offsets[field::DPHI]..][..batch.batch * n];
+                let (mut f, mut choice, mut targets) = (Vec::new(), Vec::new(), Vec::new());
+                selected_shaping(&host, dphi, n, config.shaping, &mut f, &mut choice);
+                let delta = Vec::<f32>::try_from((&bootstrap - &q_sa).detach()).unwrap();
+                selector_targets(&delta, dphi, config.c_eps, &mut targets);
+                (Tensor::from_slice(&f), Some(logits.cross_entropy_for_logits(&Tensor::from_slice(&targets))))
+            }
+        };
+        let td = q_sa.mse_loss(&(bootstrap + shaping).detach(), Reduction::Mean);
+        let total = [actor_loss, selector_loss].into_iter().flatten().fold(td, |sum, l| sum + l);
+        let gradient = Tensor::run_backward(&[total], &[store.flat()], false, false);
+        gradient[0].copy()
+    }
+
+    #[test]
+    fn the_written_out_update_has_autograds_gradient() {
+        crate::threads::init_torch_threads(Default::default());
+        let cases = [
+            ("CartPole-v1", "kind = \"dqn\"\nhidden = [16, 16]", "select", Space::Discrete { n: 2 }, 4),
+            ("CartPole-v1", "kind = \"dqn\"\nhidden = [16, 16]\ntarget_tau = 0.01", "sum", Space::Discrete { n: 2 }, 4),
+            (
+                "Pendulum-v1",
+                "kind = \"ddpg\"\nhidden = [16, 16]",
+                "select",
+                Space::Box { low: vec![-2.0], high: vec![2.0] },
+                3,
+            ),
+            (
+                "Pendulum-v1",
+                "kind = \"ddpg\"\nhidden = [16, 16]",
+                "none",
+                Space::Box { low: vec![-2.0], high: vec![2.0] },
+                3,
+            ),
+        ];
+        for (env, agent, strategy, space, obs_dim) in cases {
+            let text = format!(
+                "signals = [{{ name = \"a\", expr = \"0\" }}, {{ name = \"b\", expr = \"0\" }}]\n[env]\nid = \"{env}\"\n\
+                 [agent]\n{agent}\n[strategy]\nkind = \"{strategy}\"\n"
+            );
+            let config = RunConfig::from_toml(&text).unwrap();
+            let mut agent = Agent::new(&config.agent, &config.strategy, obs_dim, &space, 2, 9);
+            let shape = TransitionShape { obs_dim, action_dim: space.flat_dim(), num_signals: 2 };
+            let batch = random_batch(&agent, shape, &space);
+            // A few updates first, so that targets and the online networks differ.
+            for _ in 0..3 {
+                agent.update(&batch, false);
+            }
+            let reference = autograd_gradient(&agent, &batch);
+            agent.update(&batch, false);
+            let written = agent.store.grad().copy();
+            let scale = reference.abs().max().double_value(&[]);
+            let error = (&written - &reference).abs().max().double_value(&[]);
+            assert!(scale > 0.0 && error <= 1e-5 * scale, "{env} {strategy}: max error {error} at scale {scale}");
+        }
+    }
+}
