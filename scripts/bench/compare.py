@@ -2,8 +2,10 @@
 
     scripts/bench/compare.sh            # makes the private venv, builds, runs this
 
-Prints Markdown tables: environment steps/s against Gymnasium and EnvPool (one core), and gradient
-updates/s against Python PyTorch on the same network, batch and optimiser (one thread).
+Prints Markdown tables: environment steps/s against Gymnasium and EnvPool (one core), gradient
+updates/s against Python PyTorch on the same network, batch and optimiser (one thread; PyTorch's
+default Adam and its fastest variant, fused Adam with `_foreach_lerp_` targets), and training end to
+end against Stable-Baselines3 (the same networks, one update per environment step).
 Timings are noisy: compare the rows of one run, not runs of different days.
 """
 
@@ -33,7 +35,7 @@ def median_rate(fn, units_per_call, seconds=SECONDS, rounds=5):
 
 def rust(kind):
     out = subprocess.run([BINARY, "bench", kind, "--json", "--seconds", str(SECONDS)], check=True, capture_output=True, text=True)
-    return {row["name"]: row["steps_per_s"] for row in json.loads(out.stdout)}
+    return {row["name"]: row.get("steps_per_s", row.get("updates_per_s")) for row in json.loads(out.stdout)}
 
 
 def gymnasium_rates():
@@ -102,9 +104,9 @@ def torch_rates():
             layers.append(nn.Tanh())
         return nn.Sequential(*layers)
 
-    for width in [64, 256]:
+    for width, fused in [(64, False), (256, False), (64, True), (256, True)]:
         q = mlp([4, width, width, 2])
-        opt = torch.optim.Adam(q.parameters(), lr=1e-3)
+        opt = torch.optim.Adam(q.parameters(), lr=1e-3, fused=fused)
         obs, nxt = torch.randn(b, 4), torch.randn(b, 4)
         act, rew, disc = torch.randint(0, 2, (b, 1)), torch.randn(b), torch.full((b,), 0.95)
 
@@ -117,13 +119,38 @@ def torch_rates():
             loss.backward()
             opt.step()
 
-        rates[f"DQN 4-{width}-{width}-2 none"] = median_rate(dqn_update, 1)
+        rates[(f"DQN 4-{width}-{width}-2 none", fused)] = median_rate(dqn_update, 1)
+
+    for fused in [False, True]:
+        rates[("DDPG 2x256 (Pendulum) none", fused)] = median_rate(ddpg_updater(fused), 1)
+    return rates, torch.__version__
+
+
+def ddpg_updater(fused):
+    import torch
+    import torch.nn as nn
+    import torch.nn.functional as F
+
+    b = 64
+
+    def mlp(sizes, out_tanh=False):
+        layers = []
+        for i in range(len(sizes) - 1):
+            layers.append(nn.Linear(sizes[i], sizes[i + 1]))
+            if i < len(sizes) - 2:
+                layers.append(nn.ReLU())
+        if out_tanh:
+            layers.append(nn.Tanh())
+        return nn.Sequential(*layers)
 
     actor, critic = mlp([3, 256, 256, 1], out_tanh=True), mlp([4, 256, 256, 1])
     actor_t, critic_t = mlp([3, 256, 256, 1], out_tanh=True), mlp([4, 256, 256, 1])
     actor_t.load_state_dict(actor.state_dict())
     critic_t.load_state_dict(critic.state_dict())
-    a_opt, c_opt = torch.optim.Adam(actor.parameters(), lr=1e-3), torch.optim.Adam(critic.parameters(), lr=2e-3)
+    a_opt = torch.optim.Adam(actor.parameters(), lr=1e-3, fused=fused)
+    c_opt = torch.optim.Adam(critic.parameters(), lr=2e-3, fused=fused)
+    targets = list(actor_t.parameters()) + list(critic_t.parameters())
+    online = list(actor.parameters()) + list(critic.parameters())
     obs, nxt, act, rew = torch.randn(b, 3), torch.randn(b, 3), torch.rand(b, 1) * 4 - 2, torch.randn(b, 1)
 
     def ddpg_update():
@@ -138,11 +165,38 @@ def torch_rates():
         a_loss.backward()
         a_opt.step()
         with torch.no_grad():
-            for t, s in zip(list(actor_t.parameters()) + list(critic_t.parameters()), list(actor.parameters()) + list(critic.parameters())):
-                t.lerp_(s, 0.005)
+            if fused:
+                torch._foreach_lerp_(targets, online, 0.005)
+            else:
+                for t, s in zip(targets, online):
+                    t.lerp_(s, 0.005)
 
-    rates["DDPG 2x256 (Pendulum) none"] = median_rate(ddpg_update, 1)
-    return rates, torch.__version__
+    return ddpg_update
+
+
+def sb3_rates():
+    """Stable-Baselines3 end to end: environment steps (= updates, one per step) per second after
+    learning starts, with the networks and batch of `rewardmux bench train`'s configs."""
+    import gymnasium as gym
+    import torch
+    from stable_baselines3 import DDPG, DQN
+
+    torch.set_num_threads(1)
+    rates = {}
+    steps = int(600 * SECONDS)
+    dqn = DQN("MlpPolicy", gym.make("CartPole-v1"), learning_starts=64, batch_size=64, train_freq=1,
+              gradient_steps=1, buffer_size=50_000, policy_kwargs={"net_arch": [64, 64]}, device="cpu", seed=0)
+    dqn.learn(200)
+    start = time.perf_counter()
+    dqn.learn(steps, reset_num_timesteps=False)
+    rates["CartPole DQN none"] = steps / (time.perf_counter() - start)
+    ddpg = DDPG("MlpPolicy", gym.make("Pendulum-v1"), learning_starts=64, batch_size=64, train_freq=1,
+                gradient_steps=1, buffer_size=50_000, policy_kwargs={"net_arch": [256, 256]}, device="cpu", seed=0)
+    ddpg.learn(200)
+    start = time.perf_counter()
+    ddpg.learn(steps // 4, reset_num_timesteps=False)
+    rates["Pendulum DDPG none"] = (steps // 4) / (time.perf_counter() - start)
+    return rates
 
 
 def main():
@@ -160,11 +214,18 @@ def main():
     print(f"\nReacher-v5 against raw MuJoCo stepping of the same model: {rust_envs['Reacher-v5'] / raw:.1%}\n")
     torch_r, version = torch_rates()
     rust_updates = rust("updates")
-    print(f"| network (batch 64, Adam, 1 thread) | rewardmux updates/s | PyTorch {version} | ratio |")
+    print(f"| network (batch 64, Adam, 1 thread) | rewardmux updates/s | PyTorch {version} | ratio | PyTorch fused Adam | ratio |")
+    print("|---|---:|---:|---:|---:|---:|")
+    for name in ["DQN 4-64-64-2 none", "DQN 4-256-256-2 none", "DDPG 2x256 (Pendulum) none"]:
+        r, t, f = rust_updates[name], torch_r[(name, False)], torch_r[(name, True)]
+        print(f"| {name} | {r:,.0f} | {t:,.0f} | {r / t:.2f}x | {f:,.0f} | {r / f:.2f}x |")
+    sb3 = sb3_rates()
+    rust_train = rust("train")
+    print("\n| end to end (one update per step) | rewardmux train updates/s | Stable-Baselines3 steps/s | ratio |")
     print("|---|---:|---:|---:|")
-    for name, t in torch_r.items():
-        r = rust_updates[name]
-        print(f"| {name} | {r:,.0f} | {t:,.0f} | {r / t:.2f}x |")
+    for name, v in sb3.items():
+        r = rust_train[name]
+        print(f"| {name} | {r:,.0f} | {v:,.0f} | {r / v:.2f}x |")
 
 
 main()

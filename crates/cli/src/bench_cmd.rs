@@ -1,4 +1,5 @@
-//! `rewardmux bench envs`: single-core environment steps per second.
+//! `rewardmux bench envs | ingest`: single-core environment steps per second, and transitions per
+//! second into a real learner over loopback (the learning benchmarks are in `bench_learn`).
 
 use std::io::Write;
 use std::time::{Duration, Instant};
@@ -12,13 +13,13 @@ use serde::Serialize;
 
 /// One measured row.
 #[derive(Serialize)]
-struct Row {
-    name: String,
-    steps_per_s: f64,
+pub(crate) struct Row {
+    pub(crate) name: String,
+    pub(crate) steps_per_s: f64,
 }
 
 /// Valid random actions, drawn before timing so the loop measures stepping only.
-fn random_actions(space: &Space, count: usize, rng: &mut impl Rng) -> Vec<Vec<f32>> {
+pub(crate) fn random_actions(space: &Space, count: usize, rng: &mut impl Rng) -> Vec<Vec<f32>> {
     (0..count)
         .map(|_| match space {
             Space::Discrete { n } => vec![rng.random_range(0..*n) as f32],
@@ -29,18 +30,18 @@ fn random_actions(space: &Space, count: usize, rng: &mut impl Rng) -> Vec<Vec<f3
 
 /// Rounds per benchmark: rows are timed in turn, round after round, and each row reports its median
 /// rate, so a slow spell on the machine hits every row alike instead of one.
-const ROUNDS: usize = 5;
+pub(crate) const ROUNDS: usize = 5;
 
 /// A row to measure: its name and one call (which does `per_call` units of work).
-struct Case<'a> {
-    name: String,
-    per_call: u64,
-    call: Box<dyn FnMut() + 'a>,
+pub(crate) struct Case<'a> {
+    pub(crate) name: String,
+    pub(crate) per_call: u64,
+    pub(crate) call: Box<dyn FnMut() + 'a>,
 }
 
 /// Times every case for `seconds / ROUNDS` per round (so `seconds` in all), interleaved, after one
 /// warm-up call each; returns the median units per second of each case.
-fn median_rates(cases: Vec<Case<'_>>, seconds: f64) -> Vec<Row> {
+pub(crate) fn median_rates(cases: Vec<Case<'_>>, seconds: f64) -> Vec<Row> {
     let slice = Duration::from_secs_f64(seconds / ROUNDS as f64);
     let mut cases = cases;
     let mut rates = vec![Vec::with_capacity(ROUNDS); cases.len()];
@@ -117,94 +118,6 @@ fn write_rows(rows: &[Row], json: bool, header: &str, out: &mut impl Write) -> R
         writeln!(out, "| {header} |\n|---|---:|")?;
         for row in rows {
             writeln!(out, "| {} | {:.0} |", row.name, row.steps_per_s)?;
-        }
-    }
-    Ok(())
-}
-
-/// One update-benchmark case: an agent config on an environment's shapes, with a strategy.
-struct UpdateCase {
-    name: &'static str,
-    env_id: &'static str,
-    agent: &'static str,
-}
-
-const UPDATE_CASES: &[UpdateCase] = &[
-    UpdateCase { name: "DQN 4-64-64-2", env_id: "CartPole-v1", agent: "kind = \"dqn\"\nhidden = [64, 64]" },
-    UpdateCase { name: "DQN 4-256-256-2", env_id: "CartPole-v1", agent: "kind = \"dqn\"\nhidden = [256, 256]" },
-    UpdateCase { name: "DDPG 2x256 (Pendulum)", env_id: "Pendulum-v1", agent: "kind = \"ddpg\"\nhidden = [256, 256]" },
-];
-
-const STRATEGIES: &[&str] = &["none", "sum", "select", "asr"];
-
-/// Gradient updates per second (batch 64, sampling and staging included) for each agent and strategy,
-/// on a replay of random transitions of the environment's shapes; `seconds` per row.
-pub fn updates(seconds: f64, json: bool, out: &mut impl Write) -> Result<()> {
-    use rewardmux_actor::{RunConfig, Transitions};
-    use rewardmux_learn::Agent;
-    use rewardmux_learn::replay::{ReplayBuffer, StagedBatch, TransitionShape};
-
-    let mut cases = Vec::new();
-    for case in UPDATE_CASES {
-        for strategy in STRATEGIES {
-            let signals = if case.env_id == "CartPole-v1" { "paper-cartpole" } else { "paper-pendulum" };
-            let config = RunConfig::from_toml(&format!(
-                "signals = \"{signals}\"\n[env]\nid = \"{}\"\n[agent]\n{}\n[strategy]\nkind = \"{strategy}\"\n",
-                case.env_id, case.agent
-            ))?;
-            let env = make(&config.env)?;
-            let space = env.action_space().clone();
-            let shape = TransitionShape {
-                obs_dim: env.observation_space().flat_dim(),
-                action_dim: space.flat_dim(),
-                num_signals: 2,
-            };
-            let mut rng = ChaCha8Rng::seed_from_u64(1);
-            let mut replay = ReplayBuffer::new(shape, 10_000);
-            let actions = random_actions(&space, 10_000, &mut rng);
-            for action in &actions {
-                let mut floats = || -> Vec<f32> { (0..shape.obs_dim).map(|_| rng.random_range(-1.0..1.0)).collect() };
-                let (obs, next_obs) = (floats(), floats());
-                let phi: [f32; 4] = std::array::from_fn(|_| rng.random_range(-1.0..1.0));
-                replay.add(&Transitions {
-                    obs: &obs,
-                    action,
-                    reward: &[1.0],
-                    next_obs: &next_obs,
-                    terminated: &[rng.random_bool(0.05)],
-                    truncated: &[false],
-                    phi: &phi[..2],
-                    next_phi: &phi[2..],
-                });
-            }
-            let mut agent = Agent::new(&config.agent, &config.strategy, shape.obs_dim, &space, 2, 0);
-            let (mut indices, mut staged) = (Vec::new(), StagedBatch::default());
-            cases.push(Case {
-                name: format!("{} {strategy}", case.name),
-                per_call: 1,
-                call: Box::new(move || {
-                    replay.sample_indices(&mut rng, 64, &mut indices);
-                    replay.stage(&indices, &agent.stage_spec(), &mut staged);
-                    agent.update(&staged, false);
-                }),
-            });
-        }
-    }
-    let rows = median_rates(cases, seconds);
-    if json {
-        writeln!(out, "{}", serde_json::to_string(&rows)?)?;
-    } else {
-        writeln!(out, "| agent, strategy | updates/s (1 thread) | vs none |\n|---|---:|---:|")?;
-        for chunk in rows.chunks(STRATEGIES.len()) {
-            for row in chunk {
-                writeln!(
-                    out,
-                    "| {} | {:.0} | {:.2} |",
-                    row.name,
-                    row.steps_per_s,
-                    chunk[0].steps_per_s / row.steps_per_s
-                )?;
-            }
         }
     }
     Ok(())

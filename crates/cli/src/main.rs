@@ -1,6 +1,7 @@
 //! `rewardmux`: the one binary, thin over the library crates.
 
 mod bench_cmd;
+mod bench_learn;
 mod env_cmd;
 mod experiment_cmd;
 mod experiment_dir;
@@ -173,10 +174,20 @@ enum BenchCommand {
         #[arg(long)]
         json: bool,
     },
-    /// Gradient updates per second per agent and strategy (batch 64, one libtorch thread).
+    /// Gradient updates per second per agent and strategy (batch 64, one libtorch thread), and the
+    /// fraction of the rate this machine's matrix products allow.
     Updates {
         /// Seconds spent on each row.
         #[arg(long, default_value_t = 3.0)]
+        seconds: f64,
+        /// Print one JSON list instead of a Markdown table.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Updates per second of the in-process trainer on the paper configs, beside the update alone.
+    Train {
+        /// Seconds spent on each row.
+        #[arg(long, default_value_t = 5.0)]
         seconds: f64,
         /// Print one JSON list instead of a Markdown table.
         #[arg(long)]
@@ -297,8 +308,11 @@ fn main() -> ExitCode {
         Command::Bench { command: BenchCommand::Ingest { total, batch, json } } => {
             bench_cmd::ingest(total, batch, json, &mut stdout)
         }
+        Command::Bench { command: BenchCommand::Train { seconds, json } } => {
+            bench_learn::train(seconds, json, &mut stdout)
+        }
         Command::Bench { command: BenchCommand::Updates { seconds, json } } => {
-            bench_cmd::updates(seconds, json, &mut stdout)
+            bench_learn::updates(seconds, json, &mut stdout)
         }
     };
     match result {

@@ -30,6 +30,7 @@
 mod agent;
 pub mod experiment;
 pub mod learner;
+pub mod matmul;
 pub mod metrics;
 mod mlp;
 pub mod params;

@@ -142,6 +142,37 @@ impl Mlp {
         }
         input_grad.then_some(&pass.input_grads[0])
     }
+
+    /// The matrix products (m, k, n) of a pass over `batch` rows: the forward's, and with `backward`
+    /// the weight, bias and (where needed) input gradients' of [`Mlp::backward`].
+    pub fn products(&self, batch: i64, backward: Backward) -> Vec<[i64; 3]> {
+        let layers: Vec<(i64, i64)> = self.widths.windows(2).map(|w| (w[0], w[1])).collect();
+        let mut out: Vec<[i64; 3]> = layers.iter().map(|&(i, o)| [batch, i, o]).collect();
+        for (l, &(i, o)) in layers.iter().enumerate() {
+            match backward {
+                Backward::None => {}
+                Backward::Weights => {
+                    out.extend([[o, batch, i], [1, batch, o]]);
+                    if l > 0 {
+                        out.push([batch, o, i]);
+                    }
+                }
+                Backward::Input => out.push([batch, o, i]),
+            }
+        }
+        out
+    }
+}
+
+/// Which gradients a pass computes, for counting its products.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Backward {
+    /// Forward only.
+    None,
+    /// Parameter gradients (and the hidden layers' input gradients on the way).
+    Weights,
+    /// The network input's gradient only (a frozen network).
+    Input,
 }
 
 impl Pass {

@@ -10,7 +10,7 @@ use tch::{Kind, Tensor};
 
 use super::{Agent, Shaping, Values};
 use crate::UpdateMetrics;
-use crate::mlp::Pass;
+use crate::mlp::{Backward, Pass};
 use crate::replay::{StagedBatch, field};
 use crate::strategy::{
     asr_weights, bootstrap, ddpg_actor_loss, gradient_alignments, selected_shaping, selector_loss, selector_targets,
@@ -100,6 +100,26 @@ struct Inputs {
 }
 
 impl Agent {
+    /// The matrix products (m, k, n) one update of a `batch`-row minibatch computes, in the order of
+    /// [`Agent::update`]: what the bench divides by the machine's measured product rate.
+    pub fn matmul_products(&self, batch: i64) -> Vec<[i64; 3]> {
+        let mut out = match &self.values {
+            Values::Dqn { q, .. } => [q.products(batch, Backward::None), q.products(batch, Backward::Weights)].concat(),
+            Values::Ddpg { actor, critic, .. } => [
+                actor.products(batch, Backward::None),
+                critic.products(batch, Backward::None),
+                critic.products(batch, Backward::Weights),
+                actor.products(batch, Backward::Weights),
+                critic.products(batch, Backward::Input),
+            ]
+            .concat(),
+        };
+        if let Shaping::Select { selector, .. } = &self.shaping {
+            out.extend(selector.products(batch, Backward::Weights));
+        }
+        out
+    }
+
     /// One gradient update on a batch staged with [`Agent::stage_spec`]; returns metrics when
     /// `want_metrics`, and the sum of the shaping rewards F applied to the batch.
     pub fn update(&mut self, batch: &StagedBatch, want_metrics: bool) -> (Option<UpdateMetrics>, f64) {

@@ -1,0 +1,227 @@
+//! `rewardmux bench updates | train`: gradient updates per second alone (batch 64, one libtorch
+//! thread), as a fraction of what this machine's matrix products allow, and end to end in training.
+
+use std::io::Write;
+use std::time::Instant;
+
+use anyhow::Result;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use rewardmux_actor::{RunConfig, Transitions};
+use rewardmux_envs::{Env, make};
+use rewardmux_learn::matmul::product_seconds;
+use rewardmux_learn::replay::{ReplayBuffer, StagedBatch, TransitionShape};
+use rewardmux_learn::{Agent, Trainer};
+use serde::Serialize;
+
+use crate::bench_cmd::{Case, median_rates, random_actions};
+
+/// The networks measured: the paper's (64-wide DQN, 2×256 DDPG) and a 256-wide DQN.
+const UPDATE_CASES: [(&str, &str, &str); 3] = [
+    ("DQN 4-64-64-2", "CartPole-v1", "kind = \"dqn\"\nhidden = [64, 64]"),
+    ("DQN 4-256-256-2", "CartPole-v1", "kind = \"dqn\"\nhidden = [256, 256]"),
+    ("DDPG 2x256 (Pendulum)", "Pendulum-v1", "kind = \"ddpg\"\nhidden = [256, 256]"),
+];
+
+const STRATEGIES: [&str; 4] = ["none", "sum", "select", "asr"];
+
+/// Minibatch size of every row.
+const BATCH: i64 = 64;
+
+/// One row of `bench updates`.
+#[derive(Serialize)]
+struct UpdateRow {
+    name: String,
+    updates_per_s: f64,
+    /// This row's time per update over its strategy's `none` row's.
+    vs_none: f64,
+    /// Floating-point operations of the update's matrix products.
+    matmul_flop: f64,
+    /// The update rate the matrix products alone would allow, at the product rates measured in this
+    /// run on the same shapes.
+    bound_per_s: f64,
+    /// `updates_per_s / bound_per_s`.
+    bound_fraction: f64,
+}
+
+/// A replay of 10 000 random transitions of `config`'s shapes, with `signals` signals.
+fn random_replay(
+    config: &RunConfig,
+    signals: usize,
+    rng: &mut ChaCha8Rng,
+) -> Result<(ReplayBuffer, rewardmux_envs::Space)> {
+    let env = make(&config.env)?;
+    let space = env.action_space().clone();
+    let shape = TransitionShape {
+        obs_dim: env.observation_space().flat_dim(),
+        action_dim: space.flat_dim(),
+        num_signals: signals,
+    };
+    let mut replay = ReplayBuffer::new(shape, 10_000);
+    for action in &random_actions(&space, 10_000, rng) {
+        let mut floats = || -> Vec<f32> { (0..shape.obs_dim).map(|_| rng.random_range(-1.0..1.0)).collect() };
+        let (obs, next_obs) = (floats(), floats());
+        let phi: Vec<f32> = (0..2 * signals).map(|_| rng.random_range(-1.0..1.0)).collect();
+        replay.add(&Transitions {
+            obs: &obs,
+            action,
+            reward: &[1.0],
+            next_obs: &next_obs,
+            terminated: &[rng.random_bool(0.05)],
+            truncated: &[false],
+            phi: &phi[..signals],
+            next_phi: &phi[signals..],
+        });
+    }
+    Ok((replay, space))
+}
+
+/// Gradient updates per second (batch 64, sampling and staging included) for each agent and strategy,
+/// on a replay of random transitions of the environment's shapes; `seconds` per row.
+pub fn updates(seconds: f64, json: bool, out: &mut impl Write) -> Result<()> {
+    let mut cases = Vec::new();
+    let mut products = Vec::new();
+    for (name, env_id, agent) in UPDATE_CASES {
+        for strategy in STRATEGIES {
+            let signals = if env_id == "CartPole-v1" { "paper-cartpole" } else { "paper-pendulum" };
+            let config = RunConfig::from_toml(&format!(
+                "signals = \"{signals}\"\n[env]\nid = \"{env_id}\"\n[agent]\n{agent}\n[strategy]\nkind = \"{strategy}\"\n"
+            ))?;
+            let mut rng = ChaCha8Rng::seed_from_u64(1);
+            let (replay, space) = random_replay(&config, 2, &mut rng)?;
+            let mut agent = Agent::new(&config.agent, &config.strategy, replay.shape().obs_dim, &space, 2, 0);
+            products.push(agent.matmul_products(BATCH));
+            let (mut indices, mut staged) = (Vec::new(), StagedBatch::default());
+            cases.push(Case {
+                name: format!("{name} {strategy}"),
+                per_call: 1,
+                call: Box::new(move || {
+                    replay.sample_indices(&mut rng, BATCH as usize, &mut indices);
+                    replay.stage(&indices, &agent.stage_spec(), &mut staged);
+                    agent.update(&staged, false);
+                }),
+            });
+        }
+    }
+    let timed = product_seconds(products.iter().flatten().copied());
+    let rows = median_rates(cases, seconds);
+    let rows: Vec<UpdateRow> = rows
+        .iter()
+        .zip(&products)
+        .enumerate()
+        .map(|(i, (row, products))| {
+            let none = &rows[i - i % STRATEGIES.len()];
+            let bound_seconds: f64 = products.iter().map(|p| timed[p]).sum();
+            UpdateRow {
+                name: row.name.clone(),
+                updates_per_s: row.steps_per_s,
+                vs_none: none.steps_per_s / row.steps_per_s,
+                matmul_flop: products.iter().map(|[m, k, n]| 2.0 * (m * k * n) as f64).sum(),
+                bound_per_s: 1.0 / bound_seconds,
+                bound_fraction: row.steps_per_s * bound_seconds,
+            }
+        })
+        .collect();
+    if json {
+        writeln!(out, "{}", serde_json::to_string(&rows)?)?;
+        return Ok(());
+    }
+    writeln!(out, "| agent, strategy | updates/s (1 thread) | vs none | MFLOP in products | bound/s | of bound |")?;
+    writeln!(out, "|---|---:|---:|---:|---:|---:|")?;
+    for r in &rows {
+        writeln!(
+            out,
+            "| {} | {:.0} | {:.2} | {:.1} | {:.0} | {:.2} |",
+            r.name,
+            r.updates_per_s,
+            r.vs_none,
+            r.matmul_flop / 1e6,
+            r.bound_per_s,
+            r.bound_fraction
+        )?;
+    }
+    Ok(())
+}
+
+/// The paper configs `bench train` runs, with their update-bench twin (the same networks).
+const TRAIN_CASES: [(&str, &str); 4] = [
+    ("CartPole DQN", "configs/paper/cartpole-select.toml"),
+    ("Pendulum DDPG", "configs/paper/pendulum-select.toml"),
+    ("MountainCarContinuous DDPG", "configs/paper/mountaincar-select.toml"),
+    ("Reacher DDPG", "configs/paper/reacher-select.toml"),
+];
+
+/// One row of `bench train`.
+#[derive(Serialize)]
+struct TrainRow {
+    name: String,
+    updates_per_s: f64,
+    /// The same agent's rate in the update benchmark (random replay of the same shapes), this run.
+    update_bench_per_s: f64,
+    fraction_of_update_bench: f64,
+}
+
+/// Updates per second of the in-process trainer on the paper configs (`none` and `select`), after
+/// replay holds `learning_starts`, for `seconds` each, beside the update alone on the same networks.
+pub fn train(seconds: f64, json: bool, out: &mut impl Write) -> Result<()> {
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
+    let mut rows = Vec::new();
+    for (name, file) in TRAIN_CASES {
+        for strategy in ["none", "select"] {
+            let mut config = crate::train_cmd::load_config(&root.join(file))?;
+            if strategy == "none" {
+                config.strategy = rewardmux_actor::StrategyConfig::None;
+            }
+            config.train.budget = rewardmux_actor::config::Budget::Steps(u64::MAX);
+            let mut trainer = Trainer::new(config.clone())?;
+            while trainer.agent().updates() == 0 {
+                trainer.step()?;
+            }
+            let (start, from) = (Instant::now(), trainer.agent().updates());
+            while start.elapsed().as_secs_f64() < seconds {
+                trainer.step()?;
+            }
+            let trained = (trainer.agent().updates() - from) as f64 / start.elapsed().as_secs_f64();
+            let alone = update_rate(&config, seconds)?;
+            rows.push(TrainRow {
+                name: format!("{name} {strategy}"),
+                updates_per_s: trained,
+                update_bench_per_s: alone,
+                fraction_of_update_bench: trained / alone,
+            });
+        }
+    }
+    if json {
+        writeln!(out, "{}", serde_json::to_string(&rows)?)?;
+        return Ok(());
+    }
+    writeln!(out, "| config, strategy | train updates/s | update alone/s | fraction |\n|---|---:|---:|---:|")?;
+    for r in &rows {
+        writeln!(
+            out,
+            "| {} | {:.0} | {:.0} | {:.2} |",
+            r.name, r.updates_per_s, r.update_bench_per_s, r.fraction_of_update_bench
+        )?;
+    }
+    Ok(())
+}
+
+/// Updates per second of `config`'s agent alone, on a random replay of its shapes.
+fn update_rate(config: &RunConfig, seconds: f64) -> Result<f64> {
+    let mut rng = ChaCha8Rng::seed_from_u64(1);
+    let signals = config.signal_set()?.len();
+    let (replay, space) = random_replay(config, signals, &mut rng)?;
+    let mut agent = Agent::new(&config.agent, &config.strategy, replay.shape().obs_dim, &space, signals, 0);
+    let batch = config.agent.batch_size();
+    let (mut indices, mut staged) = (Vec::new(), StagedBatch::default());
+    let case = Case {
+        name: String::new(),
+        per_call: 1,
+        call: Box::new(move || {
+            replay.sample_indices(&mut rng, batch, &mut indices);
+            replay.stage(&indices, &agent.stage_spec(), &mut staged);
+            agent.update(&staged, false);
+        }),
+    };
+    Ok(median_rates(vec![case], seconds)[0].steps_per_s)
+}
