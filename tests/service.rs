@@ -212,6 +212,15 @@ fn malformed_batches_are_rejected_with_the_right_code_and_change_nothing() {
         ("missing φ", |b| b.phi.clear(), Code::InvalidArgument, "phi has 0 values"),
         ("too many", |b| *b = batch(b.worker_id, 5000), Code::InvalidArgument, "exceeds the limit"),
         ("unknown worker", |b| b.worker_id = 999, Code::FailedPrecondition, "unknown worker id 999"),
+        ("future policy", |b| b.weights_version[1] = 99, Code::InvalidArgument, "99 is newer than any the learner has"),
+        (
+            "empty episode",
+            |b| {
+                b.episodes.push(v1::EpisodeSummary { env_return: 0.0, length: 0, weights_version: 1, exploration: 0.0 })
+            },
+            Code::InvalidArgument,
+            "episode 0 has length 0",
+        ),
     ];
     runtime().block_on(async {
         let mut client = LearnerClient::connect(url.clone()).await.unwrap();
@@ -413,28 +422,59 @@ fn a_worker_serves_its_own_status_and_health() {
     });
 }
 
-#[test]
-fn reflection_lists_the_learner_and_health_services() {
-    use tonic_reflection::pb::v1::ServerReflectionRequest;
-    use tonic_reflection::pb::v1::server_reflection_client::ServerReflectionClient;
-    use tonic_reflection::pb::v1::server_reflection_request::MessageRequest;
-    use tonic_reflection::pb::v1::server_reflection_response::MessageResponse;
+/// The services `url`'s reflection lists, asked in protocol `v1` and `v1alpha` (the one Python's
+/// grpcio-reflection and grpc_cli speak).
+async fn reflected_services(url: &str) -> (Vec<String>, Vec<String>) {
+    use tonic_reflection::pb::{v1, v1alpha};
+    let channel = tonic::transport::Endpoint::from_shared(url.to_owned()).unwrap().connect().await.unwrap();
+    let request = v1::ServerReflectionRequest {
+        host: String::new(),
+        message_request: Some(v1::server_reflection_request::MessageRequest::ListServices(String::new())),
+    };
+    let mut client = v1::server_reflection_client::ServerReflectionClient::new(channel.clone());
+    let reply = client.server_reflection_info(tokio_stream::iter(vec![request])).await.unwrap().into_inner();
+    let reply = { reply }.message().await.unwrap().unwrap();
+    let Some(v1::server_reflection_response::MessageResponse::ListServicesResponse(list)) = reply.message_response
+    else {
+        panic!("{reply:?}")
+    };
+    let mut current: Vec<String> = list.service.into_iter().map(|s| s.name).collect();
+    let request = v1alpha::ServerReflectionRequest {
+        host: String::new(),
+        message_request: Some(v1alpha::server_reflection_request::MessageRequest::ListServices(String::new())),
+    };
+    let mut client = v1alpha::server_reflection_client::ServerReflectionClient::new(channel);
+    let reply = client.server_reflection_info(tokio_stream::iter(vec![request])).await.unwrap().into_inner();
+    let reply = { reply }.message().await.unwrap().unwrap();
+    let Some(v1alpha::server_reflection_response::MessageResponse::ListServicesResponse(list)) = reply.message_response
+    else {
+        panic!("{reply:?}")
+    };
+    let mut alpha: Vec<String> = list.service.into_iter().map(|s| s.name).collect();
+    current.sort();
+    alpha.sort();
+    (current, alpha)
+}
 
+#[test]
+fn reflection_in_both_versions_lists_exactly_what_each_server_serves() {
     let dir = tempfile::tempdir().unwrap();
     let (_learner, url) = learner(dir.path(), &[]);
+    let mut cmd = bin();
+    cmd.args(["worker", "--learner", &url, "--listen", "127.0.0.1:0"]);
+    let (_worker, lines) = spawn_announcing(&mut cmd, &["worker status on "]);
+    let reflection = ["grpc.reflection.v1.ServerReflection", "grpc.reflection.v1alpha.ServerReflection"];
     runtime().block_on(async {
-        let channel = tonic::transport::Endpoint::from_shared(url).unwrap().connect().await.unwrap();
-        let mut client = ServerReflectionClient::new(channel);
-        let request = ServerReflectionRequest {
-            host: String::new(),
-            message_request: Some(MessageRequest::ListServices(String::new())),
-        };
-        let mut replies = client.server_reflection_info(tokio_stream::iter(vec![request])).await.unwrap().into_inner();
-        let reply = replies.message().await.unwrap().unwrap();
-        let Some(MessageResponse::ListServicesResponse(list)) = reply.message_response else { panic!("{reply:?}") };
-        let names: Vec<_> = list.service.into_iter().map(|s| s.name).collect();
-        assert!(names.contains(&"rewardmux.v1.Learner".to_owned()), "{names:?}");
-        assert!(names.contains(&"grpc.health.v1.Health".to_owned()), "{names:?}");
+        for (server, own) in
+            [(url.clone(), "rewardmux.v1.Learner"), (format!("http://{}", lines[0]), "rewardmux.v1.Worker")]
+        {
+            let mut expected: Vec<String> =
+                [own, "grpc.health.v1.Health"].into_iter().chain(reflection).map(String::from).collect();
+            expected.sort();
+            let (current, alpha) = reflected_services(&server).await;
+            assert_eq!(current, expected, "v1 at {server}");
+            assert_eq!(alpha, expected, "v1alpha at {server}");
+        }
     });
 }
 

@@ -15,7 +15,7 @@ use rewardmux_service::auth::RequireToken;
 use rewardmux_service::convert::BatchShape;
 use rewardmux_service::rate_limiter::RateLimiter;
 use rewardmux_service::transport::{
-    CONNECTION_WINDOW_BYTES, MAX_MESSAGE_BYTES, STREAM_WINDOW_BYTES, reflection_service,
+    CONNECTION_WINDOW_BYTES, MAX_MESSAGE_BYTES, STREAM_WINDOW_BYTES, reflection_services,
 };
 use tokio::sync::watch;
 use tokio_stream::wrappers::TcpListenerStream;
@@ -184,6 +184,8 @@ async fn serve_grpc(
     let (health_reporter, health) = tonic_health::server::health_reporter();
     health_reporter.set_serving::<LearnerServer<LearnerService>>().await;
     let auth = RequireToken::new(token);
+    let served = [<LearnerServer<LearnerService> as tonic::server::NamedService>::NAME];
+    let (reflection, reflection_v1alpha) = reflection_services(&served)?;
     let service = LearnerServer::new(LearnerService::new(shared))
         .max_decoding_message_size(MAX_MESSAGE_BYTES)
         .max_encoding_message_size(MAX_MESSAGE_BYTES);
@@ -198,7 +200,8 @@ async fn serve_grpc(
         .initial_connection_window_size(CONNECTION_WINDOW_BYTES)
         .add_service(health)
         .add_service(InterceptedService::new(service, auth.clone()))
-        .add_service(InterceptedService::new(reflection_service()?, auth));
+        .add_service(InterceptedService::new(reflection, auth.clone()))
+        .add_service(InterceptedService::new(reflection_v1alpha, auth));
     let serve = async move {
         router
             .serve_with_incoming_shutdown(TcpListenerStream::new(listener), async move { cancel.cancelled().await })

@@ -207,7 +207,7 @@ impl Shared {
     pub fn check(&self, batch: &v1::TransitionBatch) -> Result<usize, ServiceError> {
         let mut state = self.lock();
         let checked = if state.workers.contains(batch.worker_id) {
-            validate_batch(batch, &self.shape)
+            validate_batch(batch, &self.shape, state.counters.weights_version)
         } else {
             Err(ServiceError::UnknownWorker(batch.worker_id))
         };

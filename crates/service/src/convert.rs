@@ -20,8 +20,9 @@ pub struct BatchShape {
 }
 
 /// Checks a batch completely before anything of it is used: lengths against the run's shapes, values
-/// finite, actions inside the action space. Returns the number of transitions.
-pub fn validate_batch(batch: &v1::TransitionBatch, shape: &BatchShape) -> Result<usize, ServiceError> {
+/// finite, actions inside the action space, policy versions no newer than `published` (the newest the
+/// learner has sent), episodes of at least one step. Returns the number of transitions.
+pub fn validate_batch(batch: &v1::TransitionBatch, shape: &BatchShape, published: u64) -> Result<usize, ServiceError> {
     let n = batch.len as usize;
     if n > shape.max_transitions {
         return Err(ServiceError::InvalidBatch(format!(
@@ -70,9 +71,18 @@ pub fn validate_batch(batch: &v1::TransitionBatch, shape: &BatchShape) -> Result
             .check(&batch.action[t * a..(t + 1) * a])
             .map_err(|e| ServiceError::InvalidBatch(format!("transition {t}: {e}")))?;
     }
+    let versions = batch.weights_version.iter().chain(batch.episodes.iter().map(|e| &e.weights_version));
+    if let Some(v) = versions.copied().find(|&v| v > published) {
+        return Err(ServiceError::InvalidBatch(format!(
+            "weights_version {v} is newer than any the learner has published ({published})"
+        )));
+    }
     for (i, e) in batch.episodes.iter().enumerate() {
         if !e.env_return.is_finite() {
             return Err(ServiceError::InvalidBatch(format!("episode {i} return is not finite")));
+        }
+        if e.length == 0 {
+            return Err(ServiceError::InvalidBatch(format!("episode {i} has length 0")));
         }
     }
     Ok(n)
@@ -208,13 +218,25 @@ mod tests {
 
     #[test]
     fn a_well_formed_batch_passes() {
-        assert_eq!(validate_batch(&good(), &shape()).unwrap(), 2);
+        assert_eq!(validate_batch(&good(), &shape(), 3).unwrap(), 2);
     }
 
     #[test]
     fn each_malformation_is_named() {
         type Breaker = fn(&mut v1::TransitionBatch);
-        let cases: [(Breaker, &str); 8] = [
+        let cases: [(Breaker, &str); 10] = [
+            (|b| b.weights_version[1] = 4, "weights_version 4 is newer than any the learner has published (3)"),
+            (
+                |b| {
+                    b.episodes.push(v1::EpisodeSummary {
+                        env_return: 1.0,
+                        length: 0,
+                        weights_version: 1,
+                        exploration: 0.0,
+                    })
+                },
+                "episode 0 has length 0",
+            ),
             (|b| b.obs.pop().map(drop).unwrap_or(()), "obs has 3 values, expected 4"),
             (|b| b.len = 3, "obs has 4 values, expected 6 (3 transitions)"),
             (|b| b.reward[1] = f32::NAN, "reward[1] = NaN is not finite"),
@@ -238,7 +260,7 @@ mod tests {
         for (breaker, expected) in cases {
             let mut b = good();
             breaker(&mut b);
-            let err = validate_batch(&b, &shape()).unwrap_err().to_string();
+            let err = validate_batch(&b, &shape(), 3).unwrap_err().to_string();
             assert!(err.contains(expected), "{err} lacks {expected}");
         }
     }

@@ -63,6 +63,8 @@ struct Inner {
     state: RateLimiterState,
     waits: WaitStats,
     cancelled: bool,
+    /// The largest batch admitted so far: diff stays within `max_diff` plus this many inserts' worth.
+    largest_insert: u64,
 }
 
 /// The limiter; shared between the learner thread (samples) and the ingest handlers (inserts).
@@ -102,6 +104,7 @@ impl RateLimiter {
                 state: RateLimiterState::default(),
                 waits: WaitStats::default(),
                 cancelled: false,
+                largest_insert: 0,
             }),
             changed: Condvar::new(),
             changed_async: tokio::sync::Notify::new(),
@@ -151,6 +154,7 @@ impl RateLimiter {
                 }
                 if self.insert_allowed(&inner.state) {
                     inner.state.inserts += n;
+                    inner.largest_insert = inner.largest_insert.max(n);
                     if waited {
                         inner.waits.insert_waits += 1;
                         inner.waits.insert_wait_seconds += started.elapsed().as_secs_f64();
@@ -218,16 +222,26 @@ impl RateLimiter {
         self.notify_all();
     }
 
-    /// One line for status: counters, diff and window.
+    /// The most diff can reach: a batch is admitted whole while diff ≤ `max_diff`, so diff may pass it
+    /// by the largest batch admitted so far.
+    pub fn upper_bound(&self) -> f64 {
+        let largest = self.inner.lock().expect("rate limiter lock").largest_insert;
+        self.max_diff + self.samples_per_insert * largest as f64
+    }
+
+    /// One line for status: counters, diff, the window and the real upper bound.
     pub fn describe(&self) -> String {
         let s = self.state();
         format!(
-            "inserts {} samples {} diff {:.0} in [{:.0}, {:.0}] (samples_per_insert {}, min_size {})",
+            "inserts {} samples {} diff {:.0} in [{:.0}, {:.0}] (admitted while diff <= {:.0}, so at most {:.0} with \
+             the largest batch so far; samples_per_insert {}, min_size {})",
             s.inserts,
             s.samples,
             self.diff(&s),
             self.min_diff,
+            self.upper_bound(),
             self.max_diff,
+            self.upper_bound(),
             self.samples_per_insert,
             self.min_size
         )
@@ -332,5 +346,51 @@ mod tests {
         let waits = limiter.wait_stats();
         assert_eq!((waits.insert_waits, waits.sample_waits), (1, 0));
         assert!(waits.insert_wait_seconds >= 0.15, "{waits:?}");
+    }
+
+    #[test]
+    fn concurrent_inserters_and_a_sampler_stay_within_the_stated_bound() {
+        let limiter = Arc::new(RateLimiter::new(1.0, 64, 64.0).unwrap());
+        let done = Arc::new(std::sync::atomic::AtomicBool::new(false));
+        let sampler = {
+            let (limiter, done) = (limiter.clone(), done.clone());
+            std::thread::spawn(move || {
+                let mut samples = 0u64;
+                while !done.load(std::sync::atomic::Ordering::Relaxed) {
+                    if limiter.await_and_finalize_sample(Duration::from_millis(10)).is_ok() {
+                        samples += 1;
+                    }
+                }
+                samples
+            })
+        };
+        let rt = tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build().unwrap();
+        let worst = rt.block_on(async {
+            let inserters = (0..4).map(|_| {
+                let limiter = limiter.clone();
+                tokio::spawn(async move {
+                    let mut worst = f64::MIN;
+                    for _ in 0..200 {
+                        limiter.await_and_finalize_insert(50, Duration::from_secs(10)).await.unwrap();
+                        let s = limiter.state();
+                        worst = worst.max(s.inserts as f64 - s.samples as f64);
+                    }
+                    worst
+                })
+            });
+            let mut worst = f64::MIN;
+            for inserter in inserters.collect::<Vec<_>>() {
+                worst = worst.max(inserter.await.unwrap());
+            }
+            worst
+        });
+        done.store(true, std::sync::atomic::Ordering::Relaxed);
+        let samples = sampler.join().unwrap();
+        // max_diff = 64 + 64 = 128; a batch of 50 admitted at 128 takes diff to 178 at most.
+        assert_eq!(limiter.upper_bound(), 178.0);
+        assert!(worst <= limiter.upper_bound(), "diff reached {worst}");
+        assert!(worst > 128.0 - 50.0, "the inserters ran ahead as far as allowed: {worst}");
+        assert!(samples >= 40_000 - 178, "the sampler kept up: {samples}");
+        assert!(limiter.describe().contains("at most 178"), "{}", limiter.describe());
     }
 }

@@ -72,14 +72,35 @@ fn explain_tls(e: tonic::transport::Error) -> ServiceError {
     ServiceError::Transport(e)
 }
 
-/// Server reflection for `rewardmux.v1` and `grpc.health.v1`, so stock clients (grpcurl, grpcio) can
-/// discover both services.
-pub fn reflection_service() -> Result<
-    tonic_reflection::server::v1::ServerReflectionServer<impl tonic_reflection::server::v1::ServerReflection>,
+/// The health service's name, which every rewardmux server serves.
+pub const HEALTH_SERVICE: &str = "grpc.health.v1.Health";
+
+/// Server reflection in both protocol versions — `v1`, and `v1alpha`, the only one Python's
+/// grpcio-reflection and `grpc_cli` speak — listing exactly `served` (the rewardmux services this server
+/// answers), health and reflection itself, so a stock client never discovers a service that would
+/// answer UNIMPLEMENTED.
+pub fn reflection_services(
+    served: &[&'static str],
+) -> Result<
+    (
+        tonic_reflection::server::v1::ServerReflectionServer<
+            impl tonic_reflection::server::v1::ServerReflection + use<>,
+        >,
+        tonic_reflection::server::v1alpha::ServerReflectionServer<
+            impl tonic_reflection::server::v1alpha::ServerReflection + use<>,
+        >,
+    ),
     ServiceError,
 > {
-    Ok(tonic_reflection::server::Builder::configure()
-        .register_encoded_file_descriptor_set(rewardmux_proto::FILE_DESCRIPTOR_SET)
-        .register_encoded_file_descriptor_set(tonic_health::pb::FILE_DESCRIPTOR_SET)
-        .build_v1()?)
+    let reflection = ["grpc.reflection.v1.ServerReflection", "grpc.reflection.v1alpha.ServerReflection"];
+    let builder = || {
+        let names = served.iter().copied().chain([HEALTH_SERVICE]).chain(reflection);
+        names.fold(
+            tonic_reflection::server::Builder::configure()
+                .register_encoded_file_descriptor_set(rewardmux_proto::FILE_DESCRIPTOR_SET)
+                .register_encoded_file_descriptor_set(tonic_health::pb::FILE_DESCRIPTOR_SET),
+            |builder, name| builder.with_service_name(name),
+        )
+    };
+    Ok((builder().build_v1()?, builder().build_v1alpha()?))
 }

@@ -432,12 +432,16 @@ pub async fn serve_worker_status(
     reporter.set_serving::<WorkerServer<WorkerStatusService>>().await;
     let auth = RequireToken::new(token);
     let service = InterceptedService::new(WorkerServer::new(WorkerStatusService { counters }), auth.clone());
-    let reflection = InterceptedService::new(crate::transport::reflection_service()?, auth);
+    let served = [<WorkerServer<WorkerStatusService> as tonic::server::NamedService>::NAME];
+    let (reflection, reflection_v1alpha) = crate::transport::reflection_services(&served)?;
+    let reflection = InterceptedService::new(reflection, auth.clone());
+    let reflection_v1alpha = InterceptedService::new(reflection_v1alpha, auth);
     let serve = async move {
         tonic::transport::Server::builder()
             .add_service(health)
             .add_service(service)
             .add_service(reflection)
+            .add_service(reflection_v1alpha)
             .serve_with_incoming_shutdown(tokio_stream::wrappers::TcpListenerStream::new(listener), async move {
                 cancel.cancelled().await
             })
