@@ -91,9 +91,69 @@ impl Spread {
     }
 }
 
+/// A paired comparison over seeds: the median of the per-seed differences and its percentile
+/// bootstrap interval.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct PairedDifference {
+    /// Number of paired seeds.
+    pub pairs: usize,
+    /// Median of the differences.
+    pub median: f64,
+    /// Lower end of the 95 % interval.
+    pub low: f64,
+    /// Upper end of the 95 % interval.
+    pub high: f64,
+}
+
+impl PairedDifference {
+    /// Resamples of the bootstrap.
+    pub const RESAMPLES: usize = 10_000;
+
+    /// The median of `differences` (one per seed, the same seed in both arms) with a 95 % percentile
+    /// bootstrap interval of it: seeds are drawn with replacement `RESAMPLES` times from a generator
+    /// seeded with `seed`, so a report is reproducible. `None` without differences.
+    pub fn of(differences: &[f64], seed: u64) -> Option<Self> {
+        use rand::{Rng, SeedableRng};
+        let median = quantile(differences, 0.5)?;
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+        let n = differences.len();
+        let medians: Vec<f64> = (0..Self::RESAMPLES)
+            .map(|_| {
+                let resample: Vec<f64> = (0..n).map(|_| differences[rng.random_range(0..n)]).collect();
+                quantile(&resample, 0.5).expect("n > 0")
+            })
+            .collect();
+        let sorted = sorted(&medians);
+        Some(Self {
+            pairs: n,
+            median,
+            low: quantile_of_sorted(&sorted, 0.025)?,
+            high: quantile_of_sorted(&sorted, 0.975)?,
+        })
+    }
+
+    /// Whether the interval excludes zero: the only case a report calls a difference real.
+    pub fn excludes_zero(&self) -> bool {
+        self.low > 0.0 || self.high < 0.0
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_paired_interval_excludes_zero_only_when_every_seed_agrees() {
+        // All five differences positive: every resampled median is positive.
+        let all = PairedDifference::of(&[3.0, 1.0, 4.0, 1.0, 5.0], 0).unwrap();
+        assert_eq!((all.pairs, all.median), (5, 3.0));
+        assert!(all.low >= 1.0 && all.high <= 5.0 && all.excludes_zero(), "{all:?}");
+        // Mixed signs: the interval spans zero.
+        let mixed = PairedDifference::of(&[3.0, -2.0, 4.0, -1.0, 0.5], 0).unwrap();
+        assert!(mixed.low < 0.0 && mixed.high > 0.0 && !mixed.excludes_zero(), "{mixed:?}");
+        assert_eq!(PairedDifference::of(&[3.0, -2.0, 4.0, -1.0, 0.5], 0), Some(mixed), "reproducible");
+        assert_eq!(PairedDifference::of(&[], 0), None);
+    }
 
     #[test]
     fn moving_average_uses_full_windows() {
