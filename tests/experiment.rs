@@ -141,3 +141,40 @@ fn an_experiment_killed_mid_run_resumes_without_losing_or_repeating_episodes() {
         .collect();
     assert_eq!(episodes, (1..=120).collect::<Vec<_>>(), "every episode once, in order");
 }
+
+fn copy_tree(from: &std::path::Path, to: &std::path::Path) {
+    std::fs::create_dir_all(to).unwrap();
+    for entry in std::fs::read_dir(from).unwrap() {
+        let entry = entry.unwrap();
+        let target = to.join(entry.file_name());
+        if entry.file_type().unwrap().is_dir() {
+            copy_tree(&entry.path(), &target);
+        } else {
+            std::fs::copy(entry.path(), target).unwrap();
+        }
+    }
+}
+
+#[test]
+fn every_committed_report_is_what_the_report_code_writes_from_its_runs() {
+    // The published numbers cannot silently disagree with the metrics code: each committed report is
+    // regenerated from its saved runs alone and compared with the committed text.
+    let results = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../docs/results");
+    let mut checked = 0;
+    for entry in std::fs::read_dir(&results).unwrap() {
+        let folder = entry.unwrap().path();
+        let committed = folder.join("report.md");
+        if !committed.exists() {
+            continue;
+        }
+        let copy = tempfile::tempdir().unwrap();
+        copy_tree(&folder, copy.path());
+        std::fs::remove_file(copy.path().join("report.md")).unwrap();
+        let out = rewardmux(&["report", copy.path().to_str().unwrap()]);
+        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+        let regenerated = std::fs::read_to_string(copy.path().join("report.md")).unwrap();
+        assert!(regenerated == std::fs::read_to_string(&committed).unwrap(), "{} differs", committed.display());
+        checked += 1;
+    }
+    assert!(checked >= 3, "the committed results are found ({checked})");
+}
