@@ -12,7 +12,7 @@ use std::time::{Duration, Instant};
 
 use rewardmux_service::metrics::{DEFAULT_METRICS_PORT, METRICS_PATH};
 use rewardmux_service::transport::DEFAULT_PORT as LEARNER_PORT;
-use rewardmux_service::worker::DEFAULT_STATUS_PORT as WORKER_STATUS_PORT;
+use rewardmux_service::worker_status::DEFAULT_STATUS_PORT as WORKER_STATUS_PORT;
 use serde_json::Value;
 use support::{bin, http_get, lean_worker, metrics_host, serving, spawn_announcing};
 
@@ -352,4 +352,35 @@ fn the_worker_image_root_streams_to_a_real_learner() {
         assert!(start.elapsed() < Duration::from_secs(60), "the chrooted worker never streamed: {status}");
         std::thread::sleep(Duration::from_millis(200));
     }
+}
+
+#[test]
+fn the_experiment_job_is_valid_and_runs_every_index_of_the_plan() {
+    let folder = k8s().join("experiment");
+    let files: Vec<PathBuf> = ["pvc.yaml", "job.yaml", "report-job.yaml"].iter().map(|f| folder.join(f)).collect();
+    let out = Command::new(validator_bin("kubernetes-validate")).arg("--strict").args(&files).output().unwrap();
+    assert!(out.status.success(), "{}{}", String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr));
+    let docs = load_yaml(&files);
+    let (pvc, job, report) = (&docs[0], &docs[1], &docs[2]);
+    assert_eq!(job["spec"]["completionMode"], "Indexed");
+    let container = &job["spec"]["template"]["spec"]["containers"][0];
+    let args = flags(container);
+    assert_eq!(args["--only"], "$(JOB_COMPLETION_INDEX)", "each pod runs its own index");
+    // The image holds configs/ at /etc/rewardmux/configs (the Dockerfile's COPY).
+    let dockerfile = std::fs::read_to_string(root().join("deploy/docker/Dockerfile")).unwrap();
+    assert!(dockerfile.contains("COPY configs/ /etc/rewardmux/configs/"));
+    let config = root().join(args["--config"].strip_prefix("/etc/rewardmux/").expect("a config of the image"));
+    let plan = bin().args(["experiment", "--plan", "--config"]).arg(&config).output().unwrap();
+    assert!(plan.status.success(), "{}", String::from_utf8_lossy(&plan.stderr));
+    let runs = String::from_utf8(plan.stdout).unwrap().lines().count() as u64;
+    assert_eq!(job["spec"]["completions"].as_u64(), Some(runs), "one completion per run of {}", config.display());
+    // The runs and the report share one volume and one folder.
+    let mount = container["volumeMounts"][0]["mountPath"].as_str().unwrap();
+    assert!(args["--out"].starts_with(&format!("{mount}/")), "the runs are written to the shared volume");
+    let report_container = &report["spec"]["template"]["spec"]["containers"][0];
+    assert_eq!(report_container["args"][1].as_str(), Some(args["--out"].as_str()), "the report reads that folder");
+    for pod in [&job["spec"]["template"]["spec"], &report["spec"]["template"]["spec"]] {
+        assert_eq!(pod["volumes"][0]["persistentVolumeClaim"]["claimName"], pvc["metadata"]["name"]);
+    }
+    assert_eq!(pvc["spec"]["accessModes"][0], "ReadWriteMany", "pods on several nodes write to it");
 }

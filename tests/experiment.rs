@@ -178,3 +178,54 @@ fn every_committed_report_is_what_the_report_code_writes_from_its_runs() {
     }
     assert!(checked >= 3, "the committed results are found ({checked})");
 }
+
+#[test]
+fn every_index_run_as_its_own_process_gives_the_grid_a_normal_run_gives() {
+    // What the Kubernetes Indexed Job does (deploy/k8s/experiment): one process per index of the plan, two
+    // at a time on one folder, then the report; against the same grid run as one command.
+    let dir = tempfile::tempdir().unwrap();
+    let config = write_experiment(dir.path(), 3, "[0, 1]");
+    let (whole, by_index) = (dir.path().join("whole"), dir.path().join("by-index"));
+    let run = rewardmux(&["experiment", "--config", config.to_str().unwrap(), "--out", whole.to_str().unwrap()]);
+    assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
+    let plan = rewardmux(&["experiment", "--plan", "--config", config.to_str().unwrap()]);
+    let names: Vec<String> = String::from_utf8(plan.stdout)
+        .unwrap()
+        .lines()
+        .enumerate()
+        .map(|(i, line)| {
+            let (index, name) = line.split_once(' ').unwrap();
+            assert_eq!(index, i.to_string());
+            name.to_owned()
+        })
+        .collect();
+    assert_eq!(names.len(), 6);
+    for pair in (0..names.len()).collect::<Vec<_>>().chunks(2) {
+        let children: Vec<_> = pair
+            .iter()
+            .map(|i| {
+                let args = ["experiment", "--config", config.to_str().unwrap(), "--out", by_index.to_str().unwrap()];
+                let mut cmd = bin();
+                cmd.args(args).args(["--only", &i.to_string()]);
+                cmd.stdout(std::process::Stdio::piped()).stderr(std::process::Stdio::piped()).spawn().unwrap()
+            })
+            .collect();
+        for child in children {
+            let out = child.wait_with_output().unwrap();
+            assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+        }
+    }
+    assert!(!by_index.join("report.md").exists(), "--only writes no report");
+    for name in &names {
+        let read = |root: &Path| std::fs::read_to_string(root.join("runs").join(name).join("episodes.csv")).unwrap();
+        assert_eq!(read(&by_index), read(&whole), "{name}: the same episodes");
+    }
+    let report = rewardmux(&["report", by_index.to_str().unwrap()]);
+    assert!(report.status.success(), "{}", String::from_utf8_lossy(&report.stderr));
+    // The same tables (the invocations section at the end differs: other commands, other times).
+    let tables = |root: &Path| {
+        let text = std::fs::read_to_string(root.join("report.md")).unwrap();
+        text[..text.find("## Runs").unwrap()].to_owned()
+    };
+    assert_eq!(tables(&by_index), tables(&whole));
+}

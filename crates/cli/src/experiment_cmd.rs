@@ -13,7 +13,7 @@ use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result, bail};
 use indicatif::{MultiProgress, ProgressBar, ProgressStyle};
-use rewardmux_learn::experiment::PlannedRun;
+use rewardmux_learn::experiment::{ExperimentConfig, PlannedRun};
 use rewardmux_learn::metrics::{CONVERGENCE_WINDOW, moving_average};
 use rewardmux_learn::run_dir::{NETWORKS_FILE, RunWriter, SUMMARY_FILE, has_checkpoint, prune_checkpoints};
 
@@ -28,8 +28,10 @@ struct Progress {
     resumes: u32,
 }
 
-/// Runs every incomplete run of the experiment at `config_path` into `out`, then writes the report.
-pub fn experiment(config_path: &Path, out: &Path, parallel: Option<usize>) -> Result<()> {
+/// Reads and plans the experiment at `config_path`, and claims `out` for it: writes its
+/// `experiment.toml`, or checks that the one there is the same (so several processes — the pods of a
+/// Kubernetes Indexed Job — can share one folder).
+fn claim(config_path: &Path, out: &Path) -> Result<(ExperimentConfig, Vec<PlannedRun>)> {
     let (text, experiment) = load_experiment(config_path)?;
     let runs = experiment.plan(config_path.parent().unwrap_or(Path::new(".")))?;
     std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
@@ -41,22 +43,45 @@ pub fn experiment(config_path: &Path, out: &Path, parallel: Option<usize>) -> Re
             config_path.display()
         ),
         Ok(_) => {}
-        Err(_) => std::fs::write(&saved, &text)?,
+        Err(_) => write_atomically(&saved, text.as_bytes())?,
     }
-    let pending: Vec<&PlannedRun> = runs.iter().filter(|r| completed(&run_dir(out, &r.name)).is_none()).collect();
+    Ok((experiment, runs))
+}
+
+/// `--plan`: one line per run, its index (for `--only`) and name, in the order the grid runs them.
+pub fn plan(config_path: &Path) -> Result<()> {
+    let (_, experiment) = load_experiment(config_path)?;
+    for (index, run) in experiment.plan(config_path.parent().unwrap_or(Path::new(".")))?.iter().enumerate() {
+        println!("{index} {}", run.name);
+    }
+    Ok(())
+}
+
+/// Runs every incomplete run of the experiment at `config_path` into `out`, then writes the report;
+/// with `only`, just the run of that index of [`plan`] (one pod of an Indexed Job), and no report.
+pub fn experiment(config_path: &Path, out: &Path, parallel: Option<usize>, only: Option<usize>) -> Result<()> {
+    let (experiment, runs) = claim(config_path, out)?;
+    let chosen: Vec<&PlannedRun> = match only {
+        Some(index) => {
+            vec![runs.get(index).with_context(|| format!("--only {index}: the plan has {} runs", runs.len()))?]
+        }
+        None => runs.iter().collect(),
+    };
+    let pending: Vec<&PlannedRun> =
+        chosen.into_iter().filter(|r| completed(&run_dir(out, &r.name)).is_none()).collect();
     let workers = parallel.unwrap_or(experiment.parallel).clamp(1, pending.len().max(1));
     println!(
         "{} runs in {}: {} complete, {} to run, {workers} at a time",
         runs.len(),
         out.display(),
-        runs.len() - pending.len(),
+        runs.iter().filter(|r| completed(&run_dir(out, &r.name)).is_some()).count(),
         pending.len()
     );
     let started = Instant::now();
     let bars = MultiProgress::new();
     let grid = bars.add(ProgressBar::new(runs.len() as u64));
     grid.set_style(ProgressStyle::with_template("runs {bar:30} {pos}/{len} [{elapsed_precise}<{eta_precise}]")?);
-    grid.set_position((runs.len() - pending.len()) as u64);
+    grid.set_position(runs.iter().filter(|r| completed(&run_dir(out, &r.name)).is_some()).count() as u64);
     let next = AtomicUsize::new(0);
     let failures = Mutex::new(Vec::new());
     let checkpoint_every = Duration::from_secs(experiment.checkpoint_seconds);
@@ -86,8 +111,10 @@ pub fn experiment(config_path: &Path, out: &Path, parallel: Option<usize>) -> Re
     grid.finish_and_clear();
     record_invocation(out, started.elapsed(), workers, pending.len())?;
     let failures = failures.into_inner().expect("threads joined");
-    let report = crate::report_cmd::report(out)?;
-    println!("report: {}", report.display());
+    if only.is_none() {
+        let report = crate::report_cmd::report(out)?;
+        println!("report: {}", report.display());
+    }
     if !failures.is_empty() {
         bail!("{} runs failed (run the same command again to retry them):\n{}", failures.len(), failures.join("\n"));
     }
@@ -154,7 +181,8 @@ fn save(trainer: &mut Trainer, dir: &Path, progress: &Progress) -> Result<()> {
 }
 
 fn write_atomically(path: &Path, bytes: &[u8]) -> Result<()> {
-    let tmp = path.with_extension("tmp");
+    // A name of this process's own: another process may write the same file at the same time.
+    let tmp = path.with_extension(format!("tmp.{}", std::process::id()));
     std::fs::write(&tmp, bytes)?;
     std::fs::rename(&tmp, path).with_context(|| format!("writing {}", path.display()))
 }

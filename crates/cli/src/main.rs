@@ -103,6 +103,12 @@ enum Command {
         /// Runs trained at the same time (default: the file's `parallel`).
         #[arg(long)]
         parallel: Option<usize>,
+        /// Print the plan (one line per run: its index and name) and stop.
+        #[arg(long, conflicts_with = "only")]
+        plan: bool,
+        /// Run only the run of this index of the plan, and write no report (one pod of an Indexed Job).
+        #[arg(long)]
+        only: Option<usize>,
     },
     /// Write an experiment folder's report and figures from its saved runs (no training).
     Report {
@@ -298,9 +304,10 @@ fn main() -> ExitCode {
             let out = out.unwrap_or_else(|| train_cmd::fresh_run_dir("train"));
             train_cmd::load_config(&config).and_then(|c| train_cmd::train(c, &out, quiet))
         }
-        Command::Experiment { config, out, parallel } => {
+        Command::Experiment { config, plan: true, .. } => experiment_cmd::plan(&config),
+        Command::Experiment { config, out, parallel, only, .. } => {
             let out = out.unwrap_or_else(|| experiment_dir::default_out(&config));
-            experiment_cmd::experiment(&config, &out, parallel)
+            experiment_cmd::experiment(&config, &out, parallel, only)
         }
         Command::Tls { command: TlsCommand::Init { dir, names } } => tls_cmd::init(&dir, &names),
         Command::Report { dir } => report_cmd::report(&dir).map(|path| println!("report: {}", path.display())),

@@ -14,6 +14,7 @@ pub mod metrics;
 pub mod rate_limiter;
 pub mod transport;
 pub mod worker;
+pub mod worker_status;
 
 /// Errors of the services.
 #[derive(Debug, thiserror::Error)]

@@ -2,7 +2,6 @@
 //! policy, streams columnar batches of transitions (with φ computed here, where the state is), and
 //! reconnects with exponential backoff when the learner goes away.
 
-use std::net::SocketAddr;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
@@ -13,14 +12,11 @@ use rewardmux_actor::policy::{Actor, Exploration, PolicyShape};
 use rewardmux_actor::{EnvironmentLoop, RunConfig, VariableSource};
 use rewardmux_envs::Env;
 use rewardmux_proto::v1;
-use rewardmux_proto::v1::worker_server::{Worker as WorkerRpc, WorkerServer};
 use tokio_stream::StreamExt;
 use tokio_util::sync::CancellationToken;
-use tonic::service::interceptor::InterceptedService;
-use tonic::{Request, Response, Status, Streaming};
+use tonic::{Status, Streaming};
 
 use crate::ServiceError;
-use crate::auth::RequireToken;
 use crate::convert::WireAdder;
 use crate::transport::{Client, learner_client};
 
@@ -57,9 +53,6 @@ impl WorkerOptions {
         }
     }
 }
-
-/// The port of a worker's own status and health server in the Kubernetes manifests (`--listen`).
-pub const DEFAULT_STATUS_PORT: u16 = 50052;
 
 /// Counters a worker serves on its own status endpoint.
 #[derive(Debug, Default)]
@@ -371,19 +364,6 @@ fn act_loop(
     }
 }
 
-/// The worker's own status service.
-#[derive(Debug, Clone)]
-pub struct WorkerStatusService {
-    counters: Arc<WorkerCounters>,
-}
-
-#[tonic::async_trait]
-impl WorkerRpc for WorkerStatusService {
-    async fn get_status(&self, _: Request<v1::StatusRequest>) -> Result<Response<v1::WorkerStatus>, Status> {
-        Ok(Response::new(self.counters.snapshot()))
-    }
-}
-
 impl WorkerCounters {
     /// The counters now, as the status RPC reports them.
     pub fn snapshot(&self) -> v1::WorkerStatus {
@@ -396,57 +376,4 @@ impl WorkerCounters {
             skipped_nonfinite: self.skipped_nonfinite.load(Ordering::Relaxed),
         }
     }
-}
-
-/// A worker's Prometheus metrics (`rewardmux_worker_*`), read from its counters at scrape time.
-#[derive(Debug, Clone)]
-pub struct WorkerMetrics(pub Arc<WorkerCounters>);
-
-impl prometheus_client::collector::Collector for WorkerMetrics {
-    fn encode(&self, mut encoder: prometheus_client::encoding::DescriptorEncoder<'_>) -> std::fmt::Result {
-        let s = self.0.snapshot();
-        let mut f = crate::metrics::Families::new(&mut encoder, "rewardmux_worker_");
-        f.counter("env_steps", "Environment steps taken by this worker", s.env_steps)?;
-        f.counter("episodes", "Episodes finished by this worker", s.episodes)?;
-        f.counter(
-            "skipped_nonfinite",
-            "Transitions not sent because a shaping potential was not finite",
-            s.skipped_nonfinite,
-        )?;
-        f.gauge("connected", "1 while registered with the learner", f64::from(u8::from(s.connected)))?;
-        f.gauge("weights_version", "Version of the policy weights the worker acts with", s.weights_version as f64)
-    }
-}
-
-/// Serves the worker's status and health on `listen` until `cancel` fires; returns the bound address
-/// and the server future.
-pub async fn serve_worker_status(
-    listen: SocketAddr,
-    counters: Arc<WorkerCounters>,
-    token: Option<String>,
-    cancel: CancellationToken,
-) -> Result<(SocketAddr, impl std::future::Future<Output = Result<(), ServiceError>>), ServiceError> {
-    let listener = tokio::net::TcpListener::bind(listen).await.map_err(ServiceError::bind(listen))?;
-    let addr = listener.local_addr().map_err(ServiceError::bind(listen))?;
-    let (reporter, health) = tonic_health::server::health_reporter();
-    reporter.set_serving::<WorkerServer<WorkerStatusService>>().await;
-    let auth = RequireToken::new(token);
-    let service = InterceptedService::new(WorkerServer::new(WorkerStatusService { counters }), auth.clone());
-    let served = [<WorkerServer<WorkerStatusService> as tonic::server::NamedService>::NAME];
-    let (reflection, reflection_v1alpha) = crate::transport::reflection_services(&served)?;
-    let reflection = InterceptedService::new(reflection, auth.clone());
-    let reflection_v1alpha = InterceptedService::new(reflection_v1alpha, auth);
-    let serve = async move {
-        tonic::transport::Server::builder()
-            .add_service(health)
-            .add_service(service)
-            .add_service(reflection)
-            .add_service(reflection_v1alpha)
-            .serve_with_incoming_shutdown(tokio_stream::wrappers::TcpListenerStream::new(listener), async move {
-                cancel.cancelled().await
-            })
-            .await
-            .map_err(ServiceError::from)
-    };
-    Ok((addr, serve))
 }

@@ -11,7 +11,8 @@ use rewardmux_service::ServiceError;
 use rewardmux_service::auth::load_token;
 use rewardmux_service::metrics::{Collector, METRICS_PATH, serve_metrics};
 use rewardmux_service::transport::DEFAULT_URL;
-use rewardmux_service::worker::{WorkerCounters, WorkerMetrics, WorkerOptions, run_worker, serve_worker_status};
+use rewardmux_service::worker::{WorkerCounters, WorkerOptions, run_worker};
+use rewardmux_service::worker_status::{WorkerMetrics, serve_worker_status};
 use tokio_util::sync::CancellationToken;
 
 /// The environment variable a token may come from (else `--token-file`).
