@@ -84,25 +84,28 @@ def envpool_rates():
     return rates
 
 
+def mlp(sizes, out_tanh=False):
+    """The PyTorch twin of a rewardmux MLP: Linear/ReLU layers, tanh at the end for an actor."""
+    import torch.nn as nn
+
+    layers = []
+    for i in range(len(sizes) - 1):
+        layers.append(nn.Linear(sizes[i], sizes[i + 1]))
+        if i < len(sizes) - 2:
+            layers.append(nn.ReLU())
+    if out_tanh:
+        layers.append(nn.Tanh())
+    return nn.Sequential(*layers)
+
+
 def torch_rates():
     import torch
-    import torch.nn as nn
     import torch.nn.functional as F
 
     torch.set_num_threads(1)
     torch.set_num_interop_threads(1)
     rates = {}
     b = 64
-
-    def mlp(sizes, out_tanh=False):
-        layers = []
-        for i in range(len(sizes) - 1):
-            layers.append(nn.Linear(sizes[i], sizes[i + 1]))
-            if i < len(sizes) - 2:
-                layers.append(nn.ReLU())
-        if out_tanh:
-            layers.append(nn.Tanh())
-        return nn.Sequential(*layers)
 
     for width, fused in [(64, False), (256, False), (64, True), (256, True)]:
         q = mlp([4, width, width, 2])
@@ -128,20 +131,9 @@ def torch_rates():
 
 def ddpg_updater(fused):
     import torch
-    import torch.nn as nn
     import torch.nn.functional as F
 
     b = 64
-
-    def mlp(sizes, out_tanh=False):
-        layers = []
-        for i in range(len(sizes) - 1):
-            layers.append(nn.Linear(sizes[i], sizes[i + 1]))
-            if i < len(sizes) - 2:
-                layers.append(nn.ReLU())
-        if out_tanh:
-            layers.append(nn.Tanh())
-        return nn.Sequential(*layers)
 
     actor, critic = mlp([3, 256, 256, 1], out_tanh=True), mlp([4, 256, 256, 1])
     actor_t, critic_t = mlp([3, 256, 256, 1], out_tanh=True), mlp([4, 256, 256, 1])
