@@ -52,7 +52,7 @@ fn claim(config_path: &Path, out: &Path) -> Result<(ExperimentConfig, Vec<Planne
 pub fn plan(config_path: &Path) -> Result<()> {
     let (_, experiment) = load_experiment(config_path)?;
     for (index, run) in experiment.plan(config_path.parent().unwrap_or(Path::new(".")))?.iter().enumerate() {
-        println!("{index} {}", run.name);
+        say!("{index} {}", run.name);
     }
     Ok(())
 }
@@ -70,7 +70,7 @@ pub fn experiment(config_path: &Path, out: &Path, parallel: Option<usize>, only:
     let pending: Vec<&PlannedRun> =
         chosen.into_iter().filter(|r| completed(&run_dir(out, &r.name)).is_none()).collect();
     let workers = parallel.unwrap_or(experiment.parallel).clamp(1, pending.len().max(1));
-    println!(
+    say!(
         "{} runs in {}: {} complete, {} to run, {workers} at a time",
         runs.len(),
         out.display(),
@@ -113,7 +113,7 @@ pub fn experiment(config_path: &Path, out: &Path, parallel: Option<usize>, only:
     let failures = failures.into_inner().expect("threads joined");
     if only.is_none() {
         let report = crate::report_cmd::report(out)?;
-        println!("report: {}", report.display());
+        say!("report: {}", report.display());
     }
     if !failures.is_empty() {
         bail!("{} runs failed (run the same command again to retry them):\n{}", failures.len(), failures.join("\n"));

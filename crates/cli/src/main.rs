@@ -1,5 +1,17 @@
 //! `rewardmux`: the one binary, thin over the library crates.
 
+/// `println!` for command output: when the reader has gone away (`rewardmux … | head`), the command ends
+/// quietly with success instead of panicking on the closed pipe.
+macro_rules! say {
+    ($($arg:tt)*) => {{
+        use std::io::Write as _;
+        if let Err(e) = writeln!(std::io::stdout(), $($arg)*) {
+            crate::end_if_broken_pipe(&e);
+            panic!("writing to stdout: {e}");
+        }
+    }};
+}
+
 mod bench_cmd;
 mod bench_learn;
 mod env_cmd;
@@ -243,6 +255,13 @@ enum EnvCommand {
     },
 }
 
+/// Ends the process with success when `e` is a closed pipe: nobody reads the output any more.
+fn end_if_broken_pipe(e: &std::io::Error) {
+    if e.kind() == std::io::ErrorKind::BrokenPipe {
+        std::process::exit(0);
+    }
+}
+
 /// `rewardmux learner`: reads the config, resolves `--resume`/`--auto-resume`, serves.
 fn learner(flags: LearnerFlags) -> anyhow::Result<()> {
     let config = train_cmd::load_config(&flags.config)?;
@@ -310,7 +329,7 @@ fn main() -> ExitCode {
             experiment_cmd::experiment(&config, &out, parallel, only)
         }
         Command::Tls { command: TlsCommand::Init { dir, names } } => tls_cmd::init(&dir, &names),
-        Command::Report { dir } => report_cmd::report(&dir).map(|path| println!("report: {}", path.display())),
+        Command::Report { dir } => report_cmd::report(&dir).map(|path| say!("report: {}", path.display())),
         Command::Bench { command: BenchCommand::Envs { seconds, json } } => bench_cmd::envs(seconds, json, &mut stdout),
         Command::Bench { command: BenchCommand::Ingest { total, batch, json } } => {
             bench_cmd::ingest(total, batch, json, &mut stdout)
@@ -325,6 +344,9 @@ fn main() -> ExitCode {
     match result {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
+            if let Some(io) = e.downcast_ref::<std::io::Error>() {
+                end_if_broken_pipe(io);
+            }
             eprintln!("error: {e:#}");
             ExitCode::FAILURE
         }

@@ -51,7 +51,7 @@ pub fn learner(config: RunConfig, args: LearnerArgs<'_>) -> Result<()> {
         let cancel = cancel_on_signals();
         let running = start_learner(options, listen, cancel.clone()).await?;
         // The first line of stdout: `rewardmux run` and scripts read the bound address from it.
-        println!("listening on {}", running.addr);
+        say!("listening on {}", running.addr);
         if let Some(listen) = args.metrics_listen {
             spawn_metrics(listen, running.metrics.clone(), cancel).await?;
         }
@@ -138,10 +138,10 @@ fn status_json(s: &v1::LearnerStatus) -> serde_json::Value {
 
 /// A reader that stopped reading (`rewardmux status --watch | head`) ends the command quietly.
 fn quiet_broken_pipe(written: std::io::Result<()>) -> Result<()> {
-    match written {
-        Err(e) if e.kind() == std::io::ErrorKind::BrokenPipe => std::process::exit(0),
-        other => Ok(other?),
+    if let Err(e) = &written {
+        crate::end_if_broken_pipe(e);
     }
+    Ok(written?)
 }
 
 /// Prints the learner's status once, or every second with `watch`.
@@ -164,7 +164,7 @@ pub fn status(target: &Target<'_>, watch: bool, json: bool) -> Result<()> {
 pub fn checkpoint(target: &Target<'_>) -> Result<()> {
     runtime()?.block_on(async move {
         let r = client(target).await?.checkpoint(v1::CheckpointRequest {}).await?.into_inner();
-        println!("checkpoint {} at {} updates", r.path, r.updates);
+        say!("checkpoint {} at {} updates", r.path, r.updates);
         Ok(())
     })
 }
@@ -243,7 +243,7 @@ fn report_counts(out: &Path, budget: Budget, seconds: f64) -> Result<()> {
     };
     let peak = convergence(&progress.returns, CONVERGENCE_WINDOW)
         .map_or(String::new(), |c| format!("; best 50-episode average {:.1} (peak at episode {})", c.value, c.episode));
-    println!(
+    say!(
         "{} episodes, {} env steps, {updates} updates in {seconds:.1} s ({:.0} updates/s){peak}{why}",
         progress.episodes,
         progress.env_steps,
@@ -298,9 +298,9 @@ pub fn run(config_path: Option<&Path>, config: &RunConfig, workers: usize, out: 
     report_counts(out, config.train.budget, start.elapsed().as_secs_f64())?;
     let title = format!("{} - {}", config.env.id, config.strategy.name());
     match crate::plot_cmd::run_folder_curve(out, &title) {
-        Ok(png) => println!("learning curve: {}", png.display()),
+        Ok(png) => say!("learning curve: {}", png.display()),
         Err(e) => eprintln!("no learning curve: {e:#}"),
     }
-    println!("run folder: {} (episodes.csv, updates.jsonl, learning-curve.png, checkpoints/)", out.display());
+    say!("run folder: {} (episodes.csv, updates.jsonl, learning-curve.png, checkpoints/)", out.display());
     Ok(())
 }

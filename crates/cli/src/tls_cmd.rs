@@ -37,7 +37,7 @@ pub fn init(dir: &Path, names: &[String]) -> Result<()> {
     for (file, text) in files.iter().zip(contents) {
         std::fs::write(dir.join(file), text).with_context(|| format!("writing {}", dir.join(file).display()))?;
     }
-    println!(
+    say!(
         "learner: --tls-cert {0}/server.pem --tls-key {0}/server-key.pem; clients: --tls-ca {0}/ca.pem (names: {1})",
         dir.display(),
         names.join(", ")

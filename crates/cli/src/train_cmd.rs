@@ -53,7 +53,7 @@ pub fn train(config: RunConfig, out: &Path, quiet: bool) -> Result<()> {
     let checkpoint = trainer.save_checkpoint(&out.join("checkpoints"))?;
     let seconds = start.elapsed().as_secs_f64();
     std::fs::write(out.join("summary.json"), serde_json::to_vec_pretty(&summary)?)?;
-    println!(
+    say!(
         "{} episodes, {} env steps, {} updates in {seconds:.1} s ({:.0} updates/s); last return {last_return:.1}",
         summary.episodes,
         summary.env_steps,
@@ -61,10 +61,10 @@ pub fn train(config: RunConfig, out: &Path, quiet: bool) -> Result<()> {
         summary.updates as f64 / seconds
     );
     match summary.convergence {
-        Some(c) => println!("50-episode moving average peaks at episode {} with {:.2}", c.episode, c.value),
-        None => println!("fewer than 50 episodes: no moving average yet"),
+        Some(c) => say!("50-episode moving average peaks at episode {} with {:.2}", c.episode, c.value),
+        None => say!("fewer than 50 episodes: no moving average yet"),
     }
     let png = crate::plot_cmd::run_folder_curve(out, &title)?;
-    println!("run folder: {} (checkpoint {}, {})", out.display(), checkpoint.display(), png.display());
+    say!("run folder: {} (checkpoint {}, {})", out.display(), checkpoint.display(), png.display());
     Ok(())
 }
