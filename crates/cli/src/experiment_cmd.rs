@@ -61,27 +61,28 @@ pub fn plan(config_path: &Path) -> Result<()> {
 /// with `only`, just the run of that index of [`plan`] (one pod of an Indexed Job), and no report.
 pub fn experiment(config_path: &Path, out: &Path, parallel: Option<usize>, only: Option<usize>) -> Result<()> {
     let (experiment, runs) = claim(config_path, out)?;
-    let chosen: Vec<&PlannedRun> = match only {
-        Some(index) => {
-            vec![runs.get(index).with_context(|| format!("--only {index}: the plan has {} runs", runs.len()))?]
-        }
-        None => runs.iter().collect(),
+    let chosen = match only {
+        Some(index) if index >= runs.len() => bail!("--only {index}: the plan has {} runs", runs.len()),
+        Some(index) => index..index + 1,
+        None => 0..runs.len(),
     };
-    let pending: Vec<&PlannedRun> =
-        chosen.into_iter().filter(|r| completed(&run_dir(out, &r.name)).is_none()).collect();
+    // Each run's summary is read once: which runs are complete decides both the count and the work.
+    let done: Vec<bool> = runs.iter().map(|r| completed(&run_dir(out, &r.name)).is_some()).collect();
+    let complete = done.iter().filter(|&&d| d).count();
+    let pending: Vec<&PlannedRun> = chosen.filter(|&i| !done[i]).map(|i| &runs[i]).collect();
     let workers = parallel.unwrap_or(experiment.parallel).clamp(1, pending.len().max(1));
     say!(
         "{} runs in {}: {} complete, {} to run, {workers} at a time",
         runs.len(),
         out.display(),
-        runs.iter().filter(|r| completed(&run_dir(out, &r.name)).is_some()).count(),
+        complete,
         pending.len()
     );
     let started = Instant::now();
     let bars = MultiProgress::new();
     let grid = bars.add(ProgressBar::new(runs.len() as u64));
     grid.set_style(ProgressStyle::with_template("runs {bar:30} {pos}/{len} [{elapsed_precise}<{eta_precise}]")?);
-    grid.set_position(runs.iter().filter(|r| completed(&run_dir(out, &r.name)).is_some()).count() as u64);
+    grid.set_position(complete as u64);
     let next = AtomicUsize::new(0);
     let failures = Mutex::new(Vec::new());
     let checkpoint_every = Duration::from_secs(experiment.checkpoint_seconds);
