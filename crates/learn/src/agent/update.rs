@@ -44,7 +44,11 @@ struct CpuBuffers {
     v_next: Vec<f32>,
     bootstrap: Vec<f32>,
     target: Vec<f32>,
+    /// F per transition.
+    shaping: Vec<f32>,
     grad: Vec<f32>,
+    /// DQN: ∂L/∂Q(s, ·), the TD gradient at the action taken.
+    q_grad: Vec<f32>,
     q_pi: Vec<f32>,
     actor_grad: Vec<f32>,
     selector_grad: Vec<f32>,
@@ -146,9 +150,9 @@ impl Agent {
             );
             let cpu = &mut work.cpu;
             bootstrap(reward, discount, &cpu.v_next, &mut cpu.bootstrap);
-            let (shaping, sum) = self.shaping_rewards(&inputs, batch, &mut work, &mut metrics);
+            let sum = self.shaping_rewards(&inputs, batch, &mut work, &mut metrics);
             let cpu = &mut work.cpu;
-            td_target(&cpu.bootstrap, &shaping, &mut cpu.target);
+            td_target(&cpu.bootstrap, &cpu.shaping, &mut cpu.target);
             metrics.td_loss = td_loss(&cpu.q_sa, &cpu.target, &mut cpu.grad);
             self.backward_values(&inputs, batch, &mut work, &mut metrics);
             self.store.adam_step();
@@ -209,11 +213,12 @@ impl Agent {
             Values::Dqn { q, .. } => {
                 // ∂L/∂Q(s, ·) is the TD gradient at the action taken and zero elsewhere.
                 let n = cpu.values.len() / batch.batch;
-                let mut full = vec![0.0f32; cpu.values.len()];
-                for ((row, &a), &g) in full.chunks_exact_mut(n).zip(&batch.action_index).zip(&cpu.grad) {
+                cpu.q_grad.clear();
+                cpu.q_grad.resize(cpu.values.len(), 0.0);
+                for ((row, &a), &g) in cpu.q_grad.chunks_exact_mut(n).zip(&batch.action_index).zip(&cpu.grad) {
                     row[a as usize] = g;
                 }
-                let grad_out = Tensor::from_slice(&full).view([rows, n as i64]);
+                let grad_out = Tensor::from_slice(&cpu.q_grad).view([rows, n as i64]);
                 q.backward(frozen, &inputs.obs, &mut work.value, &grad_out, Some(grads), false);
             }
             Values::Ddpg { actor, critic, half_range, .. } => {
@@ -235,7 +240,7 @@ impl Agent {
         }
     }
 
-    /// F for every transition and ΣF; for `select`, also the selector's Eq. 6 targets, its loss and
+    /// F for every transition (into the CPU buffers) and ΣF; for `select`, also the selector's Eq. 6 targets, its loss and
     /// gradient (into the gradient's views) and its accuracy.
     fn shaping_rewards(
         &mut self,
@@ -243,7 +248,7 @@ impl Agent {
         batch: &StagedBatch,
         work: &mut Workspace,
         metrics: &mut UpdateMetrics,
-    ) -> (Vec<f32>, f64) {
+    ) -> f64 {
         let (rows, n, offsets) = (batch.batch, batch.num_signals, batch.offsets());
         let dphi = &batch.floats[offsets[field::DPHI]..][..rows * n];
         let updates = self.updates;
@@ -254,9 +259,10 @@ impl Agent {
                 {
                     *weights = asr_alignment_weights(&self.values, &self.store, inputs, batch, &work.cpu, asr.mode);
                 }
-                let fixed = batch.floats[offsets[field::FIXED_SHAPING]..][..rows].to_vec();
-                let sum = fixed.iter().map(|&f| f64::from(f)).sum();
-                (fixed, sum)
+                let fixed = &batch.floats[offsets[field::FIXED_SHAPING]..][..rows];
+                work.cpu.shaping.clear();
+                work.cpu.shaping.extend_from_slice(fixed);
+                fixed.iter().map(|&f| f64::from(f)).sum()
             }
             Shaping::Select { selector, config, counts, scratch } => {
                 let pass = work.selector.as_mut().expect("select buffers");
@@ -274,8 +280,8 @@ impl Agent {
                 let grad = Tensor::from_slice(&cpu.selector_grad).view([rows as i64, n as i64]);
                 let grads = self.store.grad_views();
                 selector.backward(self.store.frozen_views(), &inputs.obs_action, pass, &grad, Some(grads), false);
-                let sum = scratch.shaping.iter().map(|&f| f64::from(f)).sum();
-                (scratch.shaping.clone(), sum)
+                cpu.shaping.clone_from(&scratch.shaping);
+                scratch.shaping.iter().map(|&f| f64::from(f)).sum()
             }
         }
     }
