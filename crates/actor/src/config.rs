@@ -9,6 +9,12 @@ use serde::{Deserialize, Serialize};
 
 use rewardmux_envs::{Env, EnvConfig, EnvError, SignalSet, SignalsConfig, VecEnv};
 
+mod agent;
+mod strategy;
+
+pub use agent::{AgentConfig, DdpgConfig, DqnConfig, DqnTarget, NetworkInit, TdLoss};
+pub use strategy::{AsrConfig, AsrMode, Denominator, SelectConfig, SelectShaping, SelectorInput, StrategyConfig};
+
 /// One training run: what to train on, how, and for how long.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -26,232 +32,29 @@ pub struct RunConfig {
     /// Budget, seed and schedule.
     #[serde(default)]
     pub train: TrainConfig,
+    /// What a potential is worth at a terminal state.
+    #[serde(default)]
+    pub potential: PotentialConfig,
 }
 
-/// The agent: DQN for discrete actions, DDPG for continuous ones.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(tag = "kind", rename_all = "snake_case")]
-pub enum AgentConfig {
-    /// Deep Q-network (Mnih et al. 2015), ε-greedy.
-    Dqn(DqnConfig),
-    /// Deep deterministic policy gradient (Lillicrap et al. 2016), Ornstein–Uhlenbeck noise.
-    Ddpg(DdpgConfig),
-}
-
-impl AgentConfig {
-    /// Discount factor γ.
-    pub fn gamma(&self) -> f32 {
-        match self {
-            AgentConfig::Dqn(c) => c.gamma,
-            AgentConfig::Ddpg(c) => c.gamma,
-        }
-    }
-
-    /// Replay capacity.
-    pub fn replay_capacity(&self) -> usize {
-        match self {
-            AgentConfig::Dqn(c) => c.replay_capacity,
-            AgentConfig::Ddpg(c) => c.replay_capacity,
-        }
-    }
-
-    /// Minibatch size.
-    pub fn batch_size(&self) -> usize {
-        match self {
-            AgentConfig::Dqn(c) => c.batch_size,
-            AgentConfig::Ddpg(c) => c.batch_size,
-        }
-    }
-}
-
-/// DQN hyperparameters; defaults are the paper's CartPole column.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct DqnConfig {
-    /// Hidden layer widths of the Q network (the paper gives none; 64, 64).
-    pub hidden: Vec<i64>,
-    /// Adam learning rate of the Q network (paper: 0.001).
-    pub lr: f32,
-    /// Discount factor γ (paper: 0.95).
-    pub gamma: f32,
-    /// Minibatch size (paper: 64).
-    pub batch_size: usize,
-    /// Replay capacity in transitions (paper: 50 000).
-    pub replay_capacity: usize,
-    /// Initial ε of ε-greedy (paper: 0.9).
-    pub epsilon_start: f64,
-    /// ε multiplier applied after every episode (paper: 0.95).
-    pub epsilon_decay: f64,
-    /// Floor of ε (the paper gives none; 0.01).
-    pub epsilon_min: f64,
-    /// Polyak rate of a target network; absent = no target network, as in the paper's CartPole.
-    pub target_tau: Option<f64>,
-}
-
-impl Default for DqnConfig {
-    fn default() -> Self {
-        Self {
-            hidden: vec![64, 64],
-            lr: 0.001,
-            gamma: 0.95,
-            batch_size: 64,
-            replay_capacity: 50_000,
-            epsilon_start: 0.9,
-            epsilon_decay: 0.95,
-            epsilon_min: 0.01,
-            target_tau: None,
-        }
-    }
-}
-
-/// DDPG hyperparameters; defaults are the paper's Pendulum column.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct DdpgConfig {
-    /// Hidden widths of the actor and of the critic (the paper gives none; 256, 256).
-    pub hidden: Vec<i64>,
-    /// Adam learning rate of the critic (paper: 0.002).
-    pub critic_lr: f32,
-    /// Adam learning rate of the actor (paper: 0.001).
-    pub actor_lr: f32,
-    /// Discount factor γ (paper: 0.99; Reacher 0.95).
-    pub gamma: f32,
-    /// Polyak rate τ of the target networks (paper: 0.005).
-    pub tau: f64,
-    /// Minibatch size (paper: 64).
-    pub batch_size: usize,
-    /// Replay capacity in transitions (paper: 50 000).
-    pub replay_capacity: usize,
-    /// Ornstein–Uhlenbeck σ, the paper's "exploration factor" (Pendulum 0.2, MountainCar 0.9).
-    pub ou_sigma: f64,
-    /// Ornstein–Uhlenbeck mean reversion θ (0.15).
-    pub ou_theta: f64,
-    /// Ornstein–Uhlenbeck time step (the paper gives none; 0.01, as the Keras DDPG example it follows).
-    pub ou_dt: f64,
-}
-
-impl Default for DdpgConfig {
-    fn default() -> Self {
-        Self {
-            hidden: vec![256, 256],
-            critic_lr: 0.002,
-            actor_lr: 0.001,
-            gamma: 0.99,
-            tau: 0.005,
-            batch_size: 64,
-            replay_capacity: 50_000,
-            ou_sigma: 0.2,
-            ou_theta: 0.15,
-            ou_dt: 0.01,
-        }
-    }
-}
-
-/// How the n shaping signals become one shaping reward F.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
-pub enum StrategyConfig {
-    /// The paper's "base" agent: no shaping.
-    None,
-    /// The paper's "shaped" agent: F = scale · Σᵢ wᵢΔΦᵢ.
-    Sum {
-        /// Weights wᵢ (default: 1 for every signal).
-        #[serde(default)]
-        weights: Option<Vec<f32>>,
-        /// Shaping scale factor.
-        #[serde(default = "one")]
-        scale: f32,
-    },
-    /// The paper's selection method (Section 4.2, Algorithm 1).
-    Select(SelectConfig),
-    /// A re-implementation of Fu et al. (2019)'s automatic weighting (see `strategy::asr_weights`).
-    Asr(AsrConfig),
-}
-
-impl Default for StrategyConfig {
-    fn default() -> Self {
-        StrategyConfig::Select(SelectConfig::default())
-    }
-}
-
-fn one() -> f32 {
-    1.0
-}
-
-/// How the selector's output becomes F.
+/// φ(s′) when s′ is terminal: the paper is silent.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
-pub enum SelectShaping {
-    /// Eq. 4: F = ΔΦ of the most probable signal.
+pub enum TerminalPotential {
+    /// φ(s′) = 0 (Ng et al. 1999's condition for the optimal policy to stay optimal, and what makes ΔΦ
+    /// agree with a TD target that does not bootstrap there).
     #[default]
-    Argmax,
-    /// Eq. 5: F = c_k · ΔΦ_k for the most probable signal k.
-    Probability,
-    /// The paper's future work: F = Σᵢ cᵢΔΦᵢ.
-    Mixture,
+    Zero,
+    /// φ(s′) as the signal evaluates it at the terminal observation (what a literal F = γφ(s′) − φ(s) gives).
+    Observed,
 }
 
-/// The selector Σ(s, a).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct SelectConfig {
-    /// Adam learning rate of the selector (paper: CartPole 0.002, Pendulum 0.01, MountainCar and Reacher 0.003).
-    pub lr: f32,
-    /// Hidden widths of the selector (the paper gives none; 64).
-    pub hidden: Vec<i64>,
-    /// c in Eq. 6, keeping the division finite (the paper: "a small constant"; 0.001).
-    pub c_eps: f32,
-    /// How F is formed from the selector's output.
-    pub shaping: SelectShaping,
-    /// Shaping scale factor.
-    pub scale: f32,
-}
-
-impl Default for SelectConfig {
-    fn default() -> Self {
-        Self { lr: 0.002, hidden: vec![64], c_eps: 0.001, shaping: SelectShaping::Argmax, scale: 1.0 }
-    }
-}
-
-/// Whether ASR picks one signal or keeps a normalised weighting.
+/// Shaping-potential settings shared by every strategy.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum AsrMode {
-    /// One-hot on the best-aligned signal.
-    Selection,
-    /// Positive alignments, L2-normalised.
-    #[default]
-    Shrinking,
-}
-
-/// Fu et al. (2019) re-implementation settings.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
-pub struct AsrConfig {
-    /// Updates between two recomputations of the weights.
-    pub interval: u64,
-    /// Selection or shrinking.
-    pub mode: AsrMode,
-    /// Shaping scale factor.
-    pub scale: f32,
-}
-
-impl Default for AsrConfig {
-    fn default() -> Self {
-        Self { interval: 100, mode: AsrMode::Shrinking, scale: 1.0 }
-    }
-}
-
-impl StrategyConfig {
-    /// Name as in configs and reports.
-    pub fn name(&self) -> &'static str {
-        match self {
-            StrategyConfig::None => "none",
-            StrategyConfig::Sum { .. } => "sum",
-            StrategyConfig::Select(_) => "select",
-            StrategyConfig::Asr(_) => "asr",
-        }
-    }
+pub struct PotentialConfig {
+    /// φ(s′) at a terminal s′.
+    pub terminal: TerminalPotential,
 }
 
 /// What stops a run.
@@ -399,6 +202,16 @@ impl RunConfig {
             && a.interval == 0
         {
             return bad("asr interval must be at least 1".into());
+        }
+        if let AgentConfig::Dqn(c) = &self.agent {
+            match (c.target_tau, c.target_period) {
+                (Some(_), Some(_)) => return bad("target_tau and target_period exclude each other".into()),
+                (_, Some(0)) => return bad("target_period must be at least 1".into()),
+                (Some(tau), None) if !(tau > 0.0 && tau <= 1.0) => {
+                    return bad(format!("target_tau {tau} is outside (0, 1]"));
+                }
+                _ => {}
+            }
         }
         Ok(())
     }

@@ -89,7 +89,7 @@ pub fn updates(seconds: f64, json: bool, out: &mut impl Write) -> Result<()> {
             ))?;
             let mut rng = ChaCha8Rng::seed_from_u64(1);
             let (replay, space) = random_replay(&config, 2, &mut rng)?;
-            let mut agent = Agent::new(&config.agent, &config.strategy, replay.shape().obs_dim, &space, 2, 0);
+            let mut agent = Agent::new(&config, replay.shape().obs_dim, &space, 2, 0);
             products.push(agent.matmul_products(BATCH));
             let (mut indices, mut staged) = (Vec::new(), StagedBatch::default());
             cases.push(Case {
@@ -211,7 +211,7 @@ fn update_rate(config: &RunConfig, seconds: f64) -> Result<f64> {
     let mut rng = ChaCha8Rng::seed_from_u64(1);
     let signals = config.signal_set()?.len();
     let (replay, space) = random_replay(config, signals, &mut rng)?;
-    let mut agent = Agent::new(&config.agent, &config.strategy, replay.shape().obs_dim, &space, signals, 0);
+    let mut agent = Agent::new(config, replay.shape().obs_dim, &space, signals, 0);
     let batch = config.agent.batch_size();
     let (mut indices, mut staged) = (Vec::new(), StagedBatch::default());
     let case = Case {

@@ -19,6 +19,7 @@ mod experiment_cmd;
 mod experiment_dir;
 mod plot_cmd;
 mod report_cmd;
+mod report_compare;
 mod service_cmd;
 mod tls_cmd;
 mod train_cmd;

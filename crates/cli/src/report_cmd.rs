@@ -13,9 +13,7 @@ use rewardmux_actor::RunConfig;
 use rewardmux_envs::Env;
 use rewardmux_learn::Trainer;
 use rewardmux_learn::experiment::ExperimentConfig;
-use rewardmux_learn::metrics::{
-    CONVERGENCE_WINDOW, Convergence, PairedDifference, Spread, convergence, moving_average,
-};
+use rewardmux_learn::metrics::{CONVERGENCE_WINDOW, Convergence, Spread, convergence, moving_average};
 
 use rewardmux_learn::run_dir::{EPISODES_FILE, NETWORKS_FILE};
 
@@ -23,22 +21,22 @@ use crate::experiment_dir::{CompletedRun, completed, load_experiment, read_invoc
 use crate::plot_cmd::{CurveBand, SelectorMap, learning_curve_panels, read_returns, selector_map_figure};
 
 /// One complete run of a (cell, strategy).
-struct SeedResult {
-    seed: u64,
+pub(crate) struct SeedResult {
+    pub(crate) seed: u64,
     returns: Vec<f64>,
-    convergence: Option<Convergence>,
+    pub(crate) convergence: Option<Convergence>,
     run: CompletedRun,
 }
 
 /// The complete runs of one (cell, strategy) and how many seeds are missing.
-struct StrategyResult {
-    strategy: String,
-    seeds: Vec<SeedResult>,
+pub(crate) struct StrategyResult {
+    pub(crate) strategy: String,
+    pub(crate) seeds: Vec<SeedResult>,
     missing: usize,
 }
 
 /// Results of every (cell, strategy), in the experiment file's order.
-type Cells = Vec<Vec<StrategyResult>>;
+pub(crate) type Cells = Vec<Vec<StrategyResult>>;
 
 /// Writes `report.md`, `learning-curves.png` and the selector maps into `dir`; returns the report's path.
 pub fn report(dir: &Path) -> Result<PathBuf> {
@@ -46,7 +44,8 @@ pub fn report(dir: &Path) -> Result<PathBuf> {
     let cells = load_results(dir, &experiment)?;
     let mut md = String::new();
     convergence_table(&mut md, &experiment, &cells)?;
-    paired_section(&mut md, &experiment, &cells)?;
+    crate::report_compare::paired_section(&mut md, &experiment, &cells)?;
+    crate::report_compare::reference_section(&mut md, &experiment, &cells)?;
     curves_section(&mut md, dir, &experiment, &cells)?;
     selector_maps_section(&mut md, dir, &experiment, &cells)?;
     runs_section(&mut md, &experiment, &cells)?;
@@ -127,68 +126,6 @@ fn convergence_table(md: &mut String, experiment: &ExperimentConfig, cells: &Cel
         }
     }
 
-    Ok(())
-}
-
-/// `select` against each other strategy of its cell, seed by seed: the median difference of the
-/// converged return and of the episodes to convergence, each with its bootstrap 95 % interval.
-fn paired_section(md: &mut String, experiment: &ExperimentConfig, cells: &Cells) -> Result<()> {
-    let mut rows = Vec::new();
-    for (cell, strategies) in experiment.cells.iter().zip(cells) {
-        let Some(select) = strategies.iter().find(|s| s.strategy == "select") else { continue };
-        for other in strategies.iter().filter(|s| s.strategy != "select") {
-            let pairs: Vec<(Convergence, Convergence)> = select
-                .seeds
-                .iter()
-                .filter_map(|a| {
-                    let b = other.seeds.iter().find(|b| b.seed == a.seed)?;
-                    Some((a.convergence?, b.convergence?))
-                })
-                .collect();
-            let returns: Vec<f64> = pairs.iter().map(|(a, b)| a.value - b.value).collect();
-            let episodes: Vec<f64> = pairs.iter().map(|(a, b)| a.episode as f64 - b.episode as f64).collect();
-            let (Some(r), Some(e)) = (PairedDifference::of(&returns, 0), PairedDifference::of(&episodes, 1)) else {
-                continue;
-            };
-            let verdict = match (r.excludes_zero(), r.median > 0.0) {
-                (true, true) => "select's return higher",
-                (true, false) => "select's return lower",
-                (false, _) => "no difference in return shown",
-            };
-            let interval = |p: PairedDifference, digits: usize| {
-                format!("{:.digits$} [{:.digits$}, {:.digits$}]", p.median, p.low, p.high)
-            };
-            rows.push(format!(
-                "| {} | select − {} | {} | {} | {} | {verdict} |",
-                cell.label,
-                other.strategy,
-                r.pairs,
-                interval(r, 2),
-                interval(e, 0)
-            ));
-        }
-    }
-    if rows.is_empty() {
-        return Ok(());
-    }
-    writeln!(md, "\n## Paired comparison\n")?;
-    writeln!(
-        md,
-        "Per seed (the same seed in both arms: the same initial networks, environment resets and replay \
-         draws until the strategies diverge), `select` minus the other strategy: the median of the \
-         differences and a 95 % percentile bootstrap interval ({} resamples over seeds). A difference is \
-         called real only when its interval excludes zero; with a handful of seeds that needs (nearly) every seed to agree.\n",
-        PairedDifference::RESAMPLES
-    )?;
-    writeln!(
-        md,
-        "| Environment | Comparison | Seeds | Converged return: median difference [95 % CI] | \
-                  Episodes to convergence: median difference [95 % CI] | Verdict |"
-    )?;
-    writeln!(md, "|---|---|---|---|---|---|")?;
-    for row in rows {
-        writeln!(md, "{row}")?;
-    }
     Ok(())
 }
 

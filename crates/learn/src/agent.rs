@@ -23,7 +23,11 @@ use crate::LearnError;
 use crate::mlp::{Mlp, OutputActivation};
 use crate::params::{AdamConfig, ParamLayout, ParamStore};
 use crate::replay::{ActionEncoding, StageSpec};
-use rewardmux_actor::config::{AgentConfig, AsrConfig, SelectConfig, StrategyConfig};
+use rewardmux_actor::RunConfig;
+use rewardmux_actor::config::{
+    AgentConfig, AsrConfig, Denominator, DqnTarget, SelectConfig, SelectorInput, StrategyConfig, TdLoss,
+    TerminalPotential,
+};
 use rewardmux_actor::policy::PolicyShape;
 
 /// Losses and selector quality of one update (read only when asked: each costs a libtorch sync).
@@ -40,7 +44,7 @@ pub struct UpdateMetrics {
 }
 
 enum Values {
-    Dqn { q: Mlp, target_tau: Option<f64> },
+    Dqn { q: Mlp, target: DqnTarget, loss: TdLoss },
     Ddpg { actor: Mlp, critic: Mlp, half_range: Tensor, mid: Tensor, tau: f64 },
 }
 
@@ -88,6 +92,7 @@ pub struct Agent {
     values: Values,
     shaping: Shaping,
     gamma: f32,
+    terminal_potential: TerminalPotential,
     encoding: ActionEncoding,
     policy: PolicyShape,
     updates: u64,
@@ -104,16 +109,10 @@ impl std::fmt::Debug for Agent {
 impl Agent {
     /// Builds the networks for `obs_dim` observations, `action_space` and `num_signals` signals, with
     /// parameters initialised from `seed`.
-    pub fn new(
-        agent: &AgentConfig,
-        strategy: &StrategyConfig,
-        obs_dim: usize,
-        action_space: &Space,
-        num_signals: usize,
-        seed: u64,
-    ) -> Self {
+    pub fn new(config: &RunConfig, obs_dim: usize, action_space: &Space, num_signals: usize, seed: u64) -> Self {
+        let (agent, strategy) = (&config.agent, &config.strategy);
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
-        let mut layout = ParamLayout::default();
+        let mut layout = ParamLayout::new(agent.init());
         let d = obs_dim as i64;
         // The policy network is built first so that its parameters are the flat tensor's prefix.
         let policy = PolicyShape::of(agent, obs_dim, action_space);
@@ -122,11 +121,9 @@ impl Agent {
                 let n = i64::from(*n);
                 let q =
                     Mlp::build(&mut layout, "q", &widths(d, &c.hidden, n), OutputActivation::Linear, c.lr, &mut rng);
-                (
-                    Values::Dqn { q, target_tau: c.target_tau },
-                    ActionEncoding::OneHot(n as usize),
-                    c.target_tau.is_some(),
-                )
+                let target = c.target();
+                let values = Values::Dqn { q, target, loss: c.loss };
+                (values, ActionEncoding::OneHot(n as usize), target != DqnTarget::None)
             }
             (AgentConfig::Ddpg(c), Space::Box { low, high }) => {
                 let a = low.len() as i64;
@@ -154,13 +151,17 @@ impl Agent {
             }
             _ => panic!("agent and action space disagree (RunConfig::validate rejects this)"),
         };
-        let selector_inputs = d + encoding.width(action_space.flat_dim()) as i64;
+        let selector_inputs = match strategy {
+            StrategyConfig::Select(c) if c.input == SelectorInput::State => d,
+            _ => d + encoding.width(action_space.flat_dim()) as i64,
+        };
         let shaping = build_shaping(strategy, num_signals, selector_inputs, &mut layout, &mut rng);
         Self {
             store: ParamStore::new(layout, AdamConfig::default(), with_target),
             values,
             shaping,
             gamma: agent.gamma(),
+            terminal_potential: config.potential.terminal,
             encoding,
             policy,
             updates: 0,
@@ -200,11 +201,21 @@ impl Agent {
 
     /// What staging must compute on the CPU for this agent (see [`StageSpec`]).
     pub fn stage_spec(&self) -> StageSpec<'_> {
-        let (scale, weights) = match &self.shaping {
-            Shaping::Fixed { weights, scale, .. } => (*scale, Some(weights.as_slice())),
-            Shaping::Select { config, .. } => (config.scale, None),
+        let (scale, weights, denominator_gamma) = match &self.shaping {
+            Shaping::Fixed { weights, scale, .. } => (*scale, Some(weights.as_slice()), self.gamma),
+            Shaping::Select { config, .. } => match config.denominator {
+                Denominator::Discounted => (config.scale, None, self.gamma),
+                Denominator::Printed => (config.scale, None, 1.0),
+            },
         };
-        StageSpec { gamma: self.gamma, encoding: self.encoding, scale, weights }
+        StageSpec {
+            gamma: self.gamma,
+            encoding: self.encoding,
+            scale,
+            weights,
+            zero_terminal_potential: self.terminal_potential == TerminalPotential::Zero,
+            denominator_gamma,
+        }
     }
 
     /// For `select`, what the last update computed per transition: the selector's most probable signal,
@@ -238,7 +249,7 @@ impl Agent {
     /// observations, with π the greedy policy (argmax Q for DQN, the actor for DDPG). `None` for the
     /// other strategies. Used to draw what a trained selector learned.
     pub fn selector_choices(&self, obs: &[f32], obs_dim: usize) -> Option<Vec<usize>> {
-        let Shaping::Select { selector, .. } = &self.shaping else { return None };
+        let Shaping::Select { selector, config, .. } = &self.shaping else { return None };
         let views = self.store.online_views();
         let rows = (obs.len() / obs_dim) as i64;
         let obs = Tensor::from_slice(obs).view([rows, obs_dim as i64]);
@@ -251,7 +262,11 @@ impl Agent {
                 }
                 Values::Ddpg { actor, half_range, mid, .. } => actor.forward(views, &obs) * half_range + mid,
             };
-            selector.forward(views, &Tensor::cat(&[&obs, &action], 1)).argmax(1, false)
+            let input = match config.input {
+                SelectorInput::StateAction => Tensor::cat(&[&obs, &action], 1),
+                SelectorInput::State => obs.shallow_clone(),
+            };
+            selector.forward(views, &input).argmax(1, false)
         });
         let choices = Vec::<i64>::try_from(&choices).expect("argmax gives an int64 vector");
         Some(choices.into_iter().map(|k| k as usize).collect())

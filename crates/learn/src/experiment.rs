@@ -49,6 +49,14 @@ pub struct CellConfig {
     /// The paper's numbers per strategy, for the report.
     #[serde(default)]
     pub paper: BTreeMap<String, PaperResult>,
+    /// Keys set over the base config before anything else, as nested tables
+    /// (`overrides = { agent = { epsilon_min = 0.0 } }`): one ablation's change, written where it is read.
+    #[serde(default)]
+    pub overrides: Option<toml::Table>,
+    /// The label of the cell this one is compared with in the report, strategy by strategy and seed by
+    /// seed (an ablation against the variant it changes one thing of).
+    #[serde(default)]
+    pub reference: Option<String>,
 }
 
 /// A result as the paper reports it.
@@ -121,6 +129,11 @@ impl ExperimentConfig {
             if cell.episodes == Some(0) {
                 return bad(format!("cell {label}: episodes must be at least 1"));
             }
+            if let Some(reference) = &cell.reference
+                && (reference == label || !labels.contains(&reference.as_str()))
+            {
+                return bad(format!("cell {label}: reference {reference:?} must be another cell's label"));
+            }
         }
         Ok(config)
     }
@@ -138,7 +151,8 @@ impl ExperimentConfig {
             let path = base_dir.join(&cell.config);
             let text = std::fs::read_to_string(&path)
                 .map_err(|e| std::io::Error::new(e.kind(), format!("cell {}: {}: {e}", cell.label, path.display())))?;
-            let base = RunConfig::from_toml(&text)
+            let base = with_overrides(&text, cell.overrides.as_ref())
+                .and_then(|text| RunConfig::from_toml(&text))
                 .map_err(|e| ConfigError::Invalid(format!("cell {}: {}: {e}", cell.label, path.display())))?;
             for strategy in &cell.strategies {
                 for &seed in &self.seeds {
@@ -158,6 +172,25 @@ impl ExperimentConfig {
     }
 }
 
+/// The TOML `text` with `overrides` merged in: tables merge key by key, anything else replaces.
+fn with_overrides(text: &str, overrides: Option<&toml::Table>) -> Result<String, ConfigError> {
+    let Some(overrides) = overrides else { return Ok(text.to_owned()) };
+    let mut base: toml::Table = toml::from_str(text)?;
+    merge(&mut base, overrides);
+    Ok(base.to_string())
+}
+
+fn merge(base: &mut toml::Table, overrides: &toml::Table) {
+    for (key, value) in overrides {
+        match (base.get_mut(key), value) {
+            (Some(toml::Value::Table(inner)), toml::Value::Table(over)) => merge(inner, over),
+            _ => {
+                base.insert(key.clone(), value.clone());
+            }
+        }
+    }
+}
+
 /// `base` when it is the strategy `name`, else `name`'s defaults.
 fn strategy_named(base: &StrategyConfig, name: &str) -> Result<StrategyConfig, ConfigError> {
     if base.name() == name {
@@ -173,6 +206,7 @@ fn has_repeats<T: PartialEq>(items: &[T]) -> bool {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use rewardmux_actor::config::{AgentConfig, Denominator};
 
     const BASE: &str = r#"
         signals = "paper-cartpole"
@@ -214,6 +248,37 @@ mod tests {
         assert!(matches!(&runs[2].config.strategy, StrategyConfig::Select(c) if c.lr == 0.005));
         assert_eq!(runs[4].config.strategy, StrategyConfig::Asr(Default::default()));
         assert_eq!(experiment.cells[0].paper["select"].episodes, 602);
+    }
+
+    #[test]
+    fn overrides_change_one_key_of_the_base_and_references_name_a_cell() {
+        let dir = tempfile::tempdir().unwrap();
+        std::fs::write(dir.path().join("base.toml"), BASE).unwrap();
+        let experiment = ExperimentConfig::from_toml(
+            r#"
+            seeds = [0]
+            [[cells]]
+            label = "paper"
+            config = "base.toml"
+            strategies = ["select"]
+            [[cells]]
+            label = "no-floor"
+            config = "base.toml"
+            strategies = ["select"]
+            reference = "paper"
+            overrides = { agent = { epsilon_min = 0.0 }, strategy = { denominator = "printed" } }
+            "#,
+        )
+        .unwrap();
+        let runs = experiment.plan(dir.path()).unwrap();
+        let (paper, ablated) = (&runs[0].config, &runs[1].config);
+        let (AgentConfig::Dqn(a), AgentConfig::Dqn(b)) = (&paper.agent, &ablated.agent) else { panic!() };
+        assert_eq!((a.epsilon_min, b.epsilon_min), (0.01, 0.0));
+        assert_eq!(b.epsilon_decay, a.epsilon_decay, "the rest of [agent] is the base's");
+        let StrategyConfig::Select(s) = &ablated.strategy else { panic!() };
+        assert_eq!((s.lr, s.denominator), (0.005, Denominator::Printed), "merged into the base's strategy");
+        let bad = "seeds = [0]\n[[cells]]\nlabel = \"a\"\nconfig = \"x\"\nstrategies = [\"none\"]\nreference = \"b\"";
+        assert!(ExperimentConfig::from_toml(bad).unwrap_err().to_string().contains("another cell's label"));
     }
 
     #[test]

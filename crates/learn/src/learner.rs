@@ -78,7 +78,7 @@ impl Learner {
     /// Builds the agent and an empty replay for `config` on `obs_dim` observations and `action_space`.
     pub fn new(config: &RunConfig, obs_dim: usize, action_space: &Space, num_signals: usize) -> Self {
         let seed = config.train.seed;
-        let mut agent = Agent::new(&config.agent, &config.strategy, obs_dim, action_space, num_signals, seed);
+        let mut agent = Agent::new(config, obs_dim, action_space, num_signals, seed);
         let shape = TransitionShape { obs_dim, action_dim: action_space.flat_dim(), num_signals };
         let agent_counts = agent.take_selection_counts();
         Self {

@@ -12,6 +12,7 @@
 
 use std::collections::BTreeMap;
 
+use rewardmux_actor::config::NetworkInit;
 use tch::Tensor;
 
 use crate::LearnError;
@@ -45,11 +46,17 @@ pub struct ParamLayout {
     segments: Vec<Segment>,
     init: Vec<f32>,
     lr: Vec<f32>,
+    scheme: NetworkInit,
 }
 
 impl ParamLayout {
-    /// Adds a linear layer `out × in` weight and `out` bias, initialised as PyTorch's `nn.Linear`
-    /// (uniform in ±1/√in), and returns the indices of its two segments.
+    /// An empty layout whose linear layers start as `scheme` says.
+    pub fn new(scheme: NetworkInit) -> Self {
+        Self { scheme, ..Self::default() }
+    }
+
+    /// Adds a linear layer `out × in` weight and `out` bias, initialised by the layout's scheme
+    /// (PyTorch's `nn.Linear` by default), and returns the indices of its two segments.
     pub fn add_linear(
         &mut self,
         name: &str,
@@ -58,9 +65,13 @@ impl ParamLayout {
         lr: f32,
         rng: &mut impl rand::Rng,
     ) -> (usize, usize) {
-        let bound = 1.0 / (inputs as f32).sqrt();
-        let weight = self.add(&format!("{name}.weight"), vec![outputs, inputs], lr, || rng.random_range(-bound..bound));
-        let bias = self.add(&format!("{name}.bias"), vec![outputs], lr, || rng.random_range(-bound..bound));
+        let (weight_bound, bias_bound) = match self.scheme {
+            NetworkInit::Pytorch => (1.0 / (inputs as f32).sqrt(), 1.0 / (inputs as f32).sqrt()),
+            NetworkInit::GlorotUniform => ((6.0 / (inputs + outputs) as f32).sqrt(), 0.0),
+        };
+        let mut uniform = |bound: f32| if bound > 0.0 { rng.random_range(-bound..bound) } else { 0.0 };
+        let weight = self.add(&format!("{name}.weight"), vec![outputs, inputs], lr, || uniform(weight_bound));
+        let bias = self.add(&format!("{name}.bias"), vec![outputs], lr, || uniform(bias_bound));
         (weight, bias)
     }
 
@@ -231,6 +242,13 @@ impl ParamStore {
         }
     }
 
+    /// Copies the online parameters into the target (a hard target update).
+    pub fn copy_to_target(&mut self) {
+        if let Some(target) = self.target.as_mut() {
+            tch::no_grad(|| target.copy_(&self.flat));
+        }
+    }
+
     /// Every tensor of the store by name, in PyTorch-readable form: each parameter as its own tensor
     /// (`q.0.weight`, …), its target (`target/…`) and Adam moments (`adam/exp_avg/…`, `adam/exp_avg_sq/…`).
     pub fn named_tensors(&self) -> Vec<(String, Tensor)> {
@@ -351,6 +369,33 @@ mod tests {
             store.minimize(&cached);
             assert!(store.flat().grad().allclose(&fresh_grad, 0.0, 0.0, false));
         }
+    }
+
+    #[test]
+    fn glorot_uniform_has_zero_biases_and_weights_within_its_bound() {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+        let mut layout = ParamLayout::new(NetworkInit::GlorotUniform);
+        layout.add_linear("l", 40, 24, 0.1, &mut rng);
+        let store = ParamStore::new(layout, AdamConfig::default(), false);
+        let weight = Vec::<f32>::try_from(store.online_views()[0].flatten(0, -1)).unwrap();
+        let bias = Vec::<f32>::try_from(&store.online_views()[1]).unwrap();
+        assert!(bias.iter().all(|&b| b == 0.0), "{bias:?}");
+        let bound = (6.0f32 / 64.0).sqrt();
+        let largest = weight.iter().fold(0.0f32, |m, w| m.max(w.abs()));
+        // Above PyTorch's 1/√40 ≈ 0.158 and near Glorot's √(6/64) ≈ 0.306 with 960 draws.
+        assert!(largest <= bound && largest > 0.95 * bound, "largest |w| {largest}, bound {bound}");
+    }
+
+    #[test]
+    fn hard_target_update_copies_the_online_parameters() {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(4);
+        let mut layout = ParamLayout::default();
+        layout.add_linear("l", 2, 1, 1.0, &mut rng);
+        let mut store = ParamStore::new(layout, AdamConfig::default(), true);
+        store.minimize(&store.flat().square().sum(Kind::Float));
+        assert!(!store.target.as_ref().unwrap().equal(&store.flat().detach()), "the step moved the online copy");
+        store.copy_to_target();
+        assert!(store.target.as_ref().unwrap().equal(&store.flat().detach()));
     }
 
     #[test]

@@ -248,6 +248,10 @@ pub struct StageSpec<'a> {
     pub scale: f32,
     /// Weights wᵢ of a fixed combination (`sum`, `asr`): the fixed shaping is Σᵢ wᵢ·λΔΦᵢ.
     pub weights: Option<&'a [f32]>,
+    /// Whether φ(s′) counts as zero at a terminal s′ (`potential.terminal = "zero"`).
+    pub zero_terminal_potential: bool,
+    /// The discount of Eq. 6's denominator difference λ(γ_D·φᵢ(s′) − φᵢ(s)): γ by default, 1 as printed.
+    pub denominator_gamma: f32,
 }
 
 /// A sampled batch laid out for one upload to libtorch: every float field of the B transitions in one
@@ -285,18 +289,20 @@ pub mod field {
     pub const DPHI: usize = 5;
     /// Σᵢ wᵢ·λΔΦᵢ, `B` (zero without fixed weights).
     pub const FIXED_SHAPING: usize = 6;
+    /// The difference in Eq. 6's denominator, `B × n` (λΔΦᵢ itself unless it is printed's undiscounted one).
+    pub const DENOMINATOR: usize = 7;
 }
 
 impl StagedBatch {
     /// Number of floats of each field, in layout order (see [`field`]).
-    pub fn field_sizes(&self) -> [usize; 7] {
+    pub fn field_sizes(&self) -> [usize; 8] {
         let (b, d, w, n) = (self.batch, self.obs_dim, self.action_width, self.num_signals);
-        [b * d, b * d, b * (d + w), b, b, b * n, b]
+        [b * d, b * d, b * (d + w), b, b, b * n, b, b * n]
     }
 
     /// Offset of each field in `floats`.
-    pub fn offsets(&self) -> [usize; 7] {
-        let mut offsets = [0; 7];
+    pub fn offsets(&self) -> [usize; 8] {
+        let mut offsets = [0; 8];
         let mut at = 0;
         for (o, size) in offsets.iter_mut().zip(self.field_sizes()) {
             *o = at;
@@ -322,7 +328,7 @@ impl ReplayBuffer {
             action_index: std::mem::take(&mut out.action_index),
         };
         let total: usize = out.field_sizes().iter().sum();
-        let [o_obs, o_next, o_oa, o_rew, o_disc, o_dphi, o_fixed] = out.offsets();
+        let [o_obs, o_next, o_oa, o_rew, o_disc, o_dphi, o_fixed, o_den] = out.offsets();
         out.floats.clear();
         out.floats.resize(total, 0.0);
         out.action_index.clear();
@@ -344,9 +350,15 @@ impl ReplayBuffer {
             f[o_rew + row] = t.reward;
             f[o_disc + row] = if t.terminated { 0.0 } else { spec.gamma };
             let mut fixed = 0.0;
+            let zero_next = t.terminated && spec.zero_terminal_potential;
             for s in 0..n {
-                let dphi = spec.scale * potential_difference(t.phi[s], t.next_phi[s], spec.gamma, t.terminated);
+                let dphi = spec.scale * potential_difference(t.phi[s], t.next_phi[s], spec.gamma, zero_next);
                 f[o_dphi + row * n + s] = dphi;
+                f[o_den + row * n + s] = if spec.denominator_gamma == spec.gamma {
+                    dphi
+                } else {
+                    spec.scale * potential_difference(t.phi[s], t.next_phi[s], spec.denominator_gamma, zero_next)
+                };
                 if let Some(weights) = spec.weights {
                     fixed += weights[s] * dphi;
                 }
@@ -457,10 +469,16 @@ mod tests {
         insert_numbered(&mut buf, 1); // not terminal: φ = [1, -1], φ′ = [2, 0]
         insert_numbered(&mut buf, 2); // terminal: φ = [2, -2]
         let mut staged = StagedBatch::default();
-        let spec =
-            StageSpec { gamma: 0.5, encoding: ActionEncoding::OneHot(3), scale: 10.0, weights: Some(&[1.0, 2.0]) };
+        let spec = StageSpec {
+            gamma: 0.5,
+            encoding: ActionEncoding::OneHot(3),
+            scale: 10.0,
+            weights: Some(&[1.0, 2.0]),
+            zero_terminal_potential: true,
+            denominator_gamma: 0.5,
+        };
         buf.stage(&[0, 1], &spec, &mut staged);
-        let [o_obs, o_next, o_oa, o_rew, o_disc, o_dphi, o_fixed] = staged.offsets();
+        let [o_obs, o_next, o_oa, o_rew, o_disc, o_dphi, o_fixed, o_den] = staged.offsets();
         let f = &staged.floats;
         assert_eq!(&f[o_obs..o_next], &[1.0, 1.0, 2.0, 2.0]);
         assert_eq!(&f[o_oa..o_oa + 5], &[1.0, 1.0, 0.0, 1.0, 0.0], "obs then one-hot of action 1");
@@ -470,6 +488,32 @@ mod tests {
         assert_eq!(&f[o_dphi..o_dphi + 4], &[0.0, 10.0, -20.0, 20.0]);
         // Σ wᵢλΔΦᵢ: 0 + 2·10 = 20; −20 + 40 = 20.
         assert_eq!(&f[o_fixed..o_fixed + 2], &[20.0, 20.0]);
+        assert_eq!(&f[o_den..o_den + 4], &f[o_dphi..o_dphi + 4], "the denominator is ΔΦ itself by default");
         assert_eq!(staged.action_index, vec![1, 2]);
+    }
+
+    #[test]
+    fn staging_keeps_an_observed_terminal_potential_and_the_printed_denominator() {
+        let mut buf = ReplayBuffer::new(shape(), 8);
+        insert_numbered(&mut buf, 1); // not terminal: φ = [1, -1], φ′ = [2, 0]
+        insert_numbered(&mut buf, 2); // terminal: φ = [2, -2], φ′ = [3, -1]
+        let mut staged = StagedBatch::default();
+        let spec = StageSpec {
+            gamma: 0.5,
+            encoding: ActionEncoding::OneHot(3),
+            scale: 10.0,
+            weights: None,
+            zero_terminal_potential: false,
+            denominator_gamma: 1.0,
+        };
+        buf.stage(&[0, 1], &spec, &mut staged);
+        let offsets = staged.offsets();
+        let (dphi, den) =
+            (&staged.floats[offsets[field::DPHI]..][..4], &staged.floats[offsets[field::DENOMINATOR]..][..4]);
+        // Terminal row with φ′ observed: 10·[0.5·3 − 2, 0.5·(−1) + 2] = [−5, 15].
+        assert_eq!(dphi, &[0.0, 10.0, -5.0, 15.0]);
+        // As printed, undiscounted: 10·[2 − 1, 0 + 1] and 10·[3 − 2, −1 + 2].
+        assert_eq!(den, &[10.0, 10.0, 10.0, 10.0]);
+        assert_eq!(staged.floats[offsets[field::DISCOUNT] + 1], 0.0, "the TD target still does not bootstrap");
     }
 }

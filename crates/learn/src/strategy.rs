@@ -11,12 +11,13 @@
 //!   the bootstrap the TD target uses (the online network's max for DQN without a target network, the
 //!   target networks' Q′(s′, μ′(s′)) for DDPG), so the selector costs no extra forward pass.
 //! - **Scale**: δ is compared with the shaping term as applied, scale·ΔΦᵢ.
-//! - **Eq. 6's denominator**: |scale·ΔΦᵢ| + c, the same discounted difference as the numerator (the paper
-//!   prints |φᵢ(s′) − φᵢ(s)|; with γ ≥ 0.95 the two differ by at most 5 % of φ(s′)).
+//! - **Eq. 6's denominator**: by default |scale·ΔΦᵢ| + c, the same discounted difference as the numerator
+//!   (the paper prints |φᵢ(s′) − φᵢ(s)|; with γ ≥ 0.95 the two differ by at most 5 % of φ(s′));
+//!   `denominator = "printed"` stages the undiscounted difference for it instead.
 
 use tch::{Kind, Tensor};
 
-use rewardmux_actor::config::{AsrMode, SelectShaping};
+use rewardmux_actor::config::{AsrMode, SelectShaping, TdLoss};
 
 /// The bootstrapped environment return r + γ(1 − terminated)·V(s′), from `discount` = γ(1 − terminated),
 /// per transition (all `[B]`); shared by the TD target and the selector's δ.
@@ -39,26 +40,38 @@ pub fn td_difference(bootstrap: &[f32], q_sa: &[f32], out: &mut Vec<f32>) {
 }
 
 /// The selector's target (Eq. 6, Algorithm 1 lines 9–10), the whole equation: for each transition the
-/// index of the signal minimising |δ − ΔΦᵢ| / (|ΔΦᵢ| + c) (first on ties). `delta` has B values; `dphi`
-/// is `B × n`, row-major, as applied (λΔΦᵢ); `c` the paper's small constant. Computed on the CPU: B·n is
-/// tiny, and each libtorch operation it replaces costs more than the whole loop. (The reciprocal is
-/// taken first and multiplied, as the committed runs computed it, so they reproduce bit for bit.)
-pub fn selector_targets(delta: &[f32], dphi: &[f32], c: f32, out: &mut Vec<i64>) {
-    let n = dphi.len() / delta.len().max(1);
+/// index of the signal minimising |δ − ΔΦᵢ| / (|Dᵢ| + c) (first on ties). `delta` has B values; `dphi`
+/// is `B × n`, row-major, as applied (λΔΦᵢ); `denominator` (`B × n`) is the difference Dᵢ of the
+/// denominator: `dphi` itself by default, the undiscounted λ(φᵢ(s′) − φᵢ(s)) as the paper prints it;
+/// `c` the paper's small constant. Computed on the CPU: B·n is tiny, and each libtorch operation it
+/// replaces costs more than the whole loop. (The reciprocal is taken first and multiplied, as the
+/// committed runs computed it, so they reproduce bit for bit.)
+pub fn selector_targets(delta: &[f32], dphi: &[f32], denominator: &[f32], c: f32, out: &mut Vec<i64>) {
+    let n = (dphi.len() / delta.len().max(1)).max(1);
     out.clear();
-    out.extend(delta.iter().zip(dphi.chunks_exact(n.max(1))).map(|(&d, row)| {
-        let distances = row.iter().map(|&p| (d - p).abs() * (1.0 / (p.abs() + c)));
+    out.extend(delta.iter().zip(dphi.chunks_exact(n).zip(denominator.chunks_exact(n))).map(|(&d, (row, den))| {
+        let distances = row.iter().zip(den).map(|(&p, &q)| (d - p).abs() * (1.0 / (q.abs() + c)));
         first_extreme(distances, |candidate, best| candidate < best)
     }));
 }
 
-/// The TD loss (Eq. 2 as a regression): the mean of (Q(s, a) − y)² over the batch, and into `grad` its
-/// gradient with respect to Q(s, a), 2(Q(s, a) − y)/B. The target takes no gradient.
-pub fn td_loss(q_sa: &[f32], target: &[f32], grad: &mut Vec<f32>) -> f64 {
-    let scale = 2.0 / q_sa.len() as f32;
+/// The TD loss (Eq. 2 as a regression) of the errors e = Q(s, a) − y, and into `grad` its gradient with
+/// respect to Q(s, a). Squared: mean e², gradient 2e/B. Huber (δ = 1): mean of e²/2 where |e| ≤ 1 and
+/// |e| − 1/2 beyond, gradient clamp(e, −1, 1)/B. The target takes no gradient.
+pub fn td_loss(q_sa: &[f32], target: &[f32], loss: TdLoss, grad: &mut Vec<f32>) -> f64 {
+    let rows = q_sa.len() as f32;
+    let errors = q_sa.iter().zip(target).map(|(&q, &y)| q - y);
     grad.clear();
-    grad.extend(q_sa.iter().zip(target).map(|(&q, &y)| scale * (q - y)));
-    let sum: f64 = q_sa.iter().zip(target).map(|(&q, &y)| f64::from(q - y).powi(2)).sum();
+    let sum: f64 = match loss {
+        TdLoss::Squared => {
+            grad.extend(errors.clone().map(|e| 2.0 / rows * e));
+            errors.map(|e| f64::from(e).powi(2)).sum()
+        }
+        TdLoss::Huber => {
+            grad.extend(errors.clone().map(|e| e.clamp(-1.0, 1.0) / rows));
+            errors.map(|e| f64::from(e.abs())).map(|a| if a <= 1.0 { a * a / 2.0 } else { a - 0.5 }).sum()
+        }
+    };
     sum / q_sa.len() as f64
 }
 
@@ -217,13 +230,18 @@ mod tests {
         let delta = [1.0, 1.0, -2.0, 1.0];
         let dphi = [0.9, 3.0, 0.0, 1.5, -1.0, 1.0, 0.5, 2.0];
         let mut target = Vec::new();
-        selector_targets(&delta, &dphi, 0.001, &mut target);
+        selector_targets(&delta, &dphi, &dphi, 0.001, &mut target);
         assert_eq!(target, vec![0, 1, 0, 1]);
         // c keeps a zero ΔΦ finite: δ = 0.01, ΔΦ = [0, 0.02]: distances 0.01/0.001 = 10 and
         // 0.01/0.021 ≈ 0.48 → signal 1. Equal distances (δ = 0, ΔΦ = ±1) pick the first.
-        selector_targets(&[0.01], &[0.0, 0.02], 0.001, &mut target);
+        selector_targets(&[0.01], &[0.0, 0.02], &[0.0, 0.02], 0.001, &mut target);
         assert_eq!(target, vec![1]);
-        selector_targets(&[0.0], &[1.0, -1.0], 0.001, &mut target);
+        selector_targets(&[0.0], &[1.0, -1.0], &[1.0, -1.0], 0.001, &mut target);
+        assert_eq!(target, vec![0]);
+        // The printed denominator changes the pick: δ = 1, ΔΦ = [0.5, 2] with undiscounted differences
+        // [0.5, 0.1] (signal 1's φ(s′) is large, so γ matters): 0.5/0.501 ≈ 0.998 and 1/0.101 ≈ 9.9
+        // → signal 0, where the discounted denominator picked 1 above.
+        selector_targets(&[1.0], &[0.5, 2.0], &[0.5, 0.1], 0.001, &mut target);
         assert_eq!(target, vec![0]);
     }
 
@@ -231,8 +249,11 @@ mod tests {
     fn losses_and_their_gradients_by_hand() {
         let mut grad = Vec::new();
         // TD: Q = [1, 2], y = [0, 4] → ((1 − 0)² + (2 − 4)²) / 2 = 2.5; ∂/∂Q = 2(Q − y)/B = [1, −2].
-        assert_eq!(td_loss(&[1.0, 2.0], &[0.0, 4.0], &mut grad), 2.5);
+        assert_eq!(td_loss(&[1.0, 2.0], &[0.0, 4.0], TdLoss::Squared, &mut grad), 2.5);
         assert_eq!(grad, vec![1.0, -2.0]);
+        // Huber: errors [0.5, −2] → (0.5²/2 + (2 − 0.5)) / 2 = 0.8125; gradients [0.5, −1]/2.
+        assert_eq!(td_loss(&[1.0, 2.0], &[0.5, 4.0], TdLoss::Huber, &mut grad), 0.8125);
+        assert_eq!(grad, vec![0.25, -0.5]);
         // Cross-entropy: logits [0, ln 3] (probabilities [0.25, 0.75]), targets 1 and 0 → the mean of
         // −ln 0.75 and −ln 0.25; gradients (p − one-hot)/2.
         let logits = [0.0, 3.0f32.ln(), 0.0, 3.0f32.ln()];

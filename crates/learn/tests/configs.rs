@@ -38,6 +38,10 @@ fn inconsistent_configs_are_rejected_with_reasons() {
             .contains("1 weights for 2 signals")
     );
     assert!(err(base("dqn", "Nope-v0", "")).contains("unknown environment"));
+    assert!(err(base("dqn", "CartPole-v1", "target_tau = 0.01\ntarget_period = 100")).contains("exclude each other"));
+    assert!(err(base("dqn", "CartPole-v1", "target_period = 0")).contains("target_period must be at least 1"));
+    assert!(err(base("dqn", "CartPole-v1", "target_tau = 2.0")).contains("outside (0, 1]"));
+    assert!(err(base("dqn", "CartPole-v1", "loss = \"l1\"")).contains("unknown variant `l1`"));
     let no_signals = "[env]\nid = \"CartPole-v1\"\n[agent]\nkind = \"dqn\"\n[strategy]\nkind = \"select\"\n";
     assert!(err(no_signals.into()).contains("needs at least one shaping signal"));
 }

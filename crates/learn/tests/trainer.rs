@@ -247,3 +247,17 @@ fn the_reported_td_loss_is_the_td_loss_alone() {
     assert_eq!(none.len(), 300 - 63);
     assert_eq!(none, select);
 }
+
+#[test]
+fn updates_per_environment_step_follow_the_replay_ratio() {
+    // Updates start with the step that fills replay to `learning_starts` (64): steps 64…300 train.
+    for (ratio, expected) in [(1.0, 237), (2.0, 2 * 237), (0.25, 237 / 4)] {
+        let mut config = cartpole(r#"kind = "none""#, r#""paper-cartpole""#, 300);
+        config.train.replay_ratio = ratio;
+        let mut trainer = Trainer::new(config).unwrap();
+        let summary = trainer.run(|_| {}).unwrap();
+        assert_eq!(summary.env_steps, 300);
+        let updates = trainer.agent().updates() as i64;
+        assert!((updates - expected as i64).abs() <= 1, "replay_ratio {ratio}: {updates} updates, expected {expected}");
+    }
+}

@@ -12,6 +12,8 @@ use super::{Agent, Shaping, Values};
 use crate::UpdateMetrics;
 use crate::mlp::{Backward, Pass};
 use crate::replay::{StagedBatch, field};
+use rewardmux_actor::config::{DqnTarget, SelectorInput, TdLoss};
+
 use crate::strategy::{
     asr_weights, bootstrap, ddpg_actor_loss, gradient_alignments, selected_shaping, selector_loss, selector_targets,
     td_difference, td_loss, td_target,
@@ -153,17 +155,26 @@ impl Agent {
             let sum = self.shaping_rewards(&inputs, batch, &mut work, &mut metrics);
             let cpu = &mut work.cpu;
             td_target(&cpu.bootstrap, &cpu.shaping, &mut cpu.target);
-            metrics.td_loss = td_loss(&cpu.q_sa, &cpu.target, &mut cpu.grad);
+            let loss = match self.values {
+                Values::Dqn { loss, .. } => loss,
+                Values::Ddpg { .. } => TdLoss::Squared,
+            };
+            metrics.td_loss = td_loss(&cpu.q_sa, &cpu.target, loss, &mut cpu.grad);
             self.backward_values(&inputs, batch, &mut work, &mut metrics);
             self.store.adam_step();
             (metrics, sum)
         });
+        self.updates += 1;
         match self.values {
-            Values::Dqn { target_tau: Some(tau), .. } | Values::Ddpg { tau, .. } => self.store.polyak_update(tau),
-            Values::Dqn { target_tau: None, .. } => {}
+            Values::Dqn { target: DqnTarget::Soft(tau), .. } | Values::Ddpg { tau, .. } => {
+                self.store.polyak_update(tau)
+            }
+            Values::Dqn { target: DqnTarget::Hard(period), .. } if self.updates.is_multiple_of(period) => {
+                self.store.copy_to_target()
+            }
+            Values::Dqn { .. } => {}
         }
         self.work = Some(work);
-        self.updates += 1;
         (want_metrics.then_some(metrics), shaping_sum)
     }
 
@@ -172,8 +183,8 @@ impl Agent {
         let frozen = self.store.frozen_views();
         let cpu = &mut work.cpu;
         match &self.values {
-            Values::Dqn { q, target_tau } => {
-                let next_params = if target_tau.is_some() { self.store.target_views() } else { frozen };
+            Values::Dqn { q, target, .. } => {
+                let next_params = if *target == DqnTarget::None { frozen } else { self.store.target_views() };
                 read(q.forward_into(next_params, &inputs.next_obs, &mut work.next_value), &mut cpu.next_values);
                 read(q.forward_into(frozen, &inputs.obs, &mut work.value), &mut cpu.values);
                 let n = cpu.values.len() / batch.batch;
@@ -266,10 +277,15 @@ impl Agent {
             }
             Shaping::Select { selector, config, counts, scratch } => {
                 let pass = work.selector.as_mut().expect("select buffers");
-                read(selector.forward_into(self.store.frozen_views(), &inputs.obs_action, pass), &mut scratch.logits);
+                let input = match config.input {
+                    SelectorInput::StateAction => &inputs.obs_action,
+                    SelectorInput::State => &inputs.obs,
+                };
+                read(selector.forward_into(self.store.frozen_views(), input, pass), &mut scratch.logits);
                 selected_shaping(&scratch.logits, dphi, n, config.shaping, &mut scratch.shaping, &mut scratch.choice);
                 td_difference(&work.cpu.bootstrap, &work.cpu.q_sa, &mut scratch.delta);
-                selector_targets(&scratch.delta, dphi, config.c_eps, &mut scratch.target);
+                let denominator = &batch.floats[offsets[field::DENOMINATOR]..][..rows * n];
+                selector_targets(&scratch.delta, dphi, denominator, config.c_eps, &mut scratch.target);
                 for &k in &scratch.choice {
                     counts[k as usize] += 1;
                 }
@@ -279,7 +295,7 @@ impl Agent {
                 metrics.selector_loss = selector_loss(&scratch.logits, &scratch.target, n, &mut cpu.selector_grad);
                 let grad = Tensor::from_slice(&cpu.selector_grad).view([rows as i64, n as i64]);
                 let grads = self.store.grad_views();
-                selector.backward(self.store.frozen_views(), &inputs.obs_action, pass, &grad, Some(grads), false);
+                selector.backward(self.store.frozen_views(), input, pass, &grad, Some(grads), false);
                 cpu.shaping.clone_from(&scratch.shaping);
                 scratch.shaping.iter().map(|&f| f64::from(f)).sum()
             }
@@ -317,133 +333,4 @@ fn asr_alignment_weights(
 }
 
 #[cfg(test)]
-mod tests {
-    use rand::{Rng, SeedableRng};
-    use rewardmux_actor::{RunConfig, Transitions};
-    use rewardmux_envs::Space;
-    use tch::{Kind, Reduction, Tensor};
-
-    use super::super::{Agent, Shaping, Values};
-    use crate::replay::{ReplayBuffer, StagedBatch, TransitionShape, field};
-    use crate::strategy::{selected_shaping, selector_targets};
-
-    /// A staged batch of random transitions of `shape`, actions from `space`.
-    fn random_batch(agent: &Agent, shape: TransitionShape, space: &Space) -> StagedBatch {
-        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(4);
-        let mut replay = ReplayBuffer::new(shape, 32);
-        let rows = 32;
-        let mut floats = |n: usize| (0..n).map(|_| rng.random_range(-1.0f32..1.0)).collect::<Vec<_>>();
-        let (obs, next_obs) = (floats(rows * shape.obs_dim), floats(rows * shape.obs_dim));
-        let (phi, next_phi, reward) =
-            (floats(rows * shape.num_signals), floats(rows * shape.num_signals), floats(rows));
-        let action: Vec<f32> = match space {
-            Space::Discrete { n } => (0..rows).map(|i| (i % *n as usize) as f32).collect(),
-            Space::Box { .. } => floats(rows * shape.action_dim).iter().map(|a| 2.0 * a).collect(),
-        };
-        let terminated: Vec<bool> = (0..rows).map(|i| i % 5 == 0).collect();
-        replay.add(&Transitions {
-            obs: &obs,
-            action: &action,
-            reward: &reward,
-            next_obs: &next_obs,
-            terminated: &terminated,
-            truncated: &vec![false; rows],
-            phi: &phi,
-            next_phi: &next_phi,
-        });
-        let mut staged = StagedBatch::default();
-        replay.stage(&(0..rows).collect::<Vec<_>>(), &agent.stage_spec(), &mut staged);
-        staged
-    }
-
-    /// The gradient of every loss of the update by autograd, from the same numbers.
-    fn autograd_gradient(agent: &Agent, batch: &StagedBatch) -> Tensor {
-        let (b, d, w, n) = (batch.batch as i64, batch.obs_dim as i64, batch.action_width as i64, batch.num_signals);
-        let offsets = batch.offsets();
-        let floats = |f: usize, len: i64| Tensor::from_slice(&batch.floats[offsets[f]..][..len as usize]);
-        let (obs, next_obs) = (floats(field::OBS, b * d).view([b, d]), floats(field::NEXT_OBS, b * d).view([b, d]));
-        let obs_action = floats(field::OBS_ACTION, b * (d + w)).view([b, d + w]);
-        let (reward, discount) = (floats(field::REWARD, b), floats(field::DISCOUNT, b));
-        let store = &agent.store;
-        let (online, frozen) = (store.online_views(), store.frozen_views());
-        let (q_sa, next_value, actor_loss) = match &agent.values {
-            Values::Dqn { q, target_tau } => {
-                let next = if target_tau.is_some() { store.target_views() } else { frozen };
-                let v = tch::no_grad(|| q.forward(next, &next_obs).max_dim(1, false).0);
-                let actions = Tensor::from_slice(&batch.action_index).unsqueeze(1);
-                (q.forward(online, &obs).gather(1, &actions, false).squeeze_dim(1), v, None)
-            }
-            Values::Ddpg { actor, critic, half_range, mid, .. } => {
-                let bounds = |raw: Tensor| raw * half_range + mid;
-                let target = store.target_views();
-                let v = tch::no_grad(|| {
-                    let a = bounds(actor.forward(target, &next_obs));
-                    critic.forward(target, &Tensor::cat(&[&next_obs, &a], 1)).squeeze_dim(1)
-                });
-                let q_pi = critic.forward(frozen, &Tensor::cat(&[&obs, &bounds(actor.forward(online, &obs))], 1));
-                (critic.forward(online, &obs_action).squeeze_dim(1), v, Some(-q_pi.mean(Kind::Float)))
-            }
-        };
-        let bootstrap = reward.addcmul(&discount, &next_value);
-        let (shaping, selector_loss) = match &agent.shaping {
-            Shaping::Fixed { .. } => (floats(field::FIXED_SHAPING, b), None),
-            Shaping::Select { selector, config, .. } => {
-                let logits = selector.forward(online, &obs_action);
-                let host = Vec::<f32>::try_from(logits.detach().flatten(0, -1)).unwrap();
-                let dphi = &batch.floats[offsets[field::DPHI]..][..batch.batch * n];
-                let (mut f, mut choice, mut targets) = (Vec::new(), Vec::new(), Vec::new());
-                selected_shaping(&host, dphi, n, config.shaping, &mut f, &mut choice);
-                let delta = Vec::<f32>::try_from((&bootstrap - &q_sa).detach()).unwrap();
-                selector_targets(&delta, dphi, config.c_eps, &mut targets);
-                (Tensor::from_slice(&f), Some(logits.cross_entropy_for_logits(&Tensor::from_slice(&targets))))
-            }
-        };
-        let td = q_sa.mse_loss(&(bootstrap + shaping).detach(), Reduction::Mean);
-        let total = [actor_loss, selector_loss].into_iter().flatten().fold(td, |sum, l| sum + l);
-        let gradient = Tensor::run_backward(&[total], &[store.flat()], false, false);
-        gradient[0].copy()
-    }
-
-    #[test]
-    fn the_written_out_update_has_autograds_gradient() {
-        crate::threads::init_torch_threads(Default::default());
-        let cases = [
-            ("CartPole-v1", "kind = \"dqn\"\nhidden = [16, 16]", "select", Space::Discrete { n: 2 }, 4),
-            ("CartPole-v1", "kind = \"dqn\"\nhidden = [16, 16]\ntarget_tau = 0.01", "sum", Space::Discrete { n: 2 }, 4),
-            (
-                "Pendulum-v1",
-                "kind = \"ddpg\"\nhidden = [16, 16]",
-                "select",
-                Space::Box { low: vec![-2.0], high: vec![2.0] },
-                3,
-            ),
-            (
-                "Pendulum-v1",
-                "kind = \"ddpg\"\nhidden = [16, 16]",
-                "none",
-                Space::Box { low: vec![-2.0], high: vec![2.0] },
-                3,
-            ),
-        ];
-        for (env, agent, strategy, space, obs_dim) in cases {
-            let text = format!(
-                "signals = [{{ name = \"a\", expr = \"0\" }}, {{ name = \"b\", expr = \"0\" }}]\n[env]\nid = \"{env}\"\n\
-                 [agent]\n{agent}\n[strategy]\nkind = \"{strategy}\"\n"
-            );
-            let config = RunConfig::from_toml(&text).unwrap();
-            let mut agent = Agent::new(&config.agent, &config.strategy, obs_dim, &space, 2, 9);
-            let shape = TransitionShape { obs_dim, action_dim: space.flat_dim(), num_signals: 2 };
-            let batch = random_batch(&agent, shape, &space);
-            // A few updates first, so that targets and the online networks differ.
-            for _ in 0..3 {
-                agent.update(&batch, false);
-            }
-            let reference = autograd_gradient(&agent, &batch);
-            agent.update(&batch, false);
-            let written = agent.store.grad().copy();
-            let scale = reference.abs().max().double_value(&[]);
-            let error = (&written - &reference).abs().max().double_value(&[]);
-            assert!(scale > 0.0 && error <= 1e-5 * scale, "{env} {strategy}: max error {error} at scale {scale}");
-        }
-    }
-}
+mod tests;
