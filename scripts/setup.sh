@@ -85,3 +85,17 @@ if [ ! -f "$native/k8s-validate/.done-$k8s_validate_version" ]; then
   "$native/k8s-validate/bin/pip" install --quiet "kubernetes-validate==$k8s_validate_version"
   touch "$native/k8s-validate/.done-$k8s_validate_version"
 fi
+
+# The Python worker package (python/, editable, so a change to it needs no reinstall) with its pinned
+# dependencies, and grpcio-tools for the test that its generated gRPC code is current.
+worker_venv_version="1:grpcio==1.86.0:protobuf==7.37.0:numpy==2.4.6:gymnasium==1.4.0:grpcio-tools==1.86.0"
+worker_venv_stamp="$native/worker-venv/.done-$(echo "$worker_venv_version" | cksum | cut -d' ' -f1)"
+if [ ! -f "$worker_venv_stamp" ]; then
+  echo "setup: Python worker venv (grpcio, protobuf, numpy, gymnasium; ≈130 MB)…"
+  rm -rf "$native/worker-venv"
+  "$python" -m venv "$native/worker-venv"
+  IFS=: read -r _ grpcio protobuf numpy gymnasium grpcio_tools <<< "$worker_venv_version"
+  "$native/worker-venv/bin/pip" install --quiet "$grpcio" "$protobuf" "$numpy" "$gymnasium" "$grpcio_tools"
+  "$native/worker-venv/bin/pip" install --quiet --no-deps -e "$root/python"
+  touch "$worker_venv_stamp"
+fi

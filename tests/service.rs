@@ -7,7 +7,7 @@ use std::path::Path;
 use std::process::Stdio;
 use std::time::{Duration, Instant};
 
-use support::{Proc, bin, http_get, metrics_host, parse_openmetrics, serving, spawn_announcing};
+use support::{Proc, bin, http_get, metrics_host, parse_openmetrics, runtime, serving, spawn_announcing, wait_for};
 
 use rewardmux_proto::v1;
 use rewardmux_proto::v1::learner_client::LearnerClient;
@@ -59,33 +59,6 @@ fn worker(url: &str, name: &str) -> Proc {
 async fn status(url: &str) -> v1::LearnerStatus {
     let mut client = LearnerClient::connect(url.to_owned()).await.unwrap();
     client.get_status(v1::StatusRequest {}).await.unwrap().into_inner()
-}
-
-/// Polls the status until `done` holds (or fails after `limit`).
-async fn wait_for(
-    url: &str,
-    limit: Duration,
-    what: &str,
-    done: impl Fn(&v1::LearnerStatus) -> bool,
-) -> v1::LearnerStatus {
-    let start = Instant::now();
-    loop {
-        if let Ok(mut client) = LearnerClient::connect(url.to_owned()).await
-            && let Ok(s) = client.get_status(v1::StatusRequest {}).await
-        {
-            let s = s.into_inner();
-            if done(&s) {
-                return s;
-            }
-            assert!(start.elapsed() < limit, "timed out waiting for {what}; last status {s:?}");
-        }
-        assert!(start.elapsed() < limit, "timed out waiting for {what}: learner unreachable");
-        tokio::time::sleep(Duration::from_millis(200)).await;
-    }
-}
-
-fn runtime() -> tokio::runtime::Runtime {
-    tokio::runtime::Builder::new_current_thread().enable_all().build().unwrap()
 }
 
 #[test]
@@ -225,7 +198,7 @@ fn malformed_batches_are_rejected_with_the_right_code_and_change_nothing() {
     runtime().block_on(async {
         let mut client = LearnerClient::connect(url.clone()).await.unwrap();
         let id = client
-            .register(v1::RegisterRequest { name: "probe".into(), num_envs: 1 })
+            .register(v1::RegisterRequest { name: "probe".into(), num_envs: 1, ..Default::default() })
             .await
             .unwrap()
             .into_inner()
@@ -262,7 +235,10 @@ fn calls_without_the_token_are_unauthenticated_and_health_is_open() {
         let err = client.get_status(v1::StatusRequest {}).await.unwrap_err();
         assert_eq!(err.code(), Code::Unauthenticated);
         assert!(err.message().contains("missing bearer token"));
-        let err = client.register(v1::RegisterRequest { name: "x".into(), num_envs: 1 }).await.unwrap_err();
+        let err = client
+            .register(v1::RegisterRequest { name: "x".into(), num_envs: 1, ..Default::default() })
+            .await
+            .unwrap_err();
         assert_eq!(err.code(), Code::Unauthenticated);
         let mut wrong = tonic::Request::new(v1::StatusRequest {});
         wrong.metadata_mut().insert("authorization", "Bearer guess".parse().unwrap());

@@ -6,6 +6,10 @@
 use std::collections::{BTreeMap, BTreeSet};
 use std::io::{BufRead, BufReader, Read, Write};
 use std::process::{Child, Command, Output, Stdio};
+use std::time::{Duration, Instant};
+
+use rewardmux_proto::v1;
+use rewardmux_proto::v1::learner_client::LearnerClient;
 
 /// A child process killed (SIGKILL) when dropped.
 pub struct Proc(pub Child);
@@ -111,4 +115,31 @@ pub async fn serving(url: &str) -> bool {
     let mut health = tonic_health::pb::health_client::HealthClient::new(channel);
     let request = tonic_health::pb::HealthCheckRequest { service: String::new() };
     health.check(request).await.is_ok_and(|r| r.into_inner().status == ServingStatus::Serving as i32)
+}
+
+/// Polls the status until `done` holds (or fails after `limit`).
+pub async fn wait_for(
+    url: &str,
+    limit: Duration,
+    what: &str,
+    done: impl Fn(&v1::LearnerStatus) -> bool,
+) -> v1::LearnerStatus {
+    let start = Instant::now();
+    loop {
+        if let Ok(mut client) = LearnerClient::connect(url.to_owned()).await
+            && let Ok(s) = client.get_status(v1::StatusRequest {}).await
+        {
+            let s = s.into_inner();
+            if done(&s) {
+                return s;
+            }
+            assert!(start.elapsed() < limit, "timed out waiting for {what}; last status {s:?}");
+        }
+        assert!(start.elapsed() < limit, "timed out waiting for {what}: learner unreachable");
+        tokio::time::sleep(Duration::from_millis(200)).await;
+    }
+}
+
+pub fn runtime() -> tokio::runtime::Runtime {
+    tokio::runtime::Builder::new_current_thread().enable_all().build().unwrap()
 }

@@ -124,6 +124,21 @@ impl Default for TrainConfig {
     }
 }
 
+/// The sizes a run is built for (see [`RunConfig::environment_shape`]).
+#[derive(Debug, Clone, PartialEq)]
+pub struct EnvironmentShape {
+    /// The environment's id.
+    pub id: String,
+    /// Observation width.
+    pub obs_dim: usize,
+    /// Action space.
+    pub action_space: rewardmux_envs::Space,
+    /// Shaping signal names, in the selector's output order.
+    pub signal_names: Vec<String>,
+    /// Declared in `[env.external]`: only workers that bring it can step it.
+    pub external: bool,
+}
+
 /// Errors in a run configuration.
 #[derive(Debug, thiserror::Error)]
 pub enum ConfigError {
@@ -157,22 +172,44 @@ impl RunConfig {
         VecEnv::new(&self.env, self.signal_set()?, copies, seed)
     }
 
+    /// What the run's replay and networks are sized by: from the `[env.external]` declaration, or from
+    /// the built-in environment and its compiled signals.
+    pub fn environment_shape(&self) -> Result<EnvironmentShape, ConfigError> {
+        let id = self.env.id.clone();
+        if let Some(external) = &self.env.external {
+            let (obs_dim, action_space) = (external.obs_dim, external.action_space());
+            let signal_names = external.signals.clone();
+            return Ok(EnvironmentShape { id, obs_dim, action_space, signal_names, external: true });
+        }
+        let env = rewardmux_envs::make(&self.env)?;
+        let signal_names = self.signal_set()?.names().map(str::to_owned).collect();
+        let (obs_dim, action_space) = (env.observation_space().flat_dim(), env.action_space().clone());
+        Ok(EnvironmentShape { id, obs_dim, action_space, signal_names, external: false })
+    }
+
     /// Checks what serde cannot: value ranges and agreement between sections.
     pub fn validate(&self) -> Result<(), ConfigError> {
         let bad = |m: String| Err(ConfigError::Invalid(m));
-        let spec = rewardmux_envs::spec(&self.env.id)?;
-        let discrete =
-            matches!(rewardmux_envs::make(&self.env)?.action_space(), rewardmux_envs::Space::Discrete { .. });
+        if let Some(external) = &self.env.external {
+            external.check().map_err(ConfigError::Invalid)?;
+            if !self.signals.definitions()?.is_empty() {
+                return bad("an external environment's signals are named in [env.external] signals (its workers \
+                            evaluate them), not in the top-level signals"
+                    .into());
+            }
+        }
+        let shape = self.environment_shape()?;
+        let discrete = matches!(shape.action_space, rewardmux_envs::Space::Discrete { .. });
         match (&self.agent, discrete) {
             (AgentConfig::Dqn(_), false) => {
-                return bad(format!("dqn needs discrete actions; {} has continuous ones", spec.id));
+                return bad(format!("dqn needs discrete actions; {} has continuous ones", shape.id));
             }
             (AgentConfig::Ddpg(_), true) => {
-                return bad(format!("ddpg needs continuous actions; {} has discrete ones", spec.id));
+                return bad(format!("ddpg needs continuous actions; {} has discrete ones", shape.id));
             }
             _ => {}
         }
-        let n = self.signals.definitions()?.len();
+        let n = shape.signal_names.len();
         if n == 0 && !matches!(self.strategy, StrategyConfig::None) {
             return bad(format!("strategy {} needs at least one shaping signal", self.strategy.name()));
         }

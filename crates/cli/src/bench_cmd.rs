@@ -155,7 +155,7 @@ pub fn ingest(total: usize, batch: usize, json: bool, out: &mut impl Write) -> R
             let server = tokio::spawn(running.run());
             let mut client = rewardmux_service::transport::learner_client(&url, None, None).await?;
             let id = client
-                .register(v1::RegisterRequest { name: "bench".into(), num_envs: 1 })
+                .register(v1::RegisterRequest { name: "bench".into(), num_envs: 1, ..Default::default() })
                 .await?
                 .into_inner()
                 .worker_id;

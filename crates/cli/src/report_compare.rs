@@ -9,6 +9,9 @@ use rewardmux_learn::metrics::{Convergence, PairedDifference};
 
 use crate::report_cmd::{Cells, StrategyResult};
 
+/// Fewer paired seeds than this get no verdict: a bootstrap over one or two differences is no interval.
+const MIN_PAIRS: usize = 3;
+
 /// Seed-paired differences `a − b` of the converged return and of the episodes to convergence, each
 /// with its bootstrap 95 % interval; `None` without a seed both arms converged on.
 fn paired(a: &StrategyResult, b: &StrategyResult) -> Option<(PairedDifference, PairedDifference)> {
@@ -38,6 +41,7 @@ pub(crate) fn paired_section(md: &mut String, experiment: &ExperimentConfig, cel
         for other in strategies.iter().filter(|s| s.strategy != "select") {
             let Some((r, e)) = paired(select, other) else { continue };
             let verdict = match (r.excludes_zero(), r.median > 0.0) {
+                _ if r.pairs < MIN_PAIRS => "too few paired seeds",
                 (true, true) => "select's return higher",
                 (true, false) => "select's return lower",
                 (false, _) => "no difference in return shown",
@@ -86,7 +90,11 @@ pub(crate) fn reference_section(md: &mut String, experiment: &ExperimentConfig, 
                 .into_iter()
                 .filter(|v| !v.is_empty())
                 .collect();
-            let verdict = if verdict.is_empty() { "no difference shown".into() } else { verdict.join(", ") };
+            let verdict = match () {
+                () if r.pairs < MIN_PAIRS => "too few paired seeds".into(),
+                () if verdict.is_empty() => "no difference shown".into(),
+                () => verdict.join(", "),
+            };
             rows.push(format!(
                 "| {} ({}) | {} − {reference} | {} | {} | {} | {verdict} |",
                 cell.label,

@@ -16,6 +16,7 @@
 
 mod classic;
 mod env;
+mod external;
 mod reacher;
 mod registry;
 pub mod signals;
@@ -24,6 +25,7 @@ mod vector;
 
 pub use classic::{CartPole, ContinuousCarReward, MountainCar, MountainCarContinuous, Pendulum};
 pub use env::{Env, Spaces, Step};
+pub use external::{ExternalAction, ExternalEnv};
 pub use reacher::{REACHER_XML, Reacher};
 pub use registry::{ENV_SPECS, EnvConfig, EnvSpec, TimeLimit, make, spec};
 pub use signals::{SignalDef, SignalSet, SignalsConfig, potential_difference};
@@ -48,4 +50,9 @@ pub enum EnvError {
     /// A shaping signal that does not compile.
     #[error("bad shaping signal: {0}")]
     BadSignal(String),
+    /// The environment is stepped by external workers, not in this process.
+    #[error(
+        "{0} is an external environment: it is stepped by Python workers (`python -m rewardmux_worker --env {0}`), not here"
+    )]
+    External(String),
 }

@@ -101,17 +101,24 @@ pub struct EnvConfig {
     /// Reward of `MountainCarContinuous-v0`: `gymnasium` or Fu et al.'s `minus_one_per_step`.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub continuous_car_reward: Option<ContinuousCarReward>,
+    /// Set for an environment stepped by external workers (Python, `python -m rewardmux_worker`): its
+    /// declared shape. `id` is then any name the workers make (a Gymnasium id).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub external: Option<crate::ExternalEnv>,
 }
 
 impl EnvConfig {
     /// The config of `id` with Gymnasium's defaults.
     pub fn new(id: &str) -> Self {
-        Self { id: id.to_owned(), max_episode_steps: None, continuous_car_reward: None }
+        Self { id: id.to_owned(), max_episode_steps: None, continuous_car_reward: None, external: None }
     }
 }
 
 /// Makes the environment of `config`, wrapped in its time limit.
 pub fn make(config: &EnvConfig) -> Result<TimeLimit, EnvError> {
+    if config.external.is_some() {
+        return Err(EnvError::External(config.id.clone()));
+    }
     let spec = spec(&config.id)?;
     if config.continuous_car_reward.is_some() && spec.id != "MountainCarContinuous-v0" {
         return Err(EnvError::BadConfig(format!(

@@ -6,7 +6,6 @@ use std::path::{Path, PathBuf};
 use std::pin::Pin;
 use std::sync::{Arc, Mutex};
 
-use rewardmux_envs::Env;
 use rewardmux_learn::run_dir::{CHECKPOINTS_DIR, CONFIG_FILE, RunWriter, has_checkpoint, open_checkpoint};
 use rewardmux_learn::{Learner, Progress};
 use rewardmux_proto::v1::learner_server::LearnerServer;
@@ -102,12 +101,11 @@ pub async fn start_learner(
 ) -> Result<RunningLearner, LearnerError> {
     let config = &options.config;
     config.validate().map_err(ServiceError::from)?;
-    let env = rewardmux_envs::make(&config.env).map_err(ServiceError::from)?;
-    let signal_names: Vec<String> =
-        config.signal_set().map_err(ServiceError::from)?.names().map(str::to_owned).collect();
+    let environment = config.environment_shape().map_err(ServiceError::from)?;
+    let signal_names = environment.signal_names.clone();
     let shape = BatchShape {
-        obs_dim: env.observation_space().flat_dim(),
-        action_space: env.action_space().clone(),
+        obs_dim: environment.obs_dim,
+        action_space: environment.action_space.clone(),
         num_signals: signal_names.len(),
         max_transitions: options.max_batch_transitions,
     };
@@ -150,6 +148,7 @@ pub async fn start_learner(
         insert_timeout: options.insert_timeout,
         cancel: cancel.clone(),
         signal_names,
+        environment,
         num_envs: train.num_envs as u32,
     });
     let schedule = Schedule {

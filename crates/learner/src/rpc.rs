@@ -8,6 +8,7 @@ use std::time::Duration;
 use rewardmux_proto::v1;
 use rewardmux_proto::v1::learner_server::Learner as LearnerRpc;
 use rewardmux_service::ServiceError;
+use rewardmux_service::convert::environment_mismatch;
 use tokio::sync::oneshot;
 use tokio_stream::wrappers::{ReceiverStream, WatchStream};
 use tokio_stream::{Stream, StreamExt};
@@ -67,6 +68,10 @@ async fn serve_batches(
 impl LearnerRpc for LearnerService {
     async fn register(&self, request: Request<v1::RegisterRequest>) -> Result<Response<v1::RegisterResponse>, Status> {
         let request = request.into_inner();
+        if let Some(why) = environment_mismatch(&self.shared.environment, request.environment.as_ref()) {
+            tracing::warn!("refused worker {:?}: {why}", request.name);
+            return Err(Status::failed_precondition(why));
+        }
         let mut state = self.shared.lock();
         state.counters.next_worker_id += 1;
         let worker_id = state.counters.next_worker_id;

@@ -183,6 +183,8 @@ pub struct Shared {
     pub cancel: CancellationToken,
     /// Signal names, in the selector's output order.
     pub signal_names: Vec<String>,
+    /// The run's environment, which a registering worker's must match.
+    pub environment: rewardmux_actor::config::EnvironmentShape,
     /// Environment copies of a worker that asks for the run's default (`train.num_envs`).
     pub num_envs: u32,
 }

@@ -1,5 +1,6 @@
 //! Wire types to domain types and back: every proto ↔ domain conversion lives here.
 
+use rewardmux_actor::config::EnvironmentShape;
 use rewardmux_actor::{Adder, EpisodeEnd, Transitions};
 use rewardmux_envs::Space;
 use rewardmux_proto::v1;
@@ -86,6 +87,57 @@ pub fn validate_batch(batch: &v1::TransitionBatch, shape: &BatchShape, published
         }
     }
     Ok(n)
+}
+
+/// The wire form of an environment's shape (what a worker that brings its own sends at registration).
+pub fn environment_message(shape: &EnvironmentShape) -> v1::EnvironmentShape {
+    let (discrete_actions, action_low, action_high) = match &shape.action_space {
+        Space::Discrete { n } => (*n, Vec::new(), Vec::new()),
+        Space::Box { low, high } => (0, low.clone(), high.clone()),
+    };
+    v1::EnvironmentShape {
+        id: shape.id.clone(),
+        obs_dim: shape.obs_dim as u32,
+        discrete_actions,
+        action_low,
+        action_high,
+        signal_names: shape.signal_names.clone(),
+    }
+}
+
+/// Why a registering worker's environment cannot feed the run's replay, naming every difference;
+/// `None` when it can. A worker that brings none builds the run's own, which an external one cannot.
+pub fn environment_mismatch(run: &EnvironmentShape, worker: Option<&v1::EnvironmentShape>) -> Option<String> {
+    let Some(worker) = worker else {
+        return run.external.then(|| {
+            format!(
+                "the run's environment {} is external: a worker must bring it (python -m rewardmux_worker --env {})",
+                run.id, run.id
+            )
+        });
+    };
+    let run_wire = environment_message(run);
+    let actions = |e: &v1::EnvironmentShape| match e.discrete_actions {
+        0 => format!("box [{:?}, {:?}]", e.action_low, e.action_high),
+        n => format!("discrete {n}"),
+    };
+    let close = |a: &[f32], b: &[f32]| a.len() == b.len() && a.iter().zip(b).all(|(x, y)| (x - y).abs() <= 1e-6);
+    let mut differences = Vec::new();
+    if worker.obs_dim != run_wire.obs_dim {
+        differences.push(format!("observation width {} (run: {})", worker.obs_dim, run_wire.obs_dim));
+    }
+    let same_actions = worker.discrete_actions == run_wire.discrete_actions
+        && close(&worker.action_low, &run_wire.action_low)
+        && close(&worker.action_high, &run_wire.action_high);
+    if !same_actions {
+        differences.push(format!("actions {} (run: {})", actions(worker), actions(&run_wire)));
+    }
+    if worker.signal_names != run_wire.signal_names {
+        differences.push(format!("signals {:?} (run: {:?})", worker.signal_names, run_wire.signal_names));
+    }
+    (!differences.is_empty()).then(|| {
+        format!("the worker's environment {} differs from the run's {}: {}", worker.id, run.id, differences.join("; "))
+    })
 }
 
 /// The columns of a validated batch, borrowed.
@@ -179,6 +231,41 @@ impl From<ServiceError> for tonic::Status {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_different_environment_is_named_difference_by_difference() {
+        let run = EnvironmentShape {
+            id: "Acrobot-v1".into(),
+            obs_dim: 6,
+            action_space: Space::Discrete { n: 3 },
+            signal_names: vec!["height".into()],
+            external: true,
+        };
+        assert_eq!(environment_mismatch(&run, Some(&environment_message(&run))), None);
+        let worker = EnvironmentShape {
+            id: "CartPole-v1".into(),
+            obs_dim: 4,
+            action_space: Space::Discrete { n: 2 },
+            signal_names: vec!["angle".into()],
+            external: false,
+        };
+        let why = environment_mismatch(&run, Some(&environment_message(&worker))).unwrap();
+        for part in [
+            "CartPole-v1 differs from the run's Acrobot-v1",
+            "observation width 4 (run: 6)",
+            "actions discrete 2 (run: discrete 3)",
+            "signals [\"angle\"] (run: [\"height\"])",
+        ] {
+            assert!(why.contains(part), "{why}");
+        }
+        assert!(environment_mismatch(&run, None).unwrap().contains("python -m rewardmux_worker --env Acrobot-v1"));
+        assert_eq!(environment_mismatch(&worker, None), None, "a built-in environment: the Rust worker builds it");
+        let boxed =
+            EnvironmentShape { action_space: Space::Box { low: vec![-2.0], high: vec![2.0] }, ..worker.clone() };
+        let wider = EnvironmentShape { action_space: Space::Box { low: vec![-1.0], high: vec![1.0] }, ..worker };
+        let why = environment_mismatch(&boxed, Some(&environment_message(&wider))).unwrap();
+        assert!(why.contains("actions box [[-1.0], [1.0]] (run: box [[-2.0], [2.0]])"), "{why}");
+    }
 
     fn shape() -> BatchShape {
         BatchShape { obs_dim: 2, action_space: Space::Discrete { n: 2 }, num_signals: 1, max_transitions: 4 }

@@ -163,10 +163,13 @@ enum Join {
 /// first weights. A refusal that retrying cannot fix is an error; a lost connection ends the session.
 async fn join(client: &mut Client, options: &WorkerOptions, counters: &WorkerCounters) -> Result<Join, ServiceError> {
     let requested = options.num_envs.unwrap_or(0) as u32;
-    let request = v1::RegisterRequest { name: options.name.clone(), num_envs: requested };
+    let request = v1::RegisterRequest { name: options.name.clone(), num_envs: requested, environment: None };
     let registration = match client.register(request).await {
         Ok(r) => r.into_inner(),
-        Err(e) if e.code() == tonic::Code::Unauthenticated => return Err(ServiceError::Refused(e.message().into())),
+        // A wrong token or an environment the run cannot use: retrying cannot fix either.
+        Err(e) if matches!(e.code(), tonic::Code::Unauthenticated | tonic::Code::FailedPrecondition) => {
+            return Err(ServiceError::Refused(e.message().into()));
+        }
         Err(e) => return Ok(Join::Over(lost(&e))),
     };
     let config = RunConfig::from_toml(&registration.run_config_toml)?;

@@ -1,0 +1,102 @@
+//! Environments the learner does not have: a Python worker (or any client of the protocol) steps them
+//! and computes their shaping potentials; the run config declares what they look like, so the learner
+//! can size its networks and replay and refuse workers that bring something else.
+
+use serde::{Deserialize, Serialize};
+
+use crate::Space;
+
+/// `[env.external]`: the shape of an environment stepped outside this process.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ExternalEnv {
+    /// Observation width (a flat `Box` of floats).
+    pub obs_dim: usize,
+    /// Action space.
+    pub action: ExternalAction,
+    /// Names of the shaping signals the worker evaluates, in the selector's output order.
+    #[serde(default)]
+    pub signals: Vec<String>,
+}
+
+/// `action = { discrete = 3 }` or `action = { low = [-1.0], high = [1.0] }`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(untagged, deny_unknown_fields)]
+pub enum ExternalAction {
+    /// Integers `0..discrete`.
+    Discrete {
+        /// Number of actions.
+        discrete: u32,
+    },
+    /// A box of continuous actions with finite bounds.
+    Box {
+        /// Lower bounds.
+        low: Vec<f32>,
+        /// Upper bounds.
+        high: Vec<f32>,
+    },
+}
+
+impl ExternalEnv {
+    /// The declared action space.
+    pub fn action_space(&self) -> Space {
+        match &self.action {
+            ExternalAction::Discrete { discrete } => Space::Discrete { n: *discrete },
+            ExternalAction::Box { low, high } => Space::Box { low: low.clone(), high: high.clone() },
+        }
+    }
+
+    /// What a declaration must satisfy for a learner to train on it.
+    pub fn check(&self) -> Result<(), String> {
+        if self.obs_dim == 0 {
+            return Err("external obs_dim must be at least 1".into());
+        }
+        match &self.action {
+            ExternalAction::Discrete { discrete } if *discrete < 2 => {
+                Err(format!("external discrete actions must be at least 2, not {discrete}"))
+            }
+            ExternalAction::Box { low, high } if low.is_empty() || low.len() != high.len() => Err(format!(
+                "external action bounds need one low and one high per dimension ({} low, {} high)",
+                low.len(),
+                high.len()
+            )),
+            ExternalAction::Box { low, high }
+                if low.iter().zip(high).any(|(l, h)| !(l.is_finite() && h.is_finite() && l < h)) =>
+            {
+                Err("external action bounds must be finite with low < high".into())
+            }
+            _ => {
+                let names = &self.signals;
+                match names.iter().enumerate().find(|(i, n)| n.is_empty() || names[..*i].contains(n)) {
+                    Some((_, name)) => Err(format!("external signal names must be non-empty and distinct ({name:?})")),
+                    None => Ok(()),
+                }
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn declarations_parse_into_spaces_and_bad_ones_say_why() {
+        let discrete: ExternalEnv =
+            toml::from_str("obs_dim = 6\naction = { discrete = 3 }\nsignals = [\"a\"]").unwrap();
+        assert_eq!(discrete.action_space(), Space::Discrete { n: 3 });
+        assert!(discrete.check().is_ok());
+        let boxed: ExternalEnv = toml::from_str("obs_dim = 4\naction = { low = [-3.0], high = [3.0] }").unwrap();
+        assert_eq!(boxed.action_space(), Space::Box { low: vec![-3.0], high: vec![3.0] });
+        for (text, expected) in [
+            ("obs_dim = 0\naction = { discrete = 3 }", "obs_dim must be at least 1"),
+            ("obs_dim = 2\naction = { discrete = 1 }", "at least 2"),
+            ("obs_dim = 2\naction = { low = [1.0], high = [-1.0] }", "low < high"),
+            ("obs_dim = 2\naction = { low = [1.0, 2.0], high = [3.0] }", "one low and one high"),
+            ("obs_dim = 2\naction = { discrete = 2 }\nsignals = [\"a\", \"a\"]", "distinct"),
+        ] {
+            let env: ExternalEnv = toml::from_str(text).unwrap();
+            assert!(env.check().unwrap_err().contains(expected), "{text}");
+        }
+    }
+}

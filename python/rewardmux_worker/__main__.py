@@ -1,0 +1,54 @@
+"""``python -m rewardmux_worker --learner URL --env ENV_ID [--num-envs K] [--signals FILE.py] [--token-file F]``"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import signal
+import sys
+
+from .signals import load_signals
+from .worker import Refused, WorkerOptions, run_worker
+
+
+def parse(argv: list[str] | None = None) -> argparse.Namespace:
+    parser = argparse.ArgumentParser(prog="python -m rewardmux_worker", description=__doc__.split("``")[0] or None)
+    parser.add_argument("--learner", default="http://127.0.0.1:50051", help="the learner's URL (http:// or https://)")
+    parser.add_argument("--env", required=True, help="Gymnasium environment id, e.g. Acrobot-v1")
+    parser.add_argument("--num-envs", type=int, help="environment copies stepped together (default: the run's)")
+    parser.add_argument("--signals", help="Python file defining SIGNALS = {name: function of the observation}")
+    parser.add_argument("--token-file", help="file holding the learner's bearer token")
+    parser.add_argument("--tls-ca", help="CA certificate (PEM) to trust for an https:// learner")
+    parser.add_argument("--name", help="name shown in the learner's status")
+    parser.add_argument("--batch-transitions", type=int, default=256, help="transitions per batch")
+    return parser.parse_args(argv)
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = parse(argv)
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(levelname)s %(name)s: %(message)s")
+    try:
+        signals = load_signals(args.signals) if args.signals else []
+        token = open(args.token_file).read().strip() if args.token_file else None
+    except (OSError, ValueError) as error:
+        print(f"rewardmux_worker: {error}", file=sys.stderr)
+        return 2
+    options = WorkerOptions(
+        learner=args.learner, env=args.env, signals=signals, num_envs=args.num_envs, token=token,
+        tls_ca=args.tls_ca, batch_transitions=args.batch_transitions,
+    )
+    if args.name:
+        options.name = args.name
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: options.stop.set())
+    try:
+        counters = run_worker(options)
+    except Refused as refused:
+        print(f"rewardmux_worker: the learner refused this worker: {refused}", file=sys.stderr)
+        return 1
+    logging.info("stopped: %d steps, %d episodes, %d sessions", counters.env_steps, counters.episodes, counters.sessions)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

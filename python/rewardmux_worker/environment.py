@@ -1,0 +1,176 @@
+"""The environment side of a Python worker: K copies of a Gymnasium environment stepped together with
+same-step auto-reset (a finished copy's true last observation is the transition's s′, and the reset
+observation is the next s, as in ``crates/envs/src/vector.rs``), the shaping potentials φ of s and s′,
+and the episode bookkeeping the learner's ``episodes.csv`` needs.
+"""
+
+from __future__ import annotations
+
+from typing import Callable, Sequence
+
+import gymnasium as gym
+import numpy as np
+
+from .proto import rewardmux_pb2 as v1
+
+#: A named shaping potential φ of one observation (a float32 array of the observation's width).
+Signal = tuple[str, Callable[[np.ndarray], float]]
+
+
+def make_vector_env(env: str | Callable[[], gym.Env], copies: int, max_episode_steps: int | None) -> gym.vector.VectorEnv:
+    """``copies`` copies of a Gymnasium id (with the run's step limit) or of a factory the user gives."""
+    if isinstance(env, str):
+        kwargs = {} if max_episode_steps is None else {"max_episode_steps": max_episode_steps}
+        factory = lambda: gym.make(env, **kwargs)  # noqa: E731
+    else:
+        factory = env
+    return gym.vector.SyncVectorEnv([factory] * copies, autoreset_mode=gym.vector.AutoresetMode.SAME_STEP)
+
+
+def environment_shape(env_id: str, envs: gym.vector.VectorEnv, signals: Sequence[Signal]) -> v1.EnvironmentShape:
+    """What the learner checks at registration: observation width, action space, signal names."""
+    obs_space, action_space = envs.single_observation_space, envs.single_action_space
+    shape = v1.EnvironmentShape(id=env_id, obs_dim=int(np.prod(obs_space.shape)), signal_names=[n for n, _ in signals])
+    if isinstance(action_space, gym.spaces.Discrete):
+        shape.discrete_actions = int(action_space.n)
+    elif isinstance(action_space, gym.spaces.Box):
+        shape.action_low.extend(np.asarray(action_space.low, dtype=np.float32).ravel().tolist())
+        shape.action_high.extend(np.asarray(action_space.high, dtype=np.float32).ravel().tolist())
+    else:
+        raise ValueError(f"{env_id}: action space {action_space} is neither Discrete nor Box")
+    return shape
+
+
+def potentials(signals: Sequence[Signal], obs: np.ndarray) -> np.ndarray:
+    """φ of every signal at each of the K observations, ``K × n`` float32."""
+    out = np.empty((len(obs), len(signals)), dtype=np.float32)
+    for k, o in enumerate(obs):
+        for i, (_, phi) in enumerate(signals):
+            out[k, i] = phi(o)
+    return out
+
+
+class Columns:
+    """Transitions collected since the last batch, column by column, in arrays allocated once, and the
+    episodes that ended (a batch is cut once ``length`` reaches the limit, so ``capacity`` is the limit
+    plus one step of every copy)."""
+
+    def __init__(self, capacity: int, obs_dim: int, action_dim: int, num_signals: int):
+        self.obs = np.empty((capacity, obs_dim), dtype=np.float32)
+        self.action = np.empty((capacity, action_dim), dtype=np.float32)
+        self.reward = np.empty(capacity, dtype=np.float32)
+        self.next_obs = np.empty((capacity, obs_dim), dtype=np.float32)
+        self.terminated = np.empty(capacity, dtype=bool)
+        self.truncated = np.empty(capacity, dtype=bool)
+        self.phi = np.empty((capacity, num_signals), dtype=np.float32)
+        self.next_phi = np.empty((capacity, num_signals), dtype=np.float32)
+        self.versions = np.empty(capacity, dtype=np.uint64)
+        self.episodes: list = []
+        self.length = 0
+
+    def take(self, worker_id: int) -> v1.TransitionBatch:
+        """The collected transitions as one batch; empties the columns."""
+        n = self.length
+        batch = v1.TransitionBatch(
+            worker_id=worker_id,
+            len=n,
+            obs=self.obs[:n].ravel().tolist(),
+            action=self.action[:n].ravel().tolist(),
+            reward=self.reward[:n].tolist(),
+            next_obs=self.next_obs[:n].ravel().tolist(),
+            terminated=self.terminated[:n].tolist(),
+            truncated=self.truncated[:n].tolist(),
+            phi=self.phi[:n].ravel().tolist(),
+            next_phi=self.next_phi[:n].ravel().tolist(),
+            weights_version=self.versions[:n].tolist(),
+            episodes=self.episodes,
+        )
+        self.episodes, self.length = [], 0
+        return batch
+
+    def add(self, rows, obs, action, reward, next_obs, terminated, truncated, phi, next_phi, version) -> None:
+        """Appends the transitions ``rows`` selects (a slice or a mask) of one step of every copy."""
+        at = self.length
+        n = len(obs[rows])
+        end = at + n
+        self.obs[at:end] = obs[rows]
+        self.action[at:end] = action[rows]
+        self.reward[at:end] = reward[rows]
+        self.next_obs[at:end] = next_obs[rows]
+        self.terminated[at:end] = terminated[rows]
+        self.truncated[at:end] = truncated[rows]
+        self.phi[at:end] = phi[rows]
+        self.next_phi[at:end] = next_phi[rows]
+        self.versions[at:end] = version
+        self.length = end
+
+
+class EnvironmentLoop:
+    """Act → step K copies → drop transitions whose φ is not finite → columns → episode ends."""
+
+    def __init__(self, envs: gym.vector.VectorEnv, signals: Sequence[Signal], actor, seed: int):
+        self.envs, self.signals, self.actor = envs, list(signals), actor
+        self.rng = np.random.default_rng(seed ^ 0xAC70)
+        obs, _ = envs.reset(seed=seed)  # copy k starts from seed + k, as the Rust copies
+        self.obs = self._flat(obs)
+        self.phi = potentials(self.signals, self.obs)
+        self.phi_finite = bool(np.isfinite(self.phi).all())
+        self.returns = np.zeros(envs.num_envs)
+        self.lengths = np.zeros(envs.num_envs, dtype=np.int64)
+        self.skipped_nonfinite = 0
+
+    def _flat(self, obs) -> np.ndarray:
+        return np.asarray(obs, dtype=np.float32).reshape(self.envs.num_envs, -1)
+
+    def columns(self, limit: int) -> Columns:
+        """Columns for batches of ``limit`` transitions from this loop's copies."""
+        copies = self.envs.num_envs
+        action_dim = 1 if self.actor.discrete else self.actor.bounds[0].size
+        return Columns(limit + copies, self.obs.shape[1], action_dim, len(self.signals))
+
+    def step(self, columns: Columns, version: int) -> int:
+        """One step of every copy into ``columns``; returns K."""
+        actions = self.actor.act(self.obs, self.rng)
+        obs, reward, terminated, truncated, info = self.envs.step(actions)
+        obs = self._flat(obs)
+        done = terminated | truncated
+        any_done = done.any()
+        next_obs = obs
+        if any_done:
+            next_obs = obs.copy()
+            final = info["final_obs"]
+            for k in np.flatnonzero(done):
+                next_obs[k] = np.asarray(final[k], dtype=np.float32).ravel()
+        next_phi = potentials(self.signals, next_obs)
+        wire_actions = np.asarray(actions, dtype=np.float32).reshape(len(obs), -1)
+        fields = (self.obs, wire_actions, reward, next_obs, terminated, truncated, self.phi, next_phi, version)
+        next_finite = bool(np.isfinite(next_phi).all())
+        if self.phi_finite and next_finite:
+            columns.add(slice(None), *fields)
+        else:
+            # A transition whose potential is not finite is never trained on; it is counted.
+            keep = np.isfinite(self.phi).all(axis=1) & np.isfinite(next_phi).all(axis=1)
+            self.skipped_nonfinite += int((~keep).sum())
+            columns.add(keep, *fields)
+        self.returns += reward
+        self.lengths += 1
+        # φ(s) of the next step is this step's φ(s′), except where a copy was reset.
+        self.obs, self.phi, self.phi_finite = obs, next_phi, next_finite
+        if any_done:
+            self._end_episodes(done, columns, version)
+        return len(obs)
+
+    def _end_episodes(self, done: np.ndarray, columns: Columns, version: int) -> None:
+        for k in np.flatnonzero(done):
+            summary = v1.EpisodeSummary(
+                env_return=float(self.returns[k]),
+                length=int(self.lengths[k]),
+                weights_version=version,
+                exploration=float(self.actor.exploration.level),
+            )
+            columns.episodes.append(summary)
+            self.actor.exploration.end_episode(int(k))
+            self.returns[k], self.lengths[k] = 0.0, 0
+        self.phi = self.phi.copy()
+        self.phi[done] = potentials(self.signals, self.obs[done])
+        self.phi_finite = bool(np.isfinite(self.phi).all())

@@ -1,0 +1,122 @@
+"""The acting side of the agents in numpy: the learner's policy network from its PyTorch-layout flat
+weights, and the exploration the run config asks for (ε-greedy decayed per episode for DQN,
+Ornstein–Uhlenbeck noise for DDPG). It mirrors ``crates/actor/src/policy.rs`` operation for operation
+(float32, ReLU hidden layers, tanh scaled to the action bounds) so a Python worker acts as a Rust one.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+
+class Policy:
+    """A ReLU MLP of ``widths`` (input first); with ``bounds`` (low, high arrays) its output goes
+    through tanh scaled to them (a DDPG actor), else it is the Q values."""
+
+    def __init__(self, widths: list[int], bounds: tuple[np.ndarray, np.ndarray] | None = None):
+        self.widths = list(widths)
+        self.bounds = bounds
+        self.layers: list[tuple[np.ndarray, np.ndarray]] = []
+
+    @property
+    def num_params(self) -> int:
+        return sum(i * o + o for i, o in zip(self.widths, self.widths[1:]))
+
+    def load(self, params) -> None:
+        """Takes the flat weights: per layer the weight (out × in, row-major) then the bias."""
+        flat = np.asarray(params, dtype=np.float32)
+        if flat.size != self.num_params:
+            raise ValueError(f"the learner's policy has {flat.size} parameters, this worker expects {self.num_params}")
+        self.layers, at = [], 0
+        for n_in, n_out in zip(self.widths, self.widths[1:]):
+            weight = flat[at : at + n_in * n_out].reshape(n_out, n_in)
+            bias = flat[at + n_in * n_out : at + n_in * n_out + n_out]
+            # Kept transposed and contiguous: the forward is obs @ Wᵀ.
+            self.layers.append((np.ascontiguousarray(weight.T), bias))
+            at += n_in * n_out + n_out
+
+    def forward(self, obs: np.ndarray) -> np.ndarray:
+        """Outputs for a ``K × obs_dim`` batch of observations, ``K × outputs``."""
+        h = np.asarray(obs, dtype=np.float32)
+        for i, (weight_t, bias) in enumerate(self.layers):
+            h = h @ weight_t + bias
+            if i + 1 < len(self.layers):
+                np.maximum(h, 0.0, out=h)
+        if self.bounds is None:
+            return h
+        low, high = self.bounds
+        return low + (np.tanh(h) + 1.0) * 0.5 * (high - low)
+
+
+@dataclass
+class EpsilonGreedy:
+    """ε-greedy with ε multiplied by ``decay`` after every episode of any copy, down to ``floor``."""
+
+    epsilon: float
+    decay: float
+    floor: float
+
+    def act(self, q: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+        actions = q.argmax(axis=1)  # the first maximum on ties, as the Rust actor
+        explore = rng.random(len(q)) < self.epsilon
+        if explore.any():
+            actions[explore] = rng.integers(0, q.shape[1], int(explore.sum()))
+        return actions
+
+    def end_episode(self, _copy: int) -> None:
+        self.epsilon = max(self.epsilon * self.decay, self.floor)
+
+    @property
+    def level(self) -> float:
+        return self.epsilon
+
+
+class OrnsteinUhlenbeck:
+    """x ← x − θx·dt + σ√dt·N(0, 1) per copy and action dimension, added to the action and clipped."""
+
+    def __init__(self, theta: float, sigma: float, dt: float, copies: int, dim: int):
+        self.theta, self.sigma, self.dt = theta, sigma, dt
+        self.state = np.zeros((copies, dim))
+
+    def perturb(self, actions: np.ndarray, low: np.ndarray, high: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+        noise = rng.standard_normal(self.state.shape)
+        self.state += -self.theta * self.state * self.dt + self.sigma * np.sqrt(self.dt) * noise
+        return np.clip(actions + self.state.astype(np.float32), low, high)
+
+    def end_episode(self, copy: int) -> None:
+        self.state[copy] = 0.0
+
+    @property
+    def level(self) -> float:
+        return self.sigma
+
+
+class Actor:
+    """The policy and its exploration for K copies, built from the run config's ``[agent]`` table."""
+
+    def __init__(self, agent: dict, obs_dim: int, action_space, copies: int):
+        self.discrete = agent["kind"] == "dqn"
+        if self.discrete:
+            hidden = agent.get("hidden", [64, 64])
+            self.policy = Policy([obs_dim, *hidden, int(action_space.n)])
+            self.exploration = EpsilonGreedy(
+                agent.get("epsilon_start", 0.9), agent.get("epsilon_decay", 0.95), agent.get("epsilon_min", 0.01)
+            )
+        else:
+            low = np.asarray(action_space.low, dtype=np.float32).ravel()
+            high = np.asarray(action_space.high, dtype=np.float32).ravel()
+            self.bounds = (low, high)
+            hidden = agent.get("hidden", [256, 256])
+            self.policy = Policy([obs_dim, *hidden, low.size], self.bounds)
+            self.exploration = OrnsteinUhlenbeck(
+                agent.get("ou_theta", 0.15), agent.get("ou_sigma", 0.2), agent.get("ou_dt", 0.01), copies, low.size
+            )
+
+    def act(self, obs: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+        """Actions for a ``K × obs_dim`` batch: ``K`` integers (DQN) or ``K × action_dim`` floats."""
+        out = self.policy.forward(obs)
+        if self.discrete:
+            return self.exploration.act(out, rng)
+        return self.exploration.perturb(out, *self.bounds, rng)

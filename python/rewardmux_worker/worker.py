@@ -1,0 +1,234 @@
+"""A rollout worker for the Rust learner: register with the environment it brings, act with the pushed
+weights, stream columnar batches under the learner's flow control, reconnect with backoff, stop when
+the learner says the run is finished. The same protocol and choices as ``crates/service/src/worker.rs``.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import queue
+import socket
+import threading
+import time
+import tomllib
+from dataclasses import dataclass, field
+from typing import Callable
+from urllib.parse import urlparse
+
+import grpc
+
+from .environment import EnvironmentLoop, Signal, environment_shape, make_vector_env
+from .policy import Actor
+from .proto import rewardmux_pb2 as v1
+from .proto import rewardmux_pb2_grpc as v1_grpc
+
+log = logging.getLogger("rewardmux_worker")
+
+#: Batches sent and not yet acknowledged: the learner acks a batch once its rate limiter admitted it.
+BATCHES_IN_FLIGHT = 2
+#: The learner's message limit (``MAX_MESSAGE_BYTES`` in ``crates/service/src/transport.rs``).
+MAX_MESSAGE_BYTES = 16 << 20
+#: Codes a retry cannot fix: a wrong token, an environment the run cannot use, a malformed batch.
+FATAL = {grpc.StatusCode.UNAUTHENTICATED, grpc.StatusCode.FAILED_PRECONDITION, grpc.StatusCode.INVALID_ARGUMENT}
+
+
+class Refused(RuntimeError):
+    """The learner refused this worker for a reason that retrying cannot fix."""
+
+
+@dataclass
+class WorkerOptions:
+    """What a worker needs; ``env`` is a Gymnasium id or a factory of one environment."""
+
+    learner: str
+    env: str | Callable
+    signals: list[Signal]
+    env_id: str | None = None
+    num_envs: int | None = None
+    token: str | None = None
+    tls_ca: str | None = None
+    name: str = field(default_factory=lambda: f"python-{socket.gethostname()}-{os.getpid()}")
+    batch_transitions: int = 256
+    backoff: tuple[float, float] = (0.1, 5.0)
+    stop: threading.Event = field(default_factory=threading.Event)
+
+    @property
+    def label(self) -> str:
+        return self.env_id or (self.env if isinstance(self.env, str) else getattr(self.env, "__name__", "custom"))
+
+
+@dataclass
+class Counters:
+    """What this worker did, over all its sessions."""
+
+    env_steps: int = 0
+    episodes: int = 0
+    sessions: int = 0
+    skipped_nonfinite: int = 0
+    weights_version: int = 0
+
+
+def run_worker(options: WorkerOptions) -> Counters:
+    """Runs sessions until the learner finishes the run or ``options.stop`` is set; raises
+    :class:`Refused` when the learner refuses the worker for good."""
+    counters, backoff = Counters(), options.backoff[0]
+    while not options.stop.is_set():
+        outcome, joined = _session(options, counters)
+        if outcome == "finished":
+            log.info("the learner finished the run after %d steps here", counters.env_steps)
+            break
+        if joined:
+            backoff = options.backoff[0]
+        if options.stop.is_set():
+            break
+        log.warning("learner connection lost (%s); retrying in %.1f s", outcome, backoff)
+        options.stop.wait(backoff)
+        backoff = min(2 * backoff, options.backoff[1])
+    return counters
+
+
+def _channel(url: str, tls_ca: str | None) -> grpc.Channel:
+    parsed = urlparse(url if "://" in url else f"http://{url}")
+    target = parsed.netloc or parsed.path
+    limits = [("grpc.max_receive_message_length", MAX_MESSAGE_BYTES), ("grpc.max_send_message_length", MAX_MESSAGE_BYTES)]
+    if parsed.scheme == "https":
+        root = open(tls_ca, "rb").read() if tls_ca else None
+        return grpc.secure_channel(target, grpc.ssl_channel_credentials(root_certificates=root), options=limits)
+    return grpc.insecure_channel(target, options=limits)
+
+
+def _fatal_or(error: grpc.RpcError) -> str:
+    why = f"{error.code().name}: {error.details()}"
+    if error.code() in FATAL:
+        raise Refused(why)
+    return why
+
+
+def _session(options: WorkerOptions, counters: Counters) -> tuple[str, bool]:
+    """One registration and everything after it; returns how it ended and whether it registered."""
+    metadata = [("authorization", f"Bearer {options.token}")] if options.token else []
+    probe = make_vector_env(options.env, 1, None)
+    shape = environment_shape(options.label, probe, options.signals)
+    probe.close()
+    with _channel(options.learner, options.tls_ca) as channel:
+        stub = v1_grpc.LearnerStub(channel)
+        request = v1.RegisterRequest(name=options.name, num_envs=options.num_envs or 0, environment=shape)
+        try:
+            registration = stub.Register(request, metadata=metadata, timeout=10)
+        except grpc.RpcError as error:
+            return _fatal_or(error), False
+        counters.sessions += 1
+        return _act(options, counters, stub, metadata, registration), True
+
+
+class _Weights:
+    """The newest pushed policy, followed on a thread until the stream ends."""
+
+    def __init__(self, stream):
+        self.stream, self.latest, self.lock = stream, next(stream), threading.Lock()
+        self.ended = threading.Event()
+        self.thread = threading.Thread(target=self._follow, daemon=True)
+        self.thread.start()
+
+    def _follow(self) -> None:
+        try:
+            for weights in self.stream:
+                with self.lock:
+                    self.latest = weights
+                if weights.finished:
+                    break
+        except grpc.RpcError:
+            pass
+        self.ended.set()
+
+    def newest(self):
+        with self.lock:
+            return self.latest
+
+
+class _Outbox:
+    """The transition stream: batches go out only with a credit, and each ack returns one."""
+
+    def __init__(self, stub, metadata):
+        self.queue: queue.Queue = queue.Queue()
+        self.credits = threading.Semaphore(BATCHES_IN_FLIGHT)
+        self.over = threading.Event()
+        self.outcome = "stopped"
+        self.refused: Refused | None = None
+        self.acks = stub.StreamTransitions(self._requests(), metadata=metadata)
+        self.thread = threading.Thread(target=self._read_acks, daemon=True)
+        self.thread.start()
+
+    def _requests(self):
+        while (batch := self.queue.get()) is not None:
+            yield batch
+
+    def _read_acks(self) -> None:
+        try:
+            for _ack in self.acks:
+                self.credits.release()
+            self.outcome = "transition stream closed"
+        except grpc.RpcError as error:
+            try:
+                self.outcome = _fatal_or(error)
+            except Refused as refused:
+                self.refused, self.outcome = refused, str(refused)
+        self.over.set()
+
+    def send(self, batch, stop: threading.Event) -> bool:
+        """Waits for a credit and queues ``batch``; false when the stream or the worker is over."""
+        while not self.credits.acquire(timeout=0.05):
+            if self.over.is_set() or stop.is_set():
+                return False
+        self.queue.put(batch)
+        return True
+
+    def close(self) -> None:
+        self.queue.put(None)
+        self.acks.cancel()
+
+
+def _act(options: WorkerOptions, counters: Counters, stub, metadata, registration) -> str:
+    """Builds the environments and actor from the run config, then steps until the session ends."""
+    config = tomllib.loads(registration.run_config_toml)
+    copies = options.num_envs or config.get("train", {}).get("num_envs", 1)
+    envs = make_vector_env(options.env, copies, config["env"].get("max_episode_steps"))
+    actor = Actor(config["agent"], registration.obs_dim, envs.single_action_space, copies)
+    try:
+        weights = _Weights(stub.WatchWeights(v1.WatchWeightsRequest(worker_id=registration.worker_id), metadata=metadata))
+    except (grpc.RpcError, StopIteration) as error:
+        envs.close()
+        return _fatal_or(error) if isinstance(error, grpc.RpcError) else "weights stream closed"
+    if weights.latest.finished:
+        envs.close()
+        return "finished"
+    version = weights.latest.version
+    actor.policy.load(weights.latest.params)
+    loop = EnvironmentLoop(envs, options.signals, actor, registration.seed)
+    outbox = _Outbox(stub, metadata)
+    limit = max(1, min(options.batch_transitions, registration.max_batch_transitions) - (copies - 1))
+    columns = loop.columns(limit)
+    while not (outbox.over.is_set() or weights.ended.is_set() or options.stop.is_set()):
+        newest = weights.newest()
+        if newest.version != version and not newest.finished:
+            actor.policy.load(newest.params)
+            version = newest.version
+        before = len(columns.episodes)
+        counters.env_steps += loop.step(columns, version)
+        counters.episodes += len(columns.episodes) - before
+        if columns.length >= limit:
+            if not outbox.send(columns.take(registration.worker_id), options.stop):
+                break
+    # The learner may close the transition stream just before the final weights message says
+    # `finished`: give it a moment, so the worker stops instead of reconnecting.
+    weights.ended.wait(2.0)
+    counters.skipped_nonfinite += loop.skipped_nonfinite
+    outbox.close()
+    weights.stream.cancel()
+    envs.close()
+    if weights.newest().finished:
+        return "finished"
+    if outbox.refused is not None:
+        raise outbox.refused
+    return outbox.outcome if outbox.over.is_set() else "weights stream closed"

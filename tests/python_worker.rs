@@ -1,0 +1,202 @@
+//! The Python worker (`python/`, installed by `scripts/setup.sh` into `.native/worker-venv`) against the
+//! real Rust learner on loopback: its generated gRPC code is current, its CartPole transitions are the
+//! Rust CartPole's from the same states, it trains Acrobot (which rewardmux does not implement) above
+//! random, a mismatched environment is refused with what differs, and killing it leaves the learner
+//! training with a Rust worker beside it.
+
+mod support;
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output, Stdio};
+use std::time::{Duration, Instant};
+
+use rewardmux_envs::Env;
+use rewardmux_proto::v1::LearnerStatus;
+use support::{Proc, bin, runtime, spawn_announcing, wait_for};
+
+fn repo() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../..")
+}
+
+fn python() -> Command {
+    let path = repo().join(".native/worker-venv/bin/python");
+    assert!(path.exists(), "{} is missing: run scripts/setup.sh", path.display());
+    Command::new(path)
+}
+
+/// `python -m rewardmux_worker --learner URL --env ENV [--signals python/examples/SIGNALS]` + `extra`.
+fn python_worker(url: &str, env: &str, signals: Option<&str>, extra: &[&str]) -> Command {
+    let mut cmd = python();
+    cmd.args(["-m", "rewardmux_worker", "--learner", url, "--env", env]).args(extra);
+    if let Some(file) = signals {
+        cmd.arg("--signals").arg(repo().join("python/examples").join(file));
+    }
+    cmd
+}
+
+/// A learner on `config` (TOML text) with its run folder in `dir`, and `extra` flags; its URL.
+fn learner_with(dir: &Path, config: &str, extra: &[&str]) -> (Proc, String) {
+    let path = dir.join("config.toml");
+    std::fs::write(&path, config).unwrap();
+    let mut cmd = bin();
+    cmd.args(["learner", "--listen", "127.0.0.1:0", "--config"]).arg(&path).arg("--run-dir").arg(dir.join("run"));
+    let (child, addr) = spawn_announcing(cmd.args(extra).stderr(Stdio::null()), &["listening on "]);
+    (child, format!("http://{}", addr[0]))
+}
+
+fn learner(dir: &Path, config: &str) -> (Proc, String) {
+    learner_with(dir, config, &[])
+}
+
+fn finish(mut child: Proc, limit: Duration, what: &str) {
+    let start = Instant::now();
+    while child.0.try_wait().unwrap().is_none() {
+        assert!(start.elapsed() < limit, "{what} did not finish within {limit:?}");
+        std::thread::sleep(Duration::from_millis(100));
+    }
+}
+
+fn returns(run: &Path) -> Vec<f64> {
+    let text = std::fs::read_to_string(run.join("episodes.csv")).unwrap();
+    let mut lines = text.lines();
+    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+    let column = header.iter().position(|c| *c == "env_return").unwrap();
+    lines.map(|l| l.split(',').nth(column).unwrap().parse().unwrap()).collect()
+}
+
+fn mean(values: &[f64]) -> f64 {
+    values.iter().sum::<f64>() / values.len() as f64
+}
+
+fn text(output: &Output) -> String {
+    format!("{}{}", String::from_utf8_lossy(&output.stdout), String::from_utf8_lossy(&output.stderr))
+}
+
+#[test]
+fn the_generated_grpc_code_is_current() {
+    let output = python().arg(repo().join("python/generate_proto.py")).arg("--check").output().unwrap();
+    assert!(output.status.success(), "{}", text(&output));
+}
+
+const CARTPOLE: &str = "signals = \"fu-cartpole\"\n[env]\nid = \"CartPole-v1\"\n[agent]\nkind = \"dqn\"\n\
+                        hidden = [64, 64]\n[strategy]\nkind = \"select\"\n[train]\nnum_envs = 2\n";
+
+#[test]
+fn gymnasium_cartpole_through_the_python_worker_is_the_rust_cartpole_and_trains() {
+    let dir = tempfile::tempdir().unwrap();
+    let (learner, url) = learner(dir.path(), &format!("{CARTPOLE}budget = {{ steps = 12000 }}\n"));
+    let output = python_worker(&url, "CartPole-v1", Some("cartpole_fu_signals.py"), &[]).output().unwrap();
+    assert!(output.status.success(), "{}", text(&output));
+    finish(learner, Duration::from_secs(60), "the learner");
+    let run = dir.path().join("run");
+    let checkpoint = rewardmux_learn::run_dir::open_checkpoint(&run.join("checkpoints")).unwrap();
+    let replay: std::collections::BTreeMap<String, tch::Tensor> =
+        tch::Tensor::read_safetensors(checkpoint.join("replay.safetensors")).unwrap().into_iter().collect();
+    let column = |name: &str| Vec::<f32>::try_from(&replay[name]).unwrap();
+    let (obs, action, reward, next_obs) = (column("obs"), column("action"), column("reward"), column("next_obs"));
+    let (phi, next_phi) = (column("phi"), column("next_phi"));
+    let terminated = Vec::<u8>::try_from(&replay["terminated"]).unwrap();
+    let signals = rewardmux_actor::RunConfig::from_toml(&format!("{CARTPOLE}budget = {{ steps = 1 }}\n"))
+        .unwrap()
+        .signal_set()
+        .unwrap();
+    // [ring cursor, length, inserted]: the columns are the replay's capacity long.
+    let count = Vec::<i64>::try_from(&replay["counters"]).unwrap()[1] as usize;
+    assert!(count >= 12_000, "replay holds every transition: {count}");
+    let (mut env, mut stepped, mut rust_phi) = (rewardmux_envs::CartPole::default(), [0f32; 4], [0f32; 2]);
+    let mut features = [0f64; 4];
+    for t in 0..count {
+        let state: Vec<f64> = obs[4 * t..4 * t + 4].iter().map(|&o| f64::from(o)).collect();
+        env.set_state(&state, &mut stepped).unwrap();
+        env.features(&mut features);
+        signals.evaluate(&features, &mut rust_phi);
+        assert_eq!(&phi[2 * t..2 * t + 2], &rust_phi, "φ(s) of transition {t}");
+        let step = env.step(&action[t..t + 1], &mut stepped);
+        // Gymnasium steps its float64 state, we step the float32 observation of it.
+        let close =
+            stepped.iter().zip(&next_obs[4 * t..4 * t + 4]).all(|(a, b)| (a - b).abs() <= 1e-5 * (1.0 + b.abs()));
+        assert!(close, "transition {t}: Rust s′ {stepped:?}, Gymnasium s′ {:?}", &next_obs[4 * t..4 * t + 4]);
+        assert_eq!((step.reward as f32, step.terminated), (reward[t], terminated[t] == 1), "transition {t}");
+        env.features(&mut features);
+        signals.evaluate(&features, &mut rust_phi);
+        let close = rust_phi.iter().zip(&next_phi[2 * t..2 * t + 2]).all(|(a, b)| (a - b).abs() <= 1e-5);
+        assert!(close, "φ(s′) of transition {t}: {rust_phi:?} vs {:?}", &next_phi[2 * t..2 * t + 2]);
+    }
+    let returns = returns(&run);
+    let (first, last) = (mean(&returns[..20]), mean(&returns[returns.len() - 10..]));
+    assert!(last > 2.0 * first, "training through the Python worker: first 20 episodes {first:.1}, last 10 {last:.1}");
+}
+
+fn acrobot_config(budget: &str) -> String {
+    let text = std::fs::read_to_string(repo().join("configs/external/acrobot-select.toml")).unwrap();
+    text.replace("budget = { steps = 60000 }", budget)
+}
+
+#[test]
+fn acrobot_which_rewardmux_does_not_implement_trains_above_random() {
+    let dir = tempfile::tempdir().unwrap();
+    let (learner, url) = learner(dir.path(), &acrobot_config("budget = { steps = 20000 }"));
+    let output = python_worker(&url, "Acrobot-v1", Some("acrobot_signals.py"), &[]).output().unwrap();
+    assert!(output.status.success(), "{}", text(&output));
+    finish(learner, Duration::from_secs(60), "the learner");
+    let returns = returns(&dir.path().join("run"));
+    // A random policy almost never lifts the tip within the 500-step limit: about −500.
+    let last = mean(&returns[returns.len() - 10..]);
+    assert!(last > -300.0, "the last 10 episodes average {last:.1} (random ≈ −500): {returns:?}");
+}
+
+#[test]
+fn a_worker_with_another_environment_is_refused_with_what_differs() {
+    let dir = tempfile::tempdir().unwrap();
+    let token = dir.path().join("token");
+    std::fs::write(&token, "s3cret\n").unwrap();
+    let token = token.to_str().unwrap();
+    let (_learner, url) =
+        learner_with(dir.path(), &acrobot_config("budget = { steps = 1000 }"), &["--token-file", token]);
+    let output = python_worker(&url, "Acrobot-v1", Some("acrobot_signals.py"), &[]).output().unwrap();
+    assert_eq!(output.status.code(), Some(1), "{}", text(&output));
+    assert!(text(&output).contains("UNAUTHENTICATED: missing bearer token"), "{}", text(&output));
+    let with_token = ["--token-file", token];
+    let output = python_worker(&url, "CartPole-v1", Some("cartpole_fu_signals.py"), &with_token).output().unwrap();
+    let said = text(&output);
+    assert_eq!(output.status.code(), Some(1), "{said}");
+    for part in [
+        "the learner refused this worker",
+        "CartPole-v1 differs from the run's Acrobot-v1",
+        "observation width 4 (run: 6)",
+        "actions discrete 2 (run: discrete 3)",
+        "signals [\"cart_position\", \"pole_angle\"] (run: [\"tip_height\", \"swing_energy\"])",
+    ] {
+        assert!(said.contains(part), "{part:?} not in: {said}");
+    }
+    // The Rust worker builds the run's environment itself, which an external one cannot be.
+    let output = bin().args(["worker", "--learner", &url, "--token-file", token]).output().unwrap();
+    assert!(!output.status.success());
+    assert!(text(&output).contains("is external: a worker must bring it"), "{}", text(&output));
+}
+
+#[test]
+fn killing_the_python_worker_leaves_the_learner_training_with_a_rust_worker() {
+    let dir = tempfile::tempdir().unwrap();
+    let (_learner, url) = learner(dir.path(), &format!("{CARTPOLE}budget = {{ steps = 10000000 }}\n"));
+    let spawn = |cmd: &mut Command| Proc(cmd.stdout(Stdio::null()).stderr(Stdio::null()).spawn().unwrap());
+    let _rust = spawn(bin().args(["worker", "--learner", &url, "--name", "rust"]));
+    let mut py = spawn(&mut python_worker(&url, "CartPole-v1", Some("cartpole_fu_signals.py"), &["--name", "py"]));
+    runtime().block_on(async {
+        let both = |s: &LearnerStatus| {
+            ["rust", "py"].iter().all(|n| s.workers.iter().any(|w| w.name == *n && w.env_steps > 500))
+        };
+        wait_for(&url, Duration::from_secs(60), "both workers streaming", both).await;
+        py.0.kill().unwrap();
+        py.0.wait().unwrap();
+        let gone = |s: &LearnerStatus| s.workers.iter().any(|w| w.name == "py" && !w.connected);
+        let before = wait_for(&url, Duration::from_secs(30), "the Python worker shown gone", gone).await;
+        let rust_steps = |s: &LearnerStatus| s.workers.iter().find(|w| w.name == "rust").map_or(0, |w| w.env_steps);
+        let (updates, steps) = (before.updates, rust_steps(&before));
+        let after = wait_for(&url, Duration::from_secs(30), "training on with the Rust worker", |s| {
+            s.updates > updates + 1000 && rust_steps(s) > steps + 1000
+        })
+        .await;
+        assert!(after.workers.iter().any(|w| w.name == "rust" && w.connected), "{after:?}");
+    });
+}
