@@ -11,6 +11,7 @@ from typing import Callable, Sequence
 import gymnasium as gym
 import numpy as np
 
+from .policy import Draws
 from .proto import rewardmux_pb2 as v1
 
 #: A named shaping potential φ of one observation (a float32 array of the observation's width).
@@ -110,7 +111,7 @@ class EnvironmentLoop:
 
     def __init__(self, envs: gym.vector.VectorEnv, signals: Sequence[Signal], actor, seed: int):
         self.envs, self.signals, self.actor = envs, list(signals), actor
-        self.rng = np.random.default_rng(seed ^ 0xAC70)
+        self.draws = Draws(np.random.default_rng(seed ^ 0xAC70))
         obs, _ = envs.reset(seed=seed)  # copy k starts from seed + k, as the Rust copies
         self.obs = self._flat(obs)
         self.phi = potentials(self.signals, self.obs)
@@ -130,7 +131,7 @@ class EnvironmentLoop:
 
     def step(self, columns: Columns, version: int) -> int:
         """One step of every copy into ``columns``; returns K."""
-        actions = self.actor.act(self.obs, self.rng)
+        actions = self.actor.act(self.obs, self.draws)
         obs, reward, terminated, truncated, info = self.envs.step(actions)
         obs = self._flat(obs)
         done = terminated | truncated

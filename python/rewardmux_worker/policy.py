@@ -50,6 +50,22 @@ class Policy:
         return low + (np.tanh(h) + 1.0) * 0.5 * (high - low)
 
 
+class Draws:
+    """Uniform draws from a generator, taken a block at a time: one numpy call per draw costs more than
+    the draw, and a worker step needs a few."""
+
+    BLOCK = 4096
+
+    def __init__(self, rng: np.random.Generator):
+        self.rng, self.block, self.at = rng, np.empty(0), 0
+
+    def take(self, n: int) -> np.ndarray:
+        if self.at + n > len(self.block):
+            self.block, self.at = self.rng.random(max(self.BLOCK, n)), 0
+        self.at += n
+        return self.block[self.at - n : self.at]
+
+
 @dataclass
 class EpsilonGreedy:
     """ε-greedy with ε multiplied by ``decay`` after every episode of any copy, down to ``floor``."""
@@ -58,11 +74,12 @@ class EpsilonGreedy:
     decay: float
     floor: float
 
-    def act(self, q: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    def act(self, q: np.ndarray, draws: Draws) -> np.ndarray:
         actions = q.argmax(axis=1)  # the first maximum on ties, as the Rust actor
-        explore = rng.random(len(q)) < self.epsilon
+        u = draws.take(2 * len(q))
+        explore = u[: len(q)] < self.epsilon
         if explore.any():
-            actions[explore] = rng.integers(0, q.shape[1], int(explore.sum()))
+            actions[explore] = (u[len(q) :][explore] * q.shape[1]).astype(np.int64)
         return actions
 
     def end_episode(self, _copy: int) -> None:
@@ -80,8 +97,8 @@ class OrnsteinUhlenbeck:
         self.theta, self.sigma, self.dt = theta, sigma, dt
         self.state = np.zeros((copies, dim))
 
-    def perturb(self, actions: np.ndarray, low: np.ndarray, high: np.ndarray, rng: np.random.Generator) -> np.ndarray:
-        noise = rng.standard_normal(self.state.shape)
+    def perturb(self, actions: np.ndarray, low: np.ndarray, high: np.ndarray, draws: Draws) -> np.ndarray:
+        noise = draws.rng.standard_normal(self.state.shape)
         self.state += -self.theta * self.state * self.dt + self.sigma * np.sqrt(self.dt) * noise
         return np.clip(actions + self.state.astype(np.float32), low, high)
 
@@ -114,9 +131,9 @@ class Actor:
                 agent.get("ou_theta", 0.15), agent.get("ou_sigma", 0.2), agent.get("ou_dt", 0.01), copies, low.size
             )
 
-    def act(self, obs: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    def act(self, obs: np.ndarray, draws: Draws) -> np.ndarray:
         """Actions for a ``K × obs_dim`` batch: ``K`` integers (DQN) or ``K × action_dim`` floats."""
         out = self.policy.forward(obs)
         if self.discrete:
-            return self.exploration.act(out, rng)
-        return self.exploration.perturb(out, *self.bounds, rng)
+            return self.exploration.act(out, draws)
+        return self.exploration.perturb(out, *self.bounds, draws)
