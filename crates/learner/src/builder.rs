@@ -102,11 +102,10 @@ pub async fn start_learner(
     let config = &options.config;
     config.validate().map_err(ServiceError::from)?;
     let environment = config.environment_shape().map_err(ServiceError::from)?;
-    let signal_names = environment.signal_names.clone();
     let shape = BatchShape {
         obs_dim: environment.obs_dim,
         action_space: environment.action_space.clone(),
-        num_signals: signal_names.len(),
+        num_signals: environment.signal_names.len(),
         max_transitions: options.max_batch_transitions,
     };
     let mut learner = Learner::new(config, shape.obs_dim, &shape.action_space, shape.num_signals);
@@ -120,8 +119,8 @@ pub async fn start_learner(
     learner.agent().policy_weights(&mut params);
     counters.weights_version += 1;
     let (publish, weights) = watch::channel(Arc::new(status::weights(counters.weights_version, params, false)));
-    let writer =
-        RunWriter::open(&options.run_dir, &signal_names, options.resume).map_err(rewardmux_learn::LearnError::from)?;
+    let writer = RunWriter::open(&options.run_dir, &environment.signal_names, options.resume)
+        .map_err(rewardmux_learn::LearnError::from)?;
     let config_toml = toml::to_string(config)?;
     write_file(options.run_dir.join(CONFIG_FILE), &config_toml)?;
     let (command_tx, command_rx) = std::sync::mpsc::channel();
@@ -147,7 +146,6 @@ pub async fn start_learner(
         }),
         insert_timeout: options.insert_timeout,
         cancel: cancel.clone(),
-        signal_names,
         environment,
         num_envs: train.num_envs as u32,
     });

@@ -23,7 +23,7 @@ impl LearnerMetrics {
 
 impl std::fmt::Debug for LearnerMetrics {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("LearnerMetrics").field("signal_names", &self.shared.signal_names).finish()
+        f.debug_struct("LearnerMetrics").field("signal_names", &self.shared.environment.signal_names).finish()
     }
 }
 
@@ -76,7 +76,7 @@ impl prometheus_client::collector::Collector for LearnerMetrics {
             "selection_fraction",
             "Share of trained transitions for which the selector chose each signal (select strategy)",
             "signal",
-            self.shared.signal_names.iter().cloned().zip(s.selection_fraction.iter().copied()),
+            self.shared.environment.signal_names.iter().cloned().zip(s.selection_fraction.iter().copied()),
         )?;
         f.gauge("mean_return", "50-episode moving average of the environment's own return", s.recent_mean_return)?;
         f.gauge("td_loss", "TD loss of the latest reported update", s.td_loss)

@@ -181,9 +181,8 @@ pub struct Shared {
     pub insert_timeout: Duration,
     /// Stops everything.
     pub cancel: CancellationToken,
-    /// Signal names, in the selector's output order.
-    pub signal_names: Vec<String>,
-    /// The run's environment, which a registering worker's must match.
+    /// The run's environment (its signal names in the selector's output order), which a registering
+    /// worker's must match.
     pub environment: rewardmux_actor::config::EnvironmentShape,
     /// Environment copies of a worker that asks for the run's default (`train.num_envs`).
     pub num_envs: u32,

@@ -132,7 +132,7 @@ impl LearnerThread {
         state.progress.env_steps += u64::from(batch.len);
         for summary in &batch.episodes {
             let record = self.learner.finish_episode(&mut state.progress, &episode_end(summary), batch.worker_id);
-            self.writer.episode(&record, self.shared.signal_names.len())?;
+            self.writer.episode(&record, self.shared.environment.signal_names.len())?;
         }
         state.learner.replay_len = self.learner.replay().len() as u64;
         Ok(())
