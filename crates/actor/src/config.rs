@@ -108,6 +108,12 @@ pub struct TrainConfig {
     pub return_threshold: Option<f64>,
     /// Environment copies stepped together.
     pub num_envs: usize,
+    /// Episodes between two greedy evaluations of the policy (no ε, no OU noise), written to
+    /// `evaluation.csv` (0: none). The in-process trainer runs them (`train`, `experiment`).
+    pub eval_every: u64,
+    /// Episodes per greedy evaluation, on one environment copy seeded apart from training's, the same
+    /// starts at every evaluation.
+    pub eval_episodes: u64,
 }
 
 impl Default for TrainConfig {
@@ -120,6 +126,8 @@ impl Default for TrainConfig {
             metrics_interval: 100,
             return_threshold: None,
             num_envs: 1,
+            eval_every: 0,
+            eval_episodes: 10,
         }
     }
 }
@@ -234,6 +242,9 @@ impl RunConfig {
         }
         if self.train.num_envs == 0 {
             return bad("num_envs must be at least 1".into());
+        }
+        if self.train.eval_every > 0 && self.train.eval_episodes == 0 {
+            return bad("eval_episodes must be at least 1 when eval_every is set".into());
         }
         if let StrategyConfig::Asr(a) = &self.strategy
             && a.interval == 0

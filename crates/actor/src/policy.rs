@@ -79,6 +79,11 @@ impl PolicyShape {
     }
 }
 
+/// The argmax of `q` (the first maximum on ties).
+pub fn greedy_action(q: &[f32]) -> usize {
+    q.iter().enumerate().fold(0, |best, (i, v)| if *v > q[best] { i } else { best })
+}
+
 /// ε-greedy with ε multiplied by `decay` after every episode, down to `min` (the paper's DQN schedule).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct EpsilonGreedy {
@@ -93,11 +98,7 @@ pub struct EpsilonGreedy {
 impl EpsilonGreedy {
     /// The action: random with probability ε, else the argmax of `q` (first maximum on ties).
     pub fn act(&self, q: &[f32], rng: &mut impl Rng) -> usize {
-        if rng.random::<f64>() < self.epsilon {
-            rng.random_range(0..q.len())
-        } else {
-            q.iter().enumerate().fold(0, |best, (i, v)| if *v > q[best] { i } else { best })
-        }
+        if rng.random::<f64>() < self.epsilon { rng.random_range(0..q.len()) } else { greedy_action(q) }
     }
 
     /// Applies the per-episode decay.
@@ -148,6 +149,8 @@ pub enum Exploration {
     Epsilon(EpsilonGreedy),
     /// DDPG: one Ornstein–Uhlenbeck process per environment copy.
     Ou(Vec<OrnsteinUhlenbeck>),
+    /// None: the greedy action (DQN) or the actor's own output (DDPG), for evaluation.
+    Greedy,
 }
 
 impl Exploration {
@@ -170,6 +173,7 @@ impl Exploration {
         match self {
             Exploration::Epsilon(e) => e.epsilon,
             Exploration::Ou(ou) => ou.first().map_or(0.0, |o| o.sigma),
+            Exploration::Greedy => 0.0,
         }
     }
 }
@@ -212,6 +216,10 @@ impl Actor {
                     let bounds = self.shape.action_bounds.as_deref().expect("actor has bounds");
                     ou[k].perturb(action, bounds, rng);
                 }
+                Exploration::Greedy if self.shape.action_bounds.is_none() => {
+                    action[0] = greedy_action(&self.outputs) as f32;
+                }
+                Exploration::Greedy => action.copy_from_slice(&self.outputs),
             }
         }
     }
@@ -221,6 +229,7 @@ impl Actor {
         match &mut self.exploration {
             Exploration::Epsilon(e) => e.end_episode(),
             Exploration::Ou(ou) => ou[k].reset(),
+            Exploration::Greedy => {}
         }
     }
 }

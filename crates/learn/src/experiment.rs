@@ -28,8 +28,39 @@ pub struct ExperimentConfig {
     /// Wall-clock seconds between two checkpoints of a run: what an interruption can lose.
     #[serde(default = "default_checkpoint_seconds")]
     pub checkpoint_seconds: u64,
+    /// Keys set over every cell's base config before the cell's own `overrides` (e.g. evaluation).
+    #[serde(default)]
+    pub overrides: Option<toml::Table>,
     /// The environments.
     pub cells: Vec<CellConfig>,
+    /// The seed-paired comparisons the report tests, every metric of each: together they are the family
+    /// the report's Holm adjustment runs over. Absent: `select` against every other strategy of its
+    /// cell, and every cell with a `reference` against it, strategy by strategy.
+    #[serde(default)]
+    pub comparisons: Vec<Comparison>,
+}
+
+/// One seed-paired comparison: arm `a` minus arm `b`, each named `label/strategy`, tested on one
+/// metric (the others are shown beside it, unadjusted).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Comparison {
+    /// The arm tested (`fu/select`).
+    pub a: String,
+    /// The arm it is compared with (`fu/none`).
+    pub b: String,
+    /// The metric tested: `mean_return` (the default: the whole budget's mean, the area under the
+    /// learning curve), `last_100`, `peak_return`, `peak_episode`, `eval_return` or `episodes_to:T`
+    /// (T one of both cells' thresholds).
+    #[serde(default = "default_metric")]
+    pub metric: String,
+    /// The question it answers, for the report (`selection ≥ base`).
+    #[serde(default)]
+    pub claim: String,
+}
+
+fn default_metric() -> String {
+    "mean_return".into()
 }
 
 /// One environment of an experiment.
@@ -57,6 +88,66 @@ pub struct CellConfig {
     /// seed (an ablation against the variant it changes one thing of).
     #[serde(default)]
     pub reference: Option<String>,
+    /// Returns whose first crossing by the 50-episode mean the report measures (CartPole: 200, 475).
+    #[serde(default)]
+    pub thresholds: Vec<f64>,
+}
+
+/// What a run is measured by in a paired comparison.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Metric {
+    /// Mean environment return over every episode of the budget (the area under the learning curve).
+    MeanReturn,
+    /// Mean return of the last 100 episodes.
+    Last100,
+    /// The paper's converged return: the 50-episode moving average's peak.
+    PeakReturn,
+    /// The paper's episodes to convergence: where that peak first is.
+    PeakEpisode,
+    /// The last greedy evaluation's mean return.
+    EvalReturn,
+    /// The first episode whose 50-episode mean reaches this return.
+    EpisodesTo(f64),
+}
+
+impl Metric {
+    /// Parses a name as [`Comparison::metric`] documents it.
+    pub fn parse(name: &str) -> Result<Self, String> {
+        Ok(match name {
+            "mean_return" => Metric::MeanReturn,
+            "last_100" => Metric::Last100,
+            "peak_return" => Metric::PeakReturn,
+            "peak_episode" => Metric::PeakEpisode,
+            "eval_return" => Metric::EvalReturn,
+            _ => match name.strip_prefix("episodes_to:").map(str::parse::<f64>) {
+                Some(Ok(t)) if t.is_finite() => Metric::EpisodesTo(t),
+                _ => {
+                    return Err(format!(
+                        "unknown metric {name:?} (known: mean_return, last_100, peak_return, peak_episode, \
+                         eval_return, episodes_to:T)"
+                    ));
+                }
+            },
+        })
+    }
+
+    /// Whether a smaller value is better (episode counts).
+    pub fn lower_is_better(self) -> bool {
+        matches!(self, Metric::PeakEpisode | Metric::EpisodesTo(_))
+    }
+}
+
+impl std::fmt::Display for Metric {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Metric::MeanReturn => write!(f, "mean return over the budget"),
+            Metric::Last100 => write!(f, "mean return of the last 100 episodes"),
+            Metric::PeakReturn => write!(f, "peak 50-episode mean"),
+            Metric::PeakEpisode => write!(f, "episode of the peak"),
+            Metric::EvalReturn => write!(f, "last greedy evaluation"),
+            Metric::EpisodesTo(t) => write!(f, "episodes to a 50-episode mean ≥ {t}"),
+        }
+    }
 }
 
 /// A result as the paper reports it.
@@ -134,8 +225,46 @@ impl ExperimentConfig {
             {
                 return bad(format!("cell {label}: reference {reference:?} must be another cell's label"));
             }
+            if cell.thresholds.iter().any(|t| !t.is_finite()) {
+                return bad(format!("cell {label}: thresholds must be finite"));
+            }
+        }
+        for comparison in &config.comparisons {
+            for arm in [&comparison.a, &comparison.b] {
+                if config.arm(arm).is_none() {
+                    return bad(format!("comparison {arm:?} names no arm: write label/strategy of a cell"));
+                }
+            }
+            if let Err(e) = config.comparison_metric(comparison) {
+                return bad(e);
+            }
+            if comparison.a == comparison.b {
+                return bad(format!("comparison {:?} against itself", comparison.a));
+            }
         }
         Ok(config)
+    }
+
+    /// The metric a comparison tests, checked against both arms' cells.
+    pub fn comparison_metric(&self, comparison: &Comparison) -> Result<Metric, String> {
+        let metric = Metric::parse(&comparison.metric)?;
+        if let Metric::EpisodesTo(t) = metric {
+            for arm in [&comparison.a, &comparison.b] {
+                let (cell, _) = self.arm(arm).ok_or_else(|| format!("{arm:?} names no arm"))?;
+                if !self.cells[cell].thresholds.contains(&t) {
+                    return Err(format!("comparison {arm:?}: episodes_to:{t} needs {t} in the cell's thresholds"));
+                }
+            }
+        }
+        Ok(metric)
+    }
+
+    /// The (cell index, strategy) an arm name `label/strategy` stands for.
+    pub fn arm(&self, name: &str) -> Option<(usize, &str)> {
+        let (label, strategy) = name.split_once('/')?;
+        let cell = self.cells.iter().position(|c| c.label == label)?;
+        let strategy = self.cells[cell].strategies.iter().find(|s| *s == strategy)?;
+        Some((cell, strategy.as_str()))
     }
 
     /// The folder name of one run.
@@ -151,7 +280,8 @@ impl ExperimentConfig {
             let path = base_dir.join(&cell.config);
             let text = std::fs::read_to_string(&path)
                 .map_err(|e| std::io::Error::new(e.kind(), format!("cell {}: {}: {e}", cell.label, path.display())))?;
-            let base = with_overrides(&text, cell.overrides.as_ref())
+            let base = with_overrides(&text, self.overrides.as_ref())
+                .and_then(|text| with_overrides(&text, cell.overrides.as_ref()))
                 .and_then(|text| RunConfig::from_toml(&text))
                 .map_err(|e| ConfigError::Invalid(format!("cell {}: {}: {e}", cell.label, path.display())))?;
             for strategy in &cell.strategies {
@@ -180,10 +310,16 @@ fn with_overrides(text: &str, overrides: Option<&toml::Table>) -> Result<String,
     Ok(base.to_string())
 }
 
+/// Tables merge key by key, except one whose `kind` changes (a strategy or agent of another kind): it
+/// is replaced whole, since its other keys belong to the old kind.
 fn merge(base: &mut toml::Table, overrides: &toml::Table) {
     for (key, value) in overrides {
         match (base.get_mut(key), value) {
-            (Some(toml::Value::Table(inner)), toml::Value::Table(over)) => merge(inner, over),
+            (Some(toml::Value::Table(inner)), toml::Value::Table(over))
+                if over.get("kind").is_none_or(|kind| inner.get("kind") == Some(kind)) =>
+            {
+                merge(inner, over)
+            }
             _ => {
                 base.insert(key.clone(), value.clone());
             }

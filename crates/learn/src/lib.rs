@@ -28,6 +28,7 @@
 #![deny(missing_docs)]
 
 mod agent;
+pub mod evaluation;
 pub mod experiment;
 pub mod learner;
 pub mod matmul;
@@ -36,6 +37,7 @@ mod mlp;
 pub mod params;
 pub mod replay;
 pub mod run_dir;
+pub mod stats;
 pub mod strategy;
 pub mod threads;
 mod trainer;
@@ -63,6 +65,9 @@ pub enum LearnError {
     /// A state file does not parse.
     #[error("state file: {0}")]
     Json(#[from] serde_json::Error),
+    /// A row file of a run folder does not parse.
+    #[error("run file: {0}")]
+    RunFile(String),
     /// A checkpoint is incomplete or does not fit this run.
     #[error("checkpoint: {0}")]
     Checkpoint(String),

@@ -4,6 +4,7 @@
 //! config.toml            the run config as run
 //! episodes.csv           one row per finished episode, the columns of EPISODE_COLUMNS + selected_<signal>
 //! updates.jsonl          one row of losses every `metrics_interval` updates
+//! evaluation.csv         greedy evaluation episodes, when `train.eval_every` asks for them
 //! checkpoints/NNNNNNNNNN one folder per checkpoint, with manifest.json; checkpoints/latest names the newest
 //! networks.safetensors   the trained online networks (experiments, once complete)
 //! summary.json           written last, once a run is complete
@@ -20,6 +21,7 @@ use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
 
+use crate::evaluation::EVALUATION_FILE;
 use crate::{LearnError, UpdateMetrics};
 
 /// The run config of a run folder.
@@ -102,7 +104,8 @@ impl RunWriter {
     }
 
     /// Cuts the files in `dir` back to what a checkpoint holds: the header and `episodes` rows of
-    /// `episodes.csv`, and the `updates.jsonl` rows up to update `updates`. Rows written after the
+    /// `episodes.csv`, the `updates.jsonl` rows up to update `updates`, and the evaluations run after at
+    /// most `episodes` episodes. Rows written after the
     /// checkpoint would otherwise be repeated when a resumed run writes them again.
     pub fn truncate(dir: &Path, episodes: u64, updates: u64) -> std::io::Result<()> {
         let keep = |name: &str, keep_line: &dyn Fn(usize, &str) -> bool| -> std::io::Result<()> {
@@ -113,6 +116,11 @@ impl RunWriter {
             std::fs::write(&path, kept)
         };
         keep(EPISODES_FILE, &|i, _| i as u64 <= episodes)?;
+        if dir.join(EVALUATION_FILE).exists() {
+            keep(EVALUATION_FILE, &|i, line| {
+                i == 0 || line.split(',').next().and_then(|a| a.parse::<u64>().ok()).is_some_and(|a| a <= episodes)
+            })?;
+        }
         keep(UPDATES_FILE, &|_, line| {
             serde_json::from_str::<serde_json::Value>(line)
                 .ok()

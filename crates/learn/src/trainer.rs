@@ -15,6 +15,7 @@ use rewardmux_actor::{ActingState, Adder, EnvironmentLoop, EpisodeEnd, Transitio
 use rewardmux_envs::Env;
 use serde::{Deserialize, Serialize};
 
+use crate::evaluation::{EvaluationPoint, EvaluationWriter, evaluation_due, greedy_episodes};
 use crate::learner::{Learner, Progress};
 use crate::metrics::{CONVERGENCE_WINDOW, Convergence, convergence, first_reaching};
 use crate::run_dir::{EpisodeRecord, RunWriter, UpdateRecord, open_checkpoint, write_checkpoint};
@@ -74,6 +75,7 @@ pub struct Trainer {
     finished: Vec<EpisodeEnd>,
     signal_names: Vec<String>,
     writer: Option<RunWriter>,
+    evaluations: Option<EvaluationWriter>,
 }
 
 impl std::fmt::Debug for Trainer {
@@ -109,12 +111,17 @@ impl Trainer {
             finished: Vec::new(),
             signal_names,
             writer: None,
+            evaluations: None,
         })
     }
 
-    /// Writes `episodes.csv` and `updates.jsonl` to `dir` from now on (appending when `append`).
+    /// Writes `episodes.csv`, `updates.jsonl` and (with `train.eval_every`) `evaluation.csv` to `dir`
+    /// from now on (appending when `append`).
     pub fn write_to(&mut self, dir: &Path, append: bool) -> Result<(), LearnError> {
         self.writer = Some(RunWriter::open(dir, &self.signal_names, append)?);
+        if self.config.train.eval_every > 0 {
+            self.evaluations = Some(EvaluationWriter::open(dir, append)?);
+        }
         Ok(())
     }
 
@@ -200,7 +207,29 @@ impl Trainer {
             }
             records.push(record);
         }
+        let before = self.progress.episodes - records.len() as u64;
+        if evaluation_due(self.config.train.eval_every, before, self.progress.episodes) {
+            self.evaluate()?;
+        }
         Ok(records)
+    }
+
+    /// Plays `train.eval_episodes` greedy episodes with the current policy; returns their mean return and
+    /// writes them to `evaluation.csv` when the run has a folder.
+    pub fn evaluate(&mut self) -> Result<f64, LearnError> {
+        let mut params = Vec::new();
+        self.learner.agent().policy_weights(&mut params);
+        let shape = self.learner.policy_shape();
+        let episodes = greedy_episodes(&self.config, shape, &params, self.config.train.eval_episodes.max(1))?;
+        if let Some(writer) = &mut self.evaluations {
+            let at = EvaluationPoint {
+                after_episode: self.progress.episodes,
+                env_steps: self.progress.env_steps,
+                updates: self.learner.agent().updates(),
+            };
+            writer.write(at, &episodes)?;
+        }
+        Ok(episodes.iter().map(|(r, _)| r).sum::<f64>() / episodes.len() as f64)
     }
 
     /// Adds `replay_ratio` updates per new environment step to the credit and spends it.
