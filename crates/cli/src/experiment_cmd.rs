@@ -69,7 +69,10 @@ pub fn experiment(config_path: &Path, out: &Path, parallel: Option<usize>, only:
     // Each run's summary is read once: which runs are complete decides both the count and the work.
     let done: Vec<bool> = runs.iter().map(|r| completed(&run_dir(out, &r.name)).is_some()).collect();
     let complete = done.iter().filter(|&&d| d).count();
-    let pending: Vec<&PlannedRun> = chosen.filter(|&i| !done[i]).map(|i| &runs[i]).collect();
+    let mut pending: Vec<&PlannedRun> = chosen.filter(|&i| !done[i]).map(|i| &runs[i]).collect();
+    // Seed by seed (every arm of the first seed, then the next): a grid stopped early still has whole
+    // paired seeds, the unit every comparison of the report is made on.
+    pending.sort_by_key(|r| experiment.seeds.iter().position(|&s| s == r.seed));
     let workers = parallel.unwrap_or(experiment.parallel).clamp(1, pending.len().max(1));
     say!(
         "{} runs in {}: {} complete, {} to run, {workers} at a time",

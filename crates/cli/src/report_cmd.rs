@@ -12,8 +12,9 @@ use anyhow::{Context, Result};
 use rewardmux_actor::RunConfig;
 use rewardmux_envs::Env;
 use rewardmux_learn::Trainer;
+use rewardmux_learn::evaluation::{EVALUATION_FILE, read_evaluation_means};
 use rewardmux_learn::experiment::ExperimentConfig;
-use rewardmux_learn::metrics::{CONVERGENCE_WINDOW, Convergence, Spread, convergence, moving_average};
+use rewardmux_learn::metrics::{CONVERGENCE_WINDOW, Convergence, RunMetrics, Spread, moving_average};
 
 use rewardmux_learn::run_dir::{EPISODES_FILE, NETWORKS_FILE};
 
@@ -24,7 +25,7 @@ use crate::plot_cmd::{CurveBand, SelectorMap, learning_curve_panels, read_return
 pub(crate) struct SeedResult {
     pub(crate) seed: u64,
     returns: Vec<f64>,
-    pub(crate) convergence: Option<Convergence>,
+    pub(crate) metrics: RunMetrics,
     run: CompletedRun,
 }
 
@@ -32,7 +33,7 @@ pub(crate) struct SeedResult {
 pub(crate) struct StrategyResult {
     pub(crate) strategy: String,
     pub(crate) seeds: Vec<SeedResult>,
-    missing: usize,
+    pub(crate) missing: usize,
 }
 
 /// Results of every (cell, strategy), in the experiment file's order.
@@ -45,7 +46,7 @@ pub fn report(dir: &Path) -> Result<PathBuf> {
     let mut md = String::new();
     convergence_table(&mut md, &experiment, &cells)?;
     crate::report_compare::paired_section(&mut md, &experiment, &cells)?;
-    crate::report_compare::reference_section(&mut md, &experiment, &cells)?;
+    crate::report_compare::metrics_section(&mut md, &experiment, &cells)?;
     curves_section(&mut md, dir, &experiment, &cells)?;
     selector_maps_section(&mut md, dir, &experiment, &cells)?;
     runs_section(&mut md, &experiment, &cells)?;
@@ -69,8 +70,9 @@ fn load_results(dir: &Path, experiment: &ExperimentConfig) -> Result<Cells> {
                     continue;
                 };
                 let returns = read_returns(&folder.join(EPISODES_FILE))?;
-                let convergence = convergence(&returns, CONVERGENCE_WINDOW);
-                result.seeds.push(SeedResult { seed, returns, convergence, run });
+                let evaluations = read_evaluation_means(&folder.join(EVALUATION_FILE))?;
+                let metrics = RunMetrics::of(&returns, &evaluations, &cell.thresholds);
+                result.seeds.push(SeedResult { seed, returns, metrics, run });
             }
             strategies.push(result);
         }
@@ -102,7 +104,7 @@ fn convergence_table(md: &mut String, experiment: &ExperimentConfig, cells: &Cel
     writeln!(md, "|---|---|---|---|---|---|---|---|")?;
     for (cell, strategies) in experiment.cells.iter().zip(cells) {
         for s in strategies {
-            let converged: Vec<Convergence> = s.seeds.iter().filter_map(|r| r.convergence).collect();
+            let converged: Vec<Convergence> = s.seeds.iter().filter_map(|r| r.metrics.peak).collect();
             let episodes: Vec<f64> = converged.iter().map(|c| c.episode as f64).collect();
             let values: Vec<f64> = converged.iter().map(|c| c.value).collect();
             let best = converged.iter().max_by(|a, b| a.value.total_cmp(&b.value).then(b.episode.cmp(&a.episode)));
@@ -195,7 +197,7 @@ fn runs_section(md: &mut String, experiment: &ExperimentConfig, cells: &Cells) -
     for (index, strategies) in cells.iter().enumerate() {
         for s in strategies {
             for r in &s.seeds {
-                let c = r.convergence.map_or("–".into(), |c| format!("{}, {:.2}", c.episode, c.value));
+                let c = r.metrics.peak.map_or("–".into(), |c| format!("{}, {:.2}", c.episode, c.value));
                 writeln!(
                     md,
                     "| {} | {} | {} | {} | {:.0} | {} | {c} |",
@@ -237,7 +239,7 @@ fn invocations_section(md: &mut String, dir: &Path) -> Result<()> {
 }
 
 /// `median [q1, q3]` with `digits` decimals, or a dash without data.
-fn spread_text(values: &[f64], digits: usize) -> String {
+pub(crate) fn spread_text(values: &[f64], digits: usize) -> String {
     match Spread::of(values) {
         Some(s) => format!("{:.digits$} [{:.digits$}, {:.digits$}]", s.median, s.q1, s.q3),
         None => "–".into(),

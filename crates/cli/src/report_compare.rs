@@ -1,136 +1,273 @@
-//! The report's seed-paired comparisons: `select` against the other strategies of its cell, and each
-//! ablation variant against its reference variant.
+//! The report's seed-paired comparisons and the measures of every arm.
+//!
+//! The family of comparisons is the experiment file's `[[comparisons]]` or, without them, `select`
+//! against every other strategy of its cell and every cell with a `reference` against that cell,
+//! strategy by strategy. Each comparison is tested on its metric with the exact Wilcoxon signed-rank
+//! test over the seeds both arms completed, and the family's p-values are Holm-adjusted together: a
+//! difference is called real only when its adjusted p is below 0.05.
 
 use std::fmt::Write as _;
 
 use anyhow::Result;
-use rewardmux_learn::experiment::ExperimentConfig;
-use rewardmux_learn::metrics::{Convergence, PairedDifference};
+use rewardmux_learn::experiment::{Comparison, ExperimentConfig, Metric};
+use rewardmux_learn::metrics::Spread;
+use rewardmux_learn::stats::{HodgesLehmann, Wilcoxon, hodges_lehmann, holm, sign_test, smallest_wilcoxon_p, wilcoxon};
 
-use crate::report_cmd::{Cells, StrategyResult};
+use crate::report_cmd::{Cells, StrategyResult, spread_text};
 
-/// Fewer paired seeds than this get no verdict: a bootstrap over one or two differences is no interval.
-const MIN_PAIRS: usize = 3;
+/// The level of every verdict and interval.
+const ALPHA: f64 = 0.05;
 
-/// Seed-paired differences `a − b` of the converged return and of the episodes to convergence, each
-/// with its bootstrap 95 % interval; `None` without a seed both arms converged on.
-fn paired(a: &StrategyResult, b: &StrategyResult) -> Option<(PairedDifference, PairedDifference)> {
-    let pairs: Vec<(Convergence, Convergence)> = a
-        .seeds
+/// The comparisons the report tests: the declared ones, or the default family.
+fn family(experiment: &ExperimentConfig) -> Vec<Comparison> {
+    if !experiment.comparisons.is_empty() {
+        return experiment.comparisons.clone();
+    }
+    let comparison = |a: String, b: String| Comparison { a, b, metric: "mean_return".into(), claim: String::new() };
+    let mut out = Vec::new();
+    for cell in &experiment.cells {
+        if cell.strategies.iter().any(|s| s == "select") {
+            for other in cell.strategies.iter().filter(|s| *s != "select") {
+                out.push(comparison(format!("{}/select", cell.label), format!("{}/{other}", cell.label)));
+            }
+        }
+    }
+    for cell in &experiment.cells {
+        let Some(reference) = &cell.reference else { continue };
+        let Some(base) = experiment.cells.iter().find(|c| &c.label == reference) else { continue };
+        for s in cell.strategies.iter().filter(|s| base.strategies.contains(s)) {
+            out.push(comparison(format!("{}/{s}", cell.label), format!("{reference}/{s}")));
+        }
+    }
+    out
+}
+
+/// The results of arm `name` (`label/strategy`).
+fn arm<'a>(experiment: &ExperimentConfig, cells: &'a Cells, name: &str) -> Option<&'a StrategyResult> {
+    let (cell, strategy) = experiment.arm(name)?;
+    cells[cell].iter().find(|s| s.strategy == strategy)
+}
+
+/// `(a, b)` values of `metric` for every seed both arms completed with a value.
+fn pairs(a: &StrategyResult, b: &StrategyResult, metric: Metric) -> Vec<(f64, f64)> {
+    a.seeds
         .iter()
         .filter_map(|x| {
             let y = b.seeds.iter().find(|y| y.seed == x.seed)?;
-            Some((x.convergence?, y.convergence?))
+            Some((x.metrics.value(metric)?, y.metrics.value(metric)?))
         })
-        .collect();
-    let returns: Vec<f64> = pairs.iter().map(|(x, y)| x.value - y.value).collect();
-    let episodes: Vec<f64> = pairs.iter().map(|(x, y)| x.episode as f64 - y.episode as f64).collect();
-    Some((PairedDifference::of(&returns, 0)?, PairedDifference::of(&episodes, 1)?))
+        .collect()
 }
 
-fn interval(p: PairedDifference, digits: usize) -> String {
-    format!("{:.digits$} [{:.digits$}, {:.digits$}]", p.median, p.low, p.high)
+/// One comparison's statistics on one metric.
+struct Test {
+    pairs: usize,
+    a_median: Option<f64>,
+    b_median: Option<f64>,
+    hl: Option<HodgesLehmann>,
+    wilcoxon: Option<Wilcoxon>,
+    sign: (usize, usize, f64),
 }
 
-/// `select` against each other strategy of its cell, seed by seed: the median difference of the
-/// converged return and of the episodes to convergence, each with its bootstrap 95 % interval.
+impl Test {
+    fn of(pairs: &[(f64, f64)]) -> Self {
+        let differences: Vec<f64> = pairs.iter().map(|(a, b)| a - b).collect();
+        let median = |values: Vec<f64>| Spread::of(&values).map(|s| s.median);
+        Test {
+            pairs: pairs.len(),
+            a_median: median(pairs.iter().map(|p| p.0).collect()),
+            b_median: median(pairs.iter().map(|p| p.1).collect()),
+            hl: hodges_lehmann(&differences, 1.0 - ALPHA),
+            wilcoxon: wilcoxon(&differences),
+            sign: sign_test(&differences),
+        }
+    }
+
+    /// The two-sided p, 1 when every pair is equal.
+    fn p(&self) -> f64 {
+        self.wilcoxon.map_or(1.0, |w| w.p)
+    }
+
+    /// Whether a's values are the larger ones (W⁺ above its null mean n(n + 1)/4).
+    fn a_larger(&self) -> bool {
+        self.wilcoxon.is_some_and(|w| w.w_plus > (w.n * (w.n + 1)) as f64 / 4.0)
+    }
+
+    fn estimate_text(&self, digits: usize) -> String {
+        let Some(hl) = self.hl else { return "–".into() };
+        match hl.interval {
+            Some((lo, hi)) => format!("{:+.digits$} [{lo:+.digits$}, {hi:+.digits$}]", hl.estimate),
+            None => format!("{:+.digits$} [no 95 % interval with {} seeds]", hl.estimate, self.pairs),
+        }
+    }
+}
+
+/// What the test allows one to say about `a − b`, from the Holm-adjusted p.
+fn verdict(test: &Test, metric: Metric, adjusted: f64, a: &str) -> String {
+    let Some(w) = test.wilcoxon else {
+        return if test.pairs == 0 { "no paired seeds".into() } else { "every pair equal".into() };
+    };
+    if smallest_wilcoxon_p(w.n) >= ALPHA {
+        return format!("{} unequal pairs cannot reach p < 0.05", w.n);
+    }
+    if adjusted >= ALPHA {
+        return "no difference shown".into();
+    }
+    let word = match (metric.lower_is_better(), test.a_larger()) {
+        (true, true) => "slower",
+        (true, false) => "faster",
+        (false, true) => "higher",
+        (false, false) => "lower",
+    };
+    format!("**{a} {word}**")
+}
+
+fn digits(metric: Metric) -> usize {
+    if metric.lower_is_better() { 0 } else { 2 }
+}
+
+fn p_text(p: f64) -> String {
+    if p < 1e-4 { format!("{p:.1e}") } else { format!("{p:.4}") }
+}
+
+/// The tested family: one row per comparison, Holm-adjusted over all of them.
 pub(crate) fn paired_section(md: &mut String, experiment: &ExperimentConfig, cells: &Cells) -> Result<()> {
-    let mut rows = Vec::new();
-    for (cell, strategies) in experiment.cells.iter().zip(cells) {
-        let Some(select) = strategies.iter().find(|s| s.strategy == "select") else { continue };
-        for other in strategies.iter().filter(|s| s.strategy != "select") {
-            let Some((r, e)) = paired(select, other) else { continue };
-            let verdict = match (r.excludes_zero(), r.median > 0.0) {
-                _ if r.pairs < MIN_PAIRS => "too few paired seeds",
-                (true, true) => "select's return higher",
-                (true, false) => "select's return lower",
-                (false, _) => "no difference in return shown",
-            };
-            rows.push(format!(
-                "| {} | select − {} | {} | {} | {} | {verdict} |",
-                cell.label,
-                other.strategy,
-                r.pairs,
-                interval(r, 2),
-                interval(e, 0)
-            ));
-        }
+    let comparisons = family(experiment);
+    let mut tested = Vec::new();
+    for c in &comparisons {
+        let metric = experiment.comparison_metric(c).map_err(anyhow::Error::msg)?;
+        let (Some(a), Some(b)) = (arm(experiment, cells, &c.a), arm(experiment, cells, &c.b)) else { continue };
+        tested.push((c, metric, Test::of(&pairs(a, b, metric))));
     }
-    if rows.is_empty() {
+    if tested.is_empty() {
         return Ok(());
     }
-    writeln!(md, "\n## Paired comparison\n")?;
+    let adjusted = holm(&tested.iter().map(|(_, _, t)| t.p()).collect::<Vec<_>>());
+    writeln!(md, "\n## Paired comparisons\n")?;
     writeln!(
         md,
-        "Per seed (the same seed in both arms: the same initial networks, environment resets and replay \
-         draws until the strategies diverge), `select` minus the other strategy: the median of the \
-         differences and a 95 % percentile bootstrap interval ({} resamples over seeds). A difference is \
-         called real only when its interval excludes zero; with a handful of seeds that needs (nearly) every seed to agree.\n",
-        PairedDifference::RESAMPLES
+        "Each row is arm a minus arm b over the seeds both completed (the same seed in both arms: the same \
+         initial networks, resets and replay draws until the arms diverge), on the row's metric. *HL*: the \
+         Hodges–Lehmann estimate of the difference (the median of the Walsh averages) with its \
+         distribution-free 95 % interval; *W⁺ (n)*: the Wilcoxon signed-rank statistic over the n unequal \
+         pairs; *p*: its exact two-sided p-value (all 2ⁿ sign patterns, tied ranks shared); the sign test \
+         beside it. **The family** is these {} comparisons, and *Holm p* is each p after the Holm–Bonferroni \
+         adjustment over all of them; a verdict names a difference only where Holm p < 0.05. With n unequal \
+         pairs no p below 2/2ⁿ exists: five seeds can never reach 0.05. An episode count for a threshold never \
+         reached is one past the run's end (a lower bound).\n",
+        tested.len()
     )?;
-    table(md, "Environment", rows)
+    writeln!(
+        md,
+        "| Claim | a − b | Metric | Seeds | a: median | b: median | HL [95 % CI] | W⁺ (n) | p | Sign test: +/−, p | \
+         Holm p | Verdict |"
+    )?;
+    writeln!(md, "|---|---|---|---|---|---|---|---|---|---|---|---|")?;
+    for ((c, metric, t), holm_p) in tested.iter().zip(adjusted) {
+        let d = digits(*metric);
+        let median = |m: Option<f64>| m.map_or("–".into(), |m| format!("{m:.d$}"));
+        let w = t.wilcoxon.map_or("–".into(), |w| format!("{} ({})", w.w_plus, w.n));
+        let (positive, negative, sign_p) = t.sign;
+        let claim = if c.claim.is_empty() { "–" } else { c.claim.as_str() };
+        let arm_a = c.a.split_once('/').map_or(c.a.as_str(), |(_, s)| s);
+        writeln!(
+            md,
+            "| {claim} | {} − {} | {metric} | {} | {} | {} | {} | {w} | {} | {positive}/{negative}, {} | {} | {} |",
+            c.a,
+            c.b,
+            t.pairs,
+            median(t.a_median),
+            median(t.b_median),
+            t.estimate_text(d),
+            p_text(t.p()),
+            p_text(sign_p),
+            p_text(holm_p),
+            verdict(t, *metric, holm_p, arm_a)
+        )?;
+    }
+    every_metric_table(md, experiment, cells, &comparisons)
 }
 
-/// Each cell with a `reference` against that cell, strategy by strategy, seed by seed: what one
-/// ablation's change does to the converged return and to the episodes to convergence.
-pub(crate) fn reference_section(md: &mut String, experiment: &ExperimentConfig, cells: &Cells) -> Result<()> {
-    let mut rows = Vec::new();
+/// The metrics a report shows: the fixed ones, greedy evaluation where some run has it, and every
+/// threshold of any cell.
+fn shown_metrics(experiment: &ExperimentConfig, cells: &Cells) -> Vec<Metric> {
+    let mut metrics = vec![Metric::MeanReturn, Metric::Last100, Metric::PeakReturn, Metric::PeakEpisode];
+    if cells.iter().flatten().flat_map(|s| &s.seeds).any(|r| r.metrics.eval_return.is_some()) {
+        metrics.push(Metric::EvalReturn);
+    }
+    for cell in &experiment.cells {
+        for &t in &cell.thresholds {
+            if !metrics.contains(&Metric::EpisodesTo(t)) {
+                metrics.push(Metric::EpisodesTo(t));
+            }
+        }
+    }
+    metrics
+}
+
+/// Every comparison of the family on every metric: the HL estimate and the unadjusted p, as context.
+fn every_metric_table(
+    md: &mut String,
+    experiment: &ExperimentConfig,
+    cells: &Cells,
+    comparisons: &[Comparison],
+) -> Result<()> {
+    let metrics = shown_metrics(experiment, cells);
+    writeln!(md, "\n### Every metric (context, not tested: p unadjusted)\n")?;
+    writeln!(md, "HL estimate of a − b, and the exact Wilcoxon p before any adjustment.\n")?;
+    let names: Vec<String> = metrics.iter().map(Metric::to_string).collect();
+    writeln!(md, "| a − b | {} |", names.join(" | "))?;
+    writeln!(md, "|---|{}", "---|".repeat(metrics.len()))?;
+    for c in comparisons {
+        let (Some(a), Some(b)) = (arm(experiment, cells, &c.a), arm(experiment, cells, &c.b)) else { continue };
+        let entries: Vec<String> = metrics
+            .iter()
+            .map(|&m| {
+                let t = Test::of(&pairs(a, b, m));
+                match t.hl {
+                    Some(hl) => format!("{:+.d$} (p {})", hl.estimate, p_text(t.p()), d = digits(m)),
+                    None => "–".into(),
+                }
+            })
+            .collect();
+        writeln!(md, "| {} − {} | {} |", c.a, c.b, entries.join(" | "))?;
+    }
+    Ok(())
+}
+
+/// Every arm's measures over its complete seeds: median [IQR].
+pub(crate) fn metrics_section(md: &mut String, experiment: &ExperimentConfig, cells: &Cells) -> Result<()> {
+    let metrics: Vec<Metric> = shown_metrics(experiment, cells)
+        .into_iter()
+        .filter(|m| *m != Metric::PeakReturn && *m != Metric::PeakEpisode)
+        .collect();
+    writeln!(md, "\n## Measures per arm\n")?;
+    writeln!(
+        md,
+        "Median [IQR] over the complete seeds. *Mean return over the budget* is the area under the learning \
+         curve divided by its length; *last greedy evaluation* is the mean return of the last evaluation \
+         episodes played without exploration; an episode count to a threshold counts a run that never got \
+         there as one past its end, and says how many did not.\n"
+    )?;
+    let names: Vec<String> = metrics.iter().map(Metric::to_string).collect();
+    writeln!(md, "| Arm | Seeds | {} |", names.join(" | "))?;
+    writeln!(md, "|---|---|{}", "---|".repeat(metrics.len()))?;
     for (cell, strategies) in experiment.cells.iter().zip(cells) {
-        let Some(reference) = &cell.reference else { continue };
-        let Some(index) = experiment.cells.iter().position(|c| &c.label == reference) else { continue };
         for s in strategies {
-            let Some(base) = cells[index].iter().find(|b| b.strategy == s.strategy) else { continue };
-            let Some((r, e)) = paired(s, base) else { continue };
-            let said = |p: PairedDifference, higher: &str, lower: &str| match (p.excludes_zero(), p.median > 0.0) {
-                (true, true) => higher.to_owned(),
-                (true, false) => lower.to_owned(),
-                (false, _) => String::new(),
-            };
-            let verdict: Vec<String> = [said(r, "higher return", "lower return"), said(e, "slower", "faster")]
-                .into_iter()
-                .filter(|v| !v.is_empty())
+            let entries: Vec<String> = metrics
+                .iter()
+                .map(|&m| {
+                    let values: Vec<f64> = s.seeds.iter().filter_map(|r| r.metrics.value(m)).collect();
+                    let text = spread_text(&values, digits(m));
+                    let Metric::EpisodesTo(t) = m else { return text };
+                    match s.seeds.iter().filter(|r| r.metrics.never_reached(t)).count() {
+                        0 => text,
+                        never => format!("{text} ({never} never)"),
+                    }
+                })
                 .collect();
-            let verdict = match () {
-                () if r.pairs < MIN_PAIRS => "too few paired seeds".into(),
-                () if verdict.is_empty() => "no difference shown".into(),
-                () => verdict.join(", "),
-            };
-            rows.push(format!(
-                "| {} ({}) | {} − {reference} | {} | {} | {} | {verdict} |",
-                cell.label,
-                s.strategy,
-                cell.label,
-                r.pairs,
-                interval(r, 2),
-                interval(e, 0)
-            ));
+            writeln!(md, "| {}/{} | {} | {} |", cell.label, s.strategy, s.seeds.len(), entries.join(" | "))?;
         }
-    }
-    if rows.is_empty() {
-        return Ok(());
-    }
-    writeln!(md, "\n## Against the reference variant\n")?;
-    writeln!(
-        md,
-        "Each variant minus the variant it changes one thing of, the same strategy and seed in both arms: \
-         the median of the per-seed differences with a 95 % percentile bootstrap interval ({} resamples). \
-         The verdict names only differences whose interval excludes zero (\"faster\": fewer episodes to \
-         convergence).\n",
-        PairedDifference::RESAMPLES
-    )?;
-    table(md, "Variant (strategy)", rows)
-}
-
-/// The comparison table's header and `rows`.
-fn table(md: &mut String, first: &str, rows: Vec<String>) -> Result<()> {
-    writeln!(
-        md,
-        "| {first} | Comparison | Seeds | Converged return: median difference [95 % CI] | \
-                  Episodes to convergence: median difference [95 % CI] | Verdict |"
-    )?;
-    writeln!(md, "|---|---|---|---|---|---|")?;
-    for row in rows {
-        writeln!(md, "{row}")?;
     }
     Ok(())
 }

@@ -1,6 +1,8 @@
-//! The paper's convergence measure and the statistics the reports print.
+//! The paper's convergence measure, the other measures of a run, and the spreads the reports print.
 
 use serde::Serialize;
+
+use crate::experiment::Metric;
 
 /// Episodes in the moving average (the paper: "the averaged total reward over the past 50 episodes").
 pub const CONVERGENCE_WINDOW: usize = 50;
@@ -91,50 +93,63 @@ impl Spread {
     }
 }
 
-/// A paired comparison over seeds: the median of the per-seed differences and its percentile
-/// bootstrap interval.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
-pub struct PairedDifference {
-    /// Number of paired seeds.
-    pub pairs: usize,
-    /// Median of the differences.
-    pub median: f64,
-    /// Lower end of the 95 % interval.
-    pub low: f64,
-    /// Upper end of the 95 % interval.
-    pub high: f64,
+/// Episodes in the "last episodes" measure.
+pub const LAST_EPISODES: usize = 100;
+
+/// What one run is measured by, from its returns and greedy evaluations (see [`Metric`]).
+#[derive(Debug, Clone, PartialEq)]
+pub struct RunMetrics {
+    /// Episodes the run finished.
+    pub episodes: usize,
+    /// Mean return over every episode: the area under the learning curve, divided by its length.
+    pub mean_return: Option<f64>,
+    /// Mean return of the last [`LAST_EPISODES`] episodes (all of them when fewer).
+    pub last_100: Option<f64>,
+    /// The paper's measure: the 50-episode moving average's first peak.
+    pub peak: Option<Convergence>,
+    /// Mean return of the last greedy evaluation.
+    pub eval_return: Option<f64>,
+    /// Per threshold, the first episode whose 50-episode mean reaches it (`None`: never).
+    pub reaching: Vec<(f64, Option<usize>)>,
 }
 
-impl PairedDifference {
-    /// Resamples of the bootstrap.
-    pub const RESAMPLES: usize = 10_000;
-
-    /// The median of `differences` (one per seed, the same seed in both arms) with a 95 % percentile
-    /// bootstrap interval of it: seeds are drawn with replacement `RESAMPLES` times from a generator
-    /// seeded with `seed`, so a report is reproducible. `None` without differences.
-    pub fn of(differences: &[f64], seed: u64) -> Option<Self> {
-        use rand::{Rng, SeedableRng};
-        let median = quantile(differences, 0.5)?;
-        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
-        let n = differences.len();
-        let medians: Vec<f64> = (0..Self::RESAMPLES)
-            .map(|_| {
-                let resample: Vec<f64> = (0..n).map(|_| differences[rng.random_range(0..n)]).collect();
-                quantile(&resample, 0.5).expect("n > 0")
-            })
-            .collect();
-        let sorted = sorted(&medians);
-        Some(Self {
-            pairs: n,
-            median,
-            low: quantile_of_sorted(&sorted, 0.025)?,
-            high: quantile_of_sorted(&sorted, 0.975)?,
-        })
+impl RunMetrics {
+    /// The measures of a run with `returns`, evaluation means `evaluations` (`(after_episode, mean)`,
+    /// in order) and the thresholds of its cell.
+    pub fn of(returns: &[f64], evaluations: &[(u64, f64)], thresholds: &[f64]) -> Self {
+        let mean = |values: &[f64]| (!values.is_empty()).then(|| values.iter().sum::<f64>() / values.len() as f64);
+        let ma = moving_average(returns, CONVERGENCE_WINDOW);
+        let reaching =
+            thresholds.iter().map(|&t| (t, ma.iter().position(|&v| v >= t).map(|k| k + CONVERGENCE_WINDOW))).collect();
+        RunMetrics {
+            episodes: returns.len(),
+            mean_return: mean(returns),
+            last_100: mean(&returns[returns.len().saturating_sub(LAST_EPISODES)..]),
+            peak: peak(&ma, CONVERGENCE_WINDOW),
+            eval_return: evaluations.last().map(|&(_, m)| m),
+            reaching,
+        }
     }
 
-    /// Whether the interval excludes zero: the only case a report calls a difference real.
-    pub fn excludes_zero(&self) -> bool {
-        self.low > 0.0 || self.high < 0.0
+    /// The run's value of `metric`. A threshold never reached counts as one episode past the run's
+    /// end: a lower bound of the real count, which ranks it behind every run that got there.
+    pub fn value(&self, metric: Metric) -> Option<f64> {
+        match metric {
+            Metric::MeanReturn => self.mean_return,
+            Metric::Last100 => self.last_100,
+            Metric::PeakReturn => self.peak.map(|c| c.value),
+            Metric::PeakEpisode => self.peak.map(|c| c.episode as f64),
+            Metric::EvalReturn => self.eval_return,
+            Metric::EpisodesTo(t) => {
+                let (_, first) = self.reaching.iter().find(|(x, _)| *x == t)?;
+                Some(first.map_or(self.episodes as f64 + 1.0, |e| e as f64))
+            }
+        }
+    }
+
+    /// Whether the run never reached threshold `t` (for "never" in the tables).
+    pub fn never_reached(&self, t: f64) -> bool {
+        self.reaching.iter().any(|&(x, first)| x == t && first.is_none())
     }
 }
 
@@ -143,16 +158,20 @@ mod tests {
     use super::*;
 
     #[test]
-    fn a_paired_interval_excludes_zero_only_when_every_seed_agrees() {
-        // All five differences positive: every resampled median is positive.
-        let all = PairedDifference::of(&[3.0, 1.0, 4.0, 1.0, 5.0], 0).unwrap();
-        assert_eq!((all.pairs, all.median), (5, 3.0));
-        assert!(all.low >= 1.0 && all.high <= 5.0 && all.excludes_zero(), "{all:?}");
-        // Mixed signs: the interval spans zero.
-        let mixed = PairedDifference::of(&[3.0, -2.0, 4.0, -1.0, 0.5], 0).unwrap();
-        assert!(mixed.low < 0.0 && mixed.high > 0.0 && !mixed.excludes_zero(), "{mixed:?}");
-        assert_eq!(PairedDifference::of(&[3.0, -2.0, 4.0, -1.0, 0.5], 0), Some(mixed), "reproducible");
-        assert_eq!(PairedDifference::of(&[], 0), None);
+    fn run_metrics_of_a_hand_made_curve() {
+        // 60 episodes of 0 then 60 of 300: the 50-episode mean first reaches 150 at episode 85 (25 of
+        // 300 in the window), 300 at episode 110; 400 never.
+        let returns: Vec<f64> = (0..120).map(|k| if k < 60 { 0.0 } else { 300.0 }).collect();
+        let m = RunMetrics::of(&returns, &[(50, 10.0), (100, 250.0)], &[150.0, 300.0, 400.0]);
+        assert_eq!((m.episodes, m.mean_return, m.last_100), (120, Some(150.0), Some(180.0)));
+        assert_eq!(m.peak, Some(Convergence { episode: 110, value: 300.0 }));
+        assert_eq!(m.value(Metric::EvalReturn), Some(250.0));
+        assert_eq!(m.value(Metric::EpisodesTo(150.0)), Some(85.0));
+        assert_eq!(m.value(Metric::EpisodesTo(300.0)), Some(110.0));
+        assert_eq!(m.value(Metric::EpisodesTo(400.0)), Some(121.0), "never: one past the end");
+        assert!(m.never_reached(400.0) && !m.never_reached(300.0));
+        assert_eq!(m.value(Metric::EpisodesTo(1.0)), None, "not a threshold of the cell");
+        assert_eq!(RunMetrics::of(&[], &[], &[]).mean_return, None);
     }
 
     #[test]
