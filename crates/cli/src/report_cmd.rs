@@ -335,6 +335,18 @@ impl StateGrid {
     }
 }
 
+/// Writes a complete run folder `name` under `dir` with these returns (for the report's tests).
+#[cfg(test)]
+pub(crate) fn write_hand_made_run(dir: &Path, name: &str, returns: &[f64]) {
+    let folder = run_dir(dir, name);
+    std::fs::create_dir_all(&folder).unwrap();
+    let rows: String = returns.iter().enumerate().map(|(k, r)| format!("{},{},{r}\n", k + 1, k + 1)).collect();
+    std::fs::write(folder.join(EPISODES_FILE), format!("episode,env_steps,env_return\n{rows}")).unwrap();
+    let episodes = returns.len() as u64;
+    let run = CompletedRun { episodes, env_steps: episodes, updates: 36, wall_seconds: 1.0, resumes: 0 };
+    std::fs::write(folder.join("summary.json"), serde_json::to_vec(&run).unwrap()).unwrap();
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -348,12 +360,8 @@ mod tests {
         // Seed k returns 0 until its plateau starts after episode p, then v: the 50-episode average first
         // peaks at episode p + 50 with value v. Seed 3 never finished.
         for (seed, p, v) in [(0, 10, 100.0), (1, 20, 200.0), (2, 30, 150.0)] {
-            let folder = run_dir(dir.path(), &format!("Car-asr-seed{seed}"));
-            std::fs::create_dir_all(&folder).unwrap();
-            let rows: String = (1..=100).map(|e| format!("{e},{e},{}\n", if e > p { v } else { 0.0 })).collect();
-            std::fs::write(folder.join("episodes.csv"), format!("episode,env_steps,env_return\n{rows}")).unwrap();
-            let run = CompletedRun { episodes: 100, env_steps: 100, updates: 36, wall_seconds: 1.0, resumes: 0 };
-            std::fs::write(folder.join("summary.json"), serde_json::to_vec(&run).unwrap()).unwrap();
+            let returns: Vec<f64> = (1..=100).map(|e| if e > p { v } else { 0.0 }).collect();
+            write_hand_made_run(dir.path(), &format!("Car-asr-seed{seed}"), &returns);
         }
         let text = std::fs::read_to_string(report(dir.path()).unwrap()).unwrap();
         let row =

@@ -437,6 +437,35 @@ mod tests {
     }
 
     #[test]
+    fn a_table_whose_kind_changes_is_replaced_and_comparisons_name_real_arms() {
+        let dir = tempfile::tempdir().unwrap();
+        std::fs::write(dir.path().join("base.toml"), BASE).unwrap();
+        let cell = "[[cells]]\nlabel = \"c\"\nconfig = \"base.toml\"\nstrategies = [\"sum\", \"select\"]\n\
+                    thresholds = [475.0]\noverrides = { strategy = { kind = \"sum\", weights = [1.0, 0.0] } }\n";
+        let experiment = ExperimentConfig::from_toml(&format!(
+            "seeds = [0]\noverrides = {{ train = {{ eval_every = 50 }} }}\n{cell}\
+             [[comparisons]]\na = \"c/select\"\nb = \"c/sum\"\nmetric = \"episodes_to:475\"\n"
+        ))
+        .unwrap();
+        let runs = experiment.plan(dir.path()).unwrap();
+        // The base's select table (lr = 0.005) is replaced, not merged: sum has no lr.
+        assert_eq!(runs[0].config.strategy, StrategyConfig::Sum { weights: Some(vec![1.0, 0.0]), scale: 1.0 });
+        assert_eq!(runs[0].config.train.eval_every, 50, "experiment-wide overrides reach every run");
+        assert_eq!(experiment.comparison_metric(&experiment.comparisons[0]), Ok(Metric::EpisodesTo(475.0)));
+        let with = |comparison: &str| ExperimentConfig::from_toml(&format!("seeds = [0]\n{cell}{comparison}"));
+        let cases = [
+            ("[[comparisons]]\na = \"c/asr\"\nb = \"c/sum\"", "names no arm"),
+            ("[[comparisons]]\na = \"c/sum\"\nb = \"c/sum\"", "against itself"),
+            ("[[comparisons]]\na = \"c/select\"\nb = \"c/sum\"\nmetric = \"auc\"", "unknown metric"),
+            ("[[comparisons]]\na = \"c/select\"\nb = \"c/sum\"\nmetric = \"episodes_to:200\"", "thresholds"),
+        ];
+        for (comparison, expected) in cases {
+            let error = with(comparison).unwrap_err().to_string();
+            assert!(error.contains(expected), "{comparison}\n→ {error}");
+        }
+    }
+
+    #[test]
     fn a_missing_base_config_names_the_cell_and_the_path() {
         let experiment = ExperimentConfig::from_toml(
             "seeds = [0]\n[[cells]]\nlabel = \"a\"\nconfig = \"nope.toml\"\nstrategies = [\"none\"]",

@@ -261,3 +261,26 @@ fn updates_per_environment_step_follow_the_replay_ratio() {
         assert!((updates - expected as i64).abs() <= 1, "replay_ratio {ratio}: {updates} updates, expected {expected}");
     }
 }
+
+#[test]
+fn greedy_evaluation_leaves_training_untouched_and_plays_without_exploration() {
+    let plain = cartpole(r#"kind = "select""#, r#""paper-cartpole""#, 3000);
+    let mut evaluated = plain.clone();
+    evaluated.train.eval_every = 5;
+    evaluated.train.eval_episodes = 3;
+    let dir = tempfile::tempdir().unwrap();
+    let mut trainer = Trainer::new(evaluated).unwrap();
+    trainer.write_to(dir.path(), false).unwrap();
+    trainer.run(|_| {}).unwrap();
+    let mut weights = Vec::new();
+    trainer.agent().policy_weights(&mut weights);
+    assert_eq!(weights_after(plain), (weights, trainer.returns().to_vec()), "evaluation draws nothing of training's");
+    let path = dir.path().join(rewardmux_learn::evaluation::EVALUATION_FILE);
+    let means = rewardmux_learn::evaluation::read_evaluation_means(&path).unwrap();
+    let expected: Vec<u64> = (1..).map(|k| 5 * k).take_while(|&e| e <= trainer.returns().len() as u64).collect();
+    assert_eq!(means.iter().map(|m| m.0).collect::<Vec<_>>(), expected, "one evaluation every 5 episodes");
+    // Greedy and freshly seeded each time: the same policy gives the same returns.
+    let again = trainer.evaluate().unwrap();
+    assert_eq!(again, trainer.evaluate().unwrap());
+    assert!(means.iter().all(|m| m.1 >= 1.0), "{means:?}");
+}
