@@ -9,8 +9,8 @@
 use std::fmt::Write as _;
 
 use anyhow::Result;
-use rewardmux_learn::experiment::{Comparison, ExperimentConfig, Metric};
-use rewardmux_learn::metrics::Spread;
+use rewardmux_learn::experiment::{Comparison, ExperimentConfig};
+use rewardmux_learn::metrics::{Metric, Spread};
 use rewardmux_learn::stats::{HodgesLehmann, Wilcoxon, hodges_lehmann, holm, sign_test, smallest_wilcoxon_p, wilcoxon};
 
 use crate::report_cmd::{Cells, StrategyResult, spread_text};

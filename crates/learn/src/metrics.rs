@@ -2,8 +2,6 @@
 
 use serde::Serialize;
 
-use crate::experiment::Metric;
-
 /// Episodes in the moving average (the paper: "the averaged total reward over the past 50 episodes").
 pub const CONVERGENCE_WINDOW: usize = 50;
 
@@ -90,6 +88,63 @@ impl Spread {
         let sorted = sorted(values);
         let at = |q| quantile_of_sorted(&sorted, q);
         Some(Spread { q1: at(0.25)?, median: at(0.5)?, q3: at(0.75)? })
+    }
+}
+
+/// What a run is measured by in a paired comparison.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Metric {
+    /// Mean environment return over every episode of the budget (the area under the learning curve).
+    MeanReturn,
+    /// Mean return of the last 100 episodes.
+    Last100,
+    /// The paper's converged return: the 50-episode moving average's peak.
+    PeakReturn,
+    /// The paper's episodes to convergence: where that peak first is.
+    PeakEpisode,
+    /// The last greedy evaluation's mean return.
+    EvalReturn,
+    /// The first episode whose 50-episode mean reaches this return.
+    EpisodesTo(f64),
+}
+
+impl Metric {
+    /// Parses a name as [`Comparison::metric`] documents it.
+    pub fn parse(name: &str) -> Result<Self, String> {
+        Ok(match name {
+            "mean_return" => Metric::MeanReturn,
+            "last_100" => Metric::Last100,
+            "peak_return" => Metric::PeakReturn,
+            "peak_episode" => Metric::PeakEpisode,
+            "eval_return" => Metric::EvalReturn,
+            _ => match name.strip_prefix("episodes_to:").map(str::parse::<f64>) {
+                Some(Ok(t)) if t.is_finite() => Metric::EpisodesTo(t),
+                _ => {
+                    return Err(format!(
+                        "unknown metric {name:?} (known: mean_return, last_100, peak_return, peak_episode, \
+                         eval_return, episodes_to:T)"
+                    ));
+                }
+            },
+        })
+    }
+
+    /// Whether a smaller value is better (episode counts).
+    pub fn lower_is_better(self) -> bool {
+        matches!(self, Metric::PeakEpisode | Metric::EpisodesTo(_))
+    }
+}
+
+impl std::fmt::Display for Metric {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Metric::MeanReturn => write!(f, "mean return over the budget"),
+            Metric::Last100 => write!(f, "mean return of the last 100 episodes"),
+            Metric::PeakReturn => write!(f, "peak 50-episode mean"),
+            Metric::PeakEpisode => write!(f, "episode of the peak"),
+            Metric::EvalReturn => write!(f, "last greedy evaluation"),
+            Metric::EpisodesTo(t) => write!(f, "episodes to a 50-episode mean ≥ {t}"),
+        }
     }
 }
 
