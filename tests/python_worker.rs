@@ -228,3 +228,39 @@ fn the_library_call_trains_a_users_own_environment_factory() {
     finish(learner, Duration::from_secs(60), "the learner");
     assert!(returns(&dir.path().join("run")).len() >= 30);
 }
+
+#[test]
+fn a_raising_signal_or_a_diverging_environment_drops_transitions_and_never_kills_the_worker() {
+    let dir = tempfile::tempdir().unwrap();
+    let (learner, url) = learner(dir.path(), &format!("{CARTPOLE}budget = {{ episodes = 30 }}\n"));
+    // Every 40th step the environment returns an absurd observation (a simulator blowing up) and a NaN
+    // reward; the cart-position signal raises on a positive position. Before, the first was sent,
+    // refused with INVALID_ARGUMENT and the worker exited; the second killed it.
+    let script = format!(
+        "import gymnasium as gym, math\n\
+         from rewardmux_worker import WorkerOptions, run_worker\n\
+         class Diverging(gym.Wrapper):\n\
+         \x20   steps = 0\n\
+         \x20   def step(self, action):\n\
+         \x20       obs, reward, terminated, truncated, info = self.env.step(action)\n\
+         \x20       Diverging.steps += 1\n\
+         \x20       if Diverging.steps % 40 == 0:\n\
+         \x20           obs = obs.copy(); obs[1] = 1e30; reward = math.nan\n\
+         \x20       return obs, reward, terminated, truncated, info\n\
+         def position(o):\n\
+         \x20   if o[0] > 0.0:\n\
+         \x20       raise ValueError('right of centre')\n\
+         \x20   return -abs(float(o[0]))\n\
+         counters = run_worker(WorkerOptions(learner={url:?}, env=lambda: Diverging(gym.make('CartPole-v1')),\n\
+         \x20   env_id='diverging', signals=[('cart_position', position), ('pole_angle', lambda o: -abs(float(o[2])))]))\n\
+         print('skipped', counters.skipped_nonfinite, 'episodes', counters.episodes)\n"
+    );
+    let output = python().arg("-c").arg(script).output().unwrap();
+    assert!(output.status.success(), "{}", text(&output));
+    let out = text(&output);
+    let skipped: u64 = out.split("skipped ").nth(1).unwrap().split_whitespace().next().unwrap().parse().unwrap();
+    assert!(skipped > 0, "{out}");
+    assert!(out.contains("signal 'cart_position' raised ValueError('right of centre')"), "logged once: {out}");
+    finish(learner, Duration::from_secs(60), "the learner");
+    assert!(returns(&dir.path().join("run")).len() >= 30, "the run reached its budget");
+}

@@ -3,48 +3,18 @@
 
 mod support;
 
-use std::path::Path;
 use std::process::Stdio;
 use std::time::{Duration, Instant};
 
-use support::{Proc, bin, http_get, metrics_host, parse_openmetrics, runtime, serving, spawn_announcing, wait_for};
+use support::{
+    CONFIG, Proc, batch, bin, http_get, learner, learner_at, metrics_host, parse_openmetrics, runtime, serving,
+    spawn_announcing, wait_for,
+};
 
 use rewardmux_proto::v1;
 use rewardmux_proto::v1::learner_client::LearnerClient;
+use rewardmux_service::auth::with_worker_secret;
 use tonic::Code;
-
-const CONFIG: &str = r#"
-signals = "paper-cartpole"
-[env]
-id = "CartPole-v1"
-[agent]
-kind = "dqn"
-hidden = [32, 32]
-[strategy]
-kind = "select"
-[train]
-budget = { steps = 100000000 }
-"#;
-
-/// Starts a fresh learner on a free loopback port; returns it and its URL.
-fn learner(dir: &Path, extra: &[&str]) -> (Proc, String) {
-    learner_at(dir, "127.0.0.1:0", false, extra)
-}
-
-/// Starts a learner on `listen` with the run folder `dir` (continued from its checkpoint when `resume`).
-fn learner_at(dir: &Path, listen: &str, resume: bool, extra: &[&str]) -> (Proc, String) {
-    let config = dir.join("config-in.toml");
-    std::fs::write(&config, CONFIG).unwrap();
-    let mut cmd = bin();
-    cmd.args(["learner", "--listen", listen, "--checkpoint-every", "200", "--config"]).arg(&config);
-    if resume {
-        cmd.arg("--resume").arg(dir);
-    } else {
-        cmd.arg("--run-dir").arg(dir);
-    }
-    let (child, addr) = spawn_announcing(cmd.args(extra), &["listening on "]);
-    (child, format!("http://{}", addr[0]))
-}
 
 fn worker(url: &str, name: &str) -> Proc {
     Proc(
@@ -153,23 +123,6 @@ fn a_killed_learner_resumes_and_workers_reconnect() {
     });
 }
 
-fn batch(worker_id: u32, n: usize) -> v1::TransitionBatch {
-    v1::TransitionBatch {
-        worker_id,
-        len: n as u32,
-        obs: vec![0.01; 4 * n],
-        action: vec![1.0; n],
-        reward: vec![1.0; n],
-        next_obs: vec![0.02; 4 * n],
-        terminated: vec![false; n],
-        truncated: vec![false; n],
-        phi: vec![-0.1; 2 * n],
-        next_phi: vec![-0.2; 2 * n],
-        weights_version: vec![1; n],
-        episodes: vec![],
-    }
-}
-
 #[test]
 fn malformed_batches_are_rejected_with_the_right_code_and_change_nothing() {
     let dir = tempfile::tempdir().unwrap();
@@ -189,6 +142,7 @@ fn malformed_batches_are_rejected_with_the_right_code_and_change_nothing() {
         (
             "empty episode",
             |b| {
+                b.terminated[1] = true;
                 b.episodes.push(v1::EpisodeSummary { env_return: 0.0, length: 0, weights_version: 1, exploration: 0.0 })
             },
             Code::InvalidArgument,
@@ -197,16 +151,16 @@ fn malformed_batches_are_rejected_with_the_right_code_and_change_nothing() {
     ];
     runtime().block_on(async {
         let mut client = LearnerClient::connect(url.clone()).await.unwrap();
-        let id = client
+        let registration = client
             .register(v1::RegisterRequest { name: "probe".into(), num_envs: 1, ..Default::default() })
             .await
             .unwrap()
-            .into_inner()
-            .worker_id;
+            .into_inner();
+        let (id, secret) = (registration.worker_id, registration.worker_secret);
         for (i, (what, breaker, code, message)) in cases.iter().enumerate() {
             let mut b = batch(id, 2);
             breaker(&mut b);
-            let err = match client.stream_transitions(tokio_stream::iter(vec![b])).await {
+            let err = match client.stream_transitions(with_worker_secret(tokio_stream::iter(vec![b]), &secret)).await {
                 Ok(mut acks) => acks.get_mut().message().await.expect_err(what),
                 Err(e) => e,
             };
@@ -217,7 +171,8 @@ fn malformed_batches_are_rejected_with_the_right_code_and_change_nothing() {
             assert_eq!(s.rejected_batches, i as u64 + 1);
         }
         // The learner keeps serving: a good batch goes in.
-        let mut acks = client.stream_transitions(tokio_stream::iter(vec![batch(id, 3)])).await.unwrap().into_inner();
+        let good = with_worker_secret(tokio_stream::iter(vec![batch(id, 3)]), &secret);
+        let mut acks = client.stream_transitions(good).await.unwrap().into_inner();
         assert_eq!(acks.message().await.unwrap().unwrap().accepted, 3);
         let s = wait_for(&url, Duration::from_secs(10), "the good batch in replay", |s| s.replay_len == 3).await;
         assert_eq!(s.env_steps, 3);

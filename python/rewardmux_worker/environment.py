@@ -6,6 +6,7 @@ and the episode bookkeeping the learner's ``episodes.csv`` needs.
 
 from __future__ import annotations
 
+import logging
 from typing import Callable, Sequence
 
 import gymnasium as gym
@@ -13,6 +14,8 @@ import numpy as np
 
 from .policy import Draws
 from .proto import rewardmux_pb2 as v1
+
+log = logging.getLogger("rewardmux_worker")
 
 #: A named shaping potential φ of one observation (a float32 array of the observation's width).
 Signal = tuple[str, Callable[[np.ndarray], float]]
@@ -43,12 +46,22 @@ def environment_shape(env_id: str, envs: gym.vector.VectorEnv, signals: Sequence
 
 
 def potentials(signals: Sequence[Signal], obs: np.ndarray) -> np.ndarray:
-    """φ of every signal at each of the K observations, ``K × n`` float32."""
+    """φ of every signal at each of the K observations, ``K × n`` float32. A signal that raises gives
+    NaN there (logged once per signal), so that transition is dropped and counted, and the worker lives."""
     out = np.empty((len(obs), len(signals)), dtype=np.float32)
     for k, o in enumerate(obs):
-        for i, (_, phi) in enumerate(signals):
-            out[k, i] = phi(o)
+        for i, (name, phi) in enumerate(signals):
+            try:
+                out[k, i] = phi(o)
+            except Exception as error:  # noqa: BLE001 (a user's function may raise anything)
+                if name not in _FAILED_SIGNALS:
+                    _FAILED_SIGNALS.add(name)
+                    log.warning("signal %r raised %r; its transitions are dropped", name, error)
+                out[k, i] = np.nan
     return out
+
+
+_FAILED_SIGNALS: set[str] = set()
 
 
 class Columns:
@@ -107,15 +120,24 @@ class Columns:
 
 
 class EnvironmentLoop:
-    """Act → step K copies → drop transitions whose φ is not finite → columns → episode ends."""
+    """Act → step K copies → drop transitions with a value that is not finite or beyond the run's
+    ``max_abs_value`` → columns → episode ends (a dropped ending transition drops its episode's summary,
+    as the Rust loop does: the learner accepts at most one summary per episode-ending transition)."""
 
-    def __init__(self, envs: gym.vector.VectorEnv, signals: Sequence[Signal], actor, seed: int):
+    def __init__(
+        self,
+        envs: gym.vector.VectorEnv,
+        signals: Sequence[Signal],
+        actor,
+        seed: int,
+        max_abs_value: float = float("inf"),
+    ):
         self.envs, self.signals, self.actor = envs, list(signals), actor
+        self.max_abs_value = np.float32(max_abs_value)
         self.draws = Draws(np.random.default_rng(seed ^ 0xAC70))
         obs, _ = envs.reset(seed=seed)  # copy k starts from seed + k, as the Rust copies
         self.obs = self._flat(obs)
         self.phi = potentials(self.signals, self.obs)
-        self.phi_finite = bool(np.isfinite(self.phi).all())
         self.returns = np.zeros(envs.num_envs)
         self.lengths = np.zeros(envs.num_envs, dtype=np.int64)
         self.skipped_nonfinite = 0
@@ -145,24 +167,36 @@ class EnvironmentLoop:
         next_phi = potentials(self.signals, next_obs)
         wire_actions = np.asarray(actions, dtype=np.float32).reshape(len(obs), -1)
         fields = (self.obs, wire_actions, reward, next_obs, terminated, truncated, self.phi, next_phi, version)
-        next_finite = bool(np.isfinite(next_phi).all())
-        if self.phi_finite and next_finite:
+        keep = self._in_bounds(self.obs, next_obs, reward, self.phi, next_phi)
+        if keep.all():
             columns.add(slice(None), *fields)
         else:
-            # A transition whose potential is not finite is never trained on; it is counted.
-            keep = np.isfinite(self.phi).all(axis=1) & np.isfinite(next_phi).all(axis=1)
+            # A transition with a value out of bounds (or not finite) is never trained on; it is counted.
             self.skipped_nonfinite += int((~keep).sum())
             columns.add(keep, *fields)
         self.returns += reward
         self.lengths += 1
         # φ(s) of the next step is this step's φ(s′), except where a copy was reset.
-        self.obs, self.phi, self.phi_finite = obs, next_phi, next_finite
+        self.obs, self.phi = obs, next_phi
         if any_done:
-            self._end_episodes(done, columns, version)
+            # An episode is reported only when its last transition is sent and its return is a number.
+            self._end_episodes(done & keep & np.isfinite(self.returns), done, columns, version)
         return len(obs)
 
-    def _end_episodes(self, done: np.ndarray, columns: Columns, version: int) -> None:
+    def _in_bounds(self, *columns: np.ndarray) -> np.ndarray:
+        """Per copy, whether every value of its row in every column is within the bound (NaN is not)."""
+        keep = np.ones(self.envs.num_envs, dtype=bool)
+        for column in columns:
+            rows = np.abs(np.asarray(column, dtype=np.float32).reshape(self.envs.num_envs, -1))
+            keep &= (rows <= self.max_abs_value).all(axis=1)
+        return keep
+
+    def _end_episodes(self, reported: np.ndarray, done: np.ndarray, columns: Columns, version: int) -> None:
         for k in np.flatnonzero(done):
+            if not reported[k]:
+                self.actor.exploration.end_episode(int(k))
+                self.returns[k], self.lengths[k] = 0.0, 0
+                continue
             summary = v1.EpisodeSummary(
                 env_return=float(self.returns[k]),
                 length=int(self.lengths[k]),
@@ -174,4 +208,3 @@ class EnvironmentLoop:
             self.returns[k], self.lengths[k] = 0.0, 0
         self.phi = self.phi.copy()
         self.phi[done] = potentials(self.signals, self.obs[done])
-        self.phi_finite = bool(np.isfinite(self.phi).all())

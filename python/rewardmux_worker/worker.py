@@ -27,6 +27,8 @@ log = logging.getLogger("rewardmux_worker")
 
 #: Batches sent and not yet acknowledged: the learner acks a batch once its rate limiter admitted it.
 BATCHES_IN_FLIGHT = 2
+#: The metadata key carrying the registration secret on the worker's streams (as in crates/service/src/auth.rs).
+WORKER_SECRET_HEADER = "x-rewardmux-worker-secret"
 #: The learner's message limit (``MAX_MESSAGE_BYTES`` in ``crates/service/src/transport.rs``).
 MAX_MESSAGE_BYTES = 16 << 20
 #: Codes a retry cannot fix: a wrong token, an environment the run cannot use, a malformed batch.
@@ -195,6 +197,8 @@ def _act(options: WorkerOptions, counters: Counters, stub, metadata, registratio
     copies = options.num_envs or config.get("train", {}).get("num_envs", 1)
     envs = make_vector_env(options.env, copies, config["env"].get("max_episode_steps"))
     actor = Actor(config["agent"], registration.obs_dim, envs.single_action_space, copies)
+    # The registration's secret proves on each stream that this worker is the one that registered.
+    metadata = [*metadata, (WORKER_SECRET_HEADER, registration.worker_secret)]
     try:
         weights = _Weights(stub.WatchWeights(v1.WatchWeightsRequest(worker_id=registration.worker_id), metadata=metadata))
     except (grpc.RpcError, StopIteration) as error:
@@ -205,9 +209,10 @@ def _act(options: WorkerOptions, counters: Counters, stub, metadata, registratio
         return "finished"
     version = weights.latest.version
     actor.policy.load(weights.latest.params)
-    loop = EnvironmentLoop(envs, options.signals, actor, registration.seed)
+    loop = EnvironmentLoop(envs, options.signals, actor, registration.seed, registration.max_abs_value or float("inf"))
     outbox = _Outbox(stub, metadata)
-    limit = max(1, min(options.batch_transitions, registration.max_batch_transitions) - (copies - 1))
+    # As the Rust worker: as asked, but one more step of every copy never takes a batch past the limit.
+    limit = max(1, min(options.batch_transitions, registration.max_batch_transitions - (copies - 1)))
     columns = loop.columns(limit)
     while not (outbox.over.is_set() or weights.ended.is_set() or options.stop.is_set()):
         newest = weights.newest()

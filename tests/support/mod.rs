@@ -5,6 +5,7 @@
 
 use std::collections::{BTreeMap, BTreeSet};
 use std::io::{BufRead, BufReader, Read, Write};
+use std::path::Path;
 use std::process::{Child, Command, Output, Stdio};
 use std::time::{Duration, Instant};
 
@@ -142,4 +143,56 @@ pub async fn wait_for(
 
 pub fn runtime() -> tokio::runtime::Runtime {
     tokio::runtime::Builder::new_current_thread().enable_all().build().unwrap()
+}
+
+/// A CartPole selection run with a budget no test reaches.
+pub const CONFIG: &str = r#"
+signals = "paper-cartpole"
+[env]
+id = "CartPole-v1"
+[agent]
+kind = "dqn"
+hidden = [32, 32]
+[strategy]
+kind = "select"
+[train]
+budget = { steps = 100000000 }
+"#;
+
+/// Starts a fresh learner on a free loopback port; returns it and its URL.
+pub fn learner(dir: &Path, extra: &[&str]) -> (Proc, String) {
+    learner_at(dir, "127.0.0.1:0", false, extra)
+}
+
+/// Starts a learner on `listen` with the run folder `dir` (continued from its checkpoint when `resume`).
+pub fn learner_at(dir: &Path, listen: &str, resume: bool, extra: &[&str]) -> (Proc, String) {
+    let config = dir.join("config-in.toml");
+    std::fs::write(&config, CONFIG).unwrap();
+    let mut cmd = bin();
+    cmd.args(["learner", "--listen", listen, "--checkpoint-every", "200", "--config"]).arg(&config);
+    if resume {
+        cmd.arg("--resume").arg(dir);
+    } else {
+        cmd.arg("--run-dir").arg(dir);
+    }
+    let (child, addr) = spawn_announcing(cmd.args(extra), &["listening on "]);
+    (child, format!("http://{}", addr[0]))
+}
+
+/// A well-formed batch of `n` CartPole transitions (no episode ends) of worker `worker_id`.
+pub fn batch(worker_id: u32, n: usize) -> v1::TransitionBatch {
+    v1::TransitionBatch {
+        worker_id,
+        len: n as u32,
+        obs: vec![0.01; 4 * n],
+        action: vec![1.0; n],
+        reward: vec![1.0; n],
+        next_obs: vec![0.02; 4 * n],
+        terminated: vec![false; n],
+        truncated: vec![false; n],
+        phi: vec![-0.1; 2 * n],
+        next_phi: vec![-0.2; 2 * n],
+        weights_version: vec![1; n],
+        episodes: vec![],
+    }
 }

@@ -114,6 +114,11 @@ pub struct TrainConfig {
     /// Episodes per greedy evaluation, on one environment copy seeded apart from training's, the same
     /// starts at every evaluation.
     pub eval_episodes: u64,
+    /// Largest magnitude an observation, reward or potential φ may have: acting drops a transition
+    /// beyond it (counted with the non-finite ones) and the learner refuses a batch that holds one.
+    /// Finite but absurd values (a diverging simulator) otherwise overflow the networks. 1e6 is far
+    /// above every built-in environment's values.
+    pub max_abs_value: f64,
 }
 
 impl Default for TrainConfig {
@@ -128,6 +133,7 @@ impl Default for TrainConfig {
             num_envs: 1,
             eval_every: 0,
             eval_episodes: 10,
+            max_abs_value: 1e6,
         }
     }
 }
@@ -242,6 +248,10 @@ impl RunConfig {
         }
         if self.train.num_envs == 0 {
             return bad("num_envs must be at least 1".into());
+        }
+        let bound = self.train.max_abs_value;
+        if !(bound > 0.0 && bound <= f64::from(f32::MAX)) {
+            return bad(format!("max_abs_value {bound} must be positive and at most {:e}", f32::MAX));
         }
         if self.train.eval_every > 0 && self.train.eval_episodes == 0 {
             return bad("eval_episodes must be at least 1 when eval_every is set".into());

@@ -1,6 +1,9 @@
 //! The one acting path: act with the policy and exploration → step K environment copies → drop
-//! transitions whose φ is not finite → hand the rest to an [`Adder`] as columns → end episodes. The
-//! in-process trainer and the remote worker both run it; only their adder and variable source differ.
+//! transitions with a value that is not finite or exceeds the run's bound (`train.max_abs_value`) →
+//! hand the rest to an [`Adder`] as columns → end episodes. The in-process trainer and the remote
+//! worker both run it; only their adder and variable source differ. A dropped transition that ends an
+//! episode drops that episode's summary too, so every summary a learner receives closes an episode
+//! whose last transition it receives (the learner accepts at most one summary per ending transition).
 
 use rand_chacha::ChaCha8Rng;
 use rewardmux_envs::{Env, VecEnv};
@@ -17,7 +20,7 @@ pub struct ActingState {
     pub exploration: Exploration,
     /// The actor's random stream.
     pub rng: ChaCha8Rng,
-    /// Transitions dropped because a φ was not finite.
+    /// Transitions dropped because a value was not finite or out of bounds.
     pub skipped_nonfinite: u64,
 }
 
@@ -30,6 +33,8 @@ pub struct EnvironmentLoop {
     version: u64,
     kept: TransitionBuffer,
     skipped_nonfinite: u64,
+    max_abs_value: f32,
+    row_ok: Vec<bool>,
 }
 
 impl std::fmt::Debug for EnvironmentLoop {
@@ -50,7 +55,16 @@ impl EnvironmentLoop {
             version,
             kept: TransitionBuffer::default(),
             skipped_nonfinite: 0,
+            max_abs_value: f32::INFINITY,
+            row_ok: Vec::new(),
         }
+    }
+
+    /// Drops transitions with an observation, reward or potential of magnitude above `bound` (the
+    /// learner refuses such a batch whole).
+    pub fn with_max_abs_value(mut self, bound: f32) -> Self {
+        self.max_abs_value = bound;
+        self
     }
 
     /// One step of every copy; returns the number of environment steps taken (K).
@@ -67,15 +81,29 @@ impl EnvironmentLoop {
             phi: &step.phi,
             next_phi: &step.next_phi,
         };
-        if step.phi_finite.iter().all(|&finite| finite) {
+        let bound = self.max_abs_value;
+        let copies = step.reward.len();
+        // |NaN| ≤ bound is false, so this also refuses what is not finite.
+        let row_in_bounds = |column: &[f32], t: usize| {
+            let width = column.len() / copies;
+            column[t * width..(t + 1) * width].iter().all(|v| v.abs() <= bound)
+        };
+        self.row_ok.clear();
+        self.row_ok.extend((0..copies).map(|t| {
+            step.phi_finite[t]
+                && [&step.obs[..], &step.next_obs, &step.phi, &step.next_phi, &step.reward]
+                    .iter()
+                    .all(|column| row_in_bounds(column, t))
+        }));
+        if self.row_ok.iter().all(|&ok| ok) {
             adder.add(&transitions, self.version);
         } else {
-            // A transition whose potential is not finite is never trained on; it is counted.
+            // A transition with a value out of bounds is never trained on; it is counted.
             self.kept.clear();
-            for (t, _) in step.phi_finite.iter().enumerate().filter(|(_, finite)| **finite) {
+            for (t, _) in self.row_ok.iter().enumerate().filter(|(_, ok)| **ok) {
                 self.kept.push_row(&transitions, t);
             }
-            self.skipped_nonfinite += step.phi_finite.iter().filter(|finite| !**finite).count() as u64;
+            self.skipped_nonfinite += self.row_ok.iter().filter(|ok| !**ok).count() as u64;
             if !self.kept.view().is_empty() {
                 adder.add(&self.kept.view(), self.version);
             }
@@ -83,7 +111,10 @@ impl EnvironmentLoop {
         for &(k, env_return, length) in &step.finished {
             let exploration = self.actor.exploration.level();
             self.actor.end_episode(k);
-            adder.end_episode(EpisodeEnd { env_return, length, exploration, weights_version: self.version });
+            // Reported only when its last transition is sent and its return is a number.
+            if self.row_ok[k] && env_return.is_finite() {
+                adder.end_episode(EpisodeEnd { env_return, length, exploration, weights_version: self.version });
+            }
         }
         self.envs.len()
     }
@@ -110,7 +141,7 @@ impl EnvironmentLoop {
         &self.envs
     }
 
-    /// Transitions dropped so far because a φ was not finite.
+    /// Transitions dropped so far because a value was not finite or out of bounds.
     pub fn skipped_nonfinite(&self) -> u64 {
         self.skipped_nonfinite
     }

@@ -177,6 +177,16 @@ struct LearnerFlags {
     /// The PEM private key of --tls-cert.
     #[arg(long, requires = "tls_cert")]
     tls_key: Option<PathBuf>,
+    /// File holding an operator token: when given, Shutdown and Checkpoint need it, and the worker
+    /// token (--token-file) no longer suffices for them (else $REWARDMUX_ADMIN_TOKEN, else none).
+    #[arg(long)]
+    admin_token_file: Option<PathBuf>,
+    /// Most registered workers held at once; past it a registration is refused.
+    #[arg(long, default_value_t = 256)]
+    max_workers: usize,
+    /// Seconds a registered worker without an open stream is kept after it was last seen.
+    #[arg(long, default_value_t = 600)]
+    worker_idle_seconds: u64,
 }
 
 #[derive(Subcommand)]
@@ -283,6 +293,9 @@ fn learner(flags: LearnerFlags) -> anyhow::Result<()> {
         keep_checkpoints: flags.keep_checkpoints,
         tls: flags.tls_cert.zip(flags.tls_key),
         metrics_listen: flags.metrics_listen,
+        admin_token_file: flags.admin_token_file.as_deref(),
+        max_workers: flags.max_workers,
+        worker_idle: std::time::Duration::from_secs(flags.worker_idle_seconds),
     };
     service_cmd::learner(config, args)
 }

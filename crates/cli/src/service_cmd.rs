@@ -16,6 +16,9 @@ use rewardmux_proto::v1;
 use rewardmux_service::auth::load_token;
 use rewardmux_service::transport::{Client, learner_client};
 use rewardmux_worker::{TOKEN_ENV, cancel_on_signals, runtime, spawn_metrics};
+
+/// Where `rewardmux learner` reads the operator token from without --admin-token-file.
+const ADMIN_TOKEN_ENV: &str = "REWARDMUX_ADMIN_TOKEN";
 use tokio_stream::StreamExt;
 
 /// Runtime settings of `rewardmux learner` beyond the config.
@@ -36,6 +39,12 @@ pub struct LearnerArgs<'a> {
     pub tls: Option<(PathBuf, PathBuf)>,
     /// Where to serve Prometheus metrics, if anywhere.
     pub metrics_listen: Option<SocketAddr>,
+    /// File holding the operator token for Shutdown and Checkpoint.
+    pub admin_token_file: Option<&'a Path>,
+    /// Most registered workers held at once.
+    pub max_workers: usize,
+    /// How long a worker without a stream stays registered.
+    pub worker_idle: std::time::Duration,
 }
 
 /// Serves a learner until its budget, a `Shutdown` RPC or a signal.
@@ -47,6 +56,9 @@ pub fn learner(config: RunConfig, args: LearnerArgs<'_>) -> Result<()> {
     options.checkpoint_every = args.checkpoint_every;
     options.keep_checkpoints = args.keep_checkpoints;
     options.tls = args.tls;
+    options.admin_token = load_token(args.admin_token_file, ADMIN_TOKEN_ENV)?;
+    options.max_workers = args.max_workers;
+    options.worker_idle = args.worker_idle;
     runtime()?.block_on(async move {
         let cancel = cancel_on_signals();
         let running = start_learner(options, listen, cancel.clone()).await?;

@@ -96,6 +96,8 @@ pub struct Agent {
     encoding: ActionEncoding,
     policy: PolicyShape,
     updates: u64,
+    /// Updates whose Adam step was refused because a new value would not have been finite.
+    skipped_updates: u64,
     /// The update's buffers, made at the first update (for its batch size).
     work: Option<update::Workspace>,
 }
@@ -165,6 +167,7 @@ impl Agent {
             encoding,
             policy,
             updates: 0,
+            skipped_updates: 0,
             work: None,
         }
     }
@@ -181,9 +184,19 @@ impl Agent {
         self.store.flat().detach().narrow(0, 0, n as i64).copy_data(out, n);
     }
 
-    /// Updates done.
+    /// Updates done (skipped ones included: they consumed their batch).
     pub fn updates(&self) -> u64 {
         self.updates
+    }
+
+    /// Updates that changed nothing because their loss, gradient or step was not finite.
+    pub fn skipped_updates(&self) -> u64 {
+        self.skipped_updates
+    }
+
+    /// Whether every parameter is finite: nothing else is published or checkpointed.
+    pub fn all_finite(&self) -> bool {
+        self.store.all_finite()
     }
 
     /// How often each signal was the selector's choice in the updates since the last call (`select`
@@ -292,6 +305,7 @@ impl Agent {
             out.push(("asr/weights".into(), Tensor::from_slice(weights)));
         }
         out.push(("agent/updates".into(), Tensor::from_slice(&[self.updates as i64])));
+        out.push(("agent/skipped_updates".into(), Tensor::from_slice(&[self.skipped_updates as i64])));
         out
     }
 
@@ -305,6 +319,8 @@ impl Agent {
         let lacks = || LearnError::Checkpoint("checkpoint lacks agent/updates".into());
         let updates = tensors.get("agent/updates").ok_or_else(lacks)?;
         self.updates = updates.int64_value(&[0]) as u64;
+        // Checkpoints from before the update guard have no count: none was skipped then.
+        self.skipped_updates = tensors.get("agent/skipped_updates").map_or(0, |t| t.int64_value(&[0]) as u64);
         Ok(())
     }
 }

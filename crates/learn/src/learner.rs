@@ -180,6 +180,9 @@ impl Learner {
     /// Writes `agent.safetensors`, `replay.safetensors` and the sampler state into `dir` (which exists).
     /// Tensors are named so that PyTorch's `safetensors.torch.load_file` reads them (`q.0.weight`, …).
     pub fn save(&self, dir: &Path) -> Result<(), LearnError> {
+        if !self.agent.all_finite() {
+            return Err(LearnError::Checkpoint("a parameter is not finite: nothing is checkpointed".into()));
+        }
         Tensor::write_safetensors(&self.agent.named_tensors(), dir.join("agent.safetensors"))?;
         let (columns, terminated) = self.replay.columns();
         let mut replay: Vec<(String, Tensor)> =

@@ -194,12 +194,12 @@ impl ParamStore {
     }
 
     /// Backpropagates `loss` with autograd into the gradient and takes an Adam step (for losses
-    /// without a written-out backward).
-    pub fn minimize(&mut self, loss: &Tensor) {
+    /// without a written-out backward); returns whether the step was taken (see [`ParamStore::adam_step`]).
+    pub fn minimize(&mut self, loss: &Tensor) -> bool {
         self.flat.zero_grad();
         loss.backward();
         tch::no_grad(|| self.grad.copy_(&self.flat.grad()));
-        self.adam_step();
+        self.adam_step()
     }
 
     /// One Adam step with bias correction on the gradient the backward passes wrote:
@@ -208,29 +208,53 @@ impl ParamStore {
     /// One pass on the host over every parameter, with a copy of the gradient and the parameters out and
     /// of the parameters back: libtorch has no fused Adam that tch exposes, and its unfused form is
     /// seven passes over the parameters plus allocations, which cost as much as the matrix products.
-    pub fn adam_step(&mut self) {
-        self.steps += 1;
+    ///
+    /// The step is all or nothing: when any new moment or parameter would not be finite (a non-finite
+    /// or overflowing gradient, an absurd learning rate), nothing changes and it returns `false`, so
+    /// the parameters and moments never hold a NaN or an infinity that the next update would spread.
+    pub fn adam_step(&mut self) -> bool {
+        let steps = self.steps + 1;
         let AdamConfig { beta1, beta2, eps } = self.adam;
-        let bias1 = 1.0 - beta1.powi(self.steps as i32);
-        let bias2_sqrt = (1.0 - beta2.powi(self.steps as i32)).sqrt();
+        let bias1 = 1.0 - beta1.powi(steps as i32);
+        let bias2_sqrt = (1.0 - beta2.powi(steps as i32)).sqrt();
         let (scale, eps) = ((-bias2_sqrt / bias1) as f32, (eps * bias2_sqrt) as f32);
         let (beta1, beta2) = (beta1 as f32, beta2 as f32);
         let n = self.lr.len();
         let mut flat = self.flat.detach();
         self.grad.copy_data(&mut self.host_grad, n);
         flat.copy_data(&mut self.host_params, n);
-        let moments = self.exp_avg.iter_mut().zip(self.exp_avg_sq.iter_mut());
-        let rest = self.host_params.iter_mut().zip(self.host_grad.iter().zip(&self.lr));
         // Moments of parameters whose gradient stays zero (a dead ReLU unit) decay into subnormal
         // floats, which cost the CPU a hundred cycles per operation: they are flushed to zero, a change
         // below 1.2e-38 in m and v and below 1e-30 in a step.
         let flush = |x: f32| if x.abs() < f32::MIN_POSITIVE { 0.0 } else { x };
-        for ((m, v), (theta, (&g, &lr))) in moments.zip(rest) {
-            *m = flush(beta1 * *m + (1.0 - beta1) * g);
-            *v = flush(beta2 * *v + (1.0 - beta2) * g * g);
-            *theta += lr * scale * *m / (v.sqrt() + eps);
+        let moments =
+            |m: f32, v: f32, g: f32| (flush(beta1 * m + (1.0 - beta1) * g), flush(beta2 * v + (1.0 - beta2) * g * g));
+        // First pass: the new parameters into the host copy (discarded if the step is refused), the
+        // moments only checked; second pass, once all is finite: the moments written.
+        let mut finite = true;
+        let old = self.exp_avg.iter().zip(self.exp_avg_sq.iter());
+        for ((&m, &v), (theta, (&g, &lr))) in
+            old.zip(self.host_params.iter_mut().zip(self.host_grad.iter().zip(&self.lr)))
+        {
+            let (m, v) = moments(m, v, g);
+            *theta += lr * scale * m / (v.sqrt() + eps);
+            finite &= m.is_finite() & v.is_finite() & theta.is_finite();
         }
+        if !finite {
+            return false;
+        }
+        for ((m, v), &g) in self.exp_avg.iter_mut().zip(self.exp_avg_sq.iter_mut()).zip(&self.host_grad) {
+            (*m, *v) = moments(*m, *v, g);
+        }
+        self.steps = steps;
         tch::no_grad(|| flat.copy_(&Tensor::from_slice(&self.host_params)));
+        true
+    }
+
+    /// Whether every online and target parameter is finite (what may be published or checkpointed).
+    pub fn all_finite(&self) -> bool {
+        let finite = |t: &Tensor| bool::try_from(t.isfinite().all()).unwrap_or(false);
+        tch::no_grad(|| finite(&self.flat.detach()) && self.target.as_ref().is_none_or(finite))
     }
 
     /// Moves the targets toward the online parameters: θ′ ← θ′ + τ(θ − θ′) (τ = 1 copies).

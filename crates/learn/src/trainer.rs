@@ -103,7 +103,8 @@ impl Trainer {
         // The actors' stream, apart from the learner's sampling and the initialisation.
         let rng = ChaCha8Rng::seed_from_u64(seed ^ 0x5eed_5eed);
         Ok(Self {
-            acting: EnvironmentLoop::new(envs, actor, learner.agent().updates(), rng),
+            acting: EnvironmentLoop::new(envs, actor, learner.agent().updates(), rng)
+                .with_max_abs_value(config.train.max_abs_value as f32),
             config,
             learner,
             progress: Progress::default(),

@@ -284,3 +284,25 @@ fn greedy_evaluation_leaves_training_untouched_and_plays_without_exploration() {
     assert_eq!(again, trainer.evaluate().unwrap());
     assert!(means.iter().all(|m| m.1 >= 1.0), "{means:?}");
 }
+
+#[test]
+fn an_update_that_would_make_a_parameter_non_finite_changes_nothing_and_is_counted() {
+    // What the bound on values cannot catch: an absurd learning rate. Each Adam step would put an
+    // infinity into the parameters; instead every such step is refused whole, so the networks stay at
+    // their (finite) initial values, the policy can be published and the run checkpointed.
+    let mut config = cartpole(r#"kind = "select""#, r#""paper-cartpole""#, 400);
+    let rewardmux_actor::config::AgentConfig::Dqn(dqn) = &mut config.agent else { panic!("dqn") };
+    dqn.lr = 1e38;
+    let mut trainer = Trainer::new(config).unwrap();
+    let mut before = Vec::new();
+    trainer.agent().policy_weights(&mut before);
+    trainer.run(|_| {}).unwrap();
+    let agent = trainer.agent();
+    assert!(agent.updates() > 300 && agent.skipped_updates() > 0, "{} of {}", agent.skipped_updates(), agent.updates());
+    assert!(agent.all_finite());
+    let mut after = Vec::new();
+    agent.policy_weights(&mut after);
+    assert!(after.iter().all(|w| w.is_finite()));
+    let dir = tempfile::tempdir().unwrap();
+    trainer.save_checkpoint(dir.path()).unwrap();
+}

@@ -14,10 +14,10 @@ use rewardmux_service::auth::RequireToken;
 use rewardmux_service::convert::BatchShape;
 use rewardmux_service::rate_limiter::RateLimiter;
 use rewardmux_service::transport::{
-    CONNECTION_WINDOW_BYTES, MAX_MESSAGE_BYTES, STREAM_WINDOW_BYTES, reflection_services,
+    CONNECTION_WINDOW_BYTES, MAX_MESSAGE_BYTES, STREAM_WINDOW_BYTES, nodelay_incoming, reflection_services,
+    server_builder,
 };
 use tokio::sync::watch;
-use tokio_stream::wrappers::TcpListenerStream;
 use tokio_util::sync::CancellationToken;
 use tonic::service::interceptor::InterceptedService;
 
@@ -107,6 +107,7 @@ pub async fn start_learner(
         action_space: environment.action_space.clone(),
         num_signals: environment.signal_names.len(),
         max_transitions: options.max_batch_transitions,
+        max_abs_value: config.train.max_abs_value as f32,
     };
     let mut learner = Learner::new(config, shape.obs_dim, &shape.action_space, shape.num_signals);
     let train = &config.train;
@@ -142,12 +143,13 @@ pub async fn start_learner(
             progress,
             counters,
             learner: figures,
-            workers: WorkerRegistry::default(),
+            workers: WorkerRegistry::new(options.max_workers, options.worker_idle.as_millis() as u64),
         }),
         insert_timeout: options.insert_timeout,
         cancel: cancel.clone(),
         environment,
         num_envs: train.num_envs as u32,
+        admin_token: options.admin_token.clone(),
     });
     let schedule = Schedule {
         budget: train.budget,
@@ -180,13 +182,13 @@ async fn serve_grpc(
     let addr = listener.local_addr().map_err(ServiceError::bind(listen))?;
     let (health_reporter, health) = tonic_health::server::health_reporter();
     health_reporter.set_serving::<LearnerServer<LearnerService>>().await;
-    let auth = RequireToken::new(token);
+    let auth = RequireToken::new(token).also_accepting(shared.admin_token.clone());
     let served = [<LearnerServer<LearnerService> as tonic::server::NamedService>::NAME];
     let (reflection, reflection_v1alpha) = reflection_services(&served)?;
     let service = LearnerServer::new(LearnerService::new(shared))
         .max_decoding_message_size(MAX_MESSAGE_BYTES)
         .max_encoding_message_size(MAX_MESSAGE_BYTES);
-    let mut builder = tonic::transport::Server::builder();
+    let mut builder = server_builder();
     if let Some((cert, key)) = tls {
         let read = |p: &Path| std::fs::read(p).map_err(ServiceError::read(p));
         let identity = tonic::transport::Identity::from_pem(read(cert)?, read(key)?);
@@ -201,7 +203,7 @@ async fn serve_grpc(
         .add_service(InterceptedService::new(reflection_v1alpha, auth));
     let serve = async move {
         router
-            .serve_with_incoming_shutdown(TcpListenerStream::new(listener), async move { cancel.cancelled().await })
+            .serve_with_incoming_shutdown(nodelay_incoming(listener), async move { cancel.cancelled().await })
             .await
             .map_err(ServiceError::from)
     };

@@ -40,6 +40,11 @@ impl prometheus_client::collector::Collector for LearnerMetrics {
             "Transition batches refused (malformed, unknown or stale worker)",
             s.rejected_batches,
         )?;
+        f.counter(
+            "skipped_updates",
+            "Updates that changed nothing because a loss, gradient or Adam step was not finite",
+            s.skipped_updates,
+        )?;
         f.gauge("replay_size", "Transitions in replay", s.replay_len as f64)?;
         f.gauge("replay_capacity", "Replay capacity in transitions", s.replay_capacity as f64)?;
         let fill = if s.replay_capacity > 0 { s.replay_len as f64 / s.replay_capacity as f64 } else { 0.0 };

@@ -17,6 +17,9 @@ pub struct LearnerOptions {
     pub resume: bool,
     /// Bearer token required on every RPC but health.
     pub token: Option<String>,
+    /// Operator token: when set, Shutdown and Checkpoint require it instead of `token`, so a worker
+    /// (which holds `token`) cannot stop or checkpoint the run.
+    pub admin_token: Option<String>,
     /// Serve TLS with this PEM certificate chain and private key.
     pub tls: Option<(PathBuf, PathBuf)>,
     /// Updates between periodic checkpoints (0: only on shutdown and on request).
@@ -29,6 +32,10 @@ pub struct LearnerOptions {
     pub max_batch_transitions: usize,
     /// How long a batch may wait for the rate limiter before its stream is told to retry.
     pub insert_timeout: Duration,
+    /// Most registered workers held at once; a registration past it is refused (RESOURCE_EXHAUSTED).
+    pub max_workers: usize,
+    /// How long a registered worker without an open transition stream is kept after it was last seen.
+    pub worker_idle: Duration,
 }
 
 impl LearnerOptions {
@@ -39,12 +46,15 @@ impl LearnerOptions {
             run_dir,
             resume: false,
             token: None,
+            admin_token: None,
             tls: None,
             checkpoint_every: 5000,
             keep_checkpoints: 3,
             publish_every: 10,
             max_batch_transitions: 4096,
             insert_timeout: Duration::from_secs(30),
+            max_workers: 256,
+            worker_idle: Duration::from_secs(600),
         }
     }
 }

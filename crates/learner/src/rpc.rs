@@ -8,6 +8,7 @@ use std::time::Duration;
 use rewardmux_proto::v1;
 use rewardmux_proto::v1::learner_server::Learner as LearnerRpc;
 use rewardmux_service::ServiceError;
+use rewardmux_service::auth::{new_worker_secret, presented_worker_secret, require_operator};
 use rewardmux_service::convert::environment_mismatch;
 use tokio::sync::oneshot;
 use tokio_stream::wrappers::{ReceiverStream, WatchStream};
@@ -33,10 +34,13 @@ impl LearnerService {
 type BoxStream<T> = Pin<Box<dyn Stream<Item = Result<T, Status>> + Send>>;
 
 /// Ingests a worker's batches in order and answers each with an ack; the first refusal ends the stream
-/// (after telling the worker why). Marks the worker disconnected when the stream ends.
+/// (after telling the worker why). The first batch names the worker the stream acts for, which the
+/// stream's `secret` must prove; every later batch must name the same one. The worker counts as
+/// connected while the stream is open.
 async fn serve_batches(
     shared: Arc<Shared>,
     mut inbound: Streaming<v1::TransitionBatch>,
+    secret: Option<String>,
     acks: tokio::sync::mpsc::Sender<Result<v1::BatchAck, Status>>,
 ) {
     let mut worker = None;
@@ -46,12 +50,24 @@ async fn serve_batches(
             () = shared.cancel.cancelled() => None,
         };
         let Some(message) = next else { break };
-        let reply = match message {
-            Ok(batch) => {
-                worker = Some(batch.worker_id);
-                shared.ingest(batch).await
+        let reply = match (message, worker) {
+            (Ok(batch), Some(id)) => shared.ingest(batch, id).await,
+            (Ok(batch), None) => {
+                let id = batch.worker_id;
+                let proven = shared.lock().workers.verify(id, secret.as_deref());
+                match proven {
+                    Ok(()) => {
+                        shared.lock().workers.stream_opened(id);
+                        worker = Some(id);
+                        shared.ingest(batch, id).await
+                    }
+                    Err(e) => {
+                        shared.lock().counters.rejected_batches += 1;
+                        Err(e.into())
+                    }
+                }
             }
-            Err(status) => Err(status),
+            (Err(status), _) => Err(status),
         };
         let failed = reply.is_err();
         // A failed send means the client left.
@@ -60,7 +76,7 @@ async fn serve_batches(
         }
     }
     if let Some(id) = worker {
-        shared.lock().workers.disconnected(id);
+        shared.lock().workers.stream_closed(id, unix_ms());
     }
 }
 
@@ -73,11 +89,12 @@ impl LearnerRpc for LearnerService {
             return Err(Status::failed_precondition(why));
         }
         let mut state = self.shared.lock();
-        state.counters.next_worker_id += 1;
-        let worker_id = state.counters.next_worker_id;
+        let worker_id = state.counters.next_worker_id + 1;
         let num_envs = if request.num_envs == 0 { self.shared.num_envs } else { request.num_envs };
-        state.workers.register(worker_id, request.name, num_envs, unix_ms());
-        Ok(Response::new(status::registration(&self.shared, worker_id, state.counters.weights_version)))
+        let secret = new_worker_secret();
+        state.workers.register(worker_id, request.name, num_envs, secret.clone(), unix_ms())?;
+        state.counters.next_worker_id = worker_id;
+        Ok(Response::new(status::registration(&self.shared, worker_id, state.counters.weights_version, secret)))
     }
 
     type StreamTransitionsStream = BoxStream<v1::BatchAck>;
@@ -87,7 +104,8 @@ impl LearnerRpc for LearnerService {
         request: Request<Streaming<v1::TransitionBatch>>,
     ) -> Result<Response<Self::StreamTransitionsStream>, Status> {
         let (tx, rx) = tokio::sync::mpsc::channel(4);
-        tokio::spawn(serve_batches(self.shared.clone(), request.into_inner(), tx));
+        let secret = presented_worker_secret(&request);
+        tokio::spawn(serve_batches(self.shared.clone(), request.into_inner(), secret, tx));
         Ok(Response::new(Box::pin(ReceiverStream::new(rx))))
     }
 
@@ -97,10 +115,9 @@ impl LearnerRpc for LearnerService {
         &self,
         request: Request<v1::WatchWeightsRequest>,
     ) -> Result<Response<Self::WatchWeightsStream>, Status> {
+        let secret = presented_worker_secret(&request);
         let id = request.into_inner().worker_id;
-        if !self.shared.lock().workers.contains(id) {
-            return Err(ServiceError::UnknownWorker(id).into());
-        }
+        self.shared.lock().workers.verify(id, secret.as_deref())?;
         // Ends when the learner thread drops the sender, after publishing the final version.
         let stream = WatchStream::new(self.shared.weights.clone()).map(|w| Ok(v1::Weights::clone(&w)));
         Ok(Response::new(Box::pin(stream)))
@@ -134,7 +151,11 @@ impl LearnerRpc for LearnerService {
         Ok(Response::new(Box::pin(ReceiverStream::new(rx))))
     }
 
-    async fn checkpoint(&self, _: Request<v1::CheckpointRequest>) -> Result<Response<v1::CheckpointResponse>, Status> {
+    async fn checkpoint(
+        &self,
+        request: Request<v1::CheckpointRequest>,
+    ) -> Result<Response<v1::CheckpointResponse>, Status> {
+        require_operator(&request, self.shared.admin_token.as_deref())?;
         let (tx, rx) = oneshot::channel();
         self.shared.send(Command::Checkpoint(tx))?;
         let (path, updates) =
@@ -142,7 +163,8 @@ impl LearnerRpc for LearnerService {
         Ok(Response::new(v1::CheckpointResponse { path: path.display().to_string(), updates }))
     }
 
-    async fn shutdown(&self, _: Request<v1::ShutdownRequest>) -> Result<Response<v1::ShutdownResponse>, Status> {
+    async fn shutdown(&self, request: Request<v1::ShutdownRequest>) -> Result<Response<v1::ShutdownResponse>, Status> {
+        require_operator(&request, self.shared.admin_token.as_deref())?;
         // The learner thread writes the final checkpoint when it sees the cancellation.
         self.shared.cancel.cancel();
         self.shared.limiter.cancel();
@@ -153,6 +175,7 @@ impl LearnerRpc for LearnerService {
 /// The status now (rates refreshed when a second has passed).
 pub fn current_status(shared: &Shared) -> v1::LearnerStatus {
     let mut state = shared.lock();
+    state.workers.forget_idle(unix_ms());
     let (steps, updates) = (state.progress.env_steps, state.learner.updates);
     state.rates.advance(steps, updates);
     status::learner_status(&state, shared.limiter.describe())

@@ -9,6 +9,7 @@ use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 use rewardmux_learn::{Progress, UpdateMetrics};
 use rewardmux_proto::v1;
 use rewardmux_service::ServiceError;
+use rewardmux_service::auth::secrets_equal;
 use rewardmux_service::convert::{BatchShape, validate_batch};
 use rewardmux_service::rate_limiter::{RateLimitError, RateLimiter};
 use serde::{Deserialize, Serialize};
@@ -31,7 +32,7 @@ pub struct WorkerEntry {
     pub name: String,
     /// Environment copies it steps.
     pub num_envs: u32,
-    /// Whether its transition stream is open.
+    /// Whether a transition stream of it is open now.
     pub connected: bool,
     /// When a batch or registration last came from it.
     pub last_seen_unix_ms: u64,
@@ -39,24 +40,71 @@ pub struct WorkerEntry {
     pub env_steps: u64,
     /// Weights versions its oldest transition of the latest batch is behind the newest.
     pub policy_lag: u64,
+    /// Its streams' proof of identity, handed out at registration (never shown).
+    secret: String,
+    /// Transition streams of it open now.
+    open_streams: u32,
 }
 
-/// The workers that registered since the learner started, by id.
-#[derive(Debug, Default)]
+/// The registered workers, by id; entries without a stream for longer than the idle time are forgotten.
+#[derive(Debug)]
 pub struct WorkerRegistry {
     workers: BTreeMap<u32, WorkerEntry>,
+    /// Most workers held at once.
+    pub max_workers: usize,
+    /// How long an entry without an open stream is kept after it was last seen.
+    pub idle_ms: u64,
+}
+
+impl Default for WorkerRegistry {
+    fn default() -> Self {
+        Self::new(256, 600_000)
+    }
 }
 
 impl WorkerRegistry {
-    /// Adds worker `id` (connected, seen now).
-    pub fn register(&mut self, id: u32, name: String, num_envs: u32, now_ms: u64) {
-        let entry = WorkerEntry { name, num_envs, connected: true, last_seen_unix_ms: now_ms, ..Default::default() };
-        self.workers.insert(id, entry);
+    /// An empty registry holding at most `max_workers`, forgetting streamless ones after `idle_ms`.
+    pub fn new(max_workers: usize, idle_ms: u64) -> Self {
+        Self { workers: BTreeMap::new(), max_workers, idle_ms }
     }
 
-    /// Whether `id` registered.
+    /// Adds worker `id` (seen now, not connected until a stream opens) with its stream secret, after
+    /// forgetting idle entries; refuses past `max_workers`.
+    pub fn register(
+        &mut self,
+        id: u32,
+        name: String,
+        num_envs: u32,
+        secret: String,
+        now_ms: u64,
+    ) -> Result<(), ServiceError> {
+        self.forget_idle(now_ms);
+        if self.workers.len() >= self.max_workers {
+            return Err(ServiceError::TooManyWorkers(self.max_workers));
+        }
+        let entry = WorkerEntry { name, num_envs, last_seen_unix_ms: now_ms, secret, ..Default::default() };
+        self.workers.insert(id, entry);
+        Ok(())
+    }
+
+    /// Forgets entries with no open stream that were last seen more than `idle_ms` ago.
+    pub fn forget_idle(&mut self, now_ms: u64) {
+        let idle_ms = self.idle_ms;
+        self.workers.retain(|_, w| w.open_streams > 0 || now_ms.saturating_sub(w.last_seen_unix_ms) <= idle_ms);
+    }
+
+    /// Whether `id` is registered.
     pub fn contains(&self, id: u32) -> bool {
         self.workers.contains_key(&id)
+    }
+
+    /// Whether `id` is registered and `secret` is its registration's.
+    pub fn verify(&self, id: u32, secret: Option<&str>) -> Result<(), ServiceError> {
+        let entry = self.workers.get(&id).ok_or(ServiceError::UnknownWorker(id))?;
+        match secret {
+            Some(s) if secrets_equal(s, &entry.secret) => Ok(()),
+            _ => Err(ServiceError::NotThisWorker(id)),
+        }
     }
 
     /// Counts an admitted batch of `transitions` whose oldest policy version is `oldest` when the newest
@@ -65,15 +113,24 @@ impl WorkerRegistry {
         if let Some(w) = self.workers.get_mut(&id) {
             w.env_steps += transitions;
             w.last_seen_unix_ms = now_ms;
-            w.connected = true;
             w.policy_lag = newest.saturating_sub(oldest);
         }
     }
 
-    /// Marks `id`'s stream closed.
-    pub fn disconnected(&mut self, id: u32) {
+    /// A transition stream of `id` opened.
+    pub fn stream_opened(&mut self, id: u32) {
         if let Some(w) = self.workers.get_mut(&id) {
-            w.connected = false;
+            w.open_streams += 1;
+            w.connected = true;
+        }
+    }
+
+    /// A transition stream of `id` closed (seen now: its idle time starts).
+    pub fn stream_closed(&mut self, id: u32, now_ms: u64) {
+        if let Some(w) = self.workers.get_mut(&id) {
+            w.open_streams = w.open_streams.saturating_sub(1);
+            w.connected = w.open_streams > 0;
+            w.last_seen_unix_ms = now_ms;
         }
     }
 
@@ -99,6 +156,8 @@ pub struct ServiceCounters {
 pub struct LearnerFigures {
     /// Updates done.
     pub updates: u64,
+    /// Updates refused because a loss, gradient or step was not finite.
+    pub skipped_updates: u64,
     /// Transitions in replay.
     pub replay_len: u64,
     /// Replay capacity.
@@ -186,6 +245,8 @@ pub struct Shared {
     pub environment: rewardmux_actor::config::EnvironmentShape,
     /// Environment copies of a worker that asks for the run's default (`train.num_envs`).
     pub num_envs: u32,
+    /// The operator token Shutdown and Checkpoint require, when one is set.
+    pub admin_token: Option<String>,
 }
 
 /// Milliseconds since the Unix epoch.
@@ -204,13 +265,16 @@ impl Shared {
         self.commands.lock().expect("commands lock").send(command).map_err(|_| ServiceError::Stopping)
     }
 
-    /// Validates a batch completely, counting a refusal; returns its number of transitions.
-    pub fn check(&self, batch: &v1::TransitionBatch) -> Result<usize, ServiceError> {
+    /// Validates a batch of the stream that proved to be worker `stream_worker` completely, counting a
+    /// refusal; returns its number of transitions.
+    pub fn check(&self, batch: &v1::TransitionBatch, stream_worker: u32) -> Result<usize, ServiceError> {
         let mut state = self.lock();
-        let checked = if state.workers.contains(batch.worker_id) {
-            validate_batch(batch, &self.shape, state.counters.weights_version)
-        } else {
+        let checked = if batch.worker_id != stream_worker {
+            Err(ServiceError::NotThisWorker(batch.worker_id))
+        } else if !state.workers.contains(batch.worker_id) {
             Err(ServiceError::UnknownWorker(batch.worker_id))
+        } else {
+            validate_batch(batch, &self.shape, state.counters.weights_version)
         };
         if checked.is_err() {
             state.counters.rejected_batches += 1;
@@ -218,9 +282,10 @@ impl Shared {
         checked
     }
 
-    /// Validates, waits for admission, and hands one batch to the learner thread.
-    pub async fn ingest(&self, batch: v1::TransitionBatch) -> Result<v1::BatchAck, Status> {
-        let n = self.check(&batch)?;
+    /// Validates, waits for admission, and hands one batch of worker `stream_worker`'s stream to the
+    /// learner thread.
+    pub async fn ingest(&self, batch: v1::TransitionBatch, stream_worker: u32) -> Result<v1::BatchAck, Status> {
+        let n = self.check(&batch, stream_worker)?;
         match self.limiter.await_and_finalize_insert(n as u64, self.insert_timeout).await {
             Ok(()) => {}
             Err(RateLimitError::Cancelled) => return Err(ServiceError::Stopping.into()),
@@ -243,34 +308,47 @@ mod tests {
     #[test]
     fn the_registry_counts_batches_and_lag_per_worker() {
         let mut registry = WorkerRegistry::default();
-        registry.register(1, "a".into(), 4, 10);
-        registry.register(2, "b".into(), 2, 11);
+        registry.register(1, "a".into(), 4, "s1".into(), 10).unwrap();
+        registry.register(2, "b".into(), 2, "s2".into(), 11).unwrap();
+        registry.stream_opened(1);
         registry.saw_batch(1, 256, 3, 7, 20);
         registry.saw_batch(1, 100, 7, 7, 30);
         registry.saw_batch(9, 5, 0, 7, 40);
-        registry.disconnected(2);
         let entries: Vec<(u32, WorkerEntry)> = registry.iter().map(|(&id, w)| (id, w.clone())).collect();
-        let a = WorkerEntry {
-            name: "a".into(),
-            num_envs: 4,
-            connected: true,
-            last_seen_unix_ms: 30,
-            env_steps: 356,
-            policy_lag: 0,
-        };
-        let b = WorkerEntry {
-            name: "b".into(),
-            num_envs: 2,
-            connected: false,
-            last_seen_unix_ms: 11,
-            env_steps: 0,
-            policy_lag: 0,
-        };
-        assert_eq!(entries, vec![(1, a), (2, b)], "an unknown id changes nothing");
+        assert_eq!(entries.len(), 2, "an unknown id changes nothing");
+        let (a, b) = (&entries[0].1, &entries[1].1);
+        assert_eq!((a.connected, a.last_seen_unix_ms, a.env_steps, a.policy_lag), (true, 30, 356, 0));
+        assert_eq!((b.connected, b.env_steps), (false, 0), "connected only while a stream is open");
         registry.saw_batch(2, 1, 2, 7, 50);
         assert_eq!(registry.iter().nth(1).unwrap().1.policy_lag, 5);
-        assert!(registry.iter().nth(1).unwrap().1.connected, "a batch reconnects");
-        assert!(registry.contains(2) && !registry.contains(3));
+        registry.stream_closed(1, 60);
+        assert!(!registry.iter().next().unwrap().1.connected);
+    }
+
+    #[test]
+    fn a_worker_is_who_it_registered_as() {
+        let mut registry = WorkerRegistry::default();
+        registry.register(1, "a".into(), 1, "secret-a".into(), 0).unwrap();
+        registry.register(2, "b".into(), 1, "secret-b".into(), 0).unwrap();
+        assert!(registry.verify(1, Some("secret-a")).is_ok());
+        for (id, secret) in [(1, Some("secret-b")), (1, None), (2, Some("secret-a"))] {
+            assert!(matches!(registry.verify(id, secret), Err(ServiceError::NotThisWorker(_))), "{id} {secret:?}");
+        }
+        assert!(matches!(registry.verify(3, Some("secret-a")), Err(ServiceError::UnknownWorker(3))));
+    }
+
+    #[test]
+    fn the_registry_forgets_idle_workers_and_refuses_past_its_cap() {
+        let mut registry = WorkerRegistry::new(2, 1000);
+        registry.register(1, "streaming".into(), 1, "s".into(), 0).unwrap();
+        registry.stream_opened(1);
+        registry.register(2, "idle".into(), 1, "s".into(), 0).unwrap();
+        let refused = registry.register(3, "third".into(), 1, "s".into(), 500).unwrap_err();
+        assert!(refused.to_string().contains("already holds 2 registered workers"), "{refused}");
+        // Past the idle time the worker without a stream is forgotten; the streaming one stays.
+        registry.register(3, "third".into(), 1, "s".into(), 1500).unwrap();
+        let ids: Vec<u32> = registry.iter().map(|(&id, _)| id).collect();
+        assert_eq!(ids, vec![1, 3]);
     }
 
     #[test]

@@ -29,6 +29,7 @@ pub fn learner_status(state: &State, rate_limiter: String) -> v1::LearnerStatus 
         weights_version: state.counters.weights_version,
         workers: worker_infos(&state.workers),
         rejected_batches: state.counters.rejected_batches,
+        skipped_updates: learner.skipped_updates,
     }
 }
 
@@ -50,7 +51,7 @@ pub fn worker_infos(registry: &WorkerRegistry) -> Vec<v1::WorkerInfo> {
 
 /// The registration reply for `worker_id`: its seed, the run config, and what the learner's replay
 /// expects of its transitions.
-pub fn registration(shared: &Shared, worker_id: u32, weights_version: u64) -> v1::RegisterResponse {
+pub fn registration(shared: &Shared, worker_id: u32, weights_version: u64, secret: String) -> v1::RegisterResponse {
     v1::RegisterResponse {
         worker_id,
         seed: worker_seed(shared.seed, worker_id),
@@ -60,6 +61,8 @@ pub fn registration(shared: &Shared, worker_id: u32, weights_version: u64) -> v1
         action_dim: shared.shape.action_space.flat_dim() as u32,
         num_signals: shared.shape.num_signals as u32,
         max_batch_transitions: shared.shape.max_transitions as u32,
+        worker_secret: secret,
+        max_abs_value: shared.shape.max_abs_value,
     }
 }
 
@@ -85,7 +88,8 @@ mod tests {
         // 60 episodes: 50 of 1.0 then 10 of 2.0; the 50-episode average peaks at the last episode.
         let returns: Vec<f64> = (0..60).map(|k| if k < 50 { 1.0 } else { 2.0 }).collect();
         let mut workers = WorkerRegistry::default();
-        workers.register(3, "w".into(), 4, 99);
+        workers.register(3, "w".into(), 4, "secret".into(), 99).unwrap();
+        workers.stream_opened(3);
         let state = State {
             progress: Progress { env_steps: 1234, episodes: 60, returns },
             counters: ServiceCounters { rejected_batches: 2, next_worker_id: 3, weights_version: 17 },

@@ -146,6 +146,7 @@ impl LearnerThread {
         {
             let mut state = self.shared.lock();
             state.learner.updates = updates;
+            state.learner.skipped_updates = self.learner.agent().skipped_updates();
             state.learner.selection_fraction = self.learner.selection_fractions();
             if let Some(metrics) = outcome.metrics {
                 state.learner.metrics = metrics;
@@ -167,6 +168,11 @@ impl LearnerThread {
     fn publish_weights(&mut self, finished: bool) {
         let mut params = Vec::new();
         self.learner.agent().policy_weights(&mut params);
+        if params.iter().any(|p| !p.is_finite()) {
+            // Unreachable while the Adam step refuses non-finite values; a last guard all the same.
+            tracing::error!("the policy holds a non-finite parameter: not published");
+            params = self.shared.weights.borrow().params.clone();
+        }
         let version = {
             let mut state = self.shared.lock();
             state.counters.weights_version += 1;

@@ -4,32 +4,59 @@ use std::sync::Arc;
 
 use tonic::{Request, Status};
 
-/// A server-side interceptor: with a token, requests must carry `authorization: Bearer <token>`.
+/// A server-side interceptor: with a token, requests must carry `authorization: Bearer <token>`
+/// (or one of the other tokens it also accepts, such as the operator's).
 #[derive(Clone, Default)]
-pub struct RequireToken(Option<Arc<str>>);
+pub struct RequireToken {
+    tokens: Vec<Arc<str>>,
+}
 
 impl std::fmt::Debug for RequireToken {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.write_str(if self.0.is_some() { "RequireToken(set)" } else { "RequireToken(none)" })
+        write!(f, "RequireToken({} tokens)", self.tokens.len())
     }
 }
 
 impl RequireToken {
     /// Requires `token`, or nothing when `None`.
     pub fn new(token: Option<String>) -> Self {
-        Self(token.map(Arc::from))
+        Self { tokens: token.into_iter().map(Arc::from).collect() }
     }
+
+    /// Also accepts `token` where a token is required (nothing changes when none is).
+    pub fn also_accepting(mut self, token: Option<String>) -> Self {
+        if !self.tokens.is_empty() {
+            self.tokens.extend(token.map(Arc::from));
+        }
+        self
+    }
+}
+
+/// The bearer token `request` carries, if any.
+pub fn bearer_token<T>(request: &Request<T>) -> Option<&str> {
+    request.metadata().get("authorization").and_then(|v| v.to_str().ok()).and_then(|v| v.strip_prefix("Bearer "))
 }
 
 impl tonic::service::Interceptor for RequireToken {
     fn call(&mut self, request: Request<()>) -> Result<Request<()>, Status> {
-        let Some(expected) = &self.0 else { return Ok(request) };
-        let given = request.metadata().get("authorization").and_then(|v| v.to_str().ok());
-        match given.and_then(|v| v.strip_prefix("Bearer ")) {
-            Some(token) if constant_time_eq(token.as_bytes(), expected.as_bytes()) => Ok(request),
+        if self.tokens.is_empty() {
+            return Ok(request);
+        }
+        match bearer_token(&request) {
+            Some(token) if self.tokens.iter().any(|t| secrets_equal(token, t)) => Ok(request),
             Some(_) => Err(Status::unauthenticated("wrong bearer token")),
             None => Err(Status::unauthenticated("missing bearer token (authorization: Bearer …)")),
         }
+    }
+}
+
+/// Whether `request` may do what only an operator may (Shutdown, Checkpoint): with an operator token
+/// set, it must carry that one; without, the interceptor's check is enough.
+pub fn require_operator<T>(request: &Request<T>, admin_token: Option<&str>) -> Result<(), Status> {
+    let Some(expected) = admin_token else { return Ok(()) };
+    match bearer_token(request) {
+        Some(token) if secrets_equal(token, expected) => Ok(()),
+        _ => Err(Status::permission_denied("Shutdown and Checkpoint need the operator token (--admin-token-file)")),
     }
 }
 
@@ -61,6 +88,34 @@ impl tonic::service::Interceptor for AttachToken {
 }
 
 /// Compares without an early exit, so timing does not reveal how much of a guess was right.
+/// The metadata key under which a worker's streams carry its registration's secret.
+pub const WORKER_SECRET_HEADER: &str = "x-rewardmux-worker-secret";
+
+/// A fresh registration secret: 128 bits from the operating system's generator, as hex.
+pub fn new_worker_secret() -> String {
+    use rand::Rng;
+    format!("{:032x}", rand::rng().random::<u128>())
+}
+
+/// `message` as a request that carries `secret` (a hex string from [`new_worker_secret`]).
+pub fn with_worker_secret<T>(message: T, secret: &str) -> Request<T> {
+    let mut request = Request::new(message);
+    if let Ok(value) = secret.parse() {
+        request.metadata_mut().insert(WORKER_SECRET_HEADER, value);
+    }
+    request
+}
+
+/// The worker secret `request` carries, if any.
+pub fn presented_worker_secret<T>(request: &Request<T>) -> Option<String> {
+    request.metadata().get(WORKER_SECRET_HEADER).and_then(|v| v.to_str().ok()).map(str::to_owned)
+}
+
+/// Whether two secrets are equal, compared in constant time.
+pub fn secrets_equal(a: &str, b: &str) -> bool {
+    constant_time_eq(a.as_bytes(), b.as_bytes())
+}
+
 fn constant_time_eq(a: &[u8], b: &[u8]) -> bool {
     a.len() == b.len() && a.iter().zip(b).fold(0u8, |acc, (x, y)| acc | (x ^ y)) == 0
 }

@@ -18,42 +18,22 @@ pub struct BatchShape {
     pub num_signals: usize,
     /// Most transitions one batch may carry.
     pub max_transitions: usize,
+    /// Largest magnitude of an observation, reward or φ (`train.max_abs_value`).
+    pub max_abs_value: f32,
 }
 
 /// Checks a batch completely before anything of it is used: lengths against the run's shapes, values
-/// finite, actions inside the action space, policy versions no newer than `published` (the newest the
-/// learner has sent), episodes of at least one step. Returns the number of transitions.
+/// finite and within `shape.max_abs_value`, actions inside the action space, policy versions no newer
+/// than `published` (the newest the learner has sent), and episode summaries that close episodes this
+/// batch ends (at most one per terminated or truncated transition, each at least one step long, its
+/// return within what its length allows, its exploration finite). Returns the number of transitions.
 pub fn validate_batch(batch: &v1::TransitionBatch, shape: &BatchShape, published: u64) -> Result<usize, ServiceError> {
     let n = batch.len as usize;
     if n > shape.max_transitions {
-        return Err(ServiceError::InvalidBatch(format!(
-            "batch of {n} transitions exceeds the limit of {}",
-            shape.max_transitions
-        )));
+        return Err(invalid(format!("batch of {n} transitions exceeds the limit of {}", shape.max_transitions)));
     }
-    let a = shape.action_space.flat_dim();
-    let (d, k) = (shape.obs_dim, shape.num_signals);
-    let fields: [(&str, usize, usize); 7] = [
-        ("obs", batch.obs.len(), n * d),
-        ("action", batch.action.len(), n * a),
-        ("reward", batch.reward.len(), n),
-        ("next_obs", batch.next_obs.len(), n * d),
-        ("phi", batch.phi.len(), n * k),
-        ("next_phi", batch.next_phi.len(), n * k),
-        ("weights_version", batch.weights_version.len(), n),
-    ];
-    for (name, got, expected) in fields {
-        if got != expected {
-            return Err(ServiceError::InvalidBatch(format!(
-                "{name} has {got} values, expected {expected} ({n} transitions)"
-            )));
-        }
-    }
-    for (name, got) in [("terminated", batch.terminated.len()), ("truncated", batch.truncated.len())] {
-        if got != n {
-            return Err(ServiceError::InvalidBatch(format!("{name} has {got} values, expected {n}")));
-        }
-    }
+    check_lengths(batch, shape)?;
+    let bound = shape.max_abs_value;
     for (name, values) in [
         ("obs", &batch.obs),
         ("action", &batch.action),
@@ -63,30 +43,79 @@ pub fn validate_batch(batch: &v1::TransitionBatch, shape: &BatchShape, published
         ("next_phi", &batch.next_phi),
     ] {
         if let Some(i) = values.iter().position(|v| !v.is_finite()) {
-            return Err(ServiceError::InvalidBatch(format!("{name}[{i}] = {} is not finite", values[i])));
+            return Err(invalid(format!("{name}[{i}] = {} is not finite", values[i])));
+        }
+        if let Some(i) = values.iter().position(|v| v.abs() > bound) {
+            return Err(invalid(format!("{name}[{i}] = {:e} exceeds the run's max_abs_value {bound:e}", values[i])));
         }
     }
+    let a = shape.action_space.flat_dim();
     for t in 0..n {
         shape
             .action_space
             .check(&batch.action[t * a..(t + 1) * a])
-            .map_err(|e| ServiceError::InvalidBatch(format!("transition {t}: {e}")))?;
+            .map_err(|e| invalid(format!("transition {t}: {e}")))?;
     }
     let versions = batch.weights_version.iter().chain(batch.episodes.iter().map(|e| &e.weights_version));
     if let Some(v) = versions.copied().find(|&v| v > published) {
-        return Err(ServiceError::InvalidBatch(format!(
-            "weights_version {v} is newer than any the learner has published ({published})"
+        return Err(invalid(format!("weights_version {v} is newer than any the learner has published ({published})")));
+    }
+    check_episodes(batch, f64::from(bound))?;
+    Ok(n)
+}
+
+fn invalid(message: String) -> ServiceError {
+    ServiceError::InvalidBatch(message)
+}
+
+/// Every column holds `len` rows of its width.
+fn check_lengths(batch: &v1::TransitionBatch, shape: &BatchShape) -> Result<(), ServiceError> {
+    let n = batch.len as usize;
+    let (d, k, a) = (shape.obs_dim, shape.num_signals, shape.action_space.flat_dim());
+    let fields: [(&str, usize, usize); 9] = [
+        ("obs", batch.obs.len(), n * d),
+        ("action", batch.action.len(), n * a),
+        ("reward", batch.reward.len(), n),
+        ("next_obs", batch.next_obs.len(), n * d),
+        ("phi", batch.phi.len(), n * k),
+        ("next_phi", batch.next_phi.len(), n * k),
+        ("weights_version", batch.weights_version.len(), n),
+        ("terminated", batch.terminated.len(), n),
+        ("truncated", batch.truncated.len(), n),
+    ];
+    for (name, got, expected) in fields {
+        if got != expected {
+            return Err(invalid(format!("{name} has {got} values, expected {expected} ({n} transitions)")));
+        }
+    }
+    Ok(())
+}
+
+/// At most one summary per episode the batch ends (a worker leaves out an episode it cannot score,
+/// one whose return is not a number), each plausible for its length.
+fn check_episodes(batch: &v1::TransitionBatch, bound: f64) -> Result<(), ServiceError> {
+    let ends = batch.terminated.iter().zip(&batch.truncated).filter(|(t, c)| **t || **c).count();
+    if batch.episodes.len() > ends {
+        return Err(invalid(format!(
+            "{} episode summaries for {ends} transitions that end an episode",
+            batch.episodes.len()
         )));
     }
     for (i, e) in batch.episodes.iter().enumerate() {
-        if !e.env_return.is_finite() {
-            return Err(ServiceError::InvalidBatch(format!("episode {i} return is not finite")));
-        }
         if e.length == 0 {
-            return Err(ServiceError::InvalidBatch(format!("episode {i} has length 0")));
+            return Err(invalid(format!("episode {i} has length 0")));
+        }
+        if !e.env_return.is_finite() || e.env_return.abs() > bound * f64::from(e.length) {
+            return Err(invalid(format!(
+                "episode {i} return {} is not finite or exceeds {} steps × max_abs_value",
+                e.env_return, e.length
+            )));
+        }
+        if !e.exploration.is_finite() {
+            return Err(invalid(format!("episode {i} exploration {} is not finite", e.exploration)));
         }
     }
-    Ok(n)
+    Ok(())
 }
 
 /// The wire form of an environment's shape (what a worker that brings its own sends at registration).
@@ -222,6 +251,12 @@ impl From<ServiceError> for tonic::Status {
             ServiceError::UnknownWorker(id) => {
                 tonic::Status::failed_precondition(format!("unknown worker id {id}: register first"))
             }
+            ServiceError::NotThisWorker(id) => tonic::Status::permission_denied(format!(
+                "this stream may not act as worker {id}: send the worker_secret its registration returned in \
+                 the {} metadata",
+                crate::auth::WORKER_SECRET_HEADER
+            )),
+            e @ ServiceError::TooManyWorkers(_) => tonic::Status::resource_exhausted(e.to_string()),
             ServiceError::Stopping => tonic::Status::unavailable("the learner is shutting down"),
             other => tonic::Status::internal(other.to_string()),
         }
@@ -268,7 +303,8 @@ mod tests {
     }
 
     fn shape() -> BatchShape {
-        BatchShape { obs_dim: 2, action_space: Space::Discrete { n: 2 }, num_signals: 1, max_transitions: 4 }
+        let action_space = Space::Discrete { n: 2 };
+        BatchShape { obs_dim: 2, action_space, num_signals: 1, max_transitions: 4, max_abs_value: 1e6 }
     }
 
     fn good() -> v1::TransitionBatch {
@@ -286,6 +322,7 @@ mod tests {
             },
             3,
         );
+        adder.end_episode(EpisodeEnd { env_return: 2.0, length: 2, exploration: 0.5, weights_version: 3 });
         adder.take()
     }
 
@@ -311,19 +348,9 @@ mod tests {
     #[test]
     fn each_malformation_is_named() {
         type Breaker = fn(&mut v1::TransitionBatch);
-        let cases: [(Breaker, &str); 10] = [
+        let cases: [(Breaker, &str); 15] = [
             (|b| b.weights_version[1] = 4, "weights_version 4 is newer than any the learner has published (3)"),
-            (
-                |b| {
-                    b.episodes.push(v1::EpisodeSummary {
-                        env_return: 1.0,
-                        length: 0,
-                        weights_version: 1,
-                        exploration: 0.0,
-                    })
-                },
-                "episode 0 has length 0",
-            ),
+            (|b| b.episodes[0].length = 0, "episode 0 has length 0"),
             (|b| b.obs.pop().map(drop).unwrap_or(()), "obs has 3 values, expected 4"),
             (|b| b.len = 3, "obs has 4 values, expected 6 (3 transitions)"),
             (|b| b.reward[1] = f32::NAN, "reward[1] = NaN is not finite"),
@@ -331,18 +358,14 @@ mod tests {
             (|b| b.action[0] = 2.0, "transition 0: bad action"),
             (|b| b.terminated.push(true), "terminated has 3 values"),
             (|b| b.len = 9, "exceeds the limit of 4"),
-            (
-                |b| {
-                    *b = v1::TransitionBatch { worker_id: 1, ..Default::default() };
-                    b.episodes.push(v1::EpisodeSummary {
-                        env_return: f64::NAN,
-                        length: 3,
-                        weights_version: 1,
-                        exploration: 0.0,
-                    });
-                },
-                "episode 0 return is not finite",
-            ),
+            (|b| b.episodes[0].env_return = f64::NAN, "episode 0 return NaN is not finite or exceeds 2 steps"),
+            // Finite but absurd: what overflowed the networks before the bound.
+            (|b| b.obs[3] = 1e30, "obs[3] = 1e30 exceeds the run's max_abs_value 1e6"),
+            (|b| b.reward[0] = -2e6, "reward[0] = -2e6 exceeds"),
+            // One batch reporting 100,000 episodes it does not end: what ended a run at its budget.
+            (|b| b.episodes = vec![b.episodes[0]; 100_000], "100000 episode summaries for 1 transitions that end"),
+            (|b| b.episodes[0].env_return = 3e6, "episode 0 return 3000000 is not finite or exceeds 2 steps"),
+            (|b| b.episodes[0].exploration = f64::INFINITY, "episode 0 exploration inf is not finite"),
         ];
         for (breaker, expected) in cases {
             let mut b = good();

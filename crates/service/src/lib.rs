@@ -25,6 +25,12 @@ pub enum ServiceError {
     /// A batch or stream named a worker id that is not registered (e.g. from before a learner restart).
     #[error("unknown worker id {0}")]
     UnknownWorker(u32),
+    /// A stream presented no secret, or not the one worker `0`'s registration returned.
+    #[error("this stream may not act as worker {0}")]
+    NotThisWorker(u32),
+    /// The learner holds as many registered workers as it allows.
+    #[error("the learner already holds {0} registered workers (its --max-workers)")]
+    TooManyWorkers(usize),
     /// The learner is shutting down.
     #[error("the learner is shutting down")]
     Stopping,

@@ -25,6 +25,39 @@ pub const STREAM_WINDOW_BYTES: u32 = 4 << 20;
 /// Connection-wide window (all streams of one worker).
 pub const CONNECTION_WINDOW_BYTES: u32 = 16 << 20;
 
+/// HTTP/2 pings on an idle connection, both ways: a peer whose machine died is seen within
+/// interval + timeout instead of never.
+pub const KEEPALIVE_INTERVAL: Duration = Duration::from_secs(30);
+/// How long a ping may go unanswered before the connection is dropped.
+pub const KEEPALIVE_TIMEOUT: Duration = Duration::from_secs(10);
+/// Concurrent HTTP/2 streams per connection a server allows (a worker uses three).
+pub const MAX_CONCURRENT_STREAMS: u32 = 64;
+
+/// The accepted connections of `listener`, each with `TCP_NODELAY` set. tonic's own `tcp_nodelay`
+/// applies only to listeners it binds itself; without it a response that leaves in two segments waits
+/// for the peer's delayed ACK (~40 ms a `Register`).
+pub fn nodelay_incoming(
+    listener: tokio::net::TcpListener,
+) -> impl tokio_stream::Stream<Item = std::io::Result<tokio::net::TcpStream>> {
+    use tokio_stream::StreamExt;
+    tokio_stream::wrappers::TcpListenerStream::new(listener).map(|accepted| {
+        let stream = accepted?;
+        // Only a latency matter: a socket that refuses it still serves.
+        if let Err(e) = stream.set_nodelay(true) {
+            tracing::warn!("TCP_NODELAY not set on an accepted connection: {e}");
+        }
+        Ok(stream)
+    })
+}
+
+/// A server builder with the limits and keepalive every rewardmux server uses.
+pub fn server_builder() -> tonic::transport::Server {
+    tonic::transport::Server::builder()
+        .http2_keepalive_interval(Some(KEEPALIVE_INTERVAL))
+        .http2_keepalive_timeout(Some(KEEPALIVE_TIMEOUT))
+        .max_concurrent_streams(MAX_CONCURRENT_STREAMS)
+}
+
 /// A learner client that attaches the bearer token.
 pub type Client = LearnerClient<InterceptedService<Channel, AttachToken>>;
 
@@ -33,9 +66,21 @@ pub type Client = LearnerClient<InterceptedService<Channel, AttachToken>>;
 pub async fn learner_client(url: &str, token: Option<&str>, tls_ca: Option<&Path>) -> Result<Client, ServiceError> {
     let mut endpoint = tonic::transport::Endpoint::from_shared(url.to_owned())?
         .connect_timeout(Duration::from_secs(5))
+        .tcp_nodelay(true)
+        .http2_keep_alive_interval(KEEPALIVE_INTERVAL)
+        .keep_alive_timeout(KEEPALIVE_TIMEOUT)
+        .keep_alive_while_idle(true)
         .initial_stream_window_size(STREAM_WINDOW_BYTES)
         .initial_connection_window_size(CONNECTION_WINDOW_BYTES);
+    if token.is_some() && tls_ca.is_none() && !is_loopback_url(url) {
+        tracing::warn!("the token goes to {url} in plaintext: serve TLS and connect with https:// and --tls-ca");
+    }
     match tls_ca {
+        Some(_) if !url.starts_with("https://") => {
+            return Err(ServiceError::Tls(format!(
+                "--tls-ca is given but {url} is not https://: write https://HOST:PORT to connect with TLS"
+            )));
+        }
         Some(ca) => {
             let pem = std::fs::read(ca).map_err(ServiceError::read(ca))?;
             let certificate = tonic::transport::Certificate::from_pem(pem);
@@ -51,6 +96,17 @@ pub async fn learner_client(url: &str, token: Option<&str>, tls_ca: Option<&Path
     Ok(LearnerClient::with_interceptor(channel, AttachToken::new(token)?)
         .max_decoding_message_size(MAX_MESSAGE_BYTES)
         .max_encoding_message_size(MAX_MESSAGE_BYTES))
+}
+
+/// Whether `url`'s host is a loopback address (`localhost`, 127.0.0.0/8, `[::1]`).
+pub fn is_loopback_url(url: &str) -> bool {
+    let rest = url.split_once("://").map_or(url, |(_, r)| r);
+    let host = rest.split('/').next().unwrap_or("");
+    let host = match host.strip_prefix('[') {
+        Some(v6) => v6.split(']').next().unwrap_or(""),
+        None => host.rsplit_once(':').map_or(host, |(h, _)| h),
+    };
+    host == "localhost" || host.parse::<std::net::IpAddr>().is_ok_and(|ip| ip.is_loopback())
 }
 
 /// Turns rustls' refusal of a self-signed certificate used as the server's own into advice.

@@ -17,6 +17,7 @@ use tokio_util::sync::CancellationToken;
 use tonic::{Status, Streaming};
 
 use crate::ServiceError;
+use crate::auth::with_worker_secret;
 use crate::convert::WireAdder;
 use crate::transport::{Client, learner_client};
 
@@ -73,8 +74,9 @@ async fn connect(options: &WorkerOptions) -> Result<Client, ServiceError> {
 enum SessionEnd {
     /// The run reached its budget.
     Finished,
-    /// The connection broke or the learner restarted: register again.
-    Lost(String),
+    /// The connection broke or the learner restarted: register again (`joined`: after acting, so the
+    /// backoff starts over).
+    Lost { why: String, joined: bool },
 }
 
 /// Runs until the learner says the run is finished or `cancel` fires, reconnecting as needed.
@@ -87,12 +89,16 @@ pub async fn run_worker(
     while !cancel.is_cancelled() {
         let end = match connect(&options).await {
             Ok(client) => session(client, &options, &counters, &cancel).await,
-            Err(e) => Ok(SessionEnd::Lost(e.to_string())),
+            Err(e) => Ok(SessionEnd::Lost { why: e.to_string(), joined: false }),
         };
         counters.connected.store(false, Ordering::Relaxed);
         match end? {
             SessionEnd::Finished => return Ok(()),
-            SessionEnd::Lost(why) => {
+            SessionEnd::Lost { why, joined } => {
+                // A session that acted was a good one: the next failure is a new one, not a repeat.
+                if joined {
+                    backoff = options.backoff.0;
+                }
                 tracing::warn!("learner connection lost ({why}); retrying in {backoff:?}");
                 tokio::select! {
                     () = tokio::time::sleep(backoff) => {}
@@ -129,7 +135,7 @@ impl VariableSource for PushedWeights<'_> {
 }
 
 fn lost(e: &Status) -> SessionEnd {
-    SessionEnd::Lost(format!("{}: {}", e.code(), e.message()))
+    SessionEnd::Lost { why: format!("{}: {}", e.code(), e.message()), joined: false }
 }
 
 /// Refuses to act when this worker's environment does not produce what the learner's replay holds.
@@ -147,7 +153,8 @@ fn check_matches(registration: &v1::RegisterResponse, envs: &rewardmux_envs::Vec
 /// A session's start: registered, environments built from the learner's config, first weights in.
 struct Joined {
     worker_id: u32,
-    max_batch_transitions: usize,
+    secret: String,
+    batch: usize,
     acting: EnvironmentLoop,
     latest: Arc<Mutex<LatestWeights>>,
     weights: Streaming<v1::Weights>,
@@ -181,7 +188,8 @@ async fn join(client: &mut Client, options: &WorkerOptions, counters: &WorkerCou
     counters.worker_id.store(u64::from(registration.worker_id), Ordering::Relaxed);
     counters.connected.store(true, Ordering::Relaxed);
 
-    let request = v1::WatchWeightsRequest { worker_id: registration.worker_id };
+    let secret = registration.worker_secret.clone();
+    let request = with_worker_secret(v1::WatchWeightsRequest { worker_id: registration.worker_id }, &secret);
     let mut weights = match client.watch_weights(request).await {
         Ok(s) => s.into_inner(),
         Err(e) => return Ok(Join::Over(lost(&e))),
@@ -189,7 +197,10 @@ async fn join(client: &mut Client, options: &WorkerOptions, counters: &WorkerCou
     let first = match weights.next().await {
         Some(Ok(w)) => w,
         Some(Err(e)) => return Ok(Join::Over(lost(&e))),
-        None => return Ok(Join::Over(SessionEnd::Lost("weights stream closed".into()))),
+        None => {
+            let why = "weights stream closed".into();
+            return Ok(Join::Over(SessionEnd::Lost { why, joined: false }));
+        }
     };
     if first.finished {
         return Ok(Join::Over(SessionEnd::Finished));
@@ -202,10 +213,13 @@ async fn join(client: &mut Client, options: &WorkerOptions, counters: &WorkerCou
     }
     let actor = Actor::new(shape, first.params.clone(), Exploration::of(&config.agent, copies, action_dim));
     let rng = ChaCha8Rng::seed_from_u64(registration.seed ^ 0xac70);
+    let batch = batch_size(options.batch_transitions, registration.max_batch_transitions as usize, copies)?;
     Ok(Join::Ready(Box::new(Joined {
         worker_id: registration.worker_id,
-        max_batch_transitions: registration.max_batch_transitions as usize,
-        acting: EnvironmentLoop::new(envs, actor, first.version, rng),
+        secret,
+        batch,
+        acting: EnvironmentLoop::new(envs, actor, first.version, rng)
+            .with_max_abs_value(config.train.max_abs_value as f32),
         latest: Arc::new(Mutex::new(LatestWeights { version: first.version, params: first.params, finished: false })),
         weights,
     })))
@@ -217,7 +231,7 @@ async fn session(
     counters: &Arc<WorkerCounters>,
     cancel: &CancellationToken,
 ) -> Result<SessionEnd, ServiceError> {
-    let Joined { worker_id, max_batch_transitions, acting, latest, weights } =
+    let Joined { worker_id, secret, batch, acting, latest, weights } =
         match join(&mut client, options, counters).await? {
             Join::Ready(joined) => *joined,
             Join::Over(end) => return Ok(end),
@@ -235,13 +249,12 @@ async fn session(
     }
     let acting_thread = {
         let (latest, session_over, counters) = (latest.clone(), session_over.clone(), counters.clone());
-        let batch = options.batch_transitions.min(max_batch_transitions).max(1);
         tokio::task::spawn_blocking(move || {
             let link = Link { latest: &latest, batches: &batch_tx, credits: &credit_rx, session_over: &session_over };
             act_loop(acting, worker_id, batch, &link, &counters)
         })
     };
-    let outcome = stream_batches(&mut client, batch_rx, &credit_tx, counters, &session_over).await;
+    let outcome = stream_batches(&mut client, &secret, batch_rx, &credit_tx, counters, &session_over).await;
     // When the learner ends the run, the transition stream may close before the final weights message
     // (`finished`) is read: give the weights stream a moment to deliver it, so the worker stops instead
     // of reconnecting.
@@ -262,7 +275,24 @@ async fn session(
     if latest.lock().expect("weights lock").finished {
         return Ok(SessionEnd::Finished);
     }
-    Ok(SessionEnd::Lost(outcome.unwrap_or_else(|| "stopped".into())))
+    match outcome {
+        // The learner found a batch invalid: resending what this worker makes would be refused again.
+        Some(e) if e.code() == tonic::Code::InvalidArgument => Err(ServiceError::Refused(e.message().into())),
+        Some(e) => Ok(SessionEnd::Lost { why: format!("{}: {}", e.code(), e.message()), joined: true }),
+        None => Ok(SessionEnd::Lost { why: "stopped".into(), joined: true }),
+    }
+}
+
+/// Transitions per batch: as asked, but never so many that one more step of every copy would take a
+/// batch past the learner's limit (a batch is sent once it reaches the size, after a whole step).
+fn batch_size(asked: usize, learner_limit: usize, copies: usize) -> Result<usize, ServiceError> {
+    if copies > learner_limit {
+        return Err(ServiceError::Refused(format!(
+            "{copies} environment copies make more transitions per step than the learner's batch limit \
+             {learner_limit}"
+        )));
+    }
+    Ok(asked.min(learner_limit - (copies - 1)).max(1))
 }
 
 /// Keeps the newest pushed version until the stream ends or the session is over; then ends the session.
@@ -286,18 +316,20 @@ async fn follow_weights(
     over.cancel();
 }
 
-/// Streams the acting thread's batches and turns each ack into a credit; returns why the stream ended
-/// (`None` when the session was over first).
+/// Streams the acting thread's batches, with the registration's secret, and turns each ack into a
+/// credit; returns why the stream ended (`None` when the session was over first).
 async fn stream_batches(
     client: &mut Client,
+    secret: &str,
     batches: tokio::sync::mpsc::Receiver<v1::TransitionBatch>,
     credits: &std::sync::mpsc::SyncSender<()>,
     counters: &WorkerCounters,
     over: &CancellationToken,
-) -> Option<String> {
-    let mut acks = match client.stream_transitions(tokio_stream::wrappers::ReceiverStream::new(batches)).await {
+) -> Option<Status> {
+    let outbound = with_worker_secret(tokio_stream::wrappers::ReceiverStream::new(batches), secret);
+    let mut acks = match client.stream_transitions(outbound).await {
         Ok(acks) => acks.into_inner(),
-        Err(e) => return Some(format!("{}: {}", e.code(), e.message())),
+        Err(e) => return Some(e),
     };
     loop {
         let next = tokio::select! {
@@ -310,8 +342,8 @@ async fn stream_batches(
                 // Full only if the learner acknowledged more than was sent: nothing to return then.
                 let _ = credits.try_send(());
             }
-            Some(Err(e)) => return Some(format!("{}: {}", e.code(), e.message())),
-            None => return Some("transition stream closed".into()),
+            Some(Err(e)) => return Some(e),
+            None => return Some(Status::unavailable("transition stream closed")),
         }
     }
 }

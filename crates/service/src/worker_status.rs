@@ -69,12 +69,12 @@ pub async fn serve_worker_status(
     let reflection = InterceptedService::new(reflection, auth.clone());
     let reflection_v1alpha = InterceptedService::new(reflection_v1alpha, auth);
     let serve = async move {
-        tonic::transport::Server::builder()
+        crate::transport::server_builder()
             .add_service(health)
             .add_service(service)
             .add_service(reflection)
             .add_service(reflection_v1alpha)
-            .serve_with_incoming_shutdown(tokio_stream::wrappers::TcpListenerStream::new(listener), async move {
+            .serve_with_incoming_shutdown(crate::transport::nodelay_incoming(listener), async move {
                 cancel.cancelled().await
             })
             .await

@@ -134,7 +134,7 @@ impl Agent {
             Some(work) if work.batch == batch.batch => work,
             _ => Workspace::new(self, batch.batch, batch.obs_dim, batch.action_width),
         };
-        let (metrics, shaping_sum) = tch::no_grad(|| {
+        let (metrics, shaping_sum, stepped) = tch::no_grad(|| {
             let sizes = [b * d, b * d, b * (d + w)];
             let upload = Tensor::from_slice(&batch.floats[..(sizes.iter().sum::<i64>() as usize)]);
             let parts = upload.split_with_sizes(sizes, 0);
@@ -161,10 +161,13 @@ impl Agent {
             };
             metrics.td_loss = td_loss(&cpu.q_sa, &cpu.target, loss, &mut cpu.grad);
             self.backward_values(&inputs, batch, &mut work, &mut metrics);
-            self.store.adam_step();
-            (metrics, sum)
+            let stepped = metrics.td_loss.is_finite() && self.store.adam_step();
+            (metrics, sum, stepped)
         });
         self.updates += 1;
+        if !stepped {
+            self.skipped_updates += 1;
+        }
         match self.values {
             Values::Dqn { target: DqnTarget::Soft(tau), .. } | Values::Ddpg { tau, .. } => {
                 self.store.polyak_update(tau)

@@ -1,0 +1,180 @@
+//! What one registered worker can no longer do to a learner (issue 18's table), each against a real
+//! learner process on loopback: poison it with absurd values, falsify its episodes, stream as another
+//! worker, fill its registry for ever, or stop it without the operator's token.
+
+mod support;
+
+use std::time::Duration;
+
+use support::{Proc, batch, learner, runtime, wait_for};
+
+use rewardmux_proto::v1;
+use rewardmux_proto::v1::learner_client::LearnerClient;
+use rewardmux_service::auth::with_worker_secret;
+use tonic::Code;
+use tonic::transport::Channel;
+
+async fn register(client: &mut LearnerClient<Channel>, name: &str) -> v1::RegisterResponse {
+    let request = v1::RegisterRequest { name: name.into(), num_envs: 1, ..Default::default() };
+    client.register(request).await.unwrap().into_inner()
+}
+
+/// Streams `batches` as the holder of `secret`; the first refusal, or the acks' count.
+async fn stream(
+    client: &mut LearnerClient<Channel>,
+    secret: &str,
+    batches: Vec<v1::TransitionBatch>,
+) -> Result<usize, tonic::Status> {
+    let sent = batches.len();
+    let mut acks =
+        client.stream_transitions(with_worker_secret(tokio_stream::iter(batches), secret)).await?.into_inner();
+    for _ in 0..sent {
+        acks.message().await?;
+    }
+    Ok(sent)
+}
+
+fn refused(result: Result<usize, tonic::Status>, code: Code, message: &str) {
+    let status = result.expect_err(message);
+    assert_eq!(status.code(), code, "{}", status.message());
+    assert!(status.message().contains(message), "{} lacks {message}", status.message());
+}
+
+#[test]
+fn finite_but_absurd_values_and_invented_episodes_are_refused_with_nothing_inserted() {
+    let dir = tempfile::tempdir().unwrap();
+    let (_learner, url) = learner(dir.path(), &[]);
+    runtime().block_on(async {
+        let mut client = LearnerClient::connect(url.clone()).await.unwrap();
+        let r = register(&mut client, "poisoner").await;
+        // Reward 1e30 and every 7th observation value 1e30: before the bound, accepted, and after a few
+        // thousand updates td_loss was NaN and the published weights non-finite.
+        let mut absurd = batch(r.worker_id, 256);
+        absurd.reward.fill(1e30);
+        absurd.obs.iter_mut().step_by(7).for_each(|v| *v = 1e30);
+        refused(stream(&mut client, &r.worker_secret, vec![absurd]).await, Code::InvalidArgument, "obs[0] = 1e30");
+        let mut reward = batch(r.worker_id, 4);
+        reward.reward[2] = -3e7;
+        refused(stream(&mut client, &r.worker_secret, vec![reward]).await, Code::InvalidArgument, "reward[2] = -3e7");
+        // Four transitions reporting 100,000 finished episodes: before, they filled episodes.csv and
+        // ended the run at its budget.
+        let mut invented = batch(r.worker_id, 4);
+        let summary = v1::EpisodeSummary { env_return: 500.0, length: 1, weights_version: 1, exploration: 0.1 };
+        invented.episodes = vec![summary; 100_000];
+        refused(
+            stream(&mut client, &r.worker_secret, vec![invented]).await,
+            Code::InvalidArgument,
+            "100000 episode summaries for 0 transitions that end an episode",
+        );
+        let s = client.get_status(v1::StatusRequest {}).await.unwrap().into_inner();
+        assert_eq!((s.env_steps, s.episodes, s.replay_len, s.rejected_batches), (0, 0, 0, 3), "nothing went in");
+        // The bound is the run's, and the registration says it.
+        assert_eq!(r.max_abs_value, 1e6);
+        // A checkpoint flushes the run folder's rows.
+        client.checkpoint(v1::CheckpointRequest {}).await.unwrap();
+    });
+    let rows = std::fs::read_to_string(dir.path().join("episodes.csv")).unwrap();
+    assert_eq!(rows.lines().count(), 1, "only the header: {rows}");
+}
+
+#[test]
+fn a_stream_cannot_act_as_another_worker() {
+    let dir = tempfile::tempdir().unwrap();
+    let (_learner, url) = learner(dir.path(), &[]);
+    runtime().block_on(async {
+        let mut client = LearnerClient::connect(url.clone()).await.unwrap();
+        let (a, b) = (register(&mut client, "a").await, register(&mut client, "b").await);
+        // B's secret with A's id, no secret, and a stream that switches ids after its first batch.
+        refused(
+            stream(&mut client, &b.worker_secret, vec![batch(a.worker_id, 3)]).await,
+            Code::PermissionDenied,
+            "worker 1",
+        );
+        refused(stream(&mut client, "", vec![batch(a.worker_id, 3)]).await, Code::PermissionDenied, "worker_secret");
+        let switching = vec![batch(b.worker_id, 3), batch(a.worker_id, 3)];
+        refused(stream(&mut client, &b.worker_secret, switching).await, Code::PermissionDenied, "worker 1");
+        let request = with_worker_secret(v1::WatchWeightsRequest { worker_id: a.worker_id }, &b.worker_secret);
+        let status = client.watch_weights(request).await.map(drop).unwrap_err();
+        assert_eq!(status.code(), Code::PermissionDenied, "{}", status.message());
+        // Only B's own first batch went in, and it counts to B.
+        let s = wait_for(&url, Duration::from_secs(10), "B's batch in replay", |s| s.replay_len == 3).await;
+        let steps: Vec<(u32, u64)> = s.workers.iter().map(|w| (w.worker_id, w.env_steps)).collect();
+        assert_eq!(steps, vec![(a.worker_id, 0), (b.worker_id, 3)]);
+        assert_eq!(stream(&mut client, &a.worker_secret, vec![batch(a.worker_id, 2)]).await.unwrap(), 1);
+    });
+}
+
+#[test]
+fn the_registry_forgets_idle_workers_and_refuses_past_its_cap() {
+    let dir = tempfile::tempdir().unwrap();
+    let (_learner, url) = learner(dir.path(), &["--max-workers", "5", "--worker-idle-seconds", "1"]);
+    runtime().block_on(async {
+        let mut client = LearnerClient::connect(url.clone()).await.unwrap();
+        for k in 0..5 {
+            register(&mut client, &format!("w{k}")).await;
+        }
+        let request = v1::RegisterRequest { name: "sixth".into(), num_envs: 1, ..Default::default() };
+        let status = client.register(request.clone()).await.unwrap_err();
+        assert_eq!(status.code(), Code::ResourceExhausted);
+        assert!(status.message().contains("already holds 5 registered workers (its --max-workers)"), "{status:?}");
+        let s = client.get_status(v1::StatusRequest {}).await.unwrap().into_inner();
+        assert!(s.workers.iter().all(|w| !w.connected), "registered is not connected: no stream is open");
+        // None of them ever streamed: past the idle time they are forgotten and a new one fits.
+        tokio::time::sleep(Duration::from_millis(1500)).await;
+        let sixth = client.register(request).await.unwrap().into_inner();
+        let s = client.get_status(v1::StatusRequest {}).await.unwrap().into_inner();
+        let listed: Vec<u32> = s.workers.iter().map(|w| w.worker_id).collect();
+        assert_eq!(listed, vec![sixth.worker_id]);
+    });
+}
+
+#[test]
+fn with_an_operator_token_a_worker_token_cannot_stop_or_checkpoint_the_run() {
+    let dir = tempfile::tempdir().unwrap();
+    let (worker_token, admin_token) = (dir.path().join("token"), dir.path().join("admin"));
+    std::fs::write(&worker_token, "worker-s3cret\n").unwrap();
+    std::fs::write(&admin_token, "operator-s3cret\n").unwrap();
+    let run = dir.path().join("run");
+    std::fs::create_dir_all(&run).unwrap();
+    let args = ["--token-file", worker_token.to_str().unwrap(), "--admin-token-file", admin_token.to_str().unwrap()];
+    let (mut learner, url) = learner(&run, &args);
+    let checkpoint = |token: &std::path::Path| {
+        support::rewardmux(&["checkpoint", "--learner", &url, "--token-file", token.to_str().unwrap()])
+    };
+    let out = checkpoint(&worker_token);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success() && stderr.contains("need the operator token"), "{stderr}");
+    let shutdown = |token: &str| {
+        let mut request = tonic::Request::new(v1::ShutdownRequest {});
+        request.metadata_mut().insert("authorization", format!("Bearer {token}").parse().unwrap());
+        request
+    };
+    runtime().block_on(async {
+        let mut client = LearnerClient::connect(url.clone()).await.unwrap();
+        let status = client.shutdown(shutdown("worker-s3cret")).await.unwrap_err();
+        assert_eq!(status.code(), Code::PermissionDenied, "{}", status.message());
+        // Workers keep working with their token.
+        let mut request = tonic::Request::new(v1::StatusRequest {});
+        request.metadata_mut().insert("authorization", "Bearer worker-s3cret".parse().unwrap());
+        client.get_status(request).await.unwrap();
+        let out = checkpoint(&admin_token);
+        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+        client.shutdown(shutdown("operator-s3cret")).await.unwrap();
+    });
+    let exited = (0..100).any(|_| {
+        std::thread::sleep(Duration::from_millis(100));
+        learner.0.try_wait().unwrap().is_some()
+    });
+    assert!(exited, "the operator's Shutdown stops the learner");
+    drop::<Proc>(learner);
+}
+
+#[test]
+fn a_ca_certificate_with_a_plaintext_url_is_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    let ca = dir.path().join("ca.pem");
+    std::fs::write(&ca, "not read").unwrap();
+    let out = support::rewardmux(&["status", "--learner", "http://127.0.0.1:9", "--tls-ca", ca.to_str().unwrap()]);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success() && stderr.contains("is not https://: write https://HOST:PORT"), "{stderr}");
+}
