@@ -106,7 +106,7 @@ fn an_experiment_killed_mid_run_resumes_without_losing_or_repeating_episodes() {
     assert!(!out.join("runs/CartPole-none-seed0/summary.json").exists(), "killed before the run finished");
     // The rows the checkpoint covers, as written before the kill.
     let folder = out.join("runs/CartPole-none-seed0");
-    let checkpoint = rewardmux_learn::run_dir::open_checkpoint(&folder.join("checkpoints")).unwrap();
+    let (checkpoint, _) = rewardmux_learn::run_dir::open_checkpoint(&folder.join("checkpoints")).unwrap();
     let trainer: serde_json::Value =
         serde_json::from_slice(&std::fs::read(checkpoint.join("trainer.json")).unwrap()).unwrap();
     let covered = trainer["progress"]["episodes"].as_u64().unwrap() as usize;

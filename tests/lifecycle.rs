@@ -59,7 +59,7 @@ fn rt() -> tokio::runtime::Runtime {
 
 /// The latest checkpoint's `service.json`, after checking its manifest.
 fn final_service_file(run_dir: &Path) -> serde_json::Value {
-    let folder = rewardmux_learn::run_dir::open_checkpoint(&run_dir.join("checkpoints")).unwrap();
+    let (folder, _) = rewardmux_learn::run_dir::open_checkpoint(&run_dir.join("checkpoints")).unwrap();
     serde_json::from_slice(&std::fs::read(folder.join("service.json")).unwrap()).unwrap()
 }
 

@@ -89,7 +89,7 @@ fn gymnasium_cartpole_through_the_python_worker_is_the_rust_cartpole_and_trains(
     assert!(output.status.success(), "{}", text(&output));
     finish(learner, Duration::from_secs(60), "the learner");
     let run = dir.path().join("run");
-    let checkpoint = rewardmux_learn::run_dir::open_checkpoint(&run.join("checkpoints")).unwrap();
+    let (checkpoint, _) = rewardmux_learn::run_dir::open_checkpoint(&run.join("checkpoints")).unwrap();
     let replay: std::collections::BTreeMap<String, tch::Tensor> =
         tch::Tensor::read_safetensors(checkpoint.join("replay.safetensors")).unwrap().into_iter().collect();
     let column = |name: &str| Vec::<f32>::try_from(&replay[name]).unwrap();

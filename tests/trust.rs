@@ -178,3 +178,54 @@ fn a_ca_certificate_with_a_plaintext_url_is_refused() {
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert!(!out.status.success() && stderr.contains("is not https://: write https://HOST:PORT"), "{stderr}");
 }
+
+#[test]
+fn a_learner_killed_inside_a_checkpoint_write_resumes_from_one_that_verifies() {
+    // Each step of write_checkpoint really interrupted: the learner aborts (as at a power cut) inside
+    // its second checkpoint, and the same command with --auto-resume continues from the first.
+    for point in ["checkpoint-written", "checkpoint-renamed", "checkpoint-pointer-written"] {
+        let dir = tempfile::tempdir().unwrap();
+        let config = dir.path().join("config-in.toml");
+        std::fs::write(&config, support::CONFIG).unwrap();
+        let start = |failpoint: Option<&str>| {
+            let mut cmd = support::bin();
+            cmd.args(["learner", "--listen", "127.0.0.1:0", "--checkpoint-every", "200", "--auto-resume"])
+                .arg("--config")
+                .arg(&config)
+                .arg("--run-dir")
+                .arg(dir.path());
+            match failpoint {
+                Some(f) => cmd.env("REWARDMUX_FAILPOINT", format!("{f}:2")),
+                None => cmd.env_remove("REWARDMUX_FAILPOINT"),
+            };
+            let (child, addr) = support::spawn_announcing(&mut cmd, &["listening on "]);
+            (child, format!("http://{}", addr[0]))
+        };
+        let (mut learner, url) = start(Some(point));
+        let _worker = worker(&url);
+        let aborted = (0..600).find_map(|_| {
+            std::thread::sleep(Duration::from_millis(100));
+            learner.0.try_wait().unwrap()
+        });
+        assert!(aborted.is_some_and(|s| !s.success()), "{point}: the learner aborted at its failpoint");
+        let first = std::fs::read_to_string(dir.path().join("checkpoints/latest")).unwrap();
+        assert_eq!(first.trim(), "0000000200", "{point}: latest still names the first checkpoint");
+        let (_learner, url) = start(None);
+        let s = runtime().block_on(wait_for(&url, Duration::from_secs(30), "resumed", |s| s.updates >= 200));
+        assert!(s.env_steps > 0, "{point}: resumed with the first checkpoint's progress");
+        let _worker = worker(&url);
+        runtime().block_on(wait_for(&url, Duration::from_secs(60), "training on", |s| s.updates > 600));
+    }
+}
+
+fn worker(url: &str) -> Proc {
+    let args = ["worker", "--learner", url, "--num-envs", "2"];
+    Proc(
+        support::bin()
+            .args(args)
+            .stdout(std::process::Stdio::null())
+            .stderr(std::process::Stdio::null())
+            .spawn()
+            .unwrap(),
+    )
+}

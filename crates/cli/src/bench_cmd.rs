@@ -9,6 +9,7 @@ use mujoco_rs::prelude::*;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rewardmux_envs::{ENV_SPECS, Env, EnvConfig, REACHER_XML, Space, make};
+use rewardmux_service::auth::with_worker_secret;
 use serde::Serialize;
 
 /// One measured row.
@@ -154,11 +155,11 @@ pub fn ingest(total: usize, batch: usize, json: bool, out: &mut impl Write) -> R
             let url = format!("http://{}", running.addr);
             let server = tokio::spawn(running.run());
             let mut client = rewardmux_service::transport::learner_client(&url, None, None).await?;
-            let id = client
+            let registration = client
                 .register(v1::RegisterRequest { name: "bench".into(), num_envs: 1, ..Default::default() })
                 .await?
-                .into_inner()
-                .worker_id;
+                .into_inner();
+            let (id, secret) = (registration.worker_id, registration.worker_secret);
             let message = v1::TransitionBatch {
                 worker_id: id,
                 len: batch as u32,
@@ -175,7 +176,8 @@ pub fn ingest(total: usize, batch: usize, json: bool, out: &mut impl Write) -> R
             };
             let batches = total / batch;
             let start = Instant::now();
-            let mut acks = client.stream_transitions(tokio_stream::iter(vec![message; batches])).await?.into_inner();
+            let outbound = with_worker_secret(tokio_stream::iter(vec![message; batches]), &secret);
+            let mut acks = client.stream_transitions(outbound).await?.into_inner();
             while acks.message().await?.is_some() {}
             // Inserts happen in order on the learner thread: wait until the last one is in replay.
             loop {

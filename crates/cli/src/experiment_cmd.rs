@@ -136,7 +136,9 @@ fn train_run(run: &PlannedRun, dir: &Path, checkpoint_every: Duration, bar: &Pro
         if saved != config_text {
             bail!("{} was started with another config; move it away or use another --out", dir.display());
         }
-        trainer.load_checkpoint(&checkpoints)?;
+        if let Some(note) = trainer.load_checkpoint(&checkpoints)? {
+            bar.println(format!("{}: {note}", run.name));
+        }
         let summary = trainer.summary();
         RunWriter::truncate(dir, summary.episodes, summary.updates)?;
         trainer.write_to(dir, true)?;

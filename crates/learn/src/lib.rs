@@ -28,6 +28,7 @@
 #![deny(missing_docs)]
 
 mod agent;
+mod checkpoint;
 pub mod evaluation;
 pub mod experiment;
 pub mod learner;

@@ -281,16 +281,17 @@ impl Trainer {
         })
     }
 
-    /// Restores the checkpoint `dir/latest` points at. Episodes in progress are not saved: every
+    /// Restores the checkpoint `dir/latest` points at (or, when it fails verification, the newest that
+    /// passes: the returned note says which and why). Episodes in progress are not saved: every
     /// environment copy starts a fresh episode.
-    pub fn load_checkpoint(&mut self, dir: &Path) -> Result<(), LearnError> {
-        let folder = open_checkpoint(dir)?;
+    pub fn load_checkpoint(&mut self, dir: &Path) -> Result<Option<String>, LearnError> {
+        let (folder, note) = open_checkpoint(dir)?;
         self.learner.load(&folder)?;
         let file: TrainerFile = serde_json::from_slice(&std::fs::read(folder.join("trainer.json"))?)?;
         self.progress = file.progress;
         self.update_credit = file.update_credit;
         self.acting.restore(file.acting);
         self.acting.refresh(&mut self.learner);
-        Ok(())
+        Ok(note)
     }
 }

@@ -70,7 +70,10 @@ fn restore_or_start(
         }
         return Ok(Default::default());
     }
-    let folder = open_checkpoint(&checkpoints)?;
+    let (folder, note) = open_checkpoint(&checkpoints)?;
+    if let Some(note) = note {
+        tracing::warn!("{note}");
+    }
     learner.load(&folder)?;
     let text = std::fs::read(folder.join("service.json")).map_err(ServiceError::read(folder.join("service.json")))?;
     let file: ServiceFile = serde_json::from_slice(&text).map_err(rewardmux_learn::LearnError::from)?;
@@ -82,7 +85,7 @@ fn restore_or_start(
 
 /// The progress and update count a finished (or stopped) run's latest checkpoint holds.
 pub fn final_progress(run_dir: &Path) -> Result<(Progress, u64), LearnerError> {
-    let folder = open_checkpoint(&run_dir.join(CHECKPOINTS_DIR))?;
+    let (folder, _) = open_checkpoint(&run_dir.join(CHECKPOINTS_DIR))?;
     let path = folder.join("service.json");
     let text = std::fs::read(&path).map_err(ServiceError::read(path))?;
     let file: ServiceFile = serde_json::from_slice(&text).map_err(rewardmux_learn::LearnError::from)?;
