@@ -229,3 +229,41 @@ fn worker(url: &str) -> Proc {
             .unwrap(),
     )
 }
+
+#[test]
+fn tls_init_writes_private_keys_0600_exclusively_with_a_stated_lifetime() {
+    use std::os::unix::fs::PermissionsExt;
+    let dir = tempfile::tempdir().unwrap();
+    let tls = dir.path().join("tls");
+    let out = support::bin().args(["tls", "init", "--days", "30"]).arg(&tls).output().unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let mode = |file: &str| std::fs::metadata(tls.join(file)).unwrap().permissions().mode() & 0o777;
+    assert_eq!((mode("ca-key.pem"), mode("server-key.pem")), (0o600, 0o600));
+    assert_eq!((mode("ca.pem"), mode("server.pem")), (0o644, 0o644));
+    // 30 days from now, by openssl's reading of the certificate.
+    let end = std::process::Command::new("openssl")
+        .args(["x509", "-noout", "-checkend"])
+        .arg((29 * 86_400).to_string())
+        .arg("-in")
+        .arg(tls.join("server.pem"))
+        .status()
+        .unwrap();
+    assert!(end.success(), "still valid in 29 days");
+    let end = std::process::Command::new("openssl")
+        .args(["x509", "-noout", "-checkend"])
+        .arg((31 * 86_400).to_string())
+        .arg("-in")
+        .arg(tls.join("server.pem"))
+        .status()
+        .unwrap();
+    assert!(!end.success(), "expired in 31 days");
+    // A symlink planted where a key goes is refused, and what it points at stays as it was.
+    let planted = dir.path().join("planted");
+    std::fs::create_dir(&planted).unwrap();
+    let victim = dir.path().join("victim");
+    std::fs::write(&victim, "keep me").unwrap();
+    std::os::unix::fs::symlink(&victim, planted.join("ca-key.pem")).unwrap();
+    let out = support::bin().args(["tls", "init"]).arg(&planted).output().unwrap();
+    assert!(!out.status.success());
+    assert_eq!(std::fs::read_to_string(&victim).unwrap(), "keep me");
+}

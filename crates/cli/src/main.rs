@@ -242,6 +242,9 @@ enum TlsCommand {
         /// A name the learner is reached by (DNS name or IP address); repeat for several.
         #[arg(long = "name", default_values_t = ["localhost".to_owned(), "127.0.0.1".to_owned()])]
         names: Vec<String>,
+        /// Days the certificates are valid from now.
+        #[arg(long, default_value_t = 365)]
+        days: u32,
     },
 }
 
@@ -342,7 +345,7 @@ fn main() -> ExitCode {
             let out = out.unwrap_or_else(|| experiment_dir::default_out(&config));
             experiment_cmd::experiment(&config, &out, parallel, only)
         }
-        Command::Tls { command: TlsCommand::Init { dir, names } } => tls_cmd::init(&dir, &names),
+        Command::Tls { command: TlsCommand::Init { dir, names, days } } => tls_cmd::init(&dir, &names, days),
         Command::Report { dir } => report_cmd::report(&dir).map(|path| say!("report: {}", path.display())),
         Command::Bench { command: BenchCommand::Envs { seconds, json } } => bench_cmd::envs(seconds, json, &mut stdout),
         Command::Bench { command: BenchCommand::Ingest { total, batch, json } } => {
