@@ -267,3 +267,46 @@ fn tls_init_writes_private_keys_0600_exclusively_with_a_stated_lifetime() {
     assert!(!out.status.success());
     assert_eq!(std::fs::read_to_string(&victim).unwrap(), "keep me");
 }
+
+#[test]
+fn a_learner_thread_panic_turns_health_not_serving_checkpoints_and_exits_non_zero() {
+    let dir = tempfile::tempdir().unwrap();
+    let config = dir.path().join("config-in.toml");
+    std::fs::write(&config, support::CONFIG).unwrap();
+    let mut cmd = support::bin();
+    cmd.args(["learner", "--listen", "127.0.0.1:0", "--checkpoint-every", "0", "--auto-resume", "--config"])
+        .arg(&config)
+        .arg("--run-dir")
+        .arg(dir.path())
+        .env("REWARDMUX_FAILPOINT", "learner-update:300")
+        .stderr(std::process::Stdio::piped());
+    let (mut learner, addr) = support::spawn_announcing(&mut cmd, &["listening on "]);
+    let url = format!("http://{}", addr[0]);
+    let _worker = worker(&url);
+    let not_serving = runtime().block_on(async {
+        use tonic_health::pb::health_check_response::ServingStatus;
+        let channel = tonic::transport::Endpoint::from_shared(url.clone()).unwrap().connect().await.unwrap();
+        let mut health = tonic_health::pb::health_client::HealthClient::new(channel);
+        for _ in 0..300 {
+            // An answer that says NOT_SERVING, not a connection that fails once the learner is gone.
+            let request = tonic_health::pb::HealthCheckRequest { service: String::new() };
+            match health.check(request).await {
+                Ok(r) if r.get_ref().status == ServingStatus::NotServing as i32 => return true,
+                Ok(_) => tokio::time::sleep(Duration::from_millis(20)).await,
+                Err(e) => panic!("the learner stopped answering before health said NOT_SERVING: {e}"),
+            }
+        }
+        false
+    });
+    assert!(not_serving, "health turns NOT_SERVING while the failed learner still answers");
+    let status = learner.0.wait().unwrap();
+    let mut stderr = String::new();
+    std::io::Read::read_to_string(&mut learner.0.stderr.take().unwrap(), &mut stderr).unwrap();
+    assert!(!status.success() && stderr.contains("panicked (failpoint learner-update)"), "{status:?}\n{stderr}");
+    // The final checkpoint holds the 299 complete updates; the same command resumes from it.
+    let latest = std::fs::read_to_string(dir.path().join("checkpoints/latest")).unwrap();
+    assert_eq!(latest.trim(), "0000000299");
+    let (_learner, url) = support::learner_at(dir.path(), "127.0.0.1:0", true, &[]);
+    let s = runtime().block_on(wait_for(&url, Duration::from_secs(30), "resumed", |s| s.updates == 299));
+    assert!(s.env_steps > 0);
+}

@@ -14,6 +14,7 @@ use std::path::{Path, PathBuf};
 use serde::{Deserialize, Serialize};
 
 use crate::LearnError;
+use crate::failpoint::failpoint;
 
 /// Version of the checkpoint layout; a checkpoint of another version is refused.
 pub const CHECKPOINT_FORMAT: u32 = 2;
@@ -37,17 +38,17 @@ pub fn write_checkpoint(
     }
     std::fs::create_dir_all(&tmp)?;
     write(&tmp)?;
-    failpoint("checkpoint-written");
+    abort_at("checkpoint-written");
     write_manifest(&tmp)?;
     sync_dir(&tmp)?;
     std::fs::rename(&tmp, &target)?;
     sync_dir(root)?;
-    failpoint("checkpoint-renamed");
+    abort_at("checkpoint-renamed");
     let pointer = root.join(".latest.tmp");
     let mut file = File::create(&pointer)?;
     file.write_all(name.as_bytes())?;
     file.sync_all()?;
-    failpoint("checkpoint-pointer-written");
+    abort_at("checkpoint-pointer-written");
     std::fs::rename(&pointer, root.join("latest"))?;
     sync_dir(root)?;
     Ok(target)
@@ -63,22 +64,17 @@ fn free_name(root: &Path, label: u64) -> String {
         .expect("some suffix is free")
 }
 
-/// Makes a folder's entries (created, renamed) durable.
-fn sync_dir(dir: &Path) -> std::io::Result<()> {
-    File::open(dir)?.sync_all()
-}
-
-/// Test hook: `REWARDMUX_FAILPOINT=NAME` (or `NAME:N`, the N-th time) aborts the process at the named
-/// step, as a power cut would, so tests interrupt a real write instead of building its leftovers.
-fn failpoint(name: &str) {
-    use std::sync::atomic::{AtomicU64, Ordering};
-    static HITS: AtomicU64 = AtomicU64::new(0);
-    let Ok(spec) = std::env::var("REWARDMUX_FAILPOINT") else { return };
-    let (point, nth) = spec.split_once(':').map_or((spec.as_str(), 1), |(p, n)| (p, n.parse().unwrap_or(1)));
-    if point == name && HITS.fetch_add(1, Ordering::Relaxed) + 1 == nth {
+/// Aborts the process at the failpoint `name`, as a power cut would there.
+fn abort_at(name: &str) {
+    if failpoint(name) {
         eprintln!("failpoint {name}: aborting");
         std::process::abort();
     }
+}
+
+/// Makes a folder's entries (created, renamed) durable.
+fn sync_dir(dir: &Path) -> std::io::Result<()> {
+    File::open(dir)?.sync_all()
 }
 
 /// Whether `root` holds a checkpoint (its `latest` pointer exists).

@@ -31,6 +31,7 @@ mod agent;
 mod checkpoint;
 pub mod evaluation;
 pub mod experiment;
+pub mod failpoint;
 pub mod learner;
 pub mod matmul;
 pub mod metrics;

@@ -40,6 +40,7 @@ pub struct RunningLearner {
     /// Serves until the cancellation token fires, the budget is reached, or a `Shutdown` RPC.
     pub serve: Pin<Box<dyn std::future::Future<Output = Result<(), ServiceError>> + Send>>,
     thread: std::thread::JoinHandle<()>,
+    shared: Arc<Shared>,
 }
 
 impl RunningLearner {
@@ -51,6 +52,9 @@ impl RunningLearner {
             Ok(Ok(())) => {}
             Ok(Err(_)) => tracing::error!("the learner thread panicked"),
             Err(e) => tracing::error!("waiting for the learner thread failed: {e}"),
+        }
+        if self.shared.failed.load(std::sync::atomic::Ordering::SeqCst) {
+            return Err(LearnerError::Failed);
         }
         Ok(served?)
     }
@@ -153,6 +157,8 @@ pub async fn start_learner(
         environment,
         num_envs: train.num_envs as u32,
         admin_token: options.admin_token.clone(),
+        failed: Default::default(),
+        failure: Default::default(),
     });
     let schedule = Schedule {
         budget: train.budget,
@@ -167,7 +173,7 @@ pub async fn start_learner(
     let thread =
         std::thread::Builder::new().name("learner".into()).spawn(move || thread.run()).map_err(LearnerError::Thread)?;
     let (addr, serve) = serve_grpc(shared.clone(), listen, options.token.clone(), options.tls.as_ref(), cancel).await?;
-    Ok(RunningLearner { addr, metrics: LearnerMetrics::new(shared), serve, thread })
+    Ok(RunningLearner { addr, metrics: LearnerMetrics::new(shared.clone()), serve, thread, shared })
 }
 
 type ServeFuture = Pin<Box<dyn std::future::Future<Output = Result<(), ServiceError>> + Send>>;
@@ -185,6 +191,18 @@ async fn serve_grpc(
     let addr = listener.local_addr().map_err(ServiceError::bind(listen))?;
     let (health_reporter, health) = tonic_health::server::health_reporter();
     health_reporter.set_serving::<LearnerServer<LearnerService>>().await;
+    let failure = (shared.clone(), cancel.clone());
+    tokio::spawn(async move {
+        let (shared, cancel) = failure;
+        tokio::select! {
+            () = shared.failure.notified() => {
+                // The service's own name and the empty one a Kubernetes gRPC probe asks about.
+                health_reporter.set_not_serving::<LearnerServer<LearnerService>>().await;
+                health_reporter.set_service_status("", tonic_health::ServingStatus::NotServing).await;
+            }
+            () = cancel.cancelled() => {}
+        }
+    });
     let auth = RequireToken::new(token).also_accepting(shared.admin_token.clone());
     let served = [<LearnerServer<LearnerService> as tonic::server::NamedService>::NAME];
     let (reflection, reflection_v1alpha) = reflection_services(&served)?;

@@ -52,4 +52,7 @@ pub enum LearnerError {
     /// The learner thread could not be started.
     #[error("starting the learner thread: {0}")]
     Thread(std::io::Error),
+    /// The learner thread panicked; a final checkpoint was attempted (see the log).
+    #[error("the learner thread failed; resume from the last checkpoint (--auto-resume)")]
+    Failed,
 }

@@ -247,6 +247,10 @@ pub struct Shared {
     pub num_envs: u32,
     /// The operator token Shutdown and Checkpoint require, when one is set.
     pub admin_token: Option<String>,
+    /// Set when the learner thread panicked: the learner exits non-zero.
+    pub failed: std::sync::atomic::AtomicBool,
+    /// Fired when the learner thread panicked, so health turns NOT_SERVING.
+    pub failure: tokio::sync::Notify,
 }
 
 /// Milliseconds since the Unix epoch.

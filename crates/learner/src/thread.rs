@@ -18,6 +18,9 @@ use tokio::sync::watch;
 use crate::state::{Command, ServiceCounters, Shared};
 use crate::status;
 
+/// How long a failed learner keeps answering (health NOT_SERVING) before it stops.
+const FAILURE_GRACE: Duration = Duration::from_secs(2);
+
 /// What a checkpoint saves besides the learner: `service.json`.
 #[derive(Debug, Serialize, Deserialize)]
 pub struct ServiceFile {
@@ -67,15 +70,40 @@ pub struct LearnerThread {
 impl LearnerThread {
     /// Runs until the budget is spent or the cancellation token fires; then a final checkpoint, the
     /// final weights (`finished`), and everything stops.
+    ///
+    /// A panic in the thread is caught: health turns NOT_SERVING, a final checkpoint of the last
+    /// complete update is attempted (an update changes the parameters only in its last, all-or-nothing
+    /// Adam step), and after a short grace, in which probes and workers see the failure, everything
+    /// stops and the learner exits non-zero. The workers are not told the run is finished: they retry
+    /// until a restarted learner (`--auto-resume`) takes them back.
     pub fn run(mut self) {
-        if let Err(e) = self.serve() {
-            tracing::error!("the learner thread stopped: {e}");
-        }
-        // Budget reached or shutdown: a final checkpoint, then tell the workers and stop everything.
+        let served = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| self.serve()));
+        let panicked = match served {
+            Ok(Ok(())) => false,
+            Ok(Err(e)) => {
+                tracing::error!("the learner thread stopped: {e}");
+                false
+            }
+            Err(panic) => {
+                let why = panic
+                    .downcast_ref::<&str>()
+                    .copied()
+                    .or_else(|| panic.downcast_ref::<String>().map(String::as_str));
+                tracing::error!("the learner thread panicked ({}): a final checkpoint, then exit", why.unwrap_or("?"));
+                self.shared.failed.store(true, std::sync::atomic::Ordering::SeqCst);
+                self.shared.failure.notify_one();
+                true
+            }
+        };
+        // Budget reached, shutdown or failure: a final checkpoint, then tell the workers and stop.
         if let Err(e) = self.checkpoint() {
             tracing::error!("final checkpoint failed: {e}");
         }
-        self.publish_weights(true);
+        if panicked {
+            std::thread::sleep(FAILURE_GRACE);
+        } else {
+            self.publish_weights(true);
+        }
         self.shared.limiter.cancel();
         self.shared.cancel.cancel();
     }
@@ -139,6 +167,9 @@ impl LearnerThread {
     }
 
     fn update(&mut self) -> Result<(), LearnError> {
+        if rewardmux_learn::failpoint::failpoint("learner-update") {
+            panic!("failpoint learner-update");
+        }
         let interval = self.schedule.metrics_interval.max(1);
         let want_metrics = (self.learner.agent().updates() + 1).is_multiple_of(interval);
         let outcome = self.learner.update(want_metrics);
