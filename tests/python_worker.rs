@@ -264,3 +264,11 @@ fn a_raising_signal_or_a_diverging_environment_drops_transitions_and_never_kills
     finish(learner, Duration::from_secs(60), "the learner");
     assert!(returns(&dir.path().join("run")).len() >= 30, "the run reached its budget");
 }
+
+#[test]
+fn the_python_packages_own_tests_pass() {
+    // python/tests: the numpy actor against the fixture the Rust actor writes (policy outputs, ε, OU).
+    let output = python().args(["-m", "pytest", "-q", "python/tests"]).current_dir(repo()).output().unwrap();
+    let out = text(&output);
+    assert!(output.status.success() && out.contains(" passed"), "{out}");
+}

@@ -98,9 +98,12 @@ class OrnsteinUhlenbeck:
         self.state = np.zeros((copies, dim))
 
     def perturb(self, actions: np.ndarray, low: np.ndarray, high: np.ndarray, draws: Draws) -> np.ndarray:
-        noise = draws.rng.standard_normal(self.state.shape)
-        self.state += -self.theta * self.state * self.dt + self.sigma * np.sqrt(self.dt) * noise
+        self.advance(draws.rng.standard_normal(self.state.shape))
         return np.clip(actions + self.state.astype(np.float32), low, high)
+
+    def advance(self, noise: np.ndarray) -> None:
+        """One step of every process with these N(0, 1) draws (in float64, as the Rust process)."""
+        self.state += -self.theta * self.state * self.dt + self.sigma * np.sqrt(self.dt) * noise
 
     def end_episode(self, copy: int) -> None:
         self.state[copy] = 0.0
