@@ -194,6 +194,8 @@ pub struct SelectorMap {
     pub cells: usize,
     /// Chosen signal per cell, row by row from the bottom (`cells × cells`).
     pub choices: Vec<usize>,
+    /// Named parts of the grid the report gives shares for separately, with the cells in each.
+    pub regions: Vec<(&'static str, Vec<usize>)>,
 }
 
 /// Draws one panel per map, each cell coloured by the chosen signal, with a legend row, into `out`.

@@ -172,13 +172,21 @@ fn selector_maps_section(md: &mut String, dir: &Path, experiment: &ExperimentCon
              ({}), one panel per seed. Share of the map per signal:\n",
             first.x_label, first.y_label, first.fixed
         )?;
-        writeln!(md, "| Seed | {} |", first.signals.join(" | "))?;
-        writeln!(md, "|---|{}", "---|".repeat(first.signals.len()))?;
+        let mut columns: Vec<String> = first.signals.clone();
+        for (region, _) in &first.regions {
+            columns.extend(first.signals.iter().map(|s| format!("{s} where {region}")));
+        }
+        writeln!(md, "| Seed | {} |", columns.join(" | "))?;
+        writeln!(md, "|---|{}", "---|".repeat(columns.len()))?;
         for map in &maps {
-            let shares: Vec<String> = (0..map.signals.len())
-                .map(|k| {
-                    let count = map.choices.iter().filter(|&&c| c == k).count();
-                    format!("{:.0} %", 100.0 * count as f64 / map.choices.len() as f64)
+            let all: Vec<usize> = (0..map.choices.len()).collect();
+            let parts = std::iter::once(&all).chain(map.regions.iter().map(|(_, cells)| cells));
+            let shares: Vec<String> = parts
+                .flat_map(|cells| {
+                    (0..map.signals.len()).map(move |k| {
+                        let count = cells.iter().filter(|&&c| map.choices[c] == k).count();
+                        format!("{:.0} %", 100.0 * count as f64 / cells.len().max(1) as f64)
+                    })
                 })
                 .collect();
             writeln!(md, "| {} | {} |", map.seed, shares.join(" | "))?;
@@ -257,7 +265,8 @@ fn curve_band(s: &StrategyResult) -> Option<CurveBand> {
 }
 
 /// The trained selector's choices over a grid of states, for environments with a 2-D picture of their
-/// state: MountainCar over (position, velocity); Reacher over the fingertip − target offset.
+/// state: MountainCar over (position, velocity); Reacher over the fingertip − target offset; CartPole over
+/// (cart position, pole angle).
 fn trained_selector_map(folder: &Path, seed: u64) -> Result<Option<SelectorMap>> {
     let text = std::fs::read_to_string(folder.join("config.toml"))?;
     let config = RunConfig::from_toml(&text).with_context(|| format!("in {}/config.toml", folder.display()))?;
@@ -272,6 +281,17 @@ fn trained_selector_map(folder: &Path, seed: u64) -> Result<Option<SelectorMap>>
         env.set_state(&(grid.state)(x, y), row)?;
     }
     let Some(choices) = trainer.agent().selector_choices(&obs, obs_dim) else { return Ok(None) };
+    let regions = grid
+        .regions
+        .iter()
+        .map(|&(name, inside)| {
+            let cells = (0..choices.len()).filter(|k| {
+                let (x, y) = grid.point(k % grid.cells, k / grid.cells);
+                inside(x, y)
+            });
+            (name, cells.collect())
+        })
+        .collect();
     Ok(Some(SelectorMap {
         seed,
         signals: trainer.signal_names().to_vec(),
@@ -282,6 +302,7 @@ fn trained_selector_map(folder: &Path, seed: u64) -> Result<Option<SelectorMap>>
         y_range: grid.y_range,
         cells: grid.cells,
         choices,
+        regions,
     }))
 }
 
@@ -294,6 +315,8 @@ struct StateGrid {
     y_range: (f64, f64),
     cells: usize,
     state: fn(f64, f64) -> Vec<f64>,
+    /// Parts of the grid whose shares the report gives apart (name, membership of a point).
+    regions: &'static [(&'static str, fn(f64, f64) -> bool)],
 }
 
 /// Reacher's fingertip with both joints at 0: the links are 0.1 m and 0.11 m long (`REACHER_XML`).
@@ -310,6 +333,18 @@ impl StateGrid {
                 y_range: (-0.07, 0.07),
                 cells: 120,
                 state: |x, v| vec![x, v],
+                regions: &[],
+            }),
+            // The state-dependent signal set of the CartPole study switches sign at |x| = 1.
+            "CartPole-v1" => Some(StateGrid {
+                x_label: "cart position",
+                y_label: "pole angle",
+                fixed: "both velocities 0",
+                x_range: (-2.4, 2.4),
+                y_range: (-0.2095, 0.2095),
+                cells: 96,
+                state: |x, angle| vec![x, 0.0, angle, 0.0],
+                regions: &[("x within ±1", |x, _| x.abs() < 1.0), ("x beyond ±1", |x, _| x.abs() >= 1.0)],
             }),
             "Reacher-v5" => Some(StateGrid {
                 x_label: "fingertip − target x (m)",
@@ -323,6 +358,7 @@ impl StateGrid {
                     let (tip_x, tip_y) = REACHER_STRAIGHT_TIP;
                     vec![0.0, 0.0, tip_x - dx, tip_y - dy, 0.0, 0.0, 0.0, 0.0]
                 },
+                regions: &[],
             }),
             _ => None,
         }
