@@ -315,9 +315,12 @@ struct StateGrid {
     y_range: (f64, f64),
     cells: usize,
     state: fn(f64, f64) -> Vec<f64>,
-    /// Parts of the grid whose shares the report gives apart (name, membership of a point).
-    regions: &'static [(&'static str, fn(f64, f64) -> bool)],
+    /// Parts of the grid whose shares the report gives apart.
+    regions: &'static [Region],
 }
+
+/// A named part of a state grid: its name and whether a point (x, y) lies in it.
+type Region = (&'static str, fn(f64, f64) -> bool);
 
 /// Reacher's fingertip with both joints at 0: the links are 0.1 m and 0.11 m long (`REACHER_XML`).
 const REACHER_STRAIGHT_TIP: (f64, f64) = (0.21, 0.0);
