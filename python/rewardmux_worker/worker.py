@@ -31,8 +31,11 @@ BATCHES_IN_FLIGHT = 2
 WORKER_SECRET_HEADER = "x-rewardmux-worker-secret"
 #: The learner's message limit (``MAX_MESSAGE_BYTES`` in ``crates/service/src/transport.rs``).
 MAX_MESSAGE_BYTES = 16 << 20
-#: Codes a retry cannot fix: a wrong token, an environment the run cannot use, a malformed batch.
-FATAL = {grpc.StatusCode.UNAUTHENTICATED, grpc.StatusCode.FAILED_PRECONDITION, grpc.StatusCode.INVALID_ARGUMENT}
+#: Codes a retry cannot fix, as the Rust worker reads them: at registration a wrong token or an
+#: environment the run cannot use; on a stream a wrong token or a batch the learner found invalid. On a
+#: stream FAILED_PRECONDITION means the learner restarted and forgot this worker: register again.
+FATAL_AT_REGISTRATION = {grpc.StatusCode.UNAUTHENTICATED, grpc.StatusCode.FAILED_PRECONDITION}
+FATAL_ON_STREAM = {grpc.StatusCode.UNAUTHENTICATED, grpc.StatusCode.INVALID_ARGUMENT}
 
 
 class Refused(RuntimeError):
@@ -100,9 +103,9 @@ def _channel(url: str, tls_ca: str | None) -> grpc.Channel:
     return grpc.insecure_channel(target, options=limits)
 
 
-def _fatal_or(error: grpc.RpcError) -> str:
+def _fatal_or(error: grpc.RpcError, fatal: set = FATAL_ON_STREAM) -> str:
     why = f"{error.code().name}: {error.details()}"
-    if error.code() in FATAL:
+    if error.code() in fatal:
         raise Refused(why)
     return why
 
@@ -119,7 +122,7 @@ def _session(options: WorkerOptions, counters: Counters) -> tuple[str, bool]:
         try:
             registration = stub.Register(request, metadata=metadata, timeout=10)
         except grpc.RpcError as error:
-            return _fatal_or(error), False
+            return _fatal_or(error, FATAL_AT_REGISTRATION), False
         counters.sessions += 1
         return _act(options, counters, stub, metadata, registration), True
 
