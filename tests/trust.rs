@@ -241,22 +241,12 @@ fn tls_init_writes_private_keys_0600_exclusively_with_a_stated_lifetime() {
     assert_eq!((mode("ca-key.pem"), mode("server-key.pem")), (0o600, 0o600));
     assert_eq!((mode("ca.pem"), mode("server.pem")), (0o644, 0o644));
     // 30 days from now, by openssl's reading of the certificate.
-    let end = std::process::Command::new("openssl")
-        .args(["x509", "-noout", "-checkend"])
-        .arg((29 * 86_400).to_string())
-        .arg("-in")
-        .arg(tls.join("server.pem"))
-        .status()
-        .unwrap();
-    assert!(end.success(), "still valid in 29 days");
-    let end = std::process::Command::new("openssl")
-        .args(["x509", "-noout", "-checkend"])
-        .arg((31 * 86_400).to_string())
-        .arg("-in")
-        .arg(tls.join("server.pem"))
-        .status()
-        .unwrap();
-    assert!(!end.success(), "expired in 31 days");
+    let valid_in = |days: u32| {
+        let seconds = (days * 86_400).to_string();
+        let args = ["x509", "-noout", "-checkend", &seconds, "-in"];
+        std::process::Command::new("openssl").args(args).arg(tls.join("server.pem")).status().unwrap().success()
+    };
+    assert!(valid_in(29) && !valid_in(31), "valid for 29 more days, not for 31");
     // A symlink planted where a key goes is refused, and what it points at stays as it was.
     let planted = dir.path().join("planted");
     std::fs::create_dir(&planted).unwrap();
