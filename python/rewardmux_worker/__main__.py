@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import logging
+import os
 import signal
 import sys
 
@@ -17,11 +18,20 @@ def parse(argv: list[str] | None = None) -> argparse.Namespace:
     parser.add_argument("--env", required=True, help="Gymnasium environment id, e.g. Acrobot-v1")
     parser.add_argument("--num-envs", type=int, help="environment copies stepped together (default: the run's)")
     parser.add_argument("--signals", help="Python file defining SIGNALS = {name: function of the observation}")
-    parser.add_argument("--token-file", help="file holding the learner's bearer token")
+    parser.add_argument("--token-file", help="file holding the learner's bearer token (else $REWARDMUX_TOKEN)")
     parser.add_argument("--tls-ca", help="CA certificate (PEM) to trust for an https:// learner")
     parser.add_argument("--name", help="name shown in the learner's status")
     parser.add_argument("--batch-transitions", type=int, default=256, help="transitions per batch")
     return parser.parse_args(argv)
+
+
+def load_token(token_file: str | None) -> str | None:
+    """As every rewardmux client: the file (trailing newline dropped), else $REWARDMUX_TOKEN, never the
+    command line, which other users of the machine can read."""
+    if token_file:
+        with open(token_file) as file:
+            return file.read().strip()
+    return os.environ.get("REWARDMUX_TOKEN") or None
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -29,7 +39,7 @@ def main(argv: list[str] | None = None) -> int:
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(levelname)s %(name)s: %(message)s")
     try:
         signals = load_signals(args.signals) if args.signals else []
-        token = open(args.token_file).read().strip() if args.token_file else None
+        token = load_token(args.token_file)
     except (OSError, ValueError) as error:
         print(f"rewardmux_worker: {error}", file=sys.stderr)
         return 2

@@ -5,6 +5,7 @@ the learner says the run is finished. The same protocol and choices as ``crates/
 
 from __future__ import annotations
 
+import ipaddress
 import logging
 import os
 import queue
@@ -93,14 +94,28 @@ def run_worker(options: WorkerOptions) -> Counters:
     return counters
 
 
-def _channel(url: str, tls_ca: str | None) -> grpc.Channel:
+def _channel(url: str, tls_ca: str | None, token: str | None = None) -> grpc.Channel:
+    """A channel to ``url``: TLS for https:// (verified against ``tls_ca``), as the Rust client decides.
+    A CA with an http:// URL is refused rather than silently ignored; a token sent in plaintext to a
+    host that is not this machine is warned about."""
     parsed = urlparse(url if "://" in url else f"http://{url}")
     target = parsed.netloc or parsed.path
     limits = [("grpc.max_receive_message_length", MAX_MESSAGE_BYTES), ("grpc.max_send_message_length", MAX_MESSAGE_BYTES)]
+    if tls_ca and parsed.scheme != "https":
+        raise Refused(f"--tls-ca is given but {url} is not https://: write https://HOST:PORT to connect with TLS")
+    if token and parsed.scheme != "https" and not _is_loopback(parsed.hostname or ""):
+        log.warning("the token goes to %s in plaintext: serve TLS and connect with https:// and --tls-ca", url)
     if parsed.scheme == "https":
         root = open(tls_ca, "rb").read() if tls_ca else None
         return grpc.secure_channel(target, grpc.ssl_channel_credentials(root_certificates=root), options=limits)
     return grpc.insecure_channel(target, options=limits)
+
+
+def _is_loopback(host: str) -> bool:
+    try:
+        return host == "localhost" or ipaddress.ip_address(host).is_loopback
+    except ValueError:
+        return False
 
 
 def _fatal_or(error: grpc.RpcError, fatal: set = FATAL_ON_STREAM) -> str:
@@ -116,7 +131,7 @@ def _session(options: WorkerOptions, counters: Counters) -> tuple[str, bool]:
     probe = make_vector_env(options.env, 1, None)
     shape = environment_shape(options.label, probe, options.signals)
     probe.close()
-    with _channel(options.learner, options.tls_ca) as channel:
+    with _channel(options.learner, options.tls_ca, options.token) as channel:
         stub = v1_grpc.LearnerStub(channel)
         request = v1.RegisterRequest(name=options.name, num_envs=options.num_envs or 0, environment=shape)
         try:

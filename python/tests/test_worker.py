@@ -1,0 +1,33 @@
+"""The worker's connection rules, without a learner and without any traffic: TLS, the token's sources,
+which hosts count as this machine (a token to any other over http:// is warned about)."""
+
+from __future__ import annotations
+
+import pytest
+
+from rewardmux_worker.__main__ import load_token
+from rewardmux_worker.worker import Refused, _channel, _is_loopback
+
+
+def test_a_ca_with_a_plaintext_url_is_refused_not_ignored(tmp_path) -> None:
+    ca = tmp_path / "ca.pem"
+    ca.write_text("not read")
+    with pytest.raises(Refused, match=r"is not https://: write https://HOST:PORT"):
+        _channel("http://127.0.0.1:9", str(ca))
+
+
+@pytest.mark.parametrize(
+    ("host", "loopback"), [("localhost", True), ("127.0.0.1", True), ("127.8.9.10", True), ("::1", True), ("10.0.0.1", False), ("example.org", False)]
+)
+def test_loopback_hosts(host: str, loopback: bool) -> None:
+    assert _is_loopback(host) is loopback
+
+
+def test_the_token_comes_from_the_file_else_the_environment(tmp_path, monkeypatch) -> None:
+    monkeypatch.setenv("REWARDMUX_TOKEN", "from-env")
+    assert load_token(None) == "from-env"
+    file = tmp_path / "token"
+    file.write_text("from-file\n")
+    assert load_token(str(file)) == "from-file"
+    monkeypatch.delenv("REWARDMUX_TOKEN")
+    assert load_token(None) is None
