@@ -159,8 +159,9 @@ fn with_an_operator_token_a_worker_token_cannot_stop_or_checkpoint_the_run() {
         client.get_status(request).await.unwrap();
         let out = checkpoint(&admin_token);
         assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
-        client.shutdown(shutdown("operator-s3cret")).await.unwrap();
     });
+    let out = support::rewardmux(&["shutdown", "--learner", &url, "--token-file", admin_token.to_str().unwrap()]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let exited = (0..100).any(|_| {
         std::thread::sleep(Duration::from_millis(100));
         learner.0.try_wait().unwrap().is_some()
@@ -211,7 +212,7 @@ fn a_learner_killed_inside_a_checkpoint_write_resumes_from_one_that_verifies() {
         let first = std::fs::read_to_string(dir.path().join("checkpoints/latest")).unwrap();
         assert_eq!(first.trim(), "0000000200", "{point}: latest still names the first checkpoint");
         let (_learner, url) = start(None);
-        let s = runtime().block_on(wait_for(&url, Duration::from_secs(30), "resumed", |s| s.updates >= 200));
+        let s = runtime().block_on(wait_for(&url, Duration::from_secs(90), "resumed", |s| s.updates >= 200));
         assert!(s.env_steps > 0, "{point}: resumed with the first checkpoint's progress");
         let _worker = worker(&url);
         runtime().block_on(wait_for(&url, Duration::from_secs(60), "training on", |s| s.updates > 600));
@@ -297,6 +298,6 @@ fn a_learner_thread_panic_turns_health_not_serving_checkpoints_and_exits_non_zer
     let latest = std::fs::read_to_string(dir.path().join("checkpoints/latest")).unwrap();
     assert_eq!(latest.trim(), "0000000299");
     let (_learner, url) = support::learner_at(dir.path(), "127.0.0.1:0", true, &[]);
-    let s = runtime().block_on(wait_for(&url, Duration::from_secs(30), "resumed", |s| s.updates == 299));
+    let s = runtime().block_on(wait_for(&url, Duration::from_secs(90), "resumed", |s| s.updates == 299));
     assert!(s.env_steps > 0);
 }

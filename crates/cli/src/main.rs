@@ -29,7 +29,7 @@ use std::process::ExitCode;
 use std::net::SocketAddr;
 use std::path::PathBuf;
 
-use clap::{Parser, Subcommand};
+use clap::{Args, Parser, Subcommand};
 use rewardmux_service::transport as learner;
 
 /// Reinforcement learning with dynamically selected reward-shaping signals.
@@ -65,34 +65,19 @@ enum Command {
     Worker(rewardmux_worker::WorkerArgs),
     /// Show a learner's status.
     Status {
-        /// The learner's URL.
-        #[arg(long, default_value = learner::DEFAULT_URL)]
-        learner: String,
+        #[command(flatten)]
+        target: TargetArgs,
         /// Keep printing, once a second.
         #[arg(long)]
         watch: bool,
         /// One JSON object per status.
         #[arg(long)]
         json: bool,
-        /// File holding the bearer token (else $REWARDMUX_TOKEN).
-        #[arg(long)]
-        token_file: Option<PathBuf>,
-        /// PEM certificate authority of a TLS learner (use an https:// URL).
-        #[arg(long)]
-        tls_ca: Option<PathBuf>,
     },
-    /// Ask a learner to write a checkpoint now.
-    Checkpoint {
-        /// The learner's URL.
-        #[arg(long, default_value = learner::DEFAULT_URL)]
-        learner: String,
-        /// File holding the bearer token (else $REWARDMUX_TOKEN).
-        #[arg(long)]
-        token_file: Option<PathBuf>,
-        /// PEM certificate authority of a TLS learner (use an https:// URL).
-        #[arg(long)]
-        tls_ca: Option<PathBuf>,
-    },
+    /// Ask a learner to write a checkpoint now (the operator token if it has one).
+    Checkpoint(TargetArgs),
+    /// Ask a learner to stop: a final checkpoint, then it exits (the operator token if it has one).
+    Shutdown(TargetArgs),
     /// Train one config in this process (learner and actor together).
     Train {
         /// Run config (TOML); see configs/.
@@ -187,6 +172,30 @@ struct LearnerFlags {
     /// Seconds a registered worker without an open stream is kept after it was last seen.
     #[arg(long, default_value_t = 600)]
     worker_idle_seconds: u64,
+}
+
+/// How a command reaches a learner.
+#[derive(Args)]
+struct TargetArgs {
+    /// The learner's URL.
+    #[arg(long, default_value = learner::DEFAULT_URL)]
+    learner: String,
+    /// File holding the bearer token (else $REWARDMUX_TOKEN).
+    #[arg(long)]
+    token_file: Option<PathBuf>,
+    /// PEM certificate authority of a TLS learner (use an https:// URL).
+    #[arg(long)]
+    tls_ca: Option<PathBuf>,
+}
+
+impl TargetArgs {
+    fn target(&self) -> service_cmd::Target<'_> {
+        service_cmd::Target {
+            url: &self.learner,
+            token_file: self.token_file.as_deref(),
+            tls_ca: self.tls_ca.as_deref(),
+        }
+    }
 }
 
 #[derive(Subcommand)]
@@ -326,16 +335,9 @@ fn main() -> ExitCode {
         }
         Command::Learner(flags) => learner(flags),
         Command::Worker(args) => rewardmux_worker::run(args),
-        Command::Status { learner, watch, json, token_file, tls_ca } => {
-            let target =
-                service_cmd::Target { url: &learner, token_file: token_file.as_deref(), tls_ca: tls_ca.as_deref() };
-            service_cmd::status(&target, watch, json)
-        }
-        Command::Checkpoint { learner, token_file, tls_ca } => {
-            let target =
-                service_cmd::Target { url: &learner, token_file: token_file.as_deref(), tls_ca: tls_ca.as_deref() };
-            service_cmd::checkpoint(&target)
-        }
+        Command::Status { target, watch, json } => service_cmd::status(&target.target(), watch, json),
+        Command::Checkpoint(target) => service_cmd::checkpoint(&target.target()),
+        Command::Shutdown(target) => service_cmd::shutdown(&target.target()),
         Command::Train { config, out, quiet } => {
             let out = out.unwrap_or_else(|| train_cmd::fresh_run_dir("train"));
             train_cmd::load_config(&config).and_then(|c| train_cmd::train(c, &out, quiet))

@@ -181,6 +181,15 @@ pub fn checkpoint(target: &Target<'_>) -> Result<()> {
     })
 }
 
+/// Asks the learner to stop (it writes a final checkpoint first).
+pub fn shutdown(target: &Target<'_>) -> Result<()> {
+    runtime()?.block_on(async move {
+        client(target).await?.shutdown(v1::ShutdownRequest {}).await?;
+        say!("{} is stopping: a final checkpoint, then it exits", target.url);
+        Ok(())
+    })
+}
+
 /// Kills a child process when dropped, so an error in `run` leaves no stray processes.
 struct ChildGuard(Child);
 

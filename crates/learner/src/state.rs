@@ -107,13 +107,20 @@ impl WorkerRegistry {
         }
     }
 
-    /// Counts an admitted batch of `transitions` whose oldest policy version is `oldest` when the newest
-    /// published one is `newest`.
-    pub fn saw_batch(&mut self, id: u32, transitions: u64, oldest: u64, newest: u64, now_ms: u64) {
+    /// Notes an admitted batch whose oldest policy version is `oldest` when the newest published one is
+    /// `newest`.
+    pub fn saw_batch(&mut self, id: u32, oldest: u64, newest: u64, now_ms: u64) {
         if let Some(w) = self.workers.get_mut(&id) {
-            w.env_steps += transitions;
             w.last_seen_unix_ms = now_ms;
             w.policy_lag = newest.saturating_sub(oldest);
+        }
+    }
+
+    /// Counts `transitions` of `id` inserted into replay (with the run's own count, under one lock, so
+    /// a status never shows the two apart).
+    pub fn inserted(&mut self, id: u32, transitions: u64) {
+        if let Some(w) = self.workers.get_mut(&id) {
+            w.env_steps += transitions;
         }
     }
 
@@ -297,7 +304,7 @@ impl Shared {
         }
         let version = self.weights.borrow().version;
         let oldest = batch.weights_version.iter().copied().min().unwrap_or(version);
-        self.lock().workers.saw_batch(batch.worker_id, n as u64, oldest, version, unix_ms());
+        self.lock().workers.saw_batch(batch.worker_id, oldest, version, unix_ms());
         if n > 0 || !batch.episodes.is_empty() {
             self.send(Command::Insert(Box::new(batch)))?;
         }
@@ -315,15 +322,18 @@ mod tests {
         registry.register(1, "a".into(), 4, "s1".into(), 10).unwrap();
         registry.register(2, "b".into(), 2, "s2".into(), 11).unwrap();
         registry.stream_opened(1);
-        registry.saw_batch(1, 256, 3, 7, 20);
-        registry.saw_batch(1, 100, 7, 7, 30);
-        registry.saw_batch(9, 5, 0, 7, 40);
+        registry.saw_batch(1, 3, 7, 20);
+        registry.inserted(1, 256);
+        registry.saw_batch(1, 7, 7, 30);
+        registry.inserted(1, 100);
+        registry.saw_batch(9, 0, 7, 40);
+        registry.inserted(9, 5);
         let entries: Vec<(u32, WorkerEntry)> = registry.iter().map(|(&id, w)| (id, w.clone())).collect();
         assert_eq!(entries.len(), 2, "an unknown id changes nothing");
         let (a, b) = (&entries[0].1, &entries[1].1);
         assert_eq!((a.connected, a.last_seen_unix_ms, a.env_steps, a.policy_lag), (true, 30, 356, 0));
         assert_eq!((b.connected, b.env_steps), (false, 0), "connected only while a stream is open");
-        registry.saw_batch(2, 1, 2, 7, 50);
+        registry.saw_batch(2, 2, 7, 50);
         assert_eq!(registry.iter().nth(1).unwrap().1.policy_lag, 5);
         registry.stream_closed(1, 60);
         assert!(!registry.iter().next().unwrap().1.connected);

@@ -158,6 +158,7 @@ impl LearnerThread {
         self.learner.insert(&transitions(batch));
         let mut state = self.shared.lock();
         state.progress.env_steps += u64::from(batch.len);
+        state.workers.inserted(batch.worker_id, u64::from(batch.len));
         for summary in &batch.episodes {
             let record = self.learner.finish_episode(&mut state.progress, &episode_end(summary), batch.worker_id);
             self.writer.episode(&record, self.shared.environment.signal_names.len())?;
