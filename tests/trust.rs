@@ -273,7 +273,7 @@ fn a_learner_thread_panic_turns_health_not_serving_checkpoints_and_exits_non_zer
         .stderr(std::process::Stdio::piped());
     let (mut learner, addr) = support::spawn_announcing(&mut cmd, &["listening on "]);
     let url = format!("http://{}", addr[0]);
-    let _worker = worker(&url);
+    let worker = worker(&url);
     let not_serving = runtime().block_on(async {
         use tonic_health::pb::health_check_response::ServingStatus;
         let channel = tonic::transport::Endpoint::from_shared(url.clone()).unwrap().connect().await.unwrap();
@@ -294,10 +294,13 @@ fn a_learner_thread_panic_turns_health_not_serving_checkpoints_and_exits_non_zer
     let mut stderr = String::new();
     std::io::Read::read_to_string(&mut learner.0.stderr.take().unwrap(), &mut stderr).unwrap();
     assert!(!status.success() && stderr.contains("panicked (failpoint learner-update)"), "{status:?}\n{stderr}");
-    // The final checkpoint holds the 299 complete updates; the same command resumes from it.
+    // The final checkpoint holds the 299 complete updates; the same command resumes from it. (The
+    // worker goes first: the resumed learner may get the old port back, and the worker would train it.
+    // Another test's worker could still find it, so the resumed count is a lower bound.)
+    drop(worker);
     let latest = std::fs::read_to_string(dir.path().join("checkpoints/latest")).unwrap();
     assert_eq!(latest.trim(), "0000000299");
     let (_learner, url) = support::learner_at(dir.path(), "127.0.0.1:0", true, &[]);
-    let s = runtime().block_on(wait_for(&url, Duration::from_secs(90), "resumed", |s| s.updates == 299));
+    let s = runtime().block_on(wait_for(&url, Duration::from_secs(90), "resumed", |s| s.updates >= 299));
     assert!(s.env_steps > 0);
 }
