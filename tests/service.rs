@@ -327,6 +327,38 @@ fn a_fresh_learner_refuses_a_folder_holding_a_run() {
 }
 
 #[test]
+fn a_resumed_learner_refuses_a_changed_config_but_a_budget() {
+    // The check comes before the checkpoint is read, so a folder with the run's config.toml and a
+    // `latest` pointer is enough to see it.
+    let dir = tempfile::tempdir().unwrap();
+    std::fs::create_dir_all(dir.path().join("checkpoints")).unwrap();
+    std::fs::write(dir.path().join("checkpoints/latest"), "0000000200").unwrap();
+    std::fs::write(dir.path().join("config.toml"), CONFIG).unwrap();
+    let resume_with = |text: String| {
+        let config = dir.path().join("config-in.toml");
+        std::fs::write(&config, text).unwrap();
+        let out = bin()
+            .args(["learner", "--listen", "127.0.0.1:0", "--config"])
+            .arg(&config)
+            .arg("--resume")
+            .arg(dir.path())
+            .output()
+            .unwrap();
+        assert!(!out.status.success());
+        String::from_utf8_lossy(&out.stderr).into_owned()
+    };
+    let changed = CONFIG
+        .replace("hidden = [32, 32]", "hidden = [32, 32]\nlr = 0.01")
+        .replace("kind = \"select\"", "kind = \"select\"\nc_eps = 0.1");
+    let err = resume_with(changed);
+    assert!(err.contains("trained with another config") && err.contains("agent.lr, strategy.c_eps differ"), "{err}");
+    // Another budget passes the check (and fails here only because the checkpoint is a stub).
+    let err = resume_with(CONFIG.replace("steps = 100000000", "steps = 200000000"));
+    assert!(!err.contains("another config") && err.contains("checkpoint"), "{err}");
+    assert_eq!(std::fs::read_to_string(dir.path().join("config.toml")).unwrap(), CONFIG, "the run's config is kept");
+}
+
+#[test]
 fn a_worker_serves_its_own_status_and_health() {
     let dir = tempfile::tempdir().unwrap();
     let (_learner, url) = learner(dir.path(), &[]);

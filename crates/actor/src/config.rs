@@ -13,7 +13,7 @@ mod agent;
 mod strategy;
 
 pub use agent::{AgentConfig, DdpgConfig, DqnConfig, DqnTarget, NetworkInit, TdLoss};
-pub use strategy::{AsrConfig, AsrMode, Denominator, SelectConfig, SelectShaping, SelectorInput, StrategyConfig};
+pub use strategy::StrategyTable;
 
 /// One training run: what to train on, how, and for how long.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -26,9 +26,9 @@ pub struct RunConfig {
     pub env: EnvConfig,
     /// The agent and its hyperparameters.
     pub agent: AgentConfig,
-    /// How shaping signals become one shaping reward.
+    /// How shaping signals become one shaping reward (parsed by the learner only).
     #[serde(default)]
-    pub strategy: StrategyConfig,
+    pub strategy: StrategyTable,
     /// Budget, seed and schedule.
     #[serde(default)]
     pub train: TrainConfig,
@@ -201,7 +201,17 @@ impl RunConfig {
         Ok(EnvironmentShape { id, obs_dim, action_space, signal_names, external: false })
     }
 
-    /// Checks what serde cannot: value ranges and agreement between sections.
+    /// The dotted names of the settings whose values differ between `self` and `other` (`train.seed`,
+    /// `strategy.lr`, …), a setting present in one only included.
+    pub fn differing_fields(&self, other: &RunConfig) -> Vec<String> {
+        let table = |c: &RunConfig| toml::Table::try_from(c).expect("a run config is a table");
+        let mut out = Vec::new();
+        differences("", &table(self), &table(other), &mut out);
+        out
+    }
+
+    /// Checks what serde cannot: value ranges and agreement between sections (the strategy's own
+    /// settings are the learner's to check, `rewardmux_learn::strategy::StrategyConfig::of`).
     pub fn validate(&self) -> Result<(), ConfigError> {
         let bad = |m: String| Err(ConfigError::Invalid(m));
         if let Some(external) = &self.env.external {
@@ -222,15 +232,6 @@ impl RunConfig {
                 return bad(format!("ddpg needs continuous actions; {} has discrete ones", shape.id));
             }
             _ => {}
-        }
-        let n = shape.signal_names.len();
-        if n == 0 && !matches!(self.strategy, StrategyConfig::None) {
-            return bad(format!("strategy {} needs at least one shaping signal", self.strategy.name()));
-        }
-        if let StrategyConfig::Sum { weights: Some(w), .. } = &self.strategy
-            && w.len() != n
-        {
-            return bad(format!("sum has {} weights for {n} signals", w.len()));
         }
         let gamma = self.agent.gamma();
         if !(0.0..=1.0).contains(&gamma) {
@@ -256,11 +257,6 @@ impl RunConfig {
         if self.train.eval_every > 0 && self.train.eval_episodes == 0 {
             return bad("eval_episodes must be at least 1 when eval_every is set".into());
         }
-        if let StrategyConfig::Asr(a) = &self.strategy
-            && a.interval == 0
-        {
-            return bad("asr interval must be at least 1".into());
-        }
         if let AgentConfig::Dqn(c) = &self.agent {
             match (c.target_tau, c.target_period) {
                 (Some(_), Some(_)) => return bad("target_tau and target_period exclude each other".into()),
@@ -272,5 +268,18 @@ impl RunConfig {
             }
         }
         Ok(())
+    }
+}
+
+/// Appends to `out` the dotted keys under `prefix` whose values differ between `a` and `b`.
+fn differences(prefix: &str, a: &toml::Table, b: &toml::Table, out: &mut Vec<String>) {
+    let keys = a.keys().chain(b.keys().filter(|k| !a.contains_key(*k)));
+    for key in keys {
+        let name = if prefix.is_empty() { key.clone() } else { format!("{prefix}.{key}") };
+        match (a.get(key), b.get(key)) {
+            (Some(toml::Value::Table(x)), Some(toml::Value::Table(y))) => differences(&name, x, y, out),
+            (x, y) if x != y => out.push(name),
+            _ => {}
+        }
     }
 }

@@ -35,5 +35,5 @@ pub mod environment_loop;
 pub mod policy;
 
 pub use adder::{Adder, EpisodeEnd, TransitionBuffer, Transitions, VariableSource};
-pub use config::{ConfigError, RunConfig, StrategyConfig};
+pub use config::{ConfigError, RunConfig, StrategyTable};
 pub use environment_loop::{ActingState, EnvironmentLoop};

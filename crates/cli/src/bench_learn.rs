@@ -11,6 +11,7 @@ use rewardmux_actor::{RunConfig, Transitions};
 use rewardmux_envs::{Env, make};
 use rewardmux_learn::matmul::product_seconds;
 use rewardmux_learn::replay::{ReplayBuffer, StagedBatch, TransitionShape};
+use rewardmux_learn::strategy::{NAMES, StrategyConfig};
 use rewardmux_learn::{Agent, Trainer};
 use serde::Serialize;
 
@@ -22,8 +23,6 @@ const UPDATE_CASES: [(&str, &str, &str); 3] = [
     ("DQN 4-256-256-2", "CartPole-v1", "kind = \"dqn\"\nhidden = [256, 256]"),
     ("DDPG 2x256 (Pendulum)", "Pendulum-v1", "kind = \"ddpg\"\nhidden = [256, 256]"),
 ];
-
-const STRATEGIES: [&str; 4] = ["none", "sum", "select", "asr"];
 
 /// Minibatch size of every row.
 const BATCH: i64 = 64;
@@ -82,14 +81,14 @@ pub fn updates(seconds: f64, json: bool, out: &mut impl Write) -> Result<()> {
     let mut cases = Vec::new();
     let mut products = Vec::new();
     for (name, env_id, agent) in UPDATE_CASES {
-        for strategy in STRATEGIES {
+        for strategy in NAMES {
             let signals = if env_id == "CartPole-v1" { "paper-cartpole" } else { "paper-pendulum" };
             let config = RunConfig::from_toml(&format!(
                 "signals = \"{signals}\"\n[env]\nid = \"{env_id}\"\n[agent]\n{agent}\n[strategy]\nkind = \"{strategy}\"\n"
             ))?;
             let mut rng = ChaCha8Rng::seed_from_u64(1);
             let (replay, space) = random_replay(&config, 2, &mut rng)?;
-            let mut agent = Agent::new(&config, replay.shape().obs_dim, &space, 2, 0);
+            let mut agent = Agent::new(&config, replay.shape().obs_dim, &space, 2, 0)?;
             products.push(agent.matmul_products(BATCH));
             let (mut indices, mut staged) = (Vec::new(), StagedBatch::default());
             cases.push(Case {
@@ -110,7 +109,7 @@ pub fn updates(seconds: f64, json: bool, out: &mut impl Write) -> Result<()> {
         .zip(&products)
         .enumerate()
         .map(|(i, (row, products))| {
-            let none = &rows[i - i % STRATEGIES.len()];
+            let none = &rows[i - i % NAMES.len()];
             let bound_seconds: f64 = products.iter().map(|p| timed[p]).sum();
             UpdateRow {
                 name: row.name.clone(),
@@ -170,7 +169,7 @@ pub fn train(seconds: f64, json: bool, out: &mut impl Write) -> Result<()> {
         for strategy in ["none", "select"] {
             let mut config = crate::train_cmd::load_config(&root.join(file))?;
             if strategy == "none" {
-                config.strategy = rewardmux_actor::StrategyConfig::None;
+                config.strategy = StrategyConfig::default_named("none").expect("registered").to_table();
             }
             config.train.budget = rewardmux_actor::config::Budget::Steps(u64::MAX);
             let mut trainer = Trainer::new(config.clone())?;
@@ -211,7 +210,7 @@ fn update_rate(config: &RunConfig, seconds: f64) -> Result<f64> {
     let mut rng = ChaCha8Rng::seed_from_u64(1);
     let signals = config.signal_set()?.len();
     let (replay, space) = random_replay(config, signals, &mut rng)?;
-    let mut agent = Agent::new(config, replay.shape().obs_dim, &space, signals, 0);
+    let mut agent = Agent::new(config, replay.shape().obs_dim, &space, signals, 0)?;
     let batch = config.agent.batch_size();
     let (mut indices, mut staged) = (Vec::new(), StagedBatch::default());
     let case = Case {

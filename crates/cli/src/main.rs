@@ -20,6 +20,7 @@ mod experiment_dir;
 mod plot_cmd;
 mod report_cmd;
 mod report_compare;
+mod report_results;
 mod service_cmd;
 mod tls_cmd;
 mod train_cmd;

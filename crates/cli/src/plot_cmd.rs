@@ -112,13 +112,13 @@ const PALETTE: [RGBColor; 10] = [
     RGBColor(23, 190, 207),
 ];
 
+/// The palette entry of each registered strategy, in registration order: none grey, sum orange, select
+/// blue, asr green, then the rest of the palette.
+const STRATEGY_PALETTE: [usize; 10] = [7, 1, 0, 2, 3, 4, 5, 6, 8, 9];
+
 fn strategy_colour(strategy: &str) -> RGBColor {
-    match strategy {
-        "none" => PALETTE[7],
-        "sum" => PALETTE[1],
-        "select" => PALETTE[0],
-        _ => PALETTE[2],
-    }
+    let index = rewardmux_learn::strategy::NAMES.iter().position(|s| *s == strategy).unwrap_or(2);
+    PALETTE[STRATEGY_PALETTE[index % STRATEGY_PALETTE.len()]]
 }
 
 /// Draws one panel per `(title, bands)` (two columns) into a PNG at `out`.

@@ -12,32 +12,15 @@ use anyhow::{Context, Result};
 use rewardmux_actor::RunConfig;
 use rewardmux_envs::Env;
 use rewardmux_learn::Trainer;
-use rewardmux_learn::evaluation::{EVALUATION_FILE, read_evaluation_means};
 use rewardmux_learn::experiment::ExperimentConfig;
-use rewardmux_learn::metrics::{CONVERGENCE_WINDOW, Convergence, RunMetrics, Spread, moving_average};
+use rewardmux_learn::metrics::{CONVERGENCE_WINDOW, Convergence, Spread, moving_average};
 
-use rewardmux_learn::run_dir::{EPISODES_FILE, NETWORKS_FILE};
+use rewardmux_learn::run_dir::NETWORKS_FILE;
+use rewardmux_learn::strategy::StrategyConfig;
 
-use crate::experiment_dir::{CompletedRun, completed, load_experiment, read_invocations, run_dir};
-use crate::plot_cmd::{CurveBand, SelectorMap, learning_curve_panels, read_returns, selector_map_figure};
-
-/// One complete run of a (cell, strategy).
-pub(crate) struct SeedResult {
-    pub(crate) seed: u64,
-    returns: Vec<f64>,
-    pub(crate) metrics: RunMetrics,
-    run: CompletedRun,
-}
-
-/// The complete runs of one (cell, strategy) and how many seeds are missing.
-pub(crate) struct StrategyResult {
-    pub(crate) strategy: String,
-    pub(crate) seeds: Vec<SeedResult>,
-    pub(crate) missing: usize,
-}
-
-/// Results of every (cell, strategy), in the experiment file's order.
-pub(crate) type Cells = Vec<Vec<StrategyResult>>;
+use crate::experiment_dir::{load_experiment, read_invocations, run_dir};
+use crate::plot_cmd::{CurveBand, SelectorMap, learning_curve_panels, selector_map_figure};
+use crate::report_results::{Cells, StrategyResult, load_results, spread_text};
 
 /// Writes `report.md`, `learning-curves.png` and the selector maps into `dir`; returns the report's path.
 pub fn report(dir: &Path) -> Result<PathBuf> {
@@ -54,32 +37,6 @@ pub fn report(dir: &Path) -> Result<PathBuf> {
     let path = dir.join("report.md");
     std::fs::write(&path, md)?;
     Ok(path)
-}
-
-/// The complete runs of every (cell, strategy, seed) under `dir`.
-fn load_results(dir: &Path, experiment: &ExperimentConfig) -> Result<Cells> {
-    let mut cells = Vec::new();
-    for (index, cell) in experiment.cells.iter().enumerate() {
-        let mut strategies = Vec::new();
-        for strategy in &cell.strategies {
-            let mut result = StrategyResult { strategy: strategy.clone(), seeds: Vec::new(), missing: 0 };
-            for &seed in &experiment.seeds {
-                let folder = run_dir(dir, &experiment.run_name(index, strategy, seed));
-                let Some(run) = completed(&folder) else {
-                    result.missing += 1;
-                    continue;
-                };
-                let returns = read_returns(&folder.join(EPISODES_FILE))?;
-                let evaluations = read_evaluation_means(&folder.join(EVALUATION_FILE))?;
-                let metrics = RunMetrics::of(&returns, &evaluations, &cell.thresholds);
-                result.seeds.push(SeedResult { seed, returns, metrics, run });
-            }
-            strategies.push(result);
-        }
-        cells.push(strategies);
-    }
-
-    Ok(cells)
 }
 
 /// The introduction and the paper's convergence table.
@@ -151,49 +108,64 @@ fn curves_section(md: &mut String, dir: &Path, experiment: &ExperimentConfig, ce
     Ok(())
 }
 
-/// One selector-map figure and share table per cell with a 2-D state picture and `select` runs.
+/// One selector-map figure and share table per cell and strategy whose runs have a trained selector
+/// over a 2-D state picture (named by the cell alone when one strategy of it has a selector).
 fn selector_maps_section(md: &mut String, dir: &Path, experiment: &ExperimentConfig, cells: &Cells) -> Result<()> {
     for (index, (cell, strategies)) in experiment.cells.iter().zip(cells).enumerate() {
-        let Some(select) = strategies.iter().find(|s| s.strategy == "select") else { continue };
-        let mut maps = Vec::new();
-        for seed in &select.seeds {
-            let folder = run_dir(dir, &experiment.run_name(index, "select", seed.seed));
-            if let Some(map) = trained_selector_map(&folder, seed.seed)? {
-                maps.push(map);
+        let mut learned = Vec::new();
+        let with_selector =
+            strategies.iter().filter(|s| StrategyConfig::default_named(&s.strategy).is_some_and(|c| c.has_selector()));
+        for s in with_selector {
+            let mut maps = Vec::new();
+            for seed in &s.seeds {
+                let folder = run_dir(dir, &experiment.run_name(index, &s.strategy, seed.seed));
+                maps.extend(trained_selector_map(&folder, seed.seed)?);
+            }
+            if !maps.is_empty() {
+                learned.push((s.strategy.as_str(), maps));
             }
         }
-        let Some(first) = maps.first() else { continue };
-        let file = format!("selector-map-{}.png", cell.label);
-        selector_map_figure(&maps, &cell.label, &dir.join(&file))?;
-        writeln!(md, "\n## What the selector learned: {}\n", cell.label)?;
-        writeln!(
-            md,
-            "The signal the trained selector picks, Σ(s, π(s)) with π the greedy policy, over {} × {} \
-             ({}), one panel per seed. Share of the map per signal:\n",
-            first.x_label, first.y_label, first.fixed
-        )?;
-        let mut columns: Vec<String> = first.signals.clone();
-        for (region, _) in &first.regions {
-            columns.extend(first.signals.iter().map(|s| format!("{s} where {region}")));
+        let several = learned.len() > 1;
+        for (strategy, maps) in &learned {
+            let name = if several { format!("{}-{strategy}", cell.label) } else { cell.label.clone() };
+            selector_map_table(md, dir, &name, maps)?;
         }
-        writeln!(md, "| Seed | {} |", columns.join(" | "))?;
-        writeln!(md, "|---|{}", "---|".repeat(columns.len()))?;
-        for map in &maps {
-            let all: Vec<usize> = (0..map.choices.len()).collect();
-            let parts = std::iter::once(&all).chain(map.regions.iter().map(|(_, cells)| cells));
-            let shares: Vec<String> = parts
-                .flat_map(|cells| {
-                    (0..map.signals.len()).map(move |k| {
-                        let count = cells.iter().filter(|&&c| map.choices[c] == k).count();
-                        format!("{:.0} %", 100.0 * count as f64 / cells.len().max(1) as f64)
-                    })
-                })
-                .collect();
-            writeln!(md, "| {} | {} |", map.seed, shares.join(" | "))?;
-        }
-        writeln!(md, "\n![selector map]({file})")?;
     }
+    Ok(())
+}
 
+/// The share table and figure of one cell's selector maps, one per seed.
+fn selector_map_table(md: &mut String, dir: &Path, name: &str, maps: &[SelectorMap]) -> Result<()> {
+    let Some(first) = maps.first() else { return Ok(()) };
+    let file = format!("selector-map-{name}.png");
+    selector_map_figure(maps, name, &dir.join(&file))?;
+    writeln!(md, "\n## What the selector learned: {name}\n")?;
+    writeln!(
+        md,
+        "The signal the trained selector picks, Σ(s, π(s)) with π the greedy policy, over {} × {} \
+         ({}), one panel per seed. Share of the map per signal:\n",
+        first.x_label, first.y_label, first.fixed
+    )?;
+    let mut columns: Vec<String> = first.signals.clone();
+    for (region, _) in &first.regions {
+        columns.extend(first.signals.iter().map(|s| format!("{s} where {region}")));
+    }
+    writeln!(md, "| Seed | {} |", columns.join(" | "))?;
+    writeln!(md, "|---|{}", "---|".repeat(columns.len()))?;
+    for map in maps {
+        let all: Vec<usize> = (0..map.choices.len()).collect();
+        let parts = std::iter::once(&all).chain(map.regions.iter().map(|(_, cells)| cells));
+        let shares: Vec<String> = parts
+            .flat_map(|cells| {
+                (0..map.signals.len()).map(move |k| {
+                    let count = cells.iter().filter(|&&c| map.choices[c] == k).count();
+                    format!("{:.0} %", 100.0 * count as f64 / cells.len().max(1) as f64)
+                })
+            })
+            .collect();
+        writeln!(md, "| {} | {} |", map.seed, shares.join(" | "))?;
+    }
+    writeln!(md, "\n![selector map]({file})")?;
     Ok(())
 }
 
@@ -244,14 +216,6 @@ fn invocations_section(md: &mut String, dir: &Path) -> Result<()> {
         writeln!(md, "\nTotal wall time: {:.1} min.", total / 60.0)?;
     }
     Ok(())
-}
-
-/// `median [q1, q3]` with `digits` decimals, or a dash without data.
-pub(crate) fn spread_text(values: &[f64], digits: usize) -> String {
-    match Spread::of(values) {
-        Some(s) => format!("{:.digits$} [{:.digits$}, {:.digits$}]", s.median, s.q1, s.q3),
-        None => "–".into(),
-    }
 }
 
 /// The median and IQR of the seeds' moving averages, episode by episode, over the episodes all have.
@@ -374,21 +338,10 @@ impl StateGrid {
     }
 }
 
-/// Writes a complete run folder `name` under `dir` with these returns (for the report's tests).
-#[cfg(test)]
-pub(crate) fn write_hand_made_run(dir: &Path, name: &str, returns: &[f64]) {
-    let folder = run_dir(dir, name);
-    std::fs::create_dir_all(&folder).unwrap();
-    let rows: String = returns.iter().enumerate().map(|(k, r)| format!("{},{},{r}\n", k + 1, k + 1)).collect();
-    std::fs::write(folder.join(EPISODES_FILE), format!("episode,env_steps,env_return\n{rows}")).unwrap();
-    let episodes = returns.len() as u64;
-    let run = CompletedRun { episodes, env_steps: episodes, updates: 36, wall_seconds: 1.0, resumes: 0 };
-    std::fs::write(folder.join("summary.json"), serde_json::to_vec(&run).unwrap()).unwrap();
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::report_results::write_hand_made_run;
 
     #[test]
     fn the_table_gives_median_iqr_and_best_seed_of_hand_made_runs() {
@@ -408,5 +361,37 @@ mod tests {
         assert!(text.contains(row), "{text}");
         assert!(text.contains("| Car-asr-seed1 | 100 | 100 | 36 | 1 | 0 | 70, 200.00 |"), "{text}");
         assert!(dir.path().join("learning-curves.png").exists());
+    }
+
+    #[test]
+    fn the_family_is_holm_adjusted_and_only_adjusted_p_below_005_gets_a_verdict() {
+        let dir = tempfile::tempdir().unwrap();
+        let experiment = "seeds = [0, 1, 2, 3, 4, 5, 6, 7]\n[[cells]]\nlabel = \"C\"\nconfig = \"unused.toml\"\n\
+                          strategies = [\"none\", \"sum\", \"asr\"]\nthresholds = [50.0]\n\
+                          [[comparisons]]\na = \"C/asr\"\nb = \"C/none\"\nclaim = \"higher\"\n\
+                          [[comparisons]]\na = \"C/asr\"\nb = \"C/sum\"\nmetric = \"episodes_to:50\"\n";
+        std::fs::write(dir.path().join("experiment.toml"), experiment).unwrap();
+        // (asr stands for any strategy: a select arm would also get a selector map, which needs networks.)
+        // Per seed s, 100 episodes: none returns s every episode, asr 2s + 10 (every seed higher, the
+        // eight differences unequal: W⁺ = 36, exact p = 2/256; it never reaches 50). sum reaches 100 from
+        // episode 10 in even seeds (its first full 50-episode window, at episode 50, is above 50) and never
+        // in odd ones: asr − sum on the episodes to 50 is 101 − 50 = +51 four times and 0 four times
+        // (dropped from the test; the HL estimate, the median of the Walsh averages, is 25.5).
+        for seed in 0..8u32 {
+            let s = f64::from(seed);
+            write_hand_made_run(dir.path(), &format!("C-none-seed{seed}"), &[s; 100]);
+            write_hand_made_run(dir.path(), &format!("C-asr-seed{seed}"), &[2.0 * s + 10.0; 100]);
+            let sum: Vec<f64> = (1..=100).map(|e| if seed % 2 == 0 && e >= 10 { 100.0 } else { 0.0 }).collect();
+            write_hand_made_run(dir.path(), &format!("C-sum-seed{seed}"), &sum);
+        }
+        let text = std::fs::read_to_string(report(dir.path()).unwrap()).unwrap();
+        let row = text.lines().find(|l| l.starts_with("| higher | C/asr − C/none")).expect(&text);
+        // Holm over the family of two: the smaller p doubled.
+        assert!(row.contains("| 36 (8) | 0.0078 |") && row.contains("| 0.0156 | **asr higher** |"), "{row}");
+        let row = text.lines().find(|l| l.starts_with("| – | C/asr − C/sum")).expect(&text);
+        assert!(row.contains("episodes to a 50-episode mean ≥ 50") && row.contains("| +26 [+0, +51] |"), "{row}");
+        assert!(row.contains("| 0.1250 | 4 unequal pairs cannot reach p < 0.05 |"), "{row}");
+        assert!(text.contains("**The family** is these 2 comparisons"), "{text}");
+        assert!(text.contains("| C/sum | 8 | ") && text.contains("(4 never) |"), "the per-arm table: {text}");
     }
 }

@@ -13,7 +13,7 @@ use rewardmux_learn::experiment::{Comparison, ExperimentConfig};
 use rewardmux_learn::metrics::{Metric, Spread};
 use rewardmux_learn::stats::{HodgesLehmann, Wilcoxon, hodges_lehmann, holm, sign_test, smallest_wilcoxon_p, wilcoxon};
 
-use crate::report_cmd::{Cells, StrategyResult, spread_text};
+use crate::report_results::{Cells, StrategyResult, spread_text};
 
 /// The level of every verdict and interval.
 const ALPHA: f64 = 0.05;
@@ -270,41 +270,4 @@ pub(crate) fn metrics_section(md: &mut String, experiment: &ExperimentConfig, ce
         }
     }
     Ok(())
-}
-
-#[cfg(test)]
-mod tests {
-    use crate::report_cmd::{report, write_hand_made_run};
-
-    #[test]
-    fn the_family_is_holm_adjusted_and_only_adjusted_p_below_005_gets_a_verdict() {
-        let dir = tempfile::tempdir().unwrap();
-        let experiment = "seeds = [0, 1, 2, 3, 4, 5, 6, 7]\n[[cells]]\nlabel = \"C\"\nconfig = \"unused.toml\"\n\
-                          strategies = [\"none\", \"sum\", \"asr\"]\nthresholds = [50.0]\n\
-                          [[comparisons]]\na = \"C/asr\"\nb = \"C/none\"\nclaim = \"higher\"\n\
-                          [[comparisons]]\na = \"C/asr\"\nb = \"C/sum\"\nmetric = \"episodes_to:50\"\n";
-        std::fs::write(dir.path().join("experiment.toml"), experiment).unwrap();
-        // (asr stands for any strategy: a select arm would also get a selector map, which needs networks.)
-        // Per seed s, 100 episodes: none returns s every episode, asr 2s + 10 (every seed higher, the
-        // eight differences unequal: W⁺ = 36, exact p = 2/256; it never reaches 50). sum reaches 100 from
-        // episode 10 in even seeds (its first full 50-episode window, at episode 50, is above 50) and never
-        // in odd ones: asr − sum on the episodes to 50 is 101 − 50 = +51 four times and 0 four times
-        // (dropped from the test; the HL estimate, the median of the Walsh averages, is 25.5).
-        for seed in 0..8u32 {
-            let s = f64::from(seed);
-            write_hand_made_run(dir.path(), &format!("C-none-seed{seed}"), &[s; 100]);
-            write_hand_made_run(dir.path(), &format!("C-asr-seed{seed}"), &[2.0 * s + 10.0; 100]);
-            let sum: Vec<f64> = (1..=100).map(|e| if seed % 2 == 0 && e >= 10 { 100.0 } else { 0.0 }).collect();
-            write_hand_made_run(dir.path(), &format!("C-sum-seed{seed}"), &sum);
-        }
-        let text = std::fs::read_to_string(report(dir.path()).unwrap()).unwrap();
-        let row = text.lines().find(|l| l.starts_with("| higher | C/asr − C/none")).expect(&text);
-        // Holm over the family of two: the smaller p doubled.
-        assert!(row.contains("| 36 (8) | 0.0078 |") && row.contains("| 0.0156 | **asr higher** |"), "{row}");
-        let row = text.lines().find(|l| l.starts_with("| – | C/asr − C/sum")).expect(&text);
-        assert!(row.contains("episodes to a 50-episode mean ≥ 50") && row.contains("| +26 [+0, +51] |"), "{row}");
-        assert!(row.contains("| 0.1250 | 4 unequal pairs cannot reach p < 0.05 |"), "{row}");
-        assert!(text.contains("**The family** is these 2 comparisons"), "{text}");
-        assert!(text.contains("| C/sum | 8 | ") && text.contains("(4 never) |"), "the per-arm table: {text}");
-    }
 }

@@ -317,7 +317,7 @@ pub fn run(config_path: Option<&Path>, config: &RunConfig, workers: usize, out: 
         bail!("the learner exited with {status}");
     }
     report_counts(out, config.train.budget, start.elapsed().as_secs_f64())?;
-    let title = format!("{} - {}", config.env.id, config.strategy.name());
+    let title = format!("{} - {}", config.env.id, config.strategy.kind());
     match crate::plot_cmd::run_folder_curve(out, &title) {
         Ok(png) => say!("learning curve: {}", png.display()),
         Err(e) => eprintln!("no learning curve: {e:#}"),

@@ -7,11 +7,13 @@ use indicatif::{ProgressBar, ProgressStyle};
 use rewardmux_actor::RunConfig;
 use rewardmux_learn::Trainer;
 use rewardmux_learn::run_dir::has_checkpoint;
+use rewardmux_learn::strategy::StrategyConfig;
 
-/// Reads and validates a run config file.
+/// Reads and validates a run config file, its strategy written out in full.
 pub fn load_config(path: &Path) -> Result<RunConfig> {
     let text = std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
-    RunConfig::from_toml(&text).with_context(|| format!("in {}", path.display()))
+    let config = RunConfig::from_toml(&text).and_then(StrategyConfig::normalize);
+    config.with_context(|| format!("in {}", path.display()))
 }
 
 /// `runs/<kind>-<unix seconds>`: a folder name that a second run does not collide with.
@@ -37,7 +39,7 @@ pub fn train(config: RunConfig, out: &Path, quiet: bool) -> Result<()> {
     ensure_new_run_dir(out)?;
     std::fs::write(out.join("config.toml"), toml::to_string(&config)?)?;
     let budget = config.train.budget;
-    let title = format!("{} - {}", config.env.id, config.strategy.name());
+    let title = format!("{} - {}", config.env.id, config.strategy.kind());
     let mut trainer = Trainer::new(config)?;
     trainer.write_to(out, false)?;
     let bar = if quiet { ProgressBar::hidden() } else { ProgressBar::new(budget.total()) };

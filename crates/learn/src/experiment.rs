@@ -12,7 +12,9 @@ use serde::{Deserialize, Serialize};
 
 use crate::LearnError;
 use crate::metrics::Metric;
-use rewardmux_actor::config::{Budget, ConfigError, RunConfig, StrategyConfig};
+use rewardmux_actor::config::{Budget, ConfigError, RunConfig, StrategyTable};
+
+use crate::strategy::{NAMES as STRATEGIES, StrategyConfig};
 
 /// One experiment file.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -128,8 +130,6 @@ fn default_checkpoint_seconds() -> u64 {
     60
 }
 
-const STRATEGIES: [&str; 4] = ["none", "sum", "select", "asr"];
-
 impl ExperimentConfig {
     /// Parses and checks an experiment file (the base configs are read by [`ExperimentConfig::plan`]).
     pub fn from_toml(text: &str) -> Result<Self, ConfigError> {
@@ -237,6 +237,7 @@ impl ExperimentConfig {
                         config.train.budget = Budget::Episodes(cap);
                     }
                     config.validate()?;
+                    let config = StrategyConfig::normalize(config)?;
                     let name = self.run_name(index, strategy, seed);
                     runs.push(PlannedRun { name, cell: index, strategy: strategy.clone(), seed, config });
                 }
@@ -272,11 +273,12 @@ fn merge(base: &mut toml::Table, overrides: &toml::Table) {
 }
 
 /// `base` when it is the strategy `name`, else `name`'s defaults.
-fn strategy_named(base: &StrategyConfig, name: &str) -> Result<StrategyConfig, ConfigError> {
-    if base.name() == name {
+fn strategy_named(base: &StrategyTable, name: &str) -> Result<StrategyTable, ConfigError> {
+    if base.kind() == name {
         return Ok(base.clone());
     }
-    toml::from_str(&format!("kind = {name:?}")).map_err(ConfigError::from)
+    let named = StrategyConfig::default_named(name);
+    named.map(|c| c.to_table()).ok_or_else(|| ConfigError::Invalid(format!("unknown strategy {name:?}")))
 }
 
 fn has_repeats<T: PartialEq>(items: &[T]) -> bool {
@@ -286,7 +288,11 @@ fn has_repeats<T: PartialEq>(items: &[T]) -> bool {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use rewardmux_actor::config::{AgentConfig, Denominator};
+    use rewardmux_actor::config::AgentConfig;
+
+    fn strategy_of(run: &PlannedRun) -> StrategyConfig {
+        StrategyConfig::of(&run.config).unwrap()
+    }
 
     const BASE: &str = r#"
         signals = "paper-cartpole"
@@ -323,10 +329,10 @@ mod tests {
         assert_eq!(names[..3], ["CartPole-none-seed3", "CartPole-none-seed4", "CartPole-select-seed3"]);
         assert!(runs.iter().all(|r| r.config.train.budget == Budget::Episodes(20)));
         assert_eq!(runs[1].config.train.seed, 4);
-        assert_eq!(runs[0].config.strategy, StrategyConfig::None);
+        assert_eq!(strategy_of(&runs[0]), StrategyConfig::default_named("none").unwrap());
         // The base's own strategy keeps its settings; another strategy starts from its defaults.
-        assert!(matches!(&runs[2].config.strategy, StrategyConfig::Select(c) if c.lr == 0.005));
-        assert_eq!(runs[4].config.strategy, StrategyConfig::Asr(Default::default()));
+        assert!(matches!(strategy_of(&runs[2]), StrategyConfig::Select(c) if c.lr == 0.005));
+        assert_eq!(strategy_of(&runs[4]), StrategyConfig::Asr(Default::default()));
         assert_eq!(experiment.cells[0].paper["select"].episodes, 602);
     }
 
@@ -355,8 +361,12 @@ mod tests {
         let (AgentConfig::Dqn(a), AgentConfig::Dqn(b)) = (&paper.agent, &ablated.agent) else { panic!() };
         assert_eq!((a.epsilon_min, b.epsilon_min), (0.01, 0.0));
         assert_eq!(b.epsilon_decay, a.epsilon_decay, "the rest of [agent] is the base's");
-        let StrategyConfig::Select(s) = &ablated.strategy else { panic!() };
-        assert_eq!((s.lr, s.denominator), (0.005, Denominator::Printed), "merged into the base's strategy");
+        let strategy = ablated.strategy.0.clone();
+        assert_eq!(
+            (strategy["lr"].as_float(), strategy["denominator"].as_str()),
+            (Some(0.005), Some("printed")),
+            "merged into the base's strategy"
+        );
         let bad = "seeds = [0]\n[[cells]]\nlabel = \"a\"\nconfig = \"x\"\nstrategies = [\"none\"]\nreference = \"b\"";
         assert!(ExperimentConfig::from_toml(bad).unwrap_err().to_string().contains("another cell's label"));
     }
@@ -393,7 +403,8 @@ mod tests {
         .unwrap();
         let runs = experiment.plan(dir.path()).unwrap();
         // The base's select table (lr = 0.005) is replaced, not merged: sum has no lr.
-        assert_eq!(runs[0].config.strategy, StrategyConfig::Sum { weights: Some(vec![1.0, 0.0]), scale: 1.0 });
+        let StrategyConfig::Sum(sum) = strategy_of(&runs[0]) else { panic!() };
+        assert_eq!((sum.weights, sum.scale), (Some(vec![1.0, 0.0]), 1.0));
         assert_eq!(runs[0].config.train.eval_every, 50, "experiment-wide overrides reach every run");
         assert_eq!(experiment.comparison_metric(&experiment.comparisons[0]), Ok(Metric::EpisodesTo(475.0)));
         let with = |comparison: &str| ExperimentConfig::from_toml(&format!("seeds = [0]\n{cell}{comparison}"));

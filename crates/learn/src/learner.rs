@@ -76,12 +76,18 @@ pub struct UpdateOutcome {
 
 impl Learner {
     /// Builds the agent and an empty replay for `config` on `obs_dim` observations and `action_space`.
-    pub fn new(config: &RunConfig, obs_dim: usize, action_space: &Space, num_signals: usize) -> Self {
+    /// Fails on a `[strategy]` that does not parse or fit.
+    pub fn new(
+        config: &RunConfig,
+        obs_dim: usize,
+        action_space: &Space,
+        num_signals: usize,
+    ) -> Result<Self, LearnError> {
         let seed = config.train.seed;
-        let mut agent = Agent::new(config, obs_dim, action_space, num_signals, seed);
+        let mut agent = Agent::new(config, obs_dim, action_space, num_signals, seed)?;
         let shape = TransitionShape { obs_dim, action_dim: action_space.flat_dim(), num_signals };
         let agent_counts = agent.take_selection_counts();
-        Self {
+        Ok(Self {
             agent,
             replay: ReplayBuffer::new(shape, config.agent.replay_capacity()),
             // A stream apart from the parameter initialisation's and the actors'.
@@ -90,13 +96,13 @@ impl Learner {
             learning_starts: config.train.learning_starts,
             staged: StagedBatch::default(),
             indices: Vec::new(),
-            // `select` reports a (zero) share per signal from the first episode on; the others none.
+            // A strategy that chooses reports a (zero) share per signal from the first episode on.
             stats: EpisodeStats {
                 selection: agent_counts.clone(),
                 selection_total: agent_counts,
                 ..Default::default()
             },
-        }
+        })
     }
 
     /// The agent.
@@ -148,8 +154,8 @@ impl Learner {
         record
     }
 
-    /// Share of trained transitions for which the selector chose each signal, over the whole run
-    /// (`select` only; empty otherwise).
+    /// Share of trained transitions for which each signal was chosen, over the whole run (strategies
+    /// that choose one signal per transition; empty otherwise).
     pub fn selection_fractions(&self) -> Vec<f64> {
         fractions(&self.stats.selection_total)
     }

@@ -1,10 +1,10 @@
-//! The learning core of rewardmux: networks, replay, DQN and DDPG on libtorch, and the four
-//! reward-adaptation strategies (`none`, `sum`, the paper's `select`, and Fu et al.'s `asr`), with a
-//! transport-free trainer. No network code: the gRPC learner drives the same [`Agent`] and
+//! The learning core of rewardmux: networks, replay, DQN and DDPG on libtorch, and the
+//! reward-adaptation strategies (`none`, `sum`, the paper's `select`, Fu et al.'s `asr`, and the
+//! `random` control; one module each in [`strategy`]), with a transport-free trainer. No network code: the gRPC learner drives the same [`Agent`] and
 //! [`ReplayBuffer`].
 //!
 //! Main types: `rewardmux_actor::RunConfig` (what to train), [`Trainer`] (the single-process loop), [`Agent`] (networks
-//! and one update), [`ReplayBuffer`], and the paper's equations in [`strategy`].
+//! and one update), [`ReplayBuffer`], the strategies in [`strategy`].
 //!
 //! ```no_run
 //! use rewardmux_actor::RunConfig;
@@ -41,6 +41,7 @@ pub mod replay;
 pub mod run_dir;
 pub mod stats;
 pub mod strategy;
+mod td;
 pub mod threads;
 mod trainer;
 

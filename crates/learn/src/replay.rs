@@ -237,21 +237,16 @@ impl ActionEncoding {
     }
 }
 
-/// What staging computes on the CPU besides copying: everything about shaping that needs no network.
+/// What staging computes on the CPU besides copying: the discount and the potential differences, the
+/// same for every strategy (what each makes of them is its own, see [`crate::strategy`]).
 #[derive(Debug, Clone, Copy)]
-pub struct StageSpec<'a> {
+pub struct StageSpec {
     /// Discount factor γ.
     pub gamma: f32,
     /// How actions are laid next to observations.
     pub encoding: ActionEncoding,
-    /// Shaping scale factor λ: staged potential differences are λ·ΔΦᵢ.
-    pub scale: f32,
-    /// Weights wᵢ of a fixed combination (`sum`, `asr`): the fixed shaping is Σᵢ wᵢ·λΔΦᵢ.
-    pub weights: Option<&'a [f32]>,
     /// Whether φ(s′) counts as zero at a terminal s′ (`potential.terminal = "zero"`).
     pub zero_terminal_potential: bool,
-    /// The discount of Eq. 6's denominator difference λ(γ_D·φᵢ(s′) − φᵢ(s)): γ by default, 1 as printed.
-    pub denominator_gamma: f32,
 }
 
 /// A sampled batch laid out for one upload to libtorch: every float field of the B transitions in one
@@ -285,19 +280,19 @@ pub mod field {
     pub const REWARD: usize = 3;
     /// γ·(1 − terminated), `B`.
     pub const DISCOUNT: usize = 4;
-    /// λ·ΔΦᵢ, `B × n`.
+    /// ΔΦᵢ = γ·φᵢ(s′) − φᵢ(s), `B × n` (unscaled: a strategy applies its own λ).
     pub const DPHI: usize = 5;
-    /// Σᵢ wᵢ·λΔΦᵢ, `B` (zero without fixed weights).
-    pub const FIXED_SHAPING: usize = 6;
-    /// The difference in Eq. 6's denominator, `B × n` (λΔΦᵢ itself unless it is printed's undiscounted one).
-    pub const DENOMINATOR: usize = 7;
+    /// φᵢ(s), `B × n`.
+    pub const PHI: usize = 6;
+    /// φᵢ(s′) as ΔΦ uses it (zero at a terminal s′ unless the terminal potential is observed), `B × n`.
+    pub const NEXT_PHI: usize = 7;
 }
 
 impl StagedBatch {
     /// Number of floats of each field, in layout order (see [`field`]).
     pub fn field_sizes(&self) -> [usize; 8] {
         let (b, d, w, n) = (self.batch, self.obs_dim, self.action_width, self.num_signals);
-        [b * d, b * d, b * (d + w), b, b, b * n, b, b * n]
+        [b * d, b * d, b * (d + w), b, b, b * n, b * n, b * n]
     }
 
     /// Offset of each field in `floats`.
@@ -310,13 +305,17 @@ impl StagedBatch {
         }
         offsets
     }
+
+    /// The floats of field `index` (see [`field`]).
+    pub fn field(&self, index: usize) -> &[f32] {
+        &self.floats[self.offsets()[index]..][..self.field_sizes()[index]]
+    }
 }
 
 impl ReplayBuffer {
     /// Gathers the transitions at `indices` into `out`, computing on the CPU what needs no network
-    /// (see [`StageSpec`]): γ·(1 − terminated), λΔΦᵢ with ΔΦᵢ = γ·φᵢ(s′)·(1 − terminated) − φᵢ(s)
-    /// (Eq. 3), and the fixed shaping.
-    pub fn stage(&self, indices: &[usize], spec: &StageSpec<'_>, out: &mut StagedBatch) {
+    /// (see [`StageSpec`]): γ·(1 − terminated) and ΔΦᵢ = γ·φᵢ(s′) − φᵢ(s) (Eq. 3).
+    pub fn stage(&self, indices: &[usize], spec: &StageSpec, out: &mut StagedBatch) {
         let TransitionShape { obs_dim: d, action_dim: a, num_signals: n } = self.shape;
         let w = spec.encoding.width(a);
         *out = StagedBatch {
@@ -328,7 +327,7 @@ impl ReplayBuffer {
             action_index: std::mem::take(&mut out.action_index),
         };
         let total: usize = out.field_sizes().iter().sum();
-        let [o_obs, o_next, o_oa, o_rew, o_disc, o_dphi, o_fixed, o_den] = out.offsets();
+        let [o_obs, o_next, o_oa, o_rew, o_disc, o_dphi, o_phi, o_next_phi] = out.offsets();
         out.floats.clear();
         out.floats.resize(total, 0.0);
         out.action_index.clear();
@@ -349,171 +348,16 @@ impl ReplayBuffer {
             }
             f[o_rew + row] = t.reward;
             f[o_disc + row] = if t.terminated { 0.0 } else { spec.gamma };
-            let mut fixed = 0.0;
             let zero_next = t.terminated && spec.zero_terminal_potential;
             for s in 0..n {
-                let dphi = spec.scale * potential_difference(t.phi[s], t.next_phi[s], spec.gamma, zero_next);
-                f[o_dphi + row * n + s] = dphi;
-                f[o_den + row * n + s] = if spec.denominator_gamma == spec.gamma {
-                    dphi
-                } else {
-                    spec.scale * potential_difference(t.phi[s], t.next_phi[s], spec.denominator_gamma, zero_next)
-                };
-                if let Some(weights) = spec.weights {
-                    fixed += weights[s] * dphi;
-                }
+                let at = row * n + s;
+                f[o_dphi + at] = potential_difference(t.phi[s], t.next_phi[s], spec.gamma, zero_next);
+                f[o_phi + at] = t.phi[s];
+                f[o_next_phi + at] = if zero_next { 0.0 } else { t.next_phi[s] };
             }
-            f[o_fixed + row] = fixed;
         }
     }
 }
 
 #[cfg(test)]
-mod tests {
-    use super::*;
-    use rand::SeedableRng;
-
-    fn shape() -> TransitionShape {
-        TransitionShape { obs_dim: 2, action_dim: 1, num_signals: 2 }
-    }
-
-    fn insert_numbered(buf: &mut ReplayBuffer, k: usize) {
-        let v = k as f32;
-        buf.add(&Transitions {
-            obs: &[v, v],
-            action: &[(k % 3) as f32],
-            reward: &[v],
-            next_obs: &[v + 0.5, v + 0.5],
-            terminated: &[k.is_multiple_of(2)],
-            truncated: &[false],
-            phi: &[v, -v],
-            next_phi: &[v + 1.0, 1.0 - v],
-        });
-    }
-
-    #[test]
-    fn a_column_batch_wraps_like_rows_one_by_one() {
-        let (mut by_rows, mut by_columns) = (ReplayBuffer::new(shape(), 5), ReplayBuffer::new(shape(), 5));
-        for k in 0..3 {
-            insert_numbered(&mut by_rows, k);
-            insert_numbered(&mut by_columns, k);
-        }
-        // Seven rows in one call: past the ring's end twice over.
-        let rows: Vec<usize> = (3..10).collect();
-        let f = |g: &dyn Fn(usize) -> Vec<f32>| rows.iter().flat_map(|&k| g(k)).collect::<Vec<f32>>();
-        let (obs, action, reward) = (f(&|k| vec![k as f32; 2]), f(&|k| vec![(k % 3) as f32]), f(&|k| vec![k as f32]));
-        let next_obs = f(&|k| vec![k as f32 + 0.5; 2]);
-        let (phi, next_phi) = (f(&|k| vec![k as f32, -(k as f32)]), f(&|k| vec![k as f32 + 1.0, 1.0 - k as f32]));
-        let terminated: Vec<bool> = rows.iter().map(|k| k.is_multiple_of(2)).collect();
-        by_columns.add(&Transitions {
-            obs: &obs,
-            action: &action,
-            reward: &reward,
-            next_obs: &next_obs,
-            terminated: &terminated,
-            truncated: &vec![false; rows.len()],
-            phi: &phi,
-            next_phi: &next_phi,
-        });
-        for k in rows {
-            insert_numbered(&mut by_rows, k);
-        }
-        assert_eq!(by_columns, by_rows);
-        assert_eq!(by_columns.counters(), (0, 5, 10));
-    }
-
-    #[test]
-    fn ring_wraps_and_keeps_the_newest() {
-        let mut buf = ReplayBuffer::new(shape(), 4);
-        for k in 0..6 {
-            insert_numbered(&mut buf, k);
-        }
-        assert_eq!(buf.len(), 4);
-        assert_eq!(buf.inserted(), 6);
-        let mut rewards: Vec<f32> = (0..4).map(|i| buf.get(i).reward).collect();
-        rewards.sort_by(f32::total_cmp);
-        assert_eq!(rewards, vec![2.0, 3.0, 4.0, 5.0]);
-        assert_eq!(buf.get(0).obs, &[4.0, 4.0]);
-        assert!(buf.get(0).terminated && !buf.get(1).terminated);
-    }
-
-    #[test]
-    fn storage_is_the_raw_bytes() {
-        let buf = ReplayBuffer::new(TransitionShape { obs_dim: 4, action_dim: 1, num_signals: 2 }, 1000);
-        assert_eq!(buf.storage_bytes(), 1000 * buf.shape().raw_bytes());
-    }
-
-    #[test]
-    fn sampling_is_uniform() {
-        let mut buf = ReplayBuffer::new(shape(), 10);
-        for k in 0..10 {
-            insert_numbered(&mut buf, k);
-        }
-        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
-        let mut counts = [0usize; 10];
-        let mut idx = Vec::new();
-        for _ in 0..2000 {
-            buf.sample_indices(&mut rng, 50, &mut idx);
-            for &i in &idx {
-                counts[i] += 1;
-            }
-        }
-        // 100 000 draws, 10 000 expected per slot; chi-square with 9 dof below 27.9 (p = 0.001).
-        let chi2: f64 = counts.iter().map(|&c| (c as f64 - 10_000.0).powi(2) / 10_000.0).sum();
-        assert!(chi2 < 27.9, "chi2 = {chi2}, counts = {counts:?}");
-    }
-
-    #[test]
-    fn staging_computes_discounts_and_potential_differences() {
-        let mut buf = ReplayBuffer::new(shape(), 8);
-        insert_numbered(&mut buf, 1); // not terminal: φ = [1, -1], φ′ = [2, 0]
-        insert_numbered(&mut buf, 2); // terminal: φ = [2, -2]
-        let mut staged = StagedBatch::default();
-        let spec = StageSpec {
-            gamma: 0.5,
-            encoding: ActionEncoding::OneHot(3),
-            scale: 10.0,
-            weights: Some(&[1.0, 2.0]),
-            zero_terminal_potential: true,
-            denominator_gamma: 0.5,
-        };
-        buf.stage(&[0, 1], &spec, &mut staged);
-        let [o_obs, o_next, o_oa, o_rew, o_disc, o_dphi, o_fixed, o_den] = staged.offsets();
-        let f = &staged.floats;
-        assert_eq!(&f[o_obs..o_next], &[1.0, 1.0, 2.0, 2.0]);
-        assert_eq!(&f[o_oa..o_oa + 5], &[1.0, 1.0, 0.0, 1.0, 0.0], "obs then one-hot of action 1");
-        assert_eq!(&f[o_rew..o_rew + 2], &[1.0, 2.0]);
-        assert_eq!(&f[o_disc..o_disc + 2], &[0.5, 0.0]);
-        // λΔΦ = 10·(γφ′ − φ): 10·[0.5·2 − 1, 0.5·0 + 1] = [0, 10]; terminal: φ′ = 0 → 10·[−2, 2].
-        assert_eq!(&f[o_dphi..o_dphi + 4], &[0.0, 10.0, -20.0, 20.0]);
-        // Σ wᵢλΔΦᵢ: 0 + 2·10 = 20; −20 + 40 = 20.
-        assert_eq!(&f[o_fixed..o_fixed + 2], &[20.0, 20.0]);
-        assert_eq!(&f[o_den..o_den + 4], &f[o_dphi..o_dphi + 4], "the denominator is ΔΦ itself by default");
-        assert_eq!(staged.action_index, vec![1, 2]);
-    }
-
-    #[test]
-    fn staging_keeps_an_observed_terminal_potential_and_the_printed_denominator() {
-        let mut buf = ReplayBuffer::new(shape(), 8);
-        insert_numbered(&mut buf, 1); // not terminal: φ = [1, -1], φ′ = [2, 0]
-        insert_numbered(&mut buf, 2); // terminal: φ = [2, -2], φ′ = [3, -1]
-        let mut staged = StagedBatch::default();
-        let spec = StageSpec {
-            gamma: 0.5,
-            encoding: ActionEncoding::OneHot(3),
-            scale: 10.0,
-            weights: None,
-            zero_terminal_potential: false,
-            denominator_gamma: 1.0,
-        };
-        buf.stage(&[0, 1], &spec, &mut staged);
-        let offsets = staged.offsets();
-        let (dphi, den) =
-            (&staged.floats[offsets[field::DPHI]..][..4], &staged.floats[offsets[field::DENOMINATOR]..][..4]);
-        // Terminal row with φ′ observed: 10·[0.5·3 − 2, 0.5·(−1) + 2] = [−5, 15].
-        assert_eq!(dphi, &[0.0, 10.0, -5.0, 15.0]);
-        // As printed, undiscounted: 10·[2 − 1, 0 + 1] and 10·[3 − 2, −1 + 2].
-        assert_eq!(den, &[10.0, 10.0, 10.0, 10.0]);
-        assert_eq!(staged.floats[offsets[field::DISCOUNT] + 1], 0.0, "the TD target still does not bootstrap");
-    }
-}
+mod tests;

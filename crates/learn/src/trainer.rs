@@ -95,7 +95,7 @@ impl Trainer {
         let envs = config.make_envs(copies, seed)?;
         let signal_names: Vec<String> = envs.signals().names().map(str::to_owned).collect();
         let action_space = envs.first().action_space().clone();
-        let learner = Learner::new(&config, envs.obs_dim(), &action_space, signal_names.len());
+        let learner = Learner::new(&config, envs.obs_dim(), &action_space, signal_names.len())?;
         let mut policy_params = Vec::new();
         learner.agent().policy_weights(&mut policy_params);
         let exploration = Exploration::of(&config.agent, copies, action_space.flat_dim());

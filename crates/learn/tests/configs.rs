@@ -2,6 +2,7 @@
 
 use rewardmux_actor::RunConfig;
 use rewardmux_learn::Trainer;
+use rewardmux_learn::strategy::StrategyConfig;
 
 #[test]
 fn every_shipped_config_builds_a_trainer() {
@@ -28,7 +29,8 @@ fn inconsistent_configs_are_rejected_with_reasons() {
     let base = |agent: &str, env: &str, extra: &str| {
         format!("signals = \"paper-cartpole\"\n[env]\nid = \"{env}\"\n[agent]\nkind = \"{agent}\"\n{extra}")
     };
-    let err = |text: String| RunConfig::from_toml(&text).unwrap_err().to_string();
+    // As the learner and the commands read a config: acting's checks, then the strategy's.
+    let err = |text: String| RunConfig::from_toml(&text).and_then(StrategyConfig::normalize).unwrap_err().to_string();
     assert!(err(base("ddpg", "CartPole-v1", "")).contains("ddpg needs continuous actions"));
     assert!(err(base("dqn", "CartPole-v1", "batch_size = 0")).contains("batch size 0"));
     assert!(err(base("dqn", "CartPole-v1", "gamma = 1.5")).contains("gamma 1.5"));
@@ -44,6 +46,15 @@ fn inconsistent_configs_are_rejected_with_reasons() {
     assert!(err(base("dqn", "CartPole-v1", "loss = \"l1\"")).contains("unknown variant `l1`"));
     let no_signals = "[env]\nid = \"CartPole-v1\"\n[agent]\nkind = \"dqn\"\n[strategy]\nkind = \"select\"\n";
     assert!(err(no_signals.into()).contains("needs at least one shaping signal"));
+    assert!(
+        err(base("dqn", "CartPole-v1", "[strategy]\nkind = \"none\"\nscale = 5.0")).contains("unknown field `scale`")
+    );
+    assert!(
+        err(base("dqn", "CartPole-v1", "[strategy]\nkind = \"asr\"\ninterval = 0"))
+            .contains("interval must be at least 1")
+    );
+    let unknown = err(base("dqn", "CartPole-v1", "[strategy]\nkind = \"best\""));
+    assert!(unknown.contains("unknown strategy \"best\"") && unknown.contains("none, sum, select, asr"), "{unknown}");
 }
 
 #[test]

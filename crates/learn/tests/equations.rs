@@ -33,7 +33,7 @@ fn eq6_through_the_update_with_two_signals() {
     )
     .unwrap();
     let space = Space::Discrete { n: 2 };
-    let mut agent = Agent::new(&config, 4, &space, 2, 3);
+    let mut agent = Agent::new(&config, 4, &space, 2, 3).unwrap();
     let mut replay = ReplayBuffer::new(TransitionShape { obs_dim: 4, action_dim: 1, num_signals: 2 }, 8);
     let obs: Vec<f32> = (0..32).map(|i| ((i % 7) as f32 - 3.0) * 0.02).collect();
     let phi: Vec<f32> = ROWS.iter().flat_map(|&(_, d0, d1, _)| [-d0, -d1]).collect();
@@ -105,7 +105,7 @@ fn the_libtorch_policy_and_the_workers_plain_rust_policy_agree() {
         let env = if obs_dim == 4 { "CartPole-v1" } else { "Pendulum-v1" };
         let config =
             RunConfig::from_toml(&format!("[env]\nid = \"{env}\"\n{agent_toml}\n[strategy]\nkind = \"none\"")).unwrap();
-        let agent = Agent::new(&config, obs_dim, &space, 0, 11);
+        let agent = Agent::new(&config, obs_dim, &space, 0, 11).unwrap();
         let shape = rewardmux_actor::policy::PolicyShape::of(&config.agent, obs_dim, &space);
         let mut params = Vec::new();
         agent.policy_weights(&mut params);

@@ -6,7 +6,9 @@ use std::path::{Path, PathBuf};
 use std::pin::Pin;
 use std::sync::{Arc, Mutex};
 
+use rewardmux_actor::RunConfig;
 use rewardmux_learn::run_dir::{CHECKPOINTS_DIR, CONFIG_FILE, RunWriter, has_checkpoint, open_checkpoint};
+use rewardmux_learn::strategy::StrategyConfig;
 use rewardmux_learn::{Learner, Progress};
 use rewardmux_proto::v1::learner_server::LearnerServer;
 use rewardmux_service::ServiceError;
@@ -74,6 +76,7 @@ fn restore_or_start(
         }
         return Ok(Default::default());
     }
+    check_resumed_config(options)?;
     let (folder, note) = open_checkpoint(&checkpoints)?;
     if let Some(note) = note {
         tracing::warn!("{note}");
@@ -85,6 +88,23 @@ fn restore_or_start(
     RunWriter::truncate(&options.run_dir, file.progress.episodes, learner.agent().updates())
         .map_err(rewardmux_learn::LearnError::from)?;
     Ok((file.progress, file.counters))
+}
+
+/// Refuses to resume a run with a config that differs from the one it was trained with, but for the
+/// budget (continuing a run further, or stopping it sooner, changes nothing else).
+fn check_resumed_config(options: &LearnerOptions) -> Result<(), LearnerError> {
+    let path = options.run_dir.join(CONFIG_FILE);
+    let text = std::fs::read_to_string(&path).map_err(ServiceError::read(path.clone()))?;
+    let saved = RunConfig::from_toml(&text).and_then(StrategyConfig::normalize).map_err(ServiceError::from)?;
+    let (budget, fields): (Vec<String>, Vec<String>) =
+        saved.differing_fields(&options.config).into_iter().partition(|f| f.starts_with("train.budget"));
+    if !fields.is_empty() {
+        return Err(LearnerError::ConfigChanged { dir: options.run_dir.clone(), fields });
+    }
+    if !budget.is_empty() {
+        tracing::info!(from = ?saved.train.budget, to = ?options.config.train.budget, "resuming with another budget");
+    }
+    Ok(())
 }
 
 /// The progress and update count a finished (or stopped) run's latest checkpoint holds.
@@ -106,6 +126,8 @@ pub async fn start_learner(
     listen: SocketAddr,
     cancel: CancellationToken,
 ) -> Result<RunningLearner, LearnerError> {
+    let mut options = options;
+    options.config = StrategyConfig::normalize(options.config).map_err(ServiceError::from)?;
     let config = &options.config;
     config.validate().map_err(ServiceError::from)?;
     let environment = config.environment_shape().map_err(ServiceError::from)?;
@@ -116,7 +138,7 @@ pub async fn start_learner(
         max_transitions: options.max_batch_transitions,
         max_abs_value: config.train.max_abs_value as f32,
     };
-    let mut learner = Learner::new(config, shape.obs_dim, &shape.action_space, shape.num_signals);
+    let mut learner = Learner::new(config, shape.obs_dim, &shape.action_space, shape.num_signals)?;
     let train = &config.train;
     let slack = train.replay_ratio * RATE_LIMITER_SLACK;
     let limiter = Arc::new(RateLimiter::new(train.replay_ratio, train.learning_starts as u64, slack)?);
