@@ -187,6 +187,7 @@ strategies! {
     sum => Sum,
     select => Select,
     asr => Asr,
+    random => Random,
 }
 
 impl StrategyConfig {
