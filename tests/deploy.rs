@@ -12,7 +12,7 @@ use std::time::{Duration, Instant};
 
 use rewardmux_service::metrics::{DEFAULT_METRICS_PORT, METRICS_PATH};
 use rewardmux_service::transport::DEFAULT_PORT as LEARNER_PORT;
-use rewardmux_service::worker_status::DEFAULT_STATUS_PORT as WORKER_STATUS_PORT;
+use rewardmux_worker::status::DEFAULT_STATUS_PORT as WORKER_STATUS_PORT;
 use serde_json::Value;
 use support::{bin, http_get, lean_worker, metrics_host, serving, spawn_announcing};
 

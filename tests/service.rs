@@ -359,6 +359,37 @@ fn a_resumed_learner_refuses_a_changed_config_but_a_budget() {
 }
 
 #[test]
+fn a_worker_acts_for_a_learner_whose_config_it_only_partly_knows() {
+    // The learner's config carries settings the worker's code never reads (a strategy, learner-only
+    // schedule, terminal potential): the learner sends the acting part only, the lean worker registers
+    // with the shape of the environment it built from it, and trains the run to its budget.
+    let dir = tempfile::tempdir().unwrap();
+    let config = dir.path().join("config-in.toml");
+    let text = "signals = \"paper-cartpole\"\n[env]\nid = \"CartPole-v1\"\n[agent]\nkind = \"dqn\"\nhidden = [16, 16]\n\
+                lr = 0.002\nbatch_size = 32\n[strategy]\nkind = \"random\"\nscale = 0.5\n[train]\nreplay_ratio = 0.5\n\
+                learning_starts = 100\nbudget = { episodes = 20 }\n[potential]\nterminal = \"observed\"\n";
+    std::fs::write(&config, text).unwrap();
+    let run_dir = dir.path().join("run");
+    let mut cmd = bin();
+    cmd.args(["learner", "--listen", "127.0.0.1:0", "--config"]).arg(&config).arg("--run-dir").arg(&run_dir);
+    let (mut learner_proc, lines) = spawn_announcing(&mut cmd, &["listening on "]);
+    let url = format!("http://{}", lines[0]);
+    let acting = runtime().block_on(async {
+        let mut client = LearnerClient::connect(url.clone()).await.unwrap();
+        client.get_run_config(v1::RunConfigRequest {}).await.unwrap().into_inner().acting_config_toml
+    });
+    for learner_only in ["strategy", "random", "replay_ratio", "learning_starts", "lr", "potential", "budget"] {
+        assert!(!acting.contains(learner_only), "{learner_only} sent to workers:\n{acting}");
+    }
+    let worker = support::lean_worker().args(["--learner", &url, "--name", "partial"]).output().unwrap();
+    assert!(worker.status.success(), "{}", String::from_utf8_lossy(&worker.stderr));
+    assert!(learner_proc.0.wait().unwrap().success(), "the learner stops at its budget");
+    let episodes = std::fs::read_to_string(run_dir.join("episodes.csv")).unwrap();
+    assert!(episodes.lines().count() > 20, "{episodes}");
+    assert!(episodes.lines().next().unwrap().contains("selected_pole_angle"), "random reports its draws");
+}
+
+#[test]
 fn a_worker_serves_its_own_status_and_health() {
     let dir = tempfile::tempdir().unwrap();
     let (_learner, url) = learner(dir.path(), &[]);

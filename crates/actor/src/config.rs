@@ -37,6 +37,19 @@ pub struct RunConfig {
     pub potential: PotentialConfig,
 }
 
+/// What acting reads of a run config, section by section (`None`: the whole section). Everything else
+/// (`[strategy]`, `[potential]`, the learning rates, replay, budget, schedule) is the learner's alone.
+/// A key added here is a change workers must be upgraded for; a key added anywhere else is not.
+pub const ACTING_KEYS: &[(&str, Option<&[&str]>)] = &[
+    ("signals", None),
+    ("env", None),
+    (
+        "agent",
+        Some(&["kind", "hidden", "epsilon_start", "epsilon_decay", "epsilon_min", "ou_theta", "ou_sigma", "ou_dt"]),
+    ),
+    ("train", Some(&["num_envs", "max_abs_value"])),
+];
+
 /// φ(s′) when s′ is terminal: the paper is silent.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
@@ -201,6 +214,32 @@ impl RunConfig {
         Ok(EnvironmentShape { id, obs_dim, action_space, signal_names, external: false })
     }
 
+    /// The acting part of the config as TOML: what a worker reads to build its environments, signals and
+    /// policy (see [`ACTING_KEYS`]). A learner sends this, never its own settings, so that a learner
+    /// gaining a learner-only option serves workers of the previous version unchanged; a worker parses
+    /// it with the same strict types, so an acting option it does not know stops it with the key named.
+    pub fn acting_toml(&self) -> String {
+        // Through TOML text, so f32 settings keep their written form (0.01, not 0.009999999776).
+        let text = toml::to_string(self).expect("a run config serializes");
+        let full: toml::Table = toml::from_str(&text).expect("TOML that toml wrote parses");
+        let mut acting = toml::Table::new();
+        for (section, keys) in ACTING_KEYS {
+            let Some(value) = full.get(*section) else { continue };
+            let kept = match (value, keys) {
+                (toml::Value::Table(table), Some(keys)) => toml::Value::Table(
+                    table
+                        .iter()
+                        .filter(|(k, _)| keys.contains(&k.as_str()))
+                        .map(|(k, v)| (k.clone(), v.clone()))
+                        .collect(),
+                ),
+                _ => value.clone(),
+            };
+            acting.insert((*section).to_owned(), kept);
+        }
+        acting.to_string()
+    }
+
     /// The dotted names of the settings whose values differ between `self` and `other` (`train.seed`,
     /// `strategy.lr`, …), a setting present in one only included.
     pub fn differing_fields(&self, other: &RunConfig) -> Vec<String> {
@@ -215,7 +254,7 @@ impl RunConfig {
     pub fn validate(&self) -> Result<(), ConfigError> {
         let bad = |m: String| Err(ConfigError::Invalid(m));
         if let Some(external) = &self.env.external {
-            external.check().map_err(ConfigError::Invalid)?;
+            external.check()?;
             if !self.signals.definitions()?.is_empty() {
                 return bad("an external environment's signals are named in [env.external] signals (its workers \
                             evaluate them), not in the top-level signals"
@@ -281,5 +320,36 @@ fn differences(prefix: &str, a: &toml::Table, b: &toml::Table, out: &mut Vec<Str
             (x, y) if x != y => out.push(name),
             _ => {}
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_acting_part_keeps_what_acting_reads_and_nothing_of_the_learners() {
+        let full = RunConfig::from_toml(
+            "signals = \"paper-cartpole\"\n[env]\nid = \"CartPole-v1\"\nmax_episode_steps = 300\n\
+             [agent]\nkind = \"dqn\"\nhidden = [24, 24]\nlr = 0.0005\nbatch_size = 32\nepsilon_min = 0.05\n\
+             [strategy]\nkind = \"a strategy no worker knows\"\nwhatever = 1\n\
+             [train]\nnum_envs = 3\nreplay_ratio = 2.0\nlearning_starts = 500\nmax_abs_value = 1000.0\n\
+             budget = { episodes = 7 }\n[potential]\nterminal = \"observed\"",
+        )
+        .unwrap();
+        let text = full.acting_toml();
+        for learner_only in
+            ["strategy", "whatever", "lr", "batch_size", "replay_ratio", "learning_starts", "budget", "potential"]
+        {
+            assert!(!text.contains(learner_only), "{learner_only} in\n{text}");
+        }
+        let acting = RunConfig::from_toml(&text).unwrap();
+        assert_eq!((acting.env, acting.signals), (full.env.clone(), full.signals.clone()));
+        let (AgentConfig::Dqn(a), AgentConfig::Dqn(f)) = (&acting.agent, &full.agent) else { panic!("{text}") };
+        assert_eq!(
+            (&a.hidden, a.epsilon_start, a.epsilon_decay, a.epsilon_min),
+            (&f.hidden, f.epsilon_start, f.epsilon_decay, f.epsilon_min)
+        );
+        assert_eq!((acting.train.num_envs, acting.train.max_abs_value), (3, 1000.0));
     }
 }

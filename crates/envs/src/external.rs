@@ -4,7 +4,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::Space;
+use crate::{EnvError, Space};
 
 /// `[env.external]`: the shape of an environment stepped outside this process.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -47,15 +47,20 @@ impl ExternalEnv {
     }
 
     /// What a declaration must satisfy for a learner to train on it.
-    pub fn check(&self) -> Result<(), String> {
+    pub fn check(&self) -> Result<(), EnvError> {
+        self.problem().map_or(Ok(()), |why| Err(EnvError::BadConfig(why)))
+    }
+
+    /// The first thing wrong with the declaration, if any.
+    fn problem(&self) -> Option<String> {
         if self.obs_dim == 0 {
-            return Err("external obs_dim must be at least 1".into());
+            return Some("external obs_dim must be at least 1".into());
         }
         match &self.action {
             ExternalAction::Discrete { discrete } if *discrete < 2 => {
-                Err(format!("external discrete actions must be at least 2, not {discrete}"))
+                Some(format!("external discrete actions must be at least 2, not {discrete}"))
             }
-            ExternalAction::Box { low, high } if low.is_empty() || low.len() != high.len() => Err(format!(
+            ExternalAction::Box { low, high } if low.is_empty() || low.len() != high.len() => Some(format!(
                 "external action bounds need one low and one high per dimension ({} low, {} high)",
                 low.len(),
                 high.len()
@@ -63,14 +68,12 @@ impl ExternalEnv {
             ExternalAction::Box { low, high }
                 if low.iter().zip(high).any(|(l, h)| !(l.is_finite() && h.is_finite() && l < h)) =>
             {
-                Err("external action bounds must be finite with low < high".into())
+                Some("external action bounds must be finite with low < high".into())
             }
             _ => {
                 let names = &self.signals;
-                match names.iter().enumerate().find(|(i, n)| n.is_empty() || names[..*i].contains(n)) {
-                    Some((_, name)) => Err(format!("external signal names must be non-empty and distinct ({name:?})")),
-                    None => Ok(()),
-                }
+                let repeated = names.iter().enumerate().find(|(i, n)| n.is_empty() || names[..*i].contains(n));
+                repeated.map(|(_, name)| format!("external signal names must be non-empty and distinct ({name:?})"))
             }
         }
     }
@@ -96,7 +99,7 @@ mod tests {
             ("obs_dim = 2\naction = { discrete = 2 }\nsignals = [\"a\", \"a\"]", "distinct"),
         ] {
             let env: ExternalEnv = toml::from_str(text).unwrap();
-            assert!(env.check().unwrap_err().contains(expected), "{text}");
+            assert!(env.check().unwrap_err().to_string().contains(expected), "{text}");
         }
     }
 }

@@ -16,7 +16,7 @@ use serde::{Deserialize, Serialize};
 use tch::Tensor;
 
 use crate::replay::{ReplayBuffer, StagedBatch, TransitionShape};
-use crate::run_dir::EpisodeRecord;
+use crate::run_dir::{EpisodeRecord, RunWriter, UpdateRecord};
 use crate::{Agent, LearnError, UpdateMetrics};
 
 /// What a run has seen: environment steps, finished episodes and their returns (checkpointed).
@@ -130,28 +130,39 @@ impl Learner {
         self.replay.add(transitions);
     }
 
-    /// Counts a finished episode into `progress` and makes its `episodes.csv` row, with the shaping and
-    /// selection of the updates since the previous episode ended (then reset).
-    pub fn finish_episode(&mut self, progress: &mut Progress, end: &EpisodeEnd, worker: u32) -> EpisodeRecord {
-        progress.episodes += 1;
-        progress.returns.push(end.env_return);
+    /// Counts the episodes that ended together (in one step of the trainer, in one batch of a worker)
+    /// into `progress` and makes their `episodes.csv` rows. Their `mean_shaping` and selection shares
+    /// are those of the updates since the previous episodes ended (0 before the first update): every
+    /// row of the group carries them, then they start over.
+    pub fn finish_episodes(&mut self, progress: &mut Progress, ends: &[EpisodeEnd], worker: u32) -> Vec<EpisodeRecord> {
         let stats = &mut self.stats;
-        let record = EpisodeRecord {
-            episode: progress.episodes,
-            env_steps: progress.env_steps,
-            updates: self.agent.updates(),
-            env_return: end.env_return,
-            length: end.length,
-            mean_shaping: if stats.shaping_count > 0 { stats.shaping_sum / stats.shaping_count as f64 } else { 0.0 },
-            exploration: end.exploration,
-            worker,
-            weights_version: end.weights_version,
-            selection: fractions(&stats.selection),
-        };
-        stats.shaping_sum = 0.0;
-        stats.shaping_count = 0;
-        stats.selection.fill(0);
-        record
+        let mean_shaping = if stats.shaping_count > 0 { stats.shaping_sum / stats.shaping_count as f64 } else { 0.0 };
+        let selection = fractions(&stats.selection);
+        let records = ends
+            .iter()
+            .map(|end| {
+                progress.episodes += 1;
+                progress.returns.push(end.env_return);
+                EpisodeRecord {
+                    episode: progress.episodes,
+                    env_steps: progress.env_steps,
+                    updates: self.agent.updates(),
+                    env_return: end.env_return,
+                    length: end.length,
+                    mean_shaping,
+                    exploration: end.exploration,
+                    worker,
+                    weights_version: end.weights_version,
+                    selection: selection.clone(),
+                }
+            })
+            .collect();
+        if !ends.is_empty() {
+            stats.shaping_sum = 0.0;
+            stats.shaping_count = 0;
+            stats.selection.fill(0);
+        }
+        records
     }
 
     /// Share of trained transitions for which each signal was chosen, over the whole run (strategies
@@ -181,6 +192,22 @@ impl Learner {
             }
         }
         UpdateOutcome { metrics, shaping_sum, batch_size: self.batch_size }
+    }
+
+    /// One update, and every `metrics_interval` updates its row of update metrics into `writer` (at
+    /// `env_steps`): the bookkeeping the in-process trainer and the learner service share.
+    pub fn update_recorded(
+        &mut self,
+        metrics_interval: u64,
+        env_steps: u64,
+        writer: Option<&mut RunWriter>,
+    ) -> Result<UpdateOutcome, LearnError> {
+        let due = (self.agent.updates() + 1).is_multiple_of(metrics_interval.max(1));
+        let outcome = self.update(writer.is_some() && due);
+        if let (Some(metrics), Some(writer)) = (outcome.metrics, writer) {
+            writer.update(&UpdateRecord { update: self.agent.updates(), env_steps, metrics })?;
+        }
+        Ok(outcome)
     }
 
     /// Writes `agent.safetensors`, `replay.safetensors` and the sampler state into `dir` (which exists).
@@ -240,5 +267,47 @@ impl VariableSource for Learner {
             *version = updates;
         }
         newer
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn episodes_that_end_together_share_the_selection_of_the_updates_before_them() {
+        crate::threads::init_torch_threads(Default::default());
+        let config = RunConfig::from_toml(
+            "signals = \"paper-cartpole\"\n[env]\nid = \"CartPole-v1\"\n[agent]\nkind = \"dqn\"\nhidden = [8]\n\
+             [strategy]\nkind = \"random\"\n[train]\nlearning_starts = 64",
+        )
+        .unwrap();
+        let mut learner = Learner::new(&config, 4, &Space::Discrete { n: 2 }, 2).unwrap();
+        let rows = 64;
+        let obs: Vec<f32> = (0..rows * 4).map(|i| (i % 7) as f32 * 0.01).collect();
+        learner.insert(&Transitions {
+            obs: &obs,
+            action: &vec![0.0; rows],
+            reward: &vec![1.0; rows],
+            next_obs: &obs,
+            terminated: &vec![false; rows],
+            truncated: &vec![false; rows],
+            phi: &vec![0.5; rows * 2],
+            next_phi: &vec![0.25; rows * 2],
+        });
+        let end = EpisodeEnd { env_return: 10.0, length: 10, exploration: 0.1, weights_version: 1 };
+        let mut progress = Progress::default();
+        let before = learner.finish_episodes(&mut progress, &[end], 0);
+        assert_eq!(before[0].selection, vec![0.0, 0.0], "no update yet");
+        for _ in 0..3 {
+            learner.update(false);
+        }
+        let together = learner.finish_episodes(&mut progress, &[end, end, end], 0);
+        let shares = &together[0].selection;
+        assert!((shares.iter().sum::<f64>() - 1.0).abs() < 1e-12 && shares.iter().all(|&s| s > 0.0), "{shares:?}");
+        assert!(together.iter().all(|r| &r.selection == shares && r.mean_shaping == together[0].mean_shaping));
+        assert_ne!(together[0].mean_shaping, 0.0);
+        assert_eq!(learner.finish_episodes(&mut progress, &[end], 0)[0].selection, vec![0.0, 0.0], "they start over");
+        assert_eq!(progress.episodes, 5);
     }
 }

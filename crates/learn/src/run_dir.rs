@@ -10,6 +10,12 @@
 //! summary.json           written last, once a run is complete
 //! ```
 //!
+//! `episodes.csv`'s `mean_shaping` and `selected_<signal>` columns describe the learner's updates, not
+//! the episode's own steps: the mean F and the share of transitions for which each signal was chosen
+//! (strategies that choose one; no columns for the others) over the updates since the previous
+//! episodes ended. Episodes that end together (one step of the trainer, one batch of a worker) share
+//! the same values; rows before the first update hold 0.
+//!
 //! Checkpoints are written atomically (a temporary folder, renamed, then the `latest` pointer replaced
 //! through a rename), and each carries a manifest of its files' sizes and CRC-32s, checked before
 //! anything is loaded: a truncated or corrupted checkpoint is refused with the file named.

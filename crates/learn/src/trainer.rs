@@ -18,7 +18,7 @@ use serde::{Deserialize, Serialize};
 use crate::evaluation::{EvaluationPoint, EvaluationWriter, evaluation_due, greedy_episodes};
 use crate::learner::{Learner, Progress};
 use crate::metrics::{CONVERGENCE_WINDOW, Convergence, convergence, first_reaching};
-use crate::run_dir::{EpisodeRecord, RunWriter, UpdateRecord, open_checkpoint, write_checkpoint};
+use crate::run_dir::{EpisodeRecord, RunWriter, open_checkpoint, write_checkpoint};
 use crate::{Agent, LearnError, ReplayBuffer};
 
 /// Counters and generator state that, with the agent and replay, make a run resumable.
@@ -200,13 +200,11 @@ impl Trainer {
         let copies = self.acting.step(&mut adder);
         self.progress.env_steps += copies as u64;
         self.train_for_new_steps(copies)?;
-        let mut records = Vec::with_capacity(self.finished.len());
-        for end in std::mem::take(&mut self.finished) {
-            let record = self.learner.finish_episode(&mut self.progress, &end, 0);
-            if let Some(w) = &mut self.writer {
-                w.episode(&record, self.signal_names.len())?;
+        let records = self.learner.finish_episodes(&mut self.progress, &std::mem::take(&mut self.finished), 0);
+        if let Some(w) = &mut self.writer {
+            for record in &records {
+                w.episode(record, self.signal_names.len())?;
             }
-            records.push(record);
         }
         let before = self.progress.episodes - records.len() as u64;
         if evaluation_due(self.config.train.eval_every, before, self.progress.episodes) {
@@ -247,13 +245,8 @@ impl Trainer {
     }
 
     fn update(&mut self) -> Result<(), LearnError> {
-        let interval = self.config.train.metrics_interval.max(1);
-        let want_metrics = self.writer.is_some() && (self.learner.agent().updates() + 1).is_multiple_of(interval);
-        let outcome = self.learner.update(want_metrics);
-        if let (Some(metrics), Some(w)) = (outcome.metrics, &mut self.writer) {
-            let update = self.learner.agent().updates();
-            w.update(&UpdateRecord { update, env_steps: self.progress.env_steps, metrics })?;
-        }
+        let interval = self.config.train.metrics_interval;
+        self.learner.update_recorded(interval, self.progress.env_steps, self.writer.as_mut())?;
         Ok(())
     }
 

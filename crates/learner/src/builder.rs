@@ -6,6 +6,8 @@ use std::path::{Path, PathBuf};
 use std::pin::Pin;
 use std::sync::{Arc, Mutex};
 
+use crate::rate_limiter::RateLimiter;
+use crate::validate::BatchShape;
 use rewardmux_actor::RunConfig;
 use rewardmux_learn::run_dir::{CHECKPOINTS_DIR, CONFIG_FILE, RunWriter, has_checkpoint, open_checkpoint};
 use rewardmux_learn::strategy::StrategyConfig;
@@ -13,8 +15,6 @@ use rewardmux_learn::{Learner, Progress};
 use rewardmux_proto::v1::learner_server::LearnerServer;
 use rewardmux_service::ServiceError;
 use rewardmux_service::auth::RequireToken;
-use rewardmux_service::convert::BatchShape;
-use rewardmux_service::rate_limiter::RateLimiter;
 use rewardmux_service::transport::{
     CONNECTION_WINDOW_BYTES, MAX_MESSAGE_BYTES, STREAM_WINDOW_BYTES, nodelay_incoming, reflection_services,
     server_builder,
@@ -161,7 +161,7 @@ pub async fn start_learner(
         ..Default::default()
     };
     let shared = Arc::new(Shared {
-        config_toml,
+        acting_toml: config.acting_toml(),
         seed: train.seed,
         shape,
         limiter,

@@ -13,10 +13,12 @@
 pub mod builder;
 pub mod metrics;
 pub mod options;
+pub mod rate_limiter;
 pub mod rpc;
 pub mod state;
 pub mod status;
 pub mod thread;
+pub mod validate;
 
 pub use builder::{RunningLearner, final_progress, start_learner};
 pub use options::LearnerOptions;
@@ -60,7 +62,7 @@ pub enum LearnerError {
     },
     /// The rate limiter's settings cannot work.
     #[error(transparent)]
-    RateLimiter(#[from] rewardmux_service::rate_limiter::RateLimitError),
+    RateLimiter(#[from] crate::rate_limiter::RateLimitError),
     /// The learner thread could not be started.
     #[error("starting the learner thread: {0}")]
     Thread(std::io::Error),

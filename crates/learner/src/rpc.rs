@@ -5,11 +5,11 @@ use std::pin::Pin;
 use std::sync::Arc;
 use std::time::Duration;
 
+use crate::validate::environment_mismatch;
 use rewardmux_proto::v1;
 use rewardmux_proto::v1::learner_server::Learner as LearnerRpc;
 use rewardmux_service::ServiceError;
 use rewardmux_service::auth::{new_worker_secret, presented_worker_secret, require_operator};
-use rewardmux_service::convert::environment_mismatch;
 use tokio::sync::oneshot;
 use tokio_stream::wrappers::{ReceiverStream, WatchStream};
 use tokio_stream::{Stream, StreamExt};
@@ -95,6 +95,13 @@ impl LearnerRpc for LearnerService {
         state.workers.register(worker_id, request.name, num_envs, secret.clone(), unix_ms())?;
         state.counters.next_worker_id = worker_id;
         Ok(Response::new(status::registration(&self.shared, worker_id, state.counters.weights_version, secret)))
+    }
+
+    async fn get_run_config(
+        &self,
+        _: Request<v1::RunConfigRequest>,
+    ) -> Result<Response<v1::RunConfigResponse>, Status> {
+        Ok(Response::new(v1::RunConfigResponse { acting_config_toml: self.shared.acting_toml.clone() }))
     }
 
     type StreamTransitionsStream = BoxStream<v1::BatchAck>;

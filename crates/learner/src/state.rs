@@ -6,12 +6,12 @@ use std::sync::mpsc::Sender;
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
+use crate::rate_limiter::{RateLimitError, RateLimiter};
+use crate::validate::{BatchShape, validate_batch};
 use rewardmux_learn::{Progress, UpdateMetrics};
 use rewardmux_proto::v1;
 use rewardmux_service::ServiceError;
 use rewardmux_service::auth::secrets_equal;
-use rewardmux_service::convert::{BatchShape, validate_batch};
-use rewardmux_service::rate_limiter::{RateLimitError, RateLimiter};
 use serde::{Deserialize, Serialize};
 use tokio::sync::{oneshot, watch};
 use tokio_util::sync::CancellationToken;
@@ -22,7 +22,7 @@ pub enum Command {
     /// Insert an admitted batch (transitions and finished episodes).
     Insert(Box<v1::TransitionBatch>),
     /// Write a checkpoint now; the reply is its folder and update count.
-    Checkpoint(oneshot::Sender<Result<(std::path::PathBuf, u64), String>>),
+    Checkpoint(oneshot::Sender<Result<(std::path::PathBuf, u64), rewardmux_learn::LearnError>>),
 }
 
 /// One registered worker as the status shows it.
@@ -229,8 +229,10 @@ pub struct State {
 
 /// Shared by the handlers, the learner thread and the metrics collector.
 pub struct Shared {
-    /// The run config as TOML, sent to every worker at registration.
-    pub config_toml: String,
+    /// The acting part of the run config as TOML, sent to every worker ([`RunConfig::acting_toml`]).
+    ///
+    /// [`RunConfig::acting_toml`]: rewardmux_actor::RunConfig::acting_toml
+    pub acting_toml: String,
     /// Seed of the run; each worker's seed is derived from it and its id.
     pub seed: u64,
     /// What a batch must look like.

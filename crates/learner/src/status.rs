@@ -55,7 +55,7 @@ pub fn registration(shared: &Shared, worker_id: u32, weights_version: u64, secre
     v1::RegisterResponse {
         worker_id,
         seed: worker_seed(shared.seed, worker_id),
-        run_config_toml: shared.config_toml.clone(),
+        run_config_toml: shared.acting_toml.clone(),
         weights_version,
         obs_dim: shared.shape.obs_dim as u32,
         action_dim: shared.shape.action_space.flat_dim() as u32,

@@ -6,12 +6,12 @@ use std::sync::Arc;
 use std::sync::mpsc::{Receiver, RecvTimeoutError, TryRecvError};
 use std::time::Duration;
 
+use crate::rate_limiter::{RateLimitError, RateLimiterState};
 use rewardmux_actor::config::Budget;
-use rewardmux_learn::run_dir::{RunWriter, UpdateRecord, prune_checkpoints, write_checkpoint};
+use rewardmux_learn::run_dir::{RunWriter, prune_checkpoints, write_checkpoint};
 use rewardmux_learn::{LearnError, Learner, Progress};
 use rewardmux_proto::v1;
 use rewardmux_service::convert::{episode_end, transitions};
-use rewardmux_service::rate_limiter::{RateLimitError, RateLimiterState};
 use serde::{Deserialize, Serialize};
 use tokio::sync::watch;
 
@@ -147,7 +147,7 @@ impl LearnerThread {
             Command::Insert(batch) => self.insert(&batch)?,
             Command::Checkpoint(reply) => {
                 // The caller may have given up waiting; the checkpoint is written either way.
-                let _ = reply.send(self.checkpoint().map_err(|e| e.to_string()));
+                let _ = reply.send(self.checkpoint());
             }
         }
         Ok(())
@@ -159,8 +159,8 @@ impl LearnerThread {
         let mut state = self.shared.lock();
         state.progress.env_steps += u64::from(batch.len);
         state.workers.inserted(batch.worker_id, u64::from(batch.len));
-        for summary in &batch.episodes {
-            let record = self.learner.finish_episode(&mut state.progress, &episode_end(summary), batch.worker_id);
+        let ends: Vec<_> = batch.episodes.iter().map(episode_end).collect();
+        for record in self.learner.finish_episodes(&mut state.progress, &ends, batch.worker_id) {
             self.writer.episode(&record, self.shared.environment.signal_names.len())?;
         }
         state.learner.replay_len = self.learner.replay().len() as u64;
@@ -171,9 +171,10 @@ impl LearnerThread {
         if rewardmux_learn::failpoint::failpoint("learner-update") {
             panic!("failpoint learner-update");
         }
-        let interval = self.schedule.metrics_interval.max(1);
-        let want_metrics = (self.learner.agent().updates() + 1).is_multiple_of(interval);
-        let outcome = self.learner.update(want_metrics);
+        // Progress changes only on this thread (inserts), so it cannot move during the update.
+        let env_steps = self.shared.lock().progress.env_steps;
+        let outcome =
+            self.learner.update_recorded(self.schedule.metrics_interval, env_steps, Some(&mut self.writer))?;
         let updates = self.learner.agent().updates();
         {
             let mut state = self.shared.lock();
@@ -182,7 +183,6 @@ impl LearnerThread {
             state.learner.selection_fraction = self.learner.selection_fractions();
             if let Some(metrics) = outcome.metrics {
                 state.learner.metrics = metrics;
-                self.writer.update(&UpdateRecord { update: updates, env_steps: state.progress.env_steps, metrics })?;
             }
         }
         if updates.is_multiple_of(self.schedule.publish_every.max(1)) {

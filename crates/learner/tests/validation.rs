@@ -5,8 +5,9 @@
 use proptest::prelude::*;
 use rewardmux_envs::Space;
 use rewardmux_learn::{ReplayBuffer, TransitionShape};
+use rewardmux_learner::validate::{BatchShape, validate_batch};
 use rewardmux_proto::v1;
-use rewardmux_service::convert::{BatchShape, transitions, validate_batch};
+use rewardmux_service::convert::transitions;
 
 const N: usize = 6;
 const OBS: usize = 4;

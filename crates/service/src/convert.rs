@@ -1,4 +1,5 @@
-//! Wire types to domain types and back: every proto ↔ domain conversion lives here.
+//! Wire types to domain types and back: every proto ↔ domain conversion lives here (what a learner
+//! checks of what arrives is the learner's, `rewardmux_learner::validate`).
 
 use rewardmux_actor::config::EnvironmentShape;
 use rewardmux_actor::{Adder, EpisodeEnd, Transitions};
@@ -6,117 +7,6 @@ use rewardmux_envs::Space;
 use rewardmux_proto::v1;
 
 use crate::ServiceError;
-
-/// Field widths of the run, against which every batch is checked.
-#[derive(Debug, Clone)]
-pub struct BatchShape {
-    /// Observation width.
-    pub obs_dim: usize,
-    /// Action space (for checking actions).
-    pub action_space: Space,
-    /// Number of shaping signals.
-    pub num_signals: usize,
-    /// Most transitions one batch may carry.
-    pub max_transitions: usize,
-    /// Largest magnitude of an observation, reward or φ (`train.max_abs_value`).
-    pub max_abs_value: f32,
-}
-
-/// Checks a batch completely before anything of it is used: lengths against the run's shapes, values
-/// finite and within `shape.max_abs_value`, actions inside the action space, policy versions no newer
-/// than `published` (the newest the learner has sent), and episode summaries that close episodes this
-/// batch ends (at most one per terminated or truncated transition, each at least one step long, its
-/// return within what its length allows, its exploration finite). Returns the number of transitions.
-pub fn validate_batch(batch: &v1::TransitionBatch, shape: &BatchShape, published: u64) -> Result<usize, ServiceError> {
-    let n = batch.len as usize;
-    if n > shape.max_transitions {
-        return Err(invalid(format!("batch of {n} transitions exceeds the limit of {}", shape.max_transitions)));
-    }
-    check_lengths(batch, shape)?;
-    let bound = shape.max_abs_value;
-    for (name, values) in [
-        ("obs", &batch.obs),
-        ("action", &batch.action),
-        ("reward", &batch.reward),
-        ("next_obs", &batch.next_obs),
-        ("phi", &batch.phi),
-        ("next_phi", &batch.next_phi),
-    ] {
-        if let Some(i) = values.iter().position(|v| !v.is_finite()) {
-            return Err(invalid(format!("{name}[{i}] = {} is not finite", values[i])));
-        }
-        if let Some(i) = values.iter().position(|v| v.abs() > bound) {
-            return Err(invalid(format!("{name}[{i}] = {:e} exceeds the run's max_abs_value {bound:e}", values[i])));
-        }
-    }
-    let a = shape.action_space.flat_dim();
-    for t in 0..n {
-        shape
-            .action_space
-            .check(&batch.action[t * a..(t + 1) * a])
-            .map_err(|e| invalid(format!("transition {t}: {e}")))?;
-    }
-    let versions = batch.weights_version.iter().chain(batch.episodes.iter().map(|e| &e.weights_version));
-    if let Some(v) = versions.copied().find(|&v| v > published) {
-        return Err(invalid(format!("weights_version {v} is newer than any the learner has published ({published})")));
-    }
-    check_episodes(batch, f64::from(bound))?;
-    Ok(n)
-}
-
-fn invalid(message: String) -> ServiceError {
-    ServiceError::InvalidBatch(message)
-}
-
-/// Every column holds `len` rows of its width.
-fn check_lengths(batch: &v1::TransitionBatch, shape: &BatchShape) -> Result<(), ServiceError> {
-    let n = batch.len as usize;
-    let (d, k, a) = (shape.obs_dim, shape.num_signals, shape.action_space.flat_dim());
-    let fields: [(&str, usize, usize); 9] = [
-        ("obs", batch.obs.len(), n * d),
-        ("action", batch.action.len(), n * a),
-        ("reward", batch.reward.len(), n),
-        ("next_obs", batch.next_obs.len(), n * d),
-        ("phi", batch.phi.len(), n * k),
-        ("next_phi", batch.next_phi.len(), n * k),
-        ("weights_version", batch.weights_version.len(), n),
-        ("terminated", batch.terminated.len(), n),
-        ("truncated", batch.truncated.len(), n),
-    ];
-    for (name, got, expected) in fields {
-        if got != expected {
-            return Err(invalid(format!("{name} has {got} values, expected {expected} ({n} transitions)")));
-        }
-    }
-    Ok(())
-}
-
-/// At most one summary per episode the batch ends (a worker leaves out an episode it cannot score,
-/// one whose return is not a number), each plausible for its length.
-fn check_episodes(batch: &v1::TransitionBatch, bound: f64) -> Result<(), ServiceError> {
-    let ends = batch.terminated.iter().zip(&batch.truncated).filter(|(t, c)| **t || **c).count();
-    if batch.episodes.len() > ends {
-        return Err(invalid(format!(
-            "{} episode summaries for {ends} transitions that end an episode",
-            batch.episodes.len()
-        )));
-    }
-    for (i, e) in batch.episodes.iter().enumerate() {
-        if e.length == 0 {
-            return Err(invalid(format!("episode {i} has length 0")));
-        }
-        if !e.env_return.is_finite() || e.env_return.abs() > bound * f64::from(e.length) {
-            return Err(invalid(format!(
-                "episode {i} return {} is not finite or exceeds {} steps × max_abs_value",
-                e.env_return, e.length
-            )));
-        }
-        if !e.exploration.is_finite() {
-            return Err(invalid(format!("episode {i} exploration {} is not finite", e.exploration)));
-        }
-    }
-    Ok(())
-}
 
 /// The wire form of an environment's shape (what a worker that brings its own sends at registration).
 pub fn environment_message(shape: &EnvironmentShape) -> v1::EnvironmentShape {
@@ -132,41 +22,6 @@ pub fn environment_message(shape: &EnvironmentShape) -> v1::EnvironmentShape {
         action_high,
         signal_names: shape.signal_names.clone(),
     }
-}
-
-/// Why a registering worker's environment cannot feed the run's replay, naming every difference;
-/// `None` when it can. A worker that brings none builds the run's own, which an external one cannot.
-pub fn environment_mismatch(run: &EnvironmentShape, worker: Option<&v1::EnvironmentShape>) -> Option<String> {
-    let Some(worker) = worker else {
-        return run.external.then(|| {
-            format!(
-                "the run's environment {} is external: a worker must bring it (python -m rewardmux_worker --env {})",
-                run.id, run.id
-            )
-        });
-    };
-    let run_wire = environment_message(run);
-    let actions = |e: &v1::EnvironmentShape| match e.discrete_actions {
-        0 => format!("box [{:?}, {:?}]", e.action_low, e.action_high),
-        n => format!("discrete {n}"),
-    };
-    let close = |a: &[f32], b: &[f32]| a.len() == b.len() && a.iter().zip(b).all(|(x, y)| (x - y).abs() <= 1e-6);
-    let mut differences = Vec::new();
-    if worker.obs_dim != run_wire.obs_dim {
-        differences.push(format!("observation width {} (run: {})", worker.obs_dim, run_wire.obs_dim));
-    }
-    let same_actions = worker.discrete_actions == run_wire.discrete_actions
-        && close(&worker.action_low, &run_wire.action_low)
-        && close(&worker.action_high, &run_wire.action_high);
-    if !same_actions {
-        differences.push(format!("actions {} (run: {})", actions(worker), actions(&run_wire)));
-    }
-    if worker.signal_names != run_wire.signal_names {
-        differences.push(format!("signals {:?} (run: {:?})", worker.signal_names, run_wire.signal_names));
-    }
-    (!differences.is_empty()).then(|| {
-        format!("the worker's environment {} differs from the run's {}: {}", worker.id, run.id, differences.join("; "))
-    })
 }
 
 /// The columns of a validated batch, borrowed.
@@ -267,46 +122,6 @@ impl From<ServiceError> for tonic::Status {
 mod tests {
     use super::*;
 
-    #[test]
-    fn a_different_environment_is_named_difference_by_difference() {
-        let run = EnvironmentShape {
-            id: "Acrobot-v1".into(),
-            obs_dim: 6,
-            action_space: Space::Discrete { n: 3 },
-            signal_names: vec!["height".into()],
-            external: true,
-        };
-        assert_eq!(environment_mismatch(&run, Some(&environment_message(&run))), None);
-        let worker = EnvironmentShape {
-            id: "CartPole-v1".into(),
-            obs_dim: 4,
-            action_space: Space::Discrete { n: 2 },
-            signal_names: vec!["angle".into()],
-            external: false,
-        };
-        let why = environment_mismatch(&run, Some(&environment_message(&worker))).unwrap();
-        for part in [
-            "CartPole-v1 differs from the run's Acrobot-v1",
-            "observation width 4 (run: 6)",
-            "actions discrete 2 (run: discrete 3)",
-            "signals [\"angle\"] (run: [\"height\"])",
-        ] {
-            assert!(why.contains(part), "{why}");
-        }
-        assert!(environment_mismatch(&run, None).unwrap().contains("python -m rewardmux_worker --env Acrobot-v1"));
-        assert_eq!(environment_mismatch(&worker, None), None, "a built-in environment: the Rust worker builds it");
-        let boxed =
-            EnvironmentShape { action_space: Space::Box { low: vec![-2.0], high: vec![2.0] }, ..worker.clone() };
-        let wider = EnvironmentShape { action_space: Space::Box { low: vec![-1.0], high: vec![1.0] }, ..worker };
-        let why = environment_mismatch(&boxed, Some(&environment_message(&wider))).unwrap();
-        assert!(why.contains("actions box [[-1.0], [1.0]] (run: box [[-2.0], [2.0]])"), "{why}");
-    }
-
-    fn shape() -> BatchShape {
-        let action_space = Space::Discrete { n: 2 };
-        BatchShape { obs_dim: 2, action_space, num_signals: 1, max_transitions: 4, max_abs_value: 1e6 }
-    }
-
     fn good() -> v1::TransitionBatch {
         let mut adder = WireAdder::new(1);
         adder.add(
@@ -338,40 +153,5 @@ mod tests {
         assert_eq!((&sent.obs, &sent.terminated, &sent.next_phi), (&batch.obs, &batch.terminated, &batch.next_phi));
         assert_eq!(episode_end(&sent.episodes[0]), end);
         assert_eq!((adder.batch.worker_id, adder.batch.len), (7, 0), "an empty batch takes its place");
-    }
-
-    #[test]
-    fn a_well_formed_batch_passes() {
-        assert_eq!(validate_batch(&good(), &shape(), 3).unwrap(), 2);
-    }
-
-    #[test]
-    fn each_malformation_is_named() {
-        type Breaker = fn(&mut v1::TransitionBatch);
-        let cases: [(Breaker, &str); 15] = [
-            (|b| b.weights_version[1] = 4, "weights_version 4 is newer than any the learner has published (3)"),
-            (|b| b.episodes[0].length = 0, "episode 0 has length 0"),
-            (|b| b.obs.pop().map(drop).unwrap_or(()), "obs has 3 values, expected 4"),
-            (|b| b.len = 3, "obs has 4 values, expected 6 (3 transitions)"),
-            (|b| b.reward[1] = f32::NAN, "reward[1] = NaN is not finite"),
-            (|b| b.next_phi[0] = f32::INFINITY, "next_phi[0] = inf is not finite"),
-            (|b| b.action[0] = 2.0, "transition 0: bad action"),
-            (|b| b.terminated.push(true), "terminated has 3 values"),
-            (|b| b.len = 9, "exceeds the limit of 4"),
-            (|b| b.episodes[0].env_return = f64::NAN, "episode 0 return NaN is not finite or exceeds 2 steps"),
-            // Finite but absurd: what overflowed the networks before the bound.
-            (|b| b.obs[3] = 1e30, "obs[3] = 1e30 exceeds the run's max_abs_value 1e6"),
-            (|b| b.reward[0] = -2e6, "reward[0] = -2e6 exceeds"),
-            // One batch reporting 100,000 episodes it does not end: what ended a run at its budget.
-            (|b| b.episodes = vec![b.episodes[0]; 100_000], "100000 episode summaries for 1 transitions that end"),
-            (|b| b.episodes[0].env_return = 3e6, "episode 0 return 3000000 is not finite or exceeds 2 steps"),
-            (|b| b.episodes[0].exploration = f64::INFINITY, "episode 0 exploration inf is not finite"),
-        ];
-        for (breaker, expected) in cases {
-            let mut b = good();
-            breaker(&mut b);
-            let err = validate_batch(&b, &shape(), 3).unwrap_err().to_string();
-            assert!(err.contains(expected), "{err} lacks {expected}");
-        }
     }
 }

@@ -1,8 +1,8 @@
-//! What every rewardmux gRPC process shares, and the rollout worker; no libtorch here (the learner
-//! service, which needs it, is `rewardmux-learner`). Main parts: [`transport`] (ports, message and
-//! window sizes, the learner client, reflection), [`auth`] (the bearer token), [`convert`] (wire ↔
-//! domain: batch validation and the wire adder), [`rate_limiter`] (Reverb's samples-per-insert),
-//! [`metrics`] (the Prometheus endpoint) and [`worker`].
+//! What every rewardmux gRPC process shares, learner and worker alike; no libtorch and nothing only one
+//! side needs (the worker's session is `rewardmux-worker`, the learner's validation and rate limiter
+//! `rewardmux-learner`). Main parts: [`transport`] (ports, message and window sizes, the learner
+//! client, reflection), [`auth`] (the tokens), [`convert`] (wire ↔ domain and the wire adder) and
+//! [`metrics`] (the Prometheus endpoint).
 #![deny(missing_docs)]
 
 use std::net::SocketAddr;
@@ -11,10 +11,7 @@ use std::path::PathBuf;
 pub mod auth;
 pub mod convert;
 pub mod metrics;
-pub mod rate_limiter;
 pub mod transport;
-pub mod worker;
-pub mod worker_status;
 
 /// Errors of the services.
 #[derive(Debug, thiserror::Error)]

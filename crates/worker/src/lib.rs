@@ -1,6 +1,6 @@
 //! A rollout worker as a process: its flags (shared by `rewardmux worker` and the lean
 //! `rewardmux-worker` binary, which links no libtorch), the runtime, signal handling, and the status and
-//! metrics servers around [`rewardmux_service::worker::run_worker`].
+//! metrics servers around [`session::run_worker`].
 #![deny(missing_docs)]
 
 use std::net::SocketAddr;
@@ -11,9 +11,13 @@ use rewardmux_service::ServiceError;
 use rewardmux_service::auth::load_token;
 use rewardmux_service::metrics::{Collector, METRICS_PATH, serve_metrics};
 use rewardmux_service::transport::DEFAULT_URL;
-use rewardmux_service::worker::{WorkerCounters, WorkerOptions, run_worker};
-use rewardmux_service::worker_status::{WorkerMetrics, serve_worker_status};
 use tokio_util::sync::CancellationToken;
+
+use crate::session::{WorkerCounters, WorkerOptions, run_worker};
+use crate::status::{WorkerMetrics, serve_worker_status};
+
+pub mod session;
+pub mod status;
 
 /// The environment variable a token may come from (else `--token-file`).
 pub const TOKEN_ENV: &str = "REWARDMUX_TOKEN";

@@ -40,6 +40,11 @@ class LearnerStub:
                 request_serializer=rewardmux_dot_v1_dot_rewardmux__pb2.RegisterRequest.SerializeToString,
                 response_deserializer=rewardmux_dot_v1_dot_rewardmux__pb2.RegisterResponse.FromString,
                 _registered_method=True)
+        self.GetRunConfig = channel.unary_unary(
+                '/rewardmux.v1.Learner/GetRunConfig',
+                request_serializer=rewardmux_dot_v1_dot_rewardmux__pb2.RunConfigRequest.SerializeToString,
+                response_deserializer=rewardmux_dot_v1_dot_rewardmux__pb2.RunConfigResponse.FromString,
+                _registered_method=True)
         self.StreamTransitions = channel.stream_stream(
                 '/rewardmux.v1.Learner/StreamTransitions',
                 request_serializer=rewardmux_dot_v1_dot_rewardmux__pb2.TransitionBatch.SerializeToString,
@@ -78,6 +83,14 @@ class LearnerServicer:
 
     def Register(self, request, context):
         """A worker says who it is; the learner answers with everything the worker needs to act.
+        """
+        context.set_code(grpc.StatusCode.UNIMPLEMENTED)
+        context.set_details('Method not implemented!')
+        raise NotImplementedError('Method not implemented!')
+
+    def GetRunConfig(self, request, context):
+        """The acting part of the run config, for a worker to build its environment before it registers
+        with that environment's shape.
         """
         context.set_code(grpc.StatusCode.UNIMPLEMENTED)
         context.set_details('Method not implemented!')
@@ -132,6 +145,11 @@ def add_LearnerServicer_to_server(servicer, server):
                     servicer.Register,
                     request_deserializer=rewardmux_dot_v1_dot_rewardmux__pb2.RegisterRequest.FromString,
                     response_serializer=rewardmux_dot_v1_dot_rewardmux__pb2.RegisterResponse.SerializeToString,
+            ),
+            'GetRunConfig': grpc.unary_unary_rpc_method_handler(
+                    servicer.GetRunConfig,
+                    request_deserializer=rewardmux_dot_v1_dot_rewardmux__pb2.RunConfigRequest.FromString,
+                    response_serializer=rewardmux_dot_v1_dot_rewardmux__pb2.RunConfigResponse.SerializeToString,
             ),
             'StreamTransitions': grpc.stream_stream_rpc_method_handler(
                     servicer.StreamTransitions,
@@ -192,6 +210,33 @@ class Learner:
             '/rewardmux.v1.Learner/Register',
             rewardmux_dot_v1_dot_rewardmux__pb2.RegisterRequest.SerializeToString,
             rewardmux_dot_v1_dot_rewardmux__pb2.RegisterResponse.FromString,
+            options,
+            channel_credentials,
+            insecure,
+            call_credentials,
+            compression,
+            wait_for_ready,
+            timeout,
+            metadata,
+            _registered_method=True)
+
+    @staticmethod
+    def GetRunConfig(request,
+            target,
+            options=(),
+            channel_credentials=None,
+            call_credentials=None,
+            insecure=False,
+            compression=None,
+            wait_for_ready=None,
+            timeout=None,
+            metadata=None):
+        return grpc.experimental.unary_unary(
+            request,
+            target,
+            '/rewardmux.v1.Learner/GetRunConfig',
+            rewardmux_dot_v1_dot_rewardmux__pb2.RunConfigRequest.SerializeToString,
+            rewardmux_dot_v1_dot_rewardmux__pb2.RunConfigResponse.FromString,
             options,
             channel_credentials,
             insecure,

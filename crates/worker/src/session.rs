@@ -16,10 +16,10 @@ use tokio_stream::StreamExt;
 use tokio_util::sync::CancellationToken;
 use tonic::{Status, Streaming};
 
-use crate::ServiceError;
-use crate::auth::with_worker_secret;
-use crate::convert::WireAdder;
-use crate::transport::{Client, learner_client};
+use rewardmux_service::ServiceError;
+use rewardmux_service::auth::with_worker_secret;
+use rewardmux_service::convert::{WireAdder, environment_message};
+use rewardmux_service::transport::{Client, learner_client};
 
 /// Runtime settings of a worker.
 #[derive(Debug, Clone)]
@@ -138,18 +138,6 @@ fn lost(e: &Status) -> SessionEnd {
     SessionEnd::Lost { why: format!("{}: {}", e.code(), e.message()), joined: false }
 }
 
-/// Refuses to act when this worker's environment does not produce what the learner's replay holds.
-fn check_matches(registration: &v1::RegisterResponse, envs: &rewardmux_envs::VecEnv) -> Result<(), ServiceError> {
-    let ours = (envs.obs_dim(), envs.first().action_space().flat_dim(), envs.signals().len());
-    let theirs = (registration.obs_dim as usize, registration.action_dim as usize, registration.num_signals as usize);
-    if ours != theirs {
-        return Err(ServiceError::Refused(format!(
-            "the learner expects (observation, action, signals) widths {theirs:?}, this worker's environment has {ours:?}"
-        )));
-    }
-    Ok(())
-}
-
 /// A session's start: registered, environments built from the learner's config, first weights in.
 struct Joined {
     worker_id: u32,
@@ -166,23 +154,35 @@ enum Join {
     Over(SessionEnd),
 }
 
-/// Registers, builds the environment loop from the run config the learner sends, and waits for the
-/// first weights. A refusal that retrying cannot fix is an error; a lost connection ends the session.
+/// Reads the run's acting config, registers with the shape of the environment it describes (the learner
+/// checks it, as it checks a Python worker's), builds the environment loop and waits for the first
+/// weights. A refusal that retrying cannot fix is an error; a lost connection ends the session.
 async fn join(client: &mut Client, options: &WorkerOptions, counters: &WorkerCounters) -> Result<Join, ServiceError> {
-    let requested = options.num_envs.unwrap_or(0) as u32;
-    let request = v1::RegisterRequest { name: options.name.clone(), num_envs: requested, environment: None };
-    let registration = match client.register(request).await {
-        Ok(r) => r.into_inner(),
-        // A wrong token or an environment the run cannot use: retrying cannot fix either.
-        Err(e) if matches!(e.code(), tonic::Code::Unauthenticated | tonic::Code::FailedPrecondition) => {
-            return Err(ServiceError::Refused(e.message().into()));
-        }
+    // A wrong token or an environment the run cannot use: retrying cannot fix either.
+    let refused = |e: &Status| matches!(e.code(), tonic::Code::Unauthenticated | tonic::Code::FailedPrecondition);
+    let acting = match client.get_run_config(v1::RunConfigRequest {}).await {
+        Ok(r) => r.into_inner().acting_config_toml,
+        Err(e) if refused(&e) => return Err(ServiceError::Refused(e.message().into())),
         Err(e) => return Ok(Join::Over(lost(&e))),
     };
-    let config = RunConfig::from_toml(&registration.run_config_toml)?;
+    let config = RunConfig::from_toml(&acting)?;
+    let environment = config.environment_shape()?;
+    if environment.external {
+        let id = &environment.id;
+        return Err(ServiceError::Refused(format!(
+            "the run's environment {id} is external: a worker must bring it (python -m rewardmux_worker --env {id})"
+        )));
+    }
+    let requested = options.num_envs.unwrap_or(0) as u32;
+    let environment = Some(environment_message(&environment));
+    let request = v1::RegisterRequest { name: options.name.clone(), num_envs: requested, environment };
+    let registration = match client.register(request).await {
+        Ok(r) => r.into_inner(),
+        Err(e) if refused(&e) => return Err(ServiceError::Refused(e.message().into())),
+        Err(e) => return Ok(Join::Over(lost(&e))),
+    };
     let copies = options.num_envs.unwrap_or(config.train.num_envs);
     let envs = config.make_envs(copies, registration.seed)?;
-    check_matches(&registration, &envs)?;
     let action_dim = envs.first().action_space().flat_dim();
     let shape = PolicyShape::of(&config.agent, envs.obs_dim(), envs.first().action_space());
     counters.worker_id.store(u64::from(registration.worker_id), Ordering::Relaxed);

@@ -10,9 +10,9 @@ use tokio_util::sync::CancellationToken;
 use tonic::service::interceptor::InterceptedService;
 use tonic::{Request, Response, Status};
 
-use crate::ServiceError;
-use crate::auth::RequireToken;
-use crate::worker::WorkerCounters;
+use crate::session::WorkerCounters;
+use rewardmux_service::ServiceError;
+use rewardmux_service::auth::RequireToken;
 
 /// The port of a worker's own status and health server in the Kubernetes manifests (`--listen`).
 pub const DEFAULT_STATUS_PORT: u16 = 50052;
@@ -37,7 +37,7 @@ pub struct WorkerMetrics(pub Arc<WorkerCounters>);
 impl prometheus_client::collector::Collector for WorkerMetrics {
     fn encode(&self, mut encoder: prometheus_client::encoding::DescriptorEncoder<'_>) -> std::fmt::Result {
         let s = self.0.snapshot();
-        let mut f = crate::metrics::Families::new(&mut encoder, "rewardmux_worker_");
+        let mut f = rewardmux_service::metrics::Families::new(&mut encoder, "rewardmux_worker_");
         f.counter("env_steps", "Environment steps taken by this worker", s.env_steps)?;
         f.counter("episodes", "Episodes finished by this worker", s.episodes)?;
         f.counter(
@@ -65,16 +65,16 @@ pub async fn serve_worker_status(
     let auth = RequireToken::new(token);
     let service = InterceptedService::new(WorkerServer::new(WorkerStatusService { counters }), auth.clone());
     let served = [<WorkerServer<WorkerStatusService> as tonic::server::NamedService>::NAME];
-    let (reflection, reflection_v1alpha) = crate::transport::reflection_services(&served)?;
+    let (reflection, reflection_v1alpha) = rewardmux_service::transport::reflection_services(&served)?;
     let reflection = InterceptedService::new(reflection, auth.clone());
     let reflection_v1alpha = InterceptedService::new(reflection_v1alpha, auth);
     let serve = async move {
-        crate::transport::server_builder()
+        rewardmux_service::transport::server_builder()
             .add_service(health)
             .add_service(service)
             .add_service(reflection)
             .add_service(reflection_v1alpha)
-            .serve_with_incoming_shutdown(crate::transport::nodelay_incoming(listener), async move {
+            .serve_with_incoming_shutdown(rewardmux_service::transport::nodelay_incoming(listener), async move {
                 cancel.cancelled().await
             })
             .await
