@@ -158,7 +158,7 @@ pub fn environment_mismatch(run: &EnvironmentShape, worker: Option<&v1::Environm
 mod tests {
     use super::*;
     use rewardmux_actor::{Adder, EpisodeEnd, Transitions};
-    use rewardmux_service::convert::WireAdder;
+    use rewardmux_service::convert::{WireAdder, episode_end, transitions};
 
     #[test]
     fn a_different_environment_is_named_difference_by_difference() {
@@ -217,6 +217,20 @@ mod tests {
         );
         adder.end_episode(EpisodeEnd { env_return: 2.0, length: 2, exploration: 0.5, weights_version: 3 });
         adder.take()
+    }
+
+    #[test]
+    fn the_wire_adder_round_trips_columns_and_episodes() {
+        let mut adder = WireAdder::new(7);
+        let batch = good();
+        adder.add(&transitions(&batch), 3);
+        let end = EpisodeEnd { env_return: 12.5, length: 9, exploration: 0.25, weights_version: 3 };
+        adder.end_episode(end);
+        let sent = adder.take();
+        assert_eq!((sent.worker_id, sent.len, &sent.weights_version), (7, 2, &vec![3, 3]));
+        assert_eq!((&sent.obs, &sent.terminated, &sent.next_phi), (&batch.obs, &batch.terminated, &batch.next_phi));
+        assert_eq!(episode_end(&sent.episodes[0]), end);
+        assert_eq!((adder.batch.worker_id, adder.batch.len), (7, 0), "an empty batch takes its place");
     }
 
     #[test]

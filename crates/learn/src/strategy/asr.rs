@@ -46,10 +46,7 @@ impl Default for Config {
 }
 
 impl StrategySpec for Config {
-    fn check(&self, num_signals: usize) -> Result<(), String> {
-        if num_signals == 0 {
-            return Err("needs at least one shaping signal".into());
-        }
+    fn check(&self, _num_signals: usize) -> Result<(), String> {
         if self.interval == 0 {
             return Err("interval must be at least 1".into());
         }

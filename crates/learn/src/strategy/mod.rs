@@ -130,8 +130,14 @@ pub(crate) fn weighted_shaping(batch: &ShapingBatch<'_>, weights: &[f32], scale:
 
 /// What each registered strategy's config provides.
 pub(crate) trait StrategySpec {
-    /// Checks what serde cannot, for a run with `num_signals` signals.
-    fn check(&self, num_signals: usize) -> Result<(), String>;
+    /// Whether it shapes with the signals, so that a run without any is an error (all but `none`).
+    fn needs_signals(&self) -> bool {
+        true
+    }
+    /// Checks what serde cannot, for a run with `num_signals` (at least one where it needs them).
+    fn check(&self, _num_signals: usize) -> Result<(), String> {
+        Ok(())
+    }
     /// The run-time strategy.
     fn build(&self, context: &mut BuildContext<'_>) -> Box<dyn Strategy>;
     /// Whether a trained run has a selector network whose choices can be drawn over states.
@@ -206,7 +212,12 @@ impl StrategyConfig {
     /// A `[strategy]` table parsed and checked for a run with `num_signals` signals.
     pub fn checked(table: &StrategyTable, num_signals: usize) -> Result<Self, ConfigError> {
         let parsed = Self::from_table(table)?;
-        let checked = parsed.spec().check(num_signals);
+        let spec = parsed.spec();
+        let checked = if num_signals == 0 && spec.needs_signals() {
+            Err("needs at least one shaping signal".into())
+        } else {
+            spec.check(num_signals)
+        };
         checked.map_err(|e| ConfigError::Invalid(format!("strategy {}: {e}", parsed.name())))?;
         Ok(parsed)
     }

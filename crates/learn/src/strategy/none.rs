@@ -11,8 +11,8 @@ use crate::UpdateMetrics;
 pub struct Config {}
 
 impl StrategySpec for Config {
-    fn check(&self, _num_signals: usize) -> Result<(), String> {
-        Ok(())
+    fn needs_signals(&self) -> bool {
+        false
     }
 
     fn build(&self, _context: &mut BuildContext<'_>) -> Box<dyn Strategy> {

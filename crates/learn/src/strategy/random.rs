@@ -29,13 +29,6 @@ impl Default for Config {
 const POSITION: &str = "random/word_pos";
 
 impl StrategySpec for Config {
-    fn check(&self, num_signals: usize) -> Result<(), String> {
-        if num_signals == 0 {
-            return Err("needs at least one shaping signal".into());
-        }
-        Ok(())
-    }
-
     fn build(&self, context: &mut BuildContext<'_>) -> Box<dyn Strategy> {
         // Seeded from the initialisation's generator, so from the run's seed, apart from sampling's and
         // acting's streams.

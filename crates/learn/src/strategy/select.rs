@@ -88,13 +88,6 @@ impl Default for Config {
 }
 
 impl StrategySpec for Config {
-    fn check(&self, num_signals: usize) -> Result<(), String> {
-        if num_signals == 0 {
-            return Err("needs at least one shaping signal".into());
-        }
-        Ok(())
-    }
-
     fn build(&self, context: &mut BuildContext<'_>) -> Box<dyn Strategy> {
         let inputs = match self.input {
             SelectorInput::State => context.obs_dim,

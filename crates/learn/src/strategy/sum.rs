@@ -23,9 +23,6 @@ impl Default for Config {
 
 impl StrategySpec for Config {
     fn check(&self, num_signals: usize) -> Result<(), String> {
-        if num_signals == 0 {
-            return Err("needs at least one shaping signal".into());
-        }
         match &self.weights {
             Some(w) if w.len() != num_signals => Err(format!("{} weights for {num_signals} signals", w.len())),
             _ => Ok(()),
