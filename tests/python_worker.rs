@@ -182,6 +182,40 @@ fn a_worker_with_another_environment_is_refused_with_what_differs() {
 }
 
 #[test]
+fn one_command_trains_an_external_environment_and_names_a_failing_worker() {
+    // `rewardmux run` starts the learner and the config's `[env.external] worker` commands (with the
+    // project's worker venv for `python`), from the repository root as a user would.
+    let dir = tempfile::tempdir().unwrap();
+    let config = dir.path().join("acrobot.toml");
+    std::fs::write(&config, acrobot_config("budget = { steps = 3000 }")).unwrap();
+    let run = |config: &Path, out: &Path| {
+        let mut cmd = bin();
+        cmd.current_dir(repo()).args(["run", "--workers", "2", "--config"]).arg(config).arg("--out").arg(out);
+        cmd.output().unwrap()
+    };
+    let out = dir.path().join("run");
+    let output = run(&config, &out);
+    assert!(output.status.success(), "{}", text(&output));
+    for file in ["episodes.csv", "updates.jsonl", "summary.json", "learning-curve.png", "config.toml", "worker-1.log"] {
+        assert!(out.join(file).exists(), "{file} missing");
+    }
+    let summary: serde_json::Value = serde_json::from_slice(&std::fs::read(out.join("summary.json")).unwrap()).unwrap();
+    assert!(summary["env_steps"].as_u64().unwrap() >= 3000, "{summary}");
+    // A worker that cannot start its environment ends the run at once, with its own words.
+    let bad = dir.path().join("bad.toml");
+    std::fs::write(
+        &bad,
+        acrobot_config("budget = { steps = 3000 }")
+            .replace("\"Acrobot-v1\", \"--signals\"", "\"Acrobot-v9\", \"--signals\""),
+    )
+    .unwrap();
+    let output = run(&bad, &dir.path().join("bad-run"));
+    assert!(!output.status.success());
+    let said = text(&output);
+    assert!(said.contains("every worker exited") && said.contains("Acrobot") && said.contains("v9"), "{said}");
+}
+
+#[test]
 fn killing_the_python_worker_leaves_the_learner_training_with_a_rust_worker() {
     let dir = tempfile::tempdir().unwrap();
     let (_learner, url) = learner(dir.path(), &format!("{CARTPOLE}budget = {{ steps = 10000000 }}\n"));

@@ -237,6 +237,10 @@ impl RunConfig {
             };
             acting.insert((*section).to_owned(), kept);
         }
+        // How to launch a worker is the launcher's business, not the worker's.
+        if let Some(toml::Value::Table(external)) = acting.get_mut("env").and_then(|env| env.get_mut("external")) {
+            external.remove("worker");
+        }
         acting.to_string()
     }
 

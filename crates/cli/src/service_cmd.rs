@@ -11,6 +11,7 @@ use indicatif::{ProgressBar, ProgressStyle};
 use rewardmux_actor::RunConfig;
 use rewardmux_actor::config::Budget;
 use rewardmux_learn::metrics::{CONVERGENCE_WINDOW, convergence};
+use rewardmux_learn::run_dir::SUMMARY_FILE;
 use rewardmux_learner::{LearnerOptions, start_learner};
 use rewardmux_proto::v1;
 use rewardmux_service::auth::load_token;
@@ -47,10 +48,13 @@ pub struct LearnerArgs<'a> {
     pub worker_idle: std::time::Duration,
 }
 
-/// Serves a learner until its budget, a `Shutdown` RPC or a signal.
+/// Serves a learner until its budget, a `Shutdown` RPC or a signal; a run that reached its budget gets
+/// the run folder's `summary.json` and `learning-curve.png`, as `rewardmux train` leaves them.
 pub fn learner(config: RunConfig, args: LearnerArgs<'_>) -> Result<()> {
     let listen = args.listen;
-    let mut options = LearnerOptions::new(config, args.run_dir);
+    let run_dir = args.run_dir.clone();
+    let title = format!("{} - {}", config.env.id, config.strategy.kind());
+    let (finished_config, mut options) = (config.clone(), LearnerOptions::new(config, args.run_dir));
     options.resume = args.resume;
     options.token = load_token(args.token_file, TOKEN_ENV)?;
     options.checkpoint_every = args.checkpoint_every;
@@ -68,8 +72,24 @@ pub fn learner(config: RunConfig, args: LearnerArgs<'_>) -> Result<()> {
             spawn_metrics(listen, running.metrics.clone(), cancel).await?;
         }
         running.run().await?;
-        Ok(())
-    })
+        Ok::<_, anyhow::Error>(())
+    })?;
+    finish_run_folder(&finished_config, &run_dir, &title)
+}
+
+/// `summary.json` and `learning-curve.png` of a run that reached its budget (nothing otherwise: an
+/// interrupted run is not complete, and experiments skip only complete ones).
+fn finish_run_folder(config: &RunConfig, run_dir: &Path, title: &str) -> Result<()> {
+    let (progress, updates) = rewardmux_learner::final_progress(run_dir)?;
+    if !config.train.budget.spent(progress.episodes, progress.env_steps) {
+        return Ok(());
+    }
+    // Transitions a worker dropped as non-finite never reach the learner: each worker counts its own.
+    let summary = rewardmux_learn::RunSummary::of(config, &progress, updates, 0);
+    std::fs::write(run_dir.join(SUMMARY_FILE), serde_json::to_vec_pretty(&summary)?)?;
+    let png = crate::plot_cmd::run_folder_curve(run_dir, title)?;
+    say!("run folder: {} ({}, {})", run_dir.display(), SUMMARY_FILE, png.display());
+    Ok(())
 }
 
 /// How a command reaches a learner: its URL, the token file (else `$REWARDMUX_TOKEN`), the TLS CA.
@@ -213,21 +233,80 @@ fn spawn_learner(exe: &Path, config_file: &Path, out: &Path) -> Result<(ChildGua
     let stdout = learner.stdout.take().context("learner stdout")?;
     let learner = ChildGuard(learner);
     let mut first = String::new();
-    BufReader::new(stdout).read_line(&mut first)?;
+    let mut reader = BufReader::new(stdout);
+    reader.read_line(&mut first)?;
+    // The rest of its output is drained, so that its last lines never meet a closed pipe.
+    std::thread::spawn(move || std::io::copy(&mut reader, &mut std::io::sink()));
     let addr =
         first.trim().strip_prefix("listening on ").with_context(|| format!("learner said {first:?}"))?.to_owned();
     Ok((learner, format!("http://{addr}")))
 }
 
+/// The command that starts one worker of the run: the Rust worker for a built-in environment, the
+/// `[env.external] worker` command for an external one (its `python` the project's worker venv's
+/// where there is one, `$REWARDMUX_PYTHON` first).
+fn worker_command(config: &RunConfig, exe: &Path) -> Result<Vec<String>> {
+    let Some(external) = &config.env.external else {
+        return Ok(vec![exe.display().to_string(), "worker".into()]);
+    };
+    let id = &config.env.id;
+    let Some(program) = external.worker.first() else {
+        bail!(
+            "{id} is an external environment: say how to start its worker in the config, e.g. [env.external] \
+             worker = [\"python\", \"-m\", \"rewardmux_worker\", \"--env\", \"{id}\", \"--signals\", \"my_signals.py\"], \
+             or start rewardmux learner and the workers by hand (docs/operations.md)"
+        );
+    };
+    let mut command = external.worker.clone();
+    if program == "python" {
+        command[0] = worker_python(exe);
+    }
+    Ok(command)
+}
+
+/// `$REWARDMUX_PYTHON`, else the worker venv that `scripts/setup.sh` makes (beside the current folder or
+/// the binary's checkout), else `python3`.
+fn worker_python(exe: &Path) -> String {
+    if let Ok(python) = std::env::var("REWARDMUX_PYTHON") {
+        return python;
+    }
+    let venv = Path::new(".native/worker-venv/bin/python");
+    let beside_binary = exe.ancestors().nth(3).map(|root| root.join(venv));
+    [Some(venv.to_owned()), beside_binary]
+        .into_iter()
+        .flatten()
+        .find(|p| p.exists())
+        .map_or_else(|| "python3".into(), |p| p.display().to_string())
+}
+
+/// Whether every worker has exited (the run cannot go on), with the last lines of the first failed one's log.
+fn workers_gone(children: &mut [ChildGuard], out: &Path) -> Option<String> {
+    let mut failed = None;
+    for (i, child) in children.iter_mut().enumerate() {
+        match child.0.try_wait() {
+            Ok(Some(status)) if !status.success() && failed.is_none() => failed = Some((i, status)),
+            Ok(Some(_)) => {}
+            _ => return None,
+        }
+    }
+    let (i, status) = failed?;
+    let log = out.join(format!("worker-{i}.log"));
+    let text = std::fs::read_to_string(&log).unwrap_or_default();
+    let tail: Vec<&str> = text.lines().rev().take(5).collect();
+    let tail: Vec<&str> = tail.into_iter().rev().collect();
+    Some(format!("every worker exited; worker-{i} with {status} ({}):\n{}", log.display(), tail.join("\n")))
+}
+
 /// Shows the learner's progress toward `budget` until the run ends; Ctrl-C asks it to shut down
-/// gracefully (final checkpoint) instead.
-fn follow_progress(url: &str, budget: Budget) -> Result<()> {
+/// gracefully (final checkpoint) instead, and so does every worker failing.
+fn follow_progress(url: &str, budget: Budget, children: &mut [ChildGuard], out: &Path) -> Result<()> {
     runtime()?.block_on(async {
         let cancel = cancel_on_signals();
         let mut client = client(&Target { url, token_file: None, tls_ca: None }).await?;
         let bar = ProgressBar::new(budget.total());
         bar.set_style(ProgressStyle::with_template("{bar:40} {pos}/{len} {msg} [{elapsed_precise}<{eta_precise}]")?);
         let mut stream = client.watch_status(v1::WatchStatusRequest { interval_ms: 500 }).await?.into_inner();
+        let mut workers_checked = tokio::time::interval(Duration::from_secs(1));
         loop {
             tokio::select! {
                 next = stream.next() => match next {
@@ -243,6 +322,13 @@ fn follow_progress(url: &str, budget: Budget) -> Result<()> {
                     let _ = client.shutdown(v1::ShutdownRequest {}).await;
                     break;
                 }
+                _ = workers_checked.tick() => {
+                    if let Some(why) = workers_gone(children, out) {
+                        bar.finish_and_clear();
+                        let _ = client.shutdown(v1::ShutdownRequest {}).await;
+                        bail!("{why}");
+                    }
+                }
             }
         }
         bar.finish_and_clear();
@@ -255,10 +341,7 @@ fn report_counts(out: &Path, budget: Budget, seconds: f64) -> Result<()> {
     let (progress, updates) = rewardmux_learner::final_progress(out)?;
     let counted = budget.used(progress.episodes, progress.env_steps);
     let why = if counted > budget.total() {
-        format!(
-            " ({counted} of a budget of {}: the episodes of the learner's last batch count together)",
-            budget.total()
-        )
+        format!(" ({counted} of a budget of {}: the last batches count whole)", budget.total())
     } else {
         String::new()
     };
@@ -289,20 +372,27 @@ pub fn run(config_path: Option<&Path>, config: &RunConfig, workers: usize, out: 
         }
     };
     let exe = std::env::current_exe()?;
+    let launch = worker_command(config, &exe)?;
     let (mut learner, url) = spawn_learner(&exe, &config_file, out)?;
     let mut children: Vec<ChildGuard> = (0..workers)
         .map(|i| {
-            Command::new(&exe)
-                .args(["worker", "--learner", &url, "--name", &format!("worker-{i}")])
+            let name = format!("worker-{i}");
+            let log = std::fs::File::create(out.join(format!("{name}.log")))?;
+            Command::new(&launch[0])
+                .args(&launch[1..])
+                .args(["--learner", &url, "--name", &name])
                 .stdout(Stdio::null())
+                .stderr(log)
                 .spawn()
                 .map(ChildGuard)
-                .context("starting a worker process")
+                .with_context(|| format!("starting a worker: {}", launch.join(" ")))
         })
         .collect::<Result<_>>()?;
     let start = std::time::Instant::now();
-    follow_progress(&url, config.train.budget)?;
+    let followed = follow_progress(&url, config.train.budget, &mut children, out);
+    // Asked to stop (or at its budget), the learner writes its final checkpoint and exits.
     let status = learner.0.wait()?;
+    followed?;
     for child in &mut children {
         // Workers stop when the learner announces the end; give them a moment, then stop them.
         for _ in 0..50 {
@@ -317,11 +407,6 @@ pub fn run(config_path: Option<&Path>, config: &RunConfig, workers: usize, out: 
         bail!("the learner exited with {status}");
     }
     report_counts(out, config.train.budget, start.elapsed().as_secs_f64())?;
-    let title = format!("{} - {}", config.env.id, config.strategy.kind());
-    match crate::plot_cmd::run_folder_curve(out, &title) {
-        Ok(png) => say!("learning curve: {}", png.display()),
-        Err(e) => eprintln!("no learning curve: {e:#}"),
-    }
-    say!("run folder: {} (episodes.csv, updates.jsonl, learning-curve.png, checkpoints/)", out.display());
+    say!("run folder: {} (episodes.csv, updates.jsonl, summary.json, learning-curve.png, checkpoints/)", out.display());
     Ok(())
 }

@@ -17,6 +17,12 @@ pub struct ExternalEnv {
     /// Names of the shaping signals the worker evaluates, in the selector's output order.
     #[serde(default)]
     pub signals: Vec<String>,
+    /// How `rewardmux run` starts one worker for it: the command and its arguments, to which it adds
+    /// `--learner URL --name worker-K` (e.g. `["python", "-m", "rewardmux_worker", "--env", "Acrobot-v1",
+    /// "--signals", "python/examples/acrobot_signals.py"]`; relative paths are the current folder's;
+    /// `python` is the project's worker venv where there is one). The launcher's, never sent to workers.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub worker: Vec<String>,
 }
 
 /// `action = { discrete = 3 }` or `action = { low = [-1.0], high = [1.0] }`.

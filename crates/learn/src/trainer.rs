@@ -63,6 +63,24 @@ pub struct RunSummary {
     pub skipped_nonfinite: u64,
 }
 
+impl RunSummary {
+    /// The measures of a run of `config` that has seen `progress` and done `updates`.
+    pub fn of(config: &RunConfig, progress: &Progress, updates: u64, skipped_nonfinite: u64) -> Self {
+        let threshold = config
+            .train
+            .return_threshold
+            .or_else(|| rewardmux_envs::spec(&config.env.id).ok().and_then(|s| s.reward_threshold));
+        RunSummary {
+            episodes: progress.episodes,
+            env_steps: progress.env_steps,
+            updates,
+            convergence: convergence(&progress.returns, CONVERGENCE_WINDOW),
+            first_at_threshold: threshold.and_then(|t| first_reaching(&progress.returns, CONVERGENCE_WINDOW, t)),
+            skipped_nonfinite,
+        }
+    }
+}
+
 /// One run in one process: the distributed path with the transport swapped. The same
 /// [`EnvironmentLoop`] a worker runs feeds the learner's replay directly, and the learner is the
 /// actor's variable source.
@@ -178,19 +196,8 @@ impl Trainer {
 
     /// The measures so far.
     pub fn summary(&self) -> RunSummary {
-        let threshold = self
-            .config
-            .train
-            .return_threshold
-            .or_else(|| rewardmux_envs::spec(&self.config.env.id).ok().and_then(|s| s.reward_threshold));
-        RunSummary {
-            episodes: self.progress.episodes,
-            env_steps: self.progress.env_steps,
-            updates: self.learner.agent().updates(),
-            convergence: convergence(&self.progress.returns, CONVERGENCE_WINDOW),
-            first_at_threshold: threshold.and_then(|t| first_reaching(&self.progress.returns, CONVERGENCE_WINDOW, t)),
-            skipped_nonfinite: self.acting.skipped_nonfinite(),
-        }
+        let updates = self.learner.agent().updates();
+        RunSummary::of(&self.config, &self.progress, updates, self.acting.skipped_nonfinite())
     }
 
     /// One step of every environment copy and the updates it pays for; returns finished episodes.
