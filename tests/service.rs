@@ -390,6 +390,58 @@ fn a_worker_acts_for_a_learner_whose_config_it_only_partly_knows() {
 }
 
 #[test]
+fn a_lockstep_run_is_the_trainers_run_and_repeats_bit_for_bit() {
+    // The in-process trainer is the distributed path with the transport swapped: with lockstep and one
+    // Rust worker, `run` trains what `train` trains, update for update. Only the columns naming who
+    // acted (worker 0 in process, 1 remotely) and the policy's version label differ.
+    let dir = tempfile::tempdir().unwrap();
+    let config = dir.path().join("lockstep.toml");
+    std::fs::write(
+        &config,
+        CONFIG
+            .replace("[train]\n", "[train]\nseed = 3\nlockstep = true\n")
+            .replace("steps = 100000000", "episodes = 40"),
+    )
+    .unwrap();
+    let train_dir = dir.path().join("train");
+    let out = bin().args(["train", "--quiet", "--config"]).arg(&config).arg("--out").arg(&train_dir).output().unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let runs: Vec<_> = (0..2)
+        .map(|k| {
+            let run_dir = dir.path().join(format!("run{k}"));
+            let out = bin()
+                .args(["run", "--workers", "1", "--config"])
+                .arg(&config)
+                .arg("--out")
+                .arg(&run_dir)
+                .output()
+                .unwrap();
+            assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+            run_dir
+        })
+        .collect();
+    let read = |dir: &std::path::Path, file: &str| std::fs::read_to_string(dir.join(file)).unwrap();
+    // episode,env_steps,updates,env_return,length,mean_shaping,exploration,worker,weights_version,selected_…
+    let without_labels = |text: String| -> Vec<String> {
+        text.lines()
+            .map(|l| {
+                l.split(',')
+                    .enumerate()
+                    .filter(|(i, _)| *i != 7 && *i != 8)
+                    .map(|(_, v)| v)
+                    .collect::<Vec<_>>()
+                    .join(",")
+            })
+            .collect()
+    };
+    let trained = without_labels(read(&train_dir, "episodes.csv"));
+    assert!(trained.len() > 40, "{trained:?}");
+    assert_eq!(without_labels(read(&runs[0], "episodes.csv")), trained, "the distributed run is the trainer's");
+    assert_eq!(read(&runs[0], "updates.jsonl"), read(&train_dir, "updates.jsonl"));
+    assert_eq!(read(&runs[1], "episodes.csv"), read(&runs[0], "episodes.csv"), "and repeats bit for bit");
+}
+
+#[test]
 fn a_worker_serves_its_own_status_and_health() {
     let dir = tempfile::tempdir().unwrap();
     let (_learner, url) = learner(dir.path(), &[]);

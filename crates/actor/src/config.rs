@@ -47,7 +47,7 @@ pub const ACTING_KEYS: &[(&str, Option<&[&str]>)] = &[
         "agent",
         Some(&["kind", "hidden", "epsilon_start", "epsilon_decay", "epsilon_min", "ou_theta", "ou_sigma", "ou_dt"]),
     ),
-    ("train", Some(&["num_envs", "max_abs_value"])),
+    ("train", Some(&["num_envs", "max_abs_value", "lockstep"])),
 ];
 
 /// φ(s′) when s′ is terminal: the paper is silent.
@@ -132,6 +132,13 @@ pub struct TrainConfig {
     /// Finite but absurd values (a diverging simulator) otherwise overflow the networks. 1e6 is far
     /// above every built-in environment's values.
     pub max_abs_value: f64,
+    /// Distributed runs that repeat bit for bit: a worker acts on its next batch only with the weights
+    /// the learner published after training on its last one, and the learner trains `replay_ratio` ×
+    /// the batch's transitions at once instead of as its rate limiter allows. With one worker the run
+    /// is a function of its seed (with the Rust worker and one step per batch, the same as `train`'s);
+    /// it costs the overlap of acting and learning.
+    #[serde(skip_serializing_if = "std::ops::Not::not")]
+    pub lockstep: bool,
 }
 
 impl Default for TrainConfig {
@@ -147,6 +154,7 @@ impl Default for TrainConfig {
             eval_every: 0,
             eval_episodes: 10,
             max_abs_value: 1e6,
+            lockstep: false,
         }
     }
 }

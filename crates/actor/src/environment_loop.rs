@@ -10,6 +10,13 @@ use rewardmux_envs::{Env, VecEnv};
 use serde::{Deserialize, Serialize};
 
 use crate::adder::{Adder, EpisodeEnd, TransitionBuffer, Transitions, VariableSource};
+
+/// The acting generator of an actor whose environments are seeded `seed`: the trainer's and a
+/// worker's alike (apart from the learner's sampling and initialisation streams).
+pub fn acting_rng(seed: u64) -> ChaCha8Rng {
+    use rand::SeedableRng;
+    ChaCha8Rng::seed_from_u64(seed ^ 0x5eed_5eed)
+}
 use crate::policy::{Actor, Exploration};
 
 /// What makes acting resumable besides the policy weights: the exploration state, the generator that

@@ -36,4 +36,4 @@ pub mod policy;
 
 pub use adder::{Adder, EpisodeEnd, TransitionBuffer, Transitions, VariableSource};
 pub use config::{ConfigError, RunConfig, StrategyTable};
-pub use environment_loop::{ActingState, EnvironmentLoop};
+pub use environment_loop::{ActingState, EnvironmentLoop, acting_rng};

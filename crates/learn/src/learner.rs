@@ -176,6 +176,22 @@ impl Learner {
         self.replay.len() >= self.learning_starts
     }
 
+    /// How many updates `new_steps` more environment steps pay for at `replay_ratio`, the fraction
+    /// carried in `credit`; none before replay holds `learning_starts` (nor does credit build up then).
+    /// The trainer's schedule, and a lockstep learner's per batch.
+    pub fn updates_for(&self, new_steps: usize, replay_ratio: f64, credit: &mut f64) -> usize {
+        if !self.ready() {
+            return 0;
+        }
+        *credit += replay_ratio * new_steps as f64;
+        let mut due = 0;
+        while *credit >= 1.0 {
+            *credit -= 1.0;
+            due += 1;
+        }
+        due
+    }
+
     /// Samples a minibatch uniformly, stages it and takes one gradient step.
     pub fn update(&mut self, want_metrics: bool) -> UpdateOutcome {
         self.replay.sample_indices(&mut self.rng, self.batch_size, &mut self.indices);

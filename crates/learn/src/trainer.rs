@@ -7,8 +7,6 @@
 
 use std::path::{Path, PathBuf};
 
-use rand::SeedableRng;
-use rand_chacha::ChaCha8Rng;
 use rewardmux_actor::config::RunConfig;
 use rewardmux_actor::policy::{Actor, Exploration};
 use rewardmux_actor::{ActingState, Adder, EnvironmentLoop, EpisodeEnd, Transitions};
@@ -118,8 +116,7 @@ impl Trainer {
         learner.agent().policy_weights(&mut policy_params);
         let exploration = Exploration::of(&config.agent, copies, action_space.flat_dim());
         let actor = Actor::new(learner.policy_shape().clone(), policy_params, exploration);
-        // The actors' stream, apart from the learner's sampling and the initialisation.
-        let rng = ChaCha8Rng::seed_from_u64(seed ^ 0x5eed_5eed);
+        let rng = rewardmux_actor::acting_rng(seed);
         Ok(Self {
             acting: EnvironmentLoop::new(envs, actor, learner.agent().updates(), rng)
                 .with_max_abs_value(config.train.max_abs_value as f32),
@@ -240,12 +237,8 @@ impl Trainer {
 
     /// Adds `replay_ratio` updates per new environment step to the credit and spends it.
     fn train_for_new_steps(&mut self, new_steps: usize) -> Result<(), LearnError> {
-        if !self.learner.ready() {
-            return Ok(());
-        }
-        self.update_credit += self.config.train.replay_ratio * new_steps as f64;
-        while self.update_credit >= 1.0 {
-            self.update_credit -= 1.0;
+        let due = self.learner.updates_for(new_steps, self.config.train.replay_ratio, &mut self.update_credit);
+        for _ in 0..due {
             self.update()?;
         }
         Ok(())

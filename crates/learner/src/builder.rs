@@ -175,6 +175,7 @@ pub async fn start_learner(
             workers: WorkerRegistry::new(options.max_workers, options.worker_idle.as_millis() as u64),
         }),
         insert_timeout: options.insert_timeout,
+        lockstep: train.lockstep,
         cancel: cancel.clone(),
         environment,
         num_envs: train.num_envs as u32,
@@ -188,6 +189,7 @@ pub async fn start_learner(
         publish_every: options.publish_every,
         checkpoint_every: options.checkpoint_every,
         keep_checkpoints: options.keep_checkpoints,
+        lockstep: train.lockstep.then_some(train.replay_ratio),
     };
     let checkpoints = options.run_dir.join(CHECKPOINTS_DIR);
     let thread =

@@ -19,8 +19,9 @@ use tonic::Status;
 
 /// What the handlers ask of the learner thread.
 pub enum Command {
-    /// Insert an admitted batch (transitions and finished episodes).
-    Insert(Box<v1::TransitionBatch>),
+    /// Insert an admitted batch (transitions and finished episodes). In lockstep, the learner trains
+    /// on it and publishes, then replies with the version it published.
+    Insert(Box<v1::TransitionBatch>, Option<oneshot::Sender<u64>>),
     /// Write a checkpoint now; the reply is its folder and update count.
     Checkpoint(oneshot::Sender<Result<(std::path::PathBuf, u64), rewardmux_learn::LearnError>>),
 }
@@ -156,6 +157,9 @@ pub struct ServiceCounters {
     pub next_worker_id: u32,
     /// The newest published policy version.
     pub weights_version: u64,
+    /// Lockstep: the fraction of an update the steps so far have paid for (see `Learner::updates_for`).
+    #[serde(default)]
+    pub update_credit: f64,
 }
 
 /// The learner thread's latest figures.
@@ -247,6 +251,8 @@ pub struct Shared {
     pub state: Mutex<State>,
     /// How long a batch may wait for admission.
     pub insert_timeout: Duration,
+    /// `train.lockstep`: each batch is trained on before it is acknowledged, not rate-limited.
+    pub lockstep: bool,
     /// Stops everything.
     pub cancel: CancellationToken,
     /// The run's environment (its signal names in the selector's output order), which a registering
@@ -299,6 +305,9 @@ impl Shared {
     /// learner thread.
     pub async fn ingest(&self, batch: v1::TransitionBatch, stream_worker: u32) -> Result<v1::BatchAck, Status> {
         let n = self.check(&batch, stream_worker)?;
+        if self.lockstep {
+            return self.ingest_in_lockstep(batch, n).await;
+        }
         match self.limiter.await_and_finalize_insert(n as u64, self.insert_timeout).await {
             Ok(()) => {}
             Err(RateLimitError::Cancelled) => return Err(ServiceError::Stopping.into()),
@@ -308,8 +317,20 @@ impl Shared {
         let oldest = batch.weights_version.iter().copied().min().unwrap_or(version);
         self.lock().workers.saw_batch(batch.worker_id, oldest, version, unix_ms());
         if n > 0 || !batch.episodes.is_empty() {
-            self.send(Command::Insert(Box::new(batch)))?;
+            self.send(Command::Insert(Box::new(batch), None))?;
         }
+        Ok(v1::BatchAck { accepted: n as u64, weights_version: version })
+    }
+
+    /// The acknowledgement comes once the learner thread has trained on the batch and published: its
+    /// version is the policy the worker must act its next batch with.
+    async fn ingest_in_lockstep(&self, batch: v1::TransitionBatch, n: usize) -> Result<v1::BatchAck, Status> {
+        let oldest = batch.weights_version.iter().copied().min().unwrap_or(0);
+        let version = self.weights.borrow().version;
+        self.lock().workers.saw_batch(batch.worker_id, oldest.min(version), version, unix_ms());
+        let (reply, published) = oneshot::channel();
+        self.send(Command::Insert(Box::new(batch), Some(reply)))?;
+        let version = published.await.map_err(|_| ServiceError::Stopping)?;
         Ok(v1::BatchAck { accepted: n as u64, weights_version: version })
     }
 }

@@ -72,9 +72,10 @@ pub fn weights(version: u64, params: Vec<f32>, finished: bool) -> v1::Weights {
 }
 
 /// The seed of worker `worker_id`'s environments and exploration: apart from every other worker's and
-/// from the learner's own streams.
+/// from the learner's own streams. The first worker's is the run's own, as the in-process trainer's
+/// actor has it, so a lockstep run with one worker acts as `train` does.
 pub fn worker_seed(run_seed: u64, worker_id: u32) -> u64 {
-    run_seed.wrapping_add(1_000_003 * u64::from(worker_id))
+    run_seed.wrapping_add(1_000_003 * u64::from(worker_id.saturating_sub(1)))
 }
 
 #[cfg(test)]
@@ -92,7 +93,12 @@ mod tests {
         workers.stream_opened(3);
         let state = State {
             progress: Progress { env_steps: 1234, episodes: 60, returns },
-            counters: ServiceCounters { rejected_batches: 2, next_worker_id: 3, weights_version: 17 },
+            counters: ServiceCounters {
+                rejected_batches: 2,
+                next_worker_id: 3,
+                weights_version: 17,
+                update_credit: 0.0,
+            },
             learner: LearnerFigures { updates: 900, replay_len: 1000, replay_capacity: 5000, ..Default::default() },
             workers,
             rates: Rates::starting(0, 0),
@@ -112,6 +118,6 @@ mod tests {
     #[test]
     fn worker_seeds_differ_per_worker() {
         assert_ne!(worker_seed(0, 1), worker_seed(0, 2));
-        assert_eq!(worker_seed(5, 1), 5 + 1_000_003);
+        assert_eq!((worker_seed(5, 1), worker_seed(5, 2)), (5, 5 + 1_000_003), "the first is the run's own");
     }
 }

@@ -47,6 +47,8 @@ pub struct Schedule {
     pub checkpoint_every: u64,
     /// Checkpoints kept (0: all).
     pub keep_checkpoints: usize,
+    /// `train.lockstep`: updates per batch at `replay_ratio`, one publish per batch.
+    pub lockstep: Option<f64>,
 }
 
 /// The thread's parts.
@@ -124,7 +126,7 @@ impl LearnerThread {
             if spent || self.shared.cancel.is_cancelled() {
                 return Ok(());
             }
-            if self.learner.ready() {
+            if self.schedule.lockstep.is_none() && self.learner.ready() {
                 match self.shared.limiter.await_and_finalize_sample(Duration::from_millis(5)) {
                     Ok(()) => {
                         self.update()?;
@@ -144,7 +146,13 @@ impl LearnerThread {
 
     fn handle(&mut self, command: Command) -> Result<(), LearnError> {
         match command {
-            Command::Insert(batch) => self.insert(&batch)?,
+            Command::Insert(batch, reply) => {
+                self.insert(&batch)?;
+                if let Some(reply) = reply {
+                    // The stream may be gone; the batch is in either way.
+                    let _ = reply.send(self.publish_weights(false));
+                }
+            }
             Command::Checkpoint(reply) => {
                 // The caller may have given up waiting; the checkpoint is written either way.
                 let _ = reply.send(self.checkpoint());
@@ -154,11 +162,24 @@ impl LearnerThread {
     }
 
     /// Puts a batch's transitions into replay and its finished episodes into `episodes.csv`.
+    /// In lockstep it also takes the updates the batch pays for, before its episodes are counted, in the
+    /// trainer's order (steps, updates, episode rows).
     fn insert(&mut self, batch: &v1::TransitionBatch) -> Result<(), LearnError> {
         self.learner.insert(&transitions(batch));
+        {
+            let mut state = self.shared.lock();
+            state.progress.env_steps += u64::from(batch.len);
+            state.workers.inserted(batch.worker_id, u64::from(batch.len));
+        }
+        if let Some(replay_ratio) = self.schedule.lockstep {
+            let mut credit = self.shared.lock().counters.update_credit;
+            let due = self.learner.updates_for(batch.len as usize, replay_ratio, &mut credit);
+            self.shared.lock().counters.update_credit = credit;
+            for _ in 0..due {
+                self.update()?;
+            }
+        }
         let mut state = self.shared.lock();
-        state.progress.env_steps += u64::from(batch.len);
-        state.workers.inserted(batch.worker_id, u64::from(batch.len));
         let ends: Vec<_> = batch.episodes.iter().map(episode_end).collect();
         for record in self.learner.finish_episodes(&mut state.progress, &ends, batch.worker_id) {
             self.writer.episode(&record, self.shared.environment.signal_names.len())?;
@@ -185,7 +206,7 @@ impl LearnerThread {
                 state.learner.metrics = metrics;
             }
         }
-        if updates.is_multiple_of(self.schedule.publish_every.max(1)) {
+        if self.schedule.lockstep.is_none() && updates.is_multiple_of(self.schedule.publish_every.max(1)) {
             self.publish_weights(false);
         }
         if self.schedule.checkpoint_every > 0
@@ -197,7 +218,7 @@ impl LearnerThread {
         Ok(())
     }
 
-    fn publish_weights(&mut self, finished: bool) {
+    fn publish_weights(&mut self, finished: bool) -> u64 {
         let mut params = Vec::new();
         self.learner.agent().policy_weights(&mut params);
         if params.iter().any(|p| !p.is_finite()) {
@@ -211,6 +232,7 @@ impl LearnerThread {
             state.counters.weights_version
         };
         self.publish.send_replace(Arc::new(status::weights(version, params, finished)));
+        version
     }
 
     /// Writes a checkpoint of the learner, the progress, the counters and the rate limiter, with the run

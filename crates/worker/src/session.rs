@@ -6,8 +6,6 @@ use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
-use rand::SeedableRng;
-use rand_chacha::ChaCha8Rng;
 use rewardmux_actor::policy::{Actor, Exploration, PolicyShape};
 use rewardmux_actor::{EnvironmentLoop, RunConfig, VariableSource};
 use rewardmux_envs::Env;
@@ -143,6 +141,8 @@ struct Joined {
     worker_id: u32,
     secret: String,
     batch: usize,
+    /// `train.lockstep`: one batch at a time, each acted with the policy trained on the one before.
+    lockstep: bool,
     acting: EnvironmentLoop,
     latest: Arc<Mutex<LatestWeights>>,
     weights: Streaming<v1::Weights>,
@@ -212,12 +212,15 @@ async fn join(client: &mut Client, options: &WorkerOptions, counters: &WorkerCou
         )));
     }
     let actor = Actor::new(shape, first.params.clone(), Exploration::of(&config.agent, copies, action_dim));
-    let rng = ChaCha8Rng::seed_from_u64(registration.seed ^ 0xac70);
-    let batch = batch_size(options.batch_transitions, registration.max_batch_transitions as usize, copies)?;
+    let rng = rewardmux_actor::acting_rng(registration.seed);
+    // In lockstep every step is a batch: the trainer's schedule, so one worker's run is `train`'s.
+    let asked = if config.train.lockstep { copies } else { options.batch_transitions };
+    let batch = batch_size(asked, registration.max_batch_transitions as usize, copies)?;
     Ok(Join::Ready(Box::new(Joined {
         worker_id: registration.worker_id,
         secret,
         batch,
+        lockstep: config.train.lockstep,
         acting: EnvironmentLoop::new(envs, actor, first.version, rng)
             .with_max_abs_value(config.train.max_abs_value as f32),
         latest: Arc::new(Mutex::new(LatestWeights { version: first.version, params: first.params, finished: false })),
@@ -231,7 +234,7 @@ async fn session(
     counters: &Arc<WorkerCounters>,
     cancel: &CancellationToken,
 ) -> Result<SessionEnd, ServiceError> {
-    let Joined { worker_id, secret, batch, acting, latest, weights } =
+    let Joined { worker_id, secret, batch, lockstep, acting, latest, weights } =
         match join(&mut client, options, counters).await? {
             Join::Ready(joined) => *joined,
             Join::Over(end) => return Ok(end),
@@ -242,16 +245,17 @@ async fn session(
     // Acting on a dedicated thread (CPU-bound). A batch is sent only with a credit, and the learner
     // acknowledges a batch once its rate limiter has admitted it, each ack returning one credit: the
     // worker runs at most `BATCHES_IN_FLIGHT` batches ahead of the learner, whatever the HTTP/2 buffers.
+    // In lockstep the acks carry the version to act the next batch with, and none is sent ahead.
     let (batch_tx, batch_rx) = tokio::sync::mpsc::channel::<v1::TransitionBatch>(BATCHES_IN_FLIGHT);
-    let (credit_tx, credit_rx) = std::sync::mpsc::sync_channel::<()>(BATCHES_IN_FLIGHT);
-    for _ in 0..BATCHES_IN_FLIGHT {
-        credit_tx.try_send(()).expect("the credit channel holds BATCHES_IN_FLIGHT");
+    let (credit_tx, credit_rx) = std::sync::mpsc::sync_channel::<u64>(BATCHES_IN_FLIGHT);
+    for _ in 0..if lockstep { 0 } else { BATCHES_IN_FLIGHT } {
+        credit_tx.try_send(0).expect("the credit channel holds BATCHES_IN_FLIGHT");
     }
     let acting_thread = {
         let (latest, session_over, counters) = (latest.clone(), session_over.clone(), counters.clone());
         tokio::task::spawn_blocking(move || {
             let link = Link { latest: &latest, batches: &batch_tx, credits: &credit_rx, session_over: &session_over };
-            act_loop(acting, worker_id, batch, &link, &counters)
+            act_loop(acting, Batching { worker_id, transitions: batch, lockstep }, &link, &counters)
         })
     };
     let outcome = stream_batches(&mut client, &secret, batch_rx, &credit_tx, counters, &session_over).await;
@@ -322,7 +326,7 @@ async fn stream_batches(
     client: &mut Client,
     secret: &str,
     batches: tokio::sync::mpsc::Receiver<v1::TransitionBatch>,
-    credits: &std::sync::mpsc::SyncSender<()>,
+    credits: &std::sync::mpsc::SyncSender<u64>,
     counters: &WorkerCounters,
     over: &CancellationToken,
 ) -> Option<Status> {
@@ -340,7 +344,7 @@ async fn stream_batches(
             Some(Ok(ack)) => {
                 counters.weights_version.store(ack.weights_version, Ordering::Relaxed);
                 // Full only if the learner acknowledged more than was sent: nothing to return then.
-                let _ = credits.try_send(());
+                let _ = credits.try_send(ack.weights_version);
             }
             Some(Err(e)) => return Some(e),
             None => return Some(Status::unavailable("transition stream closed")),
@@ -355,21 +359,54 @@ const BATCHES_IN_FLIGHT: usize = 2;
 struct Link<'a> {
     latest: &'a Mutex<LatestWeights>,
     batches: &'a tokio::sync::mpsc::Sender<v1::TransitionBatch>,
-    credits: &'a std::sync::mpsc::Receiver<()>,
+    credits: &'a std::sync::mpsc::Receiver<u64>,
     session_over: &'a CancellationToken,
+}
+
+/// How the acting thread cuts its transitions into batches.
+struct Batching {
+    worker_id: u32,
+    /// Transitions per batch.
+    transitions: usize,
+    lockstep: bool,
 }
 
 impl Link<'_> {
     /// Waits for a credit, then hands `batch` to the stream; false when the session is over.
     fn send(&self, batch: v1::TransitionBatch) -> bool {
+        self.credit().is_some() && self.batches.blocking_send(batch).is_ok()
+    }
+
+    /// Lockstep: hands `batch` to the stream, waits for its ack, then for the policy it names; false
+    /// when the session is over.
+    fn send_in_lockstep(&self, batch: v1::TransitionBatch) -> bool {
+        if self.batches.blocking_send(batch).is_err() {
+            return false;
+        }
+        let Some(version) = self.credit() else { return false };
         loop {
+            let latest = self.latest.lock().expect("weights lock");
+            if latest.version >= version || latest.finished {
+                return true;
+            }
+            drop(latest);
             if self.session_over.is_cancelled() {
                 return false;
             }
+            std::thread::sleep(Duration::from_micros(200));
+        }
+    }
+
+    /// The next credit (the acknowledged batch's policy version), or `None` once the session is over.
+    fn credit(&self) -> Option<u64> {
+        loop {
+            if self.session_over.is_cancelled() {
+                return None;
+            }
             match self.credits.recv_timeout(Duration::from_millis(50)) {
-                Ok(()) => return self.batches.blocking_send(batch).is_ok(),
+                Ok(version) => return Some(version),
                 Err(std::sync::mpsc::RecvTimeoutError::Timeout) => continue,
-                Err(std::sync::mpsc::RecvTimeoutError::Disconnected) => return false,
+                Err(std::sync::mpsc::RecvTimeoutError::Disconnected) => return None,
             }
         }
     }
@@ -377,14 +414,8 @@ impl Link<'_> {
 
 /// The worker's side of the one acting path: the environment loop with the wire as its adder and the
 /// pushed weights as its variable source.
-fn act_loop(
-    mut acting: EnvironmentLoop,
-    worker_id: u32,
-    batch_transitions: usize,
-    link: &Link<'_>,
-    counters: &WorkerCounters,
-) {
-    let mut adder = WireAdder::new(worker_id);
+fn act_loop(mut acting: EnvironmentLoop, batching: Batching, link: &Link<'_>, counters: &WorkerCounters) {
+    let mut adder = WireAdder::new(batching.worker_id);
     let mut weights = PushedWeights(link.latest);
     while !link.session_over.is_cancelled() {
         acting.refresh(&mut weights);
@@ -393,8 +424,12 @@ fn act_loop(
         counters.episodes.fetch_add((adder.batch.episodes.len() - episodes_before) as u64, Ordering::Relaxed);
         counters.env_steps.fetch_add(steps as u64, Ordering::Relaxed);
         counters.skipped_nonfinite.store(acting.skipped_nonfinite(), Ordering::Relaxed);
-        if adder.batch.len as usize >= batch_transitions && !link.send(adder.take()) {
-            return;
+        if adder.batch.len as usize >= batching.transitions {
+            let batch = adder.take();
+            let sent = if batching.lockstep { link.send_in_lockstep(batch) } else { link.send(batch) };
+            if !sent {
+                return;
+            }
         }
     }
 }
