@@ -216,6 +216,26 @@ fn one_command_trains_an_external_environment_and_names_a_failing_worker() {
 }
 
 #[test]
+fn a_lockstep_run_with_a_python_worker_repeats_bit_for_bit() {
+    let dir = tempfile::tempdir().unwrap();
+    let config = dir.path().join("acrobot.toml");
+    std::fs::write(&config, acrobot_config("budget = { steps = 2500 }\nlockstep = true")).unwrap();
+    let runs: Vec<String> = (0..2)
+        .map(|k| {
+            let out = dir.path().join(format!("run{k}"));
+            let mut cmd = bin();
+            cmd.current_dir(repo()).args(["run", "--workers", "1", "--config"]).arg(&config).arg("--out").arg(&out);
+            let output = cmd.output().unwrap();
+            assert!(output.status.success(), "{}", text(&output));
+            std::fs::read_to_string(out.join("episodes.csv")).unwrap()
+                + &std::fs::read_to_string(out.join("updates.jsonl")).unwrap()
+        })
+        .collect();
+    assert!(runs[0].lines().count() > 5, "{}", runs[0]);
+    assert_eq!(runs[0], runs[1], "two lockstep runs of one seed are one run");
+}
+
+#[test]
 fn killing_the_python_worker_leaves_the_learner_training_with_a_rust_worker() {
     let dir = tempfile::tempdir().unwrap();
     let (_learner, url) = learner(dir.path(), &format!("{CARTPOLE}budget = {{ steps = 10000000 }}\n"));

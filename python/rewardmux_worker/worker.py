@@ -170,9 +170,11 @@ class _Weights:
 class _Outbox:
     """The transition stream: batches go out only with a credit, and each ack returns one."""
 
-    def __init__(self, stub, metadata):
+    def __init__(self, stub, metadata, in_flight: int = BATCHES_IN_FLIGHT):
         self.queue: queue.Queue = queue.Queue()
-        self.credits = threading.Semaphore(BATCHES_IN_FLIGHT)
+        self.credits = threading.Semaphore(in_flight)
+        #: The policy version the last ack named (in lockstep: the one to act the next batch with).
+        self.acked_version = 0
         self.over = threading.Event()
         self.outcome = "stopped"
         self.refused: Refused | None = None
@@ -186,7 +188,8 @@ class _Outbox:
 
     def _read_acks(self) -> None:
         try:
-            for _ack in self.acks:
+            for ack in self.acks:
+                self.acked_version = ack.weights_version
                 self.credits.release()
             self.outcome = "transition stream closed"
         except grpc.RpcError as error:
@@ -202,6 +205,17 @@ class _Outbox:
             if self.over.is_set() or stop.is_set():
                 return False
         self.queue.put(batch)
+        return True
+
+    def await_policy(self, weights: "_Weights", stop: threading.Event) -> bool:
+        """Lockstep: waits for the last batch's ack, then for the policy it names; false when over."""
+        while not self.credits.acquire(timeout=0.05):
+            if self.over.is_set() or stop.is_set():
+                return False
+        self.credits.release()
+        while weights.newest().version < self.acked_version and not weights.newest().finished:
+            if weights.ended.wait(0.0002) or stop.is_set():
+                return False
         return True
 
     def close(self) -> None:
@@ -228,7 +242,9 @@ def _act(options: WorkerOptions, counters: Counters, stub, metadata, registratio
     version = weights.latest.version
     actor.policy.load(weights.latest.params)
     loop = EnvironmentLoop(envs, options.signals, actor, registration.seed, registration.max_abs_value or float("inf"))
-    outbox = _Outbox(stub, metadata)
+    # Lockstep: one batch in flight, each acted with the policy trained on the one before.
+    lockstep = bool(config.get("train", {}).get("lockstep", False))
+    outbox = _Outbox(stub, metadata, 1 if lockstep else BATCHES_IN_FLIGHT)
     # As the Rust worker: as asked, but one more step of every copy never takes a batch past the limit.
     limit = max(1, min(options.batch_transitions, registration.max_batch_transitions - (copies - 1)))
     columns = loop.columns(limit)
@@ -242,6 +258,8 @@ def _act(options: WorkerOptions, counters: Counters, stub, metadata, registratio
         counters.episodes += len(columns.episodes) - before
         if columns.length >= limit:
             if not outbox.send(columns.take(registration.worker_id), options.stop):
+                break
+            if lockstep and not outbox.await_policy(weights, options.stop):
                 break
     # The learner may close the transition stream just before the final weights message says
     # `finished`: give it a moment, so the worker stops instead of reconnecting.
