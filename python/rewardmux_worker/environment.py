@@ -22,13 +22,33 @@ Signal = tuple[str, Callable[[np.ndarray], float]]
 
 
 def make_vector_env(env: str | Callable[[], gym.Env], copies: int, max_episode_steps: int | None) -> gym.vector.VectorEnv:
-    """``copies`` copies of a Gymnasium id (with the run's step limit) or of a factory the user gives."""
+    """``copies`` copies of a Gymnasium id (with the run's step limit) or of a factory the user gives,
+    their observations flat (see :func:`flat_observations`)."""
     if isinstance(env, str):
         kwargs = {} if max_episode_steps is None else {"max_episode_steps": max_episode_steps}
-        factory = lambda: gym.make(env, **kwargs)  # noqa: E731
+        make = lambda: gym.make(env, **kwargs)  # noqa: E731
     else:
-        factory = env
-    return gym.vector.SyncVectorEnv([factory] * copies, autoreset_mode=gym.vector.AutoresetMode.SAME_STEP)
+        make = env
+    first = flat_observations(make())
+    factories = [lambda: first] + [lambda: flat_observations(make())] * (copies - 1)
+    return gym.vector.SyncVectorEnv(factories, autoreset_mode=gym.vector.AutoresetMode.SAME_STEP)
+
+
+def flat_observations(env: gym.Env) -> gym.Env:
+    """The learner's networks take one vector of floats: a ``Box`` passes as it is (flattened by the
+    loop), a ``Discrete`` observation becomes its one-hot vector and ``Dict``, ``Tuple``,
+    ``MultiDiscrete`` and ``MultiBinary`` ones are flattened, all by ``gymnasium.spaces.flatten``
+    (so ``[env.external] obs_dim`` is the flattened width, and signals see the flattened observation).
+    A space without a fixed flat width (``Graph``, ``Sequence``) is refused by name."""
+    space = env.observation_space
+    if isinstance(space, gym.spaces.Box):
+        return env
+    try:
+        gym.spaces.flatdim(space)
+    except (NotImplementedError, ValueError, TypeError) as error:
+        env.close()
+        raise ValueError(f"observation space {space} has no flat form for the learner's networks ({error})") from error
+    return gym.wrappers.FlattenObservation(env)
 
 
 def environment_shape(env_id: str, envs: gym.vector.VectorEnv, signals: Sequence[Signal]) -> v1.EnvironmentShape:
