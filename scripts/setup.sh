@@ -87,16 +87,18 @@ if [ ! -f "$native/k8s-validate/.done-$k8s_validate_version" ]; then
 fi
 
 # The Python worker package (python/, editable, so a change to it needs no reinstall) with its pinned
-# dependencies, grpcio-tools for the test that its generated gRPC code is current, and pytest for the
-# package's own tests (python/tests, run by tests/python_worker.rs).
-worker_venv_version="2:grpcio==1.86.0:protobuf==7.37.0:numpy==2.4.6:gymnasium==1.4.0:grpcio-tools==1.86.0:pytest==8.4.2"
+# dependencies, grpcio-tools for the test that its generated gRPC code is current, pytest for the
+# package's own tests (python/tests), ruff and mypy for its lint and type check (all run by
+# tests/python_worker.rs).
+worker_venv_version="3:grpcio==1.86.0:protobuf==7.37.0:numpy==2.4.6:gymnasium==1.4.0:grpcio-tools==1.86.0:pytest==8.4.2:ruff==0.14.0:mypy==1.18.2"
 worker_venv_stamp="$native/worker-venv/.done-$(echo "$worker_venv_version" | cksum | cut -d' ' -f1)"
 if [ ! -f "$worker_venv_stamp" ]; then
   echo "setup: Python worker venv (grpcio, protobuf, numpy, gymnasium; ≈130 MB)…"
   rm -rf "$native/worker-venv"
   "$python" -m venv "$native/worker-venv"
-  IFS=: read -r _ grpcio protobuf numpy gymnasium grpcio_tools pytest <<< "$worker_venv_version"
-  "$native/worker-venv/bin/pip" install --quiet "$grpcio" "$protobuf" "$numpy" "$gymnasium" "$grpcio_tools" "$pytest"
+  IFS=: read -r _ grpcio protobuf numpy gymnasium grpcio_tools pytest ruff mypy <<< "$worker_venv_version"
+  "$native/worker-venv/bin/pip" install --quiet "$grpcio" "$protobuf" "$numpy" "$gymnasium" "$grpcio_tools" "$pytest" \
+    "$ruff" "$mypy"
   "$native/worker-venv/bin/pip" install --quiet --no-deps -e "$root/python"
   touch "$worker_venv_stamp"
 fi

@@ -320,6 +320,15 @@ fn a_raising_signal_or_a_diverging_environment_drops_transitions_and_never_kills
 }
 
 #[test]
+fn the_python_package_is_lint_and_type_clean() {
+    // ruff and mypy with the settings in python/pyproject.toml (the generated gRPC code left out).
+    for tool in [&["-m", "ruff", "check", "."][..], &["-m", "mypy"][..]] {
+        let output = python().args(tool).current_dir(repo().join("python")).output().unwrap();
+        assert!(output.status.success(), "{tool:?}: {}", text(&output));
+    }
+}
+
+#[test]
 fn the_python_packages_own_tests_pass() {
     // python/tests: the numpy actor against the fixture the Rust actor writes (policy outputs, ε, OU).
     let output = python().args(["-m", "pytest", "-q", "python/tests"]).current_dir(repo()).output().unwrap();

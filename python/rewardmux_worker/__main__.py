@@ -56,7 +56,8 @@ def main(argv: list[str] | None = None) -> int:
     except Refused as refused:
         print(f"rewardmux_worker: the learner refused this worker: {refused}", file=sys.stderr)
         return 1
-    logging.info("stopped: %d steps, %d episodes, %d sessions", counters.env_steps, counters.episodes, counters.sessions)
+    steps, episodes, sessions = counters.env_steps, counters.episodes, counters.sessions
+    logging.info("stopped: %d steps, %d episodes, %d sessions", steps, episodes, sessions)
     return 0
 
 

@@ -7,7 +7,7 @@ and the episode bookkeeping the learner's ``episodes.csv`` needs.
 from __future__ import annotations
 
 import logging
-from typing import Callable, Sequence
+from collections.abc import Callable, Sequence
 
 import gymnasium as gym
 import numpy as np
@@ -21,12 +21,16 @@ log = logging.getLogger("rewardmux_worker")
 Signal = tuple[str, Callable[[np.ndarray], float]]
 
 
-def make_vector_env(env: str | Callable[[], gym.Env], copies: int, max_episode_steps: int | None) -> gym.vector.VectorEnv:
+def make_vector_env(
+    env: str | Callable[[], gym.Env], copies: int, max_episode_steps: int | None
+) -> gym.vector.VectorEnv:
     """``copies`` copies of a Gymnasium id (with the run's step limit) or of a factory the user gives,
     their observations flat (see :func:`flat_observations`)."""
     if isinstance(env, str):
-        kwargs = {} if max_episode_steps is None else {"max_episode_steps": max_episode_steps}
-        make = lambda: gym.make(env, **kwargs)  # noqa: E731
+        def make() -> gym.Env:
+            if max_episode_steps is None:
+                return gym.make(env)
+            return gym.make(env, max_episode_steps=max_episode_steps)
     else:
         make = env
     first = flat_observations(make())
@@ -54,7 +58,8 @@ def flat_observations(env: gym.Env) -> gym.Env:
 def environment_shape(env_id: str, envs: gym.vector.VectorEnv, signals: Sequence[Signal]) -> v1.EnvironmentShape:
     """What the learner checks at registration: observation width, action space, signal names."""
     obs_space, action_space = envs.single_observation_space, envs.single_action_space
-    shape = v1.EnvironmentShape(id=env_id, obs_dim=int(np.prod(obs_space.shape)), signal_names=[n for n, _ in signals])
+    obs_dim = int(np.prod(obs_space.shape or ()))
+    shape = v1.EnvironmentShape(id=env_id, obs_dim=obs_dim, signal_names=[n for n, _ in signals])
     if isinstance(action_space, gym.spaces.Discrete):
         shape.discrete_actions = int(action_space.n)
     elif isinstance(action_space, gym.spaces.Box):
@@ -73,7 +78,7 @@ def potentials(signals: Sequence[Signal], obs: np.ndarray) -> np.ndarray:
         for i, (name, phi) in enumerate(signals):
             try:
                 out[k, i] = phi(o)
-            except Exception as error:  # noqa: BLE001 (a user's function may raise anything)
+            except Exception as error:
                 if name not in _FAILED_SIGNALS:
                     _FAILED_SIGNALS.add(name)
                     log.warning("signal %r raised %r; its transitions are dropped", name, error)

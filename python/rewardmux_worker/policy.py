@@ -22,7 +22,7 @@ class Policy:
 
     @property
     def num_params(self) -> int:
-        return sum(i * o + o for i, o in zip(self.widths, self.widths[1:]))
+        return sum(i * o + o for i, o in zip(self.widths, self.widths[1:], strict=False))
 
     def load(self, params) -> None:
         """Takes the flat weights: per layer the weight (out × in, row-major) then the bias."""
@@ -30,7 +30,7 @@ class Policy:
         if flat.size != self.num_params:
             raise ValueError(f"the learner's policy has {flat.size} parameters, this worker expects {self.num_params}")
         self.layers, at = [], 0
-        for n_in, n_out in zip(self.widths, self.widths[1:]):
+        for n_in, n_out in zip(self.widths, self.widths[1:], strict=False):
             weight = flat[at : at + n_in * n_out].reshape(n_out, n_in)
             bias = flat[at + n_in * n_out : at + n_in * n_out + n_out]
             # Kept transposed and contiguous: the forward is obs @ Wᵀ.
@@ -118,6 +118,7 @@ class Actor:
 
     def __init__(self, agent: dict, obs_dim: int, action_space, copies: int):
         self.discrete = agent["kind"] == "dqn"
+        self.exploration: EpsilonGreedy | OrnsteinUhlenbeck
         if self.discrete:
             hidden = agent.get("hidden", [64, 64])
             self.policy = Policy([obs_dim, *hidden, int(action_space.n)])
@@ -137,6 +138,6 @@ class Actor:
     def act(self, obs: np.ndarray, draws: Draws) -> np.ndarray:
         """Actions for a ``K × obs_dim`` batch: ``K`` integers (DQN) or ``K × action_dim`` floats."""
         out = self.policy.forward(obs)
-        if self.discrete:
+        if isinstance(self.exploration, EpsilonGreedy):
             return self.exploration.act(out, draws)
         return self.exploration.perturb(out, *self.bounds, draws)

@@ -11,10 +11,10 @@ import os
 import queue
 import socket
 import threading
-import time
 import tomllib
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Callable
+from pathlib import Path
 from urllib.parse import urlparse
 
 import grpc
@@ -100,13 +100,16 @@ def _channel(url: str, tls_ca: str | None, token: str | None = None) -> grpc.Cha
     host that is not this machine is warned about."""
     parsed = urlparse(url if "://" in url else f"http://{url}")
     target = parsed.netloc or parsed.path
-    limits = [("grpc.max_receive_message_length", MAX_MESSAGE_BYTES), ("grpc.max_send_message_length", MAX_MESSAGE_BYTES)]
+    limits = [
+        ("grpc.max_receive_message_length", MAX_MESSAGE_BYTES),
+        ("grpc.max_send_message_length", MAX_MESSAGE_BYTES),
+    ]
     if tls_ca and parsed.scheme != "https":
         raise Refused(f"--tls-ca is given but {url} is not https://: write https://HOST:PORT to connect with TLS")
     if token and parsed.scheme != "https" and not _is_loopback(parsed.hostname or ""):
         log.warning("the token goes to %s in plaintext: serve TLS and connect with https:// and --tls-ca", url)
     if parsed.scheme == "https":
-        root = open(tls_ca, "rb").read() if tls_ca else None
+        root = Path(tls_ca).read_bytes() if tls_ca else None
         return grpc.secure_channel(target, grpc.ssl_channel_credentials(root_certificates=root), options=limits)
     return grpc.insecure_channel(target, options=limits)
 
@@ -207,7 +210,7 @@ class _Outbox:
         self.queue.put(batch)
         return True
 
-    def await_policy(self, weights: "_Weights", stop: threading.Event) -> bool:
+    def await_policy(self, weights: _Weights, stop: threading.Event) -> bool:
         """Lockstep: waits for the last batch's ack, then for the policy it names; false when over."""
         while not self.credits.acquire(timeout=0.05):
             if self.over.is_set() or stop.is_set():
@@ -232,7 +235,8 @@ def _act(options: WorkerOptions, counters: Counters, stub, metadata, registratio
     # The registration's secret proves on each stream that this worker is the one that registered.
     metadata = [*metadata, (WORKER_SECRET_HEADER, registration.worker_secret)]
     try:
-        weights = _Weights(stub.WatchWeights(v1.WatchWeightsRequest(worker_id=registration.worker_id), metadata=metadata))
+        request = v1.WatchWeightsRequest(worker_id=registration.worker_id)
+        weights = _Weights(stub.WatchWeights(request, metadata=metadata))
     except (grpc.RpcError, StopIteration) as error:
         envs.close()
         return _fatal_or(error) if isinstance(error, grpc.RpcError) else "weights stream closed"

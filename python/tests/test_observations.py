@@ -33,7 +33,8 @@ def test_a_discrete_observation_is_one_hot() -> None:
 
 def test_dict_and_tuple_observations_are_flattened_to_their_width() -> None:
     box = gym.spaces.Box(-1.0, 1.0, shape=(3,))
-    nested = gym.spaces.Dict({"position": box, "gear": gym.spaces.Discrete(4), "pair": gym.spaces.Tuple((box, gym.spaces.MultiBinary(2)))})
+    pair = gym.spaces.Tuple((box, gym.spaces.MultiBinary(2)))
+    nested = gym.spaces.Dict({"position": box, "gear": gym.spaces.Discrete(4), "pair": pair})
     envs = make_vector_env(lambda: _Spaced(nested), 3, None)
     obs, _ = envs.reset(seed=1)
     assert obs.shape == (3, 3 + 4 + 3 + 2), obs.shape

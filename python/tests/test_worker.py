@@ -17,7 +17,9 @@ def test_a_ca_with_a_plaintext_url_is_refused_not_ignored(tmp_path) -> None:
 
 
 @pytest.mark.parametrize(
-    ("host", "loopback"), [("localhost", True), ("127.0.0.1", True), ("127.8.9.10", True), ("::1", True), ("10.0.0.1", False), ("example.org", False)]
+    ("host", "loopback"),
+    [("localhost", True), ("127.0.0.1", True), ("127.8.9.10", True), ("::1", True), ("10.0.0.1", False),
+     ("example.org", False)],
 )
 def test_loopback_hosts(host: str, loopback: bool) -> None:
     assert _is_loopback(host) is loopback
