@@ -236,6 +236,35 @@ fn a_lockstep_run_with_a_python_worker_repeats_bit_for_bit() {
 }
 
 #[test]
+fn an_experiment_over_an_external_environment_runs_skips_and_repeats() {
+    // Each run its own learner and Python worker, in lockstep: a second folder gets the same numbers.
+    let dir = tempfile::tempdir().unwrap();
+    std::fs::write(dir.path().join("acrobot.toml"), acrobot_config("budget = { steps = 1200 }")).unwrap();
+    let experiment = dir.path().join("experiment.toml");
+    let grid = "seeds = [0, 1]\nparallel = 2\n[[cells]]\nlabel = \"Acrobot\"\nconfig = \"acrobot.toml\"\n\
+                strategies = [\"none\", \"select\"]\n";
+    std::fs::write(&experiment, grid).unwrap();
+    let run = |out: &Path| {
+        let mut cmd = bin();
+        cmd.current_dir(repo()).args(["experiment", "--config"]).arg(&experiment).arg("--out").arg(out);
+        let output = cmd.output().unwrap();
+        assert!(output.status.success(), "{}", text(&output));
+        String::from_utf8_lossy(&output.stdout).into_owned()
+    };
+    let (first, second) = (dir.path().join("first"), dir.path().join("second"));
+    run(&first);
+    let report = std::fs::read_to_string(first.join("report.md")).unwrap();
+    assert!(report.contains("| Acrobot | select | 2 |"), "{report}");
+    assert!(run(&first).contains("4 complete, 0 to run"), "a complete grid is skipped");
+    run(&second);
+    for name in ["Acrobot-none-seed0", "Acrobot-select-seed1"] {
+        let episodes =
+            |root: &Path| std::fs::read_to_string(root.join("runs").join(name).join("episodes.csv")).unwrap();
+        assert_eq!(episodes(&first), episodes(&second), "{name} repeats");
+    }
+}
+
+#[test]
 fn killing_the_python_worker_leaves_the_learner_training_with_a_rust_worker() {
     let dir = tempfile::tempdir().unwrap();
     let (_learner, url) = learner(dir.path(), &format!("{CARTPOLE}budget = {{ steps = 10000000 }}\n"));

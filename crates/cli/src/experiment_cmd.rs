@@ -23,9 +23,9 @@ use serde::{Deserialize, Serialize};
 
 /// `progress.json`, written with every checkpoint: what [`CompletedRun`] adds up across resumptions.
 #[derive(Debug, Default, Serialize, Deserialize)]
-struct Progress {
-    wall_seconds: f64,
-    resumes: u32,
+pub(crate) struct Progress {
+    pub(crate) wall_seconds: f64,
+    pub(crate) resumes: u32,
 }
 
 /// Reads and plans the experiment at `config_path`, and claims `out` for it: writes its
@@ -127,6 +127,9 @@ pub fn experiment(config_path: &Path, out: &Path, parallel: Option<usize>, only:
 
 /// Trains one run to its budget, continuing from its newest checkpoint when it has one.
 fn train_run(run: &PlannedRun, dir: &Path, checkpoint_every: Duration, bar: &ProgressBar) -> Result<()> {
+    if run.config.env.external.is_some() {
+        return crate::experiment_external::train_external_run(run, dir, bar);
+    }
     let config_text = toml::to_string(&run.config)?;
     let checkpoints = dir.join("checkpoints");
     let mut trainer = Trainer::new(run.config.clone())?;
@@ -186,7 +189,7 @@ fn save(trainer: &mut Trainer, dir: &Path, progress: &Progress) -> Result<()> {
     Ok(())
 }
 
-fn write_atomically(path: &Path, bytes: &[u8]) -> Result<()> {
+pub(crate) fn write_atomically(path: &Path, bytes: &[u8]) -> Result<()> {
     // A name of this process's own: another process may write the same file at the same time.
     let tmp = path.with_extension(format!("tmp.{}", std::process::id()));
     std::fs::write(&tmp, bytes)?;

@@ -17,6 +17,7 @@ mod bench_learn;
 mod env_cmd;
 mod experiment_cmd;
 mod experiment_dir;
+mod experiment_external;
 mod plot_cmd;
 mod report_cmd;
 mod report_compare;

@@ -211,7 +211,8 @@ pub fn shutdown(target: &Target<'_>) -> Result<()> {
 }
 
 /// Kills a child process when dropped, so an error in `run` leaves no stray processes.
-struct ChildGuard(Child);
+/// A child process killed (and reaped) when dropped.
+pub(crate) struct ChildGuard(pub(crate) Child);
 
 impl Drop for ChildGuard {
     fn drop(&mut self) {
@@ -221,12 +222,18 @@ impl Drop for ChildGuard {
 }
 
 /// Starts `rewardmux learner` on a free loopback port writing to `out`; returns it and its URL.
-fn spawn_learner(exe: &Path, config_file: &Path, out: &Path) -> Result<(ChildGuard, String)> {
+pub(crate) fn spawn_learner(
+    exe: &Path,
+    config_file: &Path,
+    out: &Path,
+    extra: &[&str],
+) -> Result<(ChildGuard, String)> {
     let mut learner = Command::new(exe)
         .args(["learner", "--listen", "127.0.0.1:0", "--config"])
         .arg(config_file)
         .arg("--run-dir")
         .arg(out)
+        .args(extra)
         .stdout(Stdio::piped())
         .spawn()
         .context("starting the learner process")?;
@@ -242,10 +249,24 @@ fn spawn_learner(exe: &Path, config_file: &Path, out: &Path) -> Result<(ChildGua
     Ok((learner, format!("http://{addr}")))
 }
 
+/// Starts worker `index` of `launch` for the learner at `url`, its stderr into `out/worker-INDEX.log`.
+pub(crate) fn spawn_worker(launch: &[String], url: &str, index: usize, out: &Path) -> Result<ChildGuard> {
+    let name = format!("worker-{index}");
+    let log = std::fs::File::create(out.join(format!("{name}.log")))?;
+    Command::new(&launch[0])
+        .args(&launch[1..])
+        .args(["--learner", url, "--name", &name])
+        .stdout(Stdio::null())
+        .stderr(log)
+        .spawn()
+        .map(ChildGuard)
+        .with_context(|| format!("starting a worker: {}", launch.join(" ")))
+}
+
 /// The command that starts one worker of the run: the Rust worker for a built-in environment, the
 /// `[env.external] worker` command for an external one (its `python` the project's worker venv's
 /// where there is one, `$REWARDMUX_PYTHON` first).
-fn worker_command(config: &RunConfig, exe: &Path) -> Result<Vec<String>> {
+pub(crate) fn worker_command(config: &RunConfig, exe: &Path) -> Result<Vec<String>> {
     let Some(external) = &config.env.external else {
         return Ok(vec![exe.display().to_string(), "worker".into()]);
     };
@@ -280,7 +301,7 @@ fn worker_python(exe: &Path) -> String {
 }
 
 /// Whether every worker has exited (the run cannot go on), with the last lines of the first failed one's log.
-fn workers_gone(children: &mut [ChildGuard], out: &Path) -> Option<String> {
+pub(crate) fn workers_gone(children: &mut [ChildGuard], out: &Path) -> Option<String> {
     let mut failed = None;
     for (i, child) in children.iter_mut().enumerate() {
         match child.0.try_wait() {
@@ -373,21 +394,9 @@ pub fn run(config_path: Option<&Path>, config: &RunConfig, workers: usize, out: 
     };
     let exe = std::env::current_exe()?;
     let launch = worker_command(config, &exe)?;
-    let (mut learner, url) = spawn_learner(&exe, &config_file, out)?;
-    let mut children: Vec<ChildGuard> = (0..workers)
-        .map(|i| {
-            let name = format!("worker-{i}");
-            let log = std::fs::File::create(out.join(format!("{name}.log")))?;
-            Command::new(&launch[0])
-                .args(&launch[1..])
-                .args(["--learner", &url, "--name", &name])
-                .stdout(Stdio::null())
-                .stderr(log)
-                .spawn()
-                .map(ChildGuard)
-                .with_context(|| format!("starting a worker: {}", launch.join(" ")))
-        })
-        .collect::<Result<_>>()?;
+    let (mut learner, url) = spawn_learner(&exe, &config_file, out, &[])?;
+    let mut children: Vec<ChildGuard> =
+        (0..workers).map(|i| spawn_worker(&launch, &url, i, out)).collect::<Result<_>>()?;
     let start = std::time::Instant::now();
     let followed = follow_progress(&url, config.train.budget, &mut children, out);
     // Asked to stop (or at its budget), the learner writes its final checkpoint and exits.

@@ -1,0 +1,72 @@
+//! One run of an experiment over an external environment: its own learner process and one worker
+//! process (the config's `[env.external] worker`), in lockstep so that the grid repeats as a grid over
+//! a built-in environment does, resumed from its checkpoint like every run (`--auto-resume`), and
+//! complete once its `summary.json` is written.
+
+use std::path::Path;
+use std::time::{Duration, Instant};
+
+use anyhow::{Result, bail};
+use indicatif::ProgressBar;
+use rewardmux_learn::experiment::PlannedRun;
+use rewardmux_learn::run_dir::{SUMMARY_FILE, has_checkpoint};
+
+use crate::experiment_cmd::{Progress, write_atomically};
+use crate::experiment_dir::CompletedRun;
+use crate::service_cmd::{spawn_learner, spawn_worker, worker_command, workers_gone};
+
+/// Trains `run` to its budget with a learner and a worker process on loopback.
+pub fn train_external_run(run: &PlannedRun, dir: &Path, bar: &ProgressBar) -> Result<()> {
+    let mut config = run.config.clone();
+    // Decided: always lockstep, so that every number of the report is a function of its seed.
+    config.train.lockstep = true;
+    std::fs::create_dir_all(dir)?;
+    let config_file = dir.join("config-in.toml");
+    std::fs::write(&config_file, toml::to_string(&config)?)?;
+    let progress_file = dir.join("progress.json");
+    let mut progress: Progress =
+        std::fs::read(&progress_file).ok().and_then(|bytes| serde_json::from_slice(&bytes).ok()).unwrap_or_default();
+    if has_checkpoint(&dir.join("checkpoints")) {
+        progress.resumes += 1;
+    }
+    let exe = std::env::current_exe()?;
+    let launch = worker_command(&config, &exe)?;
+    bar.set_message("learner and worker");
+    let start = Instant::now();
+    let (mut learner, url) = spawn_learner(&exe, &config_file, dir, &["--auto-resume"])?;
+    let mut workers = vec![spawn_worker(&launch, &url, 0, dir)?];
+    let status = loop {
+        if let Some(status) = learner.0.try_wait()? {
+            break status;
+        }
+        if let Some(why) = workers_gone(&mut workers, dir) {
+            bail!("{why}");
+        }
+        std::thread::sleep(Duration::from_millis(200));
+    };
+    // The worker stops once the learner announces the end; a moment for it to do so.
+    for _ in 0..50 {
+        if workers[0].0.try_wait()?.is_some() {
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    drop(workers);
+    progress.wall_seconds += start.elapsed().as_secs_f64();
+    write_atomically(&progress_file, &serde_json::to_vec(&progress)?)?;
+    if !status.success() {
+        bail!("the learner exited with {status} (its run folder: {})", dir.display());
+    }
+    let (done, updates) = rewardmux_learner::final_progress(dir)?;
+    if !config.train.budget.spent(done.episodes, done.env_steps) {
+        bail!("the learner stopped before its budget (run it again to continue)");
+    }
+    let summary = CompletedRun {
+        episodes: done.episodes,
+        env_steps: done.env_steps,
+        updates,
+        wall_seconds: progress.wall_seconds,
+        resumes: progress.resumes,
+    };
+    write_atomically(&dir.join(SUMMARY_FILE), &serde_json::to_vec_pretty(&summary)?)
+}
