@@ -52,6 +52,10 @@ fn two_workers_train_and_the_counters_agree() {
         // The rate limiter holds about one update per transition (within its 256-transition slack).
         assert!((s.updates as f64 - s.env_steps as f64).abs() <= 256.0 + 2.0 * 256.0 + 64.0, "{s:?}");
     });
+    // `rewardmux status` names each share by its signal (paper-cartpole's, in the selector's order).
+    let out = bin().args(["status", "--learner", &url]).output().unwrap();
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(text.contains("selection pole_angle ") && text.contains(" %, cart_position "), "{text}");
 }
 
 #[test]

@@ -33,7 +33,8 @@ pub fn train_external_run(run: &PlannedRun, dir: &Path, bar: &ProgressBar) -> Re
     let launch = worker_command(&config, &exe)?;
     bar.set_message("learner and worker");
     let start = Instant::now();
-    let (mut learner, url) = spawn_learner(&exe, &config_file, dir, &["--auto-resume"])?;
+    let loopback = std::net::SocketAddr::from(([127, 0, 0, 1], 0));
+    let (mut learner, url) = spawn_learner(&exe, &config_file, dir, loopback, &["--auto-resume"])?;
     let mut workers = vec![spawn_worker(&launch, &url, 0, dir)?];
     let status = loop {
         if let Some(status) = learner.0.try_wait()? {

@@ -23,6 +23,7 @@ mod report_cmd;
 mod report_compare;
 mod report_results;
 mod service_cmd;
+mod status_cmd;
 mod tls_cmd;
 mod train_cmd;
 
@@ -60,6 +61,9 @@ enum Command {
         /// Run folder (default: a new `runs/run-<unix seconds>`).
         #[arg(long)]
         out: Option<PathBuf>,
+        /// Address of the learner it starts (a free loopback port unless given); printed at the start.
+        #[arg(long, default_value = "127.0.0.1:0")]
+        listen: SocketAddr,
     },
     /// Serve a learner: replay, training, weights push, status (gRPC).
     Learner(LearnerFlags),
@@ -327,17 +331,17 @@ fn main() -> ExitCode {
         Command::Env { command: EnvCommand::Trace { env, state, actions, signals } } => {
             env_cmd::trace(&env, &state, &actions, signals.as_deref(), &mut stdout)
         }
-        Command::Run { config, workers, out } => {
+        Command::Run { config, workers, out, listen } => {
             let loaded = match &config {
                 Some(path) => train_cmd::load_config(path),
                 None => rewardmux_actor::RunConfig::from_toml(DEFAULT_CONFIG).map_err(Into::into),
             };
             let out = out.unwrap_or_else(|| train_cmd::fresh_run_dir("run"));
-            loaded.and_then(|c| service_cmd::run(config.as_deref(), &c, workers, &out))
+            loaded.and_then(|c| service_cmd::run(config.as_deref(), &c, workers, &out, listen))
         }
         Command::Learner(flags) => learner(flags),
         Command::Worker(args) => rewardmux_worker::run(args),
-        Command::Status { target, watch, json } => service_cmd::status(&target.target(), watch, json),
+        Command::Status { target, watch, json } => status_cmd::status(&target.target(), watch, json),
         Command::Checkpoint(target) => service_cmd::checkpoint(&target.target()),
         Command::Shutdown(target) => service_cmd::shutdown(&target.target()),
         Command::Train { config, out, quiet } => {

@@ -1,6 +1,6 @@
 //! `rewardmux learner | worker | status | checkpoint | run`: the distributed service from the shell.
 
-use std::io::{BufRead, BufReader, Write};
+use std::io::{BufRead, BufReader};
 use std::net::SocketAddr;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
@@ -102,94 +102,11 @@ pub struct Target<'a> {
     pub tls_ca: Option<&'a Path>,
 }
 
-async fn client(target: &Target<'_>) -> Result<Client> {
+pub(crate) async fn client(target: &Target<'_>) -> Result<Client> {
     let token = load_token(target.token_file, TOKEN_ENV)?;
     learner_client(target.url, token.as_deref(), target.tls_ca)
         .await
         .with_context(|| format!("connecting to {}", target.url))
-}
-
-fn print_status(out: &mut impl Write, s: &v1::LearnerStatus, json: bool) -> std::io::Result<()> {
-    if json {
-        writeln!(out, "{}", status_json(s))?;
-        return Ok(());
-    }
-    writeln!(
-        out,
-        "env steps {} | updates {} | episodes {} | moving avg {:.1} (best {:.1}, peak at episode {}) | replay {}/{}",
-        s.env_steps,
-        s.updates,
-        s.episodes,
-        s.recent_mean_return,
-        s.best_mean_return,
-        s.convergence_episode,
-        s.replay_len,
-        s.replay_capacity
-    )?;
-    writeln!(
-        out,
-        "ingest {:.0}/s | updates {:.0}/s | weights v{} | rejected {} | selection {:?}",
-        s.ingest_per_s, s.updates_per_s, s.weights_version, s.rejected_batches, s.selection_fraction
-    )?;
-    writeln!(
-        out,
-        "losses: td {:.4} actor {:.4} selector {:.4} | rate limiter: {}",
-        s.td_loss, s.actor_loss, s.selector_loss, s.rate_limiter
-    )?;
-    for w in &s.workers {
-        writeln!(
-            out,
-            "  worker {} {:<20} {} envs {} steps {} lag {}",
-            w.worker_id,
-            w.name,
-            if w.connected { "connected   " } else { "disconnected" },
-            w.num_envs,
-            w.env_steps,
-            w.policy_lag
-        )?;
-    }
-    Ok(())
-}
-
-fn status_json(s: &v1::LearnerStatus) -> serde_json::Value {
-    let finite = |x: f64| if x.is_finite() { serde_json::json!(x) } else { serde_json::Value::Null };
-    serde_json::json!({
-        "env_steps": s.env_steps, "updates": s.updates, "episodes": s.episodes,
-        "recent_mean_return": finite(s.recent_mean_return), "best_mean_return": finite(s.best_mean_return),
-        "convergence_episode": s.convergence_episode, "replay_len": s.replay_len, "replay_capacity": s.replay_capacity,
-        "ingest_per_s": s.ingest_per_s, "updates_per_s": s.updates_per_s, "rate_limiter": s.rate_limiter,
-        "selection_fraction": s.selection_fraction, "td_loss": s.td_loss, "actor_loss": s.actor_loss,
-        "selector_loss": s.selector_loss, "weights_version": s.weights_version, "rejected_batches": s.rejected_batches,
-        "workers": s.workers.iter().map(|w| serde_json::json!({
-            "worker_id": w.worker_id, "name": w.name, "connected": w.connected,
-            "last_seen_unix_ms": w.last_seen_unix_ms, "env_steps": w.env_steps, "policy_lag": w.policy_lag,
-            "num_envs": w.num_envs,
-        })).collect::<Vec<_>>(),
-    })
-}
-
-/// A reader that stopped reading (`rewardmux status --watch | head`) ends the command quietly.
-fn quiet_broken_pipe(written: std::io::Result<()>) -> Result<()> {
-    if let Err(e) = &written {
-        crate::end_if_broken_pipe(e);
-    }
-    Ok(written?)
-}
-
-/// Prints the learner's status once, or every second with `watch`.
-pub fn status(target: &Target<'_>, watch: bool, json: bool) -> Result<()> {
-    runtime()?.block_on(async move {
-        let mut client = client(target).await?;
-        if !watch {
-            let status = client.get_status(v1::StatusRequest {}).await?.into_inner();
-            return quiet_broken_pipe(print_status(&mut std::io::stdout().lock(), &status, json));
-        }
-        let mut stream = client.watch_status(v1::WatchStatusRequest { interval_ms: 1000 }).await?.into_inner();
-        while let Some(s) = stream.next().await {
-            quiet_broken_pipe(print_status(&mut std::io::stdout().lock(), &s?, json))?;
-        }
-        Ok(())
-    })
 }
 
 /// Asks the learner for a checkpoint now.
@@ -221,15 +138,16 @@ impl Drop for ChildGuard {
     }
 }
 
-/// Starts `rewardmux learner` on a free loopback port writing to `out`; returns it and its URL.
+/// Starts `rewardmux learner` on `listen` (port 0: a free one) writing to `out`; returns it and its URL.
 pub(crate) fn spawn_learner(
     exe: &Path,
     config_file: &Path,
     out: &Path,
+    listen: SocketAddr,
     extra: &[&str],
 ) -> Result<(ChildGuard, String)> {
     let mut learner = Command::new(exe)
-        .args(["learner", "--listen", "127.0.0.1:0", "--config"])
+        .args(["learner", "--listen", &listen.to_string(), "--config"])
         .arg(config_file)
         .arg("--run-dir")
         .arg(out)
@@ -379,7 +297,13 @@ fn report_counts(out: &Path, budget: Budget, seconds: f64) -> Result<()> {
 
 /// Starts a learner and `workers` workers as separate processes on loopback, shows progress, and stops
 /// at the budget or on Ctrl-C (gracefully: the learner writes its final checkpoint).
-pub fn run(config_path: Option<&Path>, config: &RunConfig, workers: usize, out: &Path) -> Result<()> {
+pub fn run(
+    config_path: Option<&Path>,
+    config: &RunConfig,
+    workers: usize,
+    out: &Path,
+    listen: SocketAddr,
+) -> Result<()> {
     if workers == 0 {
         bail!("--workers must be at least 1");
     }
@@ -394,7 +318,8 @@ pub fn run(config_path: Option<&Path>, config: &RunConfig, workers: usize, out: 
     };
     let exe = std::env::current_exe()?;
     let launch = worker_command(config, &exe)?;
-    let (mut learner, url) = spawn_learner(&exe, &config_file, out, &[])?;
+    let (mut learner, url) = spawn_learner(&exe, &config_file, out, listen, &[])?;
+    say!("learner at {url} (watch it: rewardmux status --watch --learner {url})");
     let mut children: Vec<ChildGuard> =
         (0..workers).map(|i| spawn_worker(&launch, &url, i, out)).collect::<Result<_>>()?;
     let start = std::time::Instant::now();
