@@ -359,8 +359,12 @@ fn the_python_package_is_lint_and_type_clean() {
 
 #[test]
 fn the_python_packages_own_tests_pass() {
-    // python/tests: the numpy actor against the fixture the Rust actor writes (policy outputs, ε, OU).
-    let output = python().args(["-m", "pytest", "-q", "python/tests"]).current_dir(repo()).output().unwrap();
+    // python/tests: the numpy actor against the fixture the Rust actor writes (policy outputs, ε, OU),
+    // signals files, the loop's auto-reset, observation spaces, a session against the real learner.
+    let mut pytest = python();
+    pytest.args(["-m", "pytest", "-q", "python/tests"]).current_dir(repo());
+    // The session test starts the learner this test suite built.
+    let output = pytest.env("REWARDMUX_BIN", env!("CARGO_BIN_EXE_rewardmux")).output().unwrap();
     let out = text(&output);
     assert!(output.status.success() && out.contains(" passed"), "{out}");
 }
