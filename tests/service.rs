@@ -446,6 +446,31 @@ fn a_lockstep_run_is_the_trainers_run_and_repeats_bit_for_bit() {
 }
 
 #[test]
+fn status_without_a_learner_and_config_check_say_what_they_see() {
+    let out = bin().args(["status", "--learner", "http://127.0.0.1:9"]).output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        !out.status.success()
+            && err.contains("no learner answers at http://127.0.0.1:9")
+            && err.contains("rewardmux run"),
+        "{err}"
+    );
+    // The config a run would use, every default written out, with the command line's changes.
+    let out = bin()
+        .args(["config", "check", "--seed", "9", "--set", "strategy.kind=sum", "--set", "train.num_envs=3"])
+        .output()
+        .unwrap();
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        text.contains("seed = 9") && text.contains("num_envs = 3") && text.contains("kind = \"sum\"\nscale = 1.0"),
+        "{text}"
+    );
+    let out = bin().args(["config", "check", "--set", "agent.learning_rate=0.1"]).output().unwrap();
+    assert!(!out.status.success() && String::from_utf8_lossy(&out.stderr).contains("unknown field `learning_rate`"));
+}
+
+#[test]
 fn a_worker_serves_its_own_status_and_health() {
     let dir = tempfile::tempdir().unwrap();
     let (_learner, url) = learner(dir.path(), &[]);

@@ -14,6 +14,7 @@ macro_rules! say {
 
 mod bench_cmd;
 mod bench_learn;
+mod config_cmd;
 mod env_cmd;
 mod experiment_cmd;
 mod experiment_dir;
@@ -64,6 +65,8 @@ enum Command {
         /// Address of the learner it starts (a free loopback port unless given); printed at the start.
         #[arg(long, default_value = "127.0.0.1:0")]
         listen: SocketAddr,
+        #[command(flatten)]
+        overrides: config_cmd::Overrides,
     },
     /// Serve a learner: replay, training, weights push, status (gRPC).
     Learner(LearnerFlags),
@@ -95,6 +98,13 @@ enum Command {
         /// No progress bar.
         #[arg(long)]
         quiet: bool,
+        #[command(flatten)]
+        overrides: config_cmd::Overrides,
+    },
+    /// Run configs: check one and print it as a run would use it, every default written out.
+    Config {
+        #[command(subcommand)]
+        command: ConfigCommand,
     },
     /// Run an experiment grid (environment × strategy × seed), resuming what an earlier invocation left.
     Experiment {
@@ -131,17 +141,31 @@ enum Command {
     },
 }
 
+/// `rewardmux config`'s commands.
+#[derive(Subcommand)]
+enum ConfigCommand {
+    /// Parse, check and print a run config (default: the one `rewardmux run` uses without --config).
+    Check {
+        /// The run config (TOML).
+        file: Option<PathBuf>,
+        #[command(flatten)]
+        overrides: config_cmd::Overrides,
+    },
+}
+
 /// The flags of `rewardmux learner`.
 #[derive(clap::Args)]
 struct LearnerFlags {
     /// Run config (TOML).
     #[arg(long)]
     config: PathBuf,
+    #[command(flatten)]
+    overrides: config_cmd::Overrides,
     /// Address to listen on (port 0 picks a free port; the first stdout line names it).
     #[arg(long, default_value_t = SocketAddr::from(([127, 0, 0, 1], learner::DEFAULT_PORT)))]
     listen: SocketAddr,
-    /// Run folder for metrics and checkpoints (a fresh run).
-    #[arg(long, default_value = "runs/learner", conflicts_with = "resume")]
+    /// Run folder for metrics and checkpoints (a fresh run); `--out`, as for run, train and experiment.
+    #[arg(long, visible_alias = "out", default_value = "runs/learner", conflicts_with = "resume")]
     run_dir: PathBuf,
     /// Continue the run in this folder from its latest checkpoint.
     #[arg(long)]
@@ -293,7 +317,7 @@ fn end_if_broken_pipe(e: &std::io::Error) {
 
 /// `rewardmux learner`: reads the config, resolves `--resume`/`--auto-resume`, serves.
 fn learner(flags: LearnerFlags) -> anyhow::Result<()> {
-    let config = train_cmd::load_config(&flags.config)?;
+    let config = config_cmd::load(Some(&flags.config), &flags.overrides)?;
     let (run_dir, resume) = match flags.resume {
         Some(dir) => (dir, true),
         None => {
@@ -318,9 +342,6 @@ fn learner(flags: LearnerFlags) -> anyhow::Result<()> {
     service_cmd::learner(config, args)
 }
 
-/// `rewardmux run`'s config when none is given.
-const DEFAULT_CONFIG: &str = include_str!("../../../configs/default.toml");
-
 fn main() -> ExitCode {
     let cli = Cli::parse();
     rewardmux_worker::init_logging();
@@ -331,22 +352,21 @@ fn main() -> ExitCode {
         Command::Env { command: EnvCommand::Trace { env, state, actions, signals } } => {
             env_cmd::trace(&env, &state, &actions, signals.as_deref(), &mut stdout)
         }
-        Command::Run { config, workers, out, listen } => {
-            let loaded = match &config {
-                Some(path) => train_cmd::load_config(path),
-                None => rewardmux_actor::RunConfig::from_toml(DEFAULT_CONFIG).map_err(Into::into),
-            };
+        Command::Run { config, workers, out, listen, overrides } => {
             let out = out.unwrap_or_else(|| train_cmd::fresh_run_dir("run"));
-            loaded.and_then(|c| service_cmd::run(config.as_deref(), &c, workers, &out, listen))
+            config_cmd::load(config.as_deref(), &overrides).and_then(|c| service_cmd::run(&c, workers, &out, listen))
+        }
+        Command::Config { command: ConfigCommand::Check { file, overrides } } => {
+            config_cmd::check(file.as_deref(), &overrides)
         }
         Command::Learner(flags) => learner(flags),
         Command::Worker(args) => rewardmux_worker::run(args),
         Command::Status { target, watch, json } => status_cmd::status(&target.target(), watch, json),
         Command::Checkpoint(target) => service_cmd::checkpoint(&target.target()),
         Command::Shutdown(target) => service_cmd::shutdown(&target.target()),
-        Command::Train { config, out, quiet } => {
+        Command::Train { config, out, quiet, overrides } => {
             let out = out.unwrap_or_else(|| train_cmd::fresh_run_dir("train"));
-            train_cmd::load_config(&config).and_then(|c| train_cmd::train(c, &out, quiet))
+            config_cmd::load(Some(&config), &overrides).and_then(|c| train_cmd::train(c, &out, quiet))
         }
         Command::Experiment { config, plan: true, .. } => experiment_cmd::plan(&config),
         Command::Experiment { config, out, parallel, only, .. } => {

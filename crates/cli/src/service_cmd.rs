@@ -104,9 +104,13 @@ pub struct Target<'a> {
 
 pub(crate) async fn client(target: &Target<'_>) -> Result<Client> {
     let token = load_token(target.token_file, TOKEN_ENV)?;
-    learner_client(target.url, token.as_deref(), target.tls_ca)
-        .await
-        .with_context(|| format!("connecting to {}", target.url))
+    learner_client(target.url, token.as_deref(), target.tls_ca).await.with_context(|| {
+        format!(
+            "no learner answers at {} (start one with `rewardmux run` or `rewardmux learner`, or give its \
+                 address with --learner URL)",
+            target.url
+        )
+    })
 }
 
 /// Asks the learner for a checkpoint now.
@@ -297,25 +301,14 @@ fn report_counts(out: &Path, budget: Budget, seconds: f64) -> Result<()> {
 
 /// Starts a learner and `workers` workers as separate processes on loopback, shows progress, and stops
 /// at the budget or on Ctrl-C (gracefully: the learner writes its final checkpoint).
-pub fn run(
-    config_path: Option<&Path>,
-    config: &RunConfig,
-    workers: usize,
-    out: &Path,
-    listen: SocketAddr,
-) -> Result<()> {
+pub fn run(config: &RunConfig, workers: usize, out: &Path, listen: SocketAddr) -> Result<()> {
     if workers == 0 {
         bail!("--workers must be at least 1");
     }
     crate::train_cmd::ensure_new_run_dir(out)?;
-    let config_file = match config_path {
-        Some(p) => p.to_owned(),
-        None => {
-            let p = out.join("run-config.toml");
-            std::fs::write(&p, toml::to_string(config)?)?;
-            p
-        }
-    };
+    // The config as resolved (file, --set, --seed), for the learner process to read.
+    let config_file = out.join("run-config.toml");
+    std::fs::write(&config_file, toml::to_string(config)?)?;
     let exe = std::env::current_exe()?;
     let launch = worker_command(config, &exe)?;
     let (mut learner, url) = spawn_learner(&exe, &config_file, out, listen, &[])?;

@@ -7,13 +7,10 @@ use indicatif::{ProgressBar, ProgressStyle};
 use rewardmux_actor::RunConfig;
 use rewardmux_learn::Trainer;
 use rewardmux_learn::run_dir::has_checkpoint;
-use rewardmux_learn::strategy::StrategyConfig;
 
 /// Reads and validates a run config file, its strategy written out in full.
 pub fn load_config(path: &Path) -> Result<RunConfig> {
-    let text = std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
-    let config = RunConfig::from_toml(&text).and_then(StrategyConfig::normalize);
-    config.with_context(|| format!("in {}", path.display()))
+    crate::config_cmd::load(Some(path), &Default::default())
 }
 
 /// `runs/<kind>-<unix seconds>`: a folder name that a second run does not collide with.

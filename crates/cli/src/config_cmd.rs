@@ -1,0 +1,99 @@
+//! Reading a run config the way every command does: the file (or the embedded default), then `--set
+//! KEY=VALUE` and `--seed` over it, then the checks of acting and of the strategy; and `rewardmux
+//! config check`, which prints the result with every default written out.
+
+use std::path::Path;
+
+use anyhow::{Context, Result, bail};
+use rewardmux_actor::RunConfig;
+use rewardmux_learn::strategy::StrategyConfig;
+
+/// `rewardmux run`'s and `config check`'s config when none is given.
+const DEFAULT_CONFIG: &str = include_str!("../../../configs/default.toml");
+
+/// Changes to a run config from the command line.
+#[derive(Debug, Clone, Default, clap::Args)]
+pub struct Overrides {
+    /// The run's seed (`train.seed`).
+    #[arg(long)]
+    pub seed: Option<u64>,
+    /// Set one setting, by its dotted name: `--set agent.lr=0.0005 --set strategy.kind=\"sum\"`
+    /// (a TOML value; a bare word is taken as a string).
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    pub set: Vec<String>,
+}
+
+/// The run config at `path` (the embedded default without one) with `overrides` applied, checked, its
+/// strategy written out in full.
+pub fn load(path: Option<&Path>, overrides: &Overrides) -> Result<RunConfig> {
+    let (text, origin) = match path {
+        Some(path) => {
+            let text = std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+            (text, path.display().to_string())
+        }
+        None => (DEFAULT_CONFIG.to_owned(), "the default config".to_owned()),
+    };
+    let mut table: toml::Table = toml::from_str(&text).with_context(|| format!("in {origin}"))?;
+    for assignment in &overrides.set {
+        set(&mut table, assignment)?;
+    }
+    if let Some(seed) = overrides.seed {
+        set(&mut table, &format!("train.seed={seed}"))?;
+    }
+    let config = RunConfig::from_toml(&table.to_string()).and_then(StrategyConfig::normalize);
+    config.with_context(|| format!("in {origin}{}", if overrides.set.is_empty() { "" } else { " with --set" }))
+}
+
+/// Applies one `KEY=VALUE` to `table`, making the tables a dotted key passes through.
+fn set(table: &mut toml::Table, assignment: &str) -> Result<()> {
+    let Some((key, value)) = assignment.split_once('=') else {
+        bail!("--set {assignment:?}: write KEY=VALUE, e.g. --set agent.lr=0.0005");
+    };
+    let value: toml::Value = match toml::from_str::<toml::Table>(&format!("v = {value}")) {
+        Ok(mut parsed) => parsed.remove("v").expect("the key just written"),
+        Err(_) => toml::Value::String(value.to_owned()),
+    };
+    let path: Vec<&str> = key.trim().split('.').collect();
+    let (last, parents) = path.split_last().expect("split gives at least one part");
+    let mut at = table;
+    for part in parents {
+        let entry = at.entry((*part).to_owned()).or_insert_with(|| toml::Value::Table(toml::Table::new()));
+        let toml::Value::Table(inner) = entry else { bail!("--set {key}: {part} is not a table") };
+        at = inner;
+    }
+    // Another kind (of strategy, of agent) starts from its own defaults: the old kind's keys go.
+    if *last == "kind" && at.get("kind") != Some(&value) {
+        at.clear();
+    }
+    at.insert((*last).to_owned(), value);
+    Ok(())
+}
+
+/// `rewardmux config check [FILE]`: the config as a run would use it, every default written out.
+pub fn check(path: Option<&Path>, overrides: &Overrides) -> Result<()> {
+    let config = load(path, overrides)?;
+    print!("{}", toml::to_string(&config)?);
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn overrides_set_dotted_keys_and_the_seed_over_the_file() {
+        let overrides = Overrides {
+            seed: Some(7),
+            set: vec!["agent.lr=0.0005".into(), "strategy.kind=sum".into(), "train.budget.episodes=12".into()],
+        };
+        let config = load(None, &overrides).unwrap();
+        assert_eq!((config.train.seed, config.strategy.kind()), (7, "sum"));
+        assert_eq!(config.train.budget, rewardmux_actor::config::Budget::Episodes(12));
+        let text = toml::to_string(&config).unwrap();
+        assert!(text.contains("lr = 0.0005"), "{text}");
+        let error = load(None, &Overrides { set: vec!["agent.lr".into()], ..Default::default() }).unwrap_err();
+        assert!(format!("{error:#}").contains("write KEY=VALUE"), "{error:#}");
+        let error = load(None, &Overrides { set: vec!["agent.lrr=1".into()], ..Default::default() }).unwrap_err();
+        assert!(format!("{error:#}").contains("unknown field `lrr`"), "{error:#}");
+    }
+}
