@@ -443,6 +443,19 @@ fn a_lockstep_run_is_the_trainers_run_and_repeats_bit_for_bit() {
     assert_eq!(without_labels(read(&runs[0], "episodes.csv")), trained, "the distributed run is the trainer's");
     assert_eq!(read(&runs[0], "updates.jsonl"), read(&train_dir, "updates.jsonl"));
     assert_eq!(read(&runs[1], "episodes.csv"), read(&runs[0], "episodes.csv"), "and repeats bit for bit");
+    // The same policy: `rewardmux eval` plays the same greedy episodes from either run's checkpoint.
+    let eval = |dir: &std::path::Path| {
+        let out = bin().args(["eval", "--episodes", "3"]).arg(dir).output().unwrap();
+        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+        let text = String::from_utf8(out.stdout).unwrap();
+        text.split(" (policy from").next().unwrap().to_owned()
+    };
+    let evaluated = eval(&train_dir);
+    assert!(
+        evaluated.contains("episode 3: return") && evaluated.contains("mean return over 3 greedy episodes"),
+        "{evaluated}"
+    );
+    assert_eq!(eval(&runs[0]), evaluated);
 }
 
 #[test]

@@ -16,6 +16,7 @@ mod bench_cmd;
 mod bench_learn;
 mod config_cmd;
 mod env_cmd;
+mod eval_cmd;
 mod experiment_cmd;
 mod experiment_dir;
 mod experiment_external;
@@ -123,6 +124,14 @@ enum Command {
         /// Run only the run of this index of the plan, and write no report (one pod of an Indexed Job).
         #[arg(long)]
         only: Option<usize>,
+    },
+    /// Play a run's greedy policy (its latest checkpoint, else its trained networks) and print the returns.
+    Eval {
+        /// The run folder (of train, run, learner or an experiment's run).
+        dir: PathBuf,
+        /// Episodes to play.
+        #[arg(long, default_value_t = 10)]
+        episodes: u64,
     },
     /// Write an experiment folder's report and figures from its saved runs (no training).
     Report {
@@ -356,6 +365,7 @@ fn main() -> ExitCode {
             let out = out.unwrap_or_else(|| train_cmd::fresh_run_dir("run"));
             config_cmd::load(config.as_deref(), &overrides).and_then(|c| service_cmd::run(&c, workers, &out, listen))
         }
+        Command::Eval { dir, episodes } => eval_cmd::eval(&dir, episodes),
         Command::Config { command: ConfigCommand::Check { file, overrides } } => {
             config_cmd::check(file.as_deref(), &overrides)
         }

@@ -1,0 +1,46 @@
+//! `rewardmux eval RUN_DIR`: the greedy policy of a run (its latest checkpoint, else its trained
+//! networks) played for a number of episodes, without exploration, on the environment copy the run's
+//! own evaluations use (seed + 2³²).
+
+use std::path::Path;
+
+use anyhow::{Result, bail};
+use rewardmux_learn::Trainer;
+use rewardmux_learn::evaluation::greedy_episodes;
+use rewardmux_learn::run_dir::{CHECKPOINTS_DIR, CONFIG_FILE, NETWORKS_FILE, has_checkpoint, open_checkpoint};
+
+/// Prints each episode's return and length, then their mean.
+pub fn eval(dir: &Path, episodes: u64) -> Result<()> {
+    if episodes == 0 {
+        bail!("--episodes must be at least 1");
+    }
+    let config = crate::train_cmd::load_config(&dir.join(CONFIG_FILE))?;
+    if config.env.external.is_some() {
+        bail!("{} is an external environment: rewardmux cannot step it (its Python worker does)", config.env.id);
+    }
+    let mut trainer = Trainer::new(config.clone())?;
+    let checkpoints = dir.join(CHECKPOINTS_DIR);
+    let source = if has_checkpoint(&checkpoints) {
+        // The agent file of any checkpoint (trainer's or learner's) holds the online networks by name.
+        let (folder, note) = open_checkpoint(&checkpoints)?;
+        if let Some(note) = note {
+            eprintln!("{note}");
+        }
+        trainer.load_networks(&folder.join("agent.safetensors"))?;
+        folder
+    } else if dir.join(NETWORKS_FILE).exists() {
+        trainer.load_networks(&dir.join(NETWORKS_FILE))?;
+        dir.join(NETWORKS_FILE)
+    } else {
+        bail!("{} holds no checkpoint and no {NETWORKS_FILE}: nothing to evaluate", dir.display());
+    };
+    let mut params = Vec::new();
+    trainer.agent().policy_weights(&mut params);
+    let played = greedy_episodes(&config, trainer.agent().policy_shape(), &params, episodes)?;
+    for (k, (env_return, length)) in played.iter().enumerate() {
+        say!("episode {}: return {env_return:.2} in {length} steps", k + 1);
+    }
+    let mean = played.iter().map(|(r, _)| r).sum::<f64>() / played.len() as f64;
+    say!("mean return over {episodes} greedy episodes: {mean:.2} (policy from {})", source.display());
+    Ok(())
+}
