@@ -274,6 +274,7 @@ impl RunConfig {
             }
         }
         let shape = self.environment_shape()?;
+        self.signals.check_for(&self.env.id)?;
         let discrete = matches!(shape.action_space, rewardmux_envs::Space::Discrete { .. });
         match (&self.agent, discrete) {
             (AgentConfig::Dqn(_), false) => {

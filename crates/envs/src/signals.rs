@@ -108,6 +108,20 @@ pub const PRESETS: &[Preset] = &[
 ];
 
 impl SignalsConfig {
+    /// Refuses a preset made for another environment: its feature names may exist there too (CartPole
+    /// and Pendulum both have `pole_angle`) but mean other things.
+    pub fn check_for(&self, env_id: &str) -> Result<(), EnvError> {
+        let SignalsConfig::Preset(name) = self else { return Ok(()) };
+        match PRESETS.iter().find(|p| p.name == name) {
+            Some(preset) if preset.env_id != env_id => Err(EnvError::BadSignal(format!(
+                "the preset {name:?} is made for {}, not {env_id}: write [[signals]] tables for {env_id} \
+                 (`rewardmux env list` shows its feature names)",
+                preset.env_id
+            ))),
+            _ => Ok(()),
+        }
+    }
+
     /// The signal definitions, with a preset resolved.
     pub fn definitions(&self) -> Result<Vec<SignalDef>, EnvError> {
         match self {

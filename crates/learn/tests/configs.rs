@@ -40,6 +40,8 @@ fn inconsistent_configs_are_rejected_with_reasons() {
             .contains("1 weights for 2 signals")
     );
     assert!(err(base("dqn", "Nope-v0", "")).contains("unknown environment"));
+    let borrowed = err(base("dqn", "CartPole-v1", "").replace("paper-cartpole", "paper-pendulum"));
+    assert!(borrowed.contains("\"paper-pendulum\" is made for Pendulum-v1, not CartPole-v1"), "{borrowed}");
     assert!(err(base("dqn", "CartPole-v1", "target_tau = 0.01\ntarget_period = 100")).contains("exclude each other"));
     assert!(err(base("dqn", "CartPole-v1", "target_period = 0")).contains("target_period must be at least 1"));
     assert!(err(base("dqn", "CartPole-v1", "target_tau = 2.0")).contains("outside (0, 1]"));
