@@ -177,11 +177,11 @@ pub struct EnvironmentShape {
 /// Errors in a run configuration.
 #[derive(Debug, thiserror::Error)]
 pub enum ConfigError {
-    /// The TOML text does not parse or has unknown fields.
-    #[error("config: {0}")]
+    /// The TOML text does not parse or has unknown fields (transparent: the error chain would say it twice).
+    #[error(transparent)]
     Parse(#[from] toml::de::Error),
     /// The environment or a signal it names cannot be made.
-    #[error("config: {0}")]
+    #[error(transparent)]
     Env(#[from] EnvError),
     /// The values do not fit together.
     #[error("config: {0}")]

@@ -141,6 +141,43 @@ impl SignalsConfig {
     }
 }
 
+/// The functions an expression may call: exmex's unary operators with a name.
+fn functions() -> Vec<&'static str> {
+    use exmex::MakeOperators;
+    let mut names: Vec<&'static str> = exmex::FloatOpsFactory::<f64>::make()
+        .iter()
+        .filter(|op| op.has_unary() && op.repr().chars().all(|c| c.is_ascii_alphanumeric()))
+        .map(|op| op.repr())
+        .collect();
+    names.sort_unstable();
+    names.dedup();
+    names
+}
+
+/// The first name called as a function, `name(`, that is not one of [`functions`] (exmex's own
+/// message for it is about parentheses).
+fn unknown_function(expr: &str) -> Option<String> {
+    let known = functions();
+    let bytes = expr.as_bytes();
+    let mut at = 0;
+    while at < bytes.len() {
+        if bytes[at].is_ascii_alphabetic() || bytes[at] == b'_' {
+            let start = at;
+            while at < bytes.len() && (bytes[at].is_ascii_alphanumeric() || bytes[at] == b'_') {
+                at += 1;
+            }
+            let name = &expr[start..at];
+            let next = expr[at..].trim_start().as_bytes().first();
+            if next == Some(&b'(') && !known.contains(&name) {
+                return Some(name.to_owned());
+            }
+        } else {
+            at += 1;
+        }
+    }
+    None
+}
+
 /// Most features an environment may have (the stack buffer of one evaluation).
 const MAX_FEATURES: usize = 16;
 
@@ -172,6 +209,14 @@ impl SignalSet {
         for def in defs {
             if signals.iter().any(|s: &CompiledSignal| s.name == def.name) {
                 return Err(EnvError::BadSignal(format!("signal {:?} is defined twice", def.name)));
+            }
+            if let Some(unknown) = unknown_function(&def.expr) {
+                return Err(EnvError::BadSignal(format!(
+                    "signal {:?}: unknown function {unknown:?} in {:?} (the functions: {})",
+                    def.name,
+                    def.expr,
+                    functions().join(", ")
+                )));
             }
             let expr = exmex::parse::<f64>(&def.expr).map_err(|e| {
                 EnvError::BadSignal(format!(
@@ -330,6 +375,16 @@ mod tests {
     fn unknown_feature_names_signal_and_position() {
         let err = compile("CartPole-v1", &["-abs(pole_angel)"]).unwrap_err().to_string();
         assert!(err.contains("\"s0\"") && err.contains("pole_angel") && err.contains("position 5"), "{err}");
+    }
+
+    #[test]
+    fn an_unknown_function_is_named_with_the_known_ones() {
+        let err = compile("CartPole-v1", &["-fabs (pole_angle) + abs(cart_position)"]).unwrap_err().to_string();
+        assert!(
+            err.contains("unknown function \"fabs\"") && err.contains("abs, acos") && err.contains("tanh"),
+            "{err}"
+        );
+        assert!(compile("CartPole-v1", &["-abs(pole_angle) * cos(cart_position)"]).is_ok(), "known ones pass");
     }
 
     #[test]
