@@ -71,7 +71,9 @@ fn run_trains_to_its_budget_and_its_output_agrees_with_the_run_folder() {
         bin().args(["run", "--workers", "2", "--config"]).arg(&config).arg("--out").arg(&out).output().unwrap();
     let stdout = String::from_utf8(output.stdout).unwrap();
     assert!(output.status.success(), "{stdout}{}", String::from_utf8_lossy(&output.stderr));
-    let said: u64 = stdout.split(" episodes,").next().unwrap().trim().parse().unwrap();
+    assert!(stdout.starts_with("learner at http://127.0.0.1:"), "the learner's address comes first: {stdout}");
+    let counts = stdout.lines().find(|l| l.contains(" episodes, ")).expect("a line of counts");
+    let said: u64 = counts.split(" episodes,").next().unwrap().trim().parse().unwrap();
     let rows = std::fs::read_to_string(out.join("episodes.csv")).unwrap();
     let header = rows.lines().next().unwrap();
     assert!(header.starts_with(rewardmux_learn::run_dir::EPISODE_COLUMNS), "{header}");
