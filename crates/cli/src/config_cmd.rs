@@ -33,14 +33,20 @@ pub fn load(path: Option<&Path>, overrides: &Overrides) -> Result<RunConfig> {
         }
         None => (DEFAULT_CONFIG.to_owned(), "the default config".to_owned()),
     };
-    let mut table: toml::Table = toml::from_str(&text).with_context(|| format!("in {origin}"))?;
-    for assignment in &overrides.set {
-        set(&mut table, assignment)?;
-    }
-    if let Some(seed) = overrides.seed {
-        set(&mut table, &format!("train.seed={seed}"))?;
-    }
-    let config = RunConfig::from_toml(&table.to_string()).and_then(StrategyConfig::normalize);
+    // Without overrides the file is parsed as written, so that an error points into it.
+    let text = if overrides.set.is_empty() && overrides.seed.is_none() {
+        text
+    } else {
+        let mut table: toml::Table = toml::from_str(&text).with_context(|| format!("in {origin}"))?;
+        for assignment in &overrides.set {
+            set(&mut table, assignment)?;
+        }
+        if let Some(seed) = overrides.seed {
+            set(&mut table, &format!("train.seed={seed}"))?;
+        }
+        table.to_string()
+    };
+    let config = RunConfig::from_toml(&text).and_then(StrategyConfig::normalize);
     config.with_context(|| format!("in {origin}{}", if overrides.set.is_empty() { "" } else { " with --set" }))
 }
 

@@ -43,6 +43,10 @@ pub fn load_signals(env_id: &str, arg: Option<&str>) -> Result<SignalSet> {
             let text = std::fs::read_to_string(arg).with_context(|| format!("reading {arg}"))?;
             toml::from_str::<SignalsFile>(&text).with_context(|| format!("parsing {arg}"))?.signals
         }
+        // A path that is not there is a missing file, not an unknown preset.
+        Some(missing) if missing.contains('/') || missing.ends_with(".toml") => {
+            anyhow::bail!("--signals {missing}: no such file (or give a preset name: rewardmux env list)")
+        }
         Some(preset) => SignalsConfig::Preset(preset.to_owned()),
     };
     Ok(SignalSet::compile(env_id, &config.definitions()?)?)

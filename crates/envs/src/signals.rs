@@ -24,12 +24,36 @@ pub struct SignalDef {
 
 /// A run's signals: a preset name or a list of definitions.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(untagged)]
+#[serde(untagged, try_from = "toml::Value")]
 pub enum SignalsConfig {
     /// One of [`PRESETS`].
     Preset(String),
     /// User-defined signals.
     Custom(Vec<SignalDef>),
+}
+
+/// Parsed by hand rather than as serde's untagged enum, whose only message is "data did not match any
+/// variant": a bad `[[signals]]` table is named with what is wrong with it.
+impl TryFrom<toml::Value> for SignalsConfig {
+    type Error = String;
+
+    fn try_from(value: toml::Value) -> Result<Self, String> {
+        match value {
+            toml::Value::String(name) => Ok(SignalsConfig::Preset(name)),
+            toml::Value::Array(tables) => tables
+                .into_iter()
+                .enumerate()
+                .map(|(i, table)| {
+                    table.try_into().map_err(|e: toml::de::Error| format!("signal {}: {}", i + 1, e.message()))
+                })
+                .collect::<Result<_, _>>()
+                .map(SignalsConfig::Custom),
+            other => Err(format!(
+                "signals is a preset name (\"paper-cartpole\") or [[signals]] tables with name and expr, not {}",
+                other.type_str()
+            )),
+        }
+    }
 }
 
 impl Default for SignalsConfig {

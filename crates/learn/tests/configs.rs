@@ -55,6 +55,11 @@ fn inconsistent_configs_are_rejected_with_reasons() {
         err(base("dqn", "CartPole-v1", "[strategy]\nkind = \"asr\"\ninterval = 0"))
             .contains("interval must be at least 1")
     );
+    let extra = err(base("dqn", "CartPole-v1", "").replace(
+        "signals = \"paper-cartpole\"",
+        "signals = [{ name = \"a\", expr = \"-abs(pole_angle)\", weight = 2 }]",
+    ));
+    assert!(extra.contains("signal 1: unknown field `weight`, expected `name` or `expr`"), "{extra}");
     let unknown = err(base("dqn", "CartPole-v1", "[strategy]\nkind = \"best\""));
     assert!(unknown.contains("unknown strategy \"best\"") && unknown.contains("none, sum, select, asr"), "{unknown}");
 }
