@@ -632,7 +632,7 @@ fn auto_resume_starts_fresh_then_continues_after_a_kill() {
         std::fs::read_to_string(dir.path().join("checkpoints/latest")).unwrap().trim().parse::<u64>().unwrap()
     });
     // The same command again: it continues from the checkpoint instead of refusing the folder.
-    let (_learner, url) = learner(dir.path(), &["--auto-resume"]);
+    let (mut resumed, url) = learner(dir.path(), &["--auto-resume"]);
     let s = runtime().block_on(status(&url));
     assert!(s.updates >= checkpointed && checkpointed > 0, "{} < {checkpointed}", s.updates);
     // Checkpoints every 200 updates; only the newest three (the default) stay on disk.
@@ -641,7 +641,10 @@ fn auto_resume_starts_fresh_then_continues_after_a_kill() {
     runtime().block_on(wait_for(&url, Duration::from_secs(60), "five more checkpoints", |s| {
         s.updates > checkpointed + 1000
     }));
-    // Finished checkpoints only: a temporary `.NNN.tmp` folder may be in the middle of being written.
+    // Counted once the learner has stopped (its final checkpoint written and pruned): while it runs, a
+    // new checkpoint stands beside the three for a moment before the oldest goes.
+    assert!(bin().args(["shutdown", "--learner", &url]).output().unwrap().status.success());
+    assert!(resumed.0.wait().unwrap().success());
     let finished = std::fs::read_dir(&checkpoints)
         .unwrap()
         .map(|e| e.unwrap())
