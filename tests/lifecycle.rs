@@ -1,6 +1,7 @@
 //! How a run ends, with real processes on loopback: `rewardmux run` to its budget, the budget reached
 //! → final checkpoint → finished weights → workers exit by themselves, a graceful SIGTERM, the
-//! Checkpoint and Shutdown RPCs, and `rewardmux status` into a closed pipe.
+//! Checkpoint and Shutdown RPCs, `rewardmux status` into a closed pipe, and `train` and `run` stopped by
+//! Ctrl-C and continued with `--resume`.
 
 mod support;
 
@@ -207,4 +208,53 @@ fn ddpg_with_continuous_actions_trains_over_grpc() {
     let rows = std::fs::read_to_string(dir.path().join("run/episodes.csv")).unwrap();
     let first = rows.lines().nth(1).unwrap();
     assert_eq!(first.split(',').nth(4), Some("200"), "{first}");
+}
+
+/// The episode numbers of a run folder's `episodes.csv`, in file order.
+fn episode_numbers(run_dir: &Path) -> Vec<u64> {
+    let text = std::fs::read_to_string(run_dir.join("episodes.csv")).unwrap();
+    text.lines().skip(1).map(|row| row.split(',').next().unwrap().parse().unwrap()).collect()
+}
+
+/// Starts `command` (train or run) on an endless budget, interrupts it with SIGINT once `episodes.csv`
+/// has rows, checks that it says how to continue, and continues it with `--resume` for `more` episodes.
+fn interrupt_and_resume(command: &str, more: u64) {
+    let dir = tempfile::tempdir().unwrap();
+    let (config, out) = (config(dir.path(), "{ episodes = 100000000 }"), dir.path().join("run"));
+    let mut cmd = bin();
+    cmd.args([command, "--config"]).arg(&config).arg("--out").arg(&out);
+    let mut child = Proc(cmd.stdout(Stdio::null()).stderr(Stdio::piped()).spawn().unwrap());
+    let start = Instant::now();
+    while std::fs::read_to_string(out.join("episodes.csv")).map_or(0, |t| t.lines().count()) < 10 {
+        assert!(start.elapsed() < Duration::from_secs(60), "{command}: no episodes");
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    assert!(Command::new("kill").args(["-INT", &child.0.id().to_string()]).status().unwrap().success());
+    let status = exits_within(&mut child, Duration::from_secs(30), command);
+    let mut stderr = String::new();
+    std::io::Read::read_to_string(&mut child.0.stderr.take().unwrap(), &mut stderr).unwrap();
+    assert!(!status.success(), "an interrupted run is not a finished one");
+    let hint = format!("continue with: rewardmux {command} --resume {}", out.display());
+    assert!(stderr.contains(&hint), "{stderr}");
+    let before = std::fs::read_to_string(out.join("episodes.csv")).unwrap();
+    let target = episode_numbers(&out).len() as u64 + more;
+    let budget = format!("train.budget={{ episodes = {target} }}");
+    let output = bin().args([command, "--resume"]).arg(&out).args(["--set", &budget]).output().unwrap();
+    assert!(output.status.success(), "{}", String::from_utf8_lossy(&output.stderr));
+    let after = std::fs::read_to_string(out.join("episodes.csv")).unwrap();
+    assert!(after.starts_with(&before), "the rows before the stop are kept as they were");
+    let numbers = episode_numbers(&out);
+    assert!(numbers.len() as u64 >= target, "{} episodes", numbers.len());
+    assert_eq!(numbers, (1..=numbers.len() as u64).collect::<Vec<_>>(), "every episode once, in order");
+    assert!(out.join("summary.json").exists(), "complete: {}", String::from_utf8_lossy(&output.stdout));
+}
+
+#[test]
+fn train_stopped_by_ctrl_c_continues_with_resume() {
+    interrupt_and_resume("train", 30);
+}
+
+#[test]
+fn run_stopped_by_ctrl_c_continues_with_resume() {
+    interrupt_and_resume("run", 30);
 }

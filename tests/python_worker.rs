@@ -293,7 +293,10 @@ fn killing_the_python_worker_leaves_the_learner_training_with_a_rust_worker() {
 #[test]
 fn the_library_call_trains_a_users_own_environment_factory() {
     let dir = tempfile::tempdir().unwrap();
-    let (learner, url) = learner(dir.path(), &format!("{CARTPOLE}budget = {{ episodes = 30 }}\n"));
+    // The run names the wrapper's id as an alias: a worker under another id is refused.
+    let config =
+        format!("{CARTPOLE}budget = {{ episodes = 30 }}\n").replace("[agent]", "aliases = [\"mine\"]\n[agent]");
+    let (learner, url) = learner(dir.path(), &config);
     // The user's own environment object: a wrapper around Gymnasium's CartPole that the worker cannot
     // make from an id, with signals as plain Python functions.
     let script = format!(
@@ -315,7 +318,9 @@ fn the_library_call_trains_a_users_own_environment_factory() {
 #[test]
 fn a_raising_signal_or_a_diverging_environment_drops_transitions_and_never_kills_the_worker() {
     let dir = tempfile::tempdir().unwrap();
-    let (learner, url) = learner(dir.path(), &format!("{CARTPOLE}budget = {{ episodes = 30 }}\n"));
+    let config =
+        format!("{CARTPOLE}budget = {{ episodes = 30 }}\n").replace("[agent]", "aliases = [\"diverging\"]\n[agent]");
+    let (learner, url) = learner(dir.path(), &config);
     // Every 40th step the environment returns an absurd observation (a simulator blowing up) and a NaN
     // reward; the cart-position signal raises on a positive position. Before, the first was sent,
     // refused with INVALID_ARGUMENT and the worker exited; the second killed it.

@@ -10,6 +10,7 @@ use serde::{Deserialize, Serialize};
 use rewardmux_envs::{Env, EnvConfig, EnvError, SignalSet, SignalsConfig, VecEnv};
 
 mod agent;
+pub mod located;
 mod strategy;
 
 pub use agent::{AgentConfig, DdpgConfig, DqnConfig, DqnTarget, NetworkInit, TdLoss};
@@ -172,6 +173,8 @@ pub struct EnvironmentShape {
     pub signal_names: Vec<String>,
     /// Declared in `[env.external]`: only workers that bring it can step it.
     pub external: bool,
+    /// Other environment ids a worker may register under (`[env] aliases`).
+    pub aliases: Vec<String>,
 }
 
 /// Errors in a run configuration.
@@ -186,12 +189,21 @@ pub enum ConfigError {
     /// The values do not fit together.
     #[error("config: {0}")]
     Invalid(String),
+    /// A field of the text that does not parse, with a caret under it.
+    #[error("{0}")]
+    Located(String),
 }
 
 impl RunConfig {
     /// Parses and validates a TOML run config (no I/O).
     pub fn from_toml(text: &str) -> Result<Self, ConfigError> {
-        let config: RunConfig = toml::from_str(text)?;
+        let config: RunConfig = toml::from_str(text).map_err(|error| {
+            let table = error.span().and_then(|span| located::table_at(text, span.start));
+            match table.and_then(|table| located::at_unknown_field(text, table, error.message())) {
+                Some(pointed) => ConfigError::Located(pointed),
+                None => ConfigError::Parse(error),
+            }
+        })?;
         config.validate()?;
         Ok(config)
     }
@@ -210,16 +222,16 @@ impl RunConfig {
     /// What the run's replay and networks are sized by: from the `[env.external]` declaration, or from
     /// the built-in environment and its compiled signals.
     pub fn environment_shape(&self) -> Result<EnvironmentShape, ConfigError> {
-        let id = self.env.id.clone();
+        let (id, aliases) = (self.env.id.clone(), self.env.aliases.clone());
         if let Some(external) = &self.env.external {
             let (obs_dim, action_space) = (external.obs_dim, external.action_space());
             let signal_names = external.signals.clone();
-            return Ok(EnvironmentShape { id, obs_dim, action_space, signal_names, external: true });
+            return Ok(EnvironmentShape { id, obs_dim, action_space, signal_names, external: true, aliases });
         }
         let env = rewardmux_envs::make(&self.env)?;
         let signal_names = self.signal_set()?.names().map(str::to_owned).collect();
         let (obs_dim, action_space) = (env.observation_space().flat_dim(), env.action_space().clone());
-        Ok(EnvironmentShape { id, obs_dim, action_space, signal_names, external: false })
+        Ok(EnvironmentShape { id, obs_dim, action_space, signal_names, external: false, aliases })
     }
 
     /// The acting part of the config as TOML: what a worker reads to build its environments, signals and
@@ -259,6 +271,12 @@ impl RunConfig {
         let mut out = Vec::new();
         differences("", &table(self), &table(other), &mut out);
         out
+    }
+
+    /// The settings of `given` that a run trained with `self` cannot be resumed with: every difference
+    /// but the budget (continuing a run further, or stopping it sooner, changes nothing else).
+    pub fn changed_on_resume(&self, given: &RunConfig) -> Vec<String> {
+        self.differing_fields(given).into_iter().filter(|f| !f.starts_with("train.budget")).collect()
     }
 
     /// Checks what serde cannot: value ranges and agreement between sections (the strategy's own

@@ -6,6 +6,8 @@ use std::path::Path;
 
 use anyhow::{Context, Result, bail};
 use rewardmux_actor::RunConfig;
+use rewardmux_actor::config::ConfigError;
+use rewardmux_actor::config::located::at_unknown_field;
 use rewardmux_learn::strategy::StrategyConfig;
 
 /// `rewardmux run`'s and `config check`'s config when none is given.
@@ -46,7 +48,15 @@ pub fn load(path: Option<&Path>, overrides: &Overrides) -> Result<RunConfig> {
         }
         table.to_string()
     };
-    let config = RunConfig::from_toml(&text).and_then(StrategyConfig::normalize);
+    let config = RunConfig::from_toml(&text).and_then(|config| {
+        // The strategy's table is parsed apart from the text: its unknown field is found again there.
+        StrategyConfig::normalize(config).map_err(|error| match error {
+            ConfigError::Parse(e) => {
+                at_unknown_field(&text, "strategy", e.message()).map_or(ConfigError::Parse(e), ConfigError::Located)
+            }
+            other => other,
+        })
+    });
     config.with_context(|| format!("in {origin}{}", if overrides.set.is_empty() { "" } else { " with --set" }))
 }
 
@@ -101,5 +111,21 @@ mod tests {
         assert!(format!("{error:#}").contains("write KEY=VALUE"), "{error:#}");
         let error = load(None, &Overrides { set: vec!["agent.lrr=1".into()], ..Default::default() }).unwrap_err();
         assert!(format!("{error:#}").contains("unknown field `lrr`"), "{error:#}");
+    }
+
+    #[test]
+    fn a_typo_in_a_table_chosen_by_its_kind_is_pointed_at_with_a_caret() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("typo.toml");
+        let base = "signals = \"paper-cartpole\"\n[env]\nid = \"CartPole-v1\"\n[agent]\nkind = \"dqn\"\n";
+        std::fs::write(&path, format!("{base}epsilon_decy = 0.9\n[strategy]\nkind = \"select\"\n")).unwrap();
+        let error = format!("{:#}", load(Some(&path), &Overrides::default()).unwrap_err());
+        assert!(
+            error.contains("line 6, column 1\n  |\n6 | epsilon_decy = 0.9\n  | ^^^^^^^^^^^^\nunknown field"),
+            "{error}"
+        );
+        std::fs::write(&path, format!("{base}[strategy]\nkind = \"select\"\nc_epss = 1\n")).unwrap();
+        let error = format!("{:#}", load(Some(&path), &Overrides::default()).unwrap_err());
+        assert!(error.contains("line 8, column 1\n  |\n8 | c_epss = 1\n  | ^^^^^^\nunknown field `c_epss`"), "{error}");
     }
 }

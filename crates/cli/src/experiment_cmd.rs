@@ -15,7 +15,7 @@ use anyhow::{Context, Result, bail};
 use indicatif::{MultiProgress, ProgressBar, ProgressStyle};
 use rewardmux_learn::experiment::{ExperimentConfig, PlannedRun};
 use rewardmux_learn::metrics::{CONVERGENCE_WINDOW, moving_average};
-use rewardmux_learn::run_dir::{NETWORKS_FILE, RunWriter, SUMMARY_FILE, has_checkpoint, prune_checkpoints};
+use rewardmux_learn::run_dir::{NETWORKS_FILE, SUMMARY_FILE, has_checkpoint, prune_checkpoints};
 
 use crate::experiment_dir::{CompletedRun, Invocation, completed, load_experiment, run_dir};
 use rewardmux_learn::{RunSummary, Trainer};
@@ -139,12 +139,9 @@ fn train_run(run: &PlannedRun, dir: &Path, checkpoint_every: Duration, bar: &Pro
         if saved != config_text {
             bail!("{} was started with another config; move it away or use another --out", dir.display());
         }
-        if let Some(note) = trainer.load_checkpoint(&checkpoints)? {
+        if let Some(note) = crate::train_cmd::resume_trainer(&mut trainer, dir)? {
             bar.println(format!("{}: {note}", run.name));
         }
-        let summary = trainer.summary();
-        RunWriter::truncate(dir, summary.episodes, summary.updates)?;
-        trainer.write_to(dir, true)?;
         progress = serde_json::from_slice(&std::fs::read(dir.join("progress.json"))?)?;
         progress.resumes += 1;
     } else {

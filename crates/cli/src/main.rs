@@ -66,6 +66,9 @@ enum Command {
         /// Address of the learner it starts (a free loopback port unless given); printed at the start.
         #[arg(long, default_value = "127.0.0.1:0")]
         listen: SocketAddr,
+        /// Continue the run in this folder (stopped by Ctrl-C, or to a larger budget with --set).
+        #[arg(long, conflicts_with = "out")]
+        resume: Option<PathBuf>,
         #[command(flatten)]
         overrides: config_cmd::Overrides,
     },
@@ -91,11 +94,15 @@ enum Command {
     /// Train one config in this process (learner and actor together).
     Train {
         /// Run config (TOML); see configs/.
-        #[arg(long)]
-        config: PathBuf,
+        #[arg(long, required_unless_present = "resume")]
+        config: Option<PathBuf>,
         /// Run folder for metrics and checkpoints (default: a new `runs/train-<unix seconds>`).
         #[arg(long)]
         out: Option<PathBuf>,
+        /// Continue the run in this folder from its newest checkpoint (written every minute and on
+        /// Ctrl-C), with its own config.toml unless --config is given.
+        #[arg(long, conflicts_with = "out")]
+        resume: Option<PathBuf>,
         /// No progress bar.
         #[arg(long)]
         quiet: bool,
@@ -361,9 +368,14 @@ fn main() -> ExitCode {
         Command::Env { command: EnvCommand::Trace { env, state, actions, signals } } => {
             env_cmd::trace(&env, &state, &actions, signals.as_deref(), &mut stdout)
         }
-        Command::Run { config, workers, out, listen, overrides } => {
+        Command::Run { config, workers, listen, resume: Some(dir), overrides, .. } => {
+            train_cmd::resumed_config(&dir, config.as_deref(), &overrides)
+                .and_then(|c| service_cmd::run(&c, workers, &dir, listen, true))
+        }
+        Command::Run { config, workers, out, listen, resume: None, overrides } => {
             let out = out.unwrap_or_else(|| train_cmd::fresh_run_dir("run"));
-            config_cmd::load(config.as_deref(), &overrides).and_then(|c| service_cmd::run(&c, workers, &out, listen))
+            config_cmd::load(config.as_deref(), &overrides)
+                .and_then(|c| service_cmd::run(&c, workers, &out, listen, false))
         }
         Command::Eval { dir, episodes } => eval_cmd::eval(&dir, episodes),
         Command::Config { command: ConfigCommand::Check { file, overrides } } => {
@@ -374,9 +386,13 @@ fn main() -> ExitCode {
         Command::Status { target, watch, json } => status_cmd::status(&target.target(), watch, json),
         Command::Checkpoint(target) => service_cmd::checkpoint(&target.target()),
         Command::Shutdown(target) => service_cmd::shutdown(&target.target()),
-        Command::Train { config, out, quiet, overrides } => {
+        Command::Train { config, resume: Some(dir), quiet, overrides, .. } => {
+            train_cmd::resumed_config(&dir, config.as_deref(), &overrides)
+                .and_then(|c| train_cmd::train(c, &dir, true, quiet))
+        }
+        Command::Train { config, out, resume: None, quiet, overrides } => {
             let out = out.unwrap_or_else(|| train_cmd::fresh_run_dir("train"));
-            config_cmd::load(Some(&config), &overrides).and_then(|c| train_cmd::train(c, &out, quiet))
+            config_cmd::load(config.as_deref(), &overrides).and_then(|c| train_cmd::train(c, &out, false, quiet))
         }
         Command::Experiment { config, plan: true, .. } => experiment_cmd::plan(&config),
         Command::Experiment { config, out, parallel, only, .. } => {

@@ -131,8 +131,7 @@ pub fn shutdown(target: &Target<'_>) -> Result<()> {
     })
 }
 
-/// Kills a child process when dropped, so an error in `run` leaves no stray processes.
-/// A child process killed (and reaped) when dropped.
+/// A child process killed (and reaped) when dropped, so an error in `run` leaves no stray processes.
 pub(crate) struct ChildGuard(pub(crate) Child);
 
 impl Drop for ChildGuard {
@@ -241,8 +240,8 @@ pub(crate) fn workers_gone(children: &mut [ChildGuard], out: &Path) -> Option<St
 }
 
 /// Shows the learner's progress toward `budget` until the run ends; Ctrl-C asks it to shut down
-/// gracefully (final checkpoint) instead, and so does every worker failing.
-fn follow_progress(url: &str, budget: Budget, children: &mut [ChildGuard], out: &Path) -> Result<()> {
+/// gracefully (final checkpoint) instead, and so does every worker failing. True when interrupted.
+fn follow_progress(url: &str, budget: Budget, children: &mut [ChildGuard], out: &Path) -> Result<bool> {
     runtime()?.block_on(async {
         let cancel = cancel_on_signals();
         let mut client = client(&Target { url, token_file: None, tls_ca: None }).await?;
@@ -263,7 +262,8 @@ fn follow_progress(url: &str, budget: Budget, children: &mut [ChildGuard], out: 
                     bar.set_message("stopping: final checkpoint…");
                     // The learner may already be gone; the wait below tells how it ended.
                     let _ = client.shutdown(v1::ShutdownRequest {}).await;
-                    break;
+                    bar.finish_and_clear();
+                    return Ok(true);
                 }
                 _ = workers_checked.tick() => {
                     if let Some(why) = workers_gone(children, out) {
@@ -275,7 +275,7 @@ fn follow_progress(url: &str, budget: Budget, children: &mut [ChildGuard], out: 
             }
         }
         bar.finish_and_clear();
-        Ok(())
+        Ok(false)
     })
 }
 
@@ -301,17 +301,21 @@ fn report_counts(out: &Path, budget: Budget, seconds: f64) -> Result<()> {
 
 /// Starts a learner and `workers` workers as separate processes on loopback, shows progress, and stops
 /// at the budget or on Ctrl-C (gracefully: the learner writes its final checkpoint).
-pub fn run(config: &RunConfig, workers: usize, out: &Path, listen: SocketAddr) -> Result<()> {
+pub fn run(config: &RunConfig, workers: usize, out: &Path, listen: SocketAddr, resume: bool) -> Result<()> {
     if workers == 0 {
         bail!("--workers must be at least 1");
     }
-    crate::train_cmd::ensure_new_run_dir(out)?;
+    if !resume {
+        crate::train_cmd::ensure_new_run_dir(out)?;
+    }
     // The config as resolved (file, --set, --seed), for the learner process to read.
     let config_file = out.join("run-config.toml");
     std::fs::write(&config_file, toml::to_string(config)?)?;
     let exe = std::env::current_exe()?;
     let launch = worker_command(config, &exe)?;
-    let (mut learner, url) = spawn_learner(&exe, &config_file, out, listen, &[])?;
+    // Resuming, the learner continues from the newest checkpoint (or starts there if it has none yet).
+    let extra: &[&str] = if resume { &["--auto-resume"] } else { &[] };
+    let (mut learner, url) = spawn_learner(&exe, &config_file, out, listen, extra)?;
     say!("learner at {url} (watch it: rewardmux status --watch --learner {url})");
     let mut children: Vec<ChildGuard> =
         (0..workers).map(|i| spawn_worker(&launch, &url, i, out)).collect::<Result<_>>()?;
@@ -319,7 +323,7 @@ pub fn run(config: &RunConfig, workers: usize, out: &Path, listen: SocketAddr) -
     let followed = follow_progress(&url, config.train.budget, &mut children, out);
     // Asked to stop (or at its budget), the learner writes its final checkpoint and exits.
     let status = learner.0.wait()?;
-    followed?;
+    let interrupted = followed?;
     for child in &mut children {
         // Workers stop when the learner announces the end; give them a moment, then stop them.
         for _ in 0..50 {
@@ -332,6 +336,9 @@ pub fn run(config: &RunConfig, workers: usize, out: &Path, listen: SocketAddr) -
     drop(children);
     if !status.success() {
         bail!("the learner exited with {status}");
+    }
+    if interrupted {
+        bail!("stopped at its final checkpoint; continue with: rewardmux run --resume {}", out.display());
     }
     report_counts(out, config.train.budget, start.elapsed().as_secs_f64())?;
     say!("run folder: {} (episodes.csv, updates.jsonl, summary.json, learning-curve.png, checkpoints/)", out.display());

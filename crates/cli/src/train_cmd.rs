@@ -1,12 +1,17 @@
 //! `rewardmux train`: one run in this process, with a progress bar and a run folder.
 
 use std::path::Path;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
 
 use anyhow::{Context, Result};
 use indicatif::{ProgressBar, ProgressStyle};
 use rewardmux_actor::RunConfig;
 use rewardmux_learn::Trainer;
-use rewardmux_learn::run_dir::has_checkpoint;
+use rewardmux_learn::run_dir::{CHECKPOINTS_DIR, CONFIG_FILE, RunWriter, has_checkpoint, prune_checkpoints};
+use signal_hook::consts::{SIGINT, SIGTERM};
+
+use crate::config_cmd::Overrides;
 
 /// Reads and validates a run config file, its strategy written out in full.
 pub fn load_config(path: &Path) -> Result<RunConfig> {
@@ -22,34 +27,102 @@ pub fn fresh_run_dir(kind: &str) -> std::path::PathBuf {
 /// Refuses a run folder that already holds a run: starting afresh there would overwrite its metrics
 /// and checkpoints.
 pub fn ensure_new_run_dir(out: &Path) -> Result<()> {
-    if has_checkpoint(&out.join("checkpoints")) || out.join("episodes.csv").exists() {
+    if has_checkpoint(&out.join(CHECKPOINTS_DIR)) || out.join("episodes.csv").exists() {
         anyhow::bail!(
-            "{} already holds a run; choose another folder (or, for a learner, continue it with --resume)",
+            "{} already holds a run; continue it with --resume {} or choose another folder",
+            out.display(),
             out.display()
         );
     }
     std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))
 }
 
-/// Trains `config` to its budget, writing metrics and a final checkpoint under `out`.
-pub fn train(config: RunConfig, out: &Path, quiet: bool) -> Result<()> {
-    ensure_new_run_dir(out)?;
-    std::fs::write(out.join("config.toml"), toml::to_string(&config)?)?;
+/// The config to resume the run in `dir` with: `given` (the command's --config), else the run's own
+/// `config.toml`, with the command's --set and --seed over it; only the budget may differ from the
+/// run's, as for `learner --resume`.
+pub fn resumed_config(dir: &Path, given: Option<&Path>, overrides: &Overrides) -> Result<RunConfig> {
+    let own = dir.join(CONFIG_FILE);
+    if !own.exists() {
+        anyhow::bail!("{} holds no run to resume (no {CONFIG_FILE})", dir.display());
+    }
+    let config = crate::config_cmd::load(Some(given.unwrap_or(&own)), overrides)?;
+    let changed = crate::config_cmd::load(Some(&own), &Overrides::default())?.changed_on_resume(&config);
+    if !changed.is_empty() {
+        anyhow::bail!(
+            "{} was trained with another config ({} differ; only train.budget may change on --resume)",
+            dir.display(),
+            changed.join(", ")
+        );
+    }
+    Ok(config)
+}
+
+/// Continues `trainer` from the newest checkpoint under `dir`, its rows written after that
+/// checkpoint cut away, appending from there; returns the note of a checkpoint refused on the way.
+pub fn resume_trainer(trainer: &mut Trainer, dir: &Path) -> Result<Option<String>> {
+    let note = trainer.load_checkpoint(&dir.join(CHECKPOINTS_DIR))?;
+    let summary = trainer.summary();
+    RunWriter::truncate(dir, summary.episodes, summary.updates)?;
+    trainer.write_to(dir, true)?;
+    Ok(note)
+}
+
+/// Seconds between two checkpoints of `rewardmux train`: what a killed run loses at most.
+const CHECKPOINT_SECONDS: u64 = 60;
+
+/// Checkpoints `rewardmux train` keeps, newest first.
+const KEEP_CHECKPOINTS: usize = 3;
+
+/// Trains `config` to its budget under `out` (a fresh folder, or with `resume` the run there, from its
+/// newest checkpoint), checkpointing every minute and on Ctrl-C or SIGTERM, after which it stops and
+/// says how to continue.
+pub fn train(config: RunConfig, out: &Path, resume: bool, quiet: bool) -> Result<()> {
+    if !resume {
+        ensure_new_run_dir(out)?;
+    }
+    std::fs::write(out.join(CONFIG_FILE), toml::to_string(&config)?)?;
     let budget = config.train.budget;
     let title = format!("{} - {}", config.env.id, config.strategy.kind());
     let mut trainer = Trainer::new(config)?;
-    trainer.write_to(out, false)?;
+    if resume {
+        if let Some(note) = resume_trainer(&mut trainer, out)? {
+            say!("{note}");
+        }
+        say!("resuming {} at episode {}", out.display(), trainer.summary().episodes);
+    } else {
+        trainer.write_to(out, false)?;
+    }
+    let stop = Arc::new(AtomicBool::new(false));
+    for signal in [SIGINT, SIGTERM] {
+        signal_hook::flag::register(signal, Arc::clone(&stop))?;
+    }
     let bar = if quiet { ProgressBar::hidden() } else { ProgressBar::new(budget.total()) };
     bar.set_style(ProgressStyle::with_template("{bar:40} {pos}/{len} {msg} [{elapsed_precise}<{eta_precise}]")?);
-    let start = std::time::Instant::now();
+    let (start, updates_before) = (std::time::Instant::now(), trainer.summary().updates);
+    let mut since_save = std::time::Instant::now();
     let mut last_return = 0.0;
-    let summary = trainer.run(|record| {
-        last_return = record.env_return;
-        bar.set_position(budget.used(record.episode, record.env_steps));
-        bar.set_message(format!("return {:.1}", record.env_return));
-    })?;
+    while !trainer.done() && !stop.load(Ordering::Relaxed) {
+        for record in trainer.step()? {
+            last_return = record.env_return;
+            bar.set_position(budget.used(record.episode, record.env_steps));
+            bar.set_message(format!("return {:.1}", record.env_return));
+        }
+        if since_save.elapsed().as_secs() >= CHECKPOINT_SECONDS {
+            save(&mut trainer, out)?;
+            since_save = std::time::Instant::now();
+        }
+    }
     bar.finish_and_clear();
-    let checkpoint = trainer.save_checkpoint(&out.join("checkpoints"))?;
+    let checkpoint = save(&mut trainer, out)?;
+    let summary = trainer.summary();
+    if !trainer.done() {
+        anyhow::bail!(
+            "stopped at episode {} ({}); continue with: rewardmux train --resume {}",
+            summary.episodes,
+            checkpoint.display(),
+            out.display()
+        );
+    }
     let seconds = start.elapsed().as_secs_f64();
     std::fs::write(out.join("summary.json"), serde_json::to_vec_pretty(&summary)?)?;
     say!(
@@ -57,7 +130,7 @@ pub fn train(config: RunConfig, out: &Path, quiet: bool) -> Result<()> {
         summary.episodes,
         summary.env_steps,
         summary.updates,
-        summary.updates as f64 / seconds
+        (summary.updates - updates_before) as f64 / seconds
     );
     match summary.convergence {
         Some(c) => say!("50-episode moving average peaks at episode {} with {:.2}", c.episode, c.value),
@@ -66,4 +139,13 @@ pub fn train(config: RunConfig, out: &Path, quiet: bool) -> Result<()> {
     let png = crate::plot_cmd::run_folder_curve(out, &title)?;
     say!("run folder: {} (checkpoint {}, {})", out.display(), checkpoint.display(), png.display());
     Ok(())
+}
+
+/// Writes the rows so far and a checkpoint, keeping the newest few.
+fn save(trainer: &mut Trainer, out: &Path) -> Result<std::path::PathBuf> {
+    trainer.flush()?;
+    let checkpoints = out.join(CHECKPOINTS_DIR);
+    let checkpoint = trainer.save_checkpoint(&checkpoints)?;
+    prune_checkpoints(&checkpoints, KEEP_CHECKPOINTS)?;
+    Ok(checkpoint)
 }

@@ -105,12 +105,23 @@ pub struct EnvConfig {
     /// declared shape. `id` is then any name the workers make (a Gymnasium id).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub external: Option<crate::ExternalEnv>,
+    /// Other ids a worker may register under for this environment: a wrapper of your own around it,
+    /// deliberately. A worker whose environment id is neither `id` nor one of these is refused, even
+    /// when its widths match (a different task with the same widths would poison the run unseen).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub aliases: Vec<String>,
 }
 
 impl EnvConfig {
     /// The config of `id` with Gymnasium's defaults.
     pub fn new(id: &str) -> Self {
-        Self { id: id.to_owned(), max_episode_steps: None, continuous_car_reward: None, external: None }
+        Self {
+            id: id.to_owned(),
+            max_episode_steps: None,
+            continuous_car_reward: None,
+            external: None,
+            aliases: Vec::new(),
+        }
     }
 }
 

@@ -96,12 +96,11 @@ fn check_resumed_config(options: &LearnerOptions) -> Result<(), LearnerError> {
     let path = options.run_dir.join(CONFIG_FILE);
     let text = std::fs::read_to_string(&path).map_err(ServiceError::read(path.clone()))?;
     let saved = RunConfig::from_toml(&text).and_then(StrategyConfig::normalize).map_err(ServiceError::from)?;
-    let (budget, fields): (Vec<String>, Vec<String>) =
-        saved.differing_fields(&options.config).into_iter().partition(|f| f.starts_with("train.budget"));
+    let fields = saved.changed_on_resume(&options.config);
     if !fields.is_empty() {
         return Err(LearnerError::ConfigChanged { dir: options.run_dir.clone(), fields });
     }
-    if !budget.is_empty() {
+    if saved.train.budget != options.config.train.budget {
         tracing::info!(from = ?saved.train.budget, to = ?options.config.train.budget, "resuming with another budget");
     }
     Ok(())

@@ -137,6 +137,10 @@ pub fn environment_mismatch(run: &EnvironmentShape, worker: Option<&v1::Environm
     };
     let close = |a: &[f32], b: &[f32]| a.len() == b.len() && a.iter().zip(b).all(|(x, y)| (x - y).abs() <= 1e-6);
     let mut differences = Vec::new();
+    if worker.id != run.id && !run.aliases.contains(&worker.id) {
+        differences
+            .push(format!("id {} (run: {}; a deliberate alias goes in the run's [env] aliases)", worker.id, run.id));
+    }
     if worker.obs_dim != run_wire.obs_dim {
         differences.push(format!("observation width {} (run: {})", worker.obs_dim, run_wire.obs_dim));
     }
@@ -168,6 +172,7 @@ mod tests {
             action_space: Space::Discrete { n: 3 },
             signal_names: vec!["height".into()],
             external: true,
+            aliases: Vec::new(),
         };
         assert_eq!(environment_mismatch(&run, Some(&environment_message(&run))), None);
         let worker = EnvironmentShape {
@@ -176,6 +181,7 @@ mod tests {
             action_space: Space::Discrete { n: 2 },
             signal_names: vec!["angle".into()],
             external: false,
+            aliases: Vec::new(),
         };
         let why = environment_mismatch(&run, Some(&environment_message(&worker))).unwrap();
         for part in [
@@ -193,6 +199,15 @@ mod tests {
         let wider = EnvironmentShape { action_space: Space::Box { low: vec![-1.0], high: vec![1.0] }, ..worker };
         let why = environment_mismatch(&boxed, Some(&environment_message(&wider))).unwrap();
         assert!(why.contains("actions box [[-1.0], [1.0]] (run: box [[-2.0], [2.0]])"), "{why}");
+        // Equal widths but another id: refused, unless the run names it as an alias.
+        let renamed = EnvironmentShape { id: "Acrobot-v2".into(), ..run.clone() };
+        let why = environment_mismatch(&run, Some(&environment_message(&renamed))).unwrap();
+        assert!(
+            why.ends_with("id Acrobot-v2 (run: Acrobot-v1; a deliberate alias goes in the run's [env] aliases)"),
+            "{why}"
+        );
+        let aliased = EnvironmentShape { aliases: vec!["Acrobot-v2".into()], ..run.clone() };
+        assert_eq!(environment_mismatch(&aliased, Some(&environment_message(&renamed))), None);
     }
 
     fn shape() -> BatchShape {
