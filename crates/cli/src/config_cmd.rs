@@ -6,8 +6,8 @@ use std::path::Path;
 
 use anyhow::{Context, Result, bail};
 use rewardmux_actor::RunConfig;
-use rewardmux_actor::config::ConfigError;
 use rewardmux_actor::config::located::at_unknown_field;
+use rewardmux_actor::config::{AgentConfig, ConfigError};
 use rewardmux_learn::strategy::StrategyConfig;
 
 /// `rewardmux run`'s and `config check`'s config when none is given.
@@ -48,16 +48,21 @@ pub fn load(path: Option<&Path>, overrides: &Overrides) -> Result<RunConfig> {
         }
         table.to_string()
     };
-    let config = RunConfig::from_toml(&text).and_then(|config| {
+    load_text(&text, &format!("{origin}{}", if overrides.set.is_empty() { "" } else { " with --set" }))
+}
+
+/// Parses and checks the run config `text`, its strategy written out in full; errors name `origin`.
+fn load_text(text: &str, origin: &str) -> Result<RunConfig> {
+    let config = RunConfig::from_toml(text).and_then(|config| {
         // The strategy's table is parsed apart from the text: its unknown field is found again there.
         StrategyConfig::normalize(config).map_err(|error| match error {
             ConfigError::Parse(e) => {
-                at_unknown_field(&text, "strategy", e.message()).map_or(ConfigError::Parse(e), ConfigError::Located)
+                at_unknown_field(text, "strategy", e.message()).map_or(ConfigError::Parse(e), ConfigError::Located)
             }
             other => other,
         })
     });
-    config.with_context(|| format!("in {origin}{}", if overrides.set.is_empty() { "" } else { " with --set" }))
+    config.with_context(|| format!("in {origin}"))
 }
 
 /// Applies one `KEY=VALUE` to `table`, making the tables a dotted key passes through.
@@ -90,6 +95,38 @@ pub fn check(path: Option<&Path>, overrides: &Overrides) -> Result<()> {
     let config = load(path, overrides)?;
     print!("{}", toml::to_string(&config)?);
     Ok(())
+}
+
+/// The smallest CartPole run: what `config defaults` fills in around it.
+const MINIMAL: &str = "signals = \"paper-cartpole\"\n[env]\nid = \"CartPole-v1\"\n[agent]\nkind = \"dqn\"\n";
+
+/// `rewardmux config defaults`: every setting with its default, as TOML. First a whole run (CartPole
+/// with DQN, given nothing but its signals, `[env] id` and `[agent] kind`), then the `[agent]` of DDPG
+/// and the `[strategy]` of every strategy, each a table a config may hold. Settings that are unset by
+/// default are not printed (docs/configuration.md lists them).
+pub fn defaults() -> Result<String> {
+    let mut out = String::from(
+        "# Every setting with its default (`rewardmux config defaults`; docs/configuration.md says what each\n\
+         # means). A run needs only [env] id and [agent] kind, and signals for a strategy that shapes:\n\
+         # `signals = \"paper-cartpole\"`, `[env] id = \"CartPole-v1\"`, `[agent] kind = \"dqn\"` become\n\n",
+    );
+    out += &toml::to_string(&load_text(MINIMAL, "the minimal config")?)?;
+    // Each table under its own name, serialized from its type (an f32 through toml::Value would
+    // print widened: 0.0020000000949949026).
+    #[derive(serde::Serialize)]
+    struct Section<T> {
+        agent: Option<AgentConfig>,
+        strategy: Option<T>,
+    }
+    let ddpg = Section::<()> { agent: Some(AgentConfig::Ddpg(Default::default())), strategy: None };
+    out += "\n# [agent] with kind = \"ddpg\" (continuous actions) instead:\n\n";
+    out += &toml::to_string(&ddpg)?;
+    for name in rewardmux_learn::strategy::NAMES {
+        let strategy = StrategyConfig::default_named(name).expect("a registered name").to_table();
+        out += &format!("\n# [strategy] with kind = {name:?}:\n\n");
+        out += &toml::to_string(&Section { agent: None, strategy: Some(strategy) })?;
+    }
+    Ok(out)
 }
 
 #[cfg(test)]

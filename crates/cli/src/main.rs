@@ -160,6 +160,8 @@ enum Command {
 /// `rewardmux config`'s commands.
 #[derive(Subcommand)]
 enum ConfigCommand {
+    /// Print every setting with its default (a whole CartPole run, DDPG's [agent], each [strategy]).
+    Defaults,
     /// Parse, check and print a run config (default: the one `rewardmux run` uses without --config).
     Check {
         /// The run config (TOML).
@@ -378,6 +380,7 @@ fn main() -> ExitCode {
                 .and_then(|c| service_cmd::run(&c, workers, &out, listen, false))
         }
         Command::Eval { dir, episodes } => eval_cmd::eval(&dir, episodes),
+        Command::Config { command: ConfigCommand::Defaults } => config_cmd::defaults().map(|text| print!("{text}")),
         Command::Config { command: ConfigCommand::Check { file, overrides } } => {
             config_cmd::check(file.as_deref(), &overrides)
         }

@@ -165,12 +165,21 @@ impl SignalsConfig {
     }
 }
 
-/// The functions an expression may call: exmex's unary operators with a name.
-fn functions() -> Vec<&'static str> {
+/// The functions an expression may call, `abs(x)`: exmex's unary operators with a name.
+pub fn functions() -> Vec<&'static str> {
+    named_operators(|op| op.has_unary())
+}
+
+/// The named operators written between their operands, `x min y`: exmex's binary ones with a name.
+pub fn infix_operators() -> Vec<&'static str> {
+    named_operators(|op| op.has_bin() && !op.has_unary())
+}
+
+fn named_operators(keep: impl Fn(&exmex::Operator<'static, f64>) -> bool) -> Vec<&'static str> {
     use exmex::MakeOperators;
     let mut names: Vec<&'static str> = exmex::FloatOpsFactory::<f64>::make()
         .iter()
-        .filter(|op| op.has_unary() && op.repr().chars().all(|c| c.is_ascii_alphanumeric()))
+        .filter(|op| keep(op) && op.repr().chars().all(|c| c.is_ascii_alphanumeric()))
         .map(|op| op.repr())
         .collect();
     names.sort_unstable();
@@ -178,10 +187,9 @@ fn functions() -> Vec<&'static str> {
     names
 }
 
-/// The first name called as a function, `name(`, that is not one of [`functions`] (exmex's own
-/// message for it is about parentheses).
-fn unknown_function(expr: &str) -> Option<String> {
-    let known = functions();
+/// The first name called as a function, `name(`, that is not one of `known` (exmex's own message for
+/// it is about parentheses).
+fn unknown_function<'a>(expr: &'a str, known: &[&str]) -> Option<&'a str> {
     let bytes = expr.as_bytes();
     let mut at = 0;
     while at < bytes.len() {
@@ -193,13 +201,22 @@ fn unknown_function(expr: &str) -> Option<String> {
             let name = &expr[start..at];
             let next = expr[at..].trim_start().as_bytes().first();
             if next == Some(&b'(') && !known.contains(&name) {
-                return Some(name.to_owned());
+                return Some(name);
             }
         } else {
             at += 1;
         }
     }
     None
+}
+
+/// What to write instead of the unknown function `name`.
+fn unknown_function_hint(name: &str, known: &[&str]) -> String {
+    if infix_operators().contains(&name) {
+        format!("{name} is written between its operands, `x {name} y`")
+    } else {
+        format!("the functions: {}; between two operands: {}", known.join(", "), infix_operators().join(", "))
+    }
 }
 
 /// Most features an environment may have (the stack buffer of one evaluation).
@@ -230,16 +247,17 @@ impl SignalSet {
         let spec = registry::spec(env_id)?;
         assert!(spec.features.len() <= MAX_FEATURES);
         let mut signals = Vec::with_capacity(defs.len());
+        let known = functions();
         for def in defs {
             if signals.iter().any(|s: &CompiledSignal| s.name == def.name) {
                 return Err(EnvError::BadSignal(format!("signal {:?} is defined twice", def.name)));
             }
-            if let Some(unknown) = unknown_function(&def.expr) {
+            if let Some(unknown) = unknown_function(&def.expr, &known) {
                 return Err(EnvError::BadSignal(format!(
-                    "signal {:?}: unknown function {unknown:?} in {:?} (the functions: {})",
+                    "signal {:?}: unknown function {unknown:?} in {:?} ({})",
                     def.name,
                     def.expr,
-                    functions().join(", ")
+                    unknown_function_hint(unknown, &known)
                 )));
             }
             let expr = exmex::parse::<f64>(&def.expr).map_err(|e| {
@@ -307,13 +325,20 @@ impl SignalSet {
 
 /// Where in `expr` the parser's complaint points: the first quoted token of the message found in it.
 fn position_hint(expr: &str, msg: &str) -> String {
-    msg.split(['\'', '`', '"'])
+    let at = msg
+        .split(['\'', '`', '"'])
         .skip(1)
         .step_by(2)
         .filter(|token| !token.is_empty())
         .find_map(|token| expr.find(token))
         .map(|at| format!(" at position {at}"))
-        .unwrap_or_default()
+        .unwrap_or_default();
+    // exmex reads no exponent: `1e-3` parses as the number 1 next to a variable `e`.
+    let bytes = expr.as_bytes();
+    let exponent = bytes.windows(3).any(|w| {
+        w[0].is_ascii_digit() && matches!(w[1], b'e' | b'E') && (w[2].is_ascii_digit() || w[2] == b'-' || w[2] == b'+')
+    });
+    if exponent { format!("{at} (numbers are written out, 0.001 not 1e-3)") } else { at }
 }
 
 /// The potential-based shaping term ΔΦ = γ·φ(s′)·(1 − terminated) − φ(s) (paper Eq. 3).
@@ -409,6 +434,17 @@ mod tests {
             "{err}"
         );
         assert!(compile("CartPole-v1", &["-abs(pole_angle) * cos(cart_position)"]).is_ok(), "known ones pass");
+        assert!(err.contains("between two operands: atan2, max, min"), "{err}");
+        let err = compile("CartPole-v1", &["min(pole_angle, cart_position)"]).unwrap_err().to_string();
+        assert!(err.contains("min is written between its operands, `x min y`"), "{err}");
+        assert!(compile("CartPole-v1", &["pole_angle min cart_position"]).is_ok());
+    }
+
+    #[test]
+    fn an_exponent_is_said_to_be_unsupported() {
+        let err = compile("CartPole-v1", &["1e-3 * pole_angle"]).unwrap_err().to_string();
+        assert!(err.contains("numbers are written out, 0.001 not 1e-3"), "{err}");
+        assert!(compile("CartPole-v1", &["0.001 * pole_angle ^ 2 + PI * cart_position"]).is_ok());
     }
 
     #[test]
