@@ -18,7 +18,7 @@ if [ -n "${REPLAY_RATIO:-}" ]; then
   echo "replay_ratio = $REPLAY_RATIO" >> "$dir/config.toml"
   config="$dir/config.toml"
 fi
-"$bin" learner --config "$config" --listen 127.0.0.1:0 --run-dir "$dir/run" > "$dir/learner.out" &
+"$bin" learner --config "$config" --listen 127.0.0.1:0 --out "$dir/run" > "$dir/learner.out" &
 learner=$!
 until grep -q "listening on" "$dir/learner.out"; do kill -0 $learner || exit 1; sleep 0.1; done
 url="http://$(sed -n 's/^listening on //p' "$dir/learner.out")"

@@ -12,6 +12,16 @@ native="$root/.native"
 wheels="$native/wheels"
 python="${PYTHON:-python3}"
 
+# What setup cannot install itself, said before anything is downloaded.
+need() { echo "setup: $1" >&2; exit 1; }
+[ "$(uname -sm)" = "Linux x86_64" ] || need "the native libraries are Linux x86_64 wheels; this is $(uname -sm)"
+command -v cargo >/dev/null || need "no cargo: install Rust 1.95 or later with rustup (https://rustup.rs)"
+rust_version="$(rustc --version | cut -d' ' -f2)"
+[ "$(printf '1.95.0\n%s\n' "$rust_version" | sort -V | head -1)" = "1.95.0" ] ||
+  need "rustc $rust_version is older than 1.95: rustup update stable (Debian's rustc is too old)"
+"$python" -c 'import sys, venv, ensurepip; sys.exit(sys.version_info < (3, 11))' 2>/dev/null ||
+  need "$python must be 3.11 or later with venv and pip (Debian: apt install python3-venv python3-pip)"
+
 torch_version=2.13.0
 mujoco_version=3.17.0
 # The CUDA runtime pieces that libtorch_cpu.so needs at load time (the versions torch 2.13 pins).

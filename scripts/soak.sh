@@ -32,7 +32,7 @@ pids=()
 cleanup() { kill "${pids[@]}" 2>/dev/null || true; wait 2>/dev/null || true; }
 trap cleanup EXIT
 
-"$bin" learner --listen 127.0.0.1:0 --config "$out/config.toml" --run-dir "$out/run" --keep-checkpoints 2 \
+"$bin" learner --listen 127.0.0.1:0 --config "$out/config.toml" --out "$out/run" --keep-checkpoints 2 \
   > "$out/learner.log" 2>&1 &
 learner=$!
 pids+=("$learner")

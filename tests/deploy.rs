@@ -186,7 +186,7 @@ fn every_port_probe_and_path_matches_what_the_binary_serves() {
     check_token(pod, learner, &args);
     let (data_dir, _) = mount(pod, learner, "data");
     assert_eq!(sts["spec"]["volumeClaimTemplates"][0]["metadata"]["name"], "data");
-    assert!(args["--run-dir"].starts_with(&format!("{data_dir}/")), "checkpoints on the persistent volume");
+    assert!(args["--out"].starts_with(&format!("{data_dir}/")), "checkpoints on the persistent volume");
 
     let deployment = m.get("Deployment");
     let worker = m.container("Deployment");
@@ -209,10 +209,11 @@ fn every_port_probe_and_path_matches_what_the_binary_serves() {
     assert_eq!(worker["image"].as_str().unwrap().split(':').next(), Some("rewardmux-worker"));
     assert_eq!(tag(&learner["image"]), tag(&worker["image"]), "both images from one build");
 
-    // Both images run as the user the pods demand and expose these ports.
+    // Every image (each stage but the build) runs as the user the pods demand and exposes these ports.
     let dockerfile = std::fs::read_to_string(root().join("deploy/docker/Dockerfile")).unwrap();
     let user = pod["securityContext"]["runAsUser"].as_u64().unwrap();
-    assert_eq!(dockerfile.matches(&format!("USER {user}:{user}")).count(), 2, "Dockerfile USER is {user}");
+    let stages = dockerfile.matches(" AS ").count();
+    assert_eq!(dockerfile.matches(&format!("USER {user}:{user}")).count(), stages - 1, "every image runs as {user}");
     assert!(dockerfile.contains(&format!("EXPOSE {grpc} {status} {metrics}")));
     let worker_stage = &dockerfile[dockerfile.find("FROM scratch AS worker").expect("a worker target")..];
     assert!(worker_stage.contains(&format!("EXPOSE {status} {metrics}")));
@@ -332,7 +333,7 @@ fn the_worker_image_root_streams_to_a_real_learner() {
     assert!(bytes < 60 << 20, "the worker image is {bytes} bytes");
     let run = tempfile::tempdir().unwrap();
     let config = root().join("configs/default.toml");
-    let learner_args = ["learner", "--listen", "127.0.0.1:0", "--run-dir"];
+    let learner_args = ["learner", "--listen", "127.0.0.1:0", "--out"];
     let (_learner, lines) =
         spawn_announcing(bin().args(learner_args).arg(run.path()).arg("--config").arg(&config), &["listening on "]);
     let url = format!("http://{}", lines[0]);
@@ -383,4 +384,54 @@ fn the_experiment_job_is_valid_and_runs_every_index_of_the_plan() {
         assert_eq!(pod["volumes"][0]["persistentVolumeClaim"]["claimName"], pvc["metadata"]["name"]);
     }
     assert_eq!(pvc["spec"]["accessModes"][0], "ReadWriteMany", "pods on several nodes write to it");
+}
+
+#[test]
+fn the_external_experiment_job_pairs_each_run_with_the_python_worker_its_config_names() {
+    let folder = k8s().join("experiment");
+    let file = folder.join("external-job.yaml");
+    let out = Command::new(validator_bin("kubernetes-validate")).arg("--strict").arg(&file).output().unwrap();
+    assert!(out.status.success(), "{}{}", String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr));
+    let job = &load_yaml(&[file])[0];
+    let pod = &job["spec"]["template"]["spec"];
+    let (run, worker) = (&pod["containers"][0], &pod["initContainers"][0]);
+    assert_eq!(worker["restartPolicy"], "Always", "a native sidecar: stopped once the run's container exits");
+    let (run_args, worker_args) = (flags(run), flags(worker));
+    assert_eq!(run_args["--only"], "$(JOB_COMPLETION_INDEX)");
+    // The worker reaches the run's learner over the pod's loopback.
+    let listen = &run_args["--learner-listen"];
+    assert!(listen.starts_with("127.0.0.1:"), "{listen}");
+    assert_eq!(worker_args["--learner"], format!("http://{listen}"));
+    // One completion per run of the plan, and every run's config names the worker the sidecar is.
+    let experiment = root().join(run_args["--config"].strip_prefix("/etc/rewardmux/").unwrap());
+    let plan = bin().args(["experiment", "--plan", "--config"]).arg(&experiment).output().unwrap();
+    assert!(plan.status.success(), "{}", String::from_utf8_lossy(&plan.stderr));
+    let runs = String::from_utf8(plan.stdout).unwrap().lines().count() as u64;
+    assert_eq!(job["spec"]["completions"].as_u64(), Some(runs));
+    let text = std::fs::read_to_string(&experiment).unwrap();
+    let cells: toml::Table = toml::from_str(&text).unwrap();
+    for cell in cells["cells"].as_array().unwrap() {
+        let config = experiment.parent().unwrap().join(cell["config"].as_str().unwrap());
+        let config: toml::Table = toml::from_str(&std::fs::read_to_string(&config).unwrap()).unwrap();
+        let launch: Vec<&str> =
+            config["env"]["external"]["worker"].as_array().unwrap().iter().map(|a| a.as_str().unwrap()).collect();
+        assert_eq!(&launch[..3], ["python", "-m", "rewardmux_worker"], "the image's entrypoint");
+        for pair in launch[3..].chunks(2) {
+            assert_eq!(worker_args.get(pair[0]).map(String::as_str), Some(pair[1]), "the sidecar's {}", pair[0]);
+            if pair[0] == "--signals" {
+                assert!(root().join(pair[1]).exists(), "{} is in the image, relative to its WORKDIR", pair[1]);
+            }
+        }
+    }
+    // The sidecar's image: the Python worker package, run from the folder those paths are relative to.
+    let dockerfile = std::fs::read_to_string(root().join("deploy/docker/Dockerfile")).unwrap();
+    let stage = dockerfile.split("AS python-worker").nth(1).expect("a python-worker stage");
+    for line in [
+        "WORKDIR /opt/rewardmux",
+        "COPY python/ /opt/rewardmux/python/",
+        "ENTRYPOINT [\"python\", \"-m\", \"rewardmux_worker\"]",
+    ] {
+        assert!(stage.contains(line), "the python-worker stage lacks {line:?}");
+    }
+    assert_eq!(worker["startupProbe"]["grpc"]["port"].as_u64(), Some(port_of(&worker_args["--listen"]) as u64));
 }

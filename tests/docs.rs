@@ -123,3 +123,147 @@ fn the_expression_grammar_and_feature_names_are_the_programs() {
     let listed = presets.matches("` (").count();
     assert_eq!(listed, rewardmux_envs::signals::PRESETS.len(), "a listed preset that does not exist");
 }
+
+/// One command of the README's synopsis: its subcommand path and its flags, each with whether it is
+/// written in brackets (optional).
+struct Synopsis {
+    path: Vec<String>,
+    flags: Vec<(String, bool)>,
+}
+
+/// The `rewardmux …` entries of the README's Commands block (continuation lines join the entry above).
+fn readme_synopsis() -> Vec<Synopsis> {
+    let readme = repo_file("README.md");
+    let block = readme.split("## Commands\n\n```sh\n").nth(1).expect("a Commands block").split("```").next().unwrap();
+    let mut entries: Vec<String> = Vec::new();
+    for line in block.lines() {
+        let line = line.split("  #").next().unwrap();
+        match line.strip_prefix("rewardmux ") {
+            Some(rest) => entries.push(rest.to_owned()),
+            None if line.starts_with(' ') && !entries.is_empty() => entries.last_mut().unwrap().push_str(line),
+            None => {} // rewardmux-worker: the lean binary, its flags the worker's
+        }
+    }
+    entries.iter().map(|entry| parse_entry(entry)).collect()
+}
+
+fn parse_entry(entry: &str) -> Synopsis {
+    let words: Vec<&str> = entry.split_whitespace().collect();
+    let path: Vec<String> =
+        words.iter().take_while(|w| w.chars().all(|c| c.is_ascii_lowercase())).map(|w| (*w).to_owned()).collect();
+    let (mut depth, mut flags) = (0i32, Vec::new());
+    let mut chars = entry.char_indices().peekable();
+    while let Some((at, c)) = chars.next() {
+        match c {
+            '[' => depth += 1,
+            ']' => depth -= 1,
+            '-' if entry[at..].starts_with("--")
+                && (at == 0 || !entry[..at].ends_with(|c: char| c.is_alphanumeric())) =>
+            {
+                let name: String = entry[at..].chars().take_while(|c| c.is_ascii_lowercase() || *c == '-').collect();
+                for _ in 1..name.len() {
+                    chars.next();
+                }
+                flags.push((name, depth > 0));
+            }
+            _ => {}
+        }
+    }
+    Synopsis { path, flags }
+}
+
+/// The options `rewardmux PATH --help` lists (not --help, --version), each with whether it has a default,
+/// and the ones its usage line requires.
+fn help_options(path: &[String]) -> (Vec<(String, bool)>, BTreeSet<String>) {
+    let mut args: Vec<&str> = path.iter().map(String::as_str).collect();
+    args.push("--help");
+    let help = stdout(&args);
+    let usage = help.lines().find(|l| l.starts_with("Usage:")).unwrap();
+    let required = usage.split_whitespace().filter(|w| w.starts_with("--")).map(str::to_owned).collect();
+    let mut options: Vec<(String, bool)> = Vec::new();
+    for line in help.lines() {
+        let trimmed = line.trim_start();
+        let option =
+            trimmed.strip_prefix("-h, ").or(Some(trimmed)).filter(|t| t.starts_with("--") && line.starts_with("  "));
+        match option.map(|t| t.split([' ', ',']).next().unwrap()) {
+            Some(name) if name != "--help" && name != "--version" => options.push((name.to_owned(), false)),
+            Some(_) => options.push((String::new(), false)),
+            None => {}
+        }
+        if line.contains("[default:") {
+            options.last_mut().expect("a default after its option").1 = true;
+        }
+    }
+    options.retain(|(name, _)| !name.is_empty());
+    (options, required)
+}
+
+#[test]
+fn the_readme_synopsis_is_what_help_says() {
+    let synopsis = readme_synopsis();
+    let mut documented = BTreeSet::new();
+    for entry in &synopsis {
+        documented.insert(entry.path.clone());
+    }
+    for path in &documented {
+        let entries: Vec<&Synopsis> = synopsis.iter().filter(|e| &e.path == path).collect();
+        let (options, required) = help_options(path);
+        let written: BTreeSet<&str> = entries.iter().flat_map(|e| e.flags.iter().map(|(f, _)| f.as_str())).collect();
+        let listed: BTreeSet<&str> = options.iter().map(|(f, _)| f.as_str()).collect();
+        assert_eq!(written, listed, "rewardmux {}: the README's flags against --help", path.join(" "));
+        for entry in &entries {
+            for (flag, optional) in &entry.flags {
+                if required.contains(flag) {
+                    assert!(!optional, "rewardmux {}: {flag} is required, the README brackets it", path.join(" "));
+                }
+                if options.iter().any(|(f, has_default)| f == flag && *has_default) {
+                    assert!(
+                        optional,
+                        "rewardmux {}: {flag} has a default, the README shows it required",
+                        path.join(" ")
+                    );
+                }
+            }
+        }
+    }
+    // Every command has its line: the top level's, and each group's subcommands.
+    let commands = |args: &[&str]| -> Vec<String> {
+        let help = stdout(args);
+        let list = help.split("Commands:\n").nth(1).unwrap().split("\n\n").next().unwrap();
+        list.lines().map(|l| l.split_whitespace().next().unwrap().to_owned()).filter(|c| c != "help").collect()
+    };
+    for command in commands(&["--help"]) {
+        let nested = stdout(&[&command, "--help"]).contains("Commands:\n");
+        let paths: Vec<Vec<String>> = if nested {
+            commands(&[&command, "--help"]).into_iter().map(|sub| vec![command.clone(), sub]).collect()
+        } else {
+            vec![vec![command.clone()]]
+        };
+        for path in paths {
+            assert!(documented.contains(&path), "the README's Commands block has no `rewardmux {}`", path.join(" "));
+        }
+    }
+}
+
+#[test]
+fn every_relative_link_of_the_documentation_names_a_file_that_exists() {
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
+    let mut documents = vec![root.join("README.md"), root.join("CONTRIBUTING.md"), root.join("docs/results/README.md")];
+    for entry in std::fs::read_dir(root.join("docs")).unwrap() {
+        let path = entry.unwrap().path();
+        if path.extension().is_some_and(|e| e == "md") {
+            documents.push(path);
+        }
+    }
+    for document in &documents {
+        let text = std::fs::read_to_string(document).unwrap();
+        for target in text.split("](").skip(1).filter_map(|rest| rest.split(')').next()) {
+            let file = target.split('#').next().unwrap();
+            if file.is_empty() || file.contains("://") {
+                continue;
+            }
+            let path = document.parent().unwrap().join(file);
+            assert!(path.exists(), "{}: the link ({target}) names no file", document.display());
+        }
+    }
+}

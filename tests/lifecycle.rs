@@ -28,7 +28,7 @@ fn learner(dir: &Path, budget: &str, extra: &[&str]) -> (Proc, String) {
     let config = config(dir, budget);
     let run_dir = dir.join("run");
     let mut cmd = bin();
-    cmd.args(["learner", "--listen", "127.0.0.1:0", "--config"]).arg(config).arg("--run-dir").arg(run_dir);
+    cmd.args(["learner", "--listen", "127.0.0.1:0", "--config"]).arg(config).arg("--out").arg(run_dir);
     let (child, addr) = spawn_announcing(cmd.args(extra), &["listening on "]);
     (child, format!("http://{}", addr[0]))
 }
@@ -180,6 +180,7 @@ fn ddpg_with_continuous_actions_trains_over_grpc() {
     )
     .unwrap();
     let mut cmd = bin();
+    // `--run-dir`, the learner's earlier name for `--out`, still works.
     cmd.args(["learner", "--listen", "127.0.0.1:0", "--config"])
         .arg(&config)
         .arg("--run-dir")

@@ -39,7 +39,7 @@ fn learner_with(dir: &Path, config: &str, extra: &[&str]) -> (Proc, String) {
     let path = dir.join("config.toml");
     std::fs::write(&path, config).unwrap();
     let mut cmd = bin();
-    cmd.args(["learner", "--listen", "127.0.0.1:0", "--config"]).arg(&path).arg("--run-dir").arg(dir.join("run"));
+    cmd.args(["learner", "--listen", "127.0.0.1:0", "--config"]).arg(&path).arg("--out").arg(dir.join("run"));
     let (child, addr) = spawn_announcing(cmd.args(extra).stderr(Stdio::null()), &["listening on "]);
     (child, format!("http://{}", addr[0]))
 }
@@ -85,8 +85,16 @@ const CARTPOLE: &str = "signals = \"fu-cartpole\"\n[env]\nid = \"CartPole-v1\"\n
 fn gymnasium_cartpole_through_the_python_worker_is_the_rust_cartpole_and_trains() {
     let dir = tempfile::tempdir().unwrap();
     let (learner, url) = learner(dir.path(), &format!("{CARTPOLE}budget = {{ steps = 16000 }}\n"));
-    let output = python_worker(&url, "CartPole-v1", Some("cartpole_fu_signals.py"), &[]).output().unwrap();
+    // With its own status and metrics servers, as the Rust worker has them (their replies are
+    // python/tests/test_status.py's): the first lines say where.
+    let serving = ["--listen", "127.0.0.1:0", "--metrics-listen", "127.0.0.1:0"];
+    let output = python_worker(&url, "CartPole-v1", Some("cartpole_fu_signals.py"), &serving).output().unwrap();
     assert!(output.status.success(), "{}", text(&output));
+    let stdout = String::from_utf8_lossy(&output.stdout);
+    assert!(
+        stdout.starts_with("worker status on 127.0.0.1:") && stdout.contains("\nmetrics on http://127.0.0.1:"),
+        "{stdout}"
+    );
     finish(learner, Duration::from_secs(60), "the learner");
     let run = dir.path().join("run");
     let (checkpoint, _) = rewardmux_learn::run_dir::open_checkpoint(&run.join("checkpoints")).unwrap();
@@ -262,6 +270,43 @@ fn an_experiment_over_an_external_environment_runs_skips_and_repeats() {
             |root: &Path| std::fs::read_to_string(root.join("runs").join(name).join("episodes.csv")).unwrap();
         assert_eq!(episodes(&first), episodes(&second), "{name} repeats");
     }
+}
+
+#[test]
+fn an_experiment_pod_trains_its_run_with_a_worker_started_apart_and_gets_the_same_numbers() {
+    // deploy/k8s/experiment/external-job.yaml's pod: `experiment --only i --learner-listen ADDR` and a
+    // Python worker started on its own (here before the learner, as a sidecar may be: it retries).
+    let dir = tempfile::tempdir().unwrap();
+    std::fs::write(dir.path().join("acrobot.toml"), acrobot_config("budget = { steps = 1200 }")).unwrap();
+    let experiment = dir.path().join("experiment.toml");
+    let grid = "seeds = [0]\n[[cells]]\nlabel = \"Acrobot\"\nconfig = \"acrobot.toml\"\nstrategies = [\"select\"]\n";
+    std::fs::write(&experiment, grid).unwrap();
+    let port = std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
+    let listen = format!("127.0.0.1:{port}");
+    let url = format!("http://{listen}");
+    let mut worker = Proc(
+        python_worker(&url, "Acrobot-v1", Some("acrobot_signals.py"), &[])
+            .stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .spawn()
+            .unwrap(),
+    );
+    let experiment_only = |out: &Path, extra: &[&str]| {
+        let mut cmd = bin();
+        cmd.current_dir(repo()).args(["experiment", "--only", "0", "--config"]).arg(&experiment).arg("--out").arg(out);
+        let output = cmd.args(extra).output().unwrap();
+        assert!(output.status.success(), "{}", text(&output));
+        std::fs::read_to_string(out.join("runs/Acrobot-select-seed0/episodes.csv")).unwrap()
+    };
+    let (pod, local) = (dir.path().join("pod"), dir.path().join("local"));
+    let apart = experiment_only(&pod, &["--learner-listen", &listen]);
+    assert!(pod.join("runs/Acrobot-select-seed0/summary.json").exists(), "complete");
+    let start = std::time::Instant::now();
+    while worker.0.try_wait().unwrap().is_none() {
+        assert!(start.elapsed() < Duration::from_secs(20), "the worker did not stop with the run");
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    assert_eq!(apart, experiment_only(&local, &[]), "the pod's run is the grid's own, in lockstep");
 }
 
 #[test]

@@ -320,7 +320,7 @@ fn a_fresh_learner_refuses_a_folder_holding_a_run() {
     let out = bin()
         .args(["learner", "--listen", "127.0.0.1:0", "--config"])
         .arg(&config)
-        .arg("--run-dir")
+        .arg("--out")
         .arg(dir.path())
         .output()
         .unwrap();
@@ -375,7 +375,7 @@ fn a_worker_acts_for_a_learner_whose_config_it_only_partly_knows() {
     std::fs::write(&config, text).unwrap();
     let run_dir = dir.path().join("run");
     let mut cmd = bin();
-    cmd.args(["learner", "--listen", "127.0.0.1:0", "--config"]).arg(&config).arg("--run-dir").arg(&run_dir);
+    cmd.args(["learner", "--listen", "127.0.0.1:0", "--config"]).arg(&config).arg("--out").arg(&run_dir);
     let (mut learner_proc, lines) = spawn_announcing(&mut cmd, &["listening on "]);
     let url = format!("http://{}", lines[0]);
     let acting = runtime().block_on(async {
@@ -574,7 +574,7 @@ fn learner_and_worker_metrics_scrape_and_parse() {
     let mut cmd = bin();
     cmd.args(["learner", "--listen", "127.0.0.1:0", "--metrics-listen", "127.0.0.1:0", "--config"])
         .arg(&config)
-        .arg("--run-dir")
+        .arg("--out")
         .arg(dir.path());
     let (_learner, lines) = spawn_announcing(&mut cmd, &["listening on ", "metrics on http://"]);
     let (url, learner_metrics) = (format!("http://{}", lines[0]), metrics_host(&lines[1]));

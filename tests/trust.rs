@@ -193,7 +193,7 @@ fn a_learner_killed_inside_a_checkpoint_write_resumes_from_one_that_verifies() {
             cmd.args(["learner", "--listen", "127.0.0.1:0", "--checkpoint-every", "200", "--auto-resume"])
                 .arg("--config")
                 .arg(&config)
-                .arg("--run-dir")
+                .arg("--out")
                 .arg(dir.path());
             match failpoint {
                 Some(f) => cmd.env("REWARDMUX_FAILPOINT", format!("{f}:2")),
@@ -267,7 +267,7 @@ fn a_learner_thread_panic_turns_health_not_serving_checkpoints_and_exits_non_zer
     let mut cmd = support::bin();
     cmd.args(["learner", "--listen", "127.0.0.1:0", "--checkpoint-every", "0", "--auto-resume", "--config"])
         .arg(&config)
-        .arg("--run-dir")
+        .arg("--out")
         .arg(dir.path())
         .env("REWARDMUX_FAILPOINT", "learner-update:300")
         .stderr(std::process::Stdio::piped());

@@ -7,6 +7,9 @@
 # - rewardmux-worker (target `worker`): the lean rollout worker alone, FROM scratch with exactly the
 #   libraries it loads (no libtorch, no shell); see scripts/worker-image-root.sh.
 #     docker build -f deploy/docker/Dockerfile --target worker -t rewardmux-worker:0.1.0 .
+# - rewardmux-python-worker (target `python-worker`): the Python worker package (Gymnasium
+#   environments; the sidecar of deploy/k8s/experiment/external-job.yaml), with python/examples.
+#     docker build -f deploy/docker/Dockerfile --target python-worker -t rewardmux-python-worker:0.1.0 .
 # The build stage needs crates.io and PyPI; the runtime image needs nothing from outside.
 
 FROM rust:1.95-bookworm AS build
@@ -33,6 +36,20 @@ USER 10001:10001
 # Worker status and health, Prometheus metrics.
 EXPOSE 50052 9464
 ENTRYPOINT ["/usr/local/bin/rewardmux-worker"]
+CMD ["--help"]
+
+FROM python:3.11-slim-bookworm AS python-worker
+# Signal files are given relative to the repository root (`python/examples/…`), as in the configs'
+# `[env.external] worker`; the package's own dependencies only (grpcio, protobuf, numpy, gymnasium).
+WORKDIR /opt/rewardmux
+COPY python/ /opt/rewardmux/python/
+RUN pip install --no-cache-dir /opt/rewardmux/python \
+ && useradd --uid 10001 --user-group --no-create-home rewardmux
+ENV PYTHONDONTWRITEBYTECODE=1
+USER 10001:10001
+# Worker status and health, Prometheus metrics.
+EXPOSE 50052 9464
+ENTRYPOINT ["python", "-m", "rewardmux_worker"]
 CMD ["--help"]
 
 FROM debian:bookworm-slim AS runtime

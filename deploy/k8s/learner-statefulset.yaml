@@ -43,7 +43,7 @@ spec:
             - --config=/etc/rewardmux/run.toml
             - --listen=0.0.0.0:50051
             - --metrics-listen=0.0.0.0:9464
-            - --run-dir=/var/lib/rewardmux/run
+            - --out=/var/lib/rewardmux/run
             - --auto-resume
             - --token-file=/etc/rewardmux-token/token
           ports:

@@ -1,4 +1,5 @@
-"""``python -m rewardmux_worker --learner URL --env ENV_ID [--num-envs K] [--signals FILE.py] [--token-file F]``"""
+"""``python -m rewardmux_worker --learner URL --env ENV_ID [--num-envs K] [--signals FILE.py] [--token-file F]
+[--listen ADDR] [--metrics-listen ADDR]``"""
 
 from __future__ import annotations
 
@@ -9,7 +10,8 @@ import signal
 import sys
 
 from .signals import load_signals
-from .worker import Refused, WorkerOptions, run_worker
+from .status import serve_metrics, serve_status
+from .worker import Counters, Refused, WorkerOptions, run_worker
 
 
 def parse(argv: list[str] | None = None) -> argparse.Namespace:
@@ -22,6 +24,8 @@ def parse(argv: list[str] | None = None) -> argparse.Namespace:
     parser.add_argument("--tls-ca", help="CA certificate (PEM) to trust for an https:// learner")
     parser.add_argument("--name", help="name shown in the learner's status")
     parser.add_argument("--batch-transitions", type=int, default=256, help="transitions per batch")
+    parser.add_argument("--listen", help="serve this worker's status and health over gRPC on HOST:PORT")
+    parser.add_argument("--metrics-listen", help="serve Prometheus metrics over HTTP at /metrics on HOST:PORT")
     return parser.parse_args(argv)
 
 
@@ -51,8 +55,22 @@ def main(argv: list[str] | None = None) -> int:
         options.name = args.name
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: options.stop.set())
+    counters, servers = Counters(), []  # the servers stay referenced: a collected grpc.Server stops
     try:
-        counters = run_worker(options)
+        # The first lines of stdout name the addresses, as the Rust worker's do.
+        if args.listen:
+            status_server, address = serve_status(args.listen, counters, token)
+            servers.append(status_server)
+            print(f"worker status on {address}", flush=True)
+        if args.metrics_listen:
+            metrics_server, url = serve_metrics(args.metrics_listen, counters)
+            servers.append(metrics_server)
+            print(f"metrics on {url}", flush=True)
+    except (OSError, RuntimeError, ValueError) as error:
+        print(f"rewardmux_worker: {error}", file=sys.stderr)
+        return 2
+    try:
+        run_worker(options, counters)
     except Refused as refused:
         print(f"rewardmux_worker: the learner refused this worker: {refused}", file=sys.stderr)
         return 1

@@ -73,12 +73,16 @@ class Counters:
     sessions: int = 0
     skipped_nonfinite: int = 0
     weights_version: int = 0
+    worker_id: int = 0
+    connected: bool = False
 
 
-def run_worker(options: WorkerOptions) -> Counters:
+def run_worker(options: WorkerOptions, counters: Counters | None = None) -> Counters:
     """Runs sessions until the learner finishes the run or ``options.stop`` is set; raises
-    :class:`Refused` when the learner refuses the worker for good."""
-    counters, backoff = Counters(), options.backoff[0]
+    :class:`Refused` when the learner refuses the worker for good. ``counters`` (new ones unless
+    given) are kept current as it goes: a status server may read them meanwhile."""
+    counters = Counters() if counters is None else counters
+    backoff = options.backoff[0]
     while not options.stop.is_set():
         outcome, joined = _session(options, counters)
         if outcome == "finished":
@@ -142,7 +146,11 @@ def _session(options: WorkerOptions, counters: Counters) -> tuple[str, bool]:
         except grpc.RpcError as error:
             return _fatal_or(error, FATAL_AT_REGISTRATION), False
         counters.sessions += 1
-        return _act(options, counters, stub, metadata, registration), True
+        counters.worker_id, counters.connected = registration.worker_id, True
+        try:
+            return _act(options, counters, stub, metadata, registration), True
+        finally:
+            counters.connected = False
 
 
 class _Weights:
@@ -260,6 +268,7 @@ def _act(options: WorkerOptions, counters: Counters, stub, metadata, registratio
         before = len(columns.episodes)
         counters.env_steps += loop.step(columns, version)
         counters.episodes += len(columns.episodes) - before
+        counters.weights_version = version
         if columns.length >= limit:
             if not outbox.send(columns.take(registration.worker_id), options.stop):
                 break

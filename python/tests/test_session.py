@@ -40,7 +40,7 @@ def test_a_session_trains_a_run_to_its_budget_and_stops(tmp_path: Path) -> None:
     config = tmp_path / "config.toml"
     config.write_text(CONFIG)
     command = [str(_learner_binary()), "learner", "--listen", "127.0.0.1:0", "--config", str(config)]
-    learner = subprocess.Popen([*command, "--run-dir", str(tmp_path / "run")], stdout=subprocess.PIPE, text=True)
+    learner = subprocess.Popen([*command, "--out", str(tmp_path / "run")], stdout=subprocess.PIPE, text=True)
     try:
         assert learner.stdout is not None
         address = learner.stdout.readline().strip().removeprefix("listening on ")

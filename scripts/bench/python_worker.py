@@ -58,7 +58,7 @@ def worker_rate(binary: pathlib.Path, copies: int, steps: int) -> float:
         config = pathlib.Path(tmp) / "config.toml"
         config.write_text(CONFIG.format(copies=copies, steps=steps))
         learner = subprocess.Popen(
-            [binary, "learner", "--listen", "127.0.0.1:0", "--config", config, "--run-dir", pathlib.Path(tmp) / "run"],
+            [binary, "learner", "--listen", "127.0.0.1:0", "--config", config, "--out", pathlib.Path(tmp) / "run"],
             stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True,
         )
         try:

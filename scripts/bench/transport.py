@@ -55,7 +55,7 @@ def latencies(binary: pathlib.Path) -> tuple[float, float, float]:
         config = pathlib.Path(tmp) / "config.toml"
         config.write_text(CONFIG)
         learner = subprocess.Popen(
-            [binary, "learner", "--listen", "127.0.0.1:0", "--config", config, "--run-dir", pathlib.Path(tmp) / "run"],
+            [binary, "learner", "--listen", "127.0.0.1:0", "--config", config, "--out", pathlib.Path(tmp) / "run"],
             stdout=subprocess.PIPE,
             text=True,
         )

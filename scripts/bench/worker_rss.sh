@@ -14,7 +14,7 @@ for worker in "${workers[@]}"; do
   scratch=$(mktemp -d)
   # A budget no measurement reaches, so the worker is still streaming when it is read.
   sed 's/budget = { episodes = 300 }/budget = { steps = 100000000 }/' configs/default.toml >"$scratch/config.toml"
-  "$binary" learner --listen 127.0.0.1:0 --config "$scratch/config.toml" --run-dir "$scratch/run" >"$scratch/learner.out" 2>/dev/null &
+  "$binary" learner --listen 127.0.0.1:0 --config "$scratch/config.toml" --out "$scratch/run" >"$scratch/learner.out" 2>/dev/null &
   learner=$!
   for _ in $(seq 50); do [[ -s "$scratch/learner.out" ]] && break; sleep 0.1; done
   url=http://$(head -1 "$scratch/learner.out" | sed 's/listening on //')

@@ -173,7 +173,7 @@ pub fn learner_at(dir: &Path, listen: &str, resume: bool, extra: &[&str]) -> (Pr
     if resume {
         cmd.arg("--resume").arg(dir);
     } else {
-        cmd.arg("--run-dir").arg(dir);
+        cmd.arg("--out").arg(dir);
     }
     let (child, addr) = spawn_announcing(cmd.args(extra), &["listening on "]);
     (child, format!("http://{}", addr[0]))

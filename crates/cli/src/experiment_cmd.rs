@@ -58,8 +58,16 @@ pub fn plan(config_path: &Path) -> Result<()> {
 }
 
 /// Runs every incomplete run of the experiment at `config_path` into `out`, then writes the report;
-/// with `only`, just the run of that index of [`plan`] (one pod of an Indexed Job), and no report.
-pub fn experiment(config_path: &Path, out: &Path, parallel: Option<usize>, only: Option<usize>) -> Result<()> {
+/// with `only`, just the run of that index of [`plan`] (one pod of an Indexed Job), and no report. With
+/// `learner_listen`, an external run's learner listens there and waits for workers started apart (a
+/// second container of the pod) instead of starting the config's own.
+pub fn experiment(
+    config_path: &Path,
+    out: &Path,
+    parallel: Option<usize>,
+    only: Option<usize>,
+    learner_listen: Option<std::net::SocketAddr>,
+) -> Result<()> {
     let (experiment, runs) = claim(config_path, out)?;
     let chosen = match only {
         Some(index) if index >= runs.len() => bail!("--only {index}: the plan has {} runs", runs.len()),
@@ -99,7 +107,7 @@ pub fn experiment(config_path: &Path, out: &Path, parallel: Option<usize>, only:
             scope.spawn(move || {
                 while let Some(run) = pending.get(next.fetch_add(1, Ordering::Relaxed)) {
                     bar.set_prefix(run.name.clone());
-                    match train_run(run, &run_dir(out, &run.name), checkpoint_every, &bar) {
+                    match train_run(run, &run_dir(out, &run.name), checkpoint_every, learner_listen, &bar) {
                         Ok(()) => grid.inc(1),
                         Err(e) => {
                             let message = format!("{}: {e:#}", run.name);
@@ -126,9 +134,15 @@ pub fn experiment(config_path: &Path, out: &Path, parallel: Option<usize>, only:
 }
 
 /// Trains one run to its budget, continuing from its newest checkpoint when it has one.
-fn train_run(run: &PlannedRun, dir: &Path, checkpoint_every: Duration, bar: &ProgressBar) -> Result<()> {
+fn train_run(
+    run: &PlannedRun,
+    dir: &Path,
+    checkpoint_every: Duration,
+    learner_listen: Option<std::net::SocketAddr>,
+    bar: &ProgressBar,
+) -> Result<()> {
     if run.config.env.external.is_some() {
-        return crate::experiment_external::train_external_run(run, dir, bar);
+        return crate::experiment_external::train_external_run(run, dir, learner_listen, bar);
     }
     let config_text = toml::to_string(&run.config)?;
     let checkpoints = dir.join("checkpoints");

@@ -3,6 +3,7 @@
 //! a built-in environment does, resumed from its checkpoint like every run (`--auto-resume`), and
 //! complete once its `summary.json` is written.
 
+use std::net::SocketAddr;
 use std::path::Path;
 use std::time::{Duration, Instant};
 
@@ -15,8 +16,14 @@ use crate::experiment_cmd::{Progress, write_atomically};
 use crate::experiment_dir::CompletedRun;
 use crate::service_cmd::{spawn_learner, spawn_worker, worker_command, workers_gone};
 
-/// Trains `run` to its budget with a learner and a worker process on loopback.
-pub fn train_external_run(run: &PlannedRun, dir: &Path, bar: &ProgressBar) -> Result<()> {
+/// Trains `run` to its budget with a learner and a worker process on loopback; with `learner_listen`,
+/// the learner serves there and its workers are started apart (a Kubernetes pod's second container).
+pub fn train_external_run(
+    run: &PlannedRun,
+    dir: &Path,
+    learner_listen: Option<SocketAddr>,
+    bar: &ProgressBar,
+) -> Result<()> {
     let mut config = run.config.clone();
     // Decided: always lockstep, so that every number of the report is a function of its seed.
     config.train.lockstep = true;
@@ -30,12 +37,20 @@ pub fn train_external_run(run: &PlannedRun, dir: &Path, bar: &ProgressBar) -> Re
         progress.resumes += 1;
     }
     let exe = std::env::current_exe()?;
-    let launch = worker_command(&config, &exe)?;
-    bar.set_message("learner and worker");
     let start = Instant::now();
-    let loopback = std::net::SocketAddr::from(([127, 0, 0, 1], 0));
-    let (mut learner, url) = spawn_learner(&exe, &config_file, dir, loopback, &["--auto-resume"])?;
-    let mut workers = vec![spawn_worker(&launch, &url, 0, dir)?];
+    let loopback = SocketAddr::from(([127, 0, 0, 1], 0));
+    let (mut learner, url) =
+        spawn_learner(&exe, &config_file, dir, learner_listen.unwrap_or(loopback), &["--auto-resume"])?;
+    let mut workers = match learner_listen {
+        Some(_) => {
+            bar.set_message(format!("learner at {url}, waiting for its workers"));
+            Vec::new()
+        }
+        None => {
+            bar.set_message("learner and worker");
+            vec![spawn_worker(&worker_command(&config, &exe)?, &url, 0, dir)?]
+        }
+    };
     let status = loop {
         if let Some(status) = learner.0.try_wait()? {
             break status;
@@ -45,14 +60,7 @@ pub fn train_external_run(run: &PlannedRun, dir: &Path, bar: &ProgressBar) -> Re
         }
         std::thread::sleep(Duration::from_millis(200));
     };
-    // The worker stops once the learner announces the end; a moment for it to do so.
-    for _ in 0..50 {
-        if workers[0].0.try_wait()?.is_some() {
-            break;
-        }
-        std::thread::sleep(Duration::from_millis(100));
-    }
-    drop(workers);
+    crate::service_cmd::let_workers_exit(&mut workers)?;
     progress.wall_seconds += start.elapsed().as_secs_f64();
     write_atomically(&progress_file, &serde_json::to_vec(&progress)?)?;
     if !status.success() {

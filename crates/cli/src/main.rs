@@ -131,6 +131,10 @@ enum Command {
         /// Run only the run of this index of the plan, and write no report (one pod of an Indexed Job).
         #[arg(long)]
         only: Option<usize>,
+        /// With --only, for a run over an external environment: its learner listens here and waits for
+        /// workers started apart (the pod's second container), instead of starting the config's worker.
+        #[arg(long, requires = "only")]
+        learner_listen: Option<SocketAddr>,
     },
     /// Play a run's greedy policy (its latest checkpoint, else its trained networks) and print the returns.
     Eval {
@@ -182,13 +186,14 @@ struct LearnerFlags {
     /// Address to listen on (port 0 picks a free port; the first stdout line names it).
     #[arg(long, default_value_t = SocketAddr::from(([127, 0, 0, 1], learner::DEFAULT_PORT)))]
     listen: SocketAddr,
-    /// Run folder for metrics and checkpoints (a fresh run); `--out`, as for run, train and experiment.
-    #[arg(long, visible_alias = "out", default_value = "runs/learner", conflicts_with = "resume")]
+    /// Run folder for metrics and checkpoints (a fresh run), as for run, train and experiment
+    /// (`--run-dir`, its earlier name, still works).
+    #[arg(long = "out", alias = "run-dir", default_value = "runs/learner", conflicts_with = "resume")]
     run_dir: PathBuf,
     /// Continue the run in this folder from its latest checkpoint.
     #[arg(long)]
     resume: Option<PathBuf>,
-    /// With --run-dir: continue from its latest checkpoint when it has one, else start there (for
+    /// With --out: continue from its latest checkpoint when it has one, else start there (for
     /// supervisors such as Kubernetes that restart the same command).
     #[arg(long, conflicts_with = "resume")]
     auto_resume: bool,
@@ -398,9 +403,9 @@ fn main() -> ExitCode {
             config_cmd::load(config.as_deref(), &overrides).and_then(|c| train_cmd::train(c, &out, false, quiet))
         }
         Command::Experiment { config, plan: true, .. } => experiment_cmd::plan(&config),
-        Command::Experiment { config, out, parallel, only, .. } => {
+        Command::Experiment { config, out, parallel, only, learner_listen, .. } => {
             let out = out.unwrap_or_else(|| experiment_dir::default_out(&config));
-            experiment_cmd::experiment(&config, &out, parallel, only)
+            experiment_cmd::experiment(&config, &out, parallel, only, learner_listen)
         }
         Command::Tls { command: TlsCommand::Init { dir, names, days } } => tls_cmd::init(&dir, &names, days),
         Command::Report { dir } => report_cmd::report(&dir).map(|path| say!("report: {}", path.display())),

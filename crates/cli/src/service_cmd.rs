@@ -152,7 +152,7 @@ pub(crate) fn spawn_learner(
     let mut learner = Command::new(exe)
         .args(["learner", "--listen", &listen.to_string(), "--config"])
         .arg(config_file)
-        .arg("--run-dir")
+        .arg("--out")
         .arg(out)
         .args(extra)
         .stdout(Stdio::piped())
@@ -168,6 +168,19 @@ pub(crate) fn spawn_learner(
     let addr =
         first.trim().strip_prefix("listening on ").with_context(|| format!("learner said {first:?}"))?.to_owned();
     Ok((learner, format!("http://{addr}")))
+}
+
+/// Gives worker processes five seconds to exit by themselves (they stop when the learner announces the
+/// end of the run), then kills what is left.
+pub(crate) fn let_workers_exit(workers: &mut Vec<ChildGuard>) -> Result<()> {
+    let deadline = std::time::Instant::now() + Duration::from_secs(5);
+    for worker in workers.iter_mut() {
+        while worker.0.try_wait()?.is_none() && std::time::Instant::now() < deadline {
+            std::thread::sleep(Duration::from_millis(100));
+        }
+    }
+    workers.clear();
+    Ok(())
 }
 
 /// Starts worker `index` of `launch` for the learner at `url`, its stderr into `out/worker-INDEX.log`.
@@ -324,16 +337,7 @@ pub fn run(config: &RunConfig, workers: usize, out: &Path, listen: SocketAddr, r
     // Asked to stop (or at its budget), the learner writes its final checkpoint and exits.
     let status = learner.0.wait()?;
     let interrupted = followed?;
-    for child in &mut children {
-        // Workers stop when the learner announces the end; give them a moment, then stop them.
-        for _ in 0..50 {
-            if child.0.try_wait()?.is_some() {
-                break;
-            }
-            std::thread::sleep(Duration::from_millis(100));
-        }
-    }
-    drop(children);
+    let_workers_exit(&mut children)?;
     if !status.success() {
         bail!("the learner exited with {status}");
     }

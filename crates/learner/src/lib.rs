@@ -38,7 +38,7 @@ pub enum LearnerError {
     #[error("writing the run config: {0}")]
     ConfigToml(#[from] toml::ser::Error),
     /// The run folder already holds a run that this learner was not asked to resume.
-    #[error("{dir} already holds a run: continue it with --resume {dir} or choose another --run-dir", dir = .0.display())]
+    #[error("{dir} already holds a run: continue it with --resume {dir} or choose another --out", dir = .0.display())]
     RunExists(PathBuf),
     /// `--resume` was given a config that differs from the run's (but for the budget).
     #[error(

@@ -28,8 +28,8 @@ pub struct WorkerOptions {
     pub name: String,
     /// Environment copies stepped together (`None`: the run config's `train.num_envs`).
     pub num_envs: Option<usize>,
-    /// Transitions per batch sent.
-    pub batch_transitions: usize,
+    /// Transitions per batch sent (`None`: [`BATCH_STEPS`] steps of every copy).
+    pub batch_transitions: Option<usize>,
     /// Bearer token for the learner (and required by this worker's own status server).
     pub token: Option<String>,
     /// PEM certificate authority to verify a TLS (`https://`) learner with.
@@ -45,13 +45,20 @@ impl WorkerOptions {
             learner: learner.to_owned(),
             name: format!("worker-{}", std::process::id()),
             num_envs: None,
-            batch_transitions: 256,
+            batch_transitions: None,
             token: None,
             tls_ca: None,
             backoff: (Duration::from_millis(100), Duration::from_secs(5)),
         }
     }
 }
+
+/// Steps of each environment copy in one batch. A worker acts up to two batches ahead of the policy it
+/// was last sent, so a batch is what acting runs stale for: with 256 (the default before), the paper's
+/// CartPole run (ε decayed per episode, 300 episodes) spent its exploration on the first weights and
+/// ended at a best 50-episode mean of 11.5 (two runs), where 32 gave 236.8, 283.5 and 366.1 (`train`:
+/// 199.4) at about the same updates/s (Intel Xeon, `rewardmux run` on `configs/default.toml`).
+pub const BATCH_STEPS: usize = 32;
 
 /// Counters a worker serves on its own status endpoint.
 #[derive(Debug, Default)]
@@ -214,7 +221,7 @@ async fn join(client: &mut Client, options: &WorkerOptions, counters: &WorkerCou
     let actor = Actor::new(shape, first.params.clone(), Exploration::of(&config.agent, copies, action_dim));
     let rng = rewardmux_actor::acting_rng(registration.seed);
     // In lockstep every step is a batch: the trainer's schedule, so one worker's run is `train`'s.
-    let asked = if config.train.lockstep { copies } else { options.batch_transitions };
+    let asked = if config.train.lockstep { copies } else { options.batch_transitions.unwrap_or(BATCH_STEPS * copies) };
     let batch = batch_size(asked, registration.max_batch_transitions as usize, copies)?;
     Ok(Join::Ready(Box::new(Joined {
         worker_id: registration.worker_id,
