@@ -92,9 +92,12 @@ _FAILED_SIGNALS: set[str] = set()
 class Columns:
     """Transitions collected since the last batch, column by column, in arrays allocated once, and the
     episodes that ended (a batch is cut once ``length`` reaches the limit, so ``capacity`` is the limit
-    plus one step of every copy)."""
+    plus one step of every copy). Values are checked a batch at a time, when it is taken: a row with a
+    value that is not finite or beyond ``max_abs_value`` is dropped there (and counted in ``skipped``),
+    and so is the summary of an episode whose last transition it was (the learner accepts at most one
+    summary per episode-ending transition). Checking per step cost about 25 numpy calls a step."""
 
-    def __init__(self, capacity: int, obs_dim: int, action_dim: int, num_signals: int):
+    def __init__(self, capacity: int, obs_dim: int, action_dim: int, num_signals: int, max_abs_value: float):
         self.obs = np.empty((capacity, obs_dim), dtype=np.float32)
         self.action = np.empty((capacity, action_dim), dtype=np.float32)
         self.reward = np.empty(capacity, dtype=np.float32)
@@ -104,50 +107,66 @@ class Columns:
         self.phi = np.empty((capacity, num_signals), dtype=np.float32)
         self.next_phi = np.empty((capacity, num_signals), dtype=np.float32)
         self.versions = np.empty(capacity, dtype=np.uint64)
+        self.max_abs_value = np.float32(max_abs_value)
         self.episodes: list = []
+        #: The row of each episode's last transition, beside ``episodes``.
+        self.episode_rows: list[int] = []
         self.length = 0
+        self.skipped = 0
 
     def take(self, worker_id: int) -> v1.TransitionBatch:
-        """The collected transitions as one batch; empties the columns."""
+        """The collected transitions within bounds as one batch; empties the columns."""
         n = self.length
+        keep = self._in_bounds(n)
+        rows: slice | np.ndarray = slice(0, n)
+        episodes = self.episodes
+        if not keep.all():
+            rows = np.flatnonzero(keep)
+            self.skipped += n - len(rows)
+            episodes = [e for e, row in zip(self.episodes, self.episode_rows, strict=True) if keep[row]]
         batch = v1.TransitionBatch(
             worker_id=worker_id,
-            len=n,
-            obs=self.obs[:n].ravel().tolist(),
-            action=self.action[:n].ravel().tolist(),
-            reward=self.reward[:n].tolist(),
-            next_obs=self.next_obs[:n].ravel().tolist(),
-            terminated=self.terminated[:n].tolist(),
-            truncated=self.truncated[:n].tolist(),
-            phi=self.phi[:n].ravel().tolist(),
-            next_phi=self.next_phi[:n].ravel().tolist(),
-            weights_version=self.versions[:n].tolist(),
-            episodes=self.episodes,
+            len=len(self.reward[rows]),
+            obs=self.obs[rows].ravel().tolist(),
+            action=self.action[rows].ravel().tolist(),
+            reward=self.reward[rows].tolist(),
+            next_obs=self.next_obs[rows].ravel().tolist(),
+            terminated=self.terminated[rows].tolist(),
+            truncated=self.truncated[rows].tolist(),
+            phi=self.phi[rows].ravel().tolist(),
+            next_phi=self.next_phi[rows].ravel().tolist(),
+            weights_version=self.versions[rows].tolist(),
+            episodes=episodes,
         )
-        self.episodes, self.length = [], 0
+        self.episodes, self.episode_rows, self.length = [], [], 0
         return batch
 
-    def add(self, rows, obs, action, reward, next_obs, terminated, truncated, phi, next_phi, version) -> None:
-        """Appends the transitions ``rows`` selects (a slice or a mask) of one step of every copy."""
+    def _in_bounds(self, n: int) -> np.ndarray:
+        """Per row, whether every value is within the bound (NaN is not)."""
+        keep = np.abs(self.reward[:n]) <= self.max_abs_value
+        for column in (self.obs, self.action, self.next_obs, self.phi, self.next_phi):
+            keep &= (np.abs(column[:n]) <= self.max_abs_value).all(axis=1)
+        return keep
+
+    def add(self, obs, action, reward, next_obs, terminated, truncated, phi, next_phi, version) -> None:
+        """Appends one step of every copy."""
         at = self.length
-        n = len(obs[rows])
-        end = at + n
-        self.obs[at:end] = obs[rows]
-        self.action[at:end] = action[rows]
-        self.reward[at:end] = reward[rows]
-        self.next_obs[at:end] = next_obs[rows]
-        self.terminated[at:end] = terminated[rows]
-        self.truncated[at:end] = truncated[rows]
-        self.phi[at:end] = phi[rows]
-        self.next_phi[at:end] = next_phi[rows]
+        end = at + len(obs)
+        self.obs[at:end] = obs
+        self.action[at:end] = action
+        self.reward[at:end] = reward
+        self.next_obs[at:end] = next_obs
+        self.terminated[at:end] = terminated
+        self.truncated[at:end] = truncated
+        self.phi[at:end] = phi
+        self.next_phi[at:end] = next_phi
         self.versions[at:end] = version
         self.length = end
 
 
 class EnvironmentLoop:
-    """Act → step K copies → drop transitions with a value that is not finite or beyond the run's
-    ``max_abs_value`` → columns → episode ends (a dropped ending transition drops its episode's summary,
-    as the Rust loop does: the learner accepts at most one summary per episode-ending transition)."""
+    """Act → step K copies → columns → episode ends (the columns drop what is out of bounds when a
+    batch is taken, as the Rust loop drops it when it steps)."""
 
     def __init__(
         self,
@@ -165,7 +184,6 @@ class EnvironmentLoop:
         self.phi = potentials(self.signals, self.obs)
         self.returns = np.zeros(envs.num_envs)
         self.lengths = np.zeros(envs.num_envs, dtype=np.int64)
-        self.skipped_nonfinite = 0
 
     def _flat(self, obs) -> np.ndarray:
         return np.asarray(obs, dtype=np.float32).reshape(self.envs.num_envs, -1)
@@ -174,7 +192,7 @@ class EnvironmentLoop:
         """Columns for batches of ``limit`` transitions from this loop's copies."""
         copies = self.envs.num_envs
         action_dim = 1 if self.actor.discrete else self.actor.bounds[0].size
-        return Columns(limit + copies, self.obs.shape[1], action_dim, len(self.signals))
+        return Columns(limit + copies, self.obs.shape[1], action_dim, len(self.signals), float(self.max_abs_value))
 
     def step(self, columns: Columns, version: int) -> int:
         """One step of every copy into ``columns``; returns K."""
@@ -191,44 +209,28 @@ class EnvironmentLoop:
                 next_obs[k] = np.asarray(final[k], dtype=np.float32).ravel()
         next_phi = potentials(self.signals, next_obs)
         wire_actions = np.asarray(actions, dtype=np.float32).reshape(len(obs), -1)
-        fields = (self.obs, wire_actions, reward, next_obs, terminated, truncated, self.phi, next_phi, version)
-        keep = self._in_bounds(self.obs, next_obs, reward, self.phi, next_phi)
-        if keep.all():
-            columns.add(slice(None), *fields)
-        else:
-            # A transition with a value out of bounds (or not finite) is never trained on; it is counted.
-            self.skipped_nonfinite += int((~keep).sum())
-            columns.add(keep, *fields)
+        columns.add(self.obs, wire_actions, reward, next_obs, terminated, truncated, self.phi, next_phi, version)
         self.returns += reward
         self.lengths += 1
         # φ(s) of the next step is this step's φ(s′), except where a copy was reset.
         self.obs, self.phi = obs, next_phi
         if any_done:
-            # An episode is reported only when its last transition is sent and its return is a number.
-            self._end_episodes(done & keep & np.isfinite(self.returns), done, columns, version)
+            self._end_episodes(done, columns, version)
         return len(obs)
 
-    def _in_bounds(self, *columns: np.ndarray) -> np.ndarray:
-        """Per copy, whether every value of its row in every column is within the bound (NaN is not)."""
-        keep = np.ones(self.envs.num_envs, dtype=bool)
-        for column in columns:
-            rows = np.abs(np.asarray(column, dtype=np.float32).reshape(self.envs.num_envs, -1))
-            keep &= (rows <= self.max_abs_value).all(axis=1)
-        return keep
-
-    def _end_episodes(self, reported: np.ndarray, done: np.ndarray, columns: Columns, version: int) -> None:
+    def _end_episodes(self, done: np.ndarray, columns: Columns, version: int) -> None:
+        first_row = columns.length - len(done)
         for k in np.flatnonzero(done):
-            if not reported[k]:
-                self.actor.exploration.end_episode(int(k))
-                self.returns[k], self.lengths[k] = 0.0, 0
-                continue
-            summary = v1.EpisodeSummary(
-                env_return=float(self.returns[k]),
-                length=int(self.lengths[k]),
-                weights_version=version,
-                exploration=float(self.actor.exploration.level),
-            )
-            columns.episodes.append(summary)
+            # An episode whose return is not a number is not reported (its transitions are dropped).
+            if np.isfinite(self.returns[k]):
+                summary = v1.EpisodeSummary(
+                    env_return=float(self.returns[k]),
+                    length=int(self.lengths[k]),
+                    weights_version=version,
+                    exploration=float(self.actor.exploration.level),
+                )
+                columns.episodes.append(summary)
+                columns.episode_rows.append(first_row + int(k))
             self.actor.exploration.end_episode(int(k))
             self.returns[k], self.lengths[k] = 0.0, 0
         self.phi = self.phi.copy()

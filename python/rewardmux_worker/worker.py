@@ -270,14 +270,16 @@ def _act(options: WorkerOptions, counters: Counters, stub, metadata, registratio
         counters.episodes += len(columns.episodes) - before
         counters.weights_version = version
         if columns.length >= limit:
-            if not outbox.send(columns.take(registration.worker_id), options.stop):
+            skipped = columns.skipped
+            batch = columns.take(registration.worker_id)
+            counters.skipped_nonfinite += columns.skipped - skipped
+            if not outbox.send(batch, options.stop):
                 break
             if lockstep and not outbox.await_policy(weights, options.stop):
                 break
     # The learner may close the transition stream just before the final weights message says
     # `finished`: give it a moment, so the worker stops instead of reconnecting.
     weights.ended.wait(2.0)
-    counters.skipped_nonfinite += loop.skipped_nonfinite
     outbox.close()
     weights.stream.cancel()
     envs.close()

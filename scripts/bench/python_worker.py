@@ -1,12 +1,14 @@
 """Python worker throughput against Gymnasium's own vectorised stepping, side by side in one run.
 
-    .native/worker-venv/bin/python scripts/bench/python_worker.py [--steps N] [--copies 1 4 16]
+    .native/worker-venv/bin/python scripts/bench/python_worker.py [--steps N] [--copies 1 4 16] [--env ID]
 
 For each number of copies K: (1) Gymnasium's SyncVectorEnv (same-step auto-reset, as the worker uses)
-stepping CartPole-v1 with random actions; (2) the Python worker (numpy policy, φ of s and s′ for Fu's
-two signals, columnar batches, credits) streaming to a real `rewardmux learner` whose config asks for
-few updates (replay_ratio 0.01), so that the learner does not hold the worker back. Rates are
-environment steps per second of wall time; a table in Markdown on stdout.
+stepping the environment with random actions; (2) the Python worker (numpy policy, φ of s and s′ for
+the example signals, columnar batches, credits) streaming to a real `rewardmux learner` whose config
+asks for few updates (replay_ratio 0.01), so that the learner does not hold the worker back. Rates are
+environment steps per second of wall time; a table in Markdown on stdout. `--env HalfCheetah-v5` (DDPG
+2×256, MuJoCo: `pip install "gymnasium[mujoco]"`) measures an environment whose step costs what
+real ones do; CartPole-v1 (DQN 64×64, Fu's signals) is the default.
 """
 
 from __future__ import annotations
@@ -19,12 +21,15 @@ import tempfile
 import time
 
 import gymnasium as gym
-import numpy as np
-
 from rewardmux_worker import WorkerOptions, load_signals, run_worker
 
 ROOT = pathlib.Path(__file__).resolve().parents[2]
-CONFIG = """signals = "fu-cartpole"
+TRAIN = """[train]
+num_envs = {copies}
+replay_ratio = 0.01
+budget = {{ steps = {steps} }}
+"""
+CARTPOLE = """signals = "fu-cartpole"
 [env]
 id = "CartPole-v1"
 [agent]
@@ -32,39 +37,52 @@ kind = "dqn"
 hidden = [64, 64]
 [strategy]
 kind = "select"
-[train]
-num_envs = {copies}
-replay_ratio = 0.01
-budget = {{ steps = {steps} }}
 """
+HALF_CHEETAH = """[env]
+id = "HalfCheetah-v5"
+[env.external]
+obs_dim = 17
+action = { low = [-1.0, -1.0, -1.0, -1.0, -1.0, -1.0], high = [1.0, 1.0, 1.0, 1.0, 1.0, 1.0] }
+signals = ["forward_speed", "upright"]
+[agent]
+kind = "ddpg"
+hidden = [256, 256]
+[strategy]
+kind = "select"
+"""
+#: Per environment: the learner's config and the worker's signals file.
+SETUPS = {
+    "CartPole-v1": (CARTPOLE, "cartpole_fu_signals.py"),
+    "HalfCheetah-v5": (HALF_CHEETAH, "half_cheetah_signals.py"),
+}
 
 
-def gymnasium_rate(copies: int, steps: int) -> float:
-    envs = gym.vector.SyncVectorEnv(
-        [lambda: gym.make("CartPole-v1")] * copies, autoreset_mode=gym.vector.AutoresetMode.SAME_STEP
-    )
+def gymnasium_rate(env: str, copies: int, steps: int) -> float:
+    envs = gym.vector.SyncVectorEnv([lambda: gym.make(env)] * copies, autoreset_mode=gym.vector.AutoresetMode.SAME_STEP)
     envs.reset(seed=0)
-    rng = np.random.default_rng(0)
+    envs.action_space.seed(0)
+    actions = [envs.action_space.sample() for _ in range(64)]
     start = time.perf_counter()
-    for _ in range(steps // copies):
-        envs.step(rng.integers(0, 2, copies))
+    for i in range(steps // copies):
+        envs.step(actions[i % 64])
     elapsed = time.perf_counter() - start
     envs.close()
     return (steps // copies) * copies / elapsed
 
 
-def worker_rate(binary: pathlib.Path, copies: int, steps: int) -> float:
+def worker_rate(binary: pathlib.Path, env: str, copies: int, steps: int) -> float:
+    config_text, signals_file = SETUPS[env]
     with tempfile.TemporaryDirectory() as tmp:
         config = pathlib.Path(tmp) / "config.toml"
-        config.write_text(CONFIG.format(copies=copies, steps=steps))
+        config.write_text(config_text + TRAIN.format(copies=copies, steps=steps))
         learner = subprocess.Popen(
             [binary, "learner", "--listen", "127.0.0.1:0", "--config", config, "--out", pathlib.Path(tmp) / "run"],
             stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True,
         )
         try:
             address = learner.stdout.readline().strip().removeprefix("listening on ")
-            signals = load_signals(ROOT / "python/examples/cartpole_fu_signals.py")
-            options = WorkerOptions(learner=f"http://{address}", env="CartPole-v1", signals=signals)
+            signals = load_signals(ROOT / "python/examples" / signals_file)
+            options = WorkerOptions(learner=f"http://{address}", env=env, signals=signals)
             start = time.perf_counter()
             counters = run_worker(options)
             elapsed = time.perf_counter() - start
@@ -85,13 +103,17 @@ def main() -> None:
     parser.add_argument("--steps", type=int, default=100_000)
     parser.add_argument("--copies", type=int, nargs="+", default=[1, 4, 16])
     parser.add_argument("--binary", default=str(ROOT / "target/release/rewardmux"))
+    parser.add_argument("--env", choices=sorted(SETUPS), default="CartPole-v1")
     args = parser.parse_args()
-    print(f"CPU: {cpu_model()}; Python {platform.python_version()}, Gymnasium {gym.__version__}; {args.steps} steps per row\n")
+    print(
+        f"{args.env}; CPU: {cpu_model()}; Python {platform.python_version()}, Gymnasium {gym.__version__}; "
+        f"{args.steps} steps per row\n"
+    )
     print("| copies | Gymnasium SyncVectorEnv (steps/s) | Python worker → learner (steps/s) | ratio |")
     print("|---:|---:|---:|---:|")
     for copies in args.copies:
-        baseline = gymnasium_rate(copies, args.steps)
-        worker = worker_rate(pathlib.Path(args.binary), copies, args.steps)
+        baseline = gymnasium_rate(args.env, copies, args.steps)
+        worker = worker_rate(pathlib.Path(args.binary), args.env, copies, args.steps)
         print(f"| {copies} | {baseline:,.0f} | {worker:,.0f} | {worker / baseline:.2f} |", flush=True)
 
 
