@@ -112,3 +112,18 @@ if [ ! -f "$worker_venv_stamp" ]; then
   "$native/worker-venv/bin/pip" install --quiet --no-deps -e "$root/python"
   touch "$worker_venv_stamp"
 fi
+
+# The deploy test builds the images and plays the Kubernetes manifests with podman
+# (tests/deploy_podman.rs): podman, runc and mmdebstrap from Debian's packages, installed here when
+# setup runs as root with apt-get (as CI does); otherwise it says what the test will miss.
+if ! command -v podman >/dev/null || ! command -v runc >/dev/null || ! command -v mmdebstrap >/dev/null; then
+  if [ "$(id -u)" = 0 ] && command -v apt-get >/dev/null; then
+    echo "setup: podman, runc, mmdebstrap (Debian packages, for the deploy test)…"
+    export DEBIAN_FRONTEND=noninteractive
+    apt-get install -y -q podman runc mmdebstrap >/dev/null 2>&1 ||
+      { apt-get update -q >/dev/null && apt-get install -y -q podman runc mmdebstrap >/dev/null; }
+  else
+    echo "setup: podman, runc and mmdebstrap are missing; tests/deploy_podman.rs needs them" \
+      "(as root: apt-get install podman runc mmdebstrap)" >&2
+  fi
+fi

@@ -14,41 +14,8 @@ use rewardmux_service::metrics::{DEFAULT_METRICS_PORT, METRICS_PATH};
 use rewardmux_service::transport::DEFAULT_PORT as LEARNER_PORT;
 use rewardmux_worker::status::DEFAULT_STATUS_PORT as WORKER_STATUS_PORT;
 use serde_json::Value;
+use support::manifests::{k8s, load_yaml, manifest_files, root, validator_bin};
 use support::{bin, http_get, lean_worker, metrics_host, serving, spawn_announcing};
-
-fn root() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../..")
-}
-
-fn k8s() -> PathBuf {
-    root().join("deploy/k8s")
-}
-
-fn validator_bin(name: &str) -> PathBuf {
-    let path = root().join(".native/k8s-validate/bin").join(name);
-    assert!(path.exists(), "{} is missing: run scripts/setup.sh", path.display());
-    path
-}
-
-/// Every manifest file but the kustomization.
-fn manifest_files() -> Vec<PathBuf> {
-    let mut files: Vec<PathBuf> = std::fs::read_dir(k8s())
-        .unwrap()
-        .map(|e| e.unwrap().path())
-        .filter(|p| p.extension().is_some_and(|e| e == "yaml") && !p.ends_with("kustomization.yaml"))
-        .collect();
-    files.sort();
-    files
-}
-
-/// YAML documents of `files` as JSON, through the validator's own PyYAML (no YAML parser of ours).
-fn load_yaml(files: &[PathBuf]) -> Vec<Value> {
-    let script =
-        "import json, sys, yaml\nprint(json.dumps([d for f in sys.argv[1:] for d in yaml.safe_load_all(open(f))]))";
-    let out = Command::new(validator_bin("python")).arg("-c").arg(script).args(files).output().unwrap();
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
-    serde_json::from_slice::<Vec<Value>>(&out.stdout).unwrap()
-}
 
 #[test]
 fn manifests_are_valid_kubernetes_objects() {
@@ -212,8 +179,10 @@ fn every_port_probe_and_path_matches_what_the_binary_serves() {
     // Every image (each stage but the build) runs as the user the pods demand and exposes these ports.
     let dockerfile = std::fs::read_to_string(root().join("deploy/docker/Dockerfile")).unwrap();
     let user = pod["securityContext"]["runAsUser"].as_u64().unwrap();
-    let stages = dockerfile.matches(" AS ").count();
-    assert_eq!(dockerfile.matches(&format!("USER {user}:{user}")).count(), stages - 1, "every image runs as {user}");
+    for image in ["FROM scratch AS worker", " AS python-worker", " AS runtime"] {
+        let stage = dockerfile.split(image).nth(1).expect(image).split("\nFROM ").next().unwrap();
+        assert!(stage.contains(&format!("USER {user}:{user}")), "{image} runs as {user}");
+    }
     assert!(dockerfile.contains(&format!("EXPOSE {grpc} {status} {metrics}")));
     let worker_stage = &dockerfile[dockerfile.find("FROM scratch AS worker").expect("a worker target")..];
     assert!(worker_stage.contains(&format!("EXPOSE {status} {metrics}")));
@@ -303,7 +272,8 @@ fn the_binary_serves_the_probes_and_metrics_with_the_manifests_arguments() {
 
 #[test]
 fn the_image_copies_every_native_library_the_binary_loads() {
-    // The runtime stage has no .native/: every library the binary resolves there must be copied.
+    // The runtime stage has no .native/: every library the binary resolves there must be in what
+    // scripts/image-artifacts.sh assembles for it (the Dockerfile's build stage and scripts/images.sh).
     let out = Command::new("ldd").arg(env!("CARGO_BIN_EXE_rewardmux")).output().unwrap();
     assert!(out.status.success());
     let ldd = String::from_utf8(out.stdout).unwrap();
@@ -313,11 +283,20 @@ fn the_image_copies_every_native_library_the_binary_loads() {
         .map(|l| l.split("=>").nth(1).unwrap().split_whitespace().next().unwrap())
         .collect();
     assert!(native.len() >= 5, "libtorch and MuJoCo resolve into .native: {ldd}");
-    let dockerfile = std::fs::read_to_string(root().join("deploy/docker/Dockerfile")).unwrap();
+    let artifacts = tempfile::tempdir().unwrap();
+    let worker = lean_worker().get_program().to_owned();
+    let mut assemble = Command::new(root().join("scripts/image-artifacts.sh"));
+    let out = assemble.arg(env!("CARGO_BIN_EXE_rewardmux")).arg(worker).arg(artifacts.path()).output().unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     for path in native {
-        let relative = &path[path.find(".native/").unwrap()..];
-        assert!(dockerfile.contains(relative), "the Dockerfile does not copy {relative}");
+        let name = Path::new(path).file_name().unwrap();
+        assert!(artifacts.path().join("lib").join(name).exists(), "the image lacks {path}");
     }
+    let dockerfile = std::fs::read_to_string(root().join("deploy/docker/Dockerfile")).unwrap();
+    assert!(
+        dockerfile.contains("scripts/image-artifacts.sh target/release/rewardmux target/release/rewardmux-worker /out")
+    );
+    assert!(dockerfile.contains("COPY --from=artifacts /out/lib/ /opt/rewardmux/lib/"));
 }
 
 #[test]

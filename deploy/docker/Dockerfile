@@ -10,7 +10,12 @@
 # - rewardmux-python-worker (target `python-worker`): the Python worker package (Gymnasium
 #   environments; the sidecar of deploy/k8s/experiment/external-job.yaml), with python/examples.
 #     docker build -f deploy/docker/Dockerfile --target python-worker -t rewardmux-python-worker:0.1.0 .
-# The build stage needs crates.io and PyPI; the runtime image needs nothing from outside.
+# The build stage needs crates.io and PyPI; the runtime image needs nothing from outside. Where no
+# registry is reachable, scripts/images.sh builds the same images with podman from a release build on
+# the host (ARTIFACTS=prebuilt: the build stage is skipped) and a Debian base made from Debian's
+# packages (BASE).
+ARG ARTIFACTS=build
+ARG BASE=debian:bookworm-slim
 
 FROM rust:1.95-bookworm AS build
 RUN apt-get update \
@@ -20,17 +25,16 @@ WORKDIR /src
 COPY . .
 RUN scripts/setup.sh \
  && cargo build --release --locked -p rewardmux -p rewardmux-worker \
- && scripts/worker-image-root.sh target/release/rewardmux-worker /out/worker-root
-# The binary's rpath names /src/.native, which the runtime image does not have: the libraries it
-# needs (see `ldd target/release/rewardmux`) move to /opt/rewardmux/lib and LD_LIBRARY_PATH finds them.
-RUN mkdir -p /out/lib \
- && cp target/release/rewardmux /out/ \
- && cp -L .native/libtorch/lib/libtorch_cpu.so .native/libtorch/lib/libc10.so .native/libtorch/lib/libtorch.so \
-          .native/libtorch/lib/libgomp.so.1 .native/libtorch/lib/libcudart.so.13 .native/libtorch/lib/libcupti.so.13 \
-          .native/mujoco/libmujoco.so.3.17.0 /out/lib/
+ && scripts/image-artifacts.sh target/release/rewardmux target/release/rewardmux-worker /out
+
+# The same /out, assembled on the host by scripts/image-artifacts.sh (scripts/images.sh).
+FROM scratch AS prebuilt
+COPY out/ /out/
+
+FROM ${ARTIFACTS} AS artifacts
 
 FROM scratch AS worker
-COPY --from=build /out/worker-root/ /
+COPY --from=artifacts /out/worker-root/ /
 ENV LD_LIBRARY_PATH=/opt/rewardmux/lib
 USER 10001:10001
 # Worker status and health, Prometheus metrics.
@@ -52,16 +56,17 @@ EXPOSE 50052 9464
 ENTRYPOINT ["python", "-m", "rewardmux_worker"]
 CMD ["--help"]
 
-FROM debian:bookworm-slim AS runtime
-# fonts-dejavu-core: the text of `rewardmux report`'s figures.
-RUN apt-get update \
- && apt-get install -y --no-install-recommends ca-certificates fonts-dejavu-core \
- && rm -rf /var/lib/apt/lists/* \
+FROM ${BASE} AS runtime
+# fonts-dejavu-core: the text of `rewardmux report`'s figures (a base made by scripts/images.sh has both
+# packages already, and needs no network here).
+RUN (dpkg -s ca-certificates fonts-dejavu-core >/dev/null 2>&1 || (apt-get update \
+      && apt-get install -y --no-install-recommends ca-certificates fonts-dejavu-core \
+      && rm -rf /var/lib/apt/lists/*)) \
  && useradd --uid 10001 --user-group --no-create-home --home-dir /var/lib/rewardmux rewardmux \
  && mkdir -p /var/lib/rewardmux \
  && chown rewardmux:rewardmux /var/lib/rewardmux
-COPY --from=build /out/lib/ /opt/rewardmux/lib/
-COPY --from=build /out/rewardmux /usr/local/bin/rewardmux
+COPY --from=artifacts /out/lib/ /opt/rewardmux/lib/
+COPY --from=artifacts /out/rewardmux /usr/local/bin/rewardmux
 COPY configs/ /etc/rewardmux/configs/
 ENV LD_LIBRARY_PATH=/opt/rewardmux/lib
 USER 10001:10001
