@@ -468,6 +468,15 @@ fn status_without_a_learner_and_config_check_say_what_they_see() {
             && err.contains("rewardmux run"),
         "{err}"
     );
+    // A worker with no learner keeps trying, and says what to do meanwhile.
+    let mut worker = support::Proc(
+        bin().args(["worker", "--learner", "http://127.0.0.1:9"]).stderr(std::process::Stdio::piped()).spawn().unwrap(),
+    );
+    let mut stderr = std::io::BufReader::new(worker.0.stderr.take().unwrap());
+    let mut line = String::new();
+    std::io::BufRead::read_line(&mut stderr, &mut line).unwrap();
+    assert!(line.contains("no learner answers at http://127.0.0.1:9") && line.contains("--learner URL"), "{line}");
+    drop(worker);
     // The config a run would use, every default written out, with the command line's changes.
     let out = bin()
         .args(["config", "check", "--seed", "9", "--set", "strategy.kind=sum", "--set", "train.num_envs=3"])

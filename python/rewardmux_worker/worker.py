@@ -144,7 +144,11 @@ def _session(options: WorkerOptions, counters: Counters) -> tuple[str, bool]:
         try:
             registration = stub.Register(request, metadata=metadata, timeout=10)
         except grpc.RpcError as error:
-            return _fatal_or(error, FATAL_AT_REGISTRATION), False
+            why = _fatal_or(error, FATAL_AT_REGISTRATION)
+            if error.code() == grpc.StatusCode.UNAVAILABLE:
+                why = (f"no learner answers at {options.learner}: {why}; start one (`rewardmux learner --config FILE`)"
+                       " or give this worker its address with --learner URL")
+            return why, False
         counters.sessions += 1
         counters.worker_id, counters.connected = registration.worker_id, True
         try:

@@ -33,3 +33,15 @@ def test_the_token_comes_from_the_file_else_the_environment(tmp_path, monkeypatc
     assert load_token(str(file)) == "from-file"
     monkeypatch.delenv("REWARDMUX_TOKEN")
     assert load_token(None) is None
+
+
+def test_a_worker_with_no_learner_says_what_to_do(caplog) -> None:
+    import threading
+
+    from rewardmux_worker.worker import WorkerOptions, run_worker
+
+    options = WorkerOptions(learner="http://127.0.0.1:9", env="CartPole-v1")
+    threading.Timer(0.5, options.stop.set).start()
+    run_worker(options)
+    assert "no learner answers at http://127.0.0.1:9" in caplog.text
+    assert "start one (`rewardmux learner --config FILE`)" in caplog.text

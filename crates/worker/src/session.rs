@@ -94,7 +94,14 @@ pub async fn run_worker(
     while !cancel.is_cancelled() {
         let end = match connect(&options).await {
             Ok(client) => session(client, &options, &counters, &cancel).await,
-            Err(e) => Ok(SessionEnd::Lost { why: e.to_string(), joined: false }),
+            Err(e) => {
+                let url = &options.learner;
+                let why = format!(
+                    "no learner answers at {url}: {e}; start one (`rewardmux learner --config FILE`) or give \
+                     this worker its address with --learner URL"
+                );
+                Ok(SessionEnd::Lost { why, joined: false })
+            }
         };
         counters.connected.store(false, Ordering::Relaxed);
         match end? {
