@@ -40,7 +40,7 @@ def test_a_worker_with_no_learner_says_what_to_do(caplog) -> None:
 
     from rewardmux_worker.worker import WorkerOptions, run_worker
 
-    options = WorkerOptions(learner="http://127.0.0.1:9", env="CartPole-v1")
+    options = WorkerOptions(learner="http://127.0.0.1:9", env="CartPole-v1", signals=[])
     threading.Timer(0.5, options.stop.set).start()
     run_worker(options)
     assert "no learner answers at http://127.0.0.1:9" in caplog.text
