@@ -275,6 +275,11 @@ fn the_images_build_and_the_played_manifests_train_a_run_and_resume_a_killed_one
     // the manifests' user.
     let played = Played::start(&podman, tag, "{ steps = 60000 }");
     played.wait_for_status(Duration::from_secs(60), "status through the learner's port", |_| true);
+    for container in [format!("{LEARNER}-learner"), format!("{WORKER}-worker")] {
+        let settings =
+            podman.run(&["inspect", "--format", "{{.HostConfig.ReadonlyRootfs}} {{.Config.User}}", &container]);
+        assert_eq!(settings.trim(), "true 10001:10001", "{container}: the manifests' read-only root and user");
+    }
     let url = format!("http://127.0.0.1:{}", played.grpc);
     let refused = bin().args(["status", "--learner", &url]).env_remove("REWARDMUX_TOKEN").output().unwrap();
     assert!(!refused.status.success(), "the learner asks for the Secret's token");
