@@ -16,6 +16,7 @@ use tokio_util::sync::CancellationToken;
 use crate::session::{WorkerCounters, WorkerOptions, run_worker};
 use crate::status::{WorkerMetrics, serve_worker_status};
 
+mod acting;
 pub mod session;
 pub mod status;
 

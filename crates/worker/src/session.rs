@@ -2,12 +2,12 @@
 //! policy, streams columnar batches of transitions (with φ computed here, where the state is), and
 //! reconnects with exponential backoff when the learner goes away.
 
+use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
-use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
 use rewardmux_actor::policy::{Actor, Exploration, PolicyShape};
-use rewardmux_actor::{EnvironmentLoop, RunConfig, VariableSource};
+use rewardmux_actor::{EnvironmentLoop, RunConfig};
 use rewardmux_envs::Env;
 use rewardmux_proto::v1;
 use tokio_stream::StreamExt;
@@ -16,8 +16,10 @@ use tonic::{Status, Streaming};
 
 use rewardmux_service::ServiceError;
 use rewardmux_service::auth::with_worker_secret;
-use rewardmux_service::convert::{WireAdder, environment_message};
+use rewardmux_service::convert::environment_message;
 use rewardmux_service::transport::{Client, learner_client};
+
+use crate::acting::{BATCHES_IN_FLIGHT, Batching, LatestWeights, Link, SharedWeights, act_loop};
 
 /// Runtime settings of a worker.
 #[derive(Debug, Clone)]
@@ -65,10 +67,10 @@ pub const BATCH_STEPS: usize = 32;
 pub struct WorkerCounters {
     worker_id: AtomicU64,
     connected: AtomicBool,
-    env_steps: AtomicU64,
-    episodes: AtomicU64,
+    pub(crate) env_steps: AtomicU64,
+    pub(crate) episodes: AtomicU64,
     weights_version: AtomicU64,
-    skipped_nonfinite: AtomicU64,
+    pub(crate) skipped_nonfinite: AtomicU64,
 }
 
 async fn connect(options: &WorkerOptions) -> Result<Client, ServiceError> {
@@ -123,29 +125,6 @@ pub async fn run_worker(
     Ok(())
 }
 
-/// The newest policy the learner pushed, shared by the weights task and the acting thread.
-#[derive(Default)]
-struct LatestWeights {
-    version: u64,
-    params: Vec<f32>,
-    finished: bool,
-}
-
-/// The acting thread's variable source: the newest weights the stream delivered.
-struct PushedWeights<'a>(&'a Mutex<LatestWeights>);
-
-impl VariableSource for PushedWeights<'_> {
-    fn refresh(&mut self, version: &mut u64, params: &mut Vec<f32>) -> bool {
-        let latest = self.0.lock().expect("weights lock");
-        let newer = latest.version != *version;
-        if newer {
-            params.clone_from(&latest.params);
-            *version = latest.version;
-        }
-        newer
-    }
-}
-
 fn lost(e: &Status) -> SessionEnd {
     SessionEnd::Lost { why: format!("{}: {}", e.code(), e.message()), joined: false }
 }
@@ -158,7 +137,7 @@ struct Joined {
     /// `train.lockstep`: one batch at a time, each acted with the policy trained on the one before.
     lockstep: bool,
     acting: EnvironmentLoop,
-    latest: Arc<Mutex<LatestWeights>>,
+    latest: Arc<SharedWeights>,
     weights: Streaming<v1::Weights>,
 }
 
@@ -237,7 +216,11 @@ async fn join(client: &mut Client, options: &WorkerOptions, counters: &WorkerCou
         lockstep: config.train.lockstep,
         acting: EnvironmentLoop::new(envs, actor, first.version, rng)
             .with_max_abs_value(config.train.max_abs_value as f32),
-        latest: Arc::new(Mutex::new(LatestWeights { version: first.version, params: first.params, finished: false })),
+        latest: Arc::new(SharedWeights::new(LatestWeights {
+            version: first.version,
+            params: first.params,
+            finished: false,
+        })),
         weights,
     })))
 }
@@ -290,7 +273,7 @@ async fn session(
             tracing::error!("a worker task failed: {e}");
         }
     }
-    if latest.lock().expect("weights lock").finished {
+    if latest.finished() {
         return Ok(SessionEnd::Finished);
     }
     match outcome {
@@ -314,11 +297,7 @@ fn batch_size(asked: usize, learner_limit: usize, copies: usize) -> Result<usize
 }
 
 /// Keeps the newest pushed version until the stream ends or the session is over; then ends the session.
-async fn follow_weights(
-    mut weights: Streaming<v1::Weights>,
-    latest: Arc<Mutex<LatestWeights>>,
-    over: CancellationToken,
-) {
+async fn follow_weights(mut weights: Streaming<v1::Weights>, latest: Arc<SharedWeights>, over: CancellationToken) {
     loop {
         let next = tokio::select! {
             next = weights.next() => next,
@@ -326,7 +305,7 @@ async fn follow_weights(
         };
         let Some(Ok(w)) = next else { break };
         let finished = w.finished;
-        *latest.lock().expect("weights lock") = LatestWeights { version: w.version, params: w.params, finished };
+        latest.set(LatestWeights { version: w.version, params: w.params, finished });
         if finished {
             break;
         }
@@ -362,88 +341,6 @@ async fn stream_batches(
             }
             Some(Err(e)) => return Some(e),
             None => return Some(Status::unavailable("transition stream closed")),
-        }
-    }
-}
-
-/// Batches a worker may have sent and not yet seen acknowledged.
-const BATCHES_IN_FLIGHT: usize = 2;
-
-/// What the acting thread shares with the session's async tasks.
-struct Link<'a> {
-    latest: &'a Mutex<LatestWeights>,
-    batches: &'a tokio::sync::mpsc::Sender<v1::TransitionBatch>,
-    credits: &'a std::sync::mpsc::Receiver<u64>,
-    session_over: &'a CancellationToken,
-}
-
-/// How the acting thread cuts its transitions into batches.
-struct Batching {
-    worker_id: u32,
-    /// Transitions per batch.
-    transitions: usize,
-    lockstep: bool,
-}
-
-impl Link<'_> {
-    /// Waits for a credit, then hands `batch` to the stream; false when the session is over.
-    fn send(&self, batch: v1::TransitionBatch) -> bool {
-        self.credit().is_some() && self.batches.blocking_send(batch).is_ok()
-    }
-
-    /// Lockstep: hands `batch` to the stream, waits for its ack, then for the policy it names; false
-    /// when the session is over.
-    fn send_in_lockstep(&self, batch: v1::TransitionBatch) -> bool {
-        if self.batches.blocking_send(batch).is_err() {
-            return false;
-        }
-        let Some(version) = self.credit() else { return false };
-        loop {
-            let latest = self.latest.lock().expect("weights lock");
-            if latest.version >= version || latest.finished {
-                return true;
-            }
-            drop(latest);
-            if self.session_over.is_cancelled() {
-                return false;
-            }
-            std::thread::sleep(Duration::from_micros(200));
-        }
-    }
-
-    /// The next credit (the acknowledged batch's policy version), or `None` once the session is over.
-    fn credit(&self) -> Option<u64> {
-        loop {
-            if self.session_over.is_cancelled() {
-                return None;
-            }
-            match self.credits.recv_timeout(Duration::from_millis(50)) {
-                Ok(version) => return Some(version),
-                Err(std::sync::mpsc::RecvTimeoutError::Timeout) => continue,
-                Err(std::sync::mpsc::RecvTimeoutError::Disconnected) => return None,
-            }
-        }
-    }
-}
-
-/// The worker's side of the one acting path: the environment loop with the wire as its adder and the
-/// pushed weights as its variable source.
-fn act_loop(mut acting: EnvironmentLoop, batching: Batching, link: &Link<'_>, counters: &WorkerCounters) {
-    let mut adder = WireAdder::new(batching.worker_id);
-    let mut weights = PushedWeights(link.latest);
-    while !link.session_over.is_cancelled() {
-        acting.refresh(&mut weights);
-        let episodes_before = adder.batch.episodes.len();
-        let steps = acting.step(&mut adder);
-        counters.episodes.fetch_add((adder.batch.episodes.len() - episodes_before) as u64, Ordering::Relaxed);
-        counters.env_steps.fetch_add(steps as u64, Ordering::Relaxed);
-        counters.skipped_nonfinite.store(acting.skipped_nonfinite(), Ordering::Relaxed);
-        if adder.batch.len as usize >= batching.transitions {
-            let batch = adder.take();
-            let sent = if batching.lockstep { link.send_in_lockstep(batch) } else { link.send(batch) };
-            if !sent {
-                return;
-            }
         }
     }
 }
