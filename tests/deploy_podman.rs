@@ -226,7 +226,10 @@ impl<'a> Played<'a> {
         for pod in [LEARNER, WORKER] {
             self.podman.quietly(&["pod", "rm", "-f", pod]);
         }
-        self.podman.quietly(&["volume", "rm", "-f", VOLUME]);
+        // podman keeps a ConfigMap's and a Secret's contents as volumes named after them.
+        for volume in [VOLUME, "rewardmux-config", "rewardmux-token"] {
+            self.podman.quietly(&["volume", "rm", "-f", volume]);
+        }
         self.podman.quietly(&["secret", "rm", "rewardmux-token"]);
     }
 }
@@ -290,6 +293,8 @@ fn the_images_build_and_the_played_manifests_train_a_run_and_resume_a_killed_one
     let owner = std::os::unix::fs::MetadataExt::uid(&std::fs::metadata(run.join("episodes.csv")).unwrap());
     assert_eq!(owner, 10001, "written by the manifests' non-root user");
     assert!(!episode_numbers(&run).is_empty());
+    let used = std::fs::read_to_string(run.join("config.toml")).unwrap();
+    assert!(used.contains("[train.budget]\nsteps = 60000"), "the overlay's ConfigMap is the run's config: {used}");
     drop(played);
 
     // Killed after a periodic checkpoint and played again: the worker reconnects, the run finishes.
