@@ -17,9 +17,10 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 use std::time::{Duration, Instant};
 
+use base64::prelude::{BASE64_STANDARD, Engine as _};
 use serde_json::{Value, json};
 use support::manifests::{k8s, load_yaml, root};
-use support::{bin, lean_worker};
+use support::{bin, episode_numbers, free_port, lean_worker};
 
 /// podman with the settings this sandbox needs (crun's cgroup mode and RLIMIT_NPROC are refused
 /// here), written by the test into its own containers.conf.
@@ -60,10 +61,6 @@ impl Podman {
 
 fn text(output: &Output) -> String {
     format!("{}{}", String::from_utf8_lossy(&output.stdout), String::from_utf8_lossy(&output.stderr))
-}
-
-fn free_port() -> u16 {
-    std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port()
 }
 
 /// The manifests by kind.
@@ -124,7 +121,7 @@ impl<'a> Played<'a> {
         let (grpc, metrics, status, worker_metrics) = (free_port(), free_port(), free_port(), free_port());
         // podman 4.3 writes a Secret's `data` values into the mounted file as they are, undecoded: the
         // token is base64 text itself, so the value is the token whichever way it is read.
-        let token = base64(&format!("played-{}-{grpc}", std::process::id()));
+        let token = BASE64_STANDARD.encode(format!("played-{}-{grpc}", std::process::id()));
         let mut config = docs["ConfigMap"].clone();
         let run = config["data"]["run.toml"].as_str().unwrap();
         assert!(run.contains("budget = { episodes = 300 }"), "{run}");
@@ -238,24 +235,6 @@ impl Drop for Played<'_> {
     fn drop(&mut self) {
         self.down();
     }
-}
-
-fn base64(text: &str) -> String {
-    const TABLE: &[u8] = b"ABCDEFGHIJKLMNOPQRSTUVWXYZabcdefghijklmnopqrstuvwxyz0123456789+/";
-    let bytes = text.as_bytes();
-    let mut out = String::new();
-    for chunk in bytes.chunks(3) {
-        let n = chunk.iter().enumerate().fold(0u32, |n, (i, &b)| n | u32::from(b) << (16 - 8 * i));
-        for i in 0..4 {
-            out.push(if i <= chunk.len() { TABLE[(n >> (18 - 6 * i) & 63) as usize] as char } else { '=' });
-        }
-    }
-    out
-}
-
-fn episode_numbers(run: &Path) -> Vec<u64> {
-    let text = std::fs::read_to_string(run.join("episodes.csv")).unwrap();
-    text.lines().skip(1).map(|row| row.split(',').next().unwrap().parse().unwrap()).collect()
 }
 
 #[test]

@@ -12,7 +12,7 @@ use std::time::{Duration, Instant};
 
 use rewardmux_proto::v1;
 use rewardmux_proto::v1::learner_client::LearnerClient;
-use support::{Proc, bin, spawn_announcing};
+use support::{Proc, bin, episode_numbers, spawn_announcing};
 
 fn config(dir: &Path, budget: &str) -> std::path::PathBuf {
     let path = dir.join("config-in.toml");
@@ -211,12 +211,6 @@ fn ddpg_with_continuous_actions_trains_over_grpc() {
     assert_eq!(first.split(',').nth(4), Some("200"), "{first}");
 }
 
-/// The episode numbers of a run folder's `episodes.csv`, in file order.
-fn episode_numbers(run_dir: &Path) -> Vec<u64> {
-    let text = std::fs::read_to_string(run_dir.join("episodes.csv")).unwrap();
-    text.lines().skip(1).map(|row| row.split(',').next().unwrap().parse().unwrap()).collect()
-}
-
 /// Starts `command` (train or run) on an endless budget, interrupts it with SIGINT once `episodes.csv`
 /// has rows, checks that it says how to continue, and continues it with `--resume` for `more` episodes.
 fn interrupt_and_resume(command: &str, more: u64) {
@@ -239,6 +233,10 @@ fn interrupt_and_resume(command: &str, more: u64) {
     assert!(stderr.contains(&hint), "{stderr}");
     let before = std::fs::read_to_string(out.join("episodes.csv")).unwrap();
     let target = episode_numbers(&out).len() as u64 + more;
+    // Only the budget may change on a resume: another setting is refused by name, and nothing is written.
+    let refused = bin().args([command, "--resume"]).arg(&out).args(["--set", "agent.lr=0.5"]).output().unwrap();
+    assert!(!refused.status.success() && String::from_utf8_lossy(&refused.stderr).contains("agent.lr differ"));
+    assert_eq!(std::fs::read_to_string(out.join("episodes.csv")).unwrap(), before);
     let budget = format!("train.budget={{ episodes = {target} }}");
     let output = bin().args([command, "--resume"]).arg(&out).args(["--set", &budget]).output().unwrap();
     assert!(output.status.success(), "{}", String::from_utf8_lossy(&output.stderr));

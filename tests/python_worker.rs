@@ -281,10 +281,9 @@ fn an_experiment_pod_trains_its_run_with_a_worker_started_apart_and_gets_the_sam
     let experiment = dir.path().join("experiment.toml");
     let grid = "seeds = [0]\n[[cells]]\nlabel = \"Acrobot\"\nconfig = \"acrobot.toml\"\nstrategies = [\"select\"]\n";
     std::fs::write(&experiment, grid).unwrap();
-    let port = std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
-    let listen = format!("127.0.0.1:{port}");
+    let listen = format!("127.0.0.1:{}", support::free_port());
     let url = format!("http://{listen}");
-    let mut worker = Proc(
+    let worker = Proc(
         python_worker(&url, "Acrobot-v1", Some("acrobot_signals.py"), &[])
             .stdout(Stdio::null())
             .stderr(Stdio::null())
@@ -301,11 +300,7 @@ fn an_experiment_pod_trains_its_run_with_a_worker_started_apart_and_gets_the_sam
     let (pod, local) = (dir.path().join("pod"), dir.path().join("local"));
     let apart = experiment_only(&pod, &["--learner-listen", &listen]);
     assert!(pod.join("runs/Acrobot-select-seed0/summary.json").exists(), "complete");
-    let start = std::time::Instant::now();
-    while worker.0.try_wait().unwrap().is_none() {
-        assert!(start.elapsed() < Duration::from_secs(20), "the worker did not stop with the run");
-        std::thread::sleep(Duration::from_millis(100));
-    }
+    finish(worker, Duration::from_secs(20), "the worker, once its run had ended,");
     assert_eq!(apart, experiment_only(&local, &[]), "the pod's run is the grid's own, in lockstep");
 }
 

@@ -119,14 +119,15 @@ class Columns:
         n = self.length
         keep = self._in_bounds(n)
         rows: slice | np.ndarray = slice(0, n)
-        episodes = self.episodes
+        kept, episodes = n, self.episodes
         if not keep.all():
             rows = np.flatnonzero(keep)
-            self.skipped += n - len(rows)
+            kept = len(rows)
+            self.skipped += n - kept
             episodes = [e for e, row in zip(self.episodes, self.episode_rows, strict=True) if keep[row]]
         batch = v1.TransitionBatch(
             worker_id=worker_id,
-            len=len(self.reward[rows]),
+            len=kept,
             obs=self.obs[rows].ravel().tolist(),
             action=self.action[rows].ravel().tolist(),
             reward=self.reward[rows].tolist(),

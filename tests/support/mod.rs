@@ -198,3 +198,14 @@ pub fn batch(worker_id: u32, n: usize) -> v1::TransitionBatch {
         episodes: vec![],
     }
 }
+
+/// The episode numbers of a run folder's `episodes.csv`, in file order.
+pub fn episode_numbers(run_dir: &Path) -> Vec<u64> {
+    let text = std::fs::read_to_string(run_dir.join("episodes.csv")).unwrap();
+    text.lines().skip(1).map(|row| row.split(',').next().unwrap().parse().unwrap()).collect()
+}
+
+/// A loopback port free a moment ago, for a process that must listen on a port known beforehand.
+pub fn free_port() -> u16 {
+    std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port()
+}

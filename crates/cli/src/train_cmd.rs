@@ -48,11 +48,7 @@ pub fn resumed_config(dir: &Path, given: Option<&Path>, overrides: &Overrides) -
     let config = crate::config_cmd::load(Some(given.unwrap_or(&own)), overrides)?;
     let changed = crate::config_cmd::load(Some(&own), &Overrides::default())?.changed_on_resume(&config);
     if !changed.is_empty() {
-        anyhow::bail!(
-            "{} was trained with another config ({} differ; only train.budget may change on --resume)",
-            dir.display(),
-            changed.join(", ")
-        );
+        return Err(rewardmux_learner::LearnerError::ConfigChanged { dir: dir.to_owned(), fields: changed }.into());
     }
     Ok(config)
 }
