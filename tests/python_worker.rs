@@ -320,7 +320,9 @@ fn killing_the_python_worker_leaves_the_learner_training_with_a_rust_worker() {
         py.0.wait().unwrap();
         let gone = |s: &LearnerStatus| s.workers.iter().any(|w| w.name == "py" && !w.connected);
         let before = wait_for(&url, Duration::from_secs(30), "the Python worker shown gone", gone).await;
-        let rust_steps = |s: &LearnerStatus| s.workers.iter().find(|w| w.name == "rust").map_or(0, |w| w.env_steps);
+        // Summed over its registrations: a reconnecting worker registers anew, beside its old entry.
+        let rust_steps =
+            |s: &LearnerStatus| s.workers.iter().filter(|w| w.name == "rust").map(|w| w.env_steps).sum::<u64>();
         let (updates, steps) = (before.updates, rust_steps(&before));
         let after = wait_for(&url, Duration::from_secs(30), "training on with the Rust worker", |s| {
             s.updates > updates + 1000 && rust_steps(s) > steps + 1000

@@ -58,6 +58,23 @@ fn two_workers_train_and_the_counters_agree() {
     assert!(text.contains("selection pole_angle ") && text.contains(" %, cart_position "), "{text}");
 }
 
+/// libtorch's intra-op count is per thread (issue 28): the learner thread, spawned after `main` set one,
+/// ran MKL's matrix products on an OpenMP team of two, whose second thread takes the learner thread's
+/// name, and on two busy cores trained at 50–170 updates/s instead of ~1,500. One thread of that name
+/// means no team.
+#[test]
+fn the_learner_thread_trains_without_an_openmp_team() {
+    let dir = tempfile::tempdir().unwrap();
+    let (learner, url) = learner(dir.path(), &[]);
+    let _worker = worker(&url, "a");
+    runtime().block_on(wait_for(&url, Duration::from_secs(60), "updates", |s| s.updates > 500));
+    let names: Vec<String> = std::fs::read_dir(format!("/proc/{}/task", learner.0.id()))
+        .unwrap()
+        .map(|task| std::fs::read_to_string(task.unwrap().path().join("comm")).unwrap().trim().to_owned())
+        .collect();
+    assert_eq!(names.iter().filter(|name| *name == "learner").count(), 1, "{names:?}");
+}
+
 #[test]
 fn a_killed_worker_shows_gone_and_a_new_one_joins() {
     let dir = tempfile::tempdir().unwrap();

@@ -105,6 +105,7 @@ pub fn experiment(
             );
             let (next, failures, pending, grid) = (&next, &failures, &pending, &grid);
             scope.spawn(move || {
+                rewardmux_learn::threads::pin_current_thread();
                 while let Some(run) = pending.get(next.fetch_add(1, Ordering::Relaxed)) {
                     bar.set_prefix(run.name.clone());
                     match train_run(run, &run_dir(out, &run.name), checkpoint_every, learner_listen, &bar) {

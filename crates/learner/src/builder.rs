@@ -194,7 +194,7 @@ pub async fn start_learner(
     let thread =
         LearnerThread { learner, shared: shared.clone(), commands: command_rx, publish, checkpoints, writer, schedule };
     let thread =
-        std::thread::Builder::new().name("learner".into()).spawn(move || thread.run()).map_err(LearnerError::Thread)?;
+        rewardmux_learn::threads::spawn_torch_thread("learner", move || thread.run()).map_err(LearnerError::Thread)?;
     let (addr, serve) = serve_grpc(shared.clone(), listen, options.token.clone(), options.tls.as_ref(), cancel).await?;
     Ok(RunningLearner { addr, metrics: LearnerMetrics::new(shared.clone()), serve, thread, shared })
 }
