@@ -69,6 +69,10 @@ fn a_tiny_grid_runs_skips_when_complete_and_reports_from_saved_runs() {
     // numbers and both seeds are listed.
     assert!(text.contains("| CartPole | select | 2 | 3 | – | – | – | 602, 1000.00 |"), "{text}");
     assert!(text.contains("| Reacher-select-seed1 | 3 | 150 |"), "{text}");
+    // What trained the runs: the commit this binary was built from, this CPU, portable arithmetic.
+    let cpu = rewardmux_learn::arithmetic::cpu_kind();
+    let trained_by = format!("on {cpu}, portable arithmetic.");
+    assert!(text.contains("**Trained by:** commit `") && text.contains(&trained_by), "{text}");
     assert_eq!(png_size(&out.join("learning-curves.png")), (1200, 420));
     let (width, height) = png_size(&out.join("selector-map-Reacher.png"));
     assert_eq!(width, 720, "two seeds, one panel each");

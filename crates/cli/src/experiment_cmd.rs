@@ -17,7 +17,7 @@ use rewardmux_learn::experiment::{ExperimentConfig, PlannedRun};
 use rewardmux_learn::metrics::{CONVERGENCE_WINDOW, moving_average};
 use rewardmux_learn::run_dir::{NETWORKS_FILE, SUMMARY_FILE, has_checkpoint, prune_checkpoints};
 
-use crate::experiment_dir::{CompletedRun, Invocation, completed, load_experiment, run_dir};
+use crate::experiment_dir::{CompletedRun, Invocation, Provenance, completed, load_experiment, run_dir};
 use rewardmux_learn::{RunSummary, Trainer};
 use serde::{Deserialize, Serialize};
 
@@ -216,6 +216,7 @@ fn record_invocation(out: &Path, elapsed: Duration, parallel: usize, runs: usize
         parallel,
         runs,
         wall_seconds: elapsed.as_secs_f64(),
+        provenance: Some(Provenance::here()),
     };
     let mut file = std::fs::OpenOptions::new().create(true).append(true).open(out.join("invocations.jsonl"))?;
     writeln!(file, "{}", serde_json::to_string(&invocation)?)?;

@@ -5,6 +5,7 @@
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result};
+use rewardmux_learn::arithmetic::{Arithmetic, cpu_kind};
 use rewardmux_learn::experiment::ExperimentConfig;
 use rewardmux_learn::run_dir::SUMMARY_FILE;
 use serde::{Deserialize, Serialize};
@@ -54,6 +55,54 @@ pub struct Invocation {
     pub runs: usize,
     /// Wall-clock seconds of the invocation.
     pub wall_seconds: f64,
+    /// What trained the runs; absent in invocations recorded before it was.
+    #[serde(default, flatten, skip_serializing_if = "Option::is_none")]
+    pub provenance: Option<Provenance>,
+}
+
+/// The binary, CPU and arithmetic of an invocation: what another machine needs to retrain its runs.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Provenance {
+    /// The commit the binary was built from (`-dirty` with uncommitted changes).
+    pub commit: String,
+    /// The CPU's model and widest vector unit.
+    pub cpu: String,
+    /// libtorch's arithmetic: `portable` repeats on every x86-64 CPU with AVX2, `native` on this kind only.
+    pub arithmetic: Arithmetic,
+}
+
+impl Provenance {
+    /// This process's.
+    pub fn here() -> Self {
+        Self { commit: env!("REWARDMUX_COMMIT").to_owned(), cpu: cpu_kind(), arithmetic: Arithmetic::in_force() }
+    }
+}
+
+impl std::fmt::Display for Provenance {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let arithmetic = match self.arithmetic {
+            Arithmetic::Portable => "portable arithmetic",
+            Arithmetic::Native => "this CPU kind's own arithmetic",
+        };
+        write!(f, "commit `{}` on {}, {arithmetic}", self.commit, self.cpu)
+    }
+}
+
+/// One sentence naming what trained the runs of `invocations`, each distinct provenance once.
+pub fn trained_by(invocations: &[Invocation]) -> String {
+    let mut distinct: Vec<String> = Vec::new();
+    for text in invocations.iter().filter_map(|i| i.provenance.as_ref()).map(Provenance::to_string) {
+        if !distinct.contains(&text) {
+            distinct.push(text);
+        }
+    }
+    if distinct.is_empty() {
+        "**Trained by:** not recorded in these runs, which predate the record (docs/results/README.md names what \
+         trained them)."
+            .into()
+    } else {
+        format!("**Trained by:** {}.", distinct.join("; "))
+    }
 }
 
 /// `runs/<file stem>`: the same experiment file resumes into the same folder by default.

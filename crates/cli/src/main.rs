@@ -12,6 +12,7 @@ macro_rules! say {
     }};
 }
 
+mod bench_arithmetic;
 mod bench_cmd;
 mod bench_learn;
 mod config_cmd;
@@ -275,6 +276,16 @@ enum BenchCommand {
         #[arg(long)]
         json: bool,
     },
+    /// `updates` in native and in portable arithmetic (REWARDMUX_ARITHMETIC), side by side: what runs
+    /// that repeat on every x86-64 CPU cost.
+    Arithmetic {
+        /// Seconds spent on each row, in each of the four child processes.
+        #[arg(long, default_value_t = 1.0)]
+        seconds: f64,
+        /// Print one JSON list instead of a Markdown table.
+        #[arg(long)]
+        json: bool,
+    },
     /// Updates per second of the in-process trainer on the paper configs, beside the update alone.
     Train {
         /// Seconds spent on each row.
@@ -366,6 +377,11 @@ fn learner(flags: LearnerFlags) -> anyhow::Result<()> {
 }
 
 fn main() -> ExitCode {
+    // Before anything else runs: libtorch reads these switches once, at its first use.
+    if let Err(e) = rewardmux_learn::arithmetic::fix_before_libtorch() {
+        eprintln!("error: {e}");
+        return ExitCode::from(2);
+    }
     let cli = Cli::parse();
     rewardmux_worker::init_logging();
     rewardmux_learn::threads::init_torch_threads(Default::default());
@@ -415,6 +431,9 @@ fn main() -> ExitCode {
         }
         Command::Bench { command: BenchCommand::Train { seconds, json } } => {
             bench_learn::train(seconds, json, &mut stdout)
+        }
+        Command::Bench { command: BenchCommand::Arithmetic { seconds, json } } => {
+            bench_arithmetic::arithmetic(seconds, json, &mut stdout)
         }
         Command::Bench { command: BenchCommand::Updates { seconds, json } } => {
             bench_learn::updates(seconds, json, &mut stdout)

@@ -18,7 +18,7 @@ use rewardmux_learn::metrics::{CONVERGENCE_WINDOW, Convergence, Spread, moving_a
 use rewardmux_learn::run_dir::NETWORKS_FILE;
 use rewardmux_learn::strategy::StrategyConfig;
 
-use crate::experiment_dir::{load_experiment, read_invocations, run_dir};
+use crate::experiment_dir::{Invocation, load_experiment, read_invocations, run_dir, trained_by};
 use crate::plot_cmd::{CurveBand, SelectorMap, learning_curve_panels, selector_map_figure};
 use crate::report_results::{Cells, StrategyResult, load_results, spread_text};
 
@@ -26,25 +26,32 @@ use crate::report_results::{Cells, StrategyResult, load_results, spread_text};
 pub fn report(dir: &Path) -> Result<PathBuf> {
     let (_, experiment) = load_experiment(&dir.join("experiment.toml"))?;
     let cells = load_results(dir, &experiment)?;
+    let invocations = read_invocations(dir)?;
     let mut md = String::new();
-    convergence_table(&mut md, &experiment, &cells)?;
+    convergence_table(&mut md, &experiment, &cells, &invocations)?;
     crate::report_compare::paired_section(&mut md, &experiment, &cells)?;
     crate::report_compare::metrics_section(&mut md, &experiment, &cells)?;
     curves_section(&mut md, dir, &experiment, &cells)?;
     selector_maps_section(&mut md, dir, &experiment, &cells)?;
     runs_section(&mut md, &experiment, &cells)?;
-    invocations_section(&mut md, dir)?;
+    invocations_section(&mut md, &invocations)?;
     let path = dir.join("report.md");
     std::fs::write(&path, md)?;
     Ok(path)
 }
 
 /// The introduction and the paper's convergence table.
-fn convergence_table(md: &mut String, experiment: &ExperimentConfig, cells: &Cells) -> Result<()> {
+fn convergence_table(
+    md: &mut String,
+    experiment: &ExperimentConfig,
+    cells: &Cells,
+    invocations: &[Invocation],
+) -> Result<()> {
     writeln!(md, "# Experiment report\n")?;
     if !experiment.description.is_empty() {
         writeln!(md, "{}\n", experiment.description.trim())?;
     }
+    writeln!(md, "{}\n", trained_by(invocations))?;
     writeln!(
         md,
         "Written by `rewardmux report` from the saved runs (no retraining). *Episodes to convergence* is the \
@@ -195,13 +202,12 @@ fn runs_section(md: &mut String, experiment: &ExperimentConfig, cells: &Cells) -
 }
 
 /// What each invocation of the experiment ran, and the total wall time.
-fn invocations_section(md: &mut String, dir: &Path) -> Result<()> {
-    let invocations = read_invocations(dir)?;
+fn invocations_section(md: &mut String, invocations: &[Invocation]) -> Result<()> {
     if !invocations.is_empty() {
         writeln!(md, "\n## Invocations\n")?;
         writeln!(md, "| Command | Cores | Runs at a time | Runs trained | Wall time (min) |")?;
         writeln!(md, "|---|---|---|---|---|")?;
-        for i in &invocations {
+        for i in invocations {
             writeln!(
                 md,
                 "| `{}` | {} | {} | {} | {:.1} |",

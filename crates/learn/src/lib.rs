@@ -28,6 +28,7 @@
 #![deny(missing_docs)]
 
 mod agent;
+pub mod arithmetic;
 mod checkpoint;
 pub mod evaluation;
 pub mod experiment;

@@ -1,0 +1,85 @@
+//! `rewardmux bench arithmetic`: what portable arithmetic costs, network by network. libtorch reads its
+//! code-path switches once per process, so each mode is measured by `bench updates` in a child process of
+//! its own: native, portable, native, portable, each row's median over its mode's rounds.
+
+use std::io::Write;
+
+use anyhow::{Context, Result, bail};
+use rewardmux_learn::arithmetic::{Arithmetic, MODE_VARIABLE, cpu_kind};
+use serde::{Deserialize, Serialize};
+
+/// Child processes per mode, alternated so that a slow spell of the machine hits both alike.
+const ROUNDS: usize = 2;
+
+#[derive(Deserialize)]
+struct UpdateRate {
+    name: String,
+    updates_per_s: f64,
+}
+
+/// One row: a network and strategy in both modes.
+#[derive(Serialize)]
+struct ArithmeticRow {
+    name: String,
+    native_per_s: f64,
+    portable_per_s: f64,
+    /// Portable time per update over native.
+    portable_cost: f64,
+}
+
+/// `bench updates --json` in a child process with `mode`'s switches and no others.
+fn rates_in(mode: Arithmetic, seconds: f64) -> Result<Vec<UpdateRate>> {
+    let mut child = std::process::Command::new(std::env::current_exe()?);
+    child.args(["bench", "updates", "--json", "--seconds", &seconds.to_string()]);
+    for (name, _) in Arithmetic::Portable.switches() {
+        child.env_remove(name);
+    }
+    let mode_name = match mode {
+        Arithmetic::Portable => "portable",
+        Arithmetic::Native => "native",
+    };
+    let output = child.env(MODE_VARIABLE, mode_name).output().context("running bench updates")?;
+    if !output.status.success() {
+        bail!("bench updates ({mode_name}) failed: {}", String::from_utf8_lossy(&output.stderr));
+    }
+    Ok(serde_json::from_slice(&output.stdout)?)
+}
+
+fn median(mut values: Vec<f64>) -> f64 {
+    values.sort_by(f64::total_cmp);
+    let n = values.len();
+    if n % 2 == 1 { values[n / 2] } else { (values[n / 2 - 1] + values[n / 2]) / 2.0 }
+}
+
+/// Updates per second of every `bench updates` row in native and portable arithmetic; `seconds` per row
+/// and child process.
+pub fn arithmetic(seconds: f64, json: bool, out: &mut impl Write) -> Result<()> {
+    let (mut native, mut portable) = (Vec::new(), Vec::new());
+    for _ in 0..ROUNDS {
+        native.push(rates_in(Arithmetic::Native, seconds)?);
+        portable.push(rates_in(Arithmetic::Portable, seconds)?);
+    }
+    let rate = |rounds: &[Vec<UpdateRate>], row: usize| median(rounds.iter().map(|r| r[row].updates_per_s).collect());
+    let rows: Vec<ArithmeticRow> = (0..native[0].len())
+        .map(|row| {
+            let (n, p) = (rate(&native, row), rate(&portable, row));
+            ArithmeticRow {
+                name: native[0][row].name.clone(),
+                native_per_s: n,
+                portable_per_s: p,
+                portable_cost: n / p,
+            }
+        })
+        .collect();
+    if json {
+        writeln!(out, "{}", serde_json::to_string(&rows)?)?;
+        return Ok(());
+    }
+    writeln!(out, "{} · one libtorch thread · batch 64 · median of {ROUNDS} processes per mode\n", cpu_kind())?;
+    writeln!(out, "| agent, strategy | native updates/s | portable updates/s | portable cost |")?;
+    writeln!(out, "|---|---:|---:|---:|")?;
+    for r in &rows {
+        writeln!(out, "| {} | {:.0} | {:.0} | {:.2}× |", r.name, r.native_per_s, r.portable_per_s, r.portable_cost)?;
+    }
+    Ok(())
+}

@@ -1,0 +1,111 @@
+//! One arithmetic on every x86-64 CPU with AVX2, or the CPU's fastest.
+//!
+//! libtorch picks its kernels by the CPU it runs on: MKL's matrix products by instruction set and vendor
+//! (`mkl_blas_def_sgemm_kernel_0_zen` on an AMD EPYC), ATen's element-wise and reduction kernels by the
+//! widest vector unit (AVX2 or AVX-512), oneDNN's by its own ISA check. Each is correct, but they round
+//! differently, so one seed trained on an AVX2 and on an AVX-512 machine parted within 50 episodes
+//! (issue 29). Each library has a switch that fixes its code path: MKL's conditional numerical
+//! reproducibility (`MKL_CBWR=COMPATIBLE`, the one branch MKL documents as reproducible across vendors),
+//! ATen's `ATEN_CPU_CAPABILITY` and oneDNN's `ONEDNN_MAX_CPU_ISA`. Each library reads its switch once, at
+//! its first use, so they are set at the start of `main`, before libtorch runs anything; child processes
+//! (a run's learner, an experiment's runs) inherit them.
+//!
+//! Portable is the default: results that another machine can check are worth more than the speed it
+//! costs (`rewardmux bench arithmetic` measures it). `REWARDMUX_ARITHMETIC=native` opts out; a switch the
+//! user set already is left as it is.
+
+use serde::{Deserialize, Serialize};
+
+/// The variable that chooses the mode (`portable`, the default, or `native`).
+pub const MODE_VARIABLE: &str = "REWARDMUX_ARITHMETIC";
+
+/// Which kernels libtorch may pick.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Arithmetic {
+    /// The same code path on every x86-64 CPU with AVX2: runs repeat bit for bit across machines.
+    Portable,
+    /// The CPU's own fastest kernels: runs repeat bit for bit on the same CPU kind only.
+    Native,
+}
+
+impl Arithmetic {
+    /// The switches this mode sets, as (variable, value): none for native.
+    pub fn switches(self) -> Vec<(&'static str, &'static str)> {
+        match self {
+            Arithmetic::Native => Vec::new(),
+            Arithmetic::Portable => {
+                // ATen accepts a capability the CPU lacks; one without AVX2 gets the scalar kernels,
+                // which are portable too but not the AVX2 machines' arithmetic.
+                let vector = if std::arch::is_x86_feature_detected!("avx2") { "avx2" } else { "default" };
+                vec![("MKL_CBWR", "COMPATIBLE"), ("ATEN_CPU_CAPABILITY", vector), ("ONEDNN_MAX_CPU_ISA", "AVX2")]
+            }
+        }
+    }
+
+    /// The mode `REWARDMUX_ARITHMETIC` asks for; an unknown value is an error that names the choices.
+    pub fn from_environment() -> Result<Self, String> {
+        match std::env::var(MODE_VARIABLE).as_deref() {
+            Err(_) | Ok("") | Ok("portable") => Ok(Arithmetic::Portable),
+            Ok("native") => Ok(Arithmetic::Native),
+            Ok(other) => Err(format!("{MODE_VARIABLE}={other:?}: wanted \"portable\" (the default) or \"native\"")),
+        }
+    }
+
+    /// The mode in force in this process: portable when every switch holds its portable value.
+    pub fn in_force() -> Self {
+        let portable = Arithmetic::Portable.switches();
+        if portable.iter().all(|(name, value)| std::env::var(name).is_ok_and(|v| v == *value)) {
+            Arithmetic::Portable
+        } else {
+            Arithmetic::Native
+        }
+    }
+}
+
+/// Sets the switches of the mode `REWARDMUX_ARITHMETIC` asks for (leaving any the user set) and returns
+/// the mode in force. Call it first in `main`, while no other thread runs and before libtorch's first use.
+#[allow(unsafe_code)]
+pub fn fix_before_libtorch() -> Result<Arithmetic, String> {
+    for (name, value) in Arithmetic::from_environment()?.switches() {
+        if std::env::var_os(name).is_none() {
+            // SAFETY: called at the start of `main`, before any thread is spawned, so nothing reads the
+            // environment concurrently (what makes `set_var` unsafe).
+            unsafe { std::env::set_var(name, value) };
+        }
+    }
+    Ok(Arithmetic::in_force())
+}
+
+/// The CPU as reports name it: `/proc/cpuinfo`'s model name and its widest vector unit.
+pub fn cpu_kind() -> String {
+    let model = std::fs::read_to_string("/proc/cpuinfo")
+        .ok()
+        .and_then(|text| {
+            text.lines()
+                .find_map(|line| line.strip_prefix("model name").and_then(|rest| rest.split_once(':')))
+                .map(|(_, name)| name.trim().to_owned())
+        })
+        .unwrap_or_else(|| "unknown CPU".into());
+    let vector = if std::arch::is_x86_feature_detected!("avx512f") {
+        "AVX-512"
+    } else if std::arch::is_x86_feature_detected!("avx2") {
+        "AVX2"
+    } else {
+        "no AVX2"
+    };
+    format!("{model} ({vector})")
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn portable_sets_mkl_aten_and_onednn_and_native_nothing() {
+        let names: Vec<&str> = Arithmetic::Portable.switches().iter().map(|(n, _)| *n).collect();
+        assert_eq!(names, ["MKL_CBWR", "ATEN_CPU_CAPABILITY", "ONEDNN_MAX_CPU_ISA"]);
+        assert!(Arithmetic::Native.switches().is_empty());
+        assert!(cpu_kind().ends_with(')'), "{}", cpu_kind());
+    }
+}
