@@ -237,8 +237,18 @@ impl Drop for Played<'_> {
     }
 }
 
+/// Held while the test runs: podman's images, pods, volumes and secrets are the machine's, not the test
+/// process's, so a second test suite on the machine (a CI clone beside a developer's tree) would remove
+/// this one's image and pods under it (seen: "Trying to pull localhost/rewardmux:played").
+fn machine_lock() -> std::fs::File {
+    let file = std::fs::File::create(std::env::temp_dir().join("rewardmux-podman-test.lock")).unwrap();
+    file.lock().unwrap();
+    file
+}
+
 #[test]
 fn the_images_build_and_the_played_manifests_train_a_run_and_resume_a_killed_one() {
+    let _machine = machine_lock();
     let podman = Podman::new();
     let started = Instant::now();
     let tag = "played";
