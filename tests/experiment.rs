@@ -80,6 +80,29 @@ fn a_tiny_grid_runs_skips_when_complete_and_reports_from_saved_runs() {
     let map = image::open(out.join("selector-map-Reacher.png")).unwrap().to_rgb8();
     let coloured = map.pixels().filter(|p| p.0 != [255, 255, 255] && p.0 != [0, 0, 0]).count();
     assert!(coloured > 50_000, "the maps are filled: {coloured} coloured pixels");
+
+    // Declared hypotheses over the same runs: a gate two seeds cannot pass (one-sided p ≥ 1/4) leaves
+    // the claim that names it untestable; a secondary row says it is unadjusted.
+    let declared = std::fs::read_to_string(out.join("experiment.toml")).unwrap()
+        + "\n[[comparisons]]\na = \"CartPole/select\"\nb = \"CartPole/none\"\nrole = \"gate\"\ntest = \"greater\"\nid = \"helps\"\n\
+           [[comparisons]]\na = \"CartPole/select\"\nb = \"CartPole/none\"\ntest = \"non_inferior\"\nmargin = 5.0\n\
+           gates = [\"helps\"]\nclaim = \"select at least none\"\n\
+           [[comparisons]]\na = \"CartPole/none\"\nb = \"CartPole/select\"\nrole = \"secondary\"\ntest = \"equivalent\"\nmargin = 1.0\n";
+    std::fs::write(out.join("experiment.toml"), declared).unwrap();
+    let report = rewardmux(&["report", out.to_str().unwrap()]);
+    assert!(report.status.success(), "{}", String::from_utf8_lossy(&report.stderr));
+    let text = std::fs::read_to_string(out.join("report.md")).unwrap();
+    for expected in [
+        "### Gates (one-sided, 0.05, not adjusted)",
+        "| [helps] | CartPole/select − CartPole/none | mean return over the budget | a > b | 2 |",
+        "### The confirmatory family (1 comparisons, Holm over these alone)",
+        "a non-inferior to b, margin 5",
+        "untestable: gate helps failed",
+        "|a − b| < 1 (TOST)",
+        "(unadjusted)",
+    ] {
+        assert!(text.contains(expected), "{expected:?} in\n{text}");
+    }
 }
 
 #[test]

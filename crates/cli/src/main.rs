@@ -24,6 +24,7 @@ mod experiment_external;
 mod plot_cmd;
 mod report_cmd;
 mod report_compare;
+mod report_declared;
 mod report_results;
 mod service_cmd;
 mod status_cmd;

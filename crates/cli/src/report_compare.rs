@@ -10,20 +10,31 @@ use std::fmt::Write as _;
 
 use anyhow::Result;
 use rewardmux_learn::experiment::{Comparison, ExperimentConfig};
+use rewardmux_learn::hypothesis::{Hypothesis, Role};
 use rewardmux_learn::metrics::{Metric, Spread};
 use rewardmux_learn::stats::{HodgesLehmann, Wilcoxon, hodges_lehmann, holm, sign_test, smallest_wilcoxon_p, wilcoxon};
 
 use crate::report_results::{Cells, StrategyResult, spread_text};
 
 /// The level of every verdict and interval.
-const ALPHA: f64 = 0.05;
+pub(crate) const ALPHA: f64 = 0.05;
 
 /// The comparisons the report tests: the declared ones, or the default family.
 fn family(experiment: &ExperimentConfig) -> Vec<Comparison> {
     if !experiment.comparisons.is_empty() {
         return experiment.comparisons.clone();
     }
-    let comparison = |a: String, b: String| Comparison { a, b, metric: "mean_return".into(), claim: String::new() };
+    let comparison = |a: String, b: String| Comparison {
+        a,
+        b,
+        metric: "mean_return".into(),
+        claim: String::new(),
+        role: Role::Family,
+        test: Hypothesis::Difference,
+        margin: None,
+        id: None,
+        gates: Vec::new(),
+    };
     let mut out = Vec::new();
     for cell in &experiment.cells {
         if cell.strategies.iter().any(|s| s == "select") {
@@ -60,11 +71,12 @@ fn pairs(a: &StrategyResult, b: &StrategyResult, metric: Metric) -> Vec<(f64, f6
 }
 
 /// One comparison's statistics on one metric.
-struct Test {
-    pairs: usize,
-    a_median: Option<f64>,
-    b_median: Option<f64>,
-    hl: Option<HodgesLehmann>,
+pub(crate) struct Test {
+    pub(crate) differences: Vec<f64>,
+    pub(crate) pairs: usize,
+    pub(crate) a_median: Option<f64>,
+    pub(crate) b_median: Option<f64>,
+    pub(crate) hl: Option<HodgesLehmann>,
     wilcoxon: Option<Wilcoxon>,
     sign: (usize, usize, f64),
 }
@@ -74,6 +86,7 @@ impl Test {
         let differences: Vec<f64> = pairs.iter().map(|(a, b)| a - b).collect();
         let median = |values: Vec<f64>| Spread::of(&values).map(|s| s.median);
         Test {
+            differences: differences.clone(),
             pairs: pairs.len(),
             a_median: median(pairs.iter().map(|p| p.0).collect()),
             b_median: median(pairs.iter().map(|p| p.1).collect()),
@@ -93,7 +106,7 @@ impl Test {
         self.wilcoxon.is_some_and(|w| w.w_plus > (w.n * (w.n + 1)) as f64 / 4.0)
     }
 
-    fn estimate_text(&self, digits: usize) -> String {
+    pub(crate) fn estimate_text(&self, digits: usize) -> String {
         let Some(hl) = self.hl else { return "–".into() };
         match hl.interval {
             Some((lo, hi)) => format!("{:+.digits$} [{lo:+.digits$}, {hi:+.digits$}]", hl.estimate),
@@ -122,22 +135,36 @@ fn verdict(test: &Test, metric: Metric, adjusted: f64, a: &str) -> String {
     format!("**{a} {word}**")
 }
 
-fn digits(metric: Metric) -> usize {
+pub(crate) fn digits(metric: Metric) -> usize {
     if metric.lower_is_better() { 0 } else { 2 }
 }
 
-fn p_text(p: f64) -> String {
+pub(crate) fn p_text(p: f64) -> String {
     if p < 1e-4 { format!("{p:.1e}") } else { format!("{p:.4}") }
+}
+
+/// Each comparison whose arms both exist, with its metric and statistics.
+pub(crate) fn tested<'a>(
+    experiment: &ExperimentConfig,
+    cells: &Cells,
+    comparisons: &'a [Comparison],
+) -> Result<Vec<(&'a Comparison, Metric, Test)>> {
+    let mut tested = Vec::new();
+    for c in comparisons {
+        let metric = experiment.comparison_metric(c).map_err(anyhow::Error::msg)?;
+        let (Some(a), Some(b)) = (arm(experiment, cells, &c.a), arm(experiment, cells, &c.b)) else { continue };
+        tested.push((c, metric, Test::of(&pairs(a, b, metric))));
+    }
+    Ok(tested)
 }
 
 /// The tested family: one row per comparison, Holm-adjusted over all of them.
 pub(crate) fn paired_section(md: &mut String, experiment: &ExperimentConfig, cells: &Cells) -> Result<()> {
     let comparisons = family(experiment);
-    let mut tested = Vec::new();
-    for c in &comparisons {
-        let metric = experiment.comparison_metric(c).map_err(anyhow::Error::msg)?;
-        let (Some(a), Some(b)) = (arm(experiment, cells, &c.a), arm(experiment, cells, &c.b)) else { continue };
-        tested.push((c, metric, Test::of(&pairs(a, b, metric))));
+    let tested = tested(experiment, cells, &comparisons)?;
+    if comparisons.iter().any(|c| c.role != Role::Family || c.test != Hypothesis::Difference) {
+        crate::report_declared::declared_sections(md, &tested)?;
+        return every_metric_table(md, experiment, cells, &comparisons);
     }
     if tested.is_empty() {
         return Ok(());

@@ -11,6 +11,7 @@ use std::path::{Path, PathBuf};
 use serde::{Deserialize, Serialize};
 
 use crate::LearnError;
+use crate::hypothesis::{Hypothesis, Role};
 use crate::metrics::Metric;
 use rewardmux_actor::config::{Budget, ConfigError, RunConfig, StrategyTable};
 
@@ -60,6 +61,21 @@ pub struct Comparison {
     /// The question it answers, for the report (`selection ≥ base`).
     #[serde(default)]
     pub claim: String,
+    /// Family (Holm-adjusted together, the default), gate or secondary ([`Role`]).
+    #[serde(default)]
+    pub role: Role,
+    /// What is tested about a − b ([`Hypothesis`]; two-sided by default).
+    #[serde(default)]
+    pub test: Hypothesis,
+    /// The margin of a non-inferiority or equivalence test, in the metric's units.
+    #[serde(default)]
+    pub margin: Option<f64>,
+    /// A short name that `gates` of other comparisons refer to.
+    #[serde(default)]
+    pub id: Option<String>,
+    /// The ids of the gates this claim needs: where one fails, the claim is untestable.
+    #[serde(default)]
+    pub gates: Vec<String>,
 }
 
 fn default_metric() -> String {
@@ -185,6 +201,9 @@ impl ExperimentConfig {
             if comparison.a == comparison.b {
                 return bad(format!("comparison {:?} against itself", comparison.a));
             }
+            if let Err(e) = config.check_declaration(comparison) {
+                return bad(e);
+            }
         }
         Ok(config)
     }
@@ -201,6 +220,27 @@ impl ExperimentConfig {
             }
         }
         Ok(metric)
+    }
+
+    /// A comparison's margin and gates as its test and the experiment's gates allow.
+    fn check_declaration(&self, comparison: &Comparison) -> Result<(), String> {
+        let name = format!("comparison {} − {}", comparison.a, comparison.b);
+        match (comparison.test.needs_margin(), comparison.margin) {
+            (true, None) => return Err(format!("{name}: {:?} needs a margin", comparison.test)),
+            (true, Some(m)) if !(m > 0.0 && m.is_finite()) => return Err(format!("{name}: margin must be positive")),
+            (false, Some(_)) => return Err(format!("{name}: only non_inferior and equivalent take a margin")),
+            _ => {}
+        }
+        if comparison.role == Role::Gate && !matches!(comparison.test, Hypothesis::Greater | Hypothesis::Less) {
+            return Err(format!("{name}: a gate is one-sided: test = \"greater\" or \"less\""));
+        }
+        for gate in &comparison.gates {
+            let known = self.comparisons.iter().any(|c| c.role == Role::Gate && c.id.as_ref() == Some(gate));
+            if !known {
+                return Err(format!("{name}: no gate has id {gate:?}"));
+            }
+        }
+        Ok(())
     }
 
     /// The (cell index, strategy) an arm name `label/strategy` stands for.
@@ -384,6 +424,20 @@ mod tests {
             (format!("seeds = [1]\n{}", cell("a", r#"["greedy"]"#)), "unknown strategy"),
             ("seeds = []\ncells = []".to_owned(), "at least one seed"),
         ];
+        let compared = |extra: &str| {
+            format!(
+                "seeds = [1]\n{}[[comparisons]]\na = \"a/sum\"\nb = \"a/none\"\n{extra}\n",
+                cell("a", r#"["none", "sum"]"#)
+            )
+        };
+        let declared = [
+            (compared("test = \"non_inferior\""), "needs a margin"),
+            (compared("test = \"equivalent\"\nmargin = -1.0"), "margin must be positive"),
+            (compared("margin = 1.0"), "only non_inferior and equivalent take a margin"),
+            (compared("role = \"gate\""), "a gate is one-sided"),
+            (compared("gates = [\"g\"]"), "no gate has id \"g\""),
+        ];
+        let cases = cases.into_iter().chain(declared);
         for (text, expected) in cases {
             let error = ExperimentConfig::from_toml(&text).unwrap_err().to_string();
             assert!(error.contains(expected), "{text}\n→ {error}");

@@ -33,6 +33,7 @@ mod checkpoint;
 pub mod evaluation;
 pub mod experiment;
 pub mod failpoint;
+pub mod hypothesis;
 pub mod learner;
 pub mod matmul;
 pub mod metrics;

@@ -56,8 +56,8 @@ fn null_counts(doubled_ranks: &[usize]) -> Vec<f64> {
     counts
 }
 
-/// The exact Wilcoxon signed-rank test; `None` when every difference is zero (or there are none).
-pub fn wilcoxon(differences: &[f64]) -> Option<Wilcoxon> {
+/// The non-zero differences' count, W⁺, and the exact P(W⁺ ≤ w) and P(W⁺ ≥ w) at the observed w.
+fn signed_rank_tails(differences: &[f64]) -> Option<(usize, f64, f64, f64)> {
     let nonzero: Vec<f64> = differences.iter().copied().filter(|d| *d != 0.0).collect();
     if nonzero.is_empty() {
         return None;
@@ -70,8 +70,32 @@ pub fn wilcoxon(differences: &[f64]) -> Option<Wilcoxon> {
     let all: f64 = counts.iter().sum();
     let at_most: f64 = counts[..=observed].iter().sum();
     let at_least: f64 = counts[observed..].iter().sum();
-    let p = (2.0 * at_most.min(at_least) / all).min(1.0);
-    Some(Wilcoxon { n: nonzero.len(), w_plus, p })
+    Some((nonzero.len(), w_plus, at_most / all, at_least / all))
+}
+
+/// The exact Wilcoxon signed-rank test; `None` when every difference is zero (or there are none).
+pub fn wilcoxon(differences: &[f64]) -> Option<Wilcoxon> {
+    let (n, w_plus, at_most, at_least) = signed_rank_tails(differences)?;
+    Some(Wilcoxon { n, w_plus, p: (2.0 * at_most.min(at_least)).min(1.0) })
+}
+
+/// The tail a one-sided test looks in.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Tail {
+    /// Against a median above zero: p = P(W⁺ ≥ w).
+    Greater,
+    /// Against a median below zero: p = P(W⁺ ≤ w).
+    Less,
+}
+
+/// The exact one-sided Wilcoxon signed-rank p of `differences` (zeros dropped); `None` when every
+/// difference is zero.
+pub fn wilcoxon_tail(differences: &[f64], tail: Tail) -> Option<f64> {
+    let (_, _, at_most, at_least) = signed_rank_tails(differences)?;
+    Some(match tail {
+        Tail::Greater => at_least,
+        Tail::Less => at_most,
+    })
 }
 
 /// The exact two-sided sign test: `(positive, negative, p)` with zeros dropped; p is 1 without
