@@ -88,17 +88,20 @@ pub(crate) fn declared_sections(md: &mut String, tested: &[Tested]) -> Result<()
         writeln!(md, "### Gates (one-sided, 0.05, not adjusted)\n")?;
         table(md, &gates, &gate_p, |_, p| if p < ALPHA { "**pass**".into() } else { "fail".into() })?;
     }
+    let gated = |c: &Comparison, verdict: String| match c.gates.iter().find(|g| failed.contains(&g.as_str())) {
+        Some(gate) => format!("untestable: gate {gate} failed"),
+        None => verdict,
+    };
     if !family.is_empty() {
         let adjusted = holm(&p_of(&family));
         writeln!(md, "\n### The confirmatory family ({} comparisons, Holm over these alone)\n", family.len())?;
-        table(md, &family, &adjusted, |(c, _, _), p| match c.gates.iter().find(|g| failed.contains(&g.as_str())) {
-            Some(gate) => format!("untestable: gate {gate} failed"),
-            None => shown_or_not(c, p),
-        })?;
+        table(md, &family, &adjusted, |(c, _, _), p| gated(c, shown_or_not(c, p)))?;
     }
     if !secondary.is_empty() {
         writeln!(md, "\n### Secondary (unadjusted: context, not claims)\n")?;
-        table(md, &secondary, &p_of(&secondary), |(c, _, _), p| format!("{} (unadjusted)", shown_or_not(c, p)))?;
+        table(md, &secondary, &p_of(&secondary), |(c, _, _), p| {
+            gated(c, format!("{} (unadjusted)", shown_or_not(c, p)))
+        })?;
     }
     Ok(())
 }
