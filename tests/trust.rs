@@ -259,17 +259,18 @@ fn tls_init_writes_private_keys_0600_exclusively_with_a_stated_lifetime() {
     assert_eq!(std::fs::read_to_string(&victim).unwrap(), "keep me");
 }
 
-#[test]
-fn a_learner_thread_panic_turns_health_not_serving_checkpoints_and_exits_non_zero() {
-    let dir = tempfile::tempdir().unwrap();
-    let config = dir.path().join("config-in.toml");
+/// A learner on `dir` with `REWARDMUX_FAILPOINT=failpoint` and a worker: waits until health says
+/// NOT_SERVING while the learner still answers, then for the learner to exit; its status and stderr, and
+/// the worker (still running: the run was not announced finished).
+fn learner_failing_at(dir: &std::path::Path, failpoint: &str) -> (std::process::ExitStatus, String, Proc) {
+    let config = dir.join("config-in.toml");
     std::fs::write(&config, support::CONFIG).unwrap();
     let mut cmd = support::bin();
     cmd.args(["learner", "--listen", "127.0.0.1:0", "--checkpoint-every", "0", "--auto-resume", "--config"])
         .arg(&config)
         .arg("--out")
-        .arg(dir.path())
-        .env("REWARDMUX_FAILPOINT", "learner-update:300")
+        .arg(dir)
+        .env("REWARDMUX_FAILPOINT", failpoint)
         .stderr(std::process::Stdio::piped());
     let (mut learner, addr) = support::spawn_announcing(&mut cmd, &["listening on "]);
     let url = format!("http://{}", addr[0]);
@@ -289,10 +290,28 @@ fn a_learner_thread_panic_turns_health_not_serving_checkpoints_and_exits_non_zer
         }
         false
     });
-    assert!(not_serving, "health turns NOT_SERVING while the failed learner still answers");
+    assert!(not_serving, "{failpoint}: health turns NOT_SERVING while the failed learner still answers");
     let status = learner.0.wait().unwrap();
     let mut stderr = String::new();
     std::io::Read::read_to_string(&mut learner.0.stderr.take().unwrap(), &mut stderr).unwrap();
+    (status, stderr, worker)
+}
+
+#[test]
+fn a_learner_thread_error_is_a_failure_not_a_finished_run() {
+    // Before, an error of the learner thread (here the 20th episode row's write fails, as with a full
+    // disk) published `finished` and exited 0: the workers stopped and the run looked complete.
+    let dir = tempfile::tempdir().unwrap();
+    let (status, stderr, mut worker) = learner_failing_at(dir.path(), "run-rows:20");
+    assert!(!status.success() && stderr.contains("failpoint run-rows"), "{status:?}\n{stderr}");
+    std::thread::sleep(Duration::from_millis(500));
+    assert!(worker.0.try_wait().unwrap().is_none(), "the worker was not told the run finished: it waits to retry");
+}
+
+#[test]
+fn a_learner_thread_panic_turns_health_not_serving_checkpoints_and_exits_non_zero() {
+    let dir = tempfile::tempdir().unwrap();
+    let (status, stderr, worker) = learner_failing_at(dir.path(), "learner-update:300");
     assert!(!status.success() && stderr.contains("panicked (failpoint learner-update)"), "{status:?}\n{stderr}");
     // The final checkpoint holds the 299 complete updates; the same command resumes from it. (The
     // worker goes first: the resumed learner may get the old port back, and the worker would train it.

@@ -137,6 +137,11 @@ impl RunWriter {
 
     /// Appends one episode row (selection columns left empty for strategies without a selector).
     pub fn episode(&mut self, r: &EpisodeRecord, num_signals: usize) -> std::io::Result<()> {
+        if crate::failpoint::failpoint("run-rows") {
+            return Err(std::io::Error::other(
+                "failpoint run-rows (a write of episodes.csv failing, as on a full disk)",
+            ));
+        }
         write!(
             self.episodes,
             "{},{},{},{},{},{},{},{},{}",

@@ -73,35 +73,36 @@ impl LearnerThread {
     /// Runs until the budget is spent or the cancellation token fires; then a final checkpoint, the
     /// final weights (`finished`), and everything stops.
     ///
-    /// A panic in the thread is caught: health turns NOT_SERVING, a final checkpoint of the last
+    /// A panic or an error in the thread is caught: health turns NOT_SERVING, a final checkpoint of the last
     /// complete update is attempted (an update changes the parameters only in its last, all-or-nothing
     /// Adam step), and after a short grace, in which probes and workers see the failure, everything
     /// stops and the learner exits non-zero. The workers are not told the run is finished: they retry
     /// until a restarted learner (`--auto-resume`) takes them back.
     pub fn run(mut self) {
         let served = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| self.serve()));
-        let panicked = match served {
-            Ok(Ok(())) => false,
-            Ok(Err(e)) => {
-                tracing::error!("the learner thread stopped: {e}");
-                false
-            }
+        // An error (a full disk under episodes.csv) is a failure as a panic is: the run is not finished,
+        // and saying so would stop the workers and leave a run that looks complete.
+        let failure = match served {
+            Ok(Ok(())) => None,
+            Ok(Err(e)) => Some(format!("the learner thread stopped: {e}")),
             Err(panic) => {
                 let why = panic
                     .downcast_ref::<&str>()
                     .copied()
                     .or_else(|| panic.downcast_ref::<String>().map(String::as_str));
-                tracing::error!("the learner thread panicked ({}): a final checkpoint, then exit", why.unwrap_or("?"));
-                self.shared.failed.store(true, std::sync::atomic::Ordering::SeqCst);
-                self.shared.failure.notify_one();
-                true
+                Some(format!("the learner thread panicked ({})", why.unwrap_or("?")))
             }
         };
+        if let Some(why) = &failure {
+            tracing::error!("{why}: a final checkpoint, then exit");
+            self.shared.failed.store(true, std::sync::atomic::Ordering::SeqCst);
+            self.shared.failure.notify_one();
+        }
         // Budget reached, shutdown or failure: a final checkpoint, then tell the workers and stop.
         if let Err(e) = self.checkpoint() {
             tracing::error!("final checkpoint failed: {e}");
         }
-        if panicked {
+        if failure.is_some() {
             std::thread::sleep(FAILURE_GRACE);
         } else {
             self.publish_weights(true);
