@@ -201,6 +201,28 @@ fn malformed_batches_are_rejected_with_the_right_code_and_change_nothing() {
 }
 
 #[test]
+fn a_name_that_is_not_plain_is_refused_before_it_reaches_status_or_metrics() {
+    let dir = tempfile::tempdir().unwrap();
+    let (_learner, url) = learner(dir.path(), &[]);
+    // Before, this name went unescaped into a Prometheus label value and forged a series.
+    let forged = "a\"} 1\nrewardmux_forged_total 1\n#";
+    runtime().block_on(async {
+        let mut client = LearnerClient::connect(url.clone()).await.unwrap();
+        let refused = client
+            .register(v1::RegisterRequest { name: forged.into(), num_envs: 1, ..Default::default() })
+            .await
+            .unwrap_err();
+        assert_eq!(refused.code(), Code::InvalidArgument, "{refused:?}");
+        assert!(refused.message().contains("ASCII letters, digits"), "{}", refused.message());
+        assert!(status(&url).await.workers.is_empty(), "nothing registered");
+    });
+    // The Rust worker refuses such a name itself, before connecting, and exits with the reason.
+    let out = bin().args(["worker", "--learner", &url, "--name", "two words"]).output().unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success() && stderr.contains("is not 1–64 ASCII letters"), "{stderr}");
+}
+
+#[test]
 fn calls_without_the_token_are_unauthenticated_and_health_is_open() {
     let dir = tempfile::tempdir().unwrap();
     let token_file = dir.path().join("token");

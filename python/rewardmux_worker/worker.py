@@ -33,9 +33,14 @@ WORKER_SECRET_HEADER = "x-rewardmux-worker-secret"
 #: The learner's message limit (``MAX_MESSAGE_BYTES`` in ``crates/service/src/transport.rs``).
 MAX_MESSAGE_BYTES = 16 << 20
 #: Codes a retry cannot fix, as the Rust worker reads them: at registration a wrong token or an
-#: environment the run cannot use; on a stream a wrong token or a batch the learner found invalid. On a
-#: stream FAILED_PRECONDITION means the learner restarted and forgot this worker: register again.
-FATAL_AT_REGISTRATION = {grpc.StatusCode.UNAUTHENTICATED, grpc.StatusCode.FAILED_PRECONDITION}
+#: environment the run cannot use or a name it refuses (INVALID_ARGUMENT); on a stream a wrong token or
+#: a batch the learner found invalid. On a stream FAILED_PRECONDITION means the learner restarted and
+#: forgot this worker: register again.
+FATAL_AT_REGISTRATION = {
+    grpc.StatusCode.UNAUTHENTICATED,
+    grpc.StatusCode.FAILED_PRECONDITION,
+    grpc.StatusCode.INVALID_ARGUMENT,
+}
 FATAL_ON_STREAM = {grpc.StatusCode.UNAUTHENTICATED, grpc.StatusCode.INVALID_ARGUMENT}
 
 

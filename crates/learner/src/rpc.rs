@@ -10,6 +10,7 @@ use rewardmux_proto::v1;
 use rewardmux_proto::v1::learner_server::Learner as LearnerRpc;
 use rewardmux_service::ServiceError;
 use rewardmux_service::auth::{new_worker_secret, presented_worker_secret, require_operator};
+use rewardmux_service::names::check_worker_name;
 use tokio::sync::oneshot;
 use tokio_stream::wrappers::{ReceiverStream, WatchStream};
 use tokio_stream::{Stream, StreamExt};
@@ -84,6 +85,9 @@ async fn serve_batches(
 impl LearnerRpc for LearnerService {
     async fn register(&self, request: Request<v1::RegisterRequest>) -> Result<Response<v1::RegisterResponse>, Status> {
         let request = request.into_inner();
+        if let Err(why) = check_worker_name(&request.name) {
+            return Err(Status::invalid_argument(why));
+        }
         if let Some(why) = environment_mismatch(&self.shared.environment, request.environment.as_ref()) {
             tracing::warn!("refused worker {:?}: {why}", request.name);
             return Err(Status::failed_precondition(why));

@@ -11,6 +11,7 @@ use std::path::PathBuf;
 pub mod auth;
 pub mod convert;
 pub mod metrics;
+pub mod names;
 pub mod transport;
 
 /// Errors of the services.

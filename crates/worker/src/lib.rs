@@ -97,6 +97,7 @@ pub fn run(args: WorkerArgs) -> anyhow::Result<()> {
     options.token = load_token(args.token_file.as_deref(), TOKEN_ENV)?;
     options.tls_ca = args.tls_ca;
     if let Some(name) = args.name {
+        rewardmux_service::names::check_worker_name(&name).map_err(anyhow::Error::msg)?;
         options.name = name;
     }
     runtime()?.block_on(async move {

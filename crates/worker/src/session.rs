@@ -151,8 +151,13 @@ enum Join {
 /// checks it, as it checks a Python worker's), builds the environment loop and waits for the first
 /// weights. A refusal that retrying cannot fix is an error; a lost connection ends the session.
 async fn join(client: &mut Client, options: &WorkerOptions, counters: &WorkerCounters) -> Result<Join, ServiceError> {
-    // A wrong token or an environment the run cannot use: retrying cannot fix either.
-    let refused = |e: &Status| matches!(e.code(), tonic::Code::Unauthenticated | tonic::Code::FailedPrecondition);
+    // A wrong token, an environment the run cannot use or a name it refuses: retrying cannot fix them.
+    let refused = |e: &Status| {
+        matches!(
+            e.code(),
+            tonic::Code::Unauthenticated | tonic::Code::FailedPrecondition | tonic::Code::InvalidArgument
+        )
+    };
     let acting = match client.get_run_config(v1::RunConfigRequest {}).await {
         Ok(r) => r.into_inner().acting_config_toml,
         Err(e) if refused(&e) => return Err(ServiceError::Refused(e.message().into())),
