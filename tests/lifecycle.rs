@@ -238,6 +238,21 @@ fn interrupt_and_resume(command: &str, more: u64) {
     assert!(!refused.status.success() && String::from_utf8_lossy(&refused.stderr).contains("agent.lr differ"));
     assert_eq!(std::fs::read_to_string(out.join("episodes.csv")).unwrap(), before);
     let budget = format!("train.budget={{ episodes = {target} }}");
+    // Killed while cutting episodes.csv back to its checkpoint: the file is the old one, whole (written
+    // in place, a kill there could leave it empty), and the next resume goes on from it.
+    let mut killed = bin();
+    killed
+        .args([command, "--resume"])
+        .arg(&out)
+        .args(["--set", &budget])
+        .env("REWARDMUX_FAILPOINT", "write-episodes.csv");
+    let killed = killed.stdout(Stdio::null()).output().unwrap();
+    // `train` aborts itself; `run` reports its learner process's abort.
+    let stderr = String::from_utf8_lossy(&killed.stderr);
+    let aborted = std::os::unix::process::ExitStatusExt::signal(&killed.status) == Some(6)
+        || stderr.contains("the learner exited before it listened (signal: 6 (SIGABRT)");
+    assert!(aborted, "{command}: the resume was killed at its failpoint: {:?}\n{stderr}", killed.status);
+    assert_eq!(std::fs::read_to_string(out.join("episodes.csv")).unwrap(), before, "{command}");
     let output = bin().args([command, "--resume"]).arg(&out).args(["--set", &budget]).output().unwrap();
     assert!(output.status.success(), "{}", String::from_utf8_lossy(&output.stderr));
     let after = std::fs::read_to_string(out.join("episodes.csv")).unwrap();

@@ -202,10 +202,7 @@ fn save(trainer: &mut Trainer, dir: &Path, progress: &Progress) -> Result<()> {
 }
 
 pub(crate) fn write_atomically(path: &Path, bytes: &[u8]) -> Result<()> {
-    // A name of this process's own: another process may write the same file at the same time.
-    let tmp = path.with_extension(format!("tmp.{}", std::process::id()));
-    std::fs::write(&tmp, bytes)?;
-    std::fs::rename(&tmp, path).with_context(|| format!("writing {}", path.display()))
+    Ok(rewardmux_learn::run_dir::write_atomically(path, bytes)?)
 }
 
 fn record_invocation(out: &Path, elapsed: Duration, parallel: usize, runs: usize) -> Result<()> {

@@ -159,14 +159,20 @@ pub(crate) fn spawn_learner(
         .spawn()
         .context("starting the learner process")?;
     let stdout = learner.stdout.take().context("learner stdout")?;
-    let learner = ChildGuard(learner);
+    let mut learner = ChildGuard(learner);
     let mut first = String::new();
     let mut reader = BufReader::new(stdout);
     reader.read_line(&mut first)?;
     // The rest of its output is drained, so that its last lines never meet a closed pipe.
     std::thread::spawn(move || std::io::copy(&mut reader, &mut std::io::sink()));
-    let addr =
-        first.trim().strip_prefix("listening on ").with_context(|| format!("learner said {first:?}"))?.to_owned();
+    let Some(addr) = first.trim().strip_prefix("listening on ").map(str::to_owned) else {
+        // Its stderr (the reason, if it gave one) is this process's, printed above. Its stdout at its end
+        // means it is exiting; anything else, and it is stopped when the guard drops.
+        if first.is_empty() {
+            bail!("the learner exited before it listened ({})", learner.0.wait()?);
+        }
+        bail!("the learner said {first:?} instead of its address");
+    };
     Ok((learner, format!("http://{addr}")))
 }
 

@@ -8,7 +8,9 @@ use anyhow::{Context, Result};
 use indicatif::{ProgressBar, ProgressStyle};
 use rewardmux_actor::RunConfig;
 use rewardmux_learn::Trainer;
-use rewardmux_learn::run_dir::{CHECKPOINTS_DIR, CONFIG_FILE, RunWriter, has_checkpoint, prune_checkpoints};
+use rewardmux_learn::run_dir::{
+    CHECKPOINTS_DIR, CONFIG_FILE, RunWriter, has_checkpoint, prune_checkpoints, write_atomically,
+};
 use signal_hook::consts::{SIGINT, SIGTERM};
 
 use crate::config_cmd::Overrides;
@@ -76,7 +78,7 @@ pub fn train(config: RunConfig, out: &Path, resume: bool, quiet: bool) -> Result
     if !resume {
         ensure_new_run_dir(out)?;
     }
-    std::fs::write(out.join(CONFIG_FILE), toml::to_string(&config)?)?;
+    write_atomically(&out.join(CONFIG_FILE), toml::to_string(&config)?.as_bytes())?;
     let budget = config.train.budget;
     let title = format!("{} - {}", config.env.id, config.strategy.kind());
     let mut trainer = Trainer::new(config)?;

@@ -49,6 +49,27 @@ pub use crate::checkpoint::{
     write_checkpoint,
 };
 
+/// Replaces `path` with `bytes` so that a kill at any point leaves the old file or the new one, never
+/// a part: a temporary file of this process's own (another process may write the same file), fsynced,
+/// renamed over `path`, and the folder fsynced.
+pub fn write_atomically(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
+    let tmp = path.with_extension(format!("tmp.{}", std::process::id()));
+    let mut file = File::create(&tmp)?;
+    file.write_all(bytes)?;
+    file.sync_all()?;
+    // `write-episodes.csv`: killed with the new file written and synced, before it replaces the old.
+    let name = path.file_name().map_or_else(String::new, |n| n.to_string_lossy().into_owned());
+    if crate::failpoint::failpoint(&format!("write-{name}")) {
+        std::process::abort();
+    }
+    std::fs::rename(&tmp, path)
+        .map_err(|e| std::io::Error::new(e.kind(), format!("writing {}: {e}", path.display())))?;
+    match path.parent().filter(|p| !p.as_os_str().is_empty()) {
+        Some(dir) => File::open(dir)?.sync_all(),
+        None => Ok(()),
+    }
+}
+
 /// One finished episode.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct EpisodeRecord {
@@ -119,7 +140,8 @@ impl RunWriter {
             let text = std::fs::read_to_string(&path)?;
             let kept: String =
                 text.lines().enumerate().filter(|(i, l)| keep_line(*i, l)).map(|(_, l)| format!("{l}\n")).collect();
-            std::fs::write(&path, kept)
+            // In place, a kill between the truncation and the write would empty the file.
+            write_atomically(&path, kept.as_bytes())
         };
         keep(EPISODES_FILE, &|i, _| i as u64 <= episodes)?;
         if dir.join(EVALUATION_FILE).exists() {
@@ -170,10 +192,14 @@ impl RunWriter {
         writeln!(self.updates)
     }
 
-    /// Flushes both files.
+    /// Flushes both files to the disk (a checkpoint calls this first, so the rows hold at least what it
+    /// does even after a power cut).
     pub fn flush(&mut self) -> std::io::Result<()> {
-        self.episodes.flush()?;
-        self.updates.flush()
+        for file in [&mut self.episodes, &mut self.updates] {
+            file.flush()?;
+            file.get_ref().sync_data()?;
+        }
+        Ok(())
     }
 }
 

@@ -116,7 +116,9 @@ pub fn final_progress(run_dir: &Path) -> Result<(Progress, u64), LearnerError> {
 }
 
 fn write_file(path: PathBuf, text: &str) -> Result<(), LearnerError> {
-    std::fs::write(&path, text).map_err(|source| LearnerError::Write { path, source })
+    // Rewritten on every start: in place, a kill mid-write would leave a config no resume can read.
+    rewardmux_learn::run_dir::write_atomically(&path, text.as_bytes())
+        .map_err(|source| LearnerError::Write { path, source })
 }
 
 /// Binds `listen`, restores the run if asked, starts the learner thread and returns the server future.
