@@ -1,9 +1,9 @@
 //! The one acting path: act with the policy and exploration → step K environment copies → drop
 //! transitions with a value that is not finite or exceeds the run's bound (`train.max_abs_value`) →
 //! hand the rest to an [`Adder`] as columns → end episodes. The in-process trainer and the remote
-//! worker both run it; only their adder and variable source differ. A dropped transition that ends an
-//! episode drops that episode's summary too, so every summary a learner receives closes an episode
-//! whose last transition it receives (the learner accepts at most one summary per ending transition).
+//! worker both run it; only their adder and variable source differ. A dropped transition drops its
+//! episode's summary too, so every summary a learner receives closes an episode every transition of
+//! which it received (the learner accepts at most one summary per ending transition).
 
 use rand_chacha::ChaCha8Rng;
 use rewardmux_envs::{Env, VecEnv};
@@ -42,6 +42,9 @@ pub struct EnvironmentLoop {
     skipped_nonfinite: u64,
     max_abs_value: f32,
     row_ok: Vec<bool>,
+    /// Per copy: a transition of its episode in progress was dropped, so its summary is not reported (a
+    /// return with a reward the learner never received, beyond its bounds, made it refuse the batch).
+    broken: Vec<bool>,
 }
 
 impl std::fmt::Debug for EnvironmentLoop {
@@ -54,6 +57,7 @@ impl EnvironmentLoop {
     /// A loop over `envs` acting with `actor` (weights `version`) and drawing noise from `rng`.
     pub fn new(envs: VecEnv, actor: Actor, version: u64, rng: ChaCha8Rng) -> Self {
         let action_dim = envs.first().action_space().flat_dim();
+        let broken = vec![false; envs.len()];
         Self {
             actions: vec![0.0; envs.len() * action_dim],
             envs,
@@ -64,6 +68,7 @@ impl EnvironmentLoop {
             skipped_nonfinite: 0,
             max_abs_value: f32::INFINITY,
             row_ok: Vec::new(),
+            broken,
         }
     }
 
@@ -115,13 +120,17 @@ impl EnvironmentLoop {
                 adder.add(&self.kept.view(), self.version);
             }
         }
+        for (broken, ok) in self.broken.iter_mut().zip(&self.row_ok) {
+            *broken |= !ok;
+        }
         for &(k, env_return, length) in &step.finished {
             let exploration = self.actor.exploration.level();
             self.actor.end_episode(k);
-            // Reported only when its last transition is sent and its return is a number.
-            if self.row_ok[k] && env_return.is_finite() {
+            // Reported only when every transition of it was sent and its return is a number.
+            if !self.broken[k] && env_return.is_finite() {
                 adder.end_episode(EpisodeEnd { env_return, length, exploration, weights_version: self.version });
             }
+            self.broken[k] = false;
         }
         self.envs.len()
     }
@@ -184,6 +193,8 @@ mod tests {
         rows: TransitionBuffer,
         versions: Vec<u64>,
         episodes: Vec<EpisodeEnd>,
+        /// Rows received when each episode ended.
+        ends_at: Vec<usize>,
     }
 
     impl Adder for Recorder {
@@ -196,6 +207,7 @@ mod tests {
 
         fn end_episode(&mut self, episode: EpisodeEnd) {
             self.episodes.push(episode);
+            self.ends_at.push(self.rows.view().len());
         }
     }
 
@@ -264,6 +276,25 @@ mod tests {
         assert!(acting.skipped_nonfinite() > 0 && !kept.is_empty());
         assert_eq!(kept.len() as u64 + acting.skipped_nonfinite(), steps as u64);
         assert!(kept.phi.iter().chain(kept.next_phi).all(|p| p.is_finite()));
+    }
+
+    #[test]
+    fn an_episode_missing_a_dropped_transition_is_not_reported() {
+        // One copy: a reported episode's `length` last rows must be one unbroken chain of steps, each
+        // next_obs the following obs. Before, an episode with a dropped middle transition was reported.
+        let mut acting = cartpole_loop("ln(pole_angle)", 1);
+        let mut adder = Recorder::default();
+        for _ in 0..3000 {
+            acting.step(&mut adder);
+        }
+        let rows = adder.rows.view();
+        assert!(acting.skipped_nonfinite() > 0 && adder.episodes.len() >= 3, "{} episodes", adder.episodes.len());
+        for (episode, &end) in adder.episodes.iter().zip(&adder.ends_at) {
+            let first = end - episode.length as usize;
+            for t in first..end - 1 {
+                assert_eq!(&rows.next_obs[4 * t..4 * t + 4], &rows.obs[4 * (t + 1)..4 * (t + 2)], "a gap at row {t}");
+            }
+        }
     }
 
     #[test]
