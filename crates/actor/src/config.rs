@@ -320,6 +320,10 @@ impl RunConfig {
         if self.train.num_envs == 0 {
             return bad("num_envs must be at least 1".into());
         }
+        if self.train.budget.total() == 0 {
+            // Before, a zero budget gave an empty run folder and exit 0: no error, nothing trained.
+            return bad("train.budget of 0 trains nothing: give at least 1 episode or step".into());
+        }
         let bound = self.train.max_abs_value;
         if !(bound > 0.0 && bound <= f64::from(f32::MAX)) {
             return bad(format!("max_abs_value {bound} must be positive and at most {:e}", f32::MAX));
@@ -382,5 +386,14 @@ mod tests {
             (&f.hidden, f.epsilon_start, f.epsilon_decay, f.epsilon_min)
         );
         assert_eq!((acting.train.num_envs, acting.train.max_abs_value), (3, 1000.0));
+    }
+
+    #[test]
+    fn a_budget_of_nothing_is_refused() {
+        for budget in ["{ episodes = 0 }", "{ steps = 0 }"] {
+            let text = format!("[env]\nid = \"CartPole-v1\"\n[agent]\nkind = \"dqn\"\n[train]\nbudget = {budget}");
+            let err = RunConfig::from_toml(&text).unwrap_err().to_string();
+            assert!(err.contains("train.budget of 0 trains nothing"), "{budget}: {err}");
+        }
     }
 }

@@ -17,6 +17,7 @@
 mod classic;
 mod env;
 mod external;
+mod negated_power;
 mod reacher;
 mod registry;
 pub mod signals;

@@ -260,6 +260,14 @@ impl SignalSet {
                     unknown_function_hint(unknown, &known)
                 )));
             }
+            if let Some(at) = crate::negated_power::negated_power(&def.expr) {
+                return Err(EnvError::BadSignal(format!(
+                    "signal {:?}: the sign at position {at} of {:?} binds tighter than ^, so it reads as the \
+                     power of the negated value (-x ^ 2 is +x²): write -(x ^ 2) for the negated power, or \
+                     (-x) ^ 2",
+                    def.name, def.expr
+                )));
+            }
             let expr = exmex::parse::<f64>(&def.expr).map_err(|e| {
                 EnvError::BadSignal(format!(
                     "signal {:?}: cannot parse {:?}{}: {}",
