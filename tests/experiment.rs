@@ -207,6 +207,30 @@ fn every_committed_report_is_what_the_report_code_writes_from_its_runs() {
 }
 
 #[test]
+fn an_experiment_refuses_a_folder_holding_a_plain_run_and_writes_nothing_there() {
+    let dir = tempfile::tempdir().unwrap();
+    let config = write_experiment(dir.path(), 3, "[0]");
+    let run = dir.path().join("run");
+    let base = configs().join("cartpole-select.toml");
+    let trained = rewardmux(&[
+        "train",
+        "--config",
+        base.to_str().unwrap(),
+        "--out",
+        run.to_str().unwrap(),
+        "--set",
+        "train.budget={ episodes = 2 }",
+    ]);
+    assert!(trained.status.success(), "{}", String::from_utf8_lossy(&trained.stderr));
+    let before: Vec<_> = std::fs::read_dir(&run).unwrap().map(|e| e.unwrap().file_name()).collect();
+    let out = rewardmux(&["experiment", "--config", config.to_str().unwrap(), "--out", run.to_str().unwrap()]);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success() && stderr.contains("holds a run (config.toml, episodes.csv)"), "{stderr}");
+    let after: Vec<_> = std::fs::read_dir(&run).unwrap().map(|e| e.unwrap().file_name()).collect();
+    assert_eq!(before, after, "nothing written into the run's folder");
+}
+
+#[test]
 fn every_index_run_as_its_own_process_gives_the_grid_a_normal_run_gives() {
     // What the Kubernetes Indexed Job does (deploy/k8s/experiment): one process per index of the plan, two
     // at a time on one folder, then the report; against the same grid run as one command.

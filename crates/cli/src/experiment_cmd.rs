@@ -15,7 +15,7 @@ use anyhow::{Context, Result, bail};
 use indicatif::{MultiProgress, ProgressBar, ProgressStyle};
 use rewardmux_learn::experiment::{ExperimentConfig, PlannedRun};
 use rewardmux_learn::metrics::{CONVERGENCE_WINDOW, moving_average};
-use rewardmux_learn::run_dir::{NETWORKS_FILE, SUMMARY_FILE, has_checkpoint, prune_checkpoints};
+use rewardmux_learn::run_dir::{CONFIG_FILE, NETWORKS_FILE, SUMMARY_FILE, has_checkpoint, prune_checkpoints};
 
 use crate::experiment_dir::{CompletedRun, Invocation, Provenance, completed, load_experiment, run_dir};
 use rewardmux_learn::{RunSummary, Trainer};
@@ -43,6 +43,12 @@ fn claim(config_path: &Path, out: &Path) -> Result<(ExperimentConfig, Vec<Planne
             config_path.display()
         ),
         Ok(_) => {}
+        // A plain run's folder (`run --out runs/acrobot`, then the experiment's default `runs/acrobot`)
+        // was taken over silently; its files would sit among the experiment's.
+        Err(_) if out.join(CONFIG_FILE).exists() || out.join("episodes.csv").exists() => bail!(
+            "{} holds a run ({CONFIG_FILE}, episodes.csv), not an experiment; choose another --out",
+            out.display()
+        ),
         Err(_) => write_atomically(&saved, text.as_bytes())?,
     }
     Ok((experiment, runs))
