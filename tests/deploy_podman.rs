@@ -79,6 +79,22 @@ fn with_args(container: &mut Value, changes: &[(&str, String)]) {
     }
 }
 
+/// Replaces `$(VAR)` in the arguments where VAR is the pod's own name by the downward API, as Kubernetes
+/// does and podman 4.3 does not (the worker's `--name=$(POD_NAME)`, which the learner refuses unexpanded).
+fn expand_pod_name(container: &mut Value, pod_name: &str) {
+    let from_name = |e: &&Value| e["valueFrom"]["fieldRef"]["fieldPath"] == "metadata.name";
+    let vars: Vec<String> = container["env"].as_array().map_or_else(Vec::new, |env| {
+        env.iter().filter(from_name).map(|e| format!("$({})", e["name"].as_str().unwrap())).collect()
+    });
+    for arg in container["args"].as_array_mut().unwrap() {
+        let mut text = arg.as_str().unwrap().to_owned();
+        for var in &vars {
+            text = text.replace(var, pod_name);
+        }
+        *arg = json!(text);
+    }
+}
+
 /// A StatefulSet's or Deployment's pod template as a Pod named `name` on the host network.
 fn pod(workload: &Value, name: &str, image: &str, args: &[(&str, String)], probe_port: u16) -> Value {
     let template = &workload["spec"]["template"];
@@ -96,6 +112,7 @@ fn pod(workload: &Value, name: &str, image: &str, args: &[(&str, String)], probe
     container["image"] = json!(image);
     container.as_object_mut().unwrap().remove("ports");
     with_args(container, args);
+    expand_pod_name(container, name);
     for probe in ["readinessProbe", "livenessProbe"] {
         container[probe]["grpc"]["port"] = json!(probe_port);
     }

@@ -164,7 +164,14 @@ fn malformed_batches_are_rejected_with_the_right_code_and_change_nothing() {
             "empty episode",
             |b| {
                 b.terminated[1] = true;
-                b.episodes.push(v1::EpisodeSummary { env_return: 0.0, length: 0, weights_version: 1, exploration: 0.0 })
+                b.episodes.push(v1::EpisodeSummary {
+                    env_return: 0.0,
+                    length: 0,
+                    weights_version: 1,
+                    exploration: 0.0,
+                    env_index: 0,
+                    incomplete: false,
+                })
             },
             Code::InvalidArgument,
             "episode 0 has length 0",

@@ -59,15 +59,42 @@ fn finite_but_absurd_values_and_invented_episodes_are_refused_with_nothing_inser
         // Four transitions reporting 100,000 finished episodes: before, they filled episodes.csv and
         // ended the run at its budget.
         let mut invented = batch(r.worker_id, 4);
-        let summary = v1::EpisodeSummary { env_return: 500.0, length: 1, weights_version: 1, exploration: 0.1 };
+        let summary = v1::EpisodeSummary {
+            env_return: 500.0,
+            length: 1,
+            weights_version: 1,
+            exploration: 0.1,
+            env_index: 0,
+            incomplete: false,
+        };
         invented.episodes = vec![summary; 100_000];
         refused(
             stream(&mut client, &r.worker_secret, vec![invented]).await,
             Code::InvalidArgument,
             "100000 episode summaries for 0 transitions that end an episode",
         );
+        // 300 one-step episodes of reward 1 claimed as returns of 500: before, accepted, and the default
+        // run ended "solved". The learner counts them itself now.
+        let mut solved = batch(r.worker_id, 300);
+        solved.terminated.fill(true);
+        solved.episodes = vec![summary; 300];
+        let says = "has length 1 and return 1 by the transitions received; its summary says 1 and 500";
+        refused(stream(&mut client, &r.worker_secret, vec![solved]).await, Code::InvalidArgument, says);
+        // One episode of a million steps in a four-transition batch.
+        let mut long = batch(r.worker_id, 4);
+        long.terminated[3] = true;
+        long.episodes = vec![v1::EpisodeSummary { env_return: 4.0, length: 1_000_000, ..summary }];
+        refused(
+            stream(&mut client, &r.worker_secret, vec![long]).await,
+            Code::InvalidArgument,
+            "its summary says 1000000",
+        );
+        // A worker from before env_index is told what to upgrade.
+        let mut old = batch(r.worker_id, 4);
+        old.env_index.clear();
+        refused(stream(&mut client, &r.worker_secret, vec![old]).await, Code::InvalidArgument, "upgrade it");
         let s = client.get_status(v1::StatusRequest {}).await.unwrap().into_inner();
-        assert_eq!((s.env_steps, s.episodes, s.replay_len, s.rejected_batches), (0, 0, 0, 3), "nothing went in");
+        assert_eq!((s.env_steps, s.episodes, s.replay_len, s.rejected_batches), (0, 0, 0, 6), "nothing went in");
         // The bound is the run's, and the registration says it.
         assert_eq!(r.max_abs_value, 1e6);
         // A checkpoint flushes the run folder's rows.

@@ -89,13 +89,20 @@ def potentials(signals: Sequence[Signal], obs: np.ndarray) -> np.ndarray:
 _FAILED_SIGNALS: set[str] = set()
 
 
+def _incomplete(copy: int) -> v1.EpisodeSummary:
+    """The summary of an episode the learner is not to count: one of its transitions was dropped, or its
+    return is not a number (every episode-ending transition the learner receives has a summary)."""
+    return v1.EpisodeSummary(env_index=copy, incomplete=True)
+
+
 class Columns:
     """Transitions collected since the last batch, column by column, in arrays allocated once, and the
     episodes that ended (a batch is cut once ``length`` reaches the limit, so ``capacity`` is the limit
     plus one step of every copy). Values are checked a batch at a time, when it is taken: a row with a
     value that is not finite or beyond ``max_abs_value`` is dropped there (and counted in ``skipped``),
-    and so is the summary of an episode whose last transition it was (the learner accepts at most one
-    summary per episode-ending transition). Checking per step cost about 25 numpy calls a step."""
+    and so is the summary of the episode it belonged to: the learner counts every copy's episodes from
+    the transitions it receives (``env_index`` says whose each is) and refuses a summary that disagrees.
+    Checking per step cost about 25 numpy calls a step."""
 
     def __init__(self, capacity: int, obs_dim: int, action_dim: int, num_signals: int, max_abs_value: float):
         self.obs = np.empty((capacity, obs_dim), dtype=np.float32)
@@ -107,6 +114,9 @@ class Columns:
         self.phi = np.empty((capacity, num_signals), dtype=np.float32)
         self.next_phi = np.empty((capacity, num_signals), dtype=np.float32)
         self.versions = np.empty(capacity, dtype=np.uint64)
+        self.copies = np.empty(capacity, dtype=np.uint32)
+        #: Per copy, whether a transition of its episode in progress was dropped (in this batch or one before).
+        self.broken: set[int] = set()
         self.max_abs_value = np.float32(max_abs_value)
         self.episodes: list = []
         #: The row of each episode's last transition, beside ``episodes``.
@@ -120,11 +130,11 @@ class Columns:
         keep = self._in_bounds(n)
         rows: slice | np.ndarray = slice(0, n)
         kept, episodes = n, self.episodes
-        if not keep.all():
+        if not keep.all() or self.broken:
             rows = np.flatnonzero(keep)
             kept = len(rows)
             self.skipped += n - kept
-            episodes = [e for e, row in zip(self.episodes, self.episode_rows, strict=True) if keep[row]]
+            episodes = self._whole_episodes(keep)
         batch = v1.TransitionBatch(
             worker_id=worker_id,
             len=kept,
@@ -138,9 +148,25 @@ class Columns:
             next_phi=self.next_phi[rows].ravel().tolist(),
             weights_version=self.versions[rows].tolist(),
             episodes=episodes,
+            env_index=self.copies[rows].tolist(),
         )
         self.episodes, self.episode_rows, self.length = [], [], 0
         return batch
+
+    def _whole_episodes(self, keep: np.ndarray) -> list:
+        """The summaries of episodes none of whose transitions was dropped, row by row in order."""
+        ends = dict(zip(self.episode_rows, self.episodes, strict=True))
+        whole = []
+        for row in range(self.length):
+            copy = int(self.copies[row])
+            if not keep[row]:
+                self.broken.add(copy)
+            if keep[row] and bool(self.terminated[row] or self.truncated[row]):
+                whole.append(ends[row] if copy not in self.broken else _incomplete(copy))
+                self.broken.discard(copy)
+            # A dropped last transition hides the episode's end from the learner, which then counts it
+            # and the next one as one: the copy stays broken through the next end it receives.
+        return whole
 
     def _in_bounds(self, n: int) -> np.ndarray:
         """Per row, whether every value is within the bound (NaN is not)."""
@@ -162,6 +188,7 @@ class Columns:
         self.phi[at:end] = phi
         self.next_phi[at:end] = next_phi
         self.versions[at:end] = version
+        self.copies[at:end] = np.arange(len(obs), dtype=np.uint32)
         self.length = end
 
 
@@ -222,16 +249,18 @@ class EnvironmentLoop:
     def _end_episodes(self, done: np.ndarray, columns: Columns, version: int) -> None:
         first_row = columns.length - len(done)
         for k in np.flatnonzero(done):
-            # An episode whose return is not a number is not reported (its transitions are dropped).
+            # An episode whose return is not a number is not counted (its transitions are dropped).
+            summary = _incomplete(int(k))
             if np.isfinite(self.returns[k]):
                 summary = v1.EpisodeSummary(
                     env_return=float(self.returns[k]),
                     length=int(self.lengths[k]),
                     weights_version=version,
                     exploration=float(self.actor.exploration.level),
+                    env_index=int(k),
                 )
-                columns.episodes.append(summary)
-                columns.episode_rows.append(first_row + int(k))
+            columns.episodes.append(summary)
+            columns.episode_rows.append(first_row + int(k))
             self.actor.exploration.end_episode(int(k))
             self.returns[k], self.lengths[k] = 0.0, 0
         self.phi = self.phi.copy()

@@ -196,6 +196,7 @@ pub fn batch(worker_id: u32, n: usize) -> v1::TransitionBatch {
         next_phi: vec![-0.2; 2 * n],
         weights_version: vec![1; n],
         episodes: vec![],
+        env_index: vec![0; n],
     }
 }
 

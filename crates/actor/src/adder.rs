@@ -104,15 +104,25 @@ pub struct EpisodeEnd {
     pub exploration: f64,
     /// Policy version the episode's last action was taken with.
     pub weights_version: u64,
+    /// The environment copy that ran it.
+    pub copy: u32,
 }
 
 /// Where the environment loop puts what it produced.
 pub trait Adder {
-    /// Takes transitions acted with policy version `weights_version` (every φ in them is finite).
-    fn add(&mut self, transitions: &Transitions<'_>, weights_version: u64);
+    /// Takes transitions acted with policy version `weights_version` (every φ in them is finite), row `t`
+    /// from environment copy `copies[t]`.
+    fn add(&mut self, transitions: &Transitions<'_>, copies: &[u32], weights_version: u64);
 
     /// Takes a finished episode, after the transitions of the step that ended it.
     fn end_episode(&mut self, episode: EpisodeEnd);
+
+    /// Notes that copy `copy`'s episode ended at a transition just added, but is not reported (one of
+    /// its transitions was dropped, or its return is not a number). Only a wire adder needs it: the
+    /// learner pairs every ending transition it receives with a summary.
+    fn end_unreported_episode(&mut self, copy: u32) {
+        let _ = copy;
+    }
 }
 
 /// Where the environment loop gets newer policy weights from.

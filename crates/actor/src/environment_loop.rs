@@ -42,6 +42,8 @@ pub struct EnvironmentLoop {
     skipped_nonfinite: u64,
     max_abs_value: f32,
     row_ok: Vec<bool>,
+    /// The copy of each row handed to the adder in this step.
+    copies: Vec<u32>,
     /// Per copy: a transition of its episode in progress was dropped, so its summary is not reported (a
     /// return with a reward the learner never received, beyond its bounds, made it refuse the batch).
     broken: Vec<bool>,
@@ -68,6 +70,7 @@ impl EnvironmentLoop {
             skipped_nonfinite: 0,
             max_abs_value: f32::INFINITY,
             row_ok: Vec::new(),
+            copies: Vec::new(),
             broken,
         }
     }
@@ -107,17 +110,20 @@ impl EnvironmentLoop {
                     .iter()
                     .all(|column| row_in_bounds(column, t))
         }));
+        self.copies.clear();
         if self.row_ok.iter().all(|&ok| ok) {
-            adder.add(&transitions, self.version);
+            self.copies.extend(0..copies as u32);
+            adder.add(&transitions, &self.copies, self.version);
         } else {
             // A transition with a value out of bounds is never trained on; it is counted.
             self.kept.clear();
             for (t, _) in self.row_ok.iter().enumerate().filter(|(_, ok)| **ok) {
                 self.kept.push_row(&transitions, t);
+                self.copies.push(t as u32);
             }
             self.skipped_nonfinite += self.row_ok.iter().filter(|ok| !**ok).count() as u64;
             if !self.kept.view().is_empty() {
-                adder.add(&self.kept.view(), self.version);
+                adder.add(&self.kept.view(), &self.copies, self.version);
             }
         }
         for (broken, ok) in self.broken.iter_mut().zip(&self.row_ok) {
@@ -127,10 +133,15 @@ impl EnvironmentLoop {
             let exploration = self.actor.exploration.level();
             self.actor.end_episode(k);
             // Reported only when every transition of it was sent and its return is a number.
+            let copy = k as u32;
             if !self.broken[k] && env_return.is_finite() {
-                adder.end_episode(EpisodeEnd { env_return, length, exploration, weights_version: self.version });
+                adder.end_episode(EpisodeEnd { env_return, length, exploration, weights_version: self.version, copy });
+            } else if self.row_ok[k] {
+                adder.end_unreported_episode(copy);
             }
-            self.broken[k] = false;
+            // A dropped last transition hides this end from the learner, which then counts this episode
+            // and the next as one: the next is not reported either.
+            self.broken[k] = !self.row_ok[k];
         }
         self.envs.len()
     }
@@ -198,7 +209,7 @@ mod tests {
     }
 
     impl Adder for Recorder {
-        fn add(&mut self, transitions: &Transitions<'_>, weights_version: u64) {
+        fn add(&mut self, transitions: &Transitions<'_>, _copies: &[u32], weights_version: u64) {
             for t in 0..transitions.len() {
                 self.rows.push_row(transitions, t);
                 self.versions.push(weights_version);

@@ -14,7 +14,7 @@
 //! #[derive(Default)]
 //! struct Count(usize, usize);
 //! impl Adder for Count {
-//!     fn add(&mut self, transitions: &Transitions<'_>, _version: u64) { self.0 += transitions.len() }
+//!     fn add(&mut self, transitions: &Transitions<'_>, _copies: &[u32], _version: u64) { self.0 += transitions.len() }
 //!     fn end_episode(&mut self, _: EpisodeEnd) { self.1 += 1 }
 //! }
 //!

@@ -173,6 +173,7 @@ pub fn ingest(total: usize, batch: usize, json: bool, out: &mut impl Write) -> R
                 next_phi: vec![-0.2; batch * 2],
                 weights_version: vec![1; batch],
                 episodes: vec![],
+                env_index: vec![0; batch],
             };
             let batches = total / batch;
             let start = Instant::now();

@@ -31,7 +31,7 @@ pub const EVAL_SEED_OFFSET: u64 = 1 << 32;
 struct EpisodeReturns(Vec<(f64, u32)>);
 
 impl Adder for EpisodeReturns {
-    fn add(&mut self, _transitions: &Transitions<'_>, _weights_version: u64) {}
+    fn add(&mut self, _transitions: &Transitions<'_>, _copies: &[u32], _weights_version: u64) {}
 
     fn end_episode(&mut self, episode: EpisodeEnd) {
         self.0.push((episode.env_return, episode.length));

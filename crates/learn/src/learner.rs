@@ -311,7 +311,7 @@ mod tests {
             phi: &vec![0.5; rows * 2],
             next_phi: &vec![0.25; rows * 2],
         });
-        let end = EpisodeEnd { env_return: 10.0, length: 10, exploration: 0.1, weights_version: 1 };
+        let end = EpisodeEnd { env_return: 10.0, length: 10, exploration: 0.1, weights_version: 1, copy: 0 };
         let mut progress = Progress::default();
         let before = learner.finish_episodes(&mut progress, &[end], 0);
         assert_eq!(before[0].selection, vec![0.0, 0.0], "no update yet");

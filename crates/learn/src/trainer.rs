@@ -35,7 +35,7 @@ struct ReplayAdder<'a> {
 }
 
 impl Adder for ReplayAdder<'_> {
-    fn add(&mut self, transitions: &Transitions<'_>, _weights_version: u64) {
+    fn add(&mut self, transitions: &Transitions<'_>, _copies: &[u32], _weights_version: u64) {
         self.learner.insert(transitions);
     }
 

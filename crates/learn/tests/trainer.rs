@@ -175,7 +175,7 @@ fn ddpg_with_every_strategy_runs_finite() {
 
 #[test]
 fn cartpole_selection_learns_smoke() {
-    let mut config = cartpole(r#"kind = "select""#, r#""paper-cartpole""#, 0);
+    let mut config = cartpole(r#"kind = "select""#, r#""paper-cartpole""#, 1); // the budget is set below
     config.train.budget = Budget::Episodes(120);
     let mut trainer = Trainer::new(config).unwrap();
     let summary = trainer.run(|_| {}).unwrap();

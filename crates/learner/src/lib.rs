@@ -10,6 +10,7 @@
 //! the learner thread and the waits.
 #![deny(missing_docs)]
 
+pub mod accounting;
 pub mod builder;
 pub mod metrics;
 pub mod options;

@@ -6,8 +6,10 @@ use std::sync::mpsc::Sender;
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
+use crate::accounting::{OpenEpisode, close_episodes};
 use crate::rate_limiter::{RateLimitError, RateLimiter};
 use crate::validate::{BatchShape, validate_batch};
+use rewardmux_actor::EpisodeEnd;
 use rewardmux_learn::{Progress, UpdateMetrics};
 use rewardmux_proto::v1;
 use rewardmux_service::ServiceError;
@@ -19,9 +21,9 @@ use tonic::Status;
 
 /// What the handlers ask of the learner thread.
 pub enum Command {
-    /// Insert an admitted batch (transitions and finished episodes). In lockstep, the learner trains
-    /// on it and publishes, then replies with the version it published.
-    Insert(Box<v1::TransitionBatch>, Option<oneshot::Sender<u64>>),
+    /// Insert an admitted batch and the episodes it closes as the learner counted them. In lockstep,
+    /// the learner trains on it and publishes, then replies with the version it published.
+    Insert(Box<v1::TransitionBatch>, Vec<EpisodeEnd>, Option<oneshot::Sender<u64>>),
     /// Write a checkpoint now; the reply is its folder and update count.
     Checkpoint(oneshot::Sender<Result<(std::path::PathBuf, u64), rewardmux_learn::LearnError>>),
 }
@@ -45,6 +47,8 @@ pub struct WorkerEntry {
     secret: String,
     /// Transition streams of it open now.
     open_streams: u32,
+    /// Each copy's episode in progress, as the learner counts it.
+    episodes: Vec<OpenEpisode>,
 }
 
 /// The registered workers, by id; entries without a stream for longer than the idle time are forgotten.
@@ -83,7 +87,8 @@ impl WorkerRegistry {
         if self.workers.len() >= self.max_workers {
             return Err(ServiceError::TooManyWorkers(self.max_workers));
         }
-        let entry = WorkerEntry { name, num_envs, last_seen_unix_ms: now_ms, secret, ..Default::default() };
+        let episodes = vec![OpenEpisode::default(); num_envs as usize];
+        let entry = WorkerEntry { name, num_envs, last_seen_unix_ms: now_ms, secret, episodes, ..Default::default() };
         self.workers.insert(id, entry);
         Ok(())
     }
@@ -284,16 +289,26 @@ impl Shared {
         self.commands.lock().expect("commands lock").send(command).map_err(|_| ServiceError::Stopping)
     }
 
-    /// Validates a batch of the stream that proved to be worker `stream_worker` completely, counting a
-    /// refusal; returns its number of transitions.
-    pub fn check(&self, batch: &v1::TransitionBatch, stream_worker: u32) -> Result<usize, ServiceError> {
-        let mut state = self.lock();
+    /// Validates a batch of the stream that proved to be worker `stream_worker` completely and counts
+    /// the episodes it closes (the worker's copies advanced past it), counting a refusal; returns its
+    /// number of transitions and those episodes.
+    pub fn check(
+        &self,
+        batch: &v1::TransitionBatch,
+        stream_worker: u32,
+    ) -> Result<(usize, Vec<EpisodeEnd>), ServiceError> {
+        let mut guard = self.lock();
+        let state = &mut *guard;
         let checked = if batch.worker_id != stream_worker {
             Err(ServiceError::NotThisWorker(batch.worker_id))
-        } else if !state.workers.contains(batch.worker_id) {
-            Err(ServiceError::UnknownWorker(batch.worker_id))
         } else {
-            validate_batch(batch, &self.shape, state.counters.weights_version)
+            match state.workers.workers.get_mut(&batch.worker_id) {
+                None => Err(ServiceError::UnknownWorker(batch.worker_id)),
+                Some(worker) => validate_batch(batch, &self.shape, state.counters.weights_version).and_then(|n| {
+                    let ends = close_episodes(batch, &mut worker.episodes).map_err(ServiceError::InvalidBatch)?;
+                    Ok((n, ends))
+                }),
+            }
         };
         if checked.is_err() {
             state.counters.rejected_batches += 1;
@@ -304,9 +319,9 @@ impl Shared {
     /// Validates, waits for admission, and hands one batch of worker `stream_worker`'s stream to the
     /// learner thread.
     pub async fn ingest(&self, batch: v1::TransitionBatch, stream_worker: u32) -> Result<v1::BatchAck, Status> {
-        let n = self.check(&batch, stream_worker)?;
+        let (n, ends) = self.check(&batch, stream_worker)?;
         if self.lockstep {
-            return self.ingest_in_lockstep(batch, n).await;
+            return self.ingest_in_lockstep(batch, ends, n).await;
         }
         match self.limiter.await_and_finalize_insert(n as u64, self.insert_timeout).await {
             Ok(()) => {}
@@ -316,20 +331,25 @@ impl Shared {
         let version = self.weights.borrow().version;
         let oldest = batch.weights_version.iter().copied().min().unwrap_or(version);
         self.lock().workers.saw_batch(batch.worker_id, oldest, version, unix_ms());
-        if n > 0 || !batch.episodes.is_empty() {
-            self.send(Command::Insert(Box::new(batch), None))?;
+        if n > 0 || !ends.is_empty() {
+            self.send(Command::Insert(Box::new(batch), ends, None))?;
         }
         Ok(v1::BatchAck { accepted: n as u64, weights_version: version })
     }
 
     /// The acknowledgement comes once the learner thread has trained on the batch and published: its
     /// version is the policy the worker must act its next batch with.
-    async fn ingest_in_lockstep(&self, batch: v1::TransitionBatch, n: usize) -> Result<v1::BatchAck, Status> {
+    async fn ingest_in_lockstep(
+        &self,
+        batch: v1::TransitionBatch,
+        ends: Vec<EpisodeEnd>,
+        n: usize,
+    ) -> Result<v1::BatchAck, Status> {
         let oldest = batch.weights_version.iter().copied().min().unwrap_or(0);
         let version = self.weights.borrow().version;
         self.lock().workers.saw_batch(batch.worker_id, oldest.min(version), version, unix_ms());
         let (reply, published) = oneshot::channel();
-        self.send(Command::Insert(Box::new(batch), Some(reply)))?;
+        self.send(Command::Insert(Box::new(batch), ends, Some(reply)))?;
         let version = published.await.map_err(|_| ServiceError::Stopping)?;
         Ok(v1::BatchAck { accepted: n as u64, weights_version: version })
     }

@@ -11,7 +11,7 @@ use rewardmux_actor::config::Budget;
 use rewardmux_learn::run_dir::{RunWriter, prune_checkpoints, write_checkpoint};
 use rewardmux_learn::{LearnError, Learner, Progress};
 use rewardmux_proto::v1;
-use rewardmux_service::convert::{episode_end, transitions};
+use rewardmux_service::convert::transitions;
 use serde::{Deserialize, Serialize};
 use tokio::sync::watch;
 
@@ -147,8 +147,8 @@ impl LearnerThread {
 
     fn handle(&mut self, command: Command) -> Result<(), LearnError> {
         match command {
-            Command::Insert(batch, reply) => {
-                self.insert(&batch)?;
+            Command::Insert(batch, ends, reply) => {
+                self.insert(&batch, &ends)?;
                 if let Some(reply) = reply {
                     // The stream may be gone; the batch is in either way.
                     let _ = reply.send(self.publish_weights(false));
@@ -165,7 +165,7 @@ impl LearnerThread {
     /// Puts a batch's transitions into replay and its finished episodes into `episodes.csv`.
     /// In lockstep it also takes the updates the batch pays for, before its episodes are counted, in the
     /// trainer's order (steps, updates, episode rows).
-    fn insert(&mut self, batch: &v1::TransitionBatch) -> Result<(), LearnError> {
+    fn insert(&mut self, batch: &v1::TransitionBatch, ends: &[rewardmux_actor::EpisodeEnd]) -> Result<(), LearnError> {
         self.learner.insert(&transitions(batch));
         {
             let mut state = self.shared.lock();
@@ -181,8 +181,7 @@ impl LearnerThread {
             }
         }
         let mut state = self.shared.lock();
-        let ends: Vec<_> = batch.episodes.iter().map(episode_end).collect();
-        for record in self.learner.finish_episodes(&mut state.progress, &ends, batch.worker_id) {
+        for record in self.learner.finish_episodes(&mut state.progress, ends, batch.worker_id) {
             self.writer.episode(&record, self.shared.environment.signal_names.len())?;
         }
         state.learner.replay_len = self.learner.replay().len() as u64;

@@ -92,8 +92,8 @@ fn check_lengths(batch: &v1::TransitionBatch, shape: &BatchShape) -> Result<(), 
     Ok(())
 }
 
-/// At most one summary per episode the batch ends (a worker leaves out an episode it cannot score,
-/// one whose return is not a number), each plausible for its length.
+/// At most one summary per episode the batch ends (`accounting` pairs them exactly), each one that is
+/// not marked incomplete plausible for its length.
 fn check_episodes(batch: &v1::TransitionBatch, bound: f64) -> Result<(), ServiceError> {
     let ends = batch.terminated.iter().zip(&batch.truncated).filter(|(t, c)| **t || **c).count();
     if batch.episodes.len() > ends {
@@ -102,7 +102,7 @@ fn check_episodes(batch: &v1::TransitionBatch, bound: f64) -> Result<(), Service
             batch.episodes.len()
         )));
     }
-    for (i, e) in batch.episodes.iter().enumerate() {
+    for (i, e) in batch.episodes.iter().enumerate().filter(|(_, e)| !e.incomplete) {
         if e.length == 0 {
             return Err(invalid(format!("episode {i} has length 0")));
         }
@@ -228,9 +228,10 @@ mod tests {
                 phi: &[0.1, 0.1],
                 next_phi: &[0.2, 0.2],
             },
+            &[0, 0],
             3,
         );
-        adder.end_episode(EpisodeEnd { env_return: 2.0, length: 2, exploration: 0.5, weights_version: 3 });
+        adder.end_episode(EpisodeEnd { env_return: 2.0, length: 2, exploration: 0.5, weights_version: 3, copy: 0 });
         adder.take()
     }
 
@@ -238,11 +239,14 @@ mod tests {
     fn the_wire_adder_round_trips_columns_and_episodes() {
         let mut adder = WireAdder::new(7);
         let batch = good();
-        adder.add(&transitions(&batch), 3);
-        let end = EpisodeEnd { env_return: 12.5, length: 9, exploration: 0.25, weights_version: 3 };
+        adder.add(&transitions(&batch), &[1, 0], 3);
+        let end = EpisodeEnd { env_return: 12.5, length: 9, exploration: 0.25, weights_version: 3, copy: 1 };
         adder.end_episode(end);
         let sent = adder.take();
-        assert_eq!((sent.worker_id, sent.len, &sent.weights_version), (7, 2, &vec![3, 3]));
+        assert_eq!(
+            (sent.worker_id, sent.len, &sent.weights_version, &sent.env_index),
+            (7, 2, &vec![3, 3], &vec![1, 0])
+        );
         assert_eq!((&sent.obs, &sent.terminated, &sent.next_phi), (&batch.obs, &batch.terminated, &batch.next_phi));
         assert_eq!(episode_end(&sent.episodes[0]), end);
         assert_eq!((adder.batch.worker_id, adder.batch.len), (7, 0), "an empty batch takes its place");

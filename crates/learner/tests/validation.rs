@@ -35,7 +35,15 @@ fn good() -> v1::TransitionBatch {
         phi: vec![-0.1; N * SIGNALS],
         next_phi: vec![-0.2; N * SIGNALS],
         weights_version: vec![PUBLISHED; N],
-        episodes: vec![v1::EpisodeSummary { env_return: 6.0, length: 6, weights_version: PUBLISHED, exploration: 0.1 }],
+        episodes: vec![v1::EpisodeSummary {
+            env_return: 6.0,
+            length: 6,
+            weights_version: PUBLISHED,
+            exploration: 0.1,
+            env_index: 0,
+            incomplete: false,
+        }],
+        env_index: vec![0; N],
     }
 }
 
@@ -113,7 +121,14 @@ fn apply(batch: &mut v1::TransitionBatch, m: &Mutation) {
         },
         Mutation::Flag { index, terminated } => set(&mut batch.terminated, index, terminated),
         Mutation::Episodes { count, length, env_return, exploration } => {
-            let summary = v1::EpisodeSummary { env_return, length, weights_version: PUBLISHED, exploration };
+            let summary = v1::EpisodeSummary {
+                env_return,
+                length,
+                weights_version: PUBLISHED,
+                exploration,
+                env_index: 0,
+                incomplete: false,
+            };
             batch.episodes = vec![summary; count];
         }
         Mutation::Version { index, version } => set(&mut batch.weights_version, index, version),

@@ -45,6 +45,8 @@ pub fn episode_summary(end: &EpisodeEnd) -> v1::EpisodeSummary {
         length: end.length,
         weights_version: end.weights_version,
         exploration: end.exploration,
+        env_index: end.copy,
+        incomplete: false,
     }
 }
 
@@ -55,6 +57,7 @@ pub fn episode_end(summary: &v1::EpisodeSummary) -> EpisodeEnd {
         length: summary.length,
         exploration: summary.exploration,
         weights_version: summary.weights_version,
+        copy: summary.env_index,
     }
 }
 
@@ -80,7 +83,7 @@ impl WireAdder {
 }
 
 impl Adder for WireAdder {
-    fn add(&mut self, t: &Transitions<'_>, weights_version: u64) {
+    fn add(&mut self, t: &Transitions<'_>, copies: &[u32], weights_version: u64) {
         let b = &mut self.batch;
         b.len += t.len() as u32;
         b.obs.extend_from_slice(t.obs);
@@ -92,10 +95,15 @@ impl Adder for WireAdder {
         b.phi.extend_from_slice(t.phi);
         b.next_phi.extend_from_slice(t.next_phi);
         b.weights_version.extend(std::iter::repeat_n(weights_version, t.len()));
+        b.env_index.extend_from_slice(copies);
     }
 
     fn end_episode(&mut self, episode: EpisodeEnd) {
         self.batch.episodes.push(episode_summary(&episode));
+    }
+
+    fn end_unreported_episode(&mut self, copy: u32) {
+        self.batch.episodes.push(v1::EpisodeSummary { env_index: copy, incomplete: true, ..Default::default() });
     }
 }
 

@@ -24,7 +24,7 @@ _sym_db = _symbol_database.Default()
 
 
 
-DESCRIPTOR = _descriptor_pool.Default().AddSerializedFile(b'\n\x1crewardmux/v1/rewardmux.proto\x12\x0crewardmux.v1\"f\n\x0fRegisterRequest\x12\x0c\n\x04name\x18\x01 \x01(\t\x12\x10\n\x08num_envs\x18\x02 \x01(\r\x12\x33\n\x0b\x65nvironment\x18\x03 \x01(\x0b\x32\x1e.rewardmux.v1.EnvironmentShape\"\x12\n\x10RunConfigRequest\"/\n\x11RunConfigResponse\x12\x1a\n\x12\x61\x63ting_config_toml\x18\x01 \x01(\t\"\x88\x01\n\x10\x45nvironmentShape\x12\n\n\x02id\x18\x01 \x01(\t\x12\x0f\n\x07obs_dim\x18\x02 \x01(\r\x12\x18\n\x10\x64iscrete_actions\x18\x03 \x01(\r\x12\x12\n\naction_low\x18\x04 \x03(\x02\x12\x13\n\x0b\x61\x63tion_high\x18\x05 \x03(\x02\x12\x14\n\x0csignal_names\x18\x06 \x03(\t\"\xec\x01\n\x10RegisterResponse\x12\x11\n\tworker_id\x18\x01 \x01(\r\x12\x0c\n\x04seed\x18\x02 \x01(\x04\x12\x17\n\x0frun_config_toml\x18\x03 \x01(\t\x12\x17\n\x0fweights_version\x18\x04 \x01(\x04\x12\x0f\n\x07obs_dim\x18\x05 \x01(\r\x12\x12\n\naction_dim\x18\x06 \x01(\r\x12\x13\n\x0bnum_signals\x18\x07 \x01(\r\x12\x1d\n\x15max_batch_transitions\x18\x08 \x01(\r\x12\x15\n\rworker_secret\x18\t \x01(\t\x12\x15\n\rmax_abs_value\x18\n \x01(\x02\"\xff\x01\n\x0fTransitionBatch\x12\x11\n\tworker_id\x18\x01 \x01(\r\x12\x0b\n\x03len\x18\x02 \x01(\r\x12\x0b\n\x03obs\x18\x03 \x03(\x02\x12\x0e\n\x06\x61\x63tion\x18\x04 \x03(\x02\x12\x0e\n\x06reward\x18\x05 \x03(\x02\x12\x10\n\x08next_obs\x18\x06 \x03(\x02\x12\x12\n\nterminated\x18\x07 \x03(\x08\x12\x11\n\ttruncated\x18\x08 \x03(\x08\x12\x0b\n\x03phi\x18\t \x03(\x02\x12\x10\n\x08next_phi\x18\n \x03(\x02\x12\x17\n\x0fweights_version\x18\x0b \x03(\x04\x12.\n\x08\x65pisodes\x18\x0c \x03(\x0b\x32\x1c.rewardmux.v1.EpisodeSummary\"b\n\x0e\x45pisodeSummary\x12\x12\n\nenv_return\x18\x01 \x01(\x01\x12\x0e\n\x06length\x18\x02 \x01(\r\x12\x17\n\x0fweights_version\x18\x03 \x01(\x04\x12\x13\n\x0b\x65xploration\x18\x04 \x01(\x01\"5\n\x08\x42\x61tchAck\x12\x10\n\x08\x61\x63\x63\x65pted\x18\x01 \x01(\x04\x12\x17\n\x0fweights_version\x18\x02 \x01(\x04\"(\n\x13WatchWeightsRequest\x12\x11\n\tworker_id\x18\x01 \x01(\r\"<\n\x07Weights\x12\x0f\n\x07version\x18\x01 \x01(\x04\x12\x0e\n\x06params\x18\x02 \x03(\x02\x12\x10\n\x08\x66inished\x18\x03 \x01(\x08\"\x0f\n\rStatusRequest\")\n\x12WatchStatusRequest\x12\x13\n\x0binterval_ms\x18\x01 \x01(\r\"\x94\x01\n\nWorkerInfo\x12\x11\n\tworker_id\x18\x01 \x01(\r\x12\x0c\n\x04name\x18\x02 \x01(\t\x12\x11\n\tconnected\x18\x03 \x01(\x08\x12\x19\n\x11last_seen_unix_ms\x18\x04 \x01(\x04\x12\x11\n\tenv_steps\x18\x05 \x01(\x04\x12\x12\n\npolicy_lag\x18\x06 \x01(\x04\x12\x10\n\x08num_envs\x18\x07 \x01(\r\"\xd7\x03\n\rLearnerStatus\x12\x11\n\tenv_steps\x18\x01 \x01(\x04\x12\x0f\n\x07updates\x18\x02 \x01(\x04\x12\x10\n\x08\x65pisodes\x18\x03 \x01(\x04\x12\x1a\n\x12recent_mean_return\x18\x04 \x01(\x01\x12\x18\n\x10\x62\x65st_mean_return\x18\x05 \x01(\x01\x12\x1b\n\x13\x63onvergence_episode\x18\x06 \x01(\x03\x12\x12\n\nreplay_len\x18\x07 \x01(\x04\x12\x17\n\x0freplay_capacity\x18\x08 \x01(\x04\x12\x14\n\x0cingest_per_s\x18\t \x01(\x01\x12\x15\n\rupdates_per_s\x18\n \x01(\x01\x12\x14\n\x0crate_limiter\x18\x0b \x01(\t\x12\x1a\n\x12selection_fraction\x18\x0c \x03(\x01\x12\x0f\n\x07td_loss\x18\r \x01(\x01\x12\x12\n\nactor_loss\x18\x0e \x01(\x01\x12\x15\n\rselector_loss\x18\x0f \x01(\x01\x12\x17\n\x0fweights_version\x18\x10 \x01(\x04\x12)\n\x07workers\x18\x11 \x03(\x0b\x32\x18.rewardmux.v1.WorkerInfo\x12\x18\n\x10rejected_batches\x18\x12 \x01(\x04\x12\x17\n\x0fskipped_updates\x18\x13 \x01(\x04\"\x8d\x01\n\x0cWorkerStatus\x12\x11\n\tworker_id\x18\x01 \x01(\r\x12\x11\n\tconnected\x18\x02 \x01(\x08\x12\x11\n\tenv_steps\x18\x03 \x01(\x04\x12\x10\n\x08\x65pisodes\x18\x04 \x01(\x04\x12\x17\n\x0fweights_version\x18\x05 \x01(\x04\x12\x19\n\x11skipped_nonfinite\x18\x06 \x01(\x04\"\x13\n\x11\x43heckpointRequest\"3\n\x12\x43heckpointResponse\x12\x0c\n\x04path\x18\x01 \x01(\t\x12\x0f\n\x07updates\x18\x02 \x01(\x04\"\x11\n\x0fShutdownRequest\"\x12\n\x10ShutdownResponse2\xf4\x04\n\x07Learner\x12I\n\x08Register\x12\x1d.rewardmux.v1.RegisterRequest\x1a\x1e.rewardmux.v1.RegisterResponse\x12O\n\x0cGetRunConfig\x12\x1e.rewardmux.v1.RunConfigRequest\x1a\x1f.rewardmux.v1.RunConfigResponse\x12N\n\x11StreamTransitions\x12\x1d.rewardmux.v1.TransitionBatch\x1a\x16.rewardmux.v1.BatchAck(\x01\x30\x01\x12J\n\x0cWatchWeights\x12!.rewardmux.v1.WatchWeightsRequest\x1a\x15.rewardmux.v1.Weights0\x01\x12\x45\n\tGetStatus\x12\x1b.rewardmux.v1.StatusRequest\x1a\x1b.rewardmux.v1.LearnerStatus\x12N\n\x0bWatchStatus\x12 .rewardmux.v1.WatchStatusRequest\x1a\x1b.rewardmux.v1.LearnerStatus0\x01\x12O\n\nCheckpoint\x12\x1f.rewardmux.v1.CheckpointRequest\x1a .rewardmux.v1.CheckpointResponse\x12I\n\x08Shutdown\x12\x1d.rewardmux.v1.ShutdownRequest\x1a\x1e.rewardmux.v1.ShutdownResponse2N\n\x06Worker\x12\x44\n\tGetStatus\x12\x1b.rewardmux.v1.StatusRequest\x1a\x1a.rewardmux.v1.WorkerStatusb\x06proto3')
+DESCRIPTOR = _descriptor_pool.Default().AddSerializedFile(b'\n\x1crewardmux/v1/rewardmux.proto\x12\x0crewardmux.v1\"f\n\x0fRegisterRequest\x12\x0c\n\x04name\x18\x01 \x01(\t\x12\x10\n\x08num_envs\x18\x02 \x01(\r\x12\x33\n\x0b\x65nvironment\x18\x03 \x01(\x0b\x32\x1e.rewardmux.v1.EnvironmentShape\"\x12\n\x10RunConfigRequest\"/\n\x11RunConfigResponse\x12\x1a\n\x12\x61\x63ting_config_toml\x18\x01 \x01(\t\"\x88\x01\n\x10\x45nvironmentShape\x12\n\n\x02id\x18\x01 \x01(\t\x12\x0f\n\x07obs_dim\x18\x02 \x01(\r\x12\x18\n\x10\x64iscrete_actions\x18\x03 \x01(\r\x12\x12\n\naction_low\x18\x04 \x03(\x02\x12\x13\n\x0b\x61\x63tion_high\x18\x05 \x03(\x02\x12\x14\n\x0csignal_names\x18\x06 \x03(\t\"\xec\x01\n\x10RegisterResponse\x12\x11\n\tworker_id\x18\x01 \x01(\r\x12\x0c\n\x04seed\x18\x02 \x01(\x04\x12\x17\n\x0frun_config_toml\x18\x03 \x01(\t\x12\x17\n\x0fweights_version\x18\x04 \x01(\x04\x12\x0f\n\x07obs_dim\x18\x05 \x01(\r\x12\x12\n\naction_dim\x18\x06 \x01(\r\x12\x13\n\x0bnum_signals\x18\x07 \x01(\r\x12\x1d\n\x15max_batch_transitions\x18\x08 \x01(\r\x12\x15\n\rworker_secret\x18\t \x01(\t\x12\x15\n\rmax_abs_value\x18\n \x01(\x02\"\x92\x02\n\x0fTransitionBatch\x12\x11\n\tworker_id\x18\x01 \x01(\r\x12\x0b\n\x03len\x18\x02 \x01(\r\x12\x0b\n\x03obs\x18\x03 \x03(\x02\x12\x0e\n\x06\x61\x63tion\x18\x04 \x03(\x02\x12\x0e\n\x06reward\x18\x05 \x03(\x02\x12\x10\n\x08next_obs\x18\x06 \x03(\x02\x12\x12\n\nterminated\x18\x07 \x03(\x08\x12\x11\n\ttruncated\x18\x08 \x03(\x08\x12\x0b\n\x03phi\x18\t \x03(\x02\x12\x10\n\x08next_phi\x18\n \x03(\x02\x12\x17\n\x0fweights_version\x18\x0b \x03(\x04\x12.\n\x08\x65pisodes\x18\x0c \x03(\x0b\x32\x1c.rewardmux.v1.EpisodeSummary\x12\x11\n\tenv_index\x18\r \x03(\r\"\x89\x01\n\x0e\x45pisodeSummary\x12\x12\n\nenv_return\x18\x01 \x01(\x01\x12\x0e\n\x06length\x18\x02 \x01(\r\x12\x17\n\x0fweights_version\x18\x03 \x01(\x04\x12\x13\n\x0b\x65xploration\x18\x04 \x01(\x01\x12\x11\n\tenv_index\x18\x05 \x01(\r\x12\x12\n\nincomplete\x18\x06 \x01(\x08\"5\n\x08\x42\x61tchAck\x12\x10\n\x08\x61\x63\x63\x65pted\x18\x01 \x01(\x04\x12\x17\n\x0fweights_version\x18\x02 \x01(\x04\"(\n\x13WatchWeightsRequest\x12\x11\n\tworker_id\x18\x01 \x01(\r\"<\n\x07Weights\x12\x0f\n\x07version\x18\x01 \x01(\x04\x12\x0e\n\x06params\x18\x02 \x03(\x02\x12\x10\n\x08\x66inished\x18\x03 \x01(\x08\"\x0f\n\rStatusRequest\")\n\x12WatchStatusRequest\x12\x13\n\x0binterval_ms\x18\x01 \x01(\r\"\x94\x01\n\nWorkerInfo\x12\x11\n\tworker_id\x18\x01 \x01(\r\x12\x0c\n\x04name\x18\x02 \x01(\t\x12\x11\n\tconnected\x18\x03 \x01(\x08\x12\x19\n\x11last_seen_unix_ms\x18\x04 \x01(\x04\x12\x11\n\tenv_steps\x18\x05 \x01(\x04\x12\x12\n\npolicy_lag\x18\x06 \x01(\x04\x12\x10\n\x08num_envs\x18\x07 \x01(\r\"\xd7\x03\n\rLearnerStatus\x12\x11\n\tenv_steps\x18\x01 \x01(\x04\x12\x0f\n\x07updates\x18\x02 \x01(\x04\x12\x10\n\x08\x65pisodes\x18\x03 \x01(\x04\x12\x1a\n\x12recent_mean_return\x18\x04 \x01(\x01\x12\x18\n\x10\x62\x65st_mean_return\x18\x05 \x01(\x01\x12\x1b\n\x13\x63onvergence_episode\x18\x06 \x01(\x03\x12\x12\n\nreplay_len\x18\x07 \x01(\x04\x12\x17\n\x0freplay_capacity\x18\x08 \x01(\x04\x12\x14\n\x0cingest_per_s\x18\t \x01(\x01\x12\x15\n\rupdates_per_s\x18\n \x01(\x01\x12\x14\n\x0crate_limiter\x18\x0b \x01(\t\x12\x1a\n\x12selection_fraction\x18\x0c \x03(\x01\x12\x0f\n\x07td_loss\x18\r \x01(\x01\x12\x12\n\nactor_loss\x18\x0e \x01(\x01\x12\x15\n\rselector_loss\x18\x0f \x01(\x01\x12\x17\n\x0fweights_version\x18\x10 \x01(\x04\x12)\n\x07workers\x18\x11 \x03(\x0b\x32\x18.rewardmux.v1.WorkerInfo\x12\x18\n\x10rejected_batches\x18\x12 \x01(\x04\x12\x17\n\x0fskipped_updates\x18\x13 \x01(\x04\"\x8d\x01\n\x0cWorkerStatus\x12\x11\n\tworker_id\x18\x01 \x01(\r\x12\x11\n\tconnected\x18\x02 \x01(\x08\x12\x11\n\tenv_steps\x18\x03 \x01(\x04\x12\x10\n\x08\x65pisodes\x18\x04 \x01(\x04\x12\x17\n\x0fweights_version\x18\x05 \x01(\x04\x12\x19\n\x11skipped_nonfinite\x18\x06 \x01(\x04\"\x13\n\x11\x43heckpointRequest\"3\n\x12\x43heckpointResponse\x12\x0c\n\x04path\x18\x01 \x01(\t\x12\x0f\n\x07updates\x18\x02 \x01(\x04\"\x11\n\x0fShutdownRequest\"\x12\n\x10ShutdownResponse2\xf4\x04\n\x07Learner\x12I\n\x08Register\x12\x1d.rewardmux.v1.RegisterRequest\x1a\x1e.rewardmux.v1.RegisterResponse\x12O\n\x0cGetRunConfig\x12\x1e.rewardmux.v1.RunConfigRequest\x1a\x1f.rewardmux.v1.RunConfigResponse\x12N\n\x11StreamTransitions\x12\x1d.rewardmux.v1.TransitionBatch\x1a\x16.rewardmux.v1.BatchAck(\x01\x30\x01\x12J\n\x0cWatchWeights\x12!.rewardmux.v1.WatchWeightsRequest\x1a\x15.rewardmux.v1.Weights0\x01\x12\x45\n\tGetStatus\x12\x1b.rewardmux.v1.StatusRequest\x1a\x1b.rewardmux.v1.LearnerStatus\x12N\n\x0bWatchStatus\x12 .rewardmux.v1.WatchStatusRequest\x1a\x1b.rewardmux.v1.LearnerStatus0\x01\x12O\n\nCheckpoint\x12\x1f.rewardmux.v1.CheckpointRequest\x1a .rewardmux.v1.CheckpointResponse\x12I\n\x08Shutdown\x12\x1d.rewardmux.v1.ShutdownRequest\x1a\x1e.rewardmux.v1.ShutdownResponse2N\n\x06Worker\x12\x44\n\tGetStatus\x12\x1b.rewardmux.v1.StatusRequest\x1a\x1a.rewardmux.v1.WorkerStatusb\x06proto3')
 
 _globals = globals()
 _builder.BuildMessageAndEnumDescriptors(DESCRIPTOR, _globals)
@@ -42,35 +42,35 @@ if not _descriptor._USE_C_DESCRIPTORS:
   _globals['_REGISTERRESPONSE']._serialized_start=359
   _globals['_REGISTERRESPONSE']._serialized_end=595
   _globals['_TRANSITIONBATCH']._serialized_start=598
-  _globals['_TRANSITIONBATCH']._serialized_end=853
-  _globals['_EPISODESUMMARY']._serialized_start=855
-  _globals['_EPISODESUMMARY']._serialized_end=953
-  _globals['_BATCHACK']._serialized_start=955
-  _globals['_BATCHACK']._serialized_end=1008
-  _globals['_WATCHWEIGHTSREQUEST']._serialized_start=1010
-  _globals['_WATCHWEIGHTSREQUEST']._serialized_end=1050
-  _globals['_WEIGHTS']._serialized_start=1052
-  _globals['_WEIGHTS']._serialized_end=1112
-  _globals['_STATUSREQUEST']._serialized_start=1114
-  _globals['_STATUSREQUEST']._serialized_end=1129
-  _globals['_WATCHSTATUSREQUEST']._serialized_start=1131
-  _globals['_WATCHSTATUSREQUEST']._serialized_end=1172
-  _globals['_WORKERINFO']._serialized_start=1175
-  _globals['_WORKERINFO']._serialized_end=1323
-  _globals['_LEARNERSTATUS']._serialized_start=1326
-  _globals['_LEARNERSTATUS']._serialized_end=1797
-  _globals['_WORKERSTATUS']._serialized_start=1800
-  _globals['_WORKERSTATUS']._serialized_end=1941
-  _globals['_CHECKPOINTREQUEST']._serialized_start=1943
-  _globals['_CHECKPOINTREQUEST']._serialized_end=1962
-  _globals['_CHECKPOINTRESPONSE']._serialized_start=1964
-  _globals['_CHECKPOINTRESPONSE']._serialized_end=2015
-  _globals['_SHUTDOWNREQUEST']._serialized_start=2017
-  _globals['_SHUTDOWNREQUEST']._serialized_end=2034
-  _globals['_SHUTDOWNRESPONSE']._serialized_start=2036
-  _globals['_SHUTDOWNRESPONSE']._serialized_end=2054
-  _globals['_LEARNER']._serialized_start=2057
-  _globals['_LEARNER']._serialized_end=2685
-  _globals['_WORKER']._serialized_start=2687
-  _globals['_WORKER']._serialized_end=2765
+  _globals['_TRANSITIONBATCH']._serialized_end=872
+  _globals['_EPISODESUMMARY']._serialized_start=875
+  _globals['_EPISODESUMMARY']._serialized_end=1012
+  _globals['_BATCHACK']._serialized_start=1014
+  _globals['_BATCHACK']._serialized_end=1067
+  _globals['_WATCHWEIGHTSREQUEST']._serialized_start=1069
+  _globals['_WATCHWEIGHTSREQUEST']._serialized_end=1109
+  _globals['_WEIGHTS']._serialized_start=1111
+  _globals['_WEIGHTS']._serialized_end=1171
+  _globals['_STATUSREQUEST']._serialized_start=1173
+  _globals['_STATUSREQUEST']._serialized_end=1188
+  _globals['_WATCHSTATUSREQUEST']._serialized_start=1190
+  _globals['_WATCHSTATUSREQUEST']._serialized_end=1231
+  _globals['_WORKERINFO']._serialized_start=1234
+  _globals['_WORKERINFO']._serialized_end=1382
+  _globals['_LEARNERSTATUS']._serialized_start=1385
+  _globals['_LEARNERSTATUS']._serialized_end=1856
+  _globals['_WORKERSTATUS']._serialized_start=1859
+  _globals['_WORKERSTATUS']._serialized_end=2000
+  _globals['_CHECKPOINTREQUEST']._serialized_start=2002
+  _globals['_CHECKPOINTREQUEST']._serialized_end=2021
+  _globals['_CHECKPOINTRESPONSE']._serialized_start=2023
+  _globals['_CHECKPOINTRESPONSE']._serialized_end=2074
+  _globals['_SHUTDOWNREQUEST']._serialized_start=2076
+  _globals['_SHUTDOWNREQUEST']._serialized_end=2093
+  _globals['_SHUTDOWNRESPONSE']._serialized_start=2095
+  _globals['_SHUTDOWNRESPONSE']._serialized_end=2113
+  _globals['_LEARNER']._serialized_start=2116
+  _globals['_LEARNER']._serialized_end=2744
+  _globals['_WORKER']._serialized_start=2746
+  _globals['_WORKER']._serialized_end=2824
 # @@protoc_insertion_point(module_scope)
