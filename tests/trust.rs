@@ -246,6 +246,42 @@ fn a_learner_killed_inside_a_checkpoint_write_resumes_from_one_that_verifies() {
     }
 }
 
+#[test]
+fn a_first_checkpoint_the_pointer_does_not_name_yet_is_resumed_not_started_over() {
+    // Killed after the first checkpoint's folder was renamed into place, before `latest` was written.
+    let dir = tempfile::tempdir().unwrap();
+    let config = dir.path().join("config-in.toml");
+    std::fs::write(&config, support::CONFIG).unwrap();
+    let start = |failpoint: Option<&str>| {
+        let mut cmd = support::bin();
+        cmd.args(["learner", "--listen", "127.0.0.1:0", "--checkpoint-every", "200", "--auto-resume", "--config"])
+            .arg(&config)
+            .arg("--out")
+            .arg(dir.path());
+        match failpoint {
+            Some(f) => cmd.env("REWARDMUX_FAILPOINT", f),
+            None => cmd.env_remove("REWARDMUX_FAILPOINT"),
+        };
+        let (child, addr) = support::spawn_announcing(&mut cmd, &["listening on "]);
+        (child, format!("http://{}", addr[0]))
+    };
+    let (mut learner, url) = start(Some("checkpoint-pointer-written:1"));
+    let worker_first = worker(&url);
+    let aborted = (0..600).find_map(|_| {
+        std::thread::sleep(Duration::from_millis(100));
+        learner.0.try_wait().unwrap()
+    });
+    assert!(aborted.is_some_and(|s| !s.success()), "the learner aborted at its failpoint");
+    drop(worker_first);
+    assert!(!dir.path().join("checkpoints/latest").exists(), "no pointer was written");
+    let rows_before = support::episode_numbers(dir.path()).len();
+    let (_learner, url) = start(None);
+    let s = runtime().block_on(wait_for(&url, Duration::from_secs(30), "status", |_| true));
+    assert_eq!(s.updates, 200, "resumed from the unnamed first checkpoint, not started over: {s:?}");
+    let rows_after = support::episode_numbers(dir.path()).len();
+    assert!(rows_after > 0 && rows_after <= rows_before, "cut back to the checkpoint, not emptied: {rows_after}");
+}
+
 fn worker(url: &str) -> Proc {
     let args = ["worker", "--learner", url, "--num-envs", "2"];
     Proc(

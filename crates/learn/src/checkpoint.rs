@@ -77,9 +77,11 @@ fn sync_dir(dir: &Path) -> std::io::Result<()> {
     File::open(dir)?.sync_all()
 }
 
-/// Whether `root` holds a checkpoint (its `latest` pointer exists).
+/// Whether `root` holds a checkpoint: its `latest` pointer, or a checkpoint folder without one (a kill
+/// between the folder's rename and the pointer's write leaves a complete first checkpoint unnamed by
+/// `latest`; looking for the pointer alone, `--auto-resume` started that run over and cut its rows).
 pub fn has_checkpoint(root: &Path) -> bool {
-    root.join("latest").exists()
+    root.join("latest").exists() || checkpoint_folders(root).is_ok_and(|folders| !folders.is_empty())
 }
 
 /// The folder `root/latest` points at (not verified: see [`open_checkpoint`]).
