@@ -151,6 +151,30 @@ fn checkpoint_and_shutdown_rpcs_do_what_they_say() {
 }
 
 #[test]
+fn a_burst_of_checkpoint_requests_between_two_updates_writes_one_checkpoint() {
+    // No worker, so no update happens between the requests: before, each of them wrote replay again
+    // (under a -k suffix), carried out even for callers that had given up.
+    let dir = tempfile::tempdir().unwrap();
+    let (mut learner, url) = learner(dir.path(), "{ steps = 100000000 }", &["--checkpoint-every", "0"]);
+    rt().block_on(async {
+        let c = client(&url).await;
+        let mut calls = tokio::task::JoinSet::new();
+        for _ in 0..20 {
+            let mut c = c.clone();
+            calls.spawn(async move { c.checkpoint(v1::CheckpointRequest {}).await.unwrap().into_inner().path });
+        }
+        let paths = calls.join_all().await;
+        assert!(paths.iter().all(|p| *p == paths[0]), "{paths:?}");
+        let folders = std::fs::read_dir(dir.path().join("run/checkpoints"))
+            .unwrap()
+            .filter(|e| e.as_ref().unwrap().path().is_dir());
+        assert_eq!(folders.count(), 1, "one checkpoint folder");
+        c.clone().shutdown(v1::ShutdownRequest {}).await.unwrap();
+    });
+    assert!(exits_within(&mut learner, Duration::from_secs(30), "the learner after Shutdown").success());
+}
+
+#[test]
 fn status_into_a_closed_pipe_ends_quietly() {
     let dir = tempfile::tempdir().unwrap();
     let (_learner, url) = learner(dir.path(), "{ steps = 100000000 }", &[]);

@@ -193,8 +193,16 @@ pub async fn start_learner(
         lockstep: train.lockstep.then_some(train.replay_ratio),
     };
     let checkpoints = options.run_dir.join(CHECKPOINTS_DIR);
-    let thread =
-        LearnerThread { learner, shared: shared.clone(), commands: command_rx, publish, checkpoints, writer, schedule };
+    let thread = LearnerThread {
+        learner,
+        shared: shared.clone(),
+        commands: command_rx,
+        publish,
+        checkpoints,
+        writer,
+        schedule,
+        last_checkpoint: None,
+    };
     let thread =
         rewardmux_learn::threads::spawn_torch_thread("learner", move || thread.run()).map_err(LearnerError::Thread)?;
     let (addr, serve) = serve_grpc(shared.clone(), listen, options.token.clone(), options.tls.as_ref(), cancel).await?;

@@ -67,6 +67,9 @@ pub struct LearnerThread {
     pub writer: RunWriter,
     /// The schedule.
     pub schedule: Schedule,
+    /// The newest checkpoint written and its update count: a Checkpoint request with no update since
+    /// is answered with it instead of another full write of replay.
+    pub last_checkpoint: Option<(PathBuf, u64)>,
 }
 
 impl LearnerThread {
@@ -155,8 +158,18 @@ impl LearnerThread {
                 }
             }
             Command::Checkpoint(reply) => {
-                // The caller may have given up waiting; the checkpoint is written either way.
-                let _ = reply.send(self.checkpoint());
+                // A caller that gave up is not written for; a burst of requests between two updates
+                // costs one write (before, each queued a full replay write, carried out even for callers
+                // long gone).
+                if reply.is_closed() {
+                    return Ok(());
+                }
+                let updates = self.learner.agent().updates();
+                let result = match &self.last_checkpoint {
+                    Some((path, at)) if *at == updates && path.exists() => Ok((path.clone(), updates)),
+                    _ => self.checkpoint(),
+                };
+                let _ = reply.send(result);
             }
         }
         Ok(())
@@ -257,6 +270,7 @@ impl LearnerThread {
         if self.schedule.keep_checkpoints > 0 {
             prune_checkpoints(&self.checkpoints, self.schedule.keep_checkpoints)?;
         }
+        self.last_checkpoint = Some((path.clone(), updates));
         Ok((path, updates))
     }
 }
