@@ -225,15 +225,7 @@ impl ExperimentConfig {
     /// A comparison's margin and gates as its test and the experiment's gates allow.
     fn check_declaration(&self, comparison: &Comparison) -> Result<(), String> {
         let name = format!("comparison {} − {}", comparison.a, comparison.b);
-        match (comparison.test.needs_margin(), comparison.margin) {
-            (true, None) => return Err(format!("{name}: {:?} needs a margin", comparison.test)),
-            (true, Some(m)) if !(m > 0.0 && m.is_finite()) => return Err(format!("{name}: margin must be positive")),
-            (false, Some(_)) => return Err(format!("{name}: only non_inferior and equivalent take a margin")),
-            _ => {}
-        }
-        if comparison.role == Role::Gate && !matches!(comparison.test, Hypothesis::Greater | Hypothesis::Less) {
-            return Err(format!("{name}: a gate is one-sided: test = \"greater\" or \"less\""));
-        }
+        comparison.test.check(comparison.role, comparison.margin).map_err(|e| format!("{name}: {e}"))?;
         for gate in &comparison.gates {
             let known = self.comparisons.iter().any(|c| c.role == Role::Gate && c.id.as_ref() == Some(gate));
             if !known {
@@ -424,20 +416,6 @@ mod tests {
             (format!("seeds = [1]\n{}", cell("a", r#"["greedy"]"#)), "unknown strategy"),
             ("seeds = []\ncells = []".to_owned(), "at least one seed"),
         ];
-        let compared = |extra: &str| {
-            format!(
-                "seeds = [1]\n{}[[comparisons]]\na = \"a/sum\"\nb = \"a/none\"\n{extra}\n",
-                cell("a", r#"["none", "sum"]"#)
-            )
-        };
-        let declared = [
-            (compared("test = \"non_inferior\""), "needs a margin"),
-            (compared("test = \"equivalent\"\nmargin = -1.0"), "margin must be positive"),
-            (compared("margin = 1.0"), "only non_inferior and equivalent take a margin"),
-            (compared("role = \"gate\""), "a gate is one-sided"),
-            (compared("gates = [\"g\"]"), "no gate has id \"g\""),
-        ];
-        let cases = cases.into_iter().chain(declared);
         for (text, expected) in cases {
             let error = ExperimentConfig::from_toml(&text).unwrap_err().to_string();
             assert!(error.contains(expected), "{text}\n→ {error}");

@@ -47,6 +47,21 @@ impl Hypothesis {
         matches!(self, Hypothesis::NonInferior | Hypothesis::Equivalent)
     }
 
+    /// Whether `margin` and `role` fit this hypothesis: a margin exactly where one is needed, positive;
+    /// a gate one-sided.
+    pub fn check(self, role: Role, margin: Option<f64>) -> Result<(), String> {
+        match (self.needs_margin(), margin) {
+            (true, None) => return Err(format!("{self:?} needs a margin")),
+            (true, Some(m)) if !(m > 0.0 && m.is_finite()) => return Err("margin must be positive".into()),
+            (false, Some(_)) => return Err("only non_inferior and equivalent take a margin".into()),
+            _ => {}
+        }
+        if role == Role::Gate && !matches!(self, Hypothesis::Greater | Hypothesis::Less) {
+            return Err("a gate is one-sided: test = \"greater\" or \"less\"".into());
+        }
+        Ok(())
+    }
+
     /// The exact p of this hypothesis for `differences`, with `margin` where it needs one and
     /// `lower_is_better` saying which way the metric improves; `None` when every shifted difference is
     /// zero.
@@ -82,6 +97,27 @@ impl Hypothesis {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::experiment::ExperimentConfig;
+
+    #[test]
+    fn an_experiment_refuses_declarations_that_do_not_fit_their_test() {
+        let compared = |extra: &str| {
+            "seeds = [1]\n[[cells]]\nlabel = \"a\"\nconfig = \"x.toml\"\nstrategies = [\"none\", \"sum\"]\n\
+             [[comparisons]]\na = \"a/sum\"\nb = \"a/none\"\n"
+                .to_owned()
+                + extra
+        };
+        for (text, expected) in [
+            (compared("test = \"non_inferior\""), "NonInferior needs a margin"),
+            (compared("test = \"equivalent\"\nmargin = -1.0"), "margin must be positive"),
+            (compared("margin = 1.0"), "only non_inferior and equivalent take a margin"),
+            (compared("role = \"gate\""), "a gate is one-sided"),
+            (compared("gates = [\"g\"]"), "no gate has id \"g\""),
+        ] {
+            let error = ExperimentConfig::from_toml(&text).unwrap_err().to_string();
+            assert!(error.contains(expected), "{text}\n→ {error}");
+        }
+    }
 
     #[test]
     fn one_sided_tests_split_the_two_sided_p_and_margins_shift_the_differences() {
