@@ -73,6 +73,13 @@ fn a_tiny_grid_runs_skips_when_complete_and_reports_from_saved_runs() {
     let cpu = rewardmux_learn::arithmetic::cpu_kind();
     let trained_by = format!("on {cpu}, portable arithmetic.");
     assert!(text.contains("**Trained by:** commit `") && text.contains(&trained_by), "{text}");
+    // Each run records it too: an invocation killed before its end writes no invocations.jsonl line.
+    let invocations = std::fs::read_to_string(out.join("invocations.jsonl")).unwrap();
+    std::fs::remove_file(out.join("invocations.jsonl")).unwrap();
+    assert!(rewardmux(&["report", out.to_str().unwrap()]).status.success());
+    let without = std::fs::read_to_string(out.join("report.md")).unwrap();
+    assert!(without.contains(&trained_by), "from the runs alone: {without}");
+    std::fs::write(out.join("invocations.jsonl"), invocations).unwrap();
     assert_eq!(png_size(&out.join("learning-curves.png")), (1200, 420));
     let (width, height) = png_size(&out.join("selector-map-Reacher.png"));
     assert_eq!(width, 720, "two seeds, one panel each");

@@ -193,8 +193,14 @@ fn train_run(
     // The trained networks alone: what the report draws the selector from, small enough to commit.
     trainer.agent().save_networks(&dir.join(NETWORKS_FILE))?;
     let RunSummary { episodes, env_steps, updates, .. } = trainer.summary();
-    let done =
-        CompletedRun { episodes, env_steps, updates, wall_seconds: progress.wall_seconds, resumes: progress.resumes };
+    let done = CompletedRun {
+        episodes,
+        env_steps,
+        updates,
+        wall_seconds: progress.wall_seconds,
+        resumes: progress.resumes,
+        provenance: Some(Provenance::here()),
+    };
     write_atomically(&dir.join(SUMMARY_FILE), &serde_json::to_vec_pretty(&done)?)
 }
 

@@ -23,6 +23,10 @@ pub struct CompletedRun {
     pub wall_seconds: f64,
     /// How often the run was resumed from a checkpoint.
     pub resumes: u32,
+    /// What trained it (recorded by the run itself: an invocation killed before its end records
+    /// nothing in `invocations.jsonl`); absent in runs from before.
+    #[serde(default, flatten, skip_serializing_if = "Option::is_none")]
+    pub provenance: Option<Provenance>,
 }
 
 /// Reads and checks an experiment file.
@@ -88,10 +92,15 @@ impl std::fmt::Display for Provenance {
     }
 }
 
-/// One sentence naming what trained the runs of `invocations`, each distinct provenance once.
-pub fn trained_by(invocations: &[Invocation]) -> String {
+/// One sentence naming what trained the runs of an experiment in `dir` (its invocations' and its
+/// complete runs' records), each distinct provenance once.
+pub fn trained_by(dir: &Path, invocations: &[Invocation]) -> String {
+    let runs: Vec<Provenance> = std::fs::read_dir(dir.join("runs"))
+        .map(|entries| entries.flatten().filter_map(|e| completed(&e.path())?.provenance).collect())
+        .unwrap_or_default();
     let mut distinct: Vec<String> = Vec::new();
-    for text in invocations.iter().filter_map(|i| i.provenance.as_ref()).map(Provenance::to_string) {
+    let recorded = invocations.iter().filter_map(|i| i.provenance.as_ref()).chain(&runs);
+    for text in recorded.map(Provenance::to_string) {
         if !distinct.contains(&text) {
             distinct.push(text);
         }

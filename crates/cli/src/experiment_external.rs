@@ -76,6 +76,7 @@ pub fn train_external_run(
         updates,
         wall_seconds: progress.wall_seconds,
         resumes: progress.resumes,
+        provenance: Some(crate::experiment_dir::Provenance::here()),
     };
     write_atomically(&dir.join(SUMMARY_FILE), &serde_json::to_vec_pretty(&summary)?)
 }

@@ -28,7 +28,7 @@ pub fn report(dir: &Path) -> Result<PathBuf> {
     let cells = load_results(dir, &experiment)?;
     let invocations = read_invocations(dir)?;
     let mut md = String::new();
-    convergence_table(&mut md, &experiment, &cells, &invocations)?;
+    convergence_table(&mut md, &experiment, &cells, &trained_by(dir, &invocations))?;
     crate::report_compare::paired_section(&mut md, &experiment, &cells)?;
     crate::report_compare::metrics_section(&mut md, &experiment, &cells)?;
     curves_section(&mut md, dir, &experiment, &cells)?;
@@ -41,17 +41,12 @@ pub fn report(dir: &Path) -> Result<PathBuf> {
 }
 
 /// The introduction and the paper's convergence table.
-fn convergence_table(
-    md: &mut String,
-    experiment: &ExperimentConfig,
-    cells: &Cells,
-    invocations: &[Invocation],
-) -> Result<()> {
+fn convergence_table(md: &mut String, experiment: &ExperimentConfig, cells: &Cells, trained_by: &str) -> Result<()> {
     writeln!(md, "# Experiment report\n")?;
     if !experiment.description.is_empty() {
         writeln!(md, "{}\n", experiment.description.trim())?;
     }
-    writeln!(md, "{}\n", trained_by(invocations))?;
+    writeln!(md, "{trained_by}\n")?;
     writeln!(
         md,
         "Written by `rewardmux report` from the saved runs (no retraining). *Episodes to convergence* is the \

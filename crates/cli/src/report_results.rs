@@ -72,6 +72,7 @@ pub(crate) fn write_hand_made_run(dir: &Path, name: &str, returns: &[f64]) {
     let rows: String = returns.iter().enumerate().map(|(k, r)| format!("{},{},{r}\n", k + 1, k + 1)).collect();
     std::fs::write(folder.join(EPISODES_FILE), format!("episode,env_steps,env_return\n{rows}")).unwrap();
     let episodes = returns.len() as u64;
-    let run = CompletedRun { episodes, env_steps: episodes, updates: 36, wall_seconds: 1.0, resumes: 0 };
+    let run =
+        CompletedRun { episodes, env_steps: episodes, updates: 36, wall_seconds: 1.0, resumes: 0, provenance: None };
     std::fs::write(folder.join("summary.json"), serde_json::to_vec(&run).unwrap()).unwrap();
 }
