@@ -360,8 +360,10 @@ fn the_library_call_trains_a_users_own_environment_factory() {
 #[test]
 fn a_raising_signal_or_a_diverging_environment_drops_transitions_and_never_kills_the_worker() {
     let dir = tempfile::tempdir().unwrap();
+    // A step budget: most of these episodes lose a transition, and the learner counts only the episodes
+    // it received whole, so an episode budget could take any time (a fresh-clone run waited 15 min).
     let config =
-        format!("{CARTPOLE}budget = {{ episodes = 30 }}\n").replace("[agent]", "aliases = [\"diverging\"]\n[agent]");
+        format!("{CARTPOLE}budget = {{ steps = 3000 }}\n").replace("[agent]", "aliases = [\"diverging\"]\n[agent]");
     let (learner, url) = learner(dir.path(), &config);
     // Every 40th step the environment returns an absurd observation (a simulator blowing up) and a NaN
     // reward; the cart-position signal raises on a positive position. Before, the first was sent,
@@ -391,8 +393,8 @@ fn a_raising_signal_or_a_diverging_environment_drops_transitions_and_never_kills
     let skipped: u64 = out.split("skipped ").nth(1).unwrap().split_whitespace().next().unwrap().parse().unwrap();
     assert!(skipped > 0, "{out}");
     assert!(out.contains("signal 'cart_position' raised ValueError('right of centre')"), "logged once: {out}");
+    // The learner exits at its budget, which the surviving worker's transitions reached.
     finish(learner, Duration::from_secs(60), "the learner");
-    assert!(returns(&dir.path().join("run")).len() >= 30, "the run reached its budget");
 }
 
 #[test]
