@@ -6,6 +6,7 @@ use std::io::Write;
 
 use anyhow::{Context, Result, bail};
 use rewardmux_learn::arithmetic::{Arithmetic, MODE_VARIABLE, cpu_kind};
+use rewardmux_learn::metrics::Spread;
 use serde::{Deserialize, Serialize};
 
 /// Child processes per mode, alternated so that a slow spell of the machine hits both alike.
@@ -34,21 +35,12 @@ fn rates_in(mode: Arithmetic, seconds: f64) -> Result<Vec<UpdateRate>> {
     for (name, _) in Arithmetic::Portable.switches() {
         child.env_remove(name);
     }
-    let mode_name = match mode {
-        Arithmetic::Portable => "portable",
-        Arithmetic::Native => "native",
-    };
+    let mode_name = mode.name();
     let output = child.env(MODE_VARIABLE, mode_name).output().context("running bench updates")?;
     if !output.status.success() {
         bail!("bench updates ({mode_name}) failed: {}", String::from_utf8_lossy(&output.stderr));
     }
     Ok(serde_json::from_slice(&output.stdout)?)
-}
-
-fn median(mut values: Vec<f64>) -> f64 {
-    values.sort_by(f64::total_cmp);
-    let n = values.len();
-    if n % 2 == 1 { values[n / 2] } else { (values[n / 2 - 1] + values[n / 2]) / 2.0 }
 }
 
 /// Updates per second of every `bench updates` row in native and portable arithmetic; `seconds` per row
@@ -59,7 +51,10 @@ pub fn arithmetic(seconds: f64, json: bool, out: &mut impl Write) -> Result<()> 
         native.push(rates_in(Arithmetic::Native, seconds)?);
         portable.push(rates_in(Arithmetic::Portable, seconds)?);
     }
-    let rate = |rounds: &[Vec<UpdateRate>], row: usize| median(rounds.iter().map(|r| r[row].updates_per_s).collect());
+    let rate = |rounds: &[Vec<UpdateRate>], row: usize| {
+        let values: Vec<f64> = rounds.iter().map(|r| r[row].updates_per_s).collect();
+        Spread::of(&values).map_or(f64::NAN, |s| s.median)
+    };
     let rows: Vec<ArithmeticRow> = (0..native[0].len())
         .map(|row| {
             let (n, p) = (rate(&native, row), rate(&portable, row));

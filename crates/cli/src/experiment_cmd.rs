@@ -15,7 +15,9 @@ use anyhow::{Context, Result, bail};
 use indicatif::{MultiProgress, ProgressBar, ProgressStyle};
 use rewardmux_learn::experiment::{ExperimentConfig, PlannedRun};
 use rewardmux_learn::metrics::{CONVERGENCE_WINDOW, moving_average};
-use rewardmux_learn::run_dir::{CONFIG_FILE, NETWORKS_FILE, SUMMARY_FILE, has_checkpoint, prune_checkpoints};
+use rewardmux_learn::run_dir::{
+    CONFIG_FILE, NETWORKS_FILE, SUMMARY_FILE, has_checkpoint, prune_checkpoints, write_atomically,
+};
 
 use crate::experiment_dir::{CompletedRun, Invocation, Provenance, completed, load_experiment, run_dir};
 use rewardmux_learn::{RunSummary, Trainer};
@@ -201,7 +203,7 @@ fn train_run(
         resumes: progress.resumes,
         provenance: Some(Provenance::here()),
     };
-    write_atomically(&dir.join(SUMMARY_FILE), &serde_json::to_vec_pretty(&done)?)
+    Ok(write_atomically(&dir.join(SUMMARY_FILE), &serde_json::to_vec_pretty(&done)?)?)
 }
 
 fn save(trainer: &mut Trainer, dir: &Path, progress: &Progress) -> Result<()> {
@@ -211,10 +213,6 @@ fn save(trainer: &mut Trainer, dir: &Path, progress: &Progress) -> Result<()> {
     write_atomically(&dir.join("progress.json"), &serde_json::to_vec(progress)?)?;
     prune_checkpoints(&checkpoints, 1)?;
     Ok(())
-}
-
-pub(crate) fn write_atomically(path: &Path, bytes: &[u8]) -> Result<()> {
-    Ok(rewardmux_learn::run_dir::write_atomically(path, bytes)?)
 }
 
 fn record_invocation(out: &Path, elapsed: Duration, parallel: usize, runs: usize) -> Result<()> {

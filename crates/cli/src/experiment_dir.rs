@@ -92,14 +92,12 @@ impl std::fmt::Display for Provenance {
     }
 }
 
-/// One sentence naming what trained the runs of an experiment in `dir` (its invocations' and its
-/// complete runs' records), each distinct provenance once.
-pub fn trained_by(dir: &Path, invocations: &[Invocation]) -> String {
-    let runs: Vec<Provenance> = std::fs::read_dir(dir.join("runs"))
-        .map(|entries| entries.flatten().filter_map(|e| completed(&e.path())?.provenance).collect())
-        .unwrap_or_default();
+/// One sentence naming what trained an experiment's runs (its invocations' records and its complete
+/// runs' own), each distinct provenance once.
+pub fn trained_by<'a>(invocations: &'a [Invocation], runs: impl Iterator<Item = &'a CompletedRun>) -> String {
     let mut distinct: Vec<String> = Vec::new();
-    let recorded = invocations.iter().filter_map(|i| i.provenance.as_ref()).chain(&runs);
+    let recorded =
+        invocations.iter().filter_map(|i| i.provenance.as_ref()).chain(runs.filter_map(|r| r.provenance.as_ref()));
     for text in recorded.map(Provenance::to_string) {
         if !distinct.contains(&text) {
             distinct.push(text);

@@ -10,9 +10,9 @@ use std::time::{Duration, Instant};
 use anyhow::{Result, bail};
 use indicatif::ProgressBar;
 use rewardmux_learn::experiment::PlannedRun;
-use rewardmux_learn::run_dir::{SUMMARY_FILE, has_checkpoint};
+use rewardmux_learn::run_dir::{SUMMARY_FILE, has_checkpoint, write_atomically};
 
-use crate::experiment_cmd::{Progress, write_atomically};
+use crate::experiment_cmd::Progress;
 use crate::experiment_dir::CompletedRun;
 use crate::service_cmd::{spawn_learner, spawn_worker, worker_command, workers_gone};
 
@@ -78,5 +78,5 @@ pub fn train_external_run(
         resumes: progress.resumes,
         provenance: Some(crate::experiment_dir::Provenance::here()),
     };
-    write_atomically(&dir.join(SUMMARY_FILE), &serde_json::to_vec_pretty(&summary)?)
+    Ok(write_atomically(&dir.join(SUMMARY_FILE), &serde_json::to_vec_pretty(&summary)?)?)
 }

@@ -28,7 +28,8 @@ pub fn report(dir: &Path) -> Result<PathBuf> {
     let cells = load_results(dir, &experiment)?;
     let invocations = read_invocations(dir)?;
     let mut md = String::new();
-    convergence_table(&mut md, &experiment, &cells, &trained_by(dir, &invocations))?;
+    let runs = cells.iter().flatten().flat_map(|s| &s.seeds).map(|seed| &seed.run);
+    convergence_table(&mut md, &experiment, &cells, &trained_by(&invocations, runs))?;
     crate::report_compare::paired_section(&mut md, &experiment, &cells)?;
     crate::report_compare::metrics_section(&mut md, &experiment, &cells)?;
     curves_section(&mut md, dir, &experiment, &cells)?;

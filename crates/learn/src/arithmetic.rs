@@ -43,6 +43,14 @@ impl Arithmetic {
         }
     }
 
+    /// Its value of `REWARDMUX_ARITHMETIC`.
+    pub fn name(self) -> &'static str {
+        match self {
+            Arithmetic::Portable => "portable",
+            Arithmetic::Native => "native",
+        }
+    }
+
     /// The mode `REWARDMUX_ARITHMETIC` asks for; an unknown value is an error that names the choices.
     pub fn from_environment() -> Result<Self, String> {
         match std::env::var(MODE_VARIABLE).as_deref() {

@@ -99,11 +99,6 @@ impl WorkerRegistry {
         self.workers.retain(|_, w| w.open_streams > 0 || now_ms.saturating_sub(w.last_seen_unix_ms) <= idle_ms);
     }
 
-    /// Whether `id` is registered.
-    pub fn contains(&self, id: u32) -> bool {
-        self.workers.contains_key(&id)
-    }
-
     /// Whether `id` is registered and `secret` is its registration's.
     pub fn verify(&self, id: u32, secret: Option<&str>) -> Result<(), ServiceError> {
         let entry = self.workers.get(&id).ok_or(ServiceError::UnknownWorker(id))?;
