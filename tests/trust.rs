@@ -277,7 +277,9 @@ fn a_first_checkpoint_the_pointer_does_not_name_yet_is_resumed_not_started_over(
     let rows_before = support::episode_numbers(dir.path()).len();
     let (_learner, url) = start(None);
     let s = runtime().block_on(wait_for(&url, Duration::from_secs(30), "status", |_| true));
-    assert_eq!(s.updates, 200, "resumed from the unnamed first checkpoint, not started over: {s:?}");
+    // At least the checkpoint's 200: the restored replay and rate limiter let it sample on by itself
+    // (a run started over has no replay and stays at 0).
+    assert!(s.updates >= 200, "resumed from the unnamed first checkpoint, not started over: {s:?}");
     let rows_after = support::episode_numbers(dir.path()).len();
     assert!(rows_after > 0 && rows_after <= rows_before, "cut back to the checkpoint, not emptied: {rows_after}");
 }
