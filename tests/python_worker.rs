@@ -305,7 +305,7 @@ fn an_experiment_pod_trains_its_run_with_a_worker_started_apart_and_gets_the_sam
 }
 
 #[test]
-fn killing_the_python_worker_leaves_the_learner_training_with_a_rust_worker() {
+fn stopping_the_python_worker_deregisters_it_and_leaves_the_learner_training_with_a_rust_worker() {
     let dir = tempfile::tempdir().unwrap();
     let (_learner, url) = learner(dir.path(), &format!("{CARTPOLE}budget = {{ steps = 10000000 }}\n"));
     let spawn = |cmd: &mut Command| Proc(cmd.stdout(Stdio::null()).stderr(Stdio::null()).spawn().unwrap());
@@ -316,11 +316,14 @@ fn killing_the_python_worker_leaves_the_learner_training_with_a_rust_worker() {
             ["rust", "py"].iter().all(|n| s.workers.iter().any(|w| w.name == *n && w.env_steps > 500))
         };
         wait_for(&url, Duration::from_secs(60), "both workers streaming", both).await;
-        py.0.kill().unwrap();
-        py.0.wait().unwrap();
-        let gone = |s: &LearnerStatus| s.workers.iter().any(|w| w.name == "py" && !w.connected);
-        let before = wait_for(&url, Duration::from_secs(30), "the Python worker shown gone", gone).await;
-        // Summed over its registrations: a reconnecting worker registers anew, beside its old entry.
+        let pid = py.0.id().to_string();
+        assert!(Command::new("kill").args(["-TERM", &pid]).status().unwrap().success());
+        assert!(py.0.wait().unwrap().success());
+        // It gave its slot back as it stopped: not left listed for the 600-second idle time.
+        let gone = |s: &LearnerStatus| !s.workers.iter().any(|w| w.name == "py");
+        let before = wait_for(&url, Duration::from_secs(5), "the Python worker deregistered", gone).await;
+        // Summed over its registrations: a reconnect keeps the slot, but one after the learner forgot
+        // the worker registers anew.
         let rust_steps =
             |s: &LearnerStatus| s.workers.iter().filter(|w| w.name == "rust").map(|w| w.env_steps).sum::<u64>();
         let (updates, steps) = (before.updates, rust_steps(&before));

@@ -80,6 +80,8 @@ class Counters:
     weights_version: int = 0
     worker_id: int = 0
     connected: bool = False
+    #: The registration's secret: a reconnect presents it with ``worker_id`` and keeps the slot.
+    secret: str = field(default="", repr=False)
 
 
 def run_worker(options: WorkerOptions, counters: Counters | None = None) -> Counters:
@@ -145,9 +147,12 @@ def _session(options: WorkerOptions, counters: Counters) -> tuple[str, bool]:
     probe.close()
     with _channel(options.learner, options.tls_ca, options.token) as channel:
         stub = v1_grpc.LearnerStub(channel)
-        request = v1.RegisterRequest(name=options.name, num_envs=options.num_envs or 0, environment=shape)
+        request = v1.RegisterRequest(
+            name=options.name, num_envs=options.num_envs or 0, environment=shape, worker_id=counters.worker_id
+        )
+        held = [(WORKER_SECRET_HEADER, counters.secret)] if counters.secret else []
         try:
-            registration = stub.Register(request, metadata=metadata, timeout=10)
+            registration = stub.Register(request, metadata=[*metadata, *held], timeout=10)
         except grpc.RpcError as error:
             why = _fatal_or(error, FATAL_AT_REGISTRATION)
             if error.code() == grpc.StatusCode.UNAVAILABLE:
@@ -156,6 +161,7 @@ def _session(options: WorkerOptions, counters: Counters) -> tuple[str, bool]:
             return why, False
         counters.sessions += 1
         counters.worker_id, counters.connected = registration.worker_id, True
+        counters.secret = registration.worker_secret
         try:
             return _act(options, counters, stub, metadata, registration), True
         finally:
@@ -294,6 +300,17 @@ def _act(options: WorkerOptions, counters: Counters, stub, metadata, registratio
     envs.close()
     if weights.newest().finished:
         return "finished"
+    if options.stop.is_set():
+        _deregister(stub, metadata, registration.worker_id)
     if outbox.refused is not None:
         raise outbox.refused
     return outbox.outcome if outbox.over.is_set() else "weights stream closed"
+
+
+def _deregister(stub, metadata, worker_id: int) -> None:
+    """A worker that stops gives its slot back, so the learner need not wait out the idle time."""
+    try:
+        stub.Deregister(v1.DeregisterRequest(worker_id=worker_id), metadata=metadata, timeout=1)
+        log.info("deregistered worker %d", worker_id)
+    except grpc.RpcError as error:
+        log.warning("deregistering worker %d: %s", worker_id, error.details())

@@ -224,7 +224,12 @@ struct LearnerFlags {
     /// Most registered workers held at once; past it a registration is refused.
     #[arg(long, default_value_t = 256)]
     max_workers: usize,
-    /// Seconds a registered worker without an open stream is kept after it was last seen.
+    /// Most registered workers held at once that registered from one address (a proxy or ingress in
+    /// front of the learner makes every worker one address: raise it to --max-workers there).
+    #[arg(long, default_value_t = 64)]
+    max_workers_per_peer: usize,
+    /// Seconds a registered worker is kept after it last registered or sent transitions; an open
+    /// stream alone does not keep it.
     #[arg(long, default_value_t = 600)]
     worker_idle_seconds: u64,
 }
@@ -372,6 +377,7 @@ fn learner(flags: LearnerFlags) -> anyhow::Result<()> {
         metrics_listen: flags.metrics_listen,
         admin_token_file: flags.admin_token_file.as_deref(),
         max_workers: flags.max_workers,
+        max_workers_per_peer: flags.max_workers_per_peer,
         worker_idle: std::time::Duration::from_secs(flags.worker_idle_seconds),
     };
     service_cmd::learner(config, args)

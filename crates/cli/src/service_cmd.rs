@@ -44,6 +44,8 @@ pub struct LearnerArgs<'a> {
     pub admin_token_file: Option<&'a Path>,
     /// Most registered workers held at once.
     pub max_workers: usize,
+    /// Most registered workers held at once from one address.
+    pub max_workers_per_peer: usize,
     /// How long a worker without a stream stays registered.
     pub worker_idle: std::time::Duration,
 }
@@ -62,6 +64,7 @@ pub fn learner(config: RunConfig, args: LearnerArgs<'_>) -> Result<()> {
     options.tls = args.tls;
     options.admin_token = load_token(args.admin_token_file, ADMIN_TOKEN_ENV)?;
     options.max_workers = args.max_workers;
+    options.max_workers_per_peer = args.max_workers_per_peer;
     options.worker_idle = args.worker_idle;
     runtime()?.block_on(async move {
         let cancel = cancel_on_signals();

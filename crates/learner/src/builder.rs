@@ -173,7 +173,11 @@ pub async fn start_learner(
             progress,
             counters,
             learner: figures,
-            workers: WorkerRegistry::new(options.max_workers, options.worker_idle.as_millis() as u64),
+            workers: WorkerRegistry::new(
+                options.max_workers,
+                options.max_workers_per_peer,
+                options.worker_idle.as_millis() as u64,
+            ),
         }),
         insert_timeout: options.insert_timeout,
         lockstep: train.lockstep,

@@ -15,6 +15,7 @@ pub mod builder;
 pub mod metrics;
 pub mod options;
 pub mod rate_limiter;
+pub mod registry;
 pub mod rpc;
 pub mod state;
 pub mod status;

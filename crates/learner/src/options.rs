@@ -34,7 +34,10 @@ pub struct LearnerOptions {
     pub insert_timeout: Duration,
     /// Most registered workers held at once; a registration past it is refused (RESOURCE_EXHAUSTED).
     pub max_workers: usize,
-    /// How long a registered worker without an open transition stream is kept after it was last seen.
+    /// Most registered workers held at once that registered from one address.
+    pub max_workers_per_peer: usize,
+    /// How long a registered worker is kept after it last registered or sent transitions (an open
+    /// stream does not keep it).
     pub worker_idle: Duration,
 }
 
@@ -54,6 +57,7 @@ impl LearnerOptions {
             max_batch_transitions: 4096,
             insert_timeout: Duration::from_secs(30),
             max_workers: 256,
+            max_workers_per_peer: 64,
             worker_idle: Duration::from_secs(600),
         }
     }

@@ -14,6 +14,7 @@ use rewardmux_service::names::check_worker_name;
 use tokio::sync::oneshot;
 use tokio_stream::wrappers::{ReceiverStream, WatchStream};
 use tokio_stream::{Stream, StreamExt};
+use tokio_util::sync::CancellationToken;
 use tonic::{Request, Response, Status, Streaming};
 
 use crate::state::{Command, Shared, unix_ms};
@@ -37,37 +38,40 @@ type BoxStream<T> = Pin<Box<dyn Stream<Item = Result<T, Status>> + Send>>;
 /// Ingests a worker's batches in order and answers each with an ack; the first refusal ends the stream
 /// (after telling the worker why). The first batch names the worker the stream acts for, which the
 /// stream's `secret` must prove; every later batch must name the same one. The worker counts as
-/// connected while the stream is open.
+/// connected while the stream is open; its registration ends the stream when it opens another one,
+/// registers again, deregisters or is forgotten.
 async fn serve_batches(
     shared: Arc<Shared>,
     mut inbound: Streaming<v1::TransitionBatch>,
     secret: Option<String>,
     acks: tokio::sync::mpsc::Sender<Result<v1::BatchAck, Status>>,
 ) {
-    let mut worker = None;
+    let mut worker: Option<(u32, u64)> = None;
+    let mut ended_by_registration = CancellationToken::new();
     loop {
         let next = tokio::select! {
             next = inbound.next() => next,
             () = shared.cancel.cancelled() => None,
+            () = ended_by_registration.cancelled() => Some(Err(Status::aborted(format!(
+                "worker {}'s registration ended this stream: it opened a newer one, registered again, \
+                 deregistered, or sent no transitions for the learner's idle time",
+                worker.map_or(0, |(id, _)| id)
+            )))),
         };
         let Some(message) = next else { break };
         let reply = match (message, worker) {
-            (Ok(batch), Some(id)) => shared.ingest(batch, id).await,
-            (Ok(batch), None) => {
-                let id = batch.worker_id;
-                let proven = shared.lock().workers.verify(id, secret.as_deref());
-                match proven {
-                    Ok(()) => {
-                        shared.lock().workers.stream_opened(id);
-                        worker = Some(id);
-                        shared.ingest(batch, id).await
-                    }
-                    Err(e) => {
-                        shared.lock().counters.rejected_batches += 1;
-                        Err(e.into())
-                    }
+            (Ok(batch), Some((id, _))) => shared.ingest(batch, id).await,
+            (Ok(batch), None) => match open_stream(&shared, batch.worker_id, secret.as_deref()) {
+                Ok((number, token)) => {
+                    let id = batch.worker_id;
+                    (worker, ended_by_registration) = (Some((id, number)), token);
+                    shared.ingest(batch, id).await
                 }
-            }
+                Err(e) => {
+                    shared.lock().counters.rejected_batches += 1;
+                    Err(e.into())
+                }
+            },
             (Err(status), _) => Err(status),
         };
         let failed = reply.is_err();
@@ -76,14 +80,23 @@ async fn serve_batches(
             break;
         }
     }
-    if let Some(id) = worker {
-        shared.lock().workers.stream_closed(id, unix_ms());
+    if let Some((id, number)) = worker {
+        shared.lock().workers.stream_closed(id, number);
     }
+}
+
+/// The stream of worker `id` proven by `secret` opens: its number, and the token that ends it.
+fn open_stream(shared: &Shared, id: u32, secret: Option<&str>) -> Result<(u64, CancellationToken), ServiceError> {
+    let mut state = shared.lock();
+    state.workers.verify(id, secret)?;
+    state.workers.stream_opened(id).ok_or(ServiceError::UnknownWorker(id))
 }
 
 #[tonic::async_trait]
 impl LearnerRpc for LearnerService {
     async fn register(&self, request: Request<v1::RegisterRequest>) -> Result<Response<v1::RegisterResponse>, Status> {
+        let peer = request.remote_addr().map(|a| a.ip());
+        let presented = presented_worker_secret(&request);
         let request = request.into_inner();
         if let Err(why) = check_worker_name(&request.name) {
             return Err(Status::invalid_argument(why));
@@ -93,12 +106,30 @@ impl LearnerRpc for LearnerService {
             return Err(Status::failed_precondition(why));
         }
         let mut state = self.shared.lock();
-        let worker_id = state.counters.next_worker_id + 1;
+        let (version, now) = (state.counters.weights_version, unix_ms());
         let num_envs = if request.num_envs == 0 { self.shared.num_envs } else { request.num_envs };
+        if let (id @ 1.., Some(secret)) = (request.worker_id, presented) {
+            let again = state.workers.register_again(id, Some(&secret), request.name.clone(), num_envs, peer, now);
+            if let Some(session) = again {
+                return Ok(Response::new(status::registration(&self.shared, id, session, version, secret)));
+            }
+        }
+        let worker_id = state.counters.next_worker_id + 1;
         let secret = new_worker_secret();
-        state.workers.register(worker_id, request.name, num_envs, secret.clone(), unix_ms())?;
+        state.workers.register(worker_id, request.name, num_envs, secret.clone(), peer, now)?;
         state.counters.next_worker_id = worker_id;
-        Ok(Response::new(status::registration(&self.shared, worker_id, state.counters.weights_version, secret)))
+        Ok(Response::new(status::registration(&self.shared, worker_id, 1, version, secret)))
+    }
+
+    async fn deregister(
+        &self,
+        request: Request<v1::DeregisterRequest>,
+    ) -> Result<Response<v1::DeregisterResponse>, Status> {
+        let secret = presented_worker_secret(&request);
+        let id = request.into_inner().worker_id;
+        self.shared.lock().workers.deregister(id, secret.as_deref())?;
+        tracing::info!("worker {id} deregistered");
+        Ok(Response::new(v1::DeregisterResponse {}))
     }
 
     async fn get_run_config(

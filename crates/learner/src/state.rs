@@ -1,19 +1,18 @@
 //! What the async handlers and the learner thread share: the worker registry, the run's progress and
 //! counters (checkpointed), the learner thread's latest figures, and the admission path of a batch.
 
-use std::collections::BTreeMap;
 use std::sync::mpsc::Sender;
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
-use crate::accounting::{OpenEpisode, close_episodes};
+use crate::accounting::close_episodes;
 use crate::rate_limiter::{RateLimitError, RateLimiter};
+pub use crate::registry::{WorkerEntry, WorkerRegistry};
 use crate::validate::{BatchShape, validate_batch};
 use rewardmux_actor::EpisodeEnd;
 use rewardmux_learn::{Progress, UpdateMetrics};
 use rewardmux_proto::v1;
 use rewardmux_service::ServiceError;
-use rewardmux_service::auth::secrets_equal;
 use serde::{Deserialize, Serialize};
 use tokio::sync::{oneshot, watch};
 use tokio_util::sync::CancellationToken;
@@ -26,126 +25,6 @@ pub enum Command {
     Insert(Box<v1::TransitionBatch>, Vec<EpisodeEnd>, Option<oneshot::Sender<u64>>),
     /// Write a checkpoint now; the reply is its folder and update count.
     Checkpoint(oneshot::Sender<Result<(std::path::PathBuf, u64), rewardmux_learn::LearnError>>),
-}
-
-/// One registered worker as the status shows it.
-#[derive(Debug, Clone, Default, PartialEq)]
-pub struct WorkerEntry {
-    /// Name it registered with.
-    pub name: String,
-    /// Environment copies it steps.
-    pub num_envs: u32,
-    /// Whether a transition stream of it is open now.
-    pub connected: bool,
-    /// When a batch or registration last came from it.
-    pub last_seen_unix_ms: u64,
-    /// Transitions admitted from it.
-    pub env_steps: u64,
-    /// Weights versions its oldest transition of the latest batch is behind the newest.
-    pub policy_lag: u64,
-    /// Its streams' proof of identity, handed out at registration (never shown).
-    secret: String,
-    /// Transition streams of it open now.
-    open_streams: u32,
-    /// Each copy's episode in progress, as the learner counts it.
-    episodes: Vec<OpenEpisode>,
-}
-
-/// The registered workers, by id; entries without a stream for longer than the idle time are forgotten.
-#[derive(Debug)]
-pub struct WorkerRegistry {
-    workers: BTreeMap<u32, WorkerEntry>,
-    /// Most workers held at once.
-    pub max_workers: usize,
-    /// How long an entry without an open stream is kept after it was last seen.
-    pub idle_ms: u64,
-}
-
-impl Default for WorkerRegistry {
-    fn default() -> Self {
-        Self::new(256, 600_000)
-    }
-}
-
-impl WorkerRegistry {
-    /// An empty registry holding at most `max_workers`, forgetting streamless ones after `idle_ms`.
-    pub fn new(max_workers: usize, idle_ms: u64) -> Self {
-        Self { workers: BTreeMap::new(), max_workers, idle_ms }
-    }
-
-    /// Adds worker `id` (seen now, not connected until a stream opens) with its stream secret, after
-    /// forgetting idle entries; refuses past `max_workers`.
-    pub fn register(
-        &mut self,
-        id: u32,
-        name: String,
-        num_envs: u32,
-        secret: String,
-        now_ms: u64,
-    ) -> Result<(), ServiceError> {
-        self.forget_idle(now_ms);
-        if self.workers.len() >= self.max_workers {
-            return Err(ServiceError::TooManyWorkers(self.max_workers));
-        }
-        let episodes = vec![OpenEpisode::default(); num_envs as usize];
-        let entry = WorkerEntry { name, num_envs, last_seen_unix_ms: now_ms, secret, episodes, ..Default::default() };
-        self.workers.insert(id, entry);
-        Ok(())
-    }
-
-    /// Forgets entries with no open stream that were last seen more than `idle_ms` ago.
-    pub fn forget_idle(&mut self, now_ms: u64) {
-        let idle_ms = self.idle_ms;
-        self.workers.retain(|_, w| w.open_streams > 0 || now_ms.saturating_sub(w.last_seen_unix_ms) <= idle_ms);
-    }
-
-    /// Whether `id` is registered and `secret` is its registration's.
-    pub fn verify(&self, id: u32, secret: Option<&str>) -> Result<(), ServiceError> {
-        let entry = self.workers.get(&id).ok_or(ServiceError::UnknownWorker(id))?;
-        match secret {
-            Some(s) if secrets_equal(s, &entry.secret) => Ok(()),
-            _ => Err(ServiceError::NotThisWorker(id)),
-        }
-    }
-
-    /// Notes an admitted batch whose oldest policy version is `oldest` when the newest published one is
-    /// `newest`.
-    pub fn saw_batch(&mut self, id: u32, oldest: u64, newest: u64, now_ms: u64) {
-        if let Some(w) = self.workers.get_mut(&id) {
-            w.last_seen_unix_ms = now_ms;
-            w.policy_lag = newest.saturating_sub(oldest);
-        }
-    }
-
-    /// Counts `transitions` of `id` inserted into replay (with the run's own count, under one lock, so
-    /// a status never shows the two apart).
-    pub fn inserted(&mut self, id: u32, transitions: u64) {
-        if let Some(w) = self.workers.get_mut(&id) {
-            w.env_steps += transitions;
-        }
-    }
-
-    /// A transition stream of `id` opened.
-    pub fn stream_opened(&mut self, id: u32) {
-        if let Some(w) = self.workers.get_mut(&id) {
-            w.open_streams += 1;
-            w.connected = true;
-        }
-    }
-
-    /// A transition stream of `id` closed (seen now: its idle time starts).
-    pub fn stream_closed(&mut self, id: u32, now_ms: u64) {
-        if let Some(w) = self.workers.get_mut(&id) {
-            w.open_streams = w.open_streams.saturating_sub(1);
-            w.connected = w.open_streams > 0;
-            w.last_seen_unix_ms = now_ms;
-        }
-    }
-
-    /// Every worker, by id.
-    pub fn iter(&self) -> impl Iterator<Item = (&u32, &WorkerEntry)> {
-        self.workers.iter()
-    }
 }
 
 /// Counters of the service itself, checkpointed with the run.
@@ -297,10 +176,10 @@ impl Shared {
         let checked = if batch.worker_id != stream_worker {
             Err(ServiceError::NotThisWorker(batch.worker_id))
         } else {
-            match state.workers.workers.get_mut(&batch.worker_id) {
+            match state.workers.episodes_mut(batch.worker_id) {
                 None => Err(ServiceError::UnknownWorker(batch.worker_id)),
-                Some(worker) => validate_batch(batch, &self.shape, state.counters.weights_version).and_then(|n| {
-                    let ends = close_episodes(batch, &mut worker.episodes).map_err(ServiceError::InvalidBatch)?;
+                Some(episodes) => validate_batch(batch, &self.shape, state.counters.weights_version).and_then(|n| {
+                    let ends = close_episodes(batch, episodes).map_err(ServiceError::InvalidBatch)?;
                     Ok((n, ends))
                 }),
             }
@@ -325,7 +204,7 @@ impl Shared {
         }
         let version = self.weights.borrow().version;
         let oldest = batch.weights_version.iter().copied().min().unwrap_or(version);
-        self.lock().workers.saw_batch(batch.worker_id, oldest, version, unix_ms());
+        self.lock().workers.saw_batch(batch.worker_id, n, oldest, version, unix_ms());
         if n > 0 || !ends.is_empty() {
             self.send(Command::Insert(Box::new(batch), ends, None))?;
         }
@@ -342,7 +221,7 @@ impl Shared {
     ) -> Result<v1::BatchAck, Status> {
         let oldest = batch.weights_version.iter().copied().min().unwrap_or(0);
         let version = self.weights.borrow().version;
-        self.lock().workers.saw_batch(batch.worker_id, oldest.min(version), version, unix_ms());
+        self.lock().workers.saw_batch(batch.worker_id, n, oldest.min(version), version, unix_ms());
         let (reply, published) = oneshot::channel();
         self.send(Command::Insert(Box::new(batch), ends, Some(reply)))?;
         let version = published.await.map_err(|_| ServiceError::Stopping)?;
@@ -353,55 +232,6 @@ impl Shared {
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    #[test]
-    fn the_registry_counts_batches_and_lag_per_worker() {
-        let mut registry = WorkerRegistry::default();
-        registry.register(1, "a".into(), 4, "s1".into(), 10).unwrap();
-        registry.register(2, "b".into(), 2, "s2".into(), 11).unwrap();
-        registry.stream_opened(1);
-        registry.saw_batch(1, 3, 7, 20);
-        registry.inserted(1, 256);
-        registry.saw_batch(1, 7, 7, 30);
-        registry.inserted(1, 100);
-        registry.saw_batch(9, 0, 7, 40);
-        registry.inserted(9, 5);
-        let entries: Vec<(u32, WorkerEntry)> = registry.iter().map(|(&id, w)| (id, w.clone())).collect();
-        assert_eq!(entries.len(), 2, "an unknown id changes nothing");
-        let (a, b) = (&entries[0].1, &entries[1].1);
-        assert_eq!((a.connected, a.last_seen_unix_ms, a.env_steps, a.policy_lag), (true, 30, 356, 0));
-        assert_eq!((b.connected, b.env_steps), (false, 0), "connected only while a stream is open");
-        registry.saw_batch(2, 2, 7, 50);
-        assert_eq!(registry.iter().nth(1).unwrap().1.policy_lag, 5);
-        registry.stream_closed(1, 60);
-        assert!(!registry.iter().next().unwrap().1.connected);
-    }
-
-    #[test]
-    fn a_worker_is_who_it_registered_as() {
-        let mut registry = WorkerRegistry::default();
-        registry.register(1, "a".into(), 1, "secret-a".into(), 0).unwrap();
-        registry.register(2, "b".into(), 1, "secret-b".into(), 0).unwrap();
-        assert!(registry.verify(1, Some("secret-a")).is_ok());
-        for (id, secret) in [(1, Some("secret-b")), (1, None), (2, Some("secret-a"))] {
-            assert!(matches!(registry.verify(id, secret), Err(ServiceError::NotThisWorker(_))), "{id} {secret:?}");
-        }
-        assert!(matches!(registry.verify(3, Some("secret-a")), Err(ServiceError::UnknownWorker(3))));
-    }
-
-    #[test]
-    fn the_registry_forgets_idle_workers_and_refuses_past_its_cap() {
-        let mut registry = WorkerRegistry::new(2, 1000);
-        registry.register(1, "streaming".into(), 1, "s".into(), 0).unwrap();
-        registry.stream_opened(1);
-        registry.register(2, "idle".into(), 1, "s".into(), 0).unwrap();
-        let refused = registry.register(3, "third".into(), 1, "s".into(), 500).unwrap_err();
-        assert!(refused.to_string().contains("already holds 2 registered workers"), "{refused}");
-        // Past the idle time the worker without a stream is forgotten; the streaming one stays.
-        registry.register(3, "third".into(), 1, "s".into(), 1500).unwrap();
-        let ids: Vec<u32> = registry.iter().map(|(&id, _)| id).collect();
-        assert_eq!(ids, vec![1, 3]);
-    }
 
     #[test]
     fn rates_are_per_second_since_the_last_reading() {

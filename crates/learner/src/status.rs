@@ -49,12 +49,19 @@ pub fn worker_infos(registry: &WorkerRegistry) -> Vec<v1::WorkerInfo> {
         .collect()
 }
 
-/// The registration reply for `worker_id`: its seed, the run config, and what the learner's replay
-/// expects of its transitions.
-pub fn registration(shared: &Shared, worker_id: u32, weights_version: u64, secret: String) -> v1::RegisterResponse {
+/// The registration reply for session `session` of `worker_id`: its seed, the run config, and what the
+/// learner's replay expects of its transitions.
+pub fn registration(
+    shared: &Shared,
+    worker_id: u32,
+    session: u32,
+    weights_version: u64,
+    secret: String,
+) -> v1::RegisterResponse {
     v1::RegisterResponse {
         worker_id,
-        seed: worker_seed(shared.seed, worker_id),
+        session,
+        seed: session_seed(worker_seed(shared.seed, worker_id), session),
         run_config_toml: shared.acting_toml.clone(),
         weights_version,
         obs_dim: shared.shape.obs_dim as u32,
@@ -78,6 +85,19 @@ pub fn worker_seed(run_seed: u64, worker_id: u32) -> u64 {
     run_seed.wrapping_add(1_000_003 * u64::from(worker_id.saturating_sub(1)))
 }
 
+/// The seed of a worker's `session`th registration: its own seed at first; each later session gets a
+/// seed of its own, so a worker that reconnects does not act out its first session's episodes again.
+pub fn session_seed(worker_seed: u64, session: u32) -> u64 {
+    if session <= 1 {
+        return worker_seed;
+    }
+    // SplitMix64's finaliser: nearby inputs give unrelated seeds.
+    let mut z = worker_seed ^ u64::from(session).wrapping_mul(0x9E37_79B9_7F4A_7C15);
+    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    z ^ (z >> 31)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -89,7 +109,7 @@ mod tests {
         // 60 episodes: 50 of 1.0 then 10 of 2.0; the 50-episode average peaks at the last episode.
         let returns: Vec<f64> = (0..60).map(|k| if k < 50 { 1.0 } else { 2.0 }).collect();
         let mut workers = WorkerRegistry::default();
-        workers.register(3, "w".into(), 4, "secret".into(), 99).unwrap();
+        workers.register(3, "w".into(), 4, "secret".into(), None, 99).unwrap();
         workers.stream_opened(3);
         let state = State {
             progress: Progress { env_steps: 1234, episodes: 60, returns },
@@ -119,5 +139,9 @@ mod tests {
     fn worker_seeds_differ_per_worker() {
         assert_ne!(worker_seed(0, 1), worker_seed(0, 2));
         assert_eq!((worker_seed(5, 1), worker_seed(5, 2)), (5, 5 + 1_000_003), "the first is the run's own");
+        assert_eq!(session_seed(7, 1), 7, "a first session acts with the worker's seed");
+        let later: std::collections::BTreeSet<u64> = (2..50).map(|s| session_seed(7, s)).collect();
+        assert_eq!(later.len(), 48);
+        assert!(!later.contains(&7) && !later.contains(&worker_seed(7, 2)));
     }
 }

@@ -119,7 +119,9 @@ impl From<ServiceError> for tonic::Status {
                  the {} metadata",
                 crate::auth::WORKER_SECRET_HEADER
             )),
-            e @ ServiceError::TooManyWorkers(_) => tonic::Status::resource_exhausted(e.to_string()),
+            e @ (ServiceError::TooManyWorkers(_) | ServiceError::TooManyFromPeer(..)) => {
+                tonic::Status::resource_exhausted(e.to_string())
+            }
             ServiceError::Stopping => tonic::Status::unavailable("the learner is shutting down"),
             other => tonic::Status::internal(other.to_string()),
         }

@@ -29,6 +29,9 @@ pub enum ServiceError {
     /// The learner holds as many registered workers as it allows.
     #[error("the learner already holds {0} registered workers (its --max-workers)")]
     TooManyWorkers(usize),
+    /// One address holds as many registered workers as the learner allows one peer.
+    #[error("{0} already holds {1} registered workers (the learner's --max-workers-per-peer)")]
+    TooManyFromPeer(String, usize),
     /// The learner is shutting down.
     #[error("the learner is shutting down")]
     Stopping,

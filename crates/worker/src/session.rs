@@ -93,9 +93,11 @@ pub async fn run_worker(
     cancel: CancellationToken,
 ) -> Result<(), ServiceError> {
     let mut backoff = options.backoff.0;
+    // The registration this worker holds: a reconnect proves it and keeps the slot.
+    let mut identity: Option<Identity> = None;
     while !cancel.is_cancelled() {
         let end = match connect(&options).await {
-            Ok(client) => session(client, &options, &counters, &cancel).await,
+            Ok(client) => session(client, &options, &counters, &mut identity, &cancel).await,
             Err(e) => {
                 let url = &options.learner;
                 let why = format!(
@@ -129,6 +131,13 @@ fn lost(e: &Status) -> SessionEnd {
     SessionEnd::Lost { why: format!("{}: {}", e.code(), e.message()), joined: false }
 }
 
+/// A registration's id and the secret that proves it.
+#[derive(Clone)]
+struct Identity {
+    worker_id: u32,
+    secret: String,
+}
+
 /// A session's start: registered, environments built from the learner's config, first weights in.
 struct Joined {
     worker_id: u32,
@@ -150,7 +159,12 @@ enum Join {
 /// Reads the run's acting config, registers with the shape of the environment it describes (the learner
 /// checks it, as it checks a Python worker's), builds the environment loop and waits for the first
 /// weights. A refusal that retrying cannot fix is an error; a lost connection ends the session.
-async fn join(client: &mut Client, options: &WorkerOptions, counters: &WorkerCounters) -> Result<Join, ServiceError> {
+async fn join(
+    client: &mut Client,
+    options: &WorkerOptions,
+    counters: &WorkerCounters,
+    identity: &mut Option<Identity>,
+) -> Result<Join, ServiceError> {
     // A wrong token, an environment the run cannot use or a name it refuses: retrying cannot fix them.
     let refused = |e: &Status| {
         matches!(
@@ -173,12 +187,21 @@ async fn join(client: &mut Client, options: &WorkerOptions, counters: &WorkerCou
     }
     let requested = options.num_envs.unwrap_or(0) as u32;
     let environment = Some(environment_message(&environment));
-    let request = v1::RegisterRequest { name: options.name.clone(), num_envs: requested, environment };
+    let worker_id = identity.as_ref().map_or(0, |i| i.worker_id);
+    let request = v1::RegisterRequest { name: options.name.clone(), num_envs: requested, environment, worker_id };
+    let request = match identity {
+        Some(held) => with_worker_secret(request, &held.secret),
+        None => tonic::Request::new(request),
+    };
     let registration = match client.register(request).await {
         Ok(r) => r.into_inner(),
         Err(e) if refused(&e) => return Err(ServiceError::Refused(e.message().into())),
         Err(e) => return Ok(Join::Over(lost(&e))),
     };
+    if registration.session > 1 {
+        tracing::info!("registered again as worker {} (session {})", registration.worker_id, registration.session);
+    }
+    *identity = Some(Identity { worker_id: registration.worker_id, secret: registration.worker_secret.clone() });
     let copies = options.num_envs.unwrap_or(config.train.num_envs);
     let envs = config.make_envs(copies, registration.seed)?;
     let action_dim = envs.first().action_space().flat_dim();
@@ -234,10 +257,11 @@ async fn session(
     mut client: Client,
     options: &WorkerOptions,
     counters: &Arc<WorkerCounters>,
+    identity: &mut Option<Identity>,
     cancel: &CancellationToken,
 ) -> Result<SessionEnd, ServiceError> {
     let Joined { worker_id, secret, batch, lockstep, acting, latest, weights } =
-        match join(&mut client, options, counters).await? {
+        match join(&mut client, options, counters, identity).await? {
             Join::Ready(joined) => *joined,
             Join::Over(end) => return Ok(end),
         };
@@ -281,11 +305,26 @@ async fn session(
     if latest.finished() {
         return Ok(SessionEnd::Finished);
     }
+    if cancel.is_cancelled() {
+        deregister(&mut client, worker_id, &secret).await;
+        return Ok(SessionEnd::Lost { why: "stopped".into(), joined: true });
+    }
     match outcome {
         // The learner found a batch invalid: resending what this worker makes would be refused again.
         Some(e) if e.code() == tonic::Code::InvalidArgument => Err(ServiceError::Refused(e.message().into())),
         Some(e) => Ok(SessionEnd::Lost { why: format!("{}: {}", e.code(), e.message()), joined: true }),
         None => Ok(SessionEnd::Lost { why: "stopped".into(), joined: true }),
+    }
+}
+
+/// A worker that stops gives its slot back, so the learner need not wait out the idle time; a learner
+/// that does not answer within a second keeps the slot until then.
+async fn deregister(client: &mut Client, worker_id: u32, secret: &str) {
+    let request = with_worker_secret(v1::DeregisterRequest { worker_id }, secret);
+    match tokio::time::timeout(Duration::from_secs(1), client.deregister(request)).await {
+        Ok(Ok(_)) => tracing::info!("deregistered worker {worker_id}"),
+        Ok(Err(e)) => tracing::warn!("deregistering worker {worker_id}: {}", e.message()),
+        Err(_) => tracing::warn!("deregistering worker {worker_id}: the learner did not answer within 1 s"),
     }
 }
 

@@ -75,6 +75,11 @@ class LearnerStub:
                 request_serializer=rewardmux_dot_v1_dot_rewardmux__pb2.ShutdownRequest.SerializeToString,
                 response_deserializer=rewardmux_dot_v1_dot_rewardmux__pb2.ShutdownResponse.FromString,
                 _registered_method=True)
+        self.Deregister = channel.unary_unary(
+                '/rewardmux.v1.Learner/Deregister',
+                request_serializer=rewardmux_dot_v1_dot_rewardmux__pb2.DeregisterRequest.SerializeToString,
+                response_deserializer=rewardmux_dot_v1_dot_rewardmux__pb2.DeregisterResponse.FromString,
+                _registered_method=True)
 
 
 class LearnerServicer:
@@ -138,6 +143,14 @@ class LearnerServicer:
         context.set_details('Method not implemented!')
         raise NotImplementedError('Method not implemented!')
 
+    def Deregister(self, request, context):
+        """A worker that stops for good gives its registration back (its secret in the metadata), so its
+        slot is free at once instead of after the idle time.
+        """
+        context.set_code(grpc.StatusCode.UNIMPLEMENTED)
+        context.set_details('Method not implemented!')
+        raise NotImplementedError('Method not implemented!')
+
 
 def add_LearnerServicer_to_server(servicer, server):
     rpc_method_handlers = {
@@ -180,6 +193,11 @@ def add_LearnerServicer_to_server(servicer, server):
                     servicer.Shutdown,
                     request_deserializer=rewardmux_dot_v1_dot_rewardmux__pb2.ShutdownRequest.FromString,
                     response_serializer=rewardmux_dot_v1_dot_rewardmux__pb2.ShutdownResponse.SerializeToString,
+            ),
+            'Deregister': grpc.unary_unary_rpc_method_handler(
+                    servicer.Deregister,
+                    request_deserializer=rewardmux_dot_v1_dot_rewardmux__pb2.DeregisterRequest.FromString,
+                    response_serializer=rewardmux_dot_v1_dot_rewardmux__pb2.DeregisterResponse.SerializeToString,
             ),
     }
     generic_handler = grpc.method_handlers_generic_handler(
@@ -399,6 +417,33 @@ class Learner:
             '/rewardmux.v1.Learner/Shutdown',
             rewardmux_dot_v1_dot_rewardmux__pb2.ShutdownRequest.SerializeToString,
             rewardmux_dot_v1_dot_rewardmux__pb2.ShutdownResponse.FromString,
+            options,
+            channel_credentials,
+            insecure,
+            call_credentials,
+            compression,
+            wait_for_ready,
+            timeout,
+            metadata,
+            _registered_method=True)
+
+    @staticmethod
+    def Deregister(request,
+            target,
+            options=(),
+            channel_credentials=None,
+            call_credentials=None,
+            insecure=False,
+            compression=None,
+            wait_for_ready=None,
+            timeout=None,
+            metadata=None):
+        return grpc.experimental.unary_unary(
+            request,
+            target,
+            '/rewardmux.v1.Learner/Deregister',
+            rewardmux_dot_v1_dot_rewardmux__pb2.DeregisterRequest.SerializeToString,
+            rewardmux_dot_v1_dot_rewardmux__pb2.DeregisterResponse.FromString,
             options,
             channel_credentials,
             insecure,

@@ -1,0 +1,152 @@
+//! Registrations that come and go, each against a real learner process on loopback: a slot is held by
+//! sending transitions, not by holding a stream open; a worker that comes back keeps its slot; one that
+//! stops gives it back; one address holds only its share; a registration has one stream.
+
+mod support;
+
+use std::time::Duration;
+
+use support::{Proc, batch, learner, runtime, wait_for};
+
+use rewardmux_proto::v1;
+use rewardmux_proto::v1::learner_client::LearnerClient;
+use rewardmux_service::auth::with_worker_secret;
+use tokio::sync::mpsc;
+use tokio_stream::wrappers::ReceiverStream;
+use tonic::Code;
+use tonic::transport::Channel;
+
+async fn register(client: &mut LearnerClient<Channel>, name: &str) -> Result<v1::RegisterResponse, tonic::Status> {
+    let request = v1::RegisterRequest { name: name.into(), num_envs: 1, ..Default::default() };
+    client.register(request).await.map(tonic::Response::into_inner)
+}
+
+/// A transition stream of `worker` left open after its first batch of `n` transitions was acked: the
+/// sender keeps it open, the acks say how it ends.
+async fn open_stream(
+    client: &mut LearnerClient<Channel>,
+    worker: &v1::RegisterResponse,
+    n: usize,
+) -> (mpsc::Sender<v1::TransitionBatch>, tonic::Streaming<v1::BatchAck>) {
+    let (tx, rx) = mpsc::channel(1);
+    tx.send(batch(worker.worker_id, n)).await.unwrap();
+    let request = with_worker_secret(ReceiverStream::new(rx), &worker.worker_secret);
+    let mut acks = client.stream_transitions(request).await.unwrap().into_inner();
+    acks.message().await.unwrap().expect("the first batch is acked");
+    (tx, acks)
+}
+
+async fn ended_with(acks: &mut tonic::Streaming<v1::BatchAck>) -> tonic::Status {
+    let next = tokio::time::timeout(Duration::from_secs(10), acks.message()).await.expect("the stream ends");
+    next.expect_err("the learner ended the stream")
+}
+
+fn listed(s: &v1::LearnerStatus) -> Vec<(u32, String)> {
+    s.workers.iter().map(|w| (w.worker_id, w.name.clone())).collect()
+}
+
+#[test]
+fn a_stream_that_sends_no_transitions_holds_no_slot_past_the_idle_time() {
+    let dir = tempfile::tempdir().unwrap();
+    let (_learner, url) = learner(dir.path(), &["--max-workers", "2", "--worker-idle-seconds", "1"]);
+    runtime().block_on(async {
+        let mut client = LearnerClient::connect(url.clone()).await.unwrap();
+        // Both slots held by registrations that keep a stream open after one empty batch.
+        let (a, b) = (register(&mut client, "a").await.unwrap(), register(&mut client, "b").await.unwrap());
+        let (_hold_a, mut acks_a) = open_stream(&mut client, &a, 0).await;
+        let (_hold_b, _acks_b) = open_stream(&mut client, &b, 0).await;
+        let full = register(&mut client, "honest").await.unwrap_err();
+        assert_eq!(full.code(), Code::ResourceExhausted, "{}", full.message());
+        tokio::time::sleep(Duration::from_millis(1500)).await;
+        let honest = register(&mut client, "honest").await.expect("the idle holders are forgotten");
+        let s = client.get_status(v1::StatusRequest {}).await.unwrap().into_inner();
+        assert_eq!(listed(&s), vec![(honest.worker_id, "honest".into())]);
+        let ended = ended_with(&mut acks_a).await;
+        assert_eq!(ended.code(), Code::Aborted, "{}", ended.message());
+        assert!(ended.message().contains("idle time"), "{}", ended.message());
+    });
+}
+
+#[test]
+fn a_worker_that_comes_back_keeps_its_slot_and_one_that_stops_gives_it_back() {
+    let dir = tempfile::tempdir().unwrap();
+    let (_learner, url) = learner(dir.path(), &["--max-workers", "1"]);
+    runtime().block_on(async {
+        let mut client = LearnerClient::connect(url.clone()).await.unwrap();
+        let first = register(&mut client, "w").await.unwrap();
+        let (_hold, mut acks) = open_stream(&mut client, &first, 5).await;
+        // Back with its id and secret: the same slot, a new session with a seed of its own; its old
+        // stream is ended. Before, this took a second slot (refused here: one is all there is).
+        let request = v1::RegisterRequest {
+            name: "w-again".into(),
+            num_envs: 1,
+            worker_id: first.worker_id,
+            ..Default::default()
+        };
+        let again = client.register(with_worker_secret(request.clone(), &first.worker_secret)).await.unwrap();
+        let again = again.into_inner();
+        assert_eq!((again.worker_id, again.session, &again.worker_secret), (first.worker_id, 2, &first.worker_secret));
+        assert_ne!(again.seed, first.seed, "a session does not act out the one before");
+        assert_eq!(ended_with(&mut acks).await.code(), Code::Aborted);
+        let s = wait_for(&url, Duration::from_secs(10), "the batch counted", |s| s.env_steps == 5).await;
+        assert_eq!(listed(&s), vec![(first.worker_id, "w-again".into())]);
+        assert_eq!(s.workers[0].env_steps, 5, "its counts stay with the slot");
+        // Another's secret with its id proves nothing: a new registration, refused as the slot is held.
+        let forged = client.register(with_worker_secret(request, "00ff")).await.unwrap_err();
+        assert_eq!(forged.code(), Code::ResourceExhausted, "{}", forged.message());
+        let deregister = v1::DeregisterRequest { worker_id: first.worker_id };
+        let denied = client.deregister(with_worker_secret(deregister, "00ff")).await.unwrap_err();
+        assert_eq!(denied.code(), Code::PermissionDenied);
+        client.deregister(with_worker_secret(deregister, &first.worker_secret)).await.unwrap();
+        let next = register(&mut client, "next").await.expect("the slot given back is free at once");
+        assert_ne!(next.worker_id, first.worker_id);
+    });
+}
+
+#[test]
+fn one_address_holds_only_its_share_and_a_registration_has_one_stream() {
+    let dir = tempfile::tempdir().unwrap();
+    let (_learner, url) = learner(dir.path(), &["--max-workers-per-peer", "2"]);
+    runtime().block_on(async {
+        let mut client = LearnerClient::connect(url.clone()).await.unwrap();
+        let a = register(&mut client, "a").await.unwrap();
+        register(&mut client, "b").await.unwrap();
+        let refused = register(&mut client, "c").await.unwrap_err();
+        assert_eq!(refused.code(), Code::ResourceExhausted);
+        assert!(refused.message().contains("127.0.0.1 already holds 2"), "{}", refused.message());
+        let (_old_tx, mut old) = open_stream(&mut client, &a, 3).await;
+        let (new_tx, mut new) = open_stream(&mut client, &a, 4).await;
+        let ended = ended_with(&mut old).await;
+        assert_eq!(ended.code(), Code::Aborted, "{}", ended.message());
+        assert!(ended.message().contains("newer one"), "{}", ended.message());
+        new_tx.send(batch(a.worker_id, 2)).await.unwrap();
+        new.message().await.unwrap().expect("the newer stream goes on");
+        wait_for(&url, Duration::from_secs(10), "every accepted batch inserted", |s| s.env_steps == 9).await;
+    });
+}
+
+#[test]
+fn a_worker_process_that_is_stopped_deregisters() {
+    let dir = tempfile::tempdir().unwrap();
+    let (_learner, url) = learner(dir.path(), &[]);
+    let mut worker = Proc(
+        support::lean_worker()
+            .args(["--learner", &url, "--name", "leaving"])
+            .stdout(std::process::Stdio::null())
+            .stderr(std::process::Stdio::null())
+            .spawn()
+            .unwrap(),
+    );
+    runtime().block_on(async {
+        let acting = |s: &v1::LearnerStatus| s.workers.iter().any(|w| w.name == "leaving" && w.env_steps > 0);
+        wait_for(&url, Duration::from_secs(60), "the worker acting", acting).await;
+        let pid = worker.0.id().to_string();
+        assert!(std::process::Command::new("kill").args(["-TERM", &pid]).status().unwrap().success());
+        let exited = tokio::task::spawn_blocking(move || worker.0.wait().unwrap()).await.unwrap();
+        assert!(exited.success(), "{exited:?}");
+        // Gone at once, not after the 600-second idle time.
+        let s = LearnerClient::connect(url.clone()).await.unwrap().get_status(v1::StatusRequest {}).await;
+        let s = s.unwrap().into_inner();
+        assert!(s.workers.is_empty(), "{:?}", s.workers);
+    });
+}
