@@ -15,7 +15,7 @@ use rewardmux_service::transport::DEFAULT_PORT as LEARNER_PORT;
 use rewardmux_worker::status::DEFAULT_STATUS_PORT as WORKER_STATUS_PORT;
 use serde_json::Value;
 use support::manifests::{k8s, load_yaml, manifest_files, root, validator_bin};
-use support::{bin, http_get, lean_worker, metrics_host, serving, spawn_announcing};
+use support::{bin, http_get, http_get_with, lean_worker, metrics_host, serving, spawn_announcing};
 
 #[test]
 fn manifests_are_valid_kubernetes_objects() {
@@ -24,7 +24,7 @@ fn manifests_are_valid_kubernetes_objects() {
     let out = Command::new(validator_bin("kubernetes-validate")).arg("--strict").args(&files).output().unwrap();
     let report = String::from_utf8_lossy(&out.stdout).into_owned() + &String::from_utf8_lossy(&out.stderr);
     assert!(out.status.success(), "{report}");
-    assert_eq!(report.matches(" passed for resource ").count(), files.len(), "{report}");
+    assert_eq!(report.matches(" passed for resource ").count(), load_yaml(&files).len(), "{report}");
     // The validator does catch mistakes (a misspelt field), so passing means something.
     let dir = tempfile::tempdir().unwrap();
     let bad = dir.path().join("bad.yaml");
@@ -33,7 +33,7 @@ fn manifests_are_valid_kubernetes_objects() {
     assert!(!out.status.success());
 }
 
-/// The manifests by kind.
+/// The manifests by kind (Secrets as `Secret/NAME`: there are two).
 struct Manifests {
     by_kind: BTreeMap<String, Value>,
 }
@@ -42,7 +42,10 @@ impl Manifests {
     fn load() -> Self {
         let mut by_kind = BTreeMap::new();
         for doc in load_yaml(&manifest_files()) {
-            let kind = doc["kind"].as_str().unwrap().to_owned();
+            let mut kind = doc["kind"].as_str().unwrap().to_owned();
+            if kind == "Secret" {
+                kind = format!("Secret/{}", doc["metadata"]["name"].as_str().unwrap());
+            }
             assert!(by_kind.insert(kind.clone(), doc).is_none(), "one {kind} expected");
         }
         Self { by_kind }
@@ -143,14 +146,17 @@ fn every_port_probe_and_path_matches_what_the_binary_serves() {
     let key = args["--config"].strip_prefix(&format!("{config_dir}/")).expect("--config under the ConfigMap mount");
     let shipped = std::fs::read_to_string(root().join("configs/default.toml")).unwrap();
     assert_eq!(configmap["data"][key].as_str(), Some(shipped.as_str()), "the ConfigMap is configs/default.toml");
-    let secret = m.get("Secret");
-    let check_token = |pod: &Value, container: &Value, args: &BTreeMap<String, String>| {
-        let (dir, volume) = mount(pod, container, "token");
-        assert_eq!(volume.unwrap()["secret"]["secretName"], secret["metadata"]["name"]);
-        let key = args["--token-file"].strip_prefix(&format!("{dir}/")).expect("--token-file under the Secret mount");
+    let check_secret_file = |pod: &Value, container: &Value, args: &BTreeMap<String, String>, flag, volume| {
+        let secret = m.get(&format!("Secret/rewardmux-{volume}"));
+        let (dir, source) = mount(pod, container, volume);
+        assert_eq!(source.unwrap()["secret"]["secretName"], secret["metadata"]["name"]);
+        let key = args[flag].strip_prefix(&format!("{dir}/")).expect("the file under the Secret's mount");
         assert!(secret["stringData"][key].is_string(), "the Secret has key {key}");
     };
+    let check_token = |pod, container, args| check_secret_file(pod, container, args, "--token-file", "token");
     check_token(pod, learner, &args);
+    // The operator token is the learner's alone: a worker holds the run's token and cannot stop it.
+    check_secret_file(pod, learner, &args, "--admin-token-file", "admin-token");
     let (data_dir, _) = mount(pod, learner, "data");
     assert_eq!(sts["spec"]["volumeClaimTemplates"][0]["metadata"]["name"], "data");
     assert!(args["--out"].starts_with(&format!("{data_dir}/")), "checkpoints on the persistent volume");
@@ -172,6 +178,9 @@ fn every_port_probe_and_path_matches_what_the_binary_serves() {
         assert_eq!(worker[probe]["grpc"]["port"].as_u64(), Some(u64::from(status)), "{probe}");
     }
     check_token(&deployment["spec"]["template"]["spec"], worker, &worker_args);
+    let worker_volumes = deployment["spec"]["template"]["spec"]["volumes"].as_array().unwrap();
+    assert!(!worker_volumes.iter().any(|v| v["secret"]["secretName"] == "rewardmux-admin-token"));
+    assert!(!worker_args.contains_key("--admin-token-file"));
     let tag = |image: &Value| image.as_str().unwrap().split_once(':').unwrap().1.to_owned();
     assert_eq!(worker["image"].as_str().unwrap().split(':').next(), Some("rewardmux-worker"));
     assert_eq!(tag(&learner["image"]), tag(&worker["image"]), "both images from one build");
@@ -207,20 +216,21 @@ fn local(arg: &str, paths: &[(String, PathBuf)]) -> String {
 fn the_binary_serves_the_probes_and_metrics_with_the_manifests_arguments() {
     let m = Manifests::load();
     let dir = tempfile::tempdir().unwrap();
-    let (config_dir, token_dir, data_dir) =
-        (dir.path().join("config"), dir.path().join("token"), dir.path().join("data"));
-    for d in [&config_dir, &token_dir, &data_dir] {
+    let (config_dir, token_dir, admin_dir, data_dir) =
+        (dir.path().join("config"), dir.path().join("token"), dir.path().join("admin"), dir.path().join("data"));
+    for d in [&config_dir, &token_dir, &admin_dir, &data_dir] {
         std::fs::create_dir_all(d).unwrap();
     }
     for (key, value) in m.get("ConfigMap")["data"].as_object().unwrap() {
         std::fs::write(config_dir.join(key), value.as_str().unwrap()).unwrap();
     }
     std::fs::write(token_dir.join("token"), "test-token").unwrap();
+    std::fs::write(admin_dir.join("token"), "test-admin-token").unwrap();
     let pod = |kind: &str| &m.get(kind)["spec"]["template"]["spec"];
     let mounts = |kind: &str, container: &Value| -> Vec<(String, PathBuf)> {
-        ["config", "token", "data"]
+        ["config", "token", "admin-token", "data"]
             .into_iter()
-            .zip([&config_dir, &token_dir, &data_dir])
+            .zip([&config_dir, &token_dir, &admin_dir, &data_dir])
             .filter(|(volume, _)| container["volumeMounts"].as_array().unwrap().iter().any(|v| v["name"] == *volume))
             .map(|(volume, here)| (mount(pod(kind), container, volume).0, here.clone()))
             .collect()
@@ -258,7 +268,7 @@ fn the_binary_serves_the_probes_and_metrics_with_the_manifests_arguments() {
     // The worker registers under its pod name and streams with the token; the learner writes to the volume.
     let start = Instant::now();
     loop {
-        let (status, _, body) = http_get(&learner_metrics, METRICS_PATH);
+        let (status, _, body) = http_get_with(&learner_metrics, METRICS_PATH, Some("test-token"));
         assert!(status.contains("200"), "{status}");
         if body.contains("worker=\"1/pod-0\"") && support::parse_openmetrics(&body)["rewardmux_env_steps_total"] > 0.0 {
             break;
@@ -266,7 +276,11 @@ fn the_binary_serves_the_probes_and_metrics_with_the_manifests_arguments() {
         assert!(start.elapsed() < Duration::from_secs(60), "the worker never streamed: {body}");
         std::thread::sleep(Duration::from_millis(200));
     }
-    assert!(http_get(&worker_metrics, METRICS_PATH).0.contains("200"));
+    assert!(http_get_with(&worker_metrics, METRICS_PATH, Some("test-token")).0.contains("200"));
+    // The metrics ports face the cluster: a scrape without the token is refused.
+    for metrics in [&learner_metrics, &worker_metrics] {
+        assert!(http_get(metrics, METRICS_PATH).0.contains("401"), "{metrics}");
+    }
     assert!(data_dir.join("run/config.toml").exists(), "the run folder is on the data volume");
 }
 

@@ -63,12 +63,19 @@ fn text(output: &Output) -> String {
     format!("{}{}", String::from_utf8_lossy(&output.stdout), String::from_utf8_lossy(&output.stderr))
 }
 
-/// The manifests by kind.
+/// The manifests by kind, Secrets by name.
 fn manifests() -> BTreeMap<String, Value> {
     let names = ["configmap.yaml", "secret.example.yaml", "learner-statefulset.yaml", "worker-deployment.yaml"];
     let files: Vec<PathBuf> = names.iter().map(|f| k8s().join(f)).collect();
-    load_yaml(&files).into_iter().map(|doc| (doc["kind"].as_str().unwrap().to_owned(), doc)).collect()
+    let key = |doc: &Value| match doc["kind"].as_str().unwrap() {
+        "Secret" => doc["metadata"]["name"].as_str().unwrap().to_owned(),
+        kind => kind.to_owned(),
+    };
+    load_yaml(&files).into_iter().map(|doc| (key(&doc), doc)).collect()
 }
+
+/// The podman secrets the learner and worker pods mount.
+const SECRETS: [&str; 2] = ["rewardmux-token", "rewardmux-admin-token"];
 
 /// `container`'s args with each `--flag=` value of `changes` replaced (each must be there).
 fn with_args(container: &mut Value, changes: &[(&str, String)]) {
@@ -143,9 +150,16 @@ impl<'a> Played<'a> {
         let run = config["data"]["run.toml"].as_str().unwrap();
         assert!(run.contains("budget = { episodes = 300 }"), "{run}");
         config["data"]["run.toml"] = json!(run.replace("budget = { episodes = 300 }", &format!("budget = {budget}")));
-        let mut secret = docs.remove("Secret").unwrap();
-        secret["data"] = json!({"token": token});
-        secret.as_object_mut().unwrap().remove("stringData");
+        let secrets: Vec<Value> = SECRETS
+            .iter()
+            .map(|name| {
+                let mut secret = docs.remove(*name).unwrap();
+                let value = if *name == "rewardmux-token" { token.clone() } else { BASE64_STANDARD.encode(name) };
+                secret["data"] = json!({"token": value});
+                secret.as_object_mut().unwrap().remove("stringData");
+                secret
+            })
+            .collect();
         let set = &docs["StatefulSet"];
         let claim = &set["spec"]["volumeClaimTemplates"][0];
         let pvc = json!({"apiVersion": "v1", "kind": "PersistentVolumeClaim", "metadata": {"name": VOLUME}, "spec": claim["spec"]});
@@ -166,13 +180,16 @@ impl<'a> Played<'a> {
             let text: Vec<String> = docs.iter().map(|d| d.to_string()).collect();
             std::fs::write(dir.path().join(name), text.join("\n---\n")).unwrap();
         };
-        write("secret.json", &[&secret]);
+        for secret in &secrets {
+            write(&format!("{}.json", secret["metadata"]["name"].as_str().unwrap()), &[secret]);
+        }
         write("all.yaml", &[&config, &pvc, &learner, &worker]);
         write("learner.yaml", &[&config, &learner]);
         let played = Self { podman, dir, grpc, token };
         played.down();
-        let name = secret["metadata"]["name"].as_str().unwrap();
-        podman.run(&["secret", "create", name, played.file("secret.json").to_str().unwrap()]);
+        for name in SECRETS {
+            podman.run(&["secret", "create", name, played.file(&format!("{name}.json")).to_str().unwrap()]);
+        }
         podman.run(&["kube", "play", played.file("all.yaml").to_str().unwrap()]);
         played
     }
@@ -241,10 +258,12 @@ impl<'a> Played<'a> {
             self.podman.quietly(&["pod", "rm", "-f", pod]);
         }
         // podman keeps a ConfigMap's and a Secret's contents as volumes named after them.
-        for volume in [VOLUME, "rewardmux-config", "rewardmux-token"] {
+        for volume in [VOLUME, "rewardmux-config"].into_iter().chain(SECRETS) {
             self.podman.quietly(&["volume", "rm", "-f", volume]);
         }
-        self.podman.quietly(&["secret", "rm", "rewardmux-token"]);
+        for name in SECRETS {
+            self.podman.quietly(&["secret", "rm", name]);
+        }
     }
 }
 

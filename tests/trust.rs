@@ -388,3 +388,52 @@ fn a_learner_thread_panic_turns_health_not_serving_checkpoints_and_exits_non_zer
     let s = runtime().block_on(wait_for(&url, Duration::from_secs(90), "resumed", |s| s.updates >= 299));
     assert!(s.env_steps > 0);
 }
+
+#[test]
+fn status_watchers_are_capped_and_a_freed_place_is_served() {
+    let dir = tempfile::tempdir().unwrap();
+    let (_learner, url) = learner(dir.path(), &[]);
+    runtime().block_on(async {
+        let mut client = LearnerClient::connect(url.clone()).await.unwrap();
+        let watch = v1::WatchStatusRequest { interval_ms: 50 };
+        let mut watchers = Vec::new();
+        for _ in 0..rewardmux_learner::snapshot::MAX_STATUS_WATCHERS {
+            let mut stream = client.watch_status(watch).await.unwrap().into_inner();
+            stream.message().await.unwrap().expect("a first status");
+            watchers.push(stream);
+        }
+        let refused = client.watch_status(watch).await.map(drop).unwrap_err();
+        assert_eq!(refused.code(), Code::ResourceExhausted, "{}", refused.message());
+        assert!(refused.message().contains("poll GetStatus"), "{}", refused.message());
+        client.get_status(v1::StatusRequest {}).await.expect("polling is still served");
+        drop(watchers.pop());
+        // The learner notices the closed stream at its next tick.
+        let start = std::time::Instant::now();
+        while client.watch_status(watch).await.is_err() {
+            assert!(start.elapsed() < Duration::from_secs(5), "the freed place was not served");
+            tokio::time::sleep(Duration::from_millis(50)).await;
+        }
+    });
+}
+
+#[test]
+fn a_learner_others_can_reach_needs_an_operator_token_and_its_metrics_a_token() {
+    let dir = tempfile::tempdir().unwrap();
+    let config = support::manifests::root().join("configs/default.toml");
+    let refused = |extra: &[&str], says: &str| {
+        let mut cmd = support::bin();
+        cmd.arg("learner").arg("--config").arg(&config).arg("--out").arg(dir.path().join("run"));
+        let out = cmd.args(extra).output().unwrap();
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert!(!out.status.success() && stderr.contains(says), "{extra:?}: {stderr}");
+        assert!(!dir.path().join("run").exists(), "{extra:?}: a refused start leaves no run folder");
+    };
+    refused(&["--listen", "0.0.0.0:0"], "any worker could call Shutdown");
+    let loopback_grpc = ["--listen", "127.0.0.1:0", "--metrics-listen"];
+    refused(&[&loopback_grpc[..], &["0.0.0.0:0"]].concat(), "/metrics on 0.0.0.0:0 without a token");
+    // Said in words, it serves.
+    let mut cmd = support::bin();
+    cmd.args(["learner", "--listen", "0.0.0.0:0", "--any-worker-may-stop-the-run", "--config"]).arg(&config);
+    let (_learner, lines) = support::spawn_announcing(cmd.arg("--out").arg(dir.path().join("run")), &["listening on "]);
+    assert!(lines[0].starts_with("0.0.0.0:"), "{lines:?}");
+}

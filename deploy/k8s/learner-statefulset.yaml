@@ -46,6 +46,7 @@ spec:
             - --out=/var/lib/rewardmux/run
             - --auto-resume
             - --token-file=/etc/rewardmux-token/token
+            - --admin-token-file=/etc/rewardmux-admin-token/token
           ports:
             - name: grpc
               containerPort: 50051
@@ -80,6 +81,9 @@ spec:
             - name: token
               mountPath: /etc/rewardmux-token
               readOnly: true
+            - name: admin-token
+              mountPath: /etc/rewardmux-admin-token
+              readOnly: true
             - name: data
               mountPath: /var/lib/rewardmux
       volumes:
@@ -89,6 +93,9 @@ spec:
         - name: token
           secret:
             secretName: rewardmux-token
+        - name: admin-token
+          secret:
+            secretName: rewardmux-admin-token
   volumeClaimTemplates:
     - metadata:
         name: data

@@ -63,7 +63,7 @@ def main(argv: list[str] | None = None) -> int:
             servers.append(status_server)
             print(f"worker status on {address}", flush=True)
         if args.metrics_listen:
-            metrics_server, url = serve_metrics(args.metrics_listen, counters)
+            metrics_server, url = serve_metrics(args.metrics_listen, counters, token)
             servers.append(metrics_server)
             print(f"metrics on {url}", flush=True)
     except (OSError, RuntimeError, ValueError) as error:

@@ -14,7 +14,7 @@ import grpc
 
 from .proto import rewardmux_pb2 as v1
 from .proto import rewardmux_pb2_grpc as v1_grpc
-from .worker import Counters
+from .worker import Counters, _is_loopback
 
 METRICS_PATH = "/metrics"
 OPENMETRICS = "application/openmetrics-text; version=1.0.0; charset=utf-8"
@@ -101,13 +101,25 @@ def metrics_text(counters: Counters) -> str:
     return "\n".join([*lines, "# EOF", ""])
 
 
-def serve_metrics(address: str, counters: Counters) -> tuple[ThreadingHTTPServer, str]:
-    """Serves ``GET /metrics`` on ``address`` from a daemon thread; returns the server and its URL."""
+def serve_metrics(address: str, counters: Counters, token: str | None = None) -> tuple[ThreadingHTTPServer, str]:
+    """Serves ``GET /metrics`` on ``address`` from a daemon thread; returns the server and its URL. As
+    the Rust worker: with ``token`` a scrape must carry it as a bearer token; without, only a loopback
+    address is served (the metrics show the run to whoever reaches them)."""
+    host, port = address.rsplit(":", 1)
+    if token is None and not _is_loopback(host.strip("[]")):
+        raise ValueError(
+            f"refusing to serve /metrics on {address}: without a token it would show the run to anyone who reaches it: "
+            "give the worker a token (--token-file) or --metrics-listen on 127.0.0.1"
+        )
 
     class Handler(BaseHTTPRequestHandler):
         def do_GET(self) -> None:
             if self.path != METRICS_PATH:
                 self.send_error(404)
+                return
+            presented = (self.headers.get("Authorization") or "").removeprefix("Bearer ")
+            if token is not None and not hmac.compare_digest(presented.encode(), token.encode()):
+                self.send_error(401)
                 return
             body = metrics_text(counters).encode()
             self.send_response(200)
@@ -119,7 +131,6 @@ def serve_metrics(address: str, counters: Counters) -> tuple[ThreadingHTTPServer
         def log_message(self, format: str, *args) -> None:  # scrapes are not news
             pass
 
-    host, port = address.rsplit(":", 1)
     server = ThreadingHTTPServer((host, int(port)), Handler)
     threading.Thread(target=server.serve_forever, daemon=True).start()
     return server, f"http://{host}:{server.server_address[1]}{METRICS_PATH}"

@@ -55,3 +55,20 @@ def test_metrics_are_openmetrics_text_with_the_rust_workers_names() -> None:
             urllib.request.urlopen(url.replace("/metrics", "/other"), timeout=5)
     finally:
         server.shutdown()
+
+
+def test_metrics_need_the_token_when_there_is_one_and_others_cannot_reach_them_without() -> None:
+    with pytest.raises(ValueError, match="without a token"):
+        serve_metrics("0.0.0.0:0", Counters())
+    server, url = serve_metrics("127.0.0.1:0", Counters(env_steps=3), token="t0k")
+    try:
+        with pytest.raises(urllib.error.HTTPError, match="401"):
+            urllib.request.urlopen(url, timeout=5)
+        wrong = urllib.request.Request(url, headers={"Authorization": "Bearer other"})
+        with pytest.raises(urllib.error.HTTPError, match="401"):
+            urllib.request.urlopen(wrong, timeout=5)
+        right = urllib.request.Request(url, headers={"Authorization": "Bearer t0k"})
+        with urllib.request.urlopen(right, timeout=5) as response:
+            assert "rewardmux_worker_env_steps_total 3" in response.read().decode()
+    finally:
+        server.shutdown()

@@ -68,8 +68,14 @@ pub fn metrics_host(url_rest: &str) -> String {
 
 /// One HTTP/1.1 GET: status line, content type, body.
 pub fn http_get(addr: &str, path: &str) -> (String, String, String) {
+    http_get_with(addr, path, None)
+}
+
+/// One HTTP/1.1 GET carrying `token` as a bearer token, if any: status line, content type, body.
+pub fn http_get_with(addr: &str, path: &str, token: Option<&str>) -> (String, String, String) {
     let mut stream = std::net::TcpStream::connect(addr).expect("metrics port open");
-    write!(stream, "GET {path} HTTP/1.1\r\nHost: {addr}\r\nConnection: close\r\n\r\n").unwrap();
+    let authorization = token.map_or_else(String::new, |t| format!("Authorization: Bearer {t}\r\n"));
+    write!(stream, "GET {path} HTTP/1.1\r\nHost: {addr}\r\n{authorization}Connection: close\r\n\r\n").unwrap();
     let mut response = String::new();
     stream.read_to_string(&mut response).unwrap();
     let (head, body) = response.split_once("\r\n\r\n").expect("an HTTP response");

@@ -221,6 +221,10 @@ struct LearnerFlags {
     /// token (--token-file) no longer suffices for them (else $REWARDMUX_ADMIN_TOKEN, else none).
     #[arg(long)]
     admin_token_file: Option<PathBuf>,
+    /// Serve a non-loopback --listen without an operator token, though any worker may then call
+    /// Shutdown and Checkpoint (refused otherwise).
+    #[arg(long)]
+    any_worker_may_stop_the_run: bool,
     /// Most registered workers held at once; past it a registration is refused.
     #[arg(long, default_value_t = 256)]
     max_workers: usize,
@@ -376,6 +380,7 @@ fn learner(flags: LearnerFlags) -> anyhow::Result<()> {
         tls: flags.tls_cert.zip(flags.tls_key),
         metrics_listen: flags.metrics_listen,
         admin_token_file: flags.admin_token_file.as_deref(),
+        any_worker_may_stop_the_run: flags.any_worker_may_stop_the_run,
         max_workers: flags.max_workers,
         max_workers_per_peer: flags.max_workers_per_peer,
         worker_idle: std::time::Duration::from_secs(flags.worker_idle_seconds),

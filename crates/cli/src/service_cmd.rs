@@ -42,6 +42,8 @@ pub struct LearnerArgs<'a> {
     pub metrics_listen: Option<SocketAddr>,
     /// File holding the operator token for Shutdown and Checkpoint.
     pub admin_token_file: Option<&'a Path>,
+    /// Serve a non-loopback address without an operator token.
+    pub any_worker_may_stop_the_run: bool,
     /// Most registered workers held at once.
     pub max_workers: usize,
     /// Most registered workers held at once from one address.
@@ -63,6 +65,12 @@ pub fn learner(config: RunConfig, args: LearnerArgs<'_>) -> Result<()> {
     options.keep_checkpoints = args.keep_checkpoints;
     options.tls = args.tls;
     options.admin_token = load_token(args.admin_token_file, ADMIN_TOKEN_ENV)?;
+    options.any_worker_may_stop_the_run = args.any_worker_may_stop_the_run;
+    let metrics_tokens: Vec<String> = options.token.iter().chain(&options.admin_token).cloned().collect();
+    if let Some(listen) = args.metrics_listen {
+        // Before the learner writes anything: a refused start leaves no run folder behind.
+        rewardmux_service::metrics::check_exposure(listen, !metrics_tokens.is_empty())?;
+    }
     options.max_workers = args.max_workers;
     options.max_workers_per_peer = args.max_workers_per_peer;
     options.worker_idle = args.worker_idle;
@@ -72,7 +80,7 @@ pub fn learner(config: RunConfig, args: LearnerArgs<'_>) -> Result<()> {
         // The first line of stdout: `rewardmux run` and scripts read the bound address from it.
         say!("listening on {}", running.addr);
         if let Some(listen) = args.metrics_listen {
-            spawn_metrics(listen, running.metrics.clone(), cancel).await?;
+            spawn_metrics(listen, running.metrics.clone(), metrics_tokens, cancel).await?;
         }
         running.run().await?;
         Ok::<_, anyhow::Error>(())

@@ -121,6 +121,21 @@ fn write_file(path: PathBuf, text: &str) -> Result<(), LearnerError> {
         .map_err(|source| LearnerError::Write { path, source })
 }
 
+/// A learner others can reach must not let every holder of the worker token stop or checkpoint the
+/// run: on an address that is not loopback it needs an operator token, unless the caller said in words
+/// that any worker may ([`LearnerOptions::any_worker_may_stop_the_run`]).
+fn check_exposure(options: &LearnerOptions, listen: SocketAddr) -> Result<(), LearnerError> {
+    if listen.ip().is_loopback() || options.admin_token.is_some() || options.any_worker_may_stop_the_run {
+        return Ok(());
+    }
+    Err(ServiceError::Exposed(format!(
+        "{listen} without an operator token: any worker could call Shutdown and Checkpoint. Give \
+         --admin-token-file (or $REWARDMUX_ADMIN_TOKEN), listen on 127.0.0.1, or pass \
+         --any-worker-may-stop-the-run"
+    ))
+    .into())
+}
+
 /// Binds `listen`, restores the run if asked, starts the learner thread and returns the server future.
 pub async fn start_learner(
     options: LearnerOptions,
@@ -128,6 +143,7 @@ pub async fn start_learner(
     cancel: CancellationToken,
 ) -> Result<RunningLearner, LearnerError> {
     let mut options = options;
+    check_exposure(&options, listen)?;
     options.config = StrategyConfig::normalize(options.config).map_err(ServiceError::from)?;
     let config = &options.config;
     config.validate().map_err(ServiceError::from)?;
@@ -187,6 +203,8 @@ pub async fn start_learner(
         admin_token: options.admin_token.clone(),
         failed: Default::default(),
         failure: Default::default(),
+        status_cache: Default::default(),
+        status_watchers: Arc::new(tokio::sync::Semaphore::new(crate::snapshot::MAX_STATUS_WATCHERS)),
     });
     let schedule = Schedule {
         budget: train.budget,

@@ -17,6 +17,7 @@ pub mod options;
 pub mod rate_limiter;
 pub mod registry;
 pub mod rpc;
+pub mod snapshot;
 pub mod state;
 pub mod status;
 pub mod thread;

@@ -5,7 +5,7 @@ use std::sync::Arc;
 
 use rewardmux_service::metrics::Families;
 
-use crate::rpc::current_status;
+use crate::snapshot::current_status;
 use crate::state::Shared;
 
 /// The learner's Prometheus metrics (`rewardmux_*`), read from its status at scrape time.

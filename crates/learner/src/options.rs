@@ -20,6 +20,8 @@ pub struct LearnerOptions {
     /// Operator token: when set, Shutdown and Checkpoint require it instead of `token`, so a worker
     /// (which holds `token`) cannot stop or checkpoint the run.
     pub admin_token: Option<String>,
+    /// Serve a non-loopback address without `admin_token`, any worker being able to stop the run.
+    pub any_worker_may_stop_the_run: bool,
     /// Serve TLS with this PEM certificate chain and private key.
     pub tls: Option<(PathBuf, PathBuf)>,
     /// Updates between periodic checkpoints (0: only on shutdown and on request).
@@ -50,6 +52,7 @@ impl LearnerOptions {
             resume: false,
             token: None,
             admin_token: None,
+            any_worker_may_stop_the_run: false,
             tls: None,
             checkpoint_every: 5000,
             keep_checkpoints: 3,

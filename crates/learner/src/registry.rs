@@ -62,6 +62,8 @@ pub struct WorkerRegistry {
     /// How long an entry is kept after it last registered or sent transitions.
     pub idle_ms: u64,
     streams_opened: u64,
+    /// Changes a client could see at once: registrations, streams opened and closed, entries removed.
+    changes: u64,
 }
 
 impl Default for WorkerRegistry {
@@ -74,7 +76,7 @@ impl WorkerRegistry {
     /// An empty registry holding at most `max_workers`, `max_per_peer` of them from one address, and
     /// forgetting those inactive for `idle_ms`.
     pub fn new(max_workers: usize, max_per_peer: usize, idle_ms: u64) -> Self {
-        Self { workers: BTreeMap::new(), max_workers, max_per_peer, idle_ms, streams_opened: 0 }
+        Self { workers: BTreeMap::new(), max_workers, max_per_peer, idle_ms, streams_opened: 0, changes: 0 }
     }
 
     /// Adds worker `id` (seen now, not connected until a stream opens) with its stream secret, after
@@ -109,6 +111,7 @@ impl WorkerRegistry {
             ..Default::default()
         };
         self.workers.insert(id, entry);
+        self.changes += 1;
         Ok(())
     }
 
@@ -135,7 +138,9 @@ impl WorkerRegistry {
         entry.episodes = vec![OpenEpisode::default(); num_envs as usize];
         entry.last_seen_unix_ms = now_ms;
         entry.sessions += 1;
-        Some(entry.sessions)
+        let session = entry.sessions;
+        self.changes += 1;
+        Some(session)
     }
 
     /// Worker `id` (proven by `secret`) gives its slot back; its stream ends.
@@ -144,13 +149,14 @@ impl WorkerRegistry {
         if let Some(mut entry) = self.workers.remove(&id) {
             entry.end_stream();
         }
+        self.changes += 1;
         Ok(())
     }
 
     /// Forgets, and ends the streams of, entries that neither registered nor sent transitions for more
     /// than `idle_ms`.
     pub fn forget_idle(&mut self, now_ms: u64) {
-        let idle_ms = self.idle_ms;
+        let (idle_ms, before) = (self.idle_ms, self.workers.len());
         self.workers.retain(|_, w| {
             let keep = now_ms.saturating_sub(w.last_seen_unix_ms) <= idle_ms;
             if !keep {
@@ -158,6 +164,13 @@ impl WorkerRegistry {
             }
             keep
         });
+        self.changes += (before - self.workers.len()) as u64;
+    }
+
+    /// A count that moves whenever an entry is added, removed, or its stream opens or closes: a cached
+    /// status older than the last change is stale.
+    pub fn changes(&self) -> u64 {
+        self.changes
     }
 
     /// Whether `id` is registered and `secret` is its registration's.
@@ -202,6 +215,7 @@ impl WorkerRegistry {
         let token = CancellationToken::new();
         w.stream = Some((self.streams_opened, token.clone()));
         w.connected = true;
+        self.changes += 1;
         Some((self.streams_opened, token))
     }
 
@@ -212,6 +226,7 @@ impl WorkerRegistry {
         {
             w.stream = None;
             w.connected = false;
+            self.changes += 1;
         }
     }
 

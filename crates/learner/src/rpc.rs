@@ -17,6 +17,7 @@ use tokio_stream::{Stream, StreamExt};
 use tokio_util::sync::CancellationToken;
 use tonic::{Request, Response, Status, Streaming};
 
+use crate::snapshot::{MAX_STATUS_WATCHERS, current_status};
 use crate::state::{Command, Shared, unix_ms};
 use crate::status;
 
@@ -166,7 +167,7 @@ impl LearnerRpc for LearnerService {
     }
 
     async fn get_status(&self, _: Request<v1::StatusRequest>) -> Result<Response<v1::LearnerStatus>, Status> {
-        Ok(Response::new(current_status(&self.shared)))
+        Ok(Response::new(v1::LearnerStatus::clone(&current_status(&self.shared))))
     }
 
     type WatchStatusStream = BoxStream<v1::LearnerStatus>;
@@ -177,15 +178,21 @@ impl LearnerRpc for LearnerService {
     ) -> Result<Response<Self::WatchStatusStream>, Status> {
         let interval = Duration::from_millis(u64::from(request.into_inner().interval_ms.max(50)));
         let shared = self.shared.clone();
+        let Ok(watching) = shared.status_watchers.clone().try_acquire_owned() else {
+            return Err(Status::resource_exhausted(format!(
+                "the learner already serves {MAX_STATUS_WATCHERS} status watchers: poll GetStatus instead"
+            )));
+        };
         let (tx, rx) = tokio::sync::mpsc::channel(2);
         tokio::spawn(async move {
+            let _watching = watching;
             let mut ticker = tokio::time::interval(interval);
             loop {
                 tokio::select! {
                     _ = ticker.tick() => {}
                     () = shared.cancel.cancelled() => break,
                 }
-                if tx.send(Ok(current_status(&shared))).await.is_err() {
+                if tx.send(Ok(v1::LearnerStatus::clone(&current_status(&shared)))).await.is_err() {
                     break;
                 }
             }
@@ -212,13 +219,4 @@ impl LearnerRpc for LearnerService {
         self.shared.limiter.cancel();
         Ok(Response::new(v1::ShutdownResponse {}))
     }
-}
-
-/// The status now (rates refreshed when a second has passed).
-pub fn current_status(shared: &Shared) -> v1::LearnerStatus {
-    let mut state = shared.lock();
-    state.workers.forget_idle(unix_ms());
-    let (steps, updates) = (state.progress.env_steps, state.learner.updates);
-    state.rates.advance(steps, updates);
-    status::learner_status(&state, shared.limiter.describe())
 }

@@ -145,6 +145,10 @@ pub struct Shared {
     pub failed: std::sync::atomic::AtomicBool,
     /// Fired when the learner thread panicked, so health turns NOT_SERVING.
     pub failure: tokio::sync::Notify,
+    /// The status every reader shares while it is fresh ([`crate::snapshot`]).
+    pub status_cache: Mutex<crate::snapshot::StatusCache>,
+    /// Permits of the WatchStatus streams served now.
+    pub status_watchers: Arc<tokio::sync::Semaphore>,
 }
 
 /// Milliseconds since the Unix epoch.

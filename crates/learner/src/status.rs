@@ -1,20 +1,20 @@
 //! Every `v1` message the learner sends, built from its state: status, registration, weights.
 
-use rewardmux_learn::metrics::{CONVERGENCE_WINDOW, moving_average, peak};
 use rewardmux_proto::v1;
 
+use crate::snapshot::ReturnTracker;
 use crate::state::{Shared, State, WorkerRegistry};
 
-/// The status RPC's message from the state (rates as last computed) and the rate limiter's description.
-pub fn learner_status(state: &State, rate_limiter: String) -> v1::LearnerStatus {
-    let ma = moving_average(&state.progress.returns, CONVERGENCE_WINDOW);
-    let peak = peak(&ma, CONVERGENCE_WINDOW);
+/// The status RPC's message from the state (rates as last computed), the moving averages of its
+/// returns and the rate limiter's description.
+pub fn learner_status(state: &State, returns: &ReturnTracker, rate_limiter: String) -> v1::LearnerStatus {
+    let peak = returns.best();
     let learner = &state.learner;
     v1::LearnerStatus {
         env_steps: state.progress.env_steps,
         updates: learner.updates,
         episodes: state.progress.episodes,
-        recent_mean_return: ma.last().copied().unwrap_or(f64::NAN),
+        recent_mean_return: returns.recent_mean(),
         best_mean_return: peak.map_or(f64::NAN, |p| p.value),
         convergence_episode: peak.map_or(-1, |p| p.episode as i64),
         replay_len: learner.replay_len,
@@ -123,7 +123,9 @@ mod tests {
             workers,
             rates: Rates::starting(0, 0),
         };
-        let s = learner_status(&state, "limiter".into());
+        let mut tracker = ReturnTracker::default();
+        tracker.advance(&state.progress.returns);
+        let s = learner_status(&state, &tracker, "limiter".into());
         assert_eq!((s.env_steps, s.updates, s.episodes, s.weights_version), (1234, 900, 60, 17));
         assert!((s.recent_mean_return - 1.2).abs() < 1e-12 && s.best_mean_return == s.recent_mean_return);
         assert_eq!(s.convergence_episode, 60);
@@ -131,7 +133,7 @@ mod tests {
         assert_eq!(s.workers.len(), 1);
         assert_eq!((s.workers[0].worker_id, s.workers[0].num_envs, s.workers[0].last_seen_unix_ms), (3, 4, 99));
         let empty = State { progress: Progress::default(), ..state };
-        let s = learner_status(&empty, String::new());
+        let s = learner_status(&empty, &ReturnTracker::default(), String::new());
         assert!(s.recent_mean_return.is_nan() && s.convergence_episode == -1, "no full window yet");
     }
 

@@ -69,6 +69,9 @@ pub enum ServiceError {
     /// TLS is set up in a way that cannot work; the message says what to do.
     #[error("TLS: {0}")]
     Tls(String),
+    /// A service would serve an address others can reach without the credential that guards it.
+    #[error("refusing to serve {0}")]
+    Exposed(String),
     /// A token that cannot be sent or used.
     #[error("token: {0}")]
     Token(String),

@@ -23,20 +23,28 @@ pub const METRICS_PATH: &str = "/metrics";
 pub const DEFAULT_METRICS_PORT: u16 = 9464;
 
 /// Binds `listen` and returns the bound address and a future serving `collector` at
-/// [`METRICS_PATH`] until `cancel` fires.
+/// [`METRICS_PATH`] until `cancel` fires. With `tokens`, a scrape must carry one of them as a bearer
+/// token (Prometheus: `authorization: { credentials_file: … }`); without, only a loopback address is
+/// served, as the metrics show the run (worker names, progress) to whoever can reach them.
 pub async fn serve_metrics(
     listen: SocketAddr,
     collector: impl Collector,
+    tokens: Vec<String>,
     cancel: CancellationToken,
 ) -> Result<(SocketAddr, impl std::future::Future<Output = Result<(), ServiceError>>), ServiceError> {
+    check_exposure(listen, !tokens.is_empty())?;
     let mut registry = Registry::default();
     registry.register_collector(Box::new(collector));
     let registry = std::sync::Arc::new(registry);
+    let tokens = std::sync::Arc::new(tokens);
     let listener = tokio::net::TcpListener::bind(listen).await.map_err(ServiceError::bind(listen))?;
     let addr = listener.local_addr().map_err(ServiceError::bind(listen))?;
     let app = axum::Router::new().route(
         METRICS_PATH,
-        axum::routing::get(move || async move {
+        axum::routing::get(move |headers: axum::http::HeaderMap| async move {
+            if !tokens.is_empty() && !carries_one_of(&headers, &tokens) {
+                return Err(axum::http::StatusCode::UNAUTHORIZED);
+            }
             let mut body = String::new();
             match prometheus_client::encoding::text::encode(&mut body, &registry) {
                 Ok(()) => Ok(([(CONTENT_TYPE, "application/openmetrics-text; version=1.0.0; charset=utf-8")], body)),
@@ -51,6 +59,27 @@ pub async fn serve_metrics(
             .map_err(ServiceError::bind(addr))
     };
     Ok((addr, serve))
+}
+
+/// Refuses to serve /metrics on an address others can reach without a token: the metrics show the
+/// run (worker names, progress) to whoever can reach them.
+pub fn check_exposure(listen: SocketAddr, has_token: bool) -> Result<(), ServiceError> {
+    if has_token || listen.ip().is_loopback() {
+        return Ok(());
+    }
+    Err(ServiceError::Exposed(format!(
+        "/metrics on {listen} without a token would show the run to anyone who reaches it: give the \
+         process a token (--token-file; scrapers send it as a bearer token) or --metrics-listen on 127.0.0.1"
+    )))
+}
+
+/// Whether `headers` carry `authorization: Bearer <one of tokens>` (compared in constant time).
+fn carries_one_of(headers: &axum::http::HeaderMap, tokens: &[String]) -> bool {
+    let presented = headers
+        .get(axum::http::header::AUTHORIZATION)
+        .and_then(|v| v.to_str().ok())
+        .and_then(|v| v.strip_prefix("Bearer "));
+    presented.is_some_and(|p| tokens.iter().any(|t| crate::auth::secrets_equal(p, t)))
 }
 
 /// Writes metric families into a scrape, with Prometheus naming: counters get `_total`, a unit its

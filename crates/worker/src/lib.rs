@@ -77,14 +77,15 @@ pub fn cancel_on_signals() -> CancellationToken {
     cancel
 }
 
-/// Serves `collector` at `listen` in the background and prints the `metrics on URL` line that scripts
-/// and tests read.
+/// Serves `collector` at `listen` in the background (to scrapes carrying one of `tokens`, if any) and
+/// prints the `metrics on URL` line that scripts and tests read.
 pub async fn spawn_metrics(
     listen: SocketAddr,
     collector: impl Collector,
+    tokens: Vec<String>,
     cancel: CancellationToken,
 ) -> Result<(), ServiceError> {
-    let (addr, serve) = serve_metrics(listen, collector, cancel).await?;
+    let (addr, serve) = serve_metrics(listen, collector, tokens, cancel).await?;
     println!("metrics on http://{addr}{METRICS_PATH}");
     tokio::spawn(serve);
     Ok(())
@@ -110,7 +111,8 @@ pub fn run(args: WorkerArgs) -> anyhow::Result<()> {
             tokio::spawn(serve);
         }
         if let Some(metrics) = args.metrics_listen {
-            spawn_metrics(metrics, WorkerMetrics(counters.clone()), cancel.clone()).await?;
+            let tokens = options.token.iter().cloned().collect();
+            spawn_metrics(metrics, WorkerMetrics(counters.clone()), tokens, cancel.clone()).await?;
         }
         run_worker(options, counters, cancel.clone()).await?;
         cancel.cancel();
