@@ -153,6 +153,8 @@ fn train_run(
     if run.config.env.external.is_some() {
         return crate::experiment_external::train_external_run(run, dir, learner_listen, bar);
     }
+    // Two experiment commands on one --out would otherwise train the same run side by side.
+    let _lock = rewardmux_learn::run_dir::lock(dir)?;
     let config_text = toml::to_string(&run.config)?;
     let checkpoints = dir.join("checkpoints");
     let mut trainer = Trainer::new(run.config.clone())?;

@@ -78,6 +78,7 @@ pub fn train(config: RunConfig, out: &Path, resume: bool, quiet: bool) -> Result
     if !resume {
         ensure_new_run_dir(out)?;
     }
+    let _lock = rewardmux_learn::run_dir::lock(out)?;
     write_atomically(&out.join(CONFIG_FILE), toml::to_string(&config)?.as_bytes())?;
     let budget = config.train.budget;
     let title = format!("{} - {}", config.env.id, config.strategy.kind());

@@ -96,28 +96,42 @@ pub fn latest_checkpoint(root: &Path) -> Result<std::path::PathBuf, LearnError> 
 /// with a note that says which and why for the caller to show (the error names every folder tried
 /// when none passes).
 pub fn open_checkpoint(root: &Path) -> Result<(PathBuf, Option<String>), LearnError> {
+    load_newest_checkpoint(root, |_| Ok(())).map(|((), folder, note)| (folder, note))
+}
+
+/// As [`open_checkpoint`], but a checkpoint counts only once `load` has read it too: one that verifies
+/// and still fails to load (a tensor of another shape, a file its manifest vouches for that does not
+/// parse) is passed over as a corrupt one is. Before, only a failed verification fell back, and such a
+/// checkpoint made every `--auto-resume` start fail the same way. `load` may leave its target half
+/// loaded when it fails: the next candidate's load must overwrite all of it.
+pub fn load_newest_checkpoint<T>(
+    root: &Path,
+    mut load: impl FnMut(&Path) -> Result<T, LearnError>,
+) -> Result<(T, PathBuf, Option<String>), LearnError> {
     let latest = latest_checkpoint(root);
-    let first_error = match &latest {
-        Ok(folder) => match verify_checkpoint(folder) {
-            Ok(()) => return Ok((folder.clone(), None)),
-            Err(e) => e,
-        },
-        Err(e) => LearnError::Checkpoint(e.to_string()),
-    };
-    let mut tried = vec![first_error.to_string()];
+    let mut tried = Vec::new();
+    let mut candidates = Vec::new();
+    match &latest {
+        Ok(folder) => candidates.push(folder.clone()),
+        Err(e) => tried.push(e.to_string()),
+    }
     for folder in checkpoint_folders(root)?.into_iter().rev() {
-        if latest.as_ref().is_ok_and(|l| *l == folder) {
-            continue;
-        }
-        match verify_checkpoint(&folder) {
-            Ok(()) => {
-                let note = format!("resuming from {} instead of latest: {first_error}", folder.display());
-                return Ok((folder, Some(note)));
-            }
-            Err(e) => tried.push(e.to_string()),
+        if !latest.as_ref().is_ok_and(|l| *l == folder) {
+            candidates.push(folder);
         }
     }
-    Err(LearnError::Checkpoint(format!("no checkpoint in {} verifies: {}", root.display(), tried.join("; "))))
+    for folder in candidates {
+        match verify_checkpoint(&folder).and_then(|()| load(&folder)) {
+            Ok(loaded) => {
+                let why =
+                    tried.first().map(|first| format!("resuming from {} instead of latest: {first}", folder.display()));
+                return Ok((loaded, folder, why));
+            }
+            Err(e @ LearnError::CorruptCheckpoint { .. }) => tried.push(e.to_string()),
+            Err(e) => tried.push(format!("{} does not load: {e}", folder.display())),
+        }
+    }
+    Err(LearnError::Checkpoint(format!("no checkpoint in {} verifies and loads: {}", root.display(), tried.join("; "))))
 }
 
 /// The finished checkpoint folders under `root`, oldest first (temporary ones start with '.').
@@ -262,6 +276,28 @@ mod tests {
         std::fs::write(dir.path().join("0000000100/state.bin"), [0u8]).unwrap();
         let err = open_checkpoint(dir.path()).unwrap_err().to_string();
         assert!(err.contains("no checkpoint in") && err.contains("0000000100/state.bin"), "{err}");
+    }
+
+    #[test]
+    fn a_latest_that_verifies_but_does_not_load_falls_back_to_one_that_does() {
+        let dir = tempfile::tempdir().unwrap();
+        two_checkpoints(dir.path());
+        let load = |folder: &Path| -> Result<u8, LearnError> {
+            let bytes = std::fs::read(folder.join("state.bin"))?;
+            // Stands for a file of another shape: checksummed and whole, but not what the reader wants.
+            if bytes[0] == 200 {
+                Err(LearnError::Checkpoint("replay obs has 3 values, expected 4".into()))
+            } else {
+                Ok(bytes[0])
+            }
+        };
+        let (loaded, folder, note) = load_newest_checkpoint(dir.path(), load).unwrap();
+        assert_eq!((loaded, folder), (100, dir.path().join("0000000100")));
+        let note = note.unwrap();
+        assert!(note.contains("0000000200 does not load: ") && note.contains("expected 4"), "{note}");
+        let err =
+            load_newest_checkpoint(dir.path(), |_| Err::<(), _>(LearnError::Checkpoint("no".into()))).unwrap_err();
+        assert!(err.to_string().contains("verifies and loads") && err.to_string().contains("0000000100 does not load"));
     }
 
     #[test]

@@ -76,6 +76,14 @@ pub enum LearnError {
     /// A checkpoint is incomplete or does not fit this run.
     #[error("checkpoint: {0}")]
     Checkpoint(String),
+    /// Another process trains into this run folder now.
+    #[error("{} is in use by process {holder}: another run trains into it; wait for it or choose another folder", dir.display())]
+    RunInUse {
+        /// The run folder.
+        dir: std::path::PathBuf,
+        /// The pid its lock file names.
+        holder: String,
+    },
     /// A checkpoint file is missing, truncated or corrupted.
     #[error("checkpoint file {}: {reason}", path.display())]
     CorruptCheckpoint {

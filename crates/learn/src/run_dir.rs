@@ -8,6 +8,7 @@
 //! checkpoints/NNNNNNNNNN one folder per checkpoint, with manifest.json; checkpoints/latest names the newest
 //! networks.safetensors   the trained online networks (experiments, once complete)
 //! summary.json           written last, once a run is complete
+//! .lock                  locked while a process trains into the folder (its pid inside)
 //! ```
 //!
 //! `episodes.csv`'s `mean_shaping` and `selected_<signal>` columns describe the learner's updates, not
@@ -26,8 +27,8 @@ use std::path::Path;
 
 use serde::Serialize;
 
-use crate::UpdateMetrics;
 use crate::evaluation::EVALUATION_FILE;
+use crate::{LearnError, UpdateMetrics};
 
 /// The run config of a run folder.
 pub const CONFIG_FILE: &str = "config.toml";
@@ -45,9 +46,38 @@ pub const NETWORKS_FILE: &str = "networks.safetensors";
 pub const EPISODE_COLUMNS: &str =
     "episode,env_steps,updates,env_return,length,mean_shaping,exploration,worker,weights_version";
 pub use crate::checkpoint::{
-    CHECKPOINT_FORMAT, has_checkpoint, latest_checkpoint, open_checkpoint, prune_checkpoints, verify_checkpoint,
-    write_checkpoint,
+    CHECKPOINT_FORMAT, has_checkpoint, latest_checkpoint, load_newest_checkpoint, open_checkpoint, prune_checkpoints,
+    verify_checkpoint, write_checkpoint,
 };
+
+/// The run folder's lock file.
+pub const LOCK_FILE: &str = ".lock";
+
+/// An exclusive lock on a run folder, held while a process trains into it (released when dropped, or
+/// by the kernel when the process dies: a killed learner never leaves a stale lock).
+#[derive(Debug)]
+pub struct RunLock(#[allow(dead_code)] File);
+
+/// Locks the run folder `dir` (created if need be) for this process. Before, two learners on one
+/// `--out` wrote the same rows and pruned each other's checkpoints; now the second is refused, naming
+/// the process that holds the folder.
+pub fn lock(dir: &Path) -> Result<RunLock, LearnError> {
+    std::fs::create_dir_all(dir)?;
+    let path = dir.join(LOCK_FILE);
+    let mut file = std::fs::OpenOptions::new().create(true).truncate(false).read(true).write(true).open(&path)?;
+    match file.try_lock() {
+        Ok(()) => {
+            file.set_len(0)?;
+            write!(file, "{}", std::process::id())?;
+            Ok(RunLock(file))
+        }
+        Err(std::fs::TryLockError::WouldBlock) => {
+            let holder = std::fs::read_to_string(&path).unwrap_or_default();
+            Err(LearnError::RunInUse { dir: dir.to_owned(), holder: holder.trim().to_owned() })
+        }
+        Err(std::fs::TryLockError::Error(e)) => Err(e.into()),
+    }
+}
 
 /// Replaces `path` with `bytes` so that a kill at any point leaves the old file or the new one, never
 /// a part: a temporary file of this process's own (another process may write the same file), fsynced,

@@ -16,7 +16,7 @@ use serde::{Deserialize, Serialize};
 use crate::evaluation::{EvaluationPoint, EvaluationWriter, evaluation_due, greedy_episodes};
 use crate::learner::{Learner, Progress};
 use crate::metrics::{CONVERGENCE_WINDOW, Convergence, convergence, first_reaching};
-use crate::run_dir::{EpisodeRecord, RunWriter, open_checkpoint, write_checkpoint};
+use crate::run_dir::{EpisodeRecord, RunWriter, load_newest_checkpoint, write_checkpoint};
 use crate::{Agent, LearnError, ReplayBuffer};
 
 /// Counters and generator state that, with the agent and replay, make a run resumable.
@@ -274,13 +274,14 @@ impl Trainer {
         })
     }
 
-    /// Restores the checkpoint `dir/latest` points at (or, when it fails verification, the newest that
-    /// passes: the returned note says which and why). Episodes in progress are not saved: every
-    /// environment copy starts a fresh episode.
+    /// Restores the checkpoint `dir/latest` points at (or, when it fails verification or loading, the
+    /// newest that passes both: the returned note says which and why). Episodes in progress are not
+    /// saved: every environment copy starts a fresh episode.
     pub fn load_checkpoint(&mut self, dir: &Path) -> Result<Option<String>, LearnError> {
-        let (folder, note) = open_checkpoint(dir)?;
-        self.learner.load(&folder)?;
-        let file: TrainerFile = serde_json::from_slice(&std::fs::read(folder.join("trainer.json"))?)?;
+        let (file, _, note) = load_newest_checkpoint(dir, |folder| {
+            self.learner.load(folder)?;
+            Ok(serde_json::from_slice::<TrainerFile>(&std::fs::read(folder.join("trainer.json"))?)?)
+        })?;
         self.progress = file.progress;
         self.update_credit = file.update_credit;
         self.acting.restore(file.acting);

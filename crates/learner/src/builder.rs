@@ -9,7 +9,9 @@ use std::sync::{Arc, Mutex};
 use crate::rate_limiter::RateLimiter;
 use crate::validate::BatchShape;
 use rewardmux_actor::RunConfig;
-use rewardmux_learn::run_dir::{CHECKPOINTS_DIR, CONFIG_FILE, RunWriter, has_checkpoint, open_checkpoint};
+use rewardmux_learn::run_dir::{
+    CHECKPOINTS_DIR, CONFIG_FILE, RunWriter, has_checkpoint, load_newest_checkpoint, open_checkpoint,
+};
 use rewardmux_learn::strategy::StrategyConfig;
 use rewardmux_learn::{Learner, Progress};
 use rewardmux_proto::v1::learner_server::LearnerServer;
@@ -43,6 +45,8 @@ pub struct RunningLearner {
     pub serve: Pin<Box<dyn std::future::Future<Output = Result<(), ServiceError>> + Send>>,
     thread: std::thread::JoinHandle<()>,
     shared: Arc<Shared>,
+    /// Held until the learner thread has written its last file.
+    run_lock: rewardmux_learn::run_dir::RunLock,
 }
 
 impl RunningLearner {
@@ -55,6 +59,7 @@ impl RunningLearner {
             Ok(Err(_)) => tracing::error!("the learner thread panicked"),
             Err(e) => tracing::error!("waiting for the learner thread failed: {e}"),
         }
+        drop(self.run_lock);
         if self.shared.failed.load(std::sync::atomic::Ordering::SeqCst) {
             return Err(LearnerError::Failed);
         }
@@ -77,13 +82,13 @@ fn restore_or_start(
         return Ok(Default::default());
     }
     check_resumed_config(options)?;
-    let (folder, note) = open_checkpoint(&checkpoints)?;
+    let (file, _, note) = load_newest_checkpoint(&checkpoints, |folder| {
+        learner.load(folder)?;
+        Ok(serde_json::from_slice::<ServiceFile>(&std::fs::read(folder.join("service.json"))?)?)
+    })?;
     if let Some(note) = note {
         tracing::warn!("{note}");
     }
-    learner.load(&folder)?;
-    let text = std::fs::read(folder.join("service.json")).map_err(ServiceError::read(folder.join("service.json")))?;
-    let file: ServiceFile = serde_json::from_slice(&text).map_err(rewardmux_learn::LearnError::from)?;
     limiter.restore(file.limiter);
     RunWriter::truncate(&options.run_dir, file.progress.episodes, learner.agent().updates())
         .map_err(rewardmux_learn::LearnError::from)?;
@@ -161,6 +166,8 @@ pub async fn start_learner(
     let limiter = Arc::new(RateLimiter::new(train.replay_ratio, train.learning_starts as u64, slack)?);
     std::fs::create_dir_all(&options.run_dir)
         .map_err(|source| LearnerError::Write { path: options.run_dir.clone(), source })?;
+    // Before anything of the folder is read or cut back: a second learner on it must change nothing.
+    let run_lock = rewardmux_learn::run_dir::lock(&options.run_dir)?;
     let (progress, mut counters) = restore_or_start(&options, &mut learner, &limiter)?;
     let mut params = Vec::new();
     learner.agent().policy_weights(&mut params);
@@ -228,7 +235,7 @@ pub async fn start_learner(
     let thread =
         rewardmux_learn::threads::spawn_torch_thread("learner", move || thread.run()).map_err(LearnerError::Thread)?;
     let (addr, serve) = serve_grpc(shared.clone(), listen, options.token.clone(), options.tls.as_ref(), cancel).await?;
-    Ok(RunningLearner { addr, metrics: LearnerMetrics::new(shared.clone()), serve, thread, shared })
+    Ok(RunningLearner { addr, metrics: LearnerMetrics::new(shared.clone()), serve, thread, shared, run_lock })
 }
 
 type ServeFuture = Pin<Box<dyn std::future::Future<Output = Result<(), ServiceError>> + Send>>;

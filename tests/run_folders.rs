@@ -1,0 +1,98 @@
+//! Run folders that survive what happens to them, each against real learner processes: a second
+//! learner on a folder in use is refused before it changes anything, and a checkpoint that verifies but
+//! does not load is passed over instead of failing every restart.
+
+mod support;
+
+use std::path::Path;
+use std::process::Stdio;
+
+use support::{CONFIG, bin, runtime, spawn_announcing};
+
+use rewardmux_proto::v1;
+use rewardmux_proto::v1::learner_client::LearnerClient;
+
+/// A learner on `dir` with `extra` flags, its stderr in `dir/../NAME.log`: the process, its URL and the log.
+fn learner_logged(dir: &Path, name: &str, extra: &[&str]) -> (support::Proc, String, std::path::PathBuf) {
+    let config = dir.with_extension("toml");
+    std::fs::write(&config, CONFIG).unwrap();
+    let log = dir.with_file_name(format!("{name}.log"));
+    let mut cmd = bin();
+    cmd.args(["learner", "--listen", "127.0.0.1:0", "--config"]).arg(&config).arg("--out").arg(dir).args(extra);
+    cmd.stderr(std::fs::File::create(&log).unwrap());
+    let (child, addr) = spawn_announcing(&mut cmd, &["listening on "]);
+    (child, format!("http://{}", addr[0]), log)
+}
+
+fn checkpoint(url: &str) -> String {
+    runtime().block_on(async {
+        let mut client = LearnerClient::connect(url.to_owned()).await.unwrap();
+        client.checkpoint(v1::CheckpointRequest {}).await.unwrap().into_inner().path
+    })
+}
+
+#[test]
+fn a_second_learner_on_a_folder_in_use_is_refused_and_changes_nothing() {
+    let root = tempfile::tempdir().unwrap();
+    let dir = root.path().join("run");
+    let (first, url, _) = learner_logged(&dir, "first", &[]);
+    checkpoint(&url);
+    let rows = std::fs::read(dir.join("episodes.csv")).unwrap();
+    let listing = |d: &Path| {
+        let mut names: Vec<String> = std::fs::read_dir(d.join("checkpoints"))
+            .unwrap()
+            .map(|e| e.unwrap().file_name().into_string().unwrap())
+            .collect();
+        names.sort();
+        names
+    };
+    let before = listing(&dir);
+    for extra in [&[][..], &["--auto-resume"][..]] {
+        let config = dir.with_extension("toml");
+        let out = bin()
+            .args(["learner", "--listen", "127.0.0.1:0", "--config"])
+            .arg(&config)
+            .arg("--out")
+            .arg(&dir)
+            .args(extra)
+            .stdout(Stdio::null())
+            .output()
+            .unwrap();
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert!(!out.status.success(), "{extra:?}: {stderr}");
+        assert!(stderr.contains(&format!("in use by process {}", first.0.id())), "{extra:?}: {stderr}");
+    }
+    assert_eq!(std::fs::read(dir.join("episodes.csv")).unwrap(), rows, "the rows are untouched");
+    assert_eq!(listing(&dir), before, "and the checkpoints");
+    // A killed holder leaves no stale lock: the kernel releases it with the process.
+    drop(first);
+    let (_again, url, _) = learner_logged(&dir, "again", &["--auto-resume"]);
+    checkpoint(&url);
+}
+
+#[test]
+fn a_checkpoint_that_verifies_but_does_not_load_is_passed_over_on_auto_resume() {
+    let root = tempfile::tempdir().unwrap();
+    let (run, other) = (root.path().join("run"), root.path().join("other"));
+    let (learner, url, _) = learner_logged(&run, "run", &[]);
+    let own = checkpoint(&url);
+    drop(learner);
+    // A whole, checksummed checkpoint of networks of another width, newest and named by `latest`.
+    let (learner, url, _) = learner_logged(&other, "other", &["--set", "agent.hidden=[16]"]);
+    let foreign = checkpoint(&url);
+    drop(learner);
+    let copied = run.join("checkpoints/9999999999");
+    let copy = std::process::Command::new("cp").arg("-r").arg(&foreign).arg(&copied).status().unwrap();
+    assert!(copy.success());
+    std::fs::write(run.join("checkpoints/latest"), "9999999999").unwrap();
+
+    let (_resumed, url, log) = learner_logged(&run, "resumed", &["--auto-resume"]);
+    runtime().block_on(async {
+        let mut client = LearnerClient::connect(url).await.unwrap();
+        client.get_status(v1::StatusRequest {}).await.expect("the learner serves");
+    });
+    let log = std::fs::read_to_string(log).unwrap();
+    assert!(log.contains("9999999999 does not load"), "{log}");
+    let own_name = Path::new(&own).file_name().unwrap().to_string_lossy().into_owned();
+    assert!(log.contains(&format!("resuming from {}", run.join("checkpoints").join(&own_name).display())), "{log}");
+}
