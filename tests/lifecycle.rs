@@ -296,3 +296,57 @@ fn train_stopped_by_ctrl_c_continues_with_resume() {
 fn run_stopped_by_ctrl_c_continues_with_resume() {
     interrupt_and_resume("run", 30);
 }
+
+#[test]
+fn a_client_holding_a_stream_open_cannot_keep_a_stopped_learner_alive() {
+    use tonic_reflection::pb::v1 as reflection;
+    let dir = tempfile::tempdir().unwrap();
+    let (mut learner, url) = learner(dir.path(), "{ steps = 100000000 }", &[]);
+    rt().block_on(async {
+        // A reflection stream the client never closes: the server has no reason to end it itself.
+        let channel = tonic::transport::Endpoint::from_shared(url.clone()).unwrap().connect().await.unwrap();
+        let (tx, rx) = tokio::sync::mpsc::channel(1);
+        let request = reflection::ServerReflectionRequest {
+            host: String::new(),
+            message_request: Some(reflection::server_reflection_request::MessageRequest::ListServices(String::new())),
+        };
+        tx.send(request).await.unwrap();
+        let mut held = reflection::server_reflection_client::ServerReflectionClient::new(channel);
+        let stream = tokio_stream::wrappers::ReceiverStream::new(rx);
+        let mut replies = held.server_reflection_info(stream).await.unwrap().into_inner();
+        replies.message().await.unwrap().expect("a first reply");
+        client(&url).await.shutdown(v1::ShutdownRequest {}).await.unwrap();
+        let waited = tokio::task::spawn_blocking(move || {
+            exits_within(&mut learner, Duration::from_secs(30), "the learner with a stream held open").success()
+        });
+        assert!(waited.await.unwrap(), "a clean exit after its final checkpoint");
+        drop((tx, replies));
+    });
+    assert!(dir.path().join("run/checkpoints/latest").exists());
+}
+
+#[test]
+fn health_follows_the_learner_thread_so_a_stuck_one_is_not_serving() {
+    let dir = tempfile::tempdir().unwrap();
+    let config = config(dir.path(), "{ steps = 100000000 }");
+    let mut cmd = bin();
+    cmd.args(["learner", "--listen", "127.0.0.1:0", "--stall-seconds", "1", "--config"])
+        .arg(config)
+        .arg("--out")
+        .arg(dir.path().join("run"))
+        .env("REWARDMUX_FAILPOINT", "learner-stall:100");
+    let (_learner, addr) = spawn_announcing(&mut cmd, &["listening on "]);
+    let url = format!("http://{}", addr[0]);
+    let _w = worker(&url);
+    rt().block_on(async {
+        assert!(support::serving(&url).await, "serving while it trains");
+        let start = Instant::now();
+        // The thread stops at its 100th update and never comes back; the server still answers.
+        while support::serving(&url).await {
+            assert!(start.elapsed() < Duration::from_secs(60), "health never noticed the stuck learner thread");
+            tokio::time::sleep(Duration::from_millis(100)).await;
+        }
+        let s = client(&url).await.get_status(v1::StatusRequest {}).await.unwrap().into_inner();
+        assert_eq!(s.updates, 99, "it answers, with the updates done before it got stuck");
+    });
+}

@@ -232,6 +232,10 @@ struct LearnerFlags {
     /// front of the learner makes every worker one address: raise it to --max-workers there).
     #[arg(long, default_value_t = 64)]
     max_workers_per_peer: usize,
+    /// Seconds the learner thread may show no sign of life before health turns NOT_SERVING (probes
+    /// then restart a stuck learner).
+    #[arg(long, default_value_t = 30)]
+    stall_seconds: u64,
     /// Seconds a registered worker is kept after it last registered or sent transitions; an open
     /// stream alone does not keep it.
     #[arg(long, default_value_t = 600)]
@@ -383,6 +387,7 @@ fn learner(flags: LearnerFlags) -> anyhow::Result<()> {
         any_worker_may_stop_the_run: flags.any_worker_may_stop_the_run,
         max_workers: flags.max_workers,
         max_workers_per_peer: flags.max_workers_per_peer,
+        stall_limit: std::time::Duration::from_secs(flags.stall_seconds),
         worker_idle: std::time::Duration::from_secs(flags.worker_idle_seconds),
     };
     service_cmd::learner(config, args)

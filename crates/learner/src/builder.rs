@@ -35,6 +35,9 @@ use crate::{LearnerError, LearnerOptions, status};
 /// worker batch, so the ratio holds within a batch whatever the relative speeds.
 pub const RATE_LIMITER_SLACK: f64 = 256.0;
 
+/// How long a stopped learner waits for its clients to close their streams before it closes them.
+pub const SHUTDOWN_DRAIN: std::time::Duration = std::time::Duration::from_secs(5);
+
 /// A learner bound and ready: its address, and a future that serves until shutdown.
 pub struct RunningLearner {
     /// The address it listens on (useful with port 0).
@@ -212,6 +215,8 @@ pub async fn start_learner(
         failure: Default::default(),
         status_cache: Default::default(),
         status_watchers: Arc::new(tokio::sync::Semaphore::new(crate::snapshot::MAX_STATUS_WATCHERS)),
+        heartbeat: crate::state::unix_ms().into(),
+        stall_limit: options.stall_limit,
     });
     let schedule = Schedule {
         budget: train.budget,
@@ -238,6 +243,44 @@ pub async fn start_learner(
     Ok(RunningLearner { addr, metrics: LearnerMetrics::new(shared.clone()), serve, thread, shared, run_lock })
 }
 
+/// Health follows the learner thread: NOT_SERVING for good once it failed, and for as long as it has
+/// shown no sign of life for `stall_limit` (a thread stuck in a write or a lock would otherwise look
+/// healthy to every probe); SERVING again when it beats again.
+async fn follow_health(shared: Arc<Shared>, reporter: tonic_health::server::HealthReporter, cancel: CancellationToken) {
+    let set = |status| {
+        let reporter = reporter.clone();
+        async move {
+            // The service's own name and the empty one a Kubernetes gRPC probe asks about.
+            reporter
+                .set_service_status(<LearnerServer<LearnerService> as tonic::server::NamedService>::NAME, status)
+                .await;
+            reporter.set_service_status("", status).await;
+        }
+    };
+    let mut ticker = tokio::time::interval(std::time::Duration::from_millis(250));
+    let mut stalled = false;
+    loop {
+        tokio::select! {
+            () = shared.failure.notified() => return set(tonic_health::ServingStatus::NotServing).await,
+            () = cancel.cancelled() => return,
+            _ = ticker.tick() => {}
+        }
+        let silent_ms =
+            crate::state::unix_ms().saturating_sub(shared.heartbeat.load(std::sync::atomic::Ordering::Relaxed));
+        let now_stalled = silent_ms > shared.stall_limit.as_millis() as u64;
+        if now_stalled != stalled {
+            stalled = now_stalled;
+            if stalled {
+                tracing::error!("the learner thread has shown no sign of life for {silent_ms} ms: NOT_SERVING");
+                set(tonic_health::ServingStatus::NotServing).await;
+            } else {
+                tracing::warn!("the learner thread is alive again: SERVING");
+                set(tonic_health::ServingStatus::Serving).await;
+            }
+        }
+    }
+}
+
 type ServeFuture = Pin<Box<dyn std::future::Future<Output = Result<(), ServiceError>> + Send>>;
 
 /// Binds `listen` and returns the address and the server future: health, the learner service and
@@ -253,18 +296,7 @@ async fn serve_grpc(
     let addr = listener.local_addr().map_err(ServiceError::bind(listen))?;
     let (health_reporter, health) = tonic_health::server::health_reporter();
     health_reporter.set_serving::<LearnerServer<LearnerService>>().await;
-    let failure = (shared.clone(), cancel.clone());
-    tokio::spawn(async move {
-        let (shared, cancel) = failure;
-        tokio::select! {
-            () = shared.failure.notified() => {
-                // The service's own name and the empty one a Kubernetes gRPC probe asks about.
-                health_reporter.set_not_serving::<LearnerServer<LearnerService>>().await;
-                health_reporter.set_service_status("", tonic_health::ServingStatus::NotServing).await;
-            }
-            () = cancel.cancelled() => {}
-        }
-    });
+    tokio::spawn(follow_health(shared.clone(), health_reporter, cancel.clone()));
     let auth = RequireToken::new(token).also_accepting(shared.admin_token.clone());
     let served = [<LearnerServer<LearnerService> as tonic::server::NamedService>::NAME];
     let (reflection, reflection_v1alpha) = reflection_services(&served)?;
@@ -285,10 +317,22 @@ async fn serve_grpc(
         .add_service(InterceptedService::new(reflection, auth.clone()))
         .add_service(InterceptedService::new(reflection_v1alpha, auth));
     let serve = async move {
-        router
-            .serve_with_incoming_shutdown(nodelay_incoming(listener), async move { cancel.cancelled().await })
-            .await
-            .map_err(ServiceError::from)
+        let stopped = cancel.clone();
+        let serving =
+            router.serve_with_incoming_shutdown(nodelay_incoming(listener), async move { stopped.cancelled().await });
+        // A graceful shutdown waits for every open stream, and a client that never closes one (a
+        // reflection stream, say) kept a stopped learner alive for good: it gets SHUTDOWN_DRAIN.
+        let drain_over = async {
+            cancel.cancelled().await;
+            tokio::time::sleep(SHUTDOWN_DRAIN).await;
+        };
+        tokio::select! {
+            served = serving => served.map_err(ServiceError::from),
+            () = drain_over => {
+                tracing::warn!("streams still open {SHUTDOWN_DRAIN:?} after the learner stopped: closing them");
+                Ok(())
+            }
+        }
     };
     Ok((addr, Box::pin(serve)))
 }

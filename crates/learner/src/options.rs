@@ -36,6 +36,9 @@ pub struct LearnerOptions {
     pub insert_timeout: Duration,
     /// Most registered workers held at once; a registration past it is refused (RESOURCE_EXHAUSTED).
     pub max_workers: usize,
+    /// How long the learner thread may show no sign of life (a checkpoint of a large replay takes
+    /// seconds) before health turns NOT_SERVING.
+    pub stall_limit: Duration,
     /// Most registered workers held at once that registered from one address.
     pub max_workers_per_peer: usize,
     /// How long a registered worker is kept after it last registered or sent transitions (an open
@@ -61,6 +64,7 @@ impl LearnerOptions {
             insert_timeout: Duration::from_secs(30),
             max_workers: 256,
             max_workers_per_peer: 64,
+            stall_limit: Duration::from_secs(30),
             worker_idle: Duration::from_secs(600),
         }
     }

@@ -149,6 +149,10 @@ pub struct Shared {
     pub status_cache: Mutex<crate::snapshot::StatusCache>,
     /// Permits of the WatchStatus streams served now.
     pub status_watchers: Arc<tokio::sync::Semaphore>,
+    /// When the learner thread last went round its loop (Unix ms): health follows it.
+    pub heartbeat: std::sync::atomic::AtomicU64,
+    /// How long the learner thread may show no sign of life before health turns NOT_SERVING.
+    pub stall_limit: Duration,
 }
 
 /// Milliseconds since the Unix epoch.

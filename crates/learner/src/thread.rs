@@ -116,6 +116,7 @@ impl LearnerThread {
 
     fn serve(&mut self) -> Result<(), LearnError> {
         loop {
+            self.shared.heartbeat.store(crate::state::unix_ms(), std::sync::atomic::Ordering::Relaxed);
             loop {
                 match self.commands.try_recv() {
                     Ok(command) => self.handle(command)?,
@@ -204,6 +205,12 @@ impl LearnerThread {
     fn update(&mut self) -> Result<(), LearnError> {
         if rewardmux_learn::failpoint::failpoint("learner-update") {
             panic!("failpoint learner-update");
+        }
+        if rewardmux_learn::failpoint::failpoint("learner-stall") {
+            // Stuck as in a write to a hung disk: alive, but never back.
+            loop {
+                std::thread::sleep(Duration::from_secs(1));
+            }
         }
         // Progress changes only on this thread (inserts), so it cannot move during the update.
         let env_steps = self.shared.lock().progress.env_steps;
