@@ -10,7 +10,7 @@ use support::{Proc, batch, learner, runtime, wait_for};
 
 use rewardmux_proto::v1;
 use rewardmux_proto::v1::learner_client::LearnerClient;
-use rewardmux_service::auth::with_worker_secret;
+use rewardmux_service::auth::{as_worker, with_worker_secret};
 use tokio::sync::mpsc;
 use tokio_stream::wrappers::ReceiverStream;
 use tonic::Code;
@@ -30,7 +30,7 @@ async fn open_stream(
 ) -> (mpsc::Sender<v1::TransitionBatch>, tonic::Streaming<v1::BatchAck>) {
     let (tx, rx) = mpsc::channel(1);
     tx.send(batch(worker.worker_id, n)).await.unwrap();
-    let request = with_worker_secret(ReceiverStream::new(rx), &worker.worker_secret);
+    let request = as_worker(ReceiverStream::new(rx), worker.worker_id, &worker.worker_secret);
     let mut acks = client.stream_transitions(request).await.unwrap().into_inner();
     acks.message().await.unwrap().expect("the first batch is acked");
     (tx, acks)

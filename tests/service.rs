@@ -13,7 +13,7 @@ use support::{
 
 use rewardmux_proto::v1;
 use rewardmux_proto::v1::learner_client::LearnerClient;
-use rewardmux_service::auth::with_worker_secret;
+use rewardmux_service::auth::as_worker;
 use tonic::Code;
 
 fn worker(url: &str, name: &str) -> Proc {
@@ -158,7 +158,7 @@ fn malformed_batches_are_rejected_with_the_right_code_and_change_nothing() {
         ("fractional action", |b| b.action[0] = 0.5, Code::InvalidArgument, "not an integer"),
         ("missing φ", |b| b.phi.clear(), Code::InvalidArgument, "phi has 0 values"),
         ("too many", |b| *b = batch(b.worker_id, 5000), Code::InvalidArgument, "exceeds the limit"),
-        ("unknown worker", |b| b.worker_id = 999, Code::FailedPrecondition, "unknown worker id 999"),
+        ("another worker's id", |b| b.worker_id = 999, Code::PermissionDenied, "may not act as worker 999"),
         ("future policy", |b| b.weights_version[1] = 99, Code::InvalidArgument, "99 is newer than any the learner has"),
         (
             "empty episode",
@@ -188,7 +188,7 @@ fn malformed_batches_are_rejected_with_the_right_code_and_change_nothing() {
         for (i, (what, breaker, code, message)) in cases.iter().enumerate() {
             let mut b = batch(id, 2);
             breaker(&mut b);
-            let err = match client.stream_transitions(with_worker_secret(tokio_stream::iter(vec![b]), &secret)).await {
+            let err = match client.stream_transitions(as_worker(tokio_stream::iter(vec![b]), id, &secret)).await {
                 Ok(mut acks) => acks.get_mut().message().await.expect_err(what),
                 Err(e) => e,
             };
@@ -199,7 +199,7 @@ fn malformed_batches_are_rejected_with_the_right_code_and_change_nothing() {
             assert_eq!(s.rejected_batches, i as u64 + 1);
         }
         // The learner keeps serving: a good batch goes in.
-        let good = with_worker_secret(tokio_stream::iter(vec![batch(id, 3)]), &secret);
+        let good = as_worker(tokio_stream::iter(vec![batch(id, 3)]), id, &secret);
         let mut acks = client.stream_transitions(good).await.unwrap().into_inner();
         assert_eq!(acks.message().await.unwrap().unwrap().accepted, 3);
         let s = wait_for(&url, Duration::from_secs(10), "the good batch in replay", |s| s.replay_len == 3).await;

@@ -10,7 +10,7 @@ use support::{Proc, batch, learner, runtime, wait_for};
 
 use rewardmux_proto::v1;
 use rewardmux_proto::v1::learner_client::LearnerClient;
-use rewardmux_service::auth::with_worker_secret;
+use rewardmux_service::auth::{as_worker, with_worker_secret};
 use tonic::Code;
 use tonic::transport::Channel;
 
@@ -26,8 +26,9 @@ async fn stream(
     batches: Vec<v1::TransitionBatch>,
 ) -> Result<usize, tonic::Status> {
     let sent = batches.len();
-    let mut acks =
-        client.stream_transitions(with_worker_secret(tokio_stream::iter(batches), secret)).await?.into_inner();
+    // The stream names the worker its first batch names, as a worker's own stream does.
+    let id = batches.first().map_or(0, |b| b.worker_id);
+    let mut acks = client.stream_transitions(as_worker(tokio_stream::iter(batches), id, secret)).await?.into_inner();
     for _ in 0..sent {
         acks.message().await?;
     }
@@ -56,8 +57,9 @@ fn finite_but_absurd_values_and_invented_episodes_are_refused_with_nothing_inser
         let mut reward = batch(r.worker_id, 4);
         reward.reward[2] = -3e7;
         refused(stream(&mut client, &r.worker_secret, vec![reward]).await, Code::InvalidArgument, "reward[2] = -3e7");
-        // Four transitions reporting 100,000 finished episodes: before, they filled episodes.csv and
-        // ended the run at its budget.
+        // Four transitions reporting 1,000 finished episodes: before, such a batch (of 100,000) filled
+        // episodes.csv and ended the run at its budget. (100,000 no longer gets past the decoding limit:
+        // tests/admission.rs.)
         let mut invented = batch(r.worker_id, 4);
         let summary = v1::EpisodeSummary {
             env_return: 500.0,
@@ -67,11 +69,11 @@ fn finite_but_absurd_values_and_invented_episodes_are_refused_with_nothing_inser
             env_index: 0,
             incomplete: false,
         };
-        invented.episodes = vec![summary; 100_000];
+        invented.episodes = vec![summary; 1_000];
         refused(
             stream(&mut client, &r.worker_secret, vec![invented]).await,
             Code::InvalidArgument,
-            "100000 episode summaries for 0 transitions that end an episode",
+            "1000 episode summaries for 0 transitions that end an episode",
         );
         // 300 one-step episodes of reward 1 claimed as returns of 500: before, accepted, and the default
         // run ended "solved". The learner counts them itself now.

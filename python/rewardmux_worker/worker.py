@@ -30,6 +30,8 @@ log = logging.getLogger("rewardmux_worker")
 BATCHES_IN_FLIGHT = 2
 #: The metadata key carrying the registration secret on the worker's streams (as in crates/service/src/auth.rs).
 WORKER_SECRET_HEADER = "x-rewardmux-worker-secret"
+#: The metadata key naming the worker of a transition stream, checked before any batch is read.
+WORKER_ID_HEADER = "x-rewardmux-worker-id"
 #: The learner's message limit (``MAX_MESSAGE_BYTES`` in ``crates/service/src/transport.rs``).
 MAX_MESSAGE_BYTES = 16 << 20
 #: Codes a retry cannot fix, as the Rust worker reads them: at registration a wrong token or an
@@ -256,7 +258,11 @@ def _act(options: WorkerOptions, counters: Counters, stub, metadata, registratio
     envs = make_vector_env(options.env, copies, config["env"].get("max_episode_steps"))
     actor = Actor(config["agent"], registration.obs_dim, envs.single_action_space, copies)
     # The registration's secret proves on each stream that this worker is the one that registered.
-    metadata = [*metadata, (WORKER_SECRET_HEADER, registration.worker_secret)]
+    metadata = [
+        *metadata,
+        (WORKER_SECRET_HEADER, registration.worker_secret),
+        (WORKER_ID_HEADER, str(registration.worker_id)),
+    ]
     try:
         request = v1.WatchWeightsRequest(worker_id=registration.worker_id)
         weights = _Weights(stub.WatchWeights(request, metadata=metadata))

@@ -9,7 +9,7 @@ use mujoco_rs::prelude::*;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rewardmux_envs::{ENV_SPECS, Env, EnvConfig, REACHER_XML, Space, make};
-use rewardmux_service::auth::with_worker_secret;
+use rewardmux_service::auth::as_worker;
 use serde::Serialize;
 
 /// One measured row.
@@ -177,7 +177,7 @@ pub fn ingest(total: usize, batch: usize, json: bool, out: &mut impl Write) -> R
             };
             let batches = total / batch;
             let start = Instant::now();
-            let outbound = with_worker_secret(tokio_stream::iter(vec![message; batches]), &secret);
+            let outbound = as_worker(tokio_stream::iter(vec![message; batches]), id, &secret);
             let mut acks = client.stream_transitions(outbound).await?.into_inner();
             while acks.message().await?.is_some() {}
             // Inserts happen in order on the learner thread: wait until the last one is in replay.

@@ -35,6 +35,9 @@ use crate::{LearnerError, LearnerOptions, status};
 /// worker batch, so the ratio holds within a batch whatever the relative speeds.
 pub const RATE_LIMITER_SLACK: f64 = 256.0;
 
+/// How long a TLS handshake may take before the connection is closed.
+pub const TLS_HANDSHAKE_TIMEOUT: std::time::Duration = std::time::Duration::from_secs(10);
+
 /// How long a stopped learner waits for its clients to close their streams before it closes them.
 pub const SHUTDOWN_DRAIN: std::time::Duration = std::time::Duration::from_secs(5);
 
@@ -300,14 +303,17 @@ async fn serve_grpc(
     let auth = RequireToken::new(token).also_accepting(shared.admin_token.clone());
     let served = [<LearnerServer<LearnerService> as tonic::server::NamedService>::NAME];
     let (reflection, reflection_v1alpha) = reflection_services(&served)?;
+    let decoding_limit = shared.shape.max_wire_bytes().min(MAX_MESSAGE_BYTES);
     let service = LearnerServer::new(LearnerService::new(shared))
-        .max_decoding_message_size(MAX_MESSAGE_BYTES)
+        .max_decoding_message_size(decoding_limit)
         .max_encoding_message_size(MAX_MESSAGE_BYTES);
     let mut builder = server_builder();
     if let Some((cert, key)) = tls {
         let read = |p: &Path| std::fs::read(p).map_err(ServiceError::read(p));
         let identity = tonic::transport::Identity::from_pem(read(cert)?, read(key)?);
-        builder = builder.tls_config(tonic::transport::ServerTlsConfig::new().identity(identity))?;
+        // A peer that opens a connection and never finishes its handshake holds nothing for long.
+        let tls = tonic::transport::ServerTlsConfig::new().identity(identity).timeout(TLS_HANDSHAKE_TIMEOUT);
+        builder = builder.tls_config(tls)?;
     }
     let router = builder
         .initial_stream_window_size(STREAM_WINDOW_BYTES)

@@ -9,7 +9,9 @@ use crate::validate::environment_mismatch;
 use rewardmux_proto::v1;
 use rewardmux_proto::v1::learner_server::Learner as LearnerRpc;
 use rewardmux_service::ServiceError;
-use rewardmux_service::auth::{new_worker_secret, presented_worker_secret, require_operator};
+use rewardmux_service::auth::{
+    WORKER_ID_HEADER, new_worker_secret, presented_worker_id, presented_worker_secret, require_operator,
+};
 use rewardmux_service::names::check_worker_name;
 use tokio::sync::oneshot;
 use tokio_stream::wrappers::{ReceiverStream, WatchStream};
@@ -36,44 +38,38 @@ impl LearnerService {
 
 type BoxStream<T> = Pin<Box<dyn Stream<Item = Result<T, Status>> + Send>>;
 
+/// A transition stream whose worker proved who it is: its number with the registry, and the token its
+/// registration fires to end it.
+struct OpenStream {
+    worker: u32,
+    number: u64,
+    ended_by_registration: CancellationToken,
+}
+
 /// Ingests a worker's batches in order and answers each with an ack; the first refusal ends the stream
-/// (after telling the worker why). The first batch names the worker the stream acts for, which the
-/// stream's `secret` must prove; every later batch must name the same one. The worker counts as
-/// connected while the stream is open; its registration ends the stream when it opens another one,
-/// registers again, deregisters or is forgotten.
+/// (after telling the worker why). Every batch must name the worker the stream proved to be. The
+/// worker counts as connected while the stream is open; its registration ends the stream when it opens
+/// another one, registers again, deregisters or is forgotten.
 async fn serve_batches(
     shared: Arc<Shared>,
     mut inbound: Streaming<v1::TransitionBatch>,
-    secret: Option<String>,
+    stream: OpenStream,
     acks: tokio::sync::mpsc::Sender<Result<v1::BatchAck, Status>>,
 ) {
-    let mut worker: Option<(u32, u64)> = None;
-    let mut ended_by_registration = CancellationToken::new();
+    let id = stream.worker;
     loop {
         let next = tokio::select! {
             next = inbound.next() => next,
             () = shared.cancel.cancelled() => None,
-            () = ended_by_registration.cancelled() => Some(Err(Status::aborted(format!(
-                "worker {}'s registration ended this stream: it opened a newer one, registered again, \
-                 deregistered, or sent no transitions for the learner's idle time",
-                worker.map_or(0, |(id, _)| id)
+            () = stream.ended_by_registration.cancelled() => Some(Err(Status::aborted(format!(
+                "worker {id}'s registration ended this stream: it opened a newer one, registered again, \
+                 deregistered, or sent no transitions for the learner's idle time"
             )))),
         };
         let Some(message) = next else { break };
-        let reply = match (message, worker) {
-            (Ok(batch), Some((id, _))) => shared.ingest(batch, id).await,
-            (Ok(batch), None) => match open_stream(&shared, batch.worker_id, secret.as_deref()) {
-                Ok((number, token)) => {
-                    let id = batch.worker_id;
-                    (worker, ended_by_registration) = (Some((id, number)), token);
-                    shared.ingest(batch, id).await
-                }
-                Err(e) => {
-                    shared.lock().counters.rejected_batches += 1;
-                    Err(e.into())
-                }
-            },
-            (Err(status), _) => Err(status),
+        let reply = match message {
+            Ok(batch) => shared.ingest(batch, id).await,
+            Err(status) => Err(status),
         };
         let failed = reply.is_err();
         // A failed send means the client left.
@@ -81,9 +77,7 @@ async fn serve_batches(
             break;
         }
     }
-    if let Some((id, number)) = worker {
-        shared.lock().workers.stream_closed(id, number);
-    }
+    shared.lock().workers.stream_closed(id, stream.number);
 }
 
 /// The stream of worker `id` proven by `secret` opens: its number, and the token that ends it.
@@ -146,9 +140,19 @@ impl LearnerRpc for LearnerService {
         &self,
         request: Request<Streaming<v1::TransitionBatch>>,
     ) -> Result<Response<Self::StreamTransitionsStream>, Status> {
+        // Who the stream acts for is checked from its metadata, before any batch is read or decoded.
+        let Some(id) = presented_worker_id(&request) else {
+            return Err(Status::invalid_argument(format!(
+                "a transition stream names its worker in the {WORKER_ID_HEADER} metadata: upgrade this worker to \
+                 this rewardmux version (the Rust worker) or reinstall python/ (the Python worker)"
+            )));
+        };
+        let opened = open_stream(&self.shared, id, presented_worker_secret(&request).as_deref());
+        let (number, ended_by_registration) =
+            opened.inspect_err(|_| self.shared.lock().counters.rejected_batches += 1)?;
         let (tx, rx) = tokio::sync::mpsc::channel(4);
-        let secret = presented_worker_secret(&request);
-        tokio::spawn(serve_batches(self.shared.clone(), request.into_inner(), secret, tx));
+        let stream = OpenStream { worker: id, number, ended_by_registration };
+        tokio::spawn(serve_batches(self.shared.clone(), request.into_inner(), stream, tx));
         Ok(Response::new(Box::pin(ReceiverStream::new(rx))))
     }
 

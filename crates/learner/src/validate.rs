@@ -23,6 +23,24 @@ pub struct BatchShape {
     pub max_abs_value: f32,
 }
 
+/// The most wire bytes one episode summary can take: tag and length, two doubles, three varints at their
+/// longest and a bool.
+const SUMMARY_WIRE_BYTES: usize = 2 + 9 + 6 + 9 + 11 + 6 + 2;
+
+impl BatchShape {
+    /// The most bytes a batch of this run can take on the wire (every column at its longest, one summary
+    /// per transition, room for the fields' tags and lengths): the learner's decoding limit. Before, every
+    /// RPC could carry 16 MiB, and four streams of batches of empty summaries (decoded, ~16× the wire)
+    /// raised the learner's memory by ~440 MB before a check ran; now a batch past what the run allows is
+    /// refused before it is decoded.
+    pub fn max_wire_bytes(&self) -> usize {
+        let floats = 2 * self.obs_dim + self.action_space.flat_dim() + 1 + 2 * self.num_signals;
+        // Two packed bools, a weights version and a copy index (varints at their longest), a summary.
+        let per_transition = 4 * floats + 2 + 10 + 5 + SUMMARY_WIRE_BYTES;
+        1024 + self.max_transitions * per_transition
+    }
+}
+
 /// Checks a batch completely before anything of it is used: lengths against the run's shapes, values
 /// finite and within `shape.max_abs_value`, actions inside the action space, policy versions no newer
 /// than `published` (the newest the learner has sent), and episode summaries that close episodes this
@@ -163,6 +181,47 @@ mod tests {
     use super::*;
     use rewardmux_actor::{Adder, EpisodeEnd, Transitions};
     use rewardmux_service::convert::{WireAdder, episode_end, transitions};
+
+    #[test]
+    fn the_largest_batch_a_run_allows_fits_its_decoding_limit() {
+        use prost::Message;
+        let shape = BatchShape {
+            obs_dim: 11,
+            action_space: Space::Box { low: vec![-1.0; 3], high: vec![1.0; 3] },
+            num_signals: 4,
+            max_transitions: 64,
+            max_abs_value: 1e6,
+        };
+        let n = shape.max_transitions;
+        let floats = |width: usize| vec![-1.234_567_8e5_f32; width * n];
+        let summary = v1::EpisodeSummary {
+            env_return: -1e300,
+            length: u32::MAX,
+            exploration: 1e300,
+            weights_version: u64::MAX,
+            env_index: u32::MAX,
+            incomplete: true,
+        };
+        // Every column at its longest, every transition an episode's end with its summary.
+        let batch = v1::TransitionBatch {
+            worker_id: u32::MAX,
+            len: n as u32,
+            obs: floats(11),
+            action: floats(3),
+            reward: floats(1),
+            next_obs: floats(11),
+            terminated: vec![true; n],
+            truncated: vec![true; n],
+            phi: floats(4),
+            next_phi: floats(4),
+            weights_version: vec![u64::MAX; n],
+            episodes: vec![summary; n],
+            env_index: vec![u32::MAX; n],
+        };
+        let bytes = batch.encoded_len();
+        assert!(bytes <= shape.max_wire_bytes(), "{bytes} > {}", shape.max_wire_bytes());
+        assert!(shape.max_wire_bytes() < bytes + bytes / 5, "a tight bound: {} for {bytes}", shape.max_wire_bytes());
+    }
 
     #[test]
     fn a_different_environment_is_named_difference_by_difference() {

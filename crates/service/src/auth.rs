@@ -87,9 +87,11 @@ impl tonic::service::Interceptor for AttachToken {
     }
 }
 
-/// Compares without an early exit, so timing does not reveal how much of a guess was right.
 /// The metadata key under which a worker's streams carry its registration's secret.
 pub const WORKER_SECRET_HEADER: &str = "x-rewardmux-worker-secret";
+/// The metadata key under which a transition stream names its worker, so that the learner checks who
+/// it is before it reads (and decodes) any batch of it.
+pub const WORKER_ID_HEADER: &str = "x-rewardmux-worker-id";
 
 /// A fresh registration secret: 128 bits from the operating system's generator, as hex.
 pub fn new_worker_secret() -> String {
@@ -104,6 +106,18 @@ pub fn with_worker_secret<T>(message: T, secret: &str) -> Request<T> {
         request.metadata_mut().insert(WORKER_SECRET_HEADER, value);
     }
     request
+}
+
+/// `message` (a transition stream) as a request of worker `worker_id` proven by `secret`.
+pub fn as_worker<T>(message: T, worker_id: u32, secret: &str) -> Request<T> {
+    let mut request = with_worker_secret(message, secret);
+    request.metadata_mut().insert(WORKER_ID_HEADER, worker_id.into());
+    request
+}
+
+/// The worker id `request`'s metadata names, if any.
+pub fn presented_worker_id<T>(request: &Request<T>) -> Option<u32> {
+    request.metadata().get(WORKER_ID_HEADER).and_then(|v| v.to_str().ok()).and_then(|v| v.parse().ok())
 }
 
 /// The worker secret `request` carries, if any.

@@ -15,7 +15,7 @@ use tokio_util::sync::CancellationToken;
 use tonic::{Status, Streaming};
 
 use rewardmux_service::ServiceError;
-use rewardmux_service::auth::with_worker_secret;
+use rewardmux_service::auth::{as_worker, with_worker_secret};
 use rewardmux_service::convert::environment_message;
 use rewardmux_service::transport::{Client, learner_client};
 
@@ -284,7 +284,8 @@ async fn session(
             act_loop(acting, Batching { worker_id, transitions: batch, lockstep }, &link, &counters)
         })
     };
-    let outcome = stream_batches(&mut client, &secret, batch_rx, &credit_tx, counters, &session_over).await;
+    let identity = Identity { worker_id, secret: secret.clone() };
+    let outcome = stream_batches(&mut client, &identity, batch_rx, &credit_tx, counters, &session_over).await;
     // When the learner ends the run, the transition stream may close before the final weights message
     // (`finished`) is read: give the weights stream a moment to deliver it, so the worker stops instead
     // of reconnecting.
@@ -357,17 +358,18 @@ async fn follow_weights(mut weights: Streaming<v1::Weights>, latest: Arc<SharedW
     over.cancel();
 }
 
-/// Streams the acting thread's batches, with the registration's secret, and turns each ack into a
-/// credit; returns why the stream ended (`None` when the session was over first).
+/// Streams the acting thread's batches, as the registration's id with its secret, and turns each ack
+/// into a credit; returns why the stream ended (`None` when the session was over first).
 async fn stream_batches(
     client: &mut Client,
-    secret: &str,
+    identity: &Identity,
     batches: tokio::sync::mpsc::Receiver<v1::TransitionBatch>,
     credits: &std::sync::mpsc::SyncSender<u64>,
     counters: &WorkerCounters,
     over: &CancellationToken,
 ) -> Option<Status> {
-    let outbound = with_worker_secret(tokio_stream::wrappers::ReceiverStream::new(batches), secret);
+    let batches = tokio_stream::wrappers::ReceiverStream::new(batches);
+    let outbound = as_worker(batches, identity.worker_id, &identity.secret);
     let mut acks = match client.stream_transitions(outbound).await {
         Ok(acks) => acks.into_inner(),
         Err(e) => return Some(e),

@@ -1,0 +1,102 @@
+//! Nothing is decoded before it is checked, each against a real learner process on loopback: a
+//! transition stream proves its worker from its metadata before any batch of it is read, a batch larger
+//! than the run allows is refused before it is decoded, and a TLS handshake that never ends is cut.
+
+mod support;
+
+use std::io::Read;
+use std::time::{Duration, Instant};
+
+use support::{Proc, batch, learner, runtime};
+
+use rewardmux_proto::v1;
+use rewardmux_proto::v1::learner_client::LearnerClient;
+use rewardmux_service::auth::{as_worker, with_worker_secret};
+use tonic::Code;
+
+fn resident_kib(proc: &Proc) -> u64 {
+    let status = std::fs::read_to_string(format!("/proc/{}/status", proc.0.id())).unwrap();
+    let line = status.lines().find(|l| l.starts_with("VmRSS:")).unwrap();
+    line.split_whitespace().nth(1).unwrap().parse().unwrap()
+}
+
+#[test]
+fn a_stream_proves_its_worker_before_any_batch_is_read() {
+    let dir = tempfile::tempdir().unwrap();
+    let (_learner, url) = learner(dir.path(), &[]);
+    runtime().block_on(async {
+        let mut client = LearnerClient::connect(url.clone()).await.unwrap();
+        let register = v1::RegisterRequest { name: "a".into(), num_envs: 1, ..Default::default() };
+        let a = client.register(register).await.unwrap().into_inner();
+        // Streams that send nothing: the refusal comes from the metadata alone.
+        let silent = || tokio_stream::pending::<v1::TransitionBatch>();
+        let forged = client.stream_transitions(as_worker(silent(), a.worker_id, "00ff")).await.unwrap_err();
+        assert_eq!(forged.code(), Code::PermissionDenied, "{}", forged.message());
+        let unnamed = client.stream_transitions(with_worker_secret(silent(), &a.worker_secret)).await.unwrap_err();
+        assert_eq!(unnamed.code(), Code::InvalidArgument, "{}", unnamed.message());
+        assert!(unnamed.message().contains("x-rewardmux-worker-id"), "{}", unnamed.message());
+        let s = client.get_status(v1::StatusRequest {}).await.unwrap().into_inner();
+        assert_eq!((s.rejected_batches, s.workers[0].connected), (1, false), "{s:?}");
+        let mut acks = client
+            .stream_transitions(as_worker(
+                tokio_stream::iter(vec![batch(a.worker_id, 3)]),
+                a.worker_id,
+                &a.worker_secret,
+            ))
+            .await
+            .unwrap()
+            .into_inner();
+        acks.message().await.unwrap().expect("its own stream is served");
+    });
+}
+
+#[test]
+fn a_batch_larger_than_the_run_allows_is_refused_before_it_is_decoded() {
+    let dir = tempfile::tempdir().unwrap();
+    let (learner, url) = learner(dir.path(), &[]);
+    runtime().block_on(async {
+        let mut client = LearnerClient::connect(url.clone()).await.unwrap();
+        let register = v1::RegisterRequest { name: "a".into(), num_envs: 1, ..Default::default() };
+        let a = client.register(register).await.unwrap().into_inner();
+        let before = resident_kib(&learner);
+        // ~13 MiB of empty episode summaries (2 wire bytes each, ~16× that decoded), on four streams.
+        let mut huge = batch(a.worker_id, 4);
+        huge.episodes = vec![v1::EpisodeSummary::default(); 6_500_000];
+        let mut refusals = Vec::new();
+        for _ in 0..4 {
+            let outbound = as_worker(tokio_stream::iter(vec![huge.clone()]), a.worker_id, &a.worker_secret);
+            let mut acks = client.stream_transitions(outbound).await.unwrap().into_inner();
+            refusals.push(acks.message().await.expect_err("refused"));
+        }
+        let grown_mib = resident_kib(&learner).saturating_sub(before) / 1024;
+        for refused in &refusals {
+            assert_eq!(refused.code(), Code::OutOfRange, "{}", refused.message());
+            assert!(refused.message().contains("limit"), "{}", refused.message());
+        }
+        assert!(grown_mib < 64, "the learner grew by {grown_mib} MiB before refusing");
+        let s = client.get_status(v1::StatusRequest {}).await.unwrap().into_inner();
+        assert_eq!((s.env_steps, s.episodes), (0, 0));
+    });
+}
+
+#[test]
+fn a_tls_handshake_that_never_ends_is_cut() {
+    let dir = tempfile::tempdir().unwrap();
+    let tls = dir.path().join("tls");
+    let out = support::bin().args(["tls", "init"]).arg(&tls).args(["--name", "localhost"]).output().unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let cert = tls.join("server.pem").display().to_string();
+    let key = tls.join("server-key.pem").display().to_string();
+    let run = dir.path().join("run");
+    std::fs::create_dir(&run).unwrap();
+    let (_learner, url) = learner(&run, &["--tls-cert", &cert, "--tls-key", &key]);
+    let addr = url.trim_start_matches("http://");
+    let mut silent = std::net::TcpStream::connect(addr).unwrap();
+    silent.set_read_timeout(Some(Duration::from_secs(30))).unwrap();
+    let start = Instant::now();
+    // Not a byte of a ClientHello: the server closes the connection when its handshake time is up.
+    let read = silent.read(&mut [0u8; 16]);
+    let waited = start.elapsed();
+    assert!(matches!(read, Ok(0)) || read.is_err() && waited < Duration::from_secs(29), "{read:?} after {waited:?}");
+    assert!(waited >= Duration::from_secs(9) && waited < Duration::from_secs(20), "closed after {waited:?}");
+}
