@@ -319,7 +319,7 @@ fn stopping_the_python_worker_deregisters_it_and_leaves_the_learner_training_wit
         let pid = py.0.id().to_string();
         assert!(Command::new("kill").args(["-TERM", &pid]).status().unwrap().success());
         assert!(py.0.wait().unwrap().success());
-        // It gave its slot back as it stopped: not left listed for the 600-second idle time.
+        // It gave its slot back as it stopped: not left listed for the idle time.
         let gone = |s: &LearnerStatus| !s.workers.iter().any(|w| w.name == "py");
         let before = wait_for(&url, Duration::from_secs(5), "the Python worker deregistered", gone).await;
         // Summed over its registrations: a reconnect keeps the slot, but one after the learner forgot
@@ -398,6 +398,35 @@ fn a_raising_signal_or_a_diverging_environment_drops_transitions_and_never_kills
     assert!(out.contains("signal 'cart_position' raised ValueError('right of centre')"), "logged once: {out}");
     // The learner exits at its budget, which the surviving worker's transitions reached.
     finish(learner, Duration::from_secs(60), "the learner");
+}
+
+#[test]
+fn an_environment_that_raises_stops_the_worker_cleanly_and_gives_its_slot_back() {
+    let dir = tempfile::tempdir().unwrap();
+    let config =
+        format!("{CARTPOLE}budget = {{ steps = 10000000 }}\n").replace("[agent]", "aliases = [\"broken\"]\n[agent]");
+    let (_learner, url) = learner(dir.path(), &config);
+    let script = format!(
+        "import gymnasium as gym\n\
+         from rewardmux_worker import EnvironmentFailed, WorkerOptions, run_worker\n\
+         class Broken(gym.Wrapper):\n\
+         \x20   steps = 0\n\
+         \x20   def step(self, action):\n\
+         \x20       Broken.steps += 1\n\
+         \x20       if Broken.steps == 500:\n\
+         \x20           raise RuntimeError('the simulator lost its licence')\n\
+         \x20       return self.env.step(action)\n\
+         try:\n\
+         \x20   run_worker(WorkerOptions(learner={url:?}, env=lambda: Broken(gym.make('CartPole-v1')), env_id='broken',\n\
+         \x20       signals=[('cart_position', lambda o: -abs(float(o[0]))), ('pole_angle', lambda o: -abs(float(o[2])))]))\n\
+         except EnvironmentFailed as failed:\n\
+         \x20   print('stopped:', failed)\n"
+    );
+    let output = python().arg("-c").arg(script).output().unwrap();
+    let out = text(&output);
+    assert!(output.status.success() && out.contains("stopped: RuntimeError: the simulator lost its licence"), "{out}");
+    let s = runtime().block_on(wait_for(&url, Duration::from_secs(5), "steps in", |s| s.env_steps > 0));
+    assert!(s.workers.is_empty(), "its slot given back: {:?}", s.workers);
 }
 
 #[test]

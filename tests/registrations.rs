@@ -144,9 +144,34 @@ fn a_worker_process_that_is_stopped_deregisters() {
         assert!(std::process::Command::new("kill").args(["-TERM", &pid]).status().unwrap().success());
         let exited = tokio::task::spawn_blocking(move || worker.0.wait().unwrap()).await.unwrap();
         assert!(exited.success(), "{exited:?}");
-        // Gone at once, not after the 600-second idle time.
+        // Gone at once, not after the idle time.
         let s = LearnerClient::connect(url.clone()).await.unwrap().get_status(v1::StatusRequest {}).await;
         let s = s.unwrap().into_inner();
         assert!(s.workers.is_empty(), "{:?}", s.workers);
     });
+}
+
+#[test]
+fn a_worker_whose_batch_is_refused_retries_once_with_a_fresh_session_and_keeps_its_slot() {
+    let dir = tempfile::tempdir().unwrap();
+    let (_learner, url) = learner(dir.path(), &[]);
+    let log = dir.path().join("worker.log");
+    let _worker = Proc(
+        support::lean_worker()
+            .args(["--learner", &url, "--name", "refused-once"])
+            .env("REWARDMUX_FAILPOINT", "worker-invalid-batch:3")
+            .stdout(std::process::Stdio::null())
+            .stderr(std::fs::File::create(&log).unwrap())
+            .spawn()
+            .unwrap(),
+    );
+    runtime().block_on(async {
+        // Before, the refusal of its third batch ended the worker; now it comes back and trains on.
+        let trained = |s: &v1::LearnerStatus| s.rejected_batches == 1 && s.env_steps > 2000;
+        let s = wait_for(&url, Duration::from_secs(60), "training on after one refused batch", trained).await;
+        assert_eq!(s.workers.len(), 1, "the same slot: {:?}", s.workers);
+        assert!(s.workers[0].connected, "{:?}", s.workers);
+    });
+    let log = std::fs::read_to_string(log).unwrap();
+    assert!(log.contains("retrying once with a fresh session"), "{log}");
 }

@@ -15,6 +15,6 @@ for _variable in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
 
 from .environment import Signal  # noqa: E402
 from .signals import load_signals  # noqa: E402
-from .worker import Counters, Refused, WorkerOptions, run_worker  # noqa: E402
+from .worker import Counters, EnvironmentFailed, Refused, WorkerOptions, run_worker  # noqa: E402
 
-__all__ = ["Counters", "Refused", "Signal", "WorkerOptions", "load_signals", "run_worker"]
+__all__ = ["Counters", "EnvironmentFailed", "Refused", "Signal", "WorkerOptions", "load_signals", "run_worker"]

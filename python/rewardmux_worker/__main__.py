@@ -11,7 +11,7 @@ import sys
 
 from .signals import load_signals
 from .status import serve_metrics, serve_status
-from .worker import Counters, Refused, WorkerOptions, run_worker
+from .worker import Counters, EnvironmentFailed, Refused, WorkerOptions, run_worker
 
 
 def parse(argv: list[str] | None = None) -> argparse.Namespace:
@@ -30,11 +30,15 @@ def parse(argv: list[str] | None = None) -> argparse.Namespace:
 
 
 def load_token(token_file: str | None) -> str | None:
-    """As every rewardmux client: the file (trailing newline dropped), else $REWARDMUX_TOKEN, never the
-    command line, which other users of the machine can read."""
+    """As every rewardmux client (``load_token`` in ``crates/service/src/auth.rs``): the file with its
+    trailing newline dropped and nothing else (an empty one is an error), else $REWARDMUX_TOKEN, never
+    the command line, which other users of the machine can read."""
     if token_file:
         with open(token_file) as file:
-            return file.read().strip()
+            token = file.read().rstrip("\r\n")
+        if not token:
+            raise ValueError(f"token file {token_file} is empty")
+        return token
     return os.environ.get("REWARDMUX_TOKEN") or None
 
 
@@ -73,6 +77,9 @@ def main(argv: list[str] | None = None) -> int:
         run_worker(options, counters)
     except Refused as refused:
         print(f"rewardmux_worker: the learner refused this worker: {refused}", file=sys.stderr)
+        return 1
+    except EnvironmentFailed as failed:
+        print(f"rewardmux_worker: the environment raised, so this worker stopped: {failed}", file=sys.stderr)
         return 1
     steps, episodes, sessions = counters.env_steps, counters.episodes, counters.sessions
     logging.info("stopped: %d steps, %d episodes, %d sessions", steps, episodes, sessions)

@@ -35,19 +35,35 @@ WORKER_ID_HEADER = "x-rewardmux-worker-id"
 #: The learner's message limit (``MAX_MESSAGE_BYTES`` in ``crates/service/src/transport.rs``).
 MAX_MESSAGE_BYTES = 16 << 20
 #: Codes a retry cannot fix, as the Rust worker reads them: at registration a wrong token or an
-#: environment the run cannot use or a name it refuses (INVALID_ARGUMENT); on a stream a wrong token or
-#: a batch the learner found invalid. On a stream FAILED_PRECONDITION means the learner restarted and
-#: forgot this worker: register again.
+#: environment the run cannot use or a name it refuses (INVALID_ARGUMENT); on a stream a batch the
+#: learner found invalid, which is retried once with a fresh session before the worker gives up. On a
+#: stream FAILED_PRECONDITION means the learner restarted and forgot this worker: register again.
 FATAL_AT_REGISTRATION = {
     grpc.StatusCode.UNAUTHENTICATED,
     grpc.StatusCode.FAILED_PRECONDITION,
     grpc.StatusCode.INVALID_ARGUMENT,
 }
-FATAL_ON_STREAM = {grpc.StatusCode.UNAUTHENTICATED, grpc.StatusCode.INVALID_ARGUMENT}
+FATAL_ON_STREAM = {grpc.StatusCode.INVALID_ARGUMENT}
+#: HTTP/2 pings on an idle connection, as the Rust client sends them (``KEEPALIVE_*`` in
+#: ``crates/service/src/transport.rs``): a learner whose machine died is seen within 40 s.
+KEEPALIVE = [
+    ("grpc.keepalive_time_ms", 30_000),
+    ("grpc.keepalive_timeout_ms", 10_000),
+    ("grpc.keepalive_permit_without_calls", 1),
+    ("grpc.http2.max_pings_without_data", 0),
+]
 
 
 class Refused(RuntimeError):
     """The learner refused this worker for a reason that retrying cannot fix."""
+
+
+class StreamRefused(Refused):
+    """The learner refused a batch of this worker: retried once with a fresh session, then fatal."""
+
+
+class EnvironmentFailed(RuntimeError):
+    """The environment or a signal raised; the worker gave its registration back and stopped."""
 
 
 @dataclass
@@ -92,13 +108,22 @@ def run_worker(options: WorkerOptions, counters: Counters | None = None) -> Coun
     given) are kept current as it goes: a status server may read them meanwhile."""
     counters = Counters() if counters is None else counters
     backoff = options.backoff[0]
+    refused_before = False
     while not options.stop.is_set():
-        outcome, joined = _session(options, counters)
+        try:
+            outcome, joined = _session(options, counters)
+        except StreamRefused as refused:
+            # One bad batch may be a passing thing (a value at the edge of the bound); two in a row are not.
+            if refused_before:
+                raise
+            refused_before, outcome, joined = True, str(refused), False
+            log.error("the learner refused a batch of this worker (%s): retrying once with a fresh session; "
+                      "a second refusal in a row stops it", refused)
         if outcome == "finished":
             log.info("the learner finished the run after %d steps here", counters.env_steps)
             break
         if joined:
-            backoff = options.backoff[0]
+            backoff, refused_before = options.backoff[0], False
         if options.stop.is_set():
             break
         log.warning("learner connection lost (%s); retrying in %.1f s", outcome, backoff)
@@ -116,6 +141,7 @@ def _channel(url: str, tls_ca: str | None, token: str | None = None) -> grpc.Cha
     limits = [
         ("grpc.max_receive_message_length", MAX_MESSAGE_BYTES),
         ("grpc.max_send_message_length", MAX_MESSAGE_BYTES),
+        *KEEPALIVE,
     ]
     if tls_ca and parsed.scheme != "https":
         raise Refused(f"--tls-ca is given but {url} is not https://: write https://HOST:PORT to connect with TLS")
@@ -137,7 +163,7 @@ def _is_loopback(host: str) -> bool:
 def _fatal_or(error: grpc.RpcError, fatal: set = FATAL_ON_STREAM) -> str:
     why = f"{error.code().name}: {error.details()}"
     if error.code() in fatal:
-        raise Refused(why)
+        raise (Refused if fatal is FATAL_AT_REGISTRATION else StreamRefused)(why)
     return why
 
 
@@ -281,23 +307,30 @@ def _act(options: WorkerOptions, counters: Counters, stub, metadata, registratio
     # As the Rust worker: as asked, but one more step of every copy never takes a batch past the limit.
     limit = max(1, min(options.batch_transitions, registration.max_batch_transitions - (copies - 1)))
     columns = loop.columns(limit)
-    while not (outbox.over.is_set() or weights.ended.is_set() or options.stop.is_set()):
-        newest = weights.newest()
-        if newest.version != version and not newest.finished:
-            actor.policy.load(newest.params)
-            version = newest.version
-        before = len(columns.episodes)
-        counters.env_steps += loop.step(columns, version)
-        counters.episodes += len(columns.episodes) - before
-        counters.weights_version = version
-        if columns.length >= limit:
-            skipped = columns.skipped
-            batch = columns.take(registration.worker_id)
-            counters.skipped_nonfinite += columns.skipped - skipped
-            if not outbox.send(batch, options.stop):
-                break
-            if lockstep and not outbox.await_policy(weights, options.stop):
-                break
+    try:
+        while not (outbox.over.is_set() or weights.ended.is_set() or options.stop.is_set()):
+            newest = weights.newest()
+            if newest.version != version and not newest.finished:
+                actor.policy.load(newest.params)
+                version = newest.version
+            before = len(columns.episodes)
+            counters.env_steps += loop.step(columns, version)
+            counters.episodes += len(columns.episodes) - before
+            counters.weights_version = version
+            if columns.length >= limit:
+                skipped = columns.skipped
+                batch = columns.take(registration.worker_id)
+                counters.skipped_nonfinite += columns.skipped - skipped
+                if not outbox.send(batch, options.stop):
+                    break
+                if lockstep and not outbox.await_policy(weights, options.stop):
+                    break
+    except Exception as error:  # the environment or a user's signal function raised
+        outbox.close()
+        weights.stream.cancel()
+        envs.close()
+        _deregister(stub, metadata, registration.worker_id)
+        raise EnvironmentFailed(f"{type(error).__name__}: {error}") from error
     # The learner may close the transition stream just before the final weights message says
     # `finished`: give it a moment, so the worker stops instead of reconnecting.
     weights.ended.wait(2.0)

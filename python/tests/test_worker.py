@@ -33,6 +33,12 @@ def test_the_token_comes_from_the_file_else_the_environment(tmp_path, monkeypatc
     assert load_token(str(file)) == "from-file"
     monkeypatch.delenv("REWARDMUX_TOKEN")
     assert load_token(None) is None
+    # As the Rust clients read it: only the trailing line break goes, and an empty file is an error.
+    file.write_text("  spaced token\r\n")
+    assert load_token(str(file)) == "  spaced token"
+    file.write_text("\n")
+    with pytest.raises(ValueError, match="is empty"):
+        load_token(str(file))
 
 
 def test_a_worker_with_no_learner_says_what_to_do(caplog) -> None:

@@ -32,6 +32,7 @@
 pub mod adder;
 pub mod config;
 pub mod environment_loop;
+pub mod failpoint;
 pub mod policy;
 
 pub use adder::{Adder, EpisodeEnd, TransitionBuffer, Transitions, VariableSource};

@@ -237,8 +237,9 @@ struct LearnerFlags {
     #[arg(long, default_value_t = 30)]
     stall_seconds: u64,
     /// Seconds a registered worker is kept after it last registered or sent transitions; an open
-    /// stream alone does not keep it.
-    #[arg(long, default_value_t = 600)]
+    /// stream alone does not keep it. A killed worker's slot is free after it: at 120 s, a worker
+    /// crash-looping on one host every 2 s stays under the per-peer cap.
+    #[arg(long, default_value_t = 120)]
     worker_idle_seconds: u64,
 }
 

@@ -32,7 +32,8 @@ pub mod arithmetic;
 mod checkpoint;
 pub mod evaluation;
 pub mod experiment;
-pub mod failpoint;
+// In the actor crate, so that the lean worker (no libtorch) has the same test hook.
+pub use rewardmux_actor::failpoint;
 pub mod hypothesis;
 pub mod learner;
 pub mod matmul;

@@ -65,7 +65,7 @@ impl LearnerOptions {
             max_workers: 256,
             max_workers_per_peer: 64,
             stall_limit: Duration::from_secs(30),
-            worker_idle: Duration::from_secs(600),
+            worker_idle: Duration::from_secs(120),
         }
     }
 }

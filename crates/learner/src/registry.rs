@@ -68,7 +68,7 @@ pub struct WorkerRegistry {
 
 impl Default for WorkerRegistry {
     fn default() -> Self {
-        Self::new(256, 64, 600_000)
+        Self::new(256, 64, 120_000)
     }
 }
 

@@ -136,7 +136,11 @@ pub(crate) fn act_loop(mut acting: EnvironmentLoop, batching: Batching, link: &L
         counters.env_steps.fetch_add(steps as u64, Ordering::Relaxed);
         counters.skipped_nonfinite.store(acting.skipped_nonfinite(), Ordering::Relaxed);
         if adder.batch.len as usize >= batching.transitions {
-            let batch = adder.take();
+            let mut batch = adder.take();
+            if rewardmux_actor::failpoint::failpoint("worker-invalid-batch") {
+                // As a worker with a bug would send it: the learner refuses the whole batch.
+                batch.reward[0] = f32::NAN;
+            }
             let sent = if batching.lockstep { link.send_in_lockstep(batch) } else { link.send(batch) };
             if !sent {
                 return;

@@ -84,6 +84,8 @@ enum SessionEnd {
     /// The connection broke or the learner restarted: register again (`joined`: after acting, so the
     /// backoff starts over).
     Lost { why: String, joined: bool },
+    /// The learner refused a batch: retried once with a fresh session, fatal the second time in a row.
+    Refused(String),
 }
 
 /// Runs until the learner says the run is finished or `cancel` fires, reconnecting as needed.
@@ -95,6 +97,7 @@ pub async fn run_worker(
     let mut backoff = options.backoff.0;
     // The registration this worker holds: a reconnect proves it and keeps the slot.
     let mut identity: Option<Identity> = None;
+    let mut refused_before = false;
     while !cancel.is_cancelled() {
         let end = match connect(&options).await {
             Ok(client) => session(client, &options, &counters, &mut identity, &cancel).await,
@@ -110,10 +113,20 @@ pub async fn run_worker(
         counters.connected.store(false, Ordering::Relaxed);
         match end? {
             SessionEnd::Finished => return Ok(()),
+            // One bad batch may be a passing thing (a value at the edge of the bound); two in a row are not.
+            SessionEnd::Refused(why) if refused_before => return Err(ServiceError::Refused(why)),
+            SessionEnd::Refused(why) => {
+                refused_before = true;
+                tracing::error!(
+                    "the learner refused a batch of this worker ({why}): retrying once with a fresh session; a \
+                     second refusal in a row stops it"
+                );
+            }
             SessionEnd::Lost { why, joined } => {
                 // A session that acted was a good one: the next failure is a new one, not a repeat.
                 if joined {
                     backoff = options.backoff.0;
+                    refused_before = false;
                 }
                 tracing::warn!("learner connection lost ({why}); retrying in {backoff:?}");
                 tokio::select! {
@@ -311,8 +324,8 @@ async fn session(
         return Ok(SessionEnd::Lost { why: "stopped".into(), joined: true });
     }
     match outcome {
-        // The learner found a batch invalid: resending what this worker makes would be refused again.
-        Some(e) if e.code() == tonic::Code::InvalidArgument => Err(ServiceError::Refused(e.message().into())),
+        // The learner found a batch invalid: what this worker makes may be refused again.
+        Some(e) if e.code() == tonic::Code::InvalidArgument => Ok(SessionEnd::Refused(e.message().into())),
         Some(e) => Ok(SessionEnd::Lost { why: format!("{}: {}", e.code(), e.message()), joined: true }),
         None => Ok(SessionEnd::Lost { why: "stopped".into(), joined: true }),
     }
