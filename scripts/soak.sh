@@ -1,10 +1,14 @@
 #!/usr/bin/env bash
-# Soak: one learner, 4 Rust and 4 Python workers on loopback for MINUTES (default 30), one worker killed
-# and restarted every KILL_EVERY seconds (default 180, Rust and Python in turn), and every process's
-# resident memory, open files and threads sampled every SAMPLE seconds (default 30) from /proc.
-#   scripts/soak.sh [MINUTES] [OUT_DIR]        (after scripts/setup.sh and cargo build --release)
+# Soak: one learner, WORKERS (default 4) Rust and as many Python workers on loopback for MINUTES (default
+# 30), one worker killed (SIGKILL: no deregistration) and restarted every KILL_EVERY seconds (default
+# 180, Rust and Python in turn), and every process's resident memory, open files and threads sampled every
+# SAMPLE seconds (default 30) from /proc. Churn: KILL_EVERY=3 SAMPLE=3 scripts/soak.sh 10.
+#   scripts/soak.sh [MINUTES] [OUT_DIR]        (after scripts/setup.sh and cargo build --release; BIN=…
+#                                              for another build of rewardmux)
 # Writes OUT_DIR/samples.csv (seconds,role,pid,rss_kib,fds,threads) and prints, per role, the first and
-# last sample and the largest: flat memory is the goal. Stops everything it started when it ends.
+# last sample and the largest: flat memory is the goal. Then the learner's own books: registrations
+# held (killed workers' entries leave after --worker-idle-seconds), refused batches, and whether every
+# transition it admitted reached replay. Stops everything it started when it ends.
 set -euo pipefail
 
 root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
@@ -12,7 +16,8 @@ minutes="${1:-30}"
 out="${2:-$root/runs/soak-$(date +%s)}"
 kill_every="${KILL_EVERY:-180}"
 sample_every="${SAMPLE:-30}"
-bin="$root/target/release/rewardmux"
+bin="${BIN:-$root/target/release/rewardmux}"
+workers="${WORKERS:-4}"
 python="$root/.native/worker-venv/bin/python"
 mkdir -p "$out"
 
@@ -54,7 +59,7 @@ start_worker() { # start_worker KIND INDEX
   eval "${1}_$2=$pid"
 }
 role[$learner]=learner
-for k in 0 1 2 3; do start_worker rust "$k"; start_worker python "$k"; done
+for k in $(seq 0 $(( workers - 1 ))); do start_worker rust "$k"; start_worker python "$k"; done
 
 echo "seconds,role,pid,rss_kib,fds,threads" > "$out/samples.csv"
 sample() { # sample SECONDS
@@ -76,7 +81,7 @@ while :; do
   sample "$now"
   if [ "$now" -ge "$next_kill" ]; then
     kind=$([ $(( turn % 2 )) -eq 0 ] && echo rust || echo python)
-    index=$(( (turn / 2) % 4 ))
+    index=$(( (turn / 2) % workers ))
     victim_var="${kind}_${index}"
     victim="${!victim_var}"
     kill -9 "$victim" 2>/dev/null || true
@@ -91,6 +96,17 @@ done
 sample "$(( $(date +%s) - begin ))"
 
 "$bin" status --learner "$url" --json > "$out/status.json" || true
+"$python" - "$out/status.json" "$workers" <<'PY'
+import json, sys
+s = json.load(open(sys.argv[1]))
+live = 2 * int(sys.argv[2])
+listed = len(s["workers"])
+print(f"learner: {s['env_steps']} transitions admitted, {s['updates']} updates, {s['rejected_batches']} batches refused; "
+      f"{listed} registrations held ({sum(w['connected'] for w in s['workers'])} connected, {live} workers alive)")
+# Replay keeps the newest `capacity` transitions: everything admitted reached it when it holds that many.
+expected = min(s["env_steps"], s["replay_capacity"])
+print(f"replay holds {s['replay_len']} of the {expected} it must hold if no admitted transition was lost")
+PY
 "$python" - "$out/samples.csv" <<'PY'
 import csv, sys, collections
 rows = list(csv.DictReader(open(sys.argv[1])))

@@ -96,3 +96,41 @@ fn a_checkpoint_that_verifies_but_does_not_load_is_passed_over_on_auto_resume() 
     let own_name = Path::new(&own).file_name().unwrap().to_string_lossy().into_owned();
     assert!(log.contains(&format!("resuming from {}", run.join("checkpoints").join(&own_name).display())), "{log}");
 }
+
+#[test]
+fn a_learner_killed_at_random_points_of_checkpointing_and_resuming_loses_only_what_was_in_flight() {
+    let root = tempfile::tempdir().unwrap();
+    let dir = root.path().join("run");
+    // Pseudo-random kill points from a fixed generator: other points each round, the same ones each run.
+    let mut state: u64 = 0x2545_f491_4f6c_dd1d;
+    let mut next_delay = || {
+        state = state.wrapping_mul(6_364_136_223_846_793_005).wrapping_add(1_442_695_040_888_963_407);
+        std::time::Duration::from_millis(200 + (state >> 33) % 1500)
+    };
+    let mut resumed_from = Vec::new();
+    for round in 0..8 {
+        // A checkpoint every 20 updates: most kills land in or near one, some in a resume's cut-back.
+        let flags = ["--auto-resume", "--checkpoint-every", "20"];
+        let (learner, url, _) = learner_logged(&dir, &format!("round-{round}"), &flags);
+        let _worker =
+            support::Proc(support::lean_worker().args(["--learner", &url]).stderr(Stdio::null()).spawn().unwrap());
+        let started = runtime().block_on(async {
+            let mut client = LearnerClient::connect(url.clone()).await.unwrap();
+            client.get_status(v1::StatusRequest {}).await.unwrap().into_inner().episodes
+        });
+        resumed_from.push(started);
+        std::thread::sleep(next_delay());
+        drop(learner); // SIGKILL
+    }
+    let (_learner, url, _) = learner_logged(&dir, "last", &["--auto-resume"]);
+    let episodes = runtime().block_on(async {
+        let mut client = LearnerClient::connect(url).await.unwrap();
+        client.get_status(v1::StatusRequest {}).await.unwrap().into_inner().episodes
+    });
+    assert!(resumed_from.windows(2).all(|w| w[0] <= w[1]), "no resume went back: {resumed_from:?}");
+    assert!(episodes >= *resumed_from.last().unwrap() && episodes > 0, "{episodes} after {resumed_from:?}");
+    eprintln!("each round resumed at episode {resumed_from:?}; the last at {episodes}");
+    // Every episode the checkpoint counts is in episodes.csv once, in order; nothing after it.
+    let numbers = support::episode_numbers(&dir);
+    assert_eq!(numbers, (1..=episodes).collect::<Vec<_>>(), "resumed from {resumed_from:?}");
+}
