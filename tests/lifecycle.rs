@@ -350,3 +350,22 @@ fn health_follows_the_learner_thread_so_a_stuck_one_is_not_serving() {
         assert_eq!(s.updates, 99, "it answers, with the updates done before it got stuck");
     });
 }
+
+#[test]
+fn a_worker_without_a_learner_says_it_waits_in_plain_text_when_its_log_is_not_a_terminal() {
+    let mut worker = Proc(
+        support::lean_worker()
+            .args(["--learner", "http://127.0.0.1:9"])
+            .stderr(Stdio::piped())
+            .stdout(Stdio::null())
+            .spawn()
+            .unwrap(),
+    );
+    std::thread::sleep(Duration::from_millis(1500));
+    worker.0.kill().unwrap();
+    let mut log = String::new();
+    std::io::Read::read_to_string(&mut worker.0.stderr.take().unwrap(), &mut log).unwrap();
+    assert!(log.contains("no learner yet (no learner answers at http://127.0.0.1:9"), "{log}");
+    assert!(!log.contains("connection lost"), "it never had one: {log}");
+    assert!(!log.contains('\u{1b}'), "no terminal escape codes in a pipe: {log:?}");
+}

@@ -126,7 +126,9 @@ def run_worker(options: WorkerOptions, counters: Counters | None = None) -> Coun
             backoff, refused_before = options.backoff[0], False
         if options.stop.is_set():
             break
-        log.warning("learner connection lost (%s); retrying in %.1f s", outcome, backoff)
+        # A worker that never registered has lost nothing: it is still waiting for its learner.
+        what = "learner connection lost" if counters.sessions else "no learner yet"
+        log.warning("%s (%s); retrying in %.1f s", what, outcome, backoff)
         options.stop.wait(backoff)
         backoff = min(2 * backoff, options.backoff[1])
     return counters

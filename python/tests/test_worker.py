@@ -50,4 +50,5 @@ def test_a_worker_with_no_learner_says_what_to_do(caplog) -> None:
     threading.Timer(0.5, options.stop.set).start()
     run_worker(options)
     assert "no learner answers at http://127.0.0.1:9" in caplog.text
+    assert "no learner yet" in caplog.text and "connection lost" not in caplog.text
     assert "start one (`rewardmux learner --config FILE`)" in caplog.text

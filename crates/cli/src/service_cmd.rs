@@ -60,6 +60,14 @@ pub fn learner(config: RunConfig, args: LearnerArgs<'_>) -> Result<()> {
     let listen = args.listen;
     let run_dir = args.run_dir.clone();
     let title = format!("{} - {}", config.env.id, config.strategy.kind());
+    if config.train.eval_every > 0 {
+        tracing::warn!(
+            "train.eval_every = {} is not done by a learner (only `rewardmux train` evaluates as it goes): \
+             evaluate the finished run with `rewardmux eval {}`",
+            config.train.eval_every,
+            args.run_dir.display()
+        );
+    }
     let (finished_config, mut options) = (config.clone(), LearnerOptions::new(config, args.run_dir));
     options.resume = args.resume;
     options.token = load_token(args.token_file, TOKEN_ENV)?;

@@ -51,8 +51,12 @@ pub struct WorkerArgs {
 
 /// Logs to stderr at `warn` unless `RUST_LOG` says otherwise.
 pub fn init_logging() {
+    use std::io::IsTerminal;
+    // Colours for a person at a terminal only: escape codes in a pipe or a log file are noise.
+    let colours = std::io::stderr().is_terminal() && std::env::var_os("NO_COLOR").is_none();
     tracing_subscriber::fmt()
         .with_writer(std::io::stderr)
+        .with_ansi(colours)
         .with_env_filter(tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "warn".into()))
         .init();
 }

@@ -128,7 +128,9 @@ pub async fn run_worker(
                     backoff = options.backoff.0;
                     refused_before = false;
                 }
-                tracing::warn!("learner connection lost ({why}); retrying in {backoff:?}");
+                // A worker that never registered has lost nothing: it is still waiting for its learner.
+                let what = if identity.is_some() { "learner connection lost" } else { "no learner yet" };
+                tracing::warn!("{what} ({why}); retrying in {backoff:?}");
                 tokio::select! {
                     () = tokio::time::sleep(backoff) => {}
                     () = cancel.cancelled() => {}
