@@ -21,6 +21,7 @@ mod eval_cmd;
 mod experiment_cmd;
 mod experiment_dir;
 mod experiment_external;
+mod learner_cmd;
 mod plot_cmd;
 mod report_cmd;
 mod report_compare;
@@ -75,7 +76,7 @@ enum Command {
         overrides: config_cmd::Overrides,
     },
     /// Serve a learner: replay, training, weights push, status (gRPC).
-    Learner(LearnerFlags),
+    Learner(learner_cmd::LearnerFlags),
     /// Run a rollout worker for a learner (the lean `rewardmux-worker` binary takes the same flags).
     Worker(rewardmux_worker::WorkerArgs),
     /// Show a learner's status.
@@ -175,72 +176,6 @@ enum ConfigCommand {
         #[command(flatten)]
         overrides: config_cmd::Overrides,
     },
-}
-
-/// The flags of `rewardmux learner`.
-#[derive(clap::Args)]
-struct LearnerFlags {
-    /// Run config (TOML).
-    #[arg(long)]
-    config: PathBuf,
-    #[command(flatten)]
-    overrides: config_cmd::Overrides,
-    /// Address to listen on (port 0 picks a free port; the first stdout line names it).
-    #[arg(long, default_value_t = SocketAddr::from(([127, 0, 0, 1], learner::DEFAULT_PORT)))]
-    listen: SocketAddr,
-    /// Run folder for metrics and checkpoints (a fresh run), as for run, train and experiment
-    /// (`--run-dir`, its earlier name, still works).
-    #[arg(long = "out", alias = "run-dir", default_value = "runs/learner", conflicts_with = "resume")]
-    run_dir: PathBuf,
-    /// Continue the run in this folder from its latest checkpoint.
-    #[arg(long)]
-    resume: Option<PathBuf>,
-    /// With --out: continue from its latest checkpoint when it has one, else start there (for
-    /// supervisors such as Kubernetes that restart the same command).
-    #[arg(long, conflicts_with = "resume")]
-    auto_resume: bool,
-    /// Serve Prometheus metrics over HTTP at /metrics on this address (off unless given).
-    #[arg(long)]
-    metrics_listen: Option<SocketAddr>,
-    /// File holding the bearer token clients must send (else $REWARDMUX_TOKEN, else none).
-    #[arg(long)]
-    token_file: Option<PathBuf>,
-    /// Updates between periodic checkpoints (0: only on shutdown and request).
-    #[arg(long, default_value_t = 5000)]
-    checkpoint_every: u64,
-    /// Checkpoints kept on disk, newest first (0: all).
-    #[arg(long, default_value_t = 3)]
-    keep_checkpoints: usize,
-    /// Serve TLS with this PEM certificate chain (needs --tls-key).
-    #[arg(long, requires = "tls_key")]
-    tls_cert: Option<PathBuf>,
-    /// The PEM private key of --tls-cert.
-    #[arg(long, requires = "tls_cert")]
-    tls_key: Option<PathBuf>,
-    /// File holding an operator token: when given, Shutdown and Checkpoint need it, and the worker
-    /// token (--token-file) no longer suffices for them (else $REWARDMUX_ADMIN_TOKEN, else none).
-    #[arg(long)]
-    admin_token_file: Option<PathBuf>,
-    /// Serve a non-loopback --listen without an operator token, though any worker may then call
-    /// Shutdown and Checkpoint (refused otherwise).
-    #[arg(long)]
-    any_worker_may_stop_the_run: bool,
-    /// Most registered workers held at once; past it a registration is refused.
-    #[arg(long, default_value_t = 256)]
-    max_workers: usize,
-    /// Most registered workers held at once that registered from one address (a proxy or ingress in
-    /// front of the learner makes every worker one address: raise it to --max-workers there).
-    #[arg(long, default_value_t = 64)]
-    max_workers_per_peer: usize,
-    /// Seconds the learner thread may show no sign of life before health turns NOT_SERVING (probes
-    /// then restart a stuck learner).
-    #[arg(long, default_value_t = 30)]
-    stall_seconds: u64,
-    /// Seconds a registered worker is kept after it last registered or sent transitions; an open
-    /// stream alone does not keep it. A killed worker's slot is free after it: at 120 s, a worker
-    /// crash-looping on one host every 2 s stays under the per-peer cap.
-    #[arg(long, default_value_t = 120)]
-    worker_idle_seconds: u64,
 }
 
 /// How a command reaches a learner.
@@ -364,36 +299,6 @@ fn end_if_broken_pipe(e: &std::io::Error) {
     }
 }
 
-/// `rewardmux learner`: reads the config, resolves `--resume`/`--auto-resume`, serves.
-fn learner(flags: LearnerFlags) -> anyhow::Result<()> {
-    let config = config_cmd::load(Some(&flags.config), &flags.overrides)?;
-    let (run_dir, resume) = match flags.resume {
-        Some(dir) => (dir, true),
-        None => {
-            let checkpoints = flags.run_dir.join(rewardmux_learn::run_dir::CHECKPOINTS_DIR);
-            let checkpointed = rewardmux_learn::run_dir::has_checkpoint(&checkpoints);
-            (flags.run_dir, flags.auto_resume && checkpointed)
-        }
-    };
-    let args = service_cmd::LearnerArgs {
-        listen: flags.listen,
-        run_dir,
-        resume,
-        token_file: flags.token_file.as_deref(),
-        checkpoint_every: flags.checkpoint_every,
-        keep_checkpoints: flags.keep_checkpoints,
-        tls: flags.tls_cert.zip(flags.tls_key),
-        metrics_listen: flags.metrics_listen,
-        admin_token_file: flags.admin_token_file.as_deref(),
-        any_worker_may_stop_the_run: flags.any_worker_may_stop_the_run,
-        max_workers: flags.max_workers,
-        max_workers_per_peer: flags.max_workers_per_peer,
-        stall_limit: std::time::Duration::from_secs(flags.stall_seconds),
-        worker_idle: std::time::Duration::from_secs(flags.worker_idle_seconds),
-    };
-    service_cmd::learner(config, args)
-}
-
 fn main() -> ExitCode {
     // Before anything else runs: libtorch reads these switches once, at its first use.
     if let Err(e) = rewardmux_learn::arithmetic::fix_before_libtorch() {
@@ -423,7 +328,7 @@ fn main() -> ExitCode {
         Command::Config { command: ConfigCommand::Check { file, overrides } } => {
             config_cmd::check(file.as_deref(), &overrides)
         }
-        Command::Learner(flags) => learner(flags),
+        Command::Learner(flags) => learner_cmd::learner(flags),
         Command::Worker(args) => rewardmux_worker::run(args),
         Command::Status { target, watch, json } => status_cmd::status(&target.target(), watch, json),
         Command::Checkpoint(target) => service_cmd::checkpoint(&target.target()),
