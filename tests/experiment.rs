@@ -287,3 +287,21 @@ fn every_index_run_as_its_own_process_gives_the_grid_a_normal_run_gives() {
     };
     assert_eq!(tables(&by_index), tables(&whole));
 }
+
+#[test]
+fn eval_and_report_on_the_wrong_folder_say_which_folder_they_want() {
+    let dir = tempfile::tempdir().unwrap();
+    let text = |args: &[&str]| {
+        let out = support::rewardmux(args);
+        assert!(!out.status.success(), "{args:?}");
+        String::from_utf8_lossy(&out.stderr).into_owned()
+    };
+    let empty = dir.path().to_str().unwrap();
+    assert!(text(&["eval", empty]).contains("is not a run folder (it has no config.toml): give the folder"));
+    assert!(text(&["report", empty]).contains("is not an experiment folder (it has no experiment.toml)"));
+    std::fs::write(dir.path().join("config.toml"), "").unwrap();
+    assert!(text(&["report", empty]).contains("it is a single run"));
+    std::fs::write(dir.path().join("experiment.toml"), "").unwrap();
+    std::fs::remove_file(dir.path().join("config.toml")).unwrap();
+    assert!(text(&["eval", empty]).contains("it is an experiment: evaluate one of its runs"));
+}

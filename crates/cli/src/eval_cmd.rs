@@ -14,6 +14,14 @@ pub fn eval(dir: &Path, episodes: u64) -> Result<()> {
     if episodes == 0 {
         bail!("--episodes must be at least 1");
     }
+    if !dir.join(CONFIG_FILE).exists() {
+        let hint = if dir.join("experiment.toml").exists() {
+            format!("it is an experiment: evaluate one of its runs, e.g. {}", dir.join("runs/NAME").display())
+        } else {
+            "give the folder `rewardmux run`, `train` or `learner` wrote (--out)".to_owned()
+        };
+        bail!("{} is not a run folder (it has no {CONFIG_FILE}): {hint}", dir.display());
+    }
     let config = crate::train_cmd::load_config(&dir.join(CONFIG_FILE))?;
     if config.env.external.is_some() {
         bail!("{} is an external environment: rewardmux cannot step it (its Python worker does)", config.env.id);

@@ -24,6 +24,14 @@ use crate::report_results::{Cells, StrategyResult, load_results, spread_text};
 
 /// Writes `report.md`, `learning-curves.png` and the selector maps into `dir`; returns the report's path.
 pub fn report(dir: &Path) -> Result<PathBuf> {
+    if !dir.join("experiment.toml").exists() {
+        let hint = if dir.join(rewardmux_learn::run_dir::CONFIG_FILE).exists() {
+            "it is a single run: its summary.json and learning-curve.png are its report"
+        } else {
+            "give the folder `rewardmux experiment` wrote (--out)"
+        };
+        anyhow::bail!("{} is not an experiment folder (it has no experiment.toml): {hint}", dir.display());
+    }
     let (_, experiment) = load_experiment(&dir.join("experiment.toml"))?;
     let cells = load_results(dir, &experiment)?;
     let invocations = read_invocations(dir)?;
