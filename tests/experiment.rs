@@ -305,3 +305,13 @@ fn eval_and_report_on_the_wrong_folder_say_which_folder_they_want() {
     std::fs::remove_file(dir.path().join("config.toml")).unwrap();
     assert!(text(&["eval", empty]).contains("it is an experiment: evaluate one of its runs"));
 }
+
+#[test]
+fn config_check_on_an_experiment_file_says_how_to_check_one() {
+    let file = configs().join("../experiments/acrobot.toml");
+    let out = support::rewardmux(&["config", "check", file.to_str().unwrap()]);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success() && stderr.contains("is an experiment file, not a run config"), "{stderr}");
+    let plan = support::rewardmux(&["experiment", "--config", file.to_str().unwrap(), "--plan"]);
+    assert!(plan.status.success() && String::from_utf8_lossy(&plan.stdout).starts_with("0 "), "the advice works");
+}

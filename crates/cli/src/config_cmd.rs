@@ -92,9 +92,25 @@ fn set(table: &mut toml::Table, assignment: &str) -> Result<()> {
 
 /// `rewardmux config check [FILE]`: the config as a run would use it, every default written out.
 pub fn check(path: Option<&Path>, overrides: &Overrides) -> Result<()> {
+    if let Some(path) = path
+        && looks_like_an_experiment(path)
+    {
+        anyhow::bail!(
+            "{} is an experiment file, not a run config: `rewardmux experiment --config {} --plan` checks it \
+             and lists its runs",
+            path.display(),
+            path.display()
+        );
+    }
     let config = load(path, overrides)?;
     print!("{}", toml::to_string(&config)?);
     Ok(())
+}
+
+/// Whether `path` parses as TOML with an experiment's own keys (`[[cells]]`, `seeds`).
+fn looks_like_an_experiment(path: &Path) -> bool {
+    let table = std::fs::read_to_string(path).ok().and_then(|text| text.parse::<toml::Table>().ok());
+    table.is_some_and(|t| t.contains_key("cells") || t.contains_key("seeds"))
 }
 
 /// The smallest CartPole run: what `config defaults` fills in around it.
