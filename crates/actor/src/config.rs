@@ -10,10 +10,12 @@ use serde::{Deserialize, Serialize};
 use rewardmux_envs::{Env, EnvConfig, EnvError, SignalSet, SignalsConfig, VecEnv};
 
 mod agent;
+mod budget;
 pub mod located;
 mod strategy;
 
 pub use agent::{AgentConfig, DdpgConfig, DqnConfig, DqnTarget, NetworkInit, TdLoss};
+pub use budget::Budget;
 pub use strategy::StrategyTable;
 
 /// One training run: what to train on, how, and for how long.
@@ -69,38 +71,6 @@ pub enum TerminalPotential {
 pub struct PotentialConfig {
     /// φ(s′) at a terminal s′.
     pub terminal: TerminalPotential,
-}
-
-/// What stops a run.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum Budget {
-    /// This many finished episodes.
-    Episodes(u64),
-    /// This many environment steps.
-    Steps(u64),
-}
-
-impl Budget {
-    /// Its size, in its own unit (episodes or environment steps).
-    pub fn total(self) -> u64 {
-        match self {
-            Budget::Episodes(n) | Budget::Steps(n) => n,
-        }
-    }
-
-    /// How much of it `episodes` finished episodes and `env_steps` steps have used, in its unit.
-    pub fn used(self, episodes: u64, env_steps: u64) -> u64 {
-        match self {
-            Budget::Episodes(_) => episodes,
-            Budget::Steps(_) => env_steps,
-        }
-    }
-
-    /// Whether that is all of it.
-    pub fn spent(self, episodes: u64, env_steps: u64) -> bool {
-        self.used(episodes, env_steps) >= self.total()
-    }
 }
 
 /// Budget, seed and schedule of a run.
