@@ -369,3 +369,13 @@ fn a_worker_without_a_learner_says_it_waits_in_plain_text_when_its_log_is_not_a_
     assert!(!log.contains("connection lost"), "it never had one: {log}");
     assert!(!log.contains('\u{1b}'), "no terminal escape codes in a pipe: {log:?}");
 }
+
+#[test]
+fn status_before_fifty_episodes_says_what_it_waits_for_not_nan() {
+    let dir = tempfile::tempdir().unwrap();
+    let (_learner, url) = learner(dir.path(), "{ steps = 100000000 }", &[]);
+    let out = bin().args(["status", "--learner", &url]).output().unwrap();
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(out.status.success() && text.contains("episodes 0 | moving avg after 50 episodes |"), "{text}");
+    assert!(!text.contains("NaN") && !text.contains("episode -1"), "{text}");
+}

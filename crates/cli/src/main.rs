@@ -181,7 +181,7 @@ enum ConfigCommand {
 /// How a command reaches a learner.
 #[derive(Args)]
 struct TargetArgs {
-    /// The learner's URL.
+    /// The learner's URL: http://HOST:PORT, https://HOST:PORT with --tls-ca (HOST:PORT alone is http://).
     #[arg(long, default_value = learner::DEFAULT_URL)]
     learner: String,
     /// File holding the bearer token (else $REWARDMUX_TOKEN).

@@ -19,13 +19,11 @@ fn print_status(out: &mut impl Write, s: &v1::LearnerStatus, signals: &[String],
     }
     writeln!(
         out,
-        "env steps {} | updates {} | episodes {} | moving avg {:.1} (best {:.1}, peak at episode {}) | replay {}/{}",
+        "env steps {} | updates {} | episodes {} | {} | replay {}/{}",
         s.env_steps,
         s.updates,
         s.episodes,
-        s.recent_mean_return,
-        s.best_mean_return,
-        s.convergence_episode,
+        moving_average_text(s),
         s.replay_len,
         s.replay_capacity
     )?;
@@ -56,6 +54,18 @@ fn print_status(out: &mut impl Write, s: &v1::LearnerStatus, signals: &[String],
         )?;
     }
     Ok(())
+}
+
+/// The 50-episode moving average and its peak, or what it waits for (the wire says NaN and −1 then).
+fn moving_average_text(s: &v1::LearnerStatus) -> String {
+    if s.recent_mean_return.is_nan() {
+        let window = rewardmux_learn::metrics::CONVERGENCE_WINDOW;
+        return format!("moving avg after {window} episodes");
+    }
+    format!(
+        "moving avg {:.1} (best {:.1}, peak at episode {})",
+        s.recent_mean_return, s.best_mean_return, s.convergence_episode
+    )
 }
 
 /// `pole_angle 62.5 %, cart_position 37.5 %` (signal `k` where the names are unknown); `–` when the

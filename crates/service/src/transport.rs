@@ -64,6 +64,7 @@ pub type Client = LearnerClient<InterceptedService<Channel, AttachToken>>;
 /// A learner client over one connection to `url`: the learner's flow-control windows and message
 /// limit, TLS verified against `tls_ca` when given, and the bearer token on every request.
 pub async fn learner_client(url: &str, token: Option<&str>, tls_ca: Option<&Path>) -> Result<Client, ServiceError> {
+    let url = &learner_url(url);
     let mut endpoint = tonic::transport::Endpoint::from_shared(url.to_owned())?
         .connect_timeout(Duration::from_secs(5))
         .tcp_nodelay(true)
@@ -96,6 +97,13 @@ pub async fn learner_client(url: &str, token: Option<&str>, tls_ca: Option<&Path
     Ok(LearnerClient::with_interceptor(channel, AttachToken::new(token)?)
         .max_decoding_message_size(MAX_MESSAGE_BYTES)
         .max_encoding_message_size(MAX_MESSAGE_BYTES))
+}
+
+/// `given` as a URL: `HOST:PORT` means `http://HOST:PORT`, as the Python worker and `--listen` read an
+/// address (before, the Rust clients refused it with "invalid URL, scheme is missing", and the worker
+/// hid that behind "transport error" while it retried for ever).
+pub fn learner_url(given: &str) -> String {
+    if given.contains("://") { given.to_owned() } else { format!("http://{given}") }
 }
 
 /// Whether `url`'s host is a loopback address (`localhost`, 127.0.0.0/8, `[::1]`).
@@ -159,4 +167,18 @@ pub fn reflection_services(
         )
     };
     Ok((builder().build_v1()?, builder().build_v1alpha()?))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn an_address_without_a_scheme_is_an_http_url() {
+        assert_eq!(learner_url("127.0.0.1:50051"), "http://127.0.0.1:50051");
+        assert_eq!(learner_url("learner-0.learner:50051"), "http://learner-0.learner:50051");
+        for url in ["http://h:1", "https://h:1"] {
+            assert_eq!(learner_url(url), url);
+        }
+    }
 }

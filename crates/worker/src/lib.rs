@@ -26,7 +26,7 @@ pub const TOKEN_ENV: &str = "REWARDMUX_TOKEN";
 /// The flags of a worker process.
 #[derive(Debug, Clone, clap::Args)]
 pub struct WorkerArgs {
-    /// The learner's URL.
+    /// The learner's URL: http://HOST:PORT, https://HOST:PORT with --tls-ca (HOST:PORT alone is http://).
     #[arg(long, default_value = DEFAULT_URL)]
     pub learner: String,
     /// Environment copies stepped together (default: the run config's `train.num_envs`).
