@@ -386,6 +386,12 @@ fn a_learner_thread_panic_turns_health_not_serving_checkpoints_and_exits_non_zer
     drop(worker);
     let latest = std::fs::read_to_string(dir.path().join("checkpoints/latest")).unwrap();
     assert_eq!(latest.trim(), "0000000299");
+    // It says it was written after a failure, and which (a resume logs it).
+    let service = std::fs::read_to_string(dir.path().join("checkpoints/0000000299/service.json")).unwrap();
+    assert!(
+        service.contains(r#""written_after_failure":"the learner thread panicked (failpoint learner-update)"#),
+        "{service}"
+    );
     let (_learner, url) = support::learner_at(dir.path(), "127.0.0.1:0", true, &[]);
     let s = runtime().block_on(wait_for(&url, Duration::from_secs(90), "resumed", |s| s.updates >= 299));
     assert!(s.env_steps > 0);

@@ -95,6 +95,9 @@ fn restore_or_start(
     if let Some(note) = note {
         tracing::warn!("{note}");
     }
+    if let Some(why) = &file.written_after_failure {
+        tracing::warn!("resuming from the checkpoint a failed learner thread wrote ({why}): its last complete update");
+    }
     limiter.restore(file.limiter);
     RunWriter::truncate(&options.run_dir, file.progress.episodes, learner.agent().updates())
         .map_err(rewardmux_learn::LearnError::from)?;

@@ -32,6 +32,11 @@ pub struct ServiceFile {
     pub limiter: RateLimiterState,
     /// Updates done (also in the agent's tensors; here for readers without libtorch).
     pub updates: u64,
+    /// Why the learner thread had failed when it wrote this checkpoint, if it had: a resume says so.
+    /// (Not a folder name of its own: names sort by age, and a suffix would sort a failure checkpoint
+    /// after a later one of the same update count.)
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub written_after_failure: Option<String>,
 }
 
 /// The schedule the thread keeps, read from the config and options once by the builder.
@@ -102,7 +107,7 @@ impl LearnerThread {
             self.shared.failure.notify_one();
         }
         // Budget reached, shutdown or failure: a final checkpoint, then tell the workers and stop.
-        if let Err(e) = self.checkpoint() {
+        if let Err(e) = self.checkpoint_noting(failure.clone()) {
             tracing::error!("final checkpoint failed: {e}");
         }
         if failure.is_some() {
@@ -258,6 +263,11 @@ impl LearnerThread {
     /// Writes a checkpoint of the learner, the progress, the counters and the rate limiter, with the run
     /// folder's rows flushed first so that they hold at least what it holds.
     fn checkpoint(&mut self) -> Result<(PathBuf, u64), LearnError> {
+        self.checkpoint_noting(None)
+    }
+
+    /// [`Self::checkpoint`], noting in `service.json` the failure it was written after, if any.
+    fn checkpoint_noting(&mut self, failure: Option<String>) -> Result<(PathBuf, u64), LearnError> {
         let updates = self.learner.agent().updates();
         let file = {
             let state = self.shared.lock();
@@ -266,6 +276,7 @@ impl LearnerThread {
                 counters: state.counters.clone(),
                 limiter: self.shared.limiter.state(),
                 updates,
+                written_after_failure: failure,
             }
         };
         self.writer.flush()?;
