@@ -22,8 +22,6 @@ pub struct WorkerEntry {
     pub name: String,
     /// Environment copies it steps.
     pub num_envs: u32,
-    /// Whether a transition stream of it is open now.
-    pub connected: bool,
     /// When it last registered or sent transitions: its idle time counts from here.
     pub last_seen_unix_ms: u64,
     /// Transitions admitted from it.
@@ -43,11 +41,15 @@ pub struct WorkerEntry {
 }
 
 impl WorkerEntry {
+    /// Whether a transition stream of it is open now.
+    pub fn connected(&self) -> bool {
+        self.stream.is_some()
+    }
+
     fn end_stream(&mut self) {
         if let Some((_, token)) = self.stream.take() {
             token.cancel();
         }
-        self.connected = false;
     }
 }
 
@@ -214,7 +216,6 @@ impl WorkerRegistry {
         self.streams_opened += 1;
         let token = CancellationToken::new();
         w.stream = Some((self.streams_opened, token.clone()));
-        w.connected = true;
         self.changes += 1;
         Some((self.streams_opened, token))
     }
@@ -225,7 +226,6 @@ impl WorkerRegistry {
             && w.stream.as_ref().is_some_and(|(n, _)| *n == number)
         {
             w.stream = None;
-            w.connected = false;
             self.changes += 1;
         }
     }
@@ -261,8 +261,8 @@ mod tests {
         let entries: Vec<(u32, WorkerEntry)> = registry.iter().map(|(&id, w)| (id, w.clone())).collect();
         assert_eq!(entries.len(), 2, "an unknown id changes nothing");
         let (a, b) = (&entries[0].1, &entries[1].1);
-        assert_eq!((a.connected, a.last_seen_unix_ms, a.env_steps, a.policy_lag), (true, 30, 356, 0));
-        assert_eq!((b.connected, b.env_steps), (false, 0), "connected only while a stream is open");
+        assert_eq!((a.connected(), a.last_seen_unix_ms, a.env_steps, a.policy_lag), (true, 30, 356, 0));
+        assert_eq!((b.connected(), b.env_steps), (false, 0), "connected only while a stream is open");
         registry.saw_batch(2, 1, 2, 7, 50);
         assert_eq!(registry.iter().nth(1).unwrap().1.policy_lag, 5);
         registry.saw_batch(2, 0, 7, 7, 90);
@@ -322,10 +322,10 @@ mod tests {
         let (second, new) = registry.stream_opened(1).unwrap();
         assert!(old.is_cancelled() && !new.is_cancelled());
         registry.stream_closed(1, first);
-        assert!(registry.iter().next().unwrap().1.connected);
+        assert!(registry.iter().next().unwrap().1.connected());
         assert_eq!(registry.register_again(1, Some("s"), "a2".into(), 3, LOCAL, 700), Some(2));
         let entry = registry.iter().next().unwrap().1.clone();
-        assert!(new.is_cancelled() && !entry.connected, "its old stream ends");
+        assert!(new.is_cancelled() && !entry.connected(), "its old stream ends");
         assert_eq!((entry.name.as_str(), entry.num_envs, entry.env_steps, entry.last_seen_unix_ms), ("a2", 3, 40, 700));
         assert_eq!(registry.episodes_mut(1).unwrap(), &[OpenEpisode::default(); 3], "it starts its copies over");
         registry.stream_closed(1, second);

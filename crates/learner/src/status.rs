@@ -40,7 +40,7 @@ pub fn worker_infos(registry: &WorkerRegistry) -> Vec<v1::WorkerInfo> {
         .map(|(&id, w)| v1::WorkerInfo {
             worker_id: id,
             name: w.name.clone(),
-            connected: w.connected,
+            connected: w.connected(),
             last_seen_unix_ms: w.last_seen_unix_ms,
             env_steps: w.env_steps,
             policy_lag: w.policy_lag,
