@@ -155,8 +155,7 @@ struct Identity {
 
 /// A session's start: registered, environments built from the learner's config, first weights in.
 struct Joined {
-    worker_id: u32,
-    secret: String,
+    identity: Identity,
     batch: usize,
     /// `train.lockstep`: one batch at a time, each acted with the policy trained on the one before.
     lockstep: bool,
@@ -216,7 +215,8 @@ async fn join(
     if registration.session > 1 {
         tracing::info!("registered again as worker {} (session {})", registration.worker_id, registration.session);
     }
-    *identity = Some(Identity { worker_id: registration.worker_id, secret: registration.worker_secret.clone() });
+    let held = Identity { worker_id: registration.worker_id, secret: registration.worker_secret.clone() };
+    *identity = Some(held.clone());
     let copies = options.num_envs.unwrap_or(config.train.num_envs);
     let envs = config.make_envs(copies, registration.seed)?;
     let action_dim = envs.first().action_space().flat_dim();
@@ -224,8 +224,7 @@ async fn join(
     counters.worker_id.store(u64::from(registration.worker_id), Ordering::Relaxed);
     counters.connected.store(true, Ordering::Relaxed);
 
-    let secret = registration.worker_secret.clone();
-    let request = with_worker_secret(v1::WatchWeightsRequest { worker_id: registration.worker_id }, &secret);
+    let request = with_worker_secret(v1::WatchWeightsRequest { worker_id: held.worker_id }, &held.secret);
     let mut weights = match client.watch_weights(request).await {
         Ok(s) => s.into_inner(),
         Err(e) => return Ok(Join::Over(lost(&e))),
@@ -253,8 +252,7 @@ async fn join(
     let asked = if config.train.lockstep { copies } else { options.batch_transitions.unwrap_or(BATCH_STEPS * copies) };
     let batch = batch_size(asked, registration.max_batch_transitions as usize, copies)?;
     Ok(Join::Ready(Box::new(Joined {
-        worker_id: registration.worker_id,
-        secret,
+        identity: held,
         batch,
         lockstep: config.train.lockstep,
         acting: EnvironmentLoop::new(envs, actor, first.version, rng)
@@ -275,7 +273,7 @@ async fn session(
     identity: &mut Option<Identity>,
     cancel: &CancellationToken,
 ) -> Result<SessionEnd, ServiceError> {
-    let Joined { worker_id, secret, batch, lockstep, acting, latest, weights } =
+    let Joined { identity: held, batch, lockstep, acting, latest, weights } =
         match join(&mut client, options, counters, identity).await? {
             Join::Ready(joined) => *joined,
             Join::Over(end) => return Ok(end),
@@ -296,11 +294,10 @@ async fn session(
         let (latest, session_over, counters) = (latest.clone(), session_over.clone(), counters.clone());
         tokio::task::spawn_blocking(move || {
             let link = Link { latest: &latest, batches: &batch_tx, credits: &credit_rx, session_over: &session_over };
-            act_loop(acting, Batching { worker_id, transitions: batch, lockstep }, &link, &counters)
+            act_loop(acting, Batching { worker_id: held.worker_id, transitions: batch, lockstep }, &link, &counters)
         })
     };
-    let identity = Identity { worker_id, secret: secret.clone() };
-    let outcome = stream_batches(&mut client, &identity, batch_rx, &credit_tx, counters, &session_over).await;
+    let outcome = stream_batches(&mut client, &held, batch_rx, &credit_tx, counters, &session_over).await;
     // When the learner ends the run, the transition stream may close before the final weights message
     // (`finished`) is read: give the weights stream a moment to deliver it, so the worker stops instead
     // of reconnecting.
@@ -322,7 +319,7 @@ async fn session(
         return Ok(SessionEnd::Finished);
     }
     if cancel.is_cancelled() {
-        deregister(&mut client, worker_id, &secret).await;
+        deregister(&mut client, &held).await;
         return Ok(SessionEnd::Lost { why: "stopped".into(), joined: true });
     }
     match outcome {
@@ -335,8 +332,9 @@ async fn session(
 
 /// A worker that stops gives its slot back, so the learner need not wait out the idle time; a learner
 /// that does not answer within a second keeps the slot until then.
-async fn deregister(client: &mut Client, worker_id: u32, secret: &str) {
-    let request = with_worker_secret(v1::DeregisterRequest { worker_id }, secret);
+async fn deregister(client: &mut Client, held: &Identity) {
+    let worker_id = held.worker_id;
+    let request = with_worker_secret(v1::DeregisterRequest { worker_id }, &held.secret);
     match tokio::time::timeout(Duration::from_secs(1), client.deregister(request)).await {
         Ok(Ok(_)) => tracing::info!("deregistered worker {worker_id}"),
         Ok(Err(e)) => tracing::warn!("deregistering worker {worker_id}: {}", e.message()),
