@@ -34,7 +34,17 @@ impl RequireToken {
 
 /// The bearer token `request` carries, if any.
 pub fn bearer_token<T>(request: &Request<T>) -> Option<&str> {
-    request.metadata().get("authorization").and_then(|v| v.to_str().ok()).and_then(|v| v.strip_prefix("Bearer "))
+    request.metadata().get("authorization").and_then(|v| v.to_str().ok()).and_then(bearer_of)
+}
+
+/// The token of an `authorization` value `Bearer <token>` (gRPC metadata or an HTTP header alike).
+pub fn bearer_of(authorization: &str) -> Option<&str> {
+    authorization.strip_prefix("Bearer ")
+}
+
+/// Whether `presented` is one of `tokens`, each compared in constant time.
+pub fn one_of<T: AsRef<str>>(presented: &str, tokens: &[T]) -> bool {
+    tokens.iter().any(|t| secrets_equal(presented, t.as_ref()))
 }
 
 impl tonic::service::Interceptor for RequireToken {
@@ -43,7 +53,7 @@ impl tonic::service::Interceptor for RequireToken {
             return Ok(request);
         }
         match bearer_token(&request) {
-            Some(token) if self.tokens.iter().any(|t| secrets_equal(token, t)) => Ok(request),
+            Some(token) if one_of(token, &self.tokens) => Ok(request),
             Some(_) => Err(Status::unauthenticated("wrong bearer token")),
             None => Err(Status::unauthenticated("missing bearer token (authorization: Bearer …)")),
         }

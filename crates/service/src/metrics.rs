@@ -73,13 +73,10 @@ pub fn check_exposure(listen: SocketAddr, has_token: bool) -> Result<(), Service
     )))
 }
 
-/// Whether `headers` carry `authorization: Bearer <one of tokens>` (compared in constant time).
+/// Whether `headers` carry `authorization: Bearer <one of tokens>`, read as the gRPC servers read it.
 fn carries_one_of(headers: &axum::http::HeaderMap, tokens: &[String]) -> bool {
-    let presented = headers
-        .get(axum::http::header::AUTHORIZATION)
-        .and_then(|v| v.to_str().ok())
-        .and_then(|v| v.strip_prefix("Bearer "));
-    presented.is_some_and(|p| tokens.iter().any(|t| crate::auth::secrets_equal(p, t)))
+    let authorization = headers.get(axum::http::header::AUTHORIZATION).and_then(|v| v.to_str().ok());
+    authorization.and_then(crate::auth::bearer_of).is_some_and(|p| crate::auth::one_of(p, tokens))
 }
 
 /// Writes metric families into a scrape, with Prometheus naming: counters get `_total`, a unit its
