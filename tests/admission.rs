@@ -7,7 +7,7 @@ mod support;
 use std::io::Read;
 use std::time::{Duration, Instant};
 
-use support::{Proc, batch, learner, runtime};
+use support::{Proc, batch, learner, register, runtime};
 
 use rewardmux_proto::v1;
 use rewardmux_proto::v1::learner_client::LearnerClient;
@@ -26,8 +26,7 @@ fn a_stream_proves_its_worker_before_any_batch_is_read() {
     let (_learner, url) = learner(dir.path(), &[]);
     runtime().block_on(async {
         let mut client = LearnerClient::connect(url.clone()).await.unwrap();
-        let register = v1::RegisterRequest { name: "a".into(), num_envs: 1, ..Default::default() };
-        let a = client.register(register).await.unwrap().into_inner();
+        let a = register(&mut client, "a").await.unwrap();
         // Streams that send nothing: the refusal comes from the metadata alone.
         let silent = || tokio_stream::pending::<v1::TransitionBatch>();
         let forged = client.stream_transitions(as_worker(silent(), a.worker_id, "00ff")).await.unwrap_err();
@@ -56,8 +55,7 @@ fn a_batch_larger_than_the_run_allows_is_refused_before_it_is_decoded() {
     let (learner, url) = learner(dir.path(), &[]);
     runtime().block_on(async {
         let mut client = LearnerClient::connect(url.clone()).await.unwrap();
-        let register = v1::RegisterRequest { name: "a".into(), num_envs: 1, ..Default::default() };
-        let a = client.register(register).await.unwrap().into_inner();
+        let a = register(&mut client, "a").await.unwrap();
         let before = resident_kib(&learner);
         // ~13 MiB of empty episode summaries (2 wire bytes each, ~16× that decoded), on four streams.
         let mut huge = batch(a.worker_id, 4);

@@ -6,7 +6,7 @@ mod support;
 
 use std::time::Duration;
 
-use support::{Proc, batch, learner, runtime, wait_for};
+use support::{Proc, batch, learner, register, runtime, wait_for};
 
 use rewardmux_proto::v1;
 use rewardmux_proto::v1::learner_client::LearnerClient;
@@ -15,11 +15,6 @@ use tokio::sync::mpsc;
 use tokio_stream::wrappers::ReceiverStream;
 use tonic::Code;
 use tonic::transport::Channel;
-
-async fn register(client: &mut LearnerClient<Channel>, name: &str) -> Result<v1::RegisterResponse, tonic::Status> {
-    let request = v1::RegisterRequest { name: name.into(), num_envs: 1, ..Default::default() };
-    client.register(request).await.map(tonic::Response::into_inner)
-}
 
 /// A transition stream of `worker` left open after its first batch of `n` transitions was acked: the
 /// sender keeps it open, the acks say how it ends.

@@ -15,8 +15,7 @@ use tonic::Code;
 use tonic::transport::Channel;
 
 async fn register(client: &mut LearnerClient<Channel>, name: &str) -> v1::RegisterResponse {
-    let request = v1::RegisterRequest { name: name.into(), num_envs: 1, ..Default::default() };
-    client.register(request).await.unwrap().into_inner()
+    support::register(client, name).await.unwrap()
 }
 
 /// Streams `batches` as the holder of `secret`; the first refusal, or the acks' count.

@@ -187,6 +187,15 @@ pub fn learner_at(dir: &Path, listen: &str, resume: bool, extra: &[&str]) -> (Pr
     (child, format!("http://{}", addr[0]))
 }
 
+/// Registers a one-copy worker named `name`, as a worker process would, with no environment shape.
+pub async fn register(
+    client: &mut LearnerClient<tonic::transport::Channel>,
+    name: &str,
+) -> Result<v1::RegisterResponse, tonic::Status> {
+    let request = v1::RegisterRequest { name: name.into(), num_envs: 1, ..Default::default() };
+    client.register(request).await.map(tonic::Response::into_inner)
+}
+
 /// A well-formed batch of `n` CartPole transitions (no episode ends) of worker `worker_id`.
 pub fn batch(worker_id: u32, n: usize) -> v1::TransitionBatch {
     v1::TransitionBatch {
