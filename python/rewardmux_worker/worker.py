@@ -162,10 +162,11 @@ def _is_loopback(host: str) -> bool:
         return False
 
 
-def _fatal_or(error: grpc.RpcError, fatal: set = FATAL_ON_STREAM) -> str:
+def _fatal_or(error: grpc.RpcError, fatal: set = FATAL_ON_STREAM, refusal: type[Refused] = StreamRefused) -> str:
+    """Why ``error`` ended the call; raises ``refusal`` instead when its code is one of ``fatal``."""
     why = f"{error.code().name}: {error.details()}"
     if error.code() in fatal:
-        raise (Refused if fatal is FATAL_AT_REGISTRATION else StreamRefused)(why)
+        raise refusal(why)
     return why
 
 
@@ -184,7 +185,7 @@ def _session(options: WorkerOptions, counters: Counters) -> tuple[str, bool]:
         try:
             registration = stub.Register(request, metadata=[*metadata, *held], timeout=10)
         except grpc.RpcError as error:
-            why = _fatal_or(error, FATAL_AT_REGISTRATION)
+            why = _fatal_or(error, FATAL_AT_REGISTRATION, Refused)
             if error.code() == grpc.StatusCode.UNAVAILABLE:
                 why = (f"no learner answers at {options.learner}: {why}; start one (`rewardmux learner --config FILE`)"
                        " or give this worker its address with --learner URL")
