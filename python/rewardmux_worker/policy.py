@@ -1,5 +1,5 @@
 """The acting side of the agents in numpy: the learner's policy network from its PyTorch-layout flat
-weights, and the exploration the run config asks for (ε-greedy decayed per episode for DQN,
+weights, and the exploration the run config asks for (ε-greedy decayed per episode or linearly for DQN,
 Ornstein–Uhlenbeck noise for DDPG). It mirrors ``crates/actor/src/policy.rs`` operation for operation
 (float32, ReLU hidden layers, tanh scaled to the action bounds) so a Python worker acts as a Rust one.
 """
@@ -68,22 +68,41 @@ class Draws:
 
 @dataclass
 class EpsilonGreedy:
-    """ε-greedy with ε multiplied by ``decay`` after every episode of any copy, down to ``floor``."""
+    """ε-greedy with ε multiplied by ``decay`` after every episode of any copy, down to ``floor``; or,
+    with ``linear_steps``, falling linearly from its start to ``floor`` over that many actions (every
+    copy's action counted), as the Rust ``EpsilonGreedy::linear``."""
 
     epsilon: float
     decay: float
     floor: float
+    linear_steps: int | None = None
+    taken: int = 0
+
+    def __post_init__(self) -> None:
+        self.start = self.epsilon
+
+    def _linear(self, taken: np.ndarray) -> np.ndarray:
+        assert self.linear_steps is not None
+        falling = self.start + (self.floor - self.start) * (taken / self.linear_steps)
+        return np.where(taken >= self.linear_steps, self.floor, falling)
 
     def act(self, q: np.ndarray, draws: Draws) -> np.ndarray:
         actions = q.argmax(axis=1)  # the first maximum on ties, as the Rust actor
         u = draws.take(2 * len(q))
-        explore = u[: len(q)] < self.epsilon
+        thresholds: float | np.ndarray = self.epsilon
+        if self.linear_steps is not None:
+            # Copy k acts with ε after the k actions before it, as the Rust actor goes copy by copy.
+            thresholds = np.concatenate(([self.epsilon], self._linear(self.taken + np.arange(1, len(q)))))
+            self.taken += len(q)
+            self.epsilon = float(self._linear(np.array(self.taken)))
+        explore = u[: len(q)] < thresholds
         if explore.any():
             actions[explore] = (u[len(q) :][explore] * q.shape[1]).astype(np.int64)
         return actions
 
     def end_episode(self, _copy: int) -> None:
-        self.epsilon = max(self.epsilon * self.decay, self.floor)
+        if self.linear_steps is None:
+            self.epsilon = max(self.epsilon * self.decay, self.floor)
 
     @property
     def level(self) -> float:
@@ -123,7 +142,10 @@ class Actor:
             hidden = agent.get("hidden", [64, 64])
             self.policy = Policy([obs_dim, *hidden, int(action_space.n)])
             self.exploration = EpsilonGreedy(
-                agent.get("epsilon_start", 0.9), agent.get("epsilon_decay", 0.95), agent.get("epsilon_min", 0.01)
+                agent.get("epsilon_start", 0.9),
+                agent.get("epsilon_decay", 0.95),
+                agent.get("epsilon_min", 0.01),
+                agent.get("epsilon_decay_steps"),
             )
         else:
             low = np.asarray(action_space.low, dtype=np.float32).ravel()

@@ -9,7 +9,7 @@ import pathlib
 import numpy as np
 import pytest
 
-from rewardmux_worker.policy import EpsilonGreedy, OrnsteinUhlenbeck, Policy
+from rewardmux_worker.policy import Draws, EpsilonGreedy, OrnsteinUhlenbeck, Policy
 
 FIXTURE = json.loads((pathlib.Path(__file__).parent / "fixtures" / "actor_parity.json").read_text())
 
@@ -44,6 +44,28 @@ def test_the_epsilon_schedule_matches_episode_by_episode() -> None:
         greedy.end_episode(0)
         schedule.append(greedy.epsilon)
     assert schedule == spec["after_each_episode"]
+
+
+def test_the_linear_epsilon_schedule_matches_action_by_action() -> None:
+    spec = FIXTURE["linear_epsilon"]
+    greedy = EpsilonGreedy(spec["start"], 1.0, spec["floor"], spec["steps"])
+    draws = Draws(np.random.default_rng(0))
+    schedule = []
+    for _ in spec["after_each_action"]:
+        greedy.act(np.zeros((1, 2), dtype=np.float32), draws)
+        greedy.end_episode(0)  # no decay under a linear schedule
+        schedule.append(greedy.epsilon)
+    assert schedule == spec["after_each_action"]
+
+
+def test_a_batch_of_copies_moves_the_linear_schedule_as_copies_acting_one_by_one() -> None:
+    one_by_one = EpsilonGreedy(1.0, 1.0, 0.04, 10)
+    batched = EpsilonGreedy(1.0, 1.0, 0.04, 10)
+    draws = Draws(np.random.default_rng(0))
+    for _ in range(4):
+        one_by_one.act(np.zeros((1, 2), dtype=np.float32), draws)
+    batched.act(np.zeros((4, 2), dtype=np.float32), draws)
+    assert (batched.taken, batched.epsilon) == (4, one_by_one.epsilon)
 
 
 def test_ornstein_uhlenbeck_matches_for_the_same_draws() -> None:

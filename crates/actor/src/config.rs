@@ -48,7 +48,17 @@ pub const ACTING_KEYS: &[(&str, Option<&[&str]>)] = &[
     ("env", None),
     (
         "agent",
-        Some(&["kind", "hidden", "epsilon_start", "epsilon_decay", "epsilon_min", "ou_theta", "ou_sigma", "ou_dt"]),
+        Some(&[
+            "kind",
+            "hidden",
+            "epsilon_start",
+            "epsilon_decay",
+            "epsilon_min",
+            "epsilon_decay_steps",
+            "ou_theta",
+            "ou_sigma",
+            "ou_dt",
+        ]),
     ),
     ("train", Some(&["num_envs", "max_abs_value", "lockstep"])),
 ];
@@ -310,6 +320,12 @@ impl RunConfig {
                 }
                 _ => {}
             }
+            if c.epsilon_decay_steps == Some(0) {
+                return bad("epsilon_decay_steps must be at least 1 (leave it out for the per-episode decay)".into());
+            }
+            if let Some(norm) = c.max_grad_norm.filter(|n| !(*n > 0.0 && n.is_finite())) {
+                return bad(format!("max_grad_norm {norm} must be positive and finite"));
+            }
         }
         Ok(())
     }
@@ -337,25 +353,47 @@ mod tests {
         let full = RunConfig::from_toml(
             "signals = \"paper-cartpole\"\n[env]\nid = \"CartPole-v1\"\nmax_episode_steps = 300\n\
              [agent]\nkind = \"dqn\"\nhidden = [24, 24]\nlr = 0.0005\nbatch_size = 32\nepsilon_min = 0.05\n\
+             epsilon_decay_steps = 8000\nmax_grad_norm = 10.0\n\
              [strategy]\nkind = \"a strategy no worker knows\"\nwhatever = 1\n\
              [train]\nnum_envs = 3\nreplay_ratio = 2.0\nlearning_starts = 500\nmax_abs_value = 1000.0\n\
              budget = { episodes = 7 }\n[potential]\nterminal = \"observed\"",
         )
         .unwrap();
         let text = full.acting_toml();
-        for learner_only in
-            ["strategy", "whatever", "lr", "batch_size", "replay_ratio", "learning_starts", "budget", "potential"]
-        {
+        for learner_only in [
+            "strategy",
+            "whatever",
+            "lr",
+            "batch_size",
+            "max_grad_norm",
+            "replay_ratio",
+            "learning_starts",
+            "budget",
+            "potential",
+        ] {
             assert!(!text.contains(learner_only), "{learner_only} in\n{text}");
         }
         let acting = RunConfig::from_toml(&text).unwrap();
         assert_eq!((acting.env, acting.signals), (full.env.clone(), full.signals.clone()));
         let (AgentConfig::Dqn(a), AgentConfig::Dqn(f)) = (&acting.agent, &full.agent) else { panic!("{text}") };
         assert_eq!(
-            (&a.hidden, a.epsilon_start, a.epsilon_decay, a.epsilon_min),
-            (&f.hidden, f.epsilon_start, f.epsilon_decay, f.epsilon_min)
+            (&a.hidden, a.epsilon_start, a.epsilon_decay, a.epsilon_min, a.epsilon_decay_steps),
+            (&f.hidden, f.epsilon_start, f.epsilon_decay, f.epsilon_min, Some(8000))
         );
         assert_eq!((acting.train.num_envs, acting.train.max_abs_value), (3, 1000.0));
+    }
+
+    #[test]
+    fn a_schedule_of_no_steps_and_a_clip_of_no_length_are_refused() {
+        for (keys, expected) in [
+            ("epsilon_decay_steps = 0", "epsilon_decay_steps must be at least 1"),
+            ("max_grad_norm = 0.0", "max_grad_norm 0 must be positive"),
+            ("max_grad_norm = nan", "max_grad_norm NaN must be positive"),
+        ] {
+            let text = format!("[env]\nid = \"CartPole-v1\"\n[agent]\nkind = \"dqn\"\n{keys}");
+            let err = RunConfig::from_toml(&text).unwrap_err().to_string();
+            assert!(err.contains(expected), "{keys}: {err}");
+        }
     }
 
     #[test]

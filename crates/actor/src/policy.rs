@@ -84,26 +84,64 @@ pub fn greedy_action(q: &[f32]) -> usize {
     q.iter().enumerate().fold(0, |best, (i, v)| if *v > q[best] { i } else { best })
 }
 
-/// ε-greedy with ε multiplied by `decay` after every episode, down to `min` (the paper's DQN schedule).
+/// ε-greedy with ε multiplied by `decay` after every episode, down to `min` (the paper's DQN schedule),
+/// or falling linearly with the actions taken.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct EpsilonGreedy {
     /// Probability of a uniformly random action now.
     pub epsilon: f64,
-    /// Multiplier per finished episode.
+    /// Multiplier per finished episode (unused with `linear`).
     pub decay: f64,
     /// Floor.
     pub min: f64,
+    /// The linear schedule, when the config asks for one (absent in checkpoints from before it).
+    #[serde(default)]
+    pub linear: Option<LinearEpsilon>,
+}
+
+/// ε = start − (start − min)·t / steps for the action numbered t (from 0, every copy's action counted),
+/// and `min` from t = steps on: Stable-Baselines3's `LinearSchedule` over the same count.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct LinearEpsilon {
+    /// ε of the first action.
+    pub start: f64,
+    /// Actions over which ε reaches its floor.
+    pub steps: u64,
+    /// Actions taken so far.
+    pub taken: u64,
 }
 
 impl EpsilonGreedy {
-    /// The action: random with probability ε, else the argmax of `q` (first maximum on ties).
-    pub fn act(&self, q: &[f32], rng: &mut impl Rng) -> usize {
-        if rng.random::<f64>() < self.epsilon { rng.random_range(0..q.len()) } else { greedy_action(q) }
+    /// The paper's schedule: ε from `start`, times `decay` per episode, down to `min`.
+    pub fn per_episode(start: f64, decay: f64, min: f64) -> Self {
+        Self { epsilon: start, decay, min, linear: None }
     }
 
-    /// Applies the per-episode decay.
+    /// ε from `start` down to `min` linearly over `steps` actions.
+    pub fn linear(start: f64, min: f64, steps: u64) -> Self {
+        Self { epsilon: start, decay: 1.0, min, linear: Some(LinearEpsilon { start, steps, taken: 0 }) }
+    }
+
+    /// The action: random with probability ε, else the argmax of `q` (first maximum on ties); a linear
+    /// schedule then moves ε on by one action.
+    pub fn act(&mut self, q: &[f32], rng: &mut impl Rng) -> usize {
+        let action = if rng.random::<f64>() < self.epsilon { rng.random_range(0..q.len()) } else { greedy_action(q) };
+        if let Some(l) = &mut self.linear {
+            l.taken += 1;
+            self.epsilon = if l.taken >= l.steps {
+                self.min
+            } else {
+                l.start + (self.min - l.start) * (l.taken as f64 / l.steps as f64)
+            };
+        }
+        action
+    }
+
+    /// Applies the per-episode decay (none under a linear schedule).
     pub fn end_episode(&mut self) {
-        self.epsilon = (self.epsilon * self.decay).max(self.min);
+        if self.linear.is_none() {
+            self.epsilon = (self.epsilon * self.decay).max(self.min);
+        }
     }
 }
 
@@ -157,10 +195,9 @@ impl Exploration {
     /// The schedule `config` asks for, for `copies` environment copies with `action_dim` actions.
     pub fn of(config: &AgentConfig, copies: usize, action_dim: usize) -> Self {
         match config {
-            AgentConfig::Dqn(c) => Exploration::Epsilon(EpsilonGreedy {
-                epsilon: c.epsilon_start,
-                decay: c.epsilon_decay,
-                min: c.epsilon_min,
+            AgentConfig::Dqn(c) => Exploration::Epsilon(match c.epsilon_decay_steps {
+                Some(steps) => EpsilonGreedy::linear(c.epsilon_start, c.epsilon_min, steps),
+                None => EpsilonGreedy::per_episode(c.epsilon_start, c.epsilon_decay, c.epsilon_min),
             }),
             AgentConfig::Ddpg(c) => Exploration::Ou(
                 (0..copies).map(|_| OrnsteinUhlenbeck::new(c.ou_theta, c.ou_sigma, c.ou_dt, action_dim)).collect(),
@@ -255,15 +292,32 @@ mod tests {
     }
 
     #[test]
+    fn a_linear_epsilon_falls_with_every_action_to_its_floor_and_ignores_episode_ends() {
+        let mut e = EpsilonGreedy::linear(1.0, 0.04, 8);
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
+        assert_eq!(e.epsilon, 1.0, "the first action explores with the start");
+        for _ in 0..4 {
+            e.act(&[0.0, 1.0], &mut rng);
+            e.end_episode();
+        }
+        assert!((e.epsilon - 0.52).abs() < 1e-12, "halfway: {}", e.epsilon);
+        for _ in 0..10 {
+            e.act(&[0.0, 1.0], &mut rng);
+        }
+        assert_eq!(e.epsilon, 0.04);
+        assert_eq!(e.linear.map(|l| l.taken), Some(14));
+    }
+
+    #[test]
     fn epsilon_decays_per_episode_to_its_floor() {
-        let mut e = EpsilonGreedy { epsilon: 0.9, decay: 0.95, min: 0.5 };
+        let mut e = EpsilonGreedy::per_episode(0.9, 0.95, 0.5);
         e.end_episode();
         assert!((e.epsilon - 0.855).abs() < 1e-12);
         for _ in 0..100 {
             e.end_episode();
         }
         assert_eq!(e.epsilon, 0.5);
-        let greedy = EpsilonGreedy { epsilon: 0.0, decay: 1.0, min: 0.0 };
+        let mut greedy = EpsilonGreedy::per_episode(0.0, 1.0, 0.0);
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
         assert_eq!(greedy.act(&[0.1, 0.7, 0.7], &mut rng), 1);
     }

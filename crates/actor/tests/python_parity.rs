@@ -1,6 +1,6 @@
 //! The fixture the Python worker's parity tests read (`python/tests/fixtures/actor_parity.json`),
 //! made here by the Rust actor: policy outputs of a DQN Q network and a DDPG actor for fixed weights
-//! and observations, an ε schedule over episodes, and Ornstein–Uhlenbeck states for recorded normal
+//! and observations, an ε schedule over episodes and one over actions, and Ornstein–Uhlenbeck states for recorded normal
 //! draws. This test fails when the committed file is not what the Rust actor produces now (rewrite it
 //! with `REWARDMUX_WRITE_FIXTURES=1 cargo test -p rewardmux-actor --test python_parity`), and
 //! `python/tests/test_parity.py` fails when the Python actor disagrees with it: the two cannot drift.
@@ -44,11 +44,20 @@ fn policy_case(shape: &PolicyShape, salt: u32) -> Value {
 fn fixture() -> Value {
     let dqn = PolicyShape { widths: vec![4, 16, 16, 2], action_bounds: None };
     let ddpg = PolicyShape { widths: vec![3, 32, 1], action_bounds: Some(vec![(-2.0, 2.0)]) };
-    let mut epsilon = EpsilonGreedy { epsilon: 0.9, decay: 0.95, min: 0.01 };
+    let mut epsilon = EpsilonGreedy::per_episode(0.9, 0.95, 0.01);
     let schedule: Vec<f64> = (0..120)
         .map(|_| {
             epsilon.end_episode();
             epsilon.epsilon
+        })
+        .collect();
+    // The linear schedule, ε after each action, over more actions than it falls for.
+    let mut linear = EpsilonGreedy::linear(1.0, 0.04, 80);
+    let mut draws = ChaCha8Rng::seed_from_u64(3);
+    let after_each_action: Vec<f64> = (0..100)
+        .map(|_| {
+            linear.act(&[0.0, 1.0], &mut draws);
+            linear.epsilon
         })
         .collect();
     // The normals the OU process draws: its generator gives one per step and dimension, in order.
@@ -66,6 +75,7 @@ fn fixture() -> Value {
         "dqn": policy_case(&dqn, 1),
         "ddpg": policy_case(&ddpg, 2),
         "epsilon": { "start": 0.9, "decay": 0.95, "floor": 0.01, "after_each_episode": schedule },
+        "linear_epsilon": { "start": 1.0, "floor": 0.04, "steps": 80, "after_each_action": after_each_action },
         "ou": { "theta": 0.15, "sigma": 0.2, "dt": 0.01, "normals": normals, "states": states },
     })
 }

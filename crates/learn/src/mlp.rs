@@ -143,6 +143,21 @@ impl Mlp {
         input_grad.then_some(&pass.input_grads[0])
     }
 
+    /// Scales this network's gradients in `grads` (views as [`Mlp::backward`] writes) down to L2 norm
+    /// `max_norm` when longer: PyTorch's `clip_grad_norm_`, factor max_norm / (norm + 1e-6) capped at 1,
+    /// with the norm summed in double precision. A non-finite norm makes the gradient non-finite, which
+    /// the all-or-nothing Adam step then refuses, as PyTorch's default leaves NaN in the gradient.
+    pub fn clip_grad_norm(&self, grads: &[Tensor], max_norm: f64) {
+        let parts = || self.layers.iter().flat_map(|&(w, b)| [w, b]);
+        let squares: f64 = parts().map(|i| grads[i].square().sum(Kind::Double).double_value(&[])).sum();
+        let factor = max_norm / (squares.sqrt() + 1e-6);
+        if factor.is_nan() || factor < 1.0 {
+            for i in parts() {
+                let _ = grads[i].shallow_clone().g_mul_scalar_(factor);
+            }
+        }
+    }
+
     /// The matrix products (m, k, n) of a pass over `batch` rows: the forward's, and with `backward`
     /// the weight, bias and (where needed) input gradients' of [`Mlp::backward`].
     pub fn products(&self, batch: i64, backward: Backward) -> Vec<[i64; 3]> {

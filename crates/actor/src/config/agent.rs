@@ -86,10 +86,14 @@ pub struct DqnConfig {
     pub replay_capacity: usize,
     /// Initial ε of ε-greedy (paper: 0.9).
     pub epsilon_start: f64,
-    /// ε multiplier applied after every episode (paper: 0.95).
+    /// ε multiplier applied after every episode (paper: 0.95); unused with `epsilon_decay_steps`.
     pub epsilon_decay: f64,
     /// Floor of ε (the paper gives none; 0.01).
     pub epsilon_min: f64,
+    /// When set, ε falls linearly from `epsilon_start` to `epsilon_min` over this many actions of each
+    /// actor (every copy's action counts, as Stable-Baselines3 counts `num_timesteps`; its
+    /// `exploration_fraction` × `total_timesteps`) instead of the paper's per-episode decay.
+    pub epsilon_decay_steps: Option<u64>,
     /// Polyak rate of a target network; absent (with `target_period`) = no target network, as in the
     /// paper's CartPole.
     pub target_tau: Option<f64>,
@@ -100,6 +104,10 @@ pub struct DqnConfig {
     pub init: NetworkInit,
     /// TD loss.
     pub loss: TdLoss,
+    /// The Q network's gradient is scaled down to this L2 norm when longer (PyTorch's
+    /// `clip_grad_norm_`, Stable-Baselines3's DQN: 10); absent = no clipping, as in the paper. The
+    /// selector's gradient is not part of the norm: each network's loss is its own.
+    pub max_grad_norm: Option<f64>,
 }
 
 /// How a DQN's target network follows the Q network.
@@ -135,10 +143,12 @@ impl Default for DqnConfig {
             epsilon_start: 0.9,
             epsilon_decay: 0.95,
             epsilon_min: 0.01,
+            epsilon_decay_steps: None,
             target_tau: None,
             target_period: None,
             init: NetworkInit::Pytorch,
             loss: TdLoss::Squared,
+            max_grad_norm: None,
         }
     }
 }

@@ -14,6 +14,7 @@ pub(crate) struct Dqn {
     q: Mlp,
     target: DqnTarget,
     loss: TdLoss,
+    max_grad_norm: Option<f64>,
     actions: usize,
     passes: Option<Passes>,
 }
@@ -38,7 +39,7 @@ impl Dqn {
         rng: &mut ChaCha8Rng,
     ) -> Self {
         let q = Mlp::build(layout, "q", &widths(obs_dim, &c.hidden, actions), OutputActivation::Linear, c.lr, rng);
-        Self { q, target: c.target(), loss: c.loss, actions, passes: None }
+        Self { q, target: c.target(), loss: c.loss, max_grad_norm: c.max_grad_norm, actions, passes: None }
     }
 
     pub(crate) fn has_target(&self) -> bool {
@@ -91,6 +92,9 @@ impl ValueLearner for Dqn {
         }
         let grad_out = Tensor::from_slice(&p.q_grad).view([batch.batch as i64, n as i64]);
         q.backward(store.frozen_views(), &inputs.obs, &mut p.value, &grad_out, Some(store.grad_views()), false);
+        if let Some(max_norm) = self.max_grad_norm {
+            q.clip_grad_norm(store.grad_views(), max_norm);
+        }
     }
 
     fn td_loss(&self) -> TdLoss {

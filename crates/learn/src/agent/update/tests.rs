@@ -141,3 +141,30 @@ fn glorot_init_reaches_every_network_of_the_run() {
     }
     assert!(agent.store.named_tensors().iter().any(|(name, _)| name.starts_with("selector.")));
 }
+
+#[test]
+fn max_grad_norm_scales_the_q_networks_gradient_alone_to_that_norm() {
+    let updated = |agent_keys: &str| {
+        let mut agent = cartpole_agent(agent_keys, "kind = \"select\"", 2);
+        let shape = TransitionShape { obs_dim: 4, action_dim: 1, num_signals: 2 };
+        let batch = random_batch(&agent, shape, &Space::Discrete { n: 2 });
+        agent.update(&batch, false);
+        let views = agent.store.grad_views();
+        let of = |q: bool| -> Vec<f32> {
+            let picked = (0..views.len()).filter(|&i| agent.store.segment(i).name.starts_with("q.") == q);
+            picked.flat_map(|i| Vec::<f32>::try_from(views[i].flatten(0, -1)).unwrap()).collect()
+        };
+        (of(true), of(false))
+    };
+    let (q_free, selector_free) = updated("");
+    let (q_clipped, selector_clipped) = updated("max_grad_norm = 0.01");
+    let norm = |g: &[f32]| g.iter().map(|&x| f64::from(x).powi(2)).sum::<f64>().sqrt();
+    assert!(norm(&q_free) > 0.1, "the unclipped gradient is longer than the clip: {}", norm(&q_free));
+    assert!((norm(&q_clipped) - 0.01).abs() < 1e-6, "clipped to 0.01: {}", norm(&q_clipped));
+    let factor = 0.01 / (norm(&q_free) + 1e-6);
+    for (c, f) in q_clipped.iter().zip(&q_free) {
+        assert!((f64::from(*c) - factor * f64::from(*f)).abs() <= 1e-6 * f64::from(f.abs()).max(1e-3));
+    }
+    assert!(!selector_free.is_empty());
+    assert_eq!(selector_clipped, selector_free, "the selector's gradient is not part of the clip");
+}
