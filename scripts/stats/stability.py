@@ -53,8 +53,12 @@ def seed_row(returns: list[float], reach: float, floor: float, last: int) -> dic
 
 
 def read_returns(path: pathlib.Path) -> list[float]:
-    with path.open(newline="") as f:
-        return [float(row["env_return"]) for row in csv.DictReader(f)]
+    text = path.read_text()
+    # A run still training may be halfway through writing its last row: only whole lines count.
+    lines = text.splitlines(keepends=True)
+    if lines and not lines[-1].endswith("\n"):
+        lines.pop()
+    return [float(row["env_return"]) for row in csv.DictReader(lines)]
 
 
 def main() -> int:
