@@ -96,22 +96,25 @@ if [ ! -f "$native/k8s-validate/.done-$k8s_validate_version" ]; then
   touch "$native/k8s-validate/.done-$k8s_validate_version"
 fi
 
-# The Python worker package (python/, editable, so a change to it needs no reinstall) with its pinned
-# dependencies, grpcio-tools for the test that its generated gRPC code is current, pytest for the
-# package's own tests (python/tests), ruff and mypy for its lint and type check (all run by
-# tests/python_worker.rs).
-worker_venv_version="3:grpcio==1.86.0:protobuf==7.37.0:numpy==2.4.6:gymnasium==1.4.0:grpcio-tools==1.86.0:pytest==8.4.2:ruff==0.14.0:mypy==1.18.2"
+# The Python worker package (python/) for the tests and for runs with external environments: its
+# dependencies (numpy, gymnasium), pytest for its own tests (python/tests), ruff and mypy for its lint
+# and type check (all run by tests/python_worker.rs). The package is python/ itself (a .pth file: a
+# change needs no reinstall), and its acting core, rewardmux_worker._core, is the extension that
+# `cargo build -p rewardmux-pyworker` (and the README's test command) builds into target/debug: the
+# link below points there. `pip install ./python` builds a wheel of both with maturin instead.
+worker_venv_version="4:numpy==2.4.6:gymnasium==1.4.0:pytest==8.4.2:ruff==0.14.0:mypy==1.18.2"
 worker_venv_stamp="$native/worker-venv/.done-$(echo "$worker_venv_version" | cksum | cut -d' ' -f1)"
 if [ ! -f "$worker_venv_stamp" ]; then
-  echo "setup: Python worker venv (grpcio, protobuf, numpy, gymnasium; ≈130 MB)…"
+  echo "setup: Python worker venv (numpy, gymnasium; ≈100 MB)…"
   rm -rf "$native/worker-venv"
   "$python" -m venv "$native/worker-venv"
-  IFS=: read -r _ grpcio protobuf numpy gymnasium grpcio_tools pytest ruff mypy <<< "$worker_venv_version"
-  "$native/worker-venv/bin/pip" install --quiet "$grpcio" "$protobuf" "$numpy" "$gymnasium" "$grpcio_tools" "$pytest" \
-    "$ruff" "$mypy"
-  "$native/worker-venv/bin/pip" install --quiet --no-deps -e "$root/python"
+  IFS=: read -r _ numpy gymnasium pytest ruff mypy <<< "$worker_venv_version"
+  "$native/worker-venv/bin/pip" install --quiet "$numpy" "$gymnasium" "$pytest" "$ruff" "$mypy"
+  site="$("$native/worker-venv/bin/python" -c 'import sysconfig; print(sysconfig.get_paths()["purelib"])')"
+  echo "$root/python" > "$site/rewardmux-worker.pth"
   touch "$worker_venv_stamp"
 fi
+ln -sfn ../../target/debug/lib_core.so "$root/python/rewardmux_worker/_core.so"
 
 # The deploy test builds the images and plays the Kubernetes manifests with podman
 # (tests/deploy_podman.rs): podman, runc and mmdebstrap from Debian's packages, installed here when

@@ -1,6 +1,6 @@
 //! The Python worker (`python/`, installed by `scripts/setup.sh` into `.native/worker-venv`) against the
-//! real Rust learner on loopback: its generated gRPC code is current, its CartPole transitions are the
-//! Rust CartPole's from the same states, it trains Acrobot (which rewardmux does not implement) above
+//! real Rust learner on loopback: its CartPole transitions (Gymnasium stepped by the Rust acting core)
+//! are the Rust CartPole's from the same states, it trains Acrobot (which rewardmux does not implement) above
 //! random, a mismatched environment is refused with what differs, and killing it leaves the learner
 //! training with a Rust worker beside it.
 
@@ -70,12 +70,6 @@ fn mean(values: &[f64]) -> f64 {
 
 fn text(output: &Output) -> String {
     format!("{}{}", String::from_utf8_lossy(&output.stdout), String::from_utf8_lossy(&output.stderr))
-}
-
-#[test]
-fn the_generated_grpc_code_is_current() {
-    let output = python().arg(repo().join("python/generate_proto.py")).arg("--check").output().unwrap();
-    assert!(output.status.success(), "{}", text(&output));
 }
 
 const CARTPOLE: &str = "signals = \"fu-cartpole\"\n[env]\nid = \"CartPole-v1\"\n[agent]\nkind = \"dqn\"\n\
@@ -160,6 +154,40 @@ fn acrobot_which_rewardmux_does_not_implement_trains_above_random() {
 }
 
 #[test]
+fn an_external_runs_own_expressions_are_its_signals_evaluated_by_the_workers_rust_core() {
+    let dir = tempfile::tempdir().unwrap();
+    let config = std::fs::read_to_string(repo().join("configs/external/acrobot-expressions.toml")).unwrap();
+    let (learner, url) =
+        learner(dir.path(), &config.replace("budget = { steps = 60000 }", "budget = { steps = 2000 }"));
+    // A worker that brings its own functions as well is refused: the run's signals are its expressions.
+    let output = python_worker(&url, "Acrobot-v1", Some("acrobot_signals.py"), &[]).output().unwrap();
+    assert_eq!(output.status.code(), Some(1), "{}", text(&output));
+    assert!(text(&output).contains("leave out --signals"), "{}", text(&output));
+    let output = python_worker(&url, "Acrobot-v1", None, &[]).output().unwrap();
+    assert!(output.status.success(), "{}", text(&output));
+    finish(learner, Duration::from_secs(60), "the learner");
+    let (checkpoint, _) = rewardmux_learn::run_dir::open_checkpoint(&dir.path().join("run/checkpoints")).unwrap();
+    let replay: std::collections::BTreeMap<String, tch::Tensor> =
+        tch::Tensor::read_safetensors(checkpoint.join("replay.safetensors")).unwrap().into_iter().collect();
+    let column = |name: &str| Vec::<f32>::try_from(&replay[name]).unwrap();
+    let (obs, phi, next_obs, next_phi) = (column("obs"), column("phi"), column("next_obs"), column("next_phi"));
+    let count = Vec::<i64>::try_from(&replay["counters"]).unwrap()[1] as usize;
+    assert!(count >= 2000, "replay holds every transition: {count}");
+    // φ = (tip height, swing energy) of each observation, as acrobot_signals.py computes them.
+    let expected = |o: &[f32]| {
+        let o: Vec<f64> = o.iter().map(|&x| f64::from(x)).collect();
+        let energy = (o[4].powi(2) + o[5].powi(2)) / (4.0 * std::f64::consts::PI).powi(2);
+        [(-o[0] - (o[0] * o[2] - o[1] * o[3])) as f32, energy as f32]
+    };
+    let close = |a: &[f32], b: [f32; 2]| a.iter().zip(b).all(|(x, y)| (x - y).abs() <= 1e-6 * (1.0 + y.abs()));
+    for t in 0..count {
+        let (s, s_next) = (&obs[6 * t..6 * t + 6], &next_obs[6 * t..6 * t + 6]);
+        assert!(close(&phi[2 * t..2 * t + 2], expected(s)), "φ(s) of transition {t}: {:?}", &phi[2 * t..2 * t + 2]);
+        assert!(close(&next_phi[2 * t..2 * t + 2], expected(s_next)), "φ(s′) of transition {t}");
+    }
+}
+
+#[test]
 fn a_worker_with_another_environment_is_refused_with_what_differs() {
     let dir = tempfile::tempdir().unwrap();
     let token = dir.path().join("token");
@@ -169,7 +197,7 @@ fn a_worker_with_another_environment_is_refused_with_what_differs() {
         learner_with(dir.path(), &acrobot_config("budget = { steps = 1000 }"), &["--token-file", token]);
     let output = python_worker(&url, "Acrobot-v1", Some("acrobot_signals.py"), &[]).output().unwrap();
     assert_eq!(output.status.code(), Some(1), "{}", text(&output));
-    assert!(text(&output).contains("UNAUTHENTICATED: missing bearer token"), "{}", text(&output));
+    assert!(text(&output).contains("refused this worker: missing bearer token"), "{}", text(&output));
     let with_token = ["--token-file", token];
     let output = python_worker(&url, "CartPole-v1", Some("cartpole_fu_signals.py"), &with_token).output().unwrap();
     let said = text(&output);
@@ -346,11 +374,11 @@ fn the_library_call_trains_a_users_own_environment_factory() {
     // make from an id, with signals as plain Python functions.
     let script = format!(
         "import gymnasium as gym\n\
-         from rewardmux_worker import WorkerOptions, run_worker\n\
+         from rewardmux_worker import run_worker\n\
          class Mine(gym.Wrapper):\n    pass\n\
-         counters = run_worker(WorkerOptions(learner={url:?}, env=lambda: Mine(gym.make('CartPole-v1')), env_id='mine',\n\
-             signals=[('cart_position', lambda o: -abs(float(o[0]))), ('pole_angle', lambda o: -abs(float(o[2])))]))\n\
-         print('episodes', counters.episodes)\n"
+         done = run_worker(lambda: Mine(gym.make('CartPole-v1')), label='mine', learner={url:?},\n\
+             signals=[('cart_position', lambda o: -abs(float(o[0]))), ('pole_angle', lambda o: -abs(float(o[2])))])\n\
+         print('episodes', done['episodes'])\n"
     );
     let output = python().arg("-c").arg(script).output().unwrap();
     assert!(output.status.success(), "{}", text(&output));
@@ -373,7 +401,7 @@ fn a_raising_signal_or_a_diverging_environment_drops_transitions_and_never_kills
     // refused with INVALID_ARGUMENT and the worker exited; the second killed it.
     let script = format!(
         "import gymnasium as gym, math\n\
-         from rewardmux_worker import WorkerOptions, run_worker\n\
+         from rewardmux_worker import run_worker\n\
          class Diverging(gym.Wrapper):\n\
          \x20   steps = 0\n\
          \x20   def step(self, action):\n\
@@ -386,9 +414,9 @@ fn a_raising_signal_or_a_diverging_environment_drops_transitions_and_never_kills
          \x20   if o[0] > 0.0:\n\
          \x20       raise ValueError('right of centre')\n\
          \x20   return -abs(float(o[0]))\n\
-         counters = run_worker(WorkerOptions(learner={url:?}, env=lambda: Diverging(gym.make('CartPole-v1')),\n\
-         \x20   env_id='diverging', signals=[('cart_position', position), ('pole_angle', lambda o: -abs(float(o[2])))]))\n\
-         print('skipped', counters.skipped_nonfinite, 'episodes', counters.episodes)\n"
+         done = run_worker(lambda: Diverging(gym.make('CartPole-v1')), learner={url:?}, label='diverging',\n\
+         \x20   signals=[('cart_position', position), ('pole_angle', lambda o: -abs(float(o[2])))])\n\
+         print('skipped', done['skipped_nonfinite'], 'episodes', done['episodes'])\n"
     );
     let output = python().arg("-c").arg(script).output().unwrap();
     assert!(output.status.success(), "{}", text(&output));
@@ -408,7 +436,7 @@ fn an_environment_that_raises_stops_the_worker_cleanly_and_gives_its_slot_back()
     let (_learner, url) = learner(dir.path(), &config);
     let script = format!(
         "import gymnasium as gym\n\
-         from rewardmux_worker import EnvironmentFailed, WorkerOptions, run_worker\n\
+         from rewardmux_worker import EnvironmentFailed, run_worker\n\
          class Broken(gym.Wrapper):\n\
          \x20   steps = 0\n\
          \x20   def step(self, action):\n\
@@ -417,8 +445,8 @@ fn an_environment_that_raises_stops_the_worker_cleanly_and_gives_its_slot_back()
          \x20           raise RuntimeError('the simulator lost its licence')\n\
          \x20       return self.env.step(action)\n\
          try:\n\
-         \x20   run_worker(WorkerOptions(learner={url:?}, env=lambda: Broken(gym.make('CartPole-v1')), env_id='broken',\n\
-         \x20       signals=[('cart_position', lambda o: -abs(float(o[0]))), ('pole_angle', lambda o: -abs(float(o[2])))]))\n\
+         \x20   run_worker(lambda: Broken(gym.make('CartPole-v1')), learner={url:?}, label='broken',\n\
+         \x20       signals=[('cart_position', lambda o: -abs(float(o[0]))), ('pole_angle', lambda o: -abs(float(o[2])))])\n\
          except EnvironmentFailed as failed:\n\
          \x20   print('stopped:', failed)\n"
     );
@@ -431,7 +459,7 @@ fn an_environment_that_raises_stops_the_worker_cleanly_and_gives_its_slot_back()
 
 #[test]
 fn the_python_package_is_lint_and_type_clean() {
-    // ruff and mypy with the settings in python/pyproject.toml (the generated gRPC code left out).
+    // ruff and mypy with the settings in python/pyproject.toml (the extension through its stubs).
     for tool in [&["-m", "ruff", "check", "."][..], &["-m", "mypy"][..]] {
         let output = python().args(tool).current_dir(repo().join("python")).output().unwrap();
         assert!(output.status.success(), "{tool:?}: {}", text(&output));
@@ -440,8 +468,8 @@ fn the_python_package_is_lint_and_type_clean() {
 
 #[test]
 fn the_python_packages_own_tests_pass() {
-    // python/tests: the numpy actor against the fixture the Rust actor writes (policy outputs, ε, OU),
-    // signals files, the loop's auto-reset, observation spaces, a session against the real learner.
+    // python/tests: signals files, the copies' same-step auto-reset, the [env] options refused,
+    // observation spaces, and the worker process without a learner.
     let mut pytest = python();
     pytest.args(["-m", "pytest", "-q", "python/tests"]).current_dir(repo());
     // The session test starts the learner this test suite built.

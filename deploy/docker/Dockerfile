@@ -8,7 +8,9 @@
 #   libraries it loads (no libtorch, no shell); see scripts/worker-image-root.sh.
 #     docker build -f deploy/docker/Dockerfile --target worker -t rewardmux-worker:0.1.0 .
 # - rewardmux-python-worker (target `python-worker`): the Python worker package (Gymnasium
-#   environments; the sidecar of deploy/k8s/experiment/external-job.yaml), with python/examples.
+#   environments; the sidecar of deploy/k8s/experiment/external-job.yaml), with python/examples: a
+#   wheel maturin builds in the build stage (its acting core is Rust, crates/pyworker), which loads
+#   the MuJoCo library beside it.
 #     docker build -f deploy/docker/Dockerfile --target python-worker -t rewardmux-python-worker:0.1.0 .
 # The build stage needs crates.io and PyPI; the runtime image needs nothing from outside. Where no
 # registry is reachable, scripts/images.sh builds the same images with podman from a release build on
@@ -25,7 +27,9 @@ WORKDIR /src
 COPY . .
 RUN scripts/setup.sh \
  && cargo build --release --locked -p rewardmux -p rewardmux-worker \
- && scripts/image-artifacts.sh target/release/rewardmux target/release/rewardmux-worker /out
+ && scripts/image-artifacts.sh target/release/rewardmux target/release/rewardmux-worker /out \
+ && python3 -m pip install --break-system-packages --no-cache-dir "maturin>=1.9.4,<2" \
+ && (cd python && maturin build --release --locked --auditwheel skip --out /out/wheels)
 
 # The same /out, assembled on the host by scripts/image-artifacts.sh (scripts/images.sh).
 FROM scratch AS prebuilt
@@ -44,10 +48,14 @@ CMD ["--help"]
 
 FROM python:3.11-slim-bookworm AS python-worker
 # Signal files are given relative to the repository root (`python/examples/…`), as in the configs'
-# `[env.external] worker`; the package's own dependencies only (grpcio, protobuf, numpy, gymnasium).
+# `[env.external] worker`; the package's own dependencies only (numpy, gymnasium).
 WORKDIR /opt/rewardmux
 COPY python/ /opt/rewardmux/python/
-RUN pip install --no-cache-dir /opt/rewardmux/python \
+COPY --from=build /out/wheels/ /tmp/wheels/
+COPY --from=build /out/lib/libmujoco.so.3.17.0 /opt/rewardmux/lib/
+ENV LD_LIBRARY_PATH=/opt/rewardmux/lib
+RUN pip install --no-cache-dir /tmp/wheels/*.whl \
+ && rm -rf /tmp/wheels \
  && useradd --uid 10001 --user-group --no-create-home rewardmux
 ENV PYTHONDONTWRITEBYTECODE=1
 USER 10001:10001

@@ -1,19 +1,18 @@
-"""The environment side of a Python worker: K copies of a Gymnasium environment stepped together with
-same-step auto-reset (a finished copy's true last observation is the transition's s′, and the reset
-observation is the next s, as in ``crates/envs/src/vector.rs``), the shaping potentials φ of s and s′,
-and the episode bookkeeping the learner's ``episodes.csv`` needs.
+"""The environment side of a Python worker, all that is Python in it: K copies of a Gymnasium
+environment stepped together with same-step auto-reset (a finished copy's true last observation is the
+transition's s′, and the reset observation is the next s, as in ``crates/envs/src/vector.rs``) and the
+shaping potentials φ of s and s′. The acting, the bounds, the batching, the episode books and the
+session are the Rust worker's own code (``rewardmux_worker._core``).
 """
 
 from __future__ import annotations
 
 import logging
+import tomllib
 from collections.abc import Callable, Sequence
 
 import gymnasium as gym
 import numpy as np
-
-from .policy import Draws
-from .proto import rewardmux_pb2 as v1
 
 log = logging.getLogger("rewardmux_worker")
 
@@ -55,16 +54,20 @@ def flat_observations(env: gym.Env) -> gym.Env:
     return gym.wrappers.FlattenObservation(env)
 
 
-def environment_shape(env_id: str, envs: gym.vector.VectorEnv, signals: Sequence[Signal]) -> v1.EnvironmentShape:
+def environment_shape(env_id: str, envs: gym.vector.VectorEnv, signals: Sequence[Signal]) -> dict:
     """What the learner checks at registration: observation width, action space, signal names."""
     obs_space, action_space = envs.single_observation_space, envs.single_action_space
-    obs_dim = int(np.prod(obs_space.shape or ()))
-    shape = v1.EnvironmentShape(id=env_id, obs_dim=obs_dim, signal_names=[n for n, _ in signals])
+    shape: dict = {
+        "id": env_id,
+        "obs_dim": int(np.prod(obs_space.shape or ())),
+        "signal_names": [n for n, _ in signals],
+        "discrete_actions": 0,
+    }
     if isinstance(action_space, gym.spaces.Discrete):
-        shape.discrete_actions = int(action_space.n)
+        shape["discrete_actions"] = int(action_space.n)
     elif isinstance(action_space, gym.spaces.Box):
-        shape.action_low.extend(np.asarray(action_space.low, dtype=np.float32).ravel().tolist())
-        shape.action_high.extend(np.asarray(action_space.high, dtype=np.float32).ravel().tolist())
+        shape["action_low"] = np.asarray(action_space.low, dtype=np.float32).ravel().tolist()
+        shape["action_high"] = np.asarray(action_space.high, dtype=np.float32).ravel().tolist()
     else:
         raise ValueError(f"{env_id}: action space {action_space} is neither Discrete nor Box")
     return shape
@@ -89,179 +92,103 @@ def potentials(signals: Sequence[Signal], obs: np.ndarray) -> np.ndarray:
 _FAILED_SIGNALS: set[str] = set()
 
 
-def _incomplete(copy: int) -> v1.EpisodeSummary:
-    """The summary of an episode the learner is not to count: one of its transitions was dropped, or its
-    return is not a number (every episode-ending transition the learner receives has a summary)."""
-    return v1.EpisodeSummary(env_index=copy, incomplete=True)
+class GymCopies:
+    """K copies stepped for the Rust acting core (``rewardmux_worker._core``), which acts, checks
+    bounds, batches and keeps the episode books: this class only steps Gymnasium with same-step
+    auto-reset and evaluates the signals. A step's numbers go back in one float32 array it owns, a row
+    per copy (see :meth:`step`): one array crosses into Rust per step, not seven."""
 
-
-class Columns:
-    """Transitions collected since the last batch, column by column, in arrays allocated once, and the
-    episodes that ended (a batch is cut once ``length`` reaches the limit, so ``capacity`` is the limit
-    plus one step of every copy). Values are checked a batch at a time, when it is taken: a row with a
-    value that is not finite or beyond ``max_abs_value`` is dropped there (and counted in ``skipped``),
-    and so is the summary of the episode it belonged to: the learner counts every copy's episodes from
-    the transitions it receives (``env_index`` says whose each is) and refuses a summary that disagrees.
-    Checking per step cost about 25 numpy calls a step."""
-
-    def __init__(self, capacity: int, obs_dim: int, action_dim: int, num_signals: int, max_abs_value: float):
-        self.obs = np.empty((capacity, obs_dim), dtype=np.float32)
-        self.action = np.empty((capacity, action_dim), dtype=np.float32)
-        self.reward = np.empty(capacity, dtype=np.float32)
-        self.next_obs = np.empty((capacity, obs_dim), dtype=np.float32)
-        self.terminated = np.empty(capacity, dtype=bool)
-        self.truncated = np.empty(capacity, dtype=bool)
-        self.phi = np.empty((capacity, num_signals), dtype=np.float32)
-        self.next_phi = np.empty((capacity, num_signals), dtype=np.float32)
-        self.versions = np.empty(capacity, dtype=np.uint64)
-        self.copies = np.empty(capacity, dtype=np.uint32)
-        #: Per copy, whether a transition of its episode in progress was dropped (in this batch or one before).
-        self.broken: set[int] = set()
-        self.max_abs_value = np.float32(max_abs_value)
-        self.episodes: list = []
-        #: The row of each episode's last transition, beside ``episodes``.
-        self.episode_rows: list[int] = []
-        self.length = 0
-        self.skipped = 0
-
-    def take(self, worker_id: int) -> v1.TransitionBatch:
-        """The collected transitions within bounds as one batch; empties the columns."""
-        n = self.length
-        keep = self._in_bounds(n)
-        rows: slice | np.ndarray = slice(0, n)
-        kept, episodes = n, self.episodes
-        if not keep.all() or self.broken:
-            rows = np.flatnonzero(keep)
-            kept = len(rows)
-            self.skipped += n - kept
-            episodes = self._whole_episodes(keep)
-        batch = v1.TransitionBatch(
-            worker_id=worker_id,
-            len=kept,
-            obs=self.obs[rows].ravel().tolist(),
-            action=self.action[rows].ravel().tolist(),
-            reward=self.reward[rows].tolist(),
-            next_obs=self.next_obs[rows].ravel().tolist(),
-            terminated=self.terminated[rows].tolist(),
-            truncated=self.truncated[rows].tolist(),
-            phi=self.phi[rows].ravel().tolist(),
-            next_phi=self.next_phi[rows].ravel().tolist(),
-            weights_version=self.versions[rows].tolist(),
-            episodes=episodes,
-            env_index=self.copies[rows].tolist(),
-        )
-        self.episodes, self.episode_rows, self.length = [], [], 0
-        return batch
-
-    def _whole_episodes(self, keep: np.ndarray) -> list:
-        """The summaries of episodes none of whose transitions was dropped, row by row in order."""
-        ends = dict(zip(self.episode_rows, self.episodes, strict=True))
-        whole = []
-        for row in range(self.length):
-            copy = int(self.copies[row])
-            if not keep[row]:
-                self.broken.add(copy)
-            if keep[row] and bool(self.terminated[row] or self.truncated[row]):
-                whole.append(ends[row] if copy not in self.broken else _incomplete(copy))
-                self.broken.discard(copy)
-            # A dropped last transition hides the episode's end from the learner, which then counts it
-            # and the next one as one: the copy stays broken through the next end it receives.
-        return whole
-
-    def _in_bounds(self, n: int) -> np.ndarray:
-        """Per row, whether every value is within the bound (NaN is not)."""
-        keep = np.abs(self.reward[:n]) <= self.max_abs_value
-        for column in (self.obs, self.action, self.next_obs, self.phi, self.next_phi):
-            keep &= (np.abs(column[:n]) <= self.max_abs_value).all(axis=1)
-        return keep
-
-    def add(self, obs, action, reward, next_obs, terminated, truncated, phi, next_phi, version) -> None:
-        """Appends one step of every copy."""
-        at = self.length
-        end = at + len(obs)
-        self.obs[at:end] = obs
-        self.action[at:end] = action
-        self.reward[at:end] = reward
-        self.next_obs[at:end] = next_obs
-        self.terminated[at:end] = terminated
-        self.truncated[at:end] = truncated
-        self.phi[at:end] = phi
-        self.next_phi[at:end] = next_phi
-        self.versions[at:end] = version
-        self.copies[at:end] = np.arange(len(obs), dtype=np.uint32)
-        self.length = end
-
-
-class EnvironmentLoop:
-    """Act → step K copies → columns → episode ends (the columns drop what is out of bounds when a
-    batch is taken, as the Rust loop drops it when it steps)."""
-
-    def __init__(
-        self,
-        envs: gym.vector.VectorEnv,
-        signals: Sequence[Signal],
-        actor,
-        seed: int,
-        max_abs_value: float = float("inf"),
-    ):
-        self.envs, self.signals, self.actor = envs, list(signals), actor
-        self.max_abs_value = np.float32(max_abs_value)
-        self.draws = Draws(np.random.default_rng(seed ^ 0xAC70))
+    def __init__(self, envs: gym.vector.VectorEnv, signals: Sequence[Signal], seed: int):
+        self.envs, self.signals = envs, list(signals)
+        self.copies = envs.num_envs
+        self.discrete = isinstance(envs.single_action_space, gym.spaces.Discrete)
+        self.action_shape = (self.copies, *(envs.single_action_space.shape or ()))
         obs, _ = envs.reset(seed=seed)  # copy k starts from seed + k, as the Rust copies
         self.obs = self._flat(obs)
+        self.obs_dim = self.obs.shape[1]
+        self.num_signals = len(self.signals)
         self.phi = potentials(self.signals, self.obs)
-        self.returns = np.zeros(envs.num_envs)
-        self.lengths = np.zeros(envs.num_envs, dtype=np.int64)
+        d, n = self.obs_dim, self.num_signals
+        self.out = np.empty((self.copies, 2 * d + 2 * n + 3), dtype=np.float32)
+        # Views of `out`: s′, φ(s′), the next s, its φ, reward, terminated, truncated.
+        self.columns = (
+            self.out[:, :d],
+            self.out[:, d : d + n],
+            self.out[:, d + n : 2 * d + n],
+            self.out[:, 2 * d + n : 2 * d + 2 * n],
+            self.out[:, -3],
+            self.out[:, -2],
+            self.out[:, -1],
+        )
 
     def _flat(self, obs) -> np.ndarray:
-        return np.asarray(obs, dtype=np.float32).reshape(self.envs.num_envs, -1)
+        return np.asarray(obs, dtype=np.float32).reshape(self.copies, -1)
 
-    def columns(self, limit: int) -> Columns:
-        """Columns for batches of ``limit`` transitions from this loop's copies."""
-        copies = self.envs.num_envs
-        action_dim = 1 if self.actor.discrete else self.actor.bounds[0].size
-        return Columns(limit + copies, self.obs.shape[1], action_dim, len(self.signals), float(self.max_abs_value))
+    def close(self) -> None:
+        """Closes the copies (the Rust core calls it when its session ends)."""
+        self.envs.close()
 
-    def step(self, columns: Columns, version: int) -> int:
-        """One step of every copy into ``columns``; returns K."""
-        actions = self.actor.act(self.obs, self.draws)
-        obs, reward, terminated, truncated, info = self.envs.step(actions)
+    def observations(self) -> tuple[np.ndarray, np.ndarray]:
+        """The states to act on and their φ (``K × obs_dim``, ``K × n``)."""
+        return np.ascontiguousarray(self.obs), np.ascontiguousarray(self.phi)
+
+    def step(self, actions: np.ndarray) -> np.ndarray:
+        """Steps every copy with ``actions`` (flat float32, as the Rust actor writes them). Returns, a row
+        per copy: s′ and φ(s′) of the state reached (a finished copy's last observation), the state to
+        act on next and its φ (a finished copy's reset state), reward, terminated and truncated (0 or 1)."""
+        chosen = actions.astype(np.int64) if self.discrete else actions.reshape(self.action_shape)
+        obs, reward, terminated, truncated, info = self.envs.step(chosen)
+        next_obs, next_phi, obs_out, phi_out, reward_out, terminated_out, truncated_out = self.columns
         obs = self._flat(obs)
+        next_obs[:] = obs
         done = terminated | truncated
-        any_done = done.any()
-        next_obs = obs
-        if any_done:
-            next_obs = obs.copy()
-            final = info["final_obs"]
-            for k in np.flatnonzero(done):
-                next_obs[k] = np.asarray(final[k], dtype=np.float32).ravel()
-        next_phi = potentials(self.signals, next_obs)
-        wire_actions = np.asarray(actions, dtype=np.float32).reshape(len(obs), -1)
-        columns.add(self.obs, wire_actions, reward, next_obs, terminated, truncated, self.phi, next_phi, version)
-        self.returns += reward
-        self.lengths += 1
-        # φ(s) of the next step is this step's φ(s′), except where a copy was reset.
-        self.obs, self.phi = obs, next_phi
-        if any_done:
-            self._end_episodes(done, columns, version)
-        return len(obs)
+        finished = np.flatnonzero(done)
+        for k in finished:
+            next_obs[k] = np.asarray(info["final_obs"][k], dtype=np.float32).ravel()
+        next_phi[:] = potentials(self.signals, next_obs)
+        obs_out[:] = obs
+        phi_out[:] = next_phi
+        if len(finished):
+            phi_out[finished] = potentials(self.signals, obs[finished])
+        reward_out[:], terminated_out[:], truncated_out[:] = reward, terminated, truncated
+        self.obs, self.phi = obs_out, phi_out
+        return self.out
 
-    def _end_episodes(self, done: np.ndarray, columns: Columns, version: int) -> None:
-        first_row = columns.length - len(done)
-        for k in np.flatnonzero(done):
-            # An episode whose return is not a number is not counted (its transitions are dropped).
-            summary = _incomplete(int(k))
-            if np.isfinite(self.returns[k]):
-                summary = v1.EpisodeSummary(
-                    env_return=float(self.returns[k]),
-                    length=int(self.lengths[k]),
-                    weights_version=version,
-                    exploration=float(self.actor.exploration.level),
-                    env_index=int(k),
-                )
-            columns.episodes.append(summary)
-            columns.episode_rows.append(first_row + int(k))
-            self.actor.exploration.end_episode(int(k))
-            self.returns[k], self.lengths[k] = 0.0, 0
-        self.phi = self.phi.copy()
-        self.phi[done] = potentials(self.signals, self.obs[done])
+
+class GymEnvironments:
+    """Makes the copies a session of the Rust core asks for: ``env`` is a Gymnasium id or a factory of
+    one environment, ``signals`` the φ functions. ``label`` names the environment to the learner
+    (default: the id)."""
+
+    def __init__(self, env: str | Callable[[], gym.Env], signals: Sequence[Signal], label: str | None = None):
+        self.env, self.signals = env, list(signals)
+        self.label = label or (env if isinstance(env, str) else getattr(env, "__name__", "custom"))
+
+    #: The ``[env]`` keys this worker honours; any other (``continuous_car_reward``) changes what a
+    #: built-in environment returns, which Gymnasium's would not do: refused, never dropped.
+    HONOURED = frozenset({"id", "max_episode_steps", "external", "aliases"})
+
+    def _max_episode_steps(self, acting_toml: str) -> int | None:
+        table = tomllib.loads(acting_toml).get("env", {})
+        unknown = sorted(set(table) - self.HONOURED)
+        if unknown:
+            raise ValueError(
+                f"the run sets [env] {', '.join(unknown)}, which a Gymnasium environment cannot honour: "
+                "run the Rust worker (`rewardmux worker`) for a built-in environment with its options"
+            )
+        steps = table.get("max_episode_steps")
+        return int(steps) if steps is not None else None
+
+    def shape(self, acting_toml: str) -> dict:
+        """The shape of what :meth:`make` will make, for the learner to check at registration."""
+        self._max_episode_steps(acting_toml)
+        probe = make_vector_env(self.env, 1, None)
+        try:
+            return environment_shape(self.label, probe, self.signals)
+        finally:
+            probe.close()
+
+    def make(self, acting_toml: str, copies: int, seed: int) -> GymCopies:
+        """``copies`` copies with the run's step limit, reset with seeds ``seed, seed + 1, …``."""
+        limit = self._max_episode_steps(acting_toml) if isinstance(self.env, str) else None
+        return GymCopies(make_vector_env(self.env, copies, limit), self.signals, seed)

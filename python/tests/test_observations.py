@@ -27,7 +27,7 @@ def test_a_discrete_observation_is_one_hot() -> None:
     envs = make_vector_env("FrozenLake-v1", 2, None)
     obs, _ = envs.reset(seed=0)
     assert obs.shape == (2, 16) and np.all(obs.sum(axis=1) == 1.0) and obs[0, 0] == 1.0, obs
-    assert environment_shape("FrozenLake-v1", envs, []).obs_dim == 16
+    assert environment_shape("FrozenLake-v1", envs, [])["obs_dim"] == 16
     envs.close()
 
 
@@ -38,7 +38,7 @@ def test_dict_and_tuple_observations_are_flattened_to_their_width() -> None:
     envs = make_vector_env(lambda: _Spaced(nested), 3, None)
     obs, _ = envs.reset(seed=1)
     assert obs.shape == (3, 3 + 4 + 3 + 2), obs.shape
-    assert environment_shape("nested", envs, []).obs_dim == 12
+    assert environment_shape("nested", envs, [])["obs_dim"] == 12
     envs.close()
 
 

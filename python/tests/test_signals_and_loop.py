@@ -1,5 +1,5 @@
-"""Signals loaded from a file (and what is wrong with a bad one), and the environment loop's same-step
-auto-reset with φ of the true last observation."""
+"""Signals loaded from a file (and what is wrong with a bad one), the copies' same-step auto-reset with
+φ of the true last observation, and the environment options a Gymnasium worker refuses."""
 
 from __future__ import annotations
 
@@ -8,8 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from rewardmux_worker.environment import EnvironmentLoop, make_vector_env
-from rewardmux_worker.policy import Actor
+from rewardmux_worker.environment import GymCopies, GymEnvironments, make_vector_env
 from rewardmux_worker.signals import load_signals
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
@@ -38,27 +37,53 @@ def test_a_bad_signals_file_is_refused_with_what_is_wrong(tmp_path: Path, text: 
         load_signals(path)
 
 
-def test_the_loop_resets_on_the_same_step_and_takes_phi_of_the_true_last_observation() -> None:
+def test_the_copies_reset_on_the_same_step_and_take_phi_of_the_true_last_observation() -> None:
     signals = load_signals(EXAMPLES / "cartpole_fu_signals.py")
-    envs = make_vector_env("CartPole-v1", 1, None)
-    actor = Actor({"kind": "dqn", "hidden": [8], "epsilon_start": 1.0}, 4, envs.single_action_space, 1)
-    actor.policy.load(np.zeros(actor.policy.num_params, dtype=np.float32))
-    loop = EnvironmentLoop(envs, signals, actor, seed=3)
-    columns = loop.columns(1000)
-    while not columns.episodes:
-        loop.step(columns, version=1)
-    n = columns.length
-    end = n - 1
-    assert columns.terminated[end] or columns.truncated[end]
+    copies = GymCopies(make_vector_env("CartPole-v1", 2, None), signals, seed=3)
+    obs, phi = copies.observations()
+    assert obs.shape == (2, 4) and phi.shape == (2, 2) and obs.dtype == phi.dtype == np.float32
+    # Always push right: both copies fall within a few dozen steps.
+    for _ in range(200):
+        before = obs.copy()
+        rows = copies.step(np.ones(2, dtype=np.float32))
+        assert rows.shape == (2, 4 + 2 + 4 + 2 + 3) and rows.dtype == np.float32
+        next_obs, next_phi, obs, phi = rows[:, :4], rows[:, 4:6], rows[:, 6:10], rows[:, 10:12]
+        done = (rows[:, -2] == 1.0) | (rows[:, -1] == 1.0)
+        assert set(rows[:, -2:].ravel()) <= {0.0, 1.0}
+        if done.any():
+            break
+        # Within the episode, the next s is this s′, and φ(s) this φ(s′).
+        assert np.array_equal(obs, next_obs) and np.array_equal(phi, next_phi)
+        assert not np.array_equal(before, next_obs)
+    else:
+        raise AssertionError("no copy finished in 200 steps")
+    k = int(np.flatnonzero(done)[0])
     # φ(s′) of the ending transition is φ of the observation the episode ended in, not of the reset one.
-    expected = [phi(columns.next_obs[end]) for _, phi in signals]
-    assert np.allclose(columns.next_phi[end], expected)
-    # Within the episode, each s is the previous s′, and φ(s) the previous φ(s′).
-    assert np.array_equal(columns.obs[1:n], columns.next_obs[: n - 1])
-    assert np.array_equal(columns.phi[1:n], columns.next_phi[: n - 1])
+    assert np.allclose(next_phi[k], [f(next_obs[k]) for _, f in signals])
+    assert abs(next_obs[k][2]) > 0.2 or abs(next_obs[k][0]) > 2.4
     # The next step starts from the reset observation, with its own φ.
-    loop.step(columns, version=1)
-    assert not np.array_equal(columns.obs[n], columns.next_obs[end])
-    assert np.allclose(columns.phi[n], [phi(columns.obs[n]) for _, phi in signals])
-    assert columns.episodes[0].length == n
-    envs.close()
+    assert not np.array_equal(obs[k], next_obs[k]) and np.all(np.abs(obs[k]) <= 0.05)
+    assert np.allclose(phi[k], [f(obs[k]) for _, f in signals])
+
+
+def test_the_environments_refuse_an_env_option_gymnasium_cannot_honour() -> None:
+    environments = GymEnvironments("MountainCarContinuous-v0", [])
+    with pytest.raises(ValueError, match=r"\[env\] continuous_car_reward, which a Gymnasium environment cannot"):
+        environments.shape('[env]\nid = "MountainCarContinuous-v0"\ncontinuous_car_reward = "fu"\n')
+    shape = environments.shape('[env]\nid = "MountainCarContinuous-v0"\nmax_episode_steps = 50\n')
+    assert shape == {
+        "id": "MountainCarContinuous-v0",
+        "obs_dim": 2,
+        "signal_names": [],
+        "discrete_actions": 0,
+        "action_low": [-1.0],
+        "action_high": [1.0],
+    }
+    copies = environments.make('[env]\nid = "MountainCarContinuous-v0"\nmax_episode_steps = 50\n', 1, 0)
+    steps = 0
+    while True:
+        steps += 1
+        rows = copies.step(np.zeros(1, dtype=np.float32))
+        if rows[0, -2] or rows[0, -1]:
+            break
+    assert (steps, rows[0, -1]) == (50, 1.0), "the run's step limit"

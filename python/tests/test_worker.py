@@ -1,54 +1,50 @@
-"""The worker's connection rules, without a learner and without any traffic: TLS, the token's sources,
-which hosts count as this machine (a token to any other over http:// is warned about)."""
+"""The worker process as a user starts it, without a learner: what it says while it waits for one, and
+the settings it refuses at once instead of retrying (the Rust worker's own rules, through the module)."""
 
 from __future__ import annotations
 
+import os
+import signal
+import subprocess
+import sys
+import time
+
 import pytest
 
-from rewardmux_worker.__main__ import load_token
-from rewardmux_worker.worker import Refused, _channel, _is_loopback
+from rewardmux_worker import run_worker
 
 
-def test_a_ca_with_a_plaintext_url_is_refused_not_ignored(tmp_path) -> None:
+def test_a_worker_with_no_learner_says_what_to_do_and_stops_on_sigterm() -> None:
+    worker = subprocess.Popen(
+        [sys.executable, "-m", "rewardmux_worker", "--learner", "http://127.0.0.1:9", "--env", "CartPole-v1"],
+        stderr=subprocess.PIPE,
+        text=True,
+        env={**os.environ, "NO_COLOR": "1"},
+    )
+    time.sleep(1.5)
+    worker.send_signal(signal.SIGTERM)
+    _, stderr = worker.communicate(timeout=20)
+    assert worker.returncode == 0, stderr
+    assert "no learner yet" in stderr and "connection lost" not in stderr, stderr
+    assert "no learner answers at http://127.0.0.1:9" in stderr, stderr
+    assert "start one (`rewardmux learner --config FILE`)" in stderr, stderr
+    assert "\x1b[" not in stderr, "no colours into a pipe"
+
+
+def test_an_empty_token_file_is_refused_by_name(tmp_path) -> None:
+    token = tmp_path / "token"
+    token.write_text("\n")
+    with pytest.raises(ValueError, match=r"token.*is empty|empty.*token"):
+        run_worker("CartPole-v1", [], "http://127.0.0.1:9", token_file=token)
+
+
+def test_a_listen_address_that_is_not_one_is_refused() -> None:
+    with pytest.raises(ValueError, match=r"--listen nowhere: .*want HOST:PORT"):
+        run_worker("CartPole-v1", [], "http://127.0.0.1:9", listen="nowhere")
+
+
+def test_a_ca_with_a_plaintext_url_is_refused_not_retried(tmp_path) -> None:
     ca = tmp_path / "ca.pem"
     ca.write_text("not read")
-    with pytest.raises(Refused, match=r"is not https://: write https://HOST:PORT"):
-        _channel("http://127.0.0.1:9", str(ca))
-
-
-@pytest.mark.parametrize(
-    ("host", "loopback"),
-    [("localhost", True), ("127.0.0.1", True), ("127.8.9.10", True), ("::1", True), ("10.0.0.1", False),
-     ("example.org", False)],
-)
-def test_loopback_hosts(host: str, loopback: bool) -> None:
-    assert _is_loopback(host) is loopback
-
-
-def test_the_token_comes_from_the_file_else_the_environment(tmp_path, monkeypatch) -> None:
-    monkeypatch.setenv("REWARDMUX_TOKEN", "from-env")
-    assert load_token(None) == "from-env"
-    file = tmp_path / "token"
-    file.write_text("from-file\n")
-    assert load_token(str(file)) == "from-file"
-    monkeypatch.delenv("REWARDMUX_TOKEN")
-    assert load_token(None) is None
-    # As the Rust clients read it: only the trailing line break goes, and an empty file is an error.
-    file.write_text("  spaced token\r\n")
-    assert load_token(str(file)) == "  spaced token"
-    file.write_text("\n")
-    with pytest.raises(ValueError, match="is empty"):
-        load_token(str(file))
-
-
-def test_a_worker_with_no_learner_says_what_to_do(caplog) -> None:
-    import threading
-
-    from rewardmux_worker.worker import WorkerOptions, run_worker
-
-    options = WorkerOptions(learner="http://127.0.0.1:9", env="CartPole-v1", signals=[])
-    threading.Timer(0.5, options.stop.set).start()
-    run_worker(options)
-    assert "no learner answers at http://127.0.0.1:9" in caplog.text
-    assert "no learner yet" in caplog.text and "connection lost" not in caplog.text
-    assert "start one (`rewardmux learner --config FILE`)" in caplog.text
+    with pytest.raises(ValueError, match=r"is not https://: write https://HOST:PORT"):
+        run_worker("CartPole-v1", [], "http://127.0.0.1:9", tls_ca=ca)

@@ -3,8 +3,8 @@
     .native/worker-venv/bin/python scripts/bench/python_worker.py [--steps N] [--copies 1 4 16] [--env ID]
 
 For each number of copies K: (1) Gymnasium's SyncVectorEnv (same-step auto-reset, as the worker uses)
-stepping the environment with random actions; (2) the Python worker (numpy policy, φ of s and s′ for
-the example signals, columnar batches, credits) streaming to a real `rewardmux learner` whose config
+stepping the environment with random actions; (2) the Python worker (the Rust acting core: policy,
+exploration, batches, credits; φ of s and s′ for the example signals in Python) streaming to a real `rewardmux learner` whose config
 asks for few updates (replay_ratio 0.01), so that the learner does not hold the worker back. Rates are
 environment steps per second of wall time; a table in Markdown on stdout. `--env HalfCheetah-v5` (DDPG
 2×256, MuJoCo: `pip install "gymnasium[mujoco]"`) measures an environment whose step costs what
@@ -21,7 +21,7 @@ import tempfile
 import time
 
 import gymnasium as gym
-from rewardmux_worker import WorkerOptions, load_signals, run_worker
+from rewardmux_worker import load_signals, run_worker
 
 ROOT = pathlib.Path(__file__).resolve().parents[2]
 TRAIN = """[train]
@@ -82,13 +82,12 @@ def worker_rate(binary: pathlib.Path, env: str, copies: int, steps: int) -> floa
         try:
             address = learner.stdout.readline().strip().removeprefix("listening on ")
             signals = load_signals(ROOT / "python/examples" / signals_file)
-            options = WorkerOptions(learner=f"http://{address}", env=env, signals=signals)
             start = time.perf_counter()
-            counters = run_worker(options)
+            done = run_worker(env, signals, f"http://{address}")
             elapsed = time.perf_counter() - start
         finally:
             learner.wait(timeout=60)
-    return counters.env_steps / elapsed
+    return done["env_steps"] / elapsed
 
 
 def cpu_model() -> str:

@@ -2,6 +2,9 @@
 
     .native/worker-venv/bin/python scripts/bench/transport.py --binary OLD --binary target/release/rewardmux
 
+It needs grpcio and grpcio-tools beside the worker package (`pip install grpcio grpcio-tools`): the
+client is a stock gRPC stack, compiled from proto/ for this run, as a user of another language has it.
+
 For each binary: the median latency of 50 `Register` calls, 50 `GetStatus` calls and 20 `WatchWeights`
 calls (call to first pushed weights) from a stock grpcio client on one channel; the Rust path's
 transitions per second into replay (`rewardmux bench ingest`); and the Python worker's environment
@@ -26,8 +29,25 @@ import grpc
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
 from python_worker import cpu_model, worker_rate  # noqa: E402
 
-from rewardmux_worker.proto import rewardmux_pb2 as v1  # noqa: E402
-from rewardmux_worker.proto import rewardmux_pb2_grpc as v1_grpc  # noqa: E402
+
+
+def compiled_stubs():
+    """rewardmux.proto compiled by grpcio-tools into a temporary folder, imported from there."""
+    from grpc_tools import protoc
+
+    root = pathlib.Path(__file__).resolve().parents[2]
+    out = tempfile.mkdtemp(prefix="rewardmux-stubs-")
+    include = pathlib.Path(protoc.__file__).parent / "_proto"
+    args = [f"-I{root / 'proto'}", f"-I{include}", f"--python_out={out}", f"--grpc_python_out={out}"]
+    if protoc.main(["protoc", *args, "rewardmux/v1/rewardmux.proto"]) != 0:
+        raise SystemExit("protoc failed")
+    sys.path.insert(0, out)
+    from rewardmux.v1 import rewardmux_pb2, rewardmux_pb2_grpc
+
+    return rewardmux_pb2, rewardmux_pb2_grpc
+
+
+v1, v1_grpc = compiled_stubs()
 
 CONFIG = """signals = "fu-cartpole"
 [env]

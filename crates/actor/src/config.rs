@@ -191,7 +191,11 @@ impl RunConfig {
     /// The run's shaping signals, compiled against its environment's features (the learner, the
     /// trainer and every worker compile them this one way).
     pub fn signal_set(&self) -> Result<SignalSet, EnvError> {
-        SignalSet::compile(&self.env.id, &self.signals.definitions()?)
+        match &self.env.external {
+            // An external environment's expressions read its observation (`obs_0`, …, or its names).
+            Some(external) => external.signal_set(&self.signals.definitions()?),
+            None => SignalSet::compile(&self.env.id, &self.signals.definitions()?),
+        }
     }
 
     /// `copies` copies of the run's environment with its signals, reset with seeds `seed, seed + 1, …`.
@@ -205,7 +209,10 @@ impl RunConfig {
         let (id, aliases) = (self.env.id.clone(), self.env.aliases.clone());
         if let Some(external) = &self.env.external {
             let (obs_dim, action_space) = (external.obs_dim, external.action_space());
-            let signal_names = external.signals.clone();
+            let mut signal_names = external.signals.clone();
+            if signal_names.is_empty() {
+                signal_names = self.signal_set()?.names().map(str::to_owned).collect();
+            }
             return Ok(EnvironmentShape { id, obs_dim, action_space, signal_names, external: true, aliases });
         }
         let env = rewardmux_envs::make(&self.env)?;
@@ -265,11 +272,13 @@ impl RunConfig {
         let bad = |m: String| Err(ConfigError::Invalid(m));
         if let Some(external) = &self.env.external {
             external.check()?;
-            if !self.signals.definitions()?.is_empty() {
-                return bad("an external environment's signals are named in [env.external] signals (its workers \
-                            evaluate them), not in the top-level signals"
+            if !self.signals.definitions()?.is_empty() && !external.signals.is_empty() {
+                return bad("an external environment's signals are either [[signals]] expressions of its observation \
+                            (the worker's Rust core evaluates them) or the worker's own functions named in \
+                            [env.external] signals, not both"
                     .into());
             }
+            self.signal_set()?;
         }
         let shape = self.environment_shape()?;
         self.signals.check_for(&self.env.id)?;
@@ -394,6 +403,25 @@ mod tests {
             let err = RunConfig::from_toml(&text).unwrap_err().to_string();
             assert!(err.contains(expected), "{keys}: {err}");
         }
+    }
+
+    #[test]
+    fn an_external_environment_takes_expressions_of_its_observation_or_its_workers_signals_not_both() {
+        let config = |signals: &str, names: &str| {
+            RunConfig::from_toml(&format!(
+                "{signals}\n[env]\nid = \"Acrobot-v1\"\n[env.external]\nobs_dim = 2\naction = {{ discrete = 3 }}\n\
+                 features = [\"a\", \"b\"]\n{names}\n[agent]\nkind = \"dqn\"\n"
+            ))
+        };
+        let expressions = "signals = [{ name = \"h\", expr = \"a - obs_1\" }]";
+        let shape = config(expressions, "").unwrap().environment_shape().unwrap();
+        assert_eq!(shape.signal_names, ["h"], "the expressions name the run's signals");
+        let own = config("", "signals = [\"x\"]").unwrap().environment_shape().unwrap();
+        assert_eq!(own.signal_names, ["x"], "or the worker's own functions do");
+        let both = config(expressions, "signals = [\"x\"]").unwrap_err().to_string();
+        assert!(both.contains("not both"), "{both}");
+        let unknown = config("signals = [{ name = \"h\", expr = \"c\" }]", "").unwrap_err().to_string();
+        assert!(unknown.contains("unknown feature \"c\"") && unknown.contains("obs_0 … obs_1, a, b"), "{unknown}");
     }
 
     #[test]

@@ -6,7 +6,7 @@
 //! which it received (the learner accepts at most one summary per ending transition).
 
 use rand_chacha::ChaCha8Rng;
-use rewardmux_envs::{Env, VecEnv};
+use rewardmux_envs::{EnvError, VectorEnv};
 use serde::{Deserialize, Serialize};
 
 use crate::adder::{Adder, EpisodeEnd, TransitionBuffer, Transitions, VariableSource};
@@ -33,7 +33,7 @@ pub struct ActingState {
 
 /// K environment copies, their signals and the actor that drives them.
 pub struct EnvironmentLoop {
-    envs: VecEnv,
+    envs: Box<dyn VectorEnv>,
     actor: Actor,
     rng: ChaCha8Rng,
     actions: Vec<f32>,
@@ -51,14 +51,20 @@ pub struct EnvironmentLoop {
 
 impl std::fmt::Debug for EnvironmentLoop {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("EnvironmentLoop").field("envs", &self.envs).field("version", &self.version).finish()
+        let copies = self.envs.len();
+        f.debug_struct("EnvironmentLoop").field("copies", &copies).field("version", &self.version).finish()
     }
 }
 
 impl EnvironmentLoop {
     /// A loop over `envs` acting with `actor` (weights `version`) and drawing noise from `rng`.
-    pub fn new(envs: VecEnv, actor: Actor, version: u64, rng: ChaCha8Rng) -> Self {
-        let action_dim = envs.first().action_space().flat_dim();
+    pub fn new(envs: impl VectorEnv + 'static, actor: Actor, version: u64, rng: ChaCha8Rng) -> Self {
+        Self::of_boxed(Box::new(envs), actor, version, rng)
+    }
+
+    /// [`EnvironmentLoop::new`] for environments made at run time (the worker's factory).
+    pub fn of_boxed(envs: Box<dyn VectorEnv>, actor: Actor, version: u64, rng: ChaCha8Rng) -> Self {
+        let action_dim = actor.action_width();
         let broken = vec![false; envs.len()];
         Self {
             actions: vec![0.0; envs.len() * action_dim],
@@ -82,10 +88,11 @@ impl EnvironmentLoop {
         self
     }
 
-    /// One step of every copy; returns the number of environment steps taken (K).
-    pub fn step(&mut self, adder: &mut impl Adder) -> usize {
+    /// One step of every copy; returns the number of environment steps taken (K), or why the
+    /// environments failed (then nothing of the step reached the adder).
+    pub fn step(&mut self, adder: &mut impl Adder) -> Result<usize, EnvError> {
         self.actor.act(self.envs.obs(), &mut self.actions, &mut self.rng);
-        let step = self.envs.step(&self.actions);
+        let step = self.envs.step(&self.actions)?;
         let transitions = Transitions {
             obs: &step.obs,
             action: &self.actions,
@@ -143,7 +150,7 @@ impl EnvironmentLoop {
             // and the next as one: the next is not reported either.
             self.broken[k] = !self.row_ok[k];
         }
-        self.envs.len()
+        Ok(self.envs.len())
     }
 
     /// Takes newer policy weights from `source`, if it has any.
@@ -164,8 +171,8 @@ impl EnvironmentLoop {
     }
 
     /// The environment copies.
-    pub fn envs(&self) -> &VecEnv {
-        &self.envs
+    pub fn envs(&self) -> &dyn VectorEnv {
+        self.envs.as_ref()
     }
 
     /// Transitions dropped so far because a value was not finite or out of bounds.
@@ -196,7 +203,7 @@ mod tests {
     use crate::config::RunConfig;
     use crate::policy::PolicyShape;
     use rand::SeedableRng;
-    use rewardmux_envs::{SignalDef, SignalSet};
+    use rewardmux_envs::{Env, SignalDef, SignalSet, VecEnv, VecStep};
 
     /// Keeps what it was given.
     #[derive(Default)]
@@ -249,13 +256,53 @@ mod tests {
         EnvironmentLoop::new(envs, Actor::new(shape, params, exploration), 0, ChaCha8Rng::seed_from_u64(1))
     }
 
+    /// Environments that step `left` times, then fail as a raising Python environment does.
+    struct Failing {
+        inner: VecEnv,
+        left: usize,
+    }
+
+    impl VectorEnv for Failing {
+        fn len(&self) -> usize {
+            self.inner.len()
+        }
+
+        fn obs_dim(&self) -> usize {
+            self.inner.obs_dim()
+        }
+
+        fn obs(&self) -> &[f32] {
+            self.inner.obs()
+        }
+
+        fn step(&mut self, actions: &[f32]) -> Result<&VecStep, EnvError> {
+            self.left = self.left.checked_sub(1).ok_or_else(|| EnvError::Failed("ValueError: boom".into()))?;
+            Ok(self.inner.step(actions))
+        }
+    }
+
+    #[test]
+    fn a_failing_environment_ends_the_step_with_its_error_and_adds_nothing() {
+        let acting = cartpole_loop("-abs(pole_angle)", 2);
+        let config = RunConfig::from_toml("[env]\nid = \"CartPole-v1\"\n[agent]\nkind = \"dqn\"").unwrap();
+        let signals = SignalSet::compile("CartPole-v1", &[SignalDef { name: "s".into(), expr: "0".into() }]).unwrap();
+        let inner = VecEnv::new(&config.env, signals, 2, 7).unwrap();
+        let mut acting = EnvironmentLoop::new(Failing { inner, left: 3 }, acting.actor, 0, acting.rng);
+        let mut adder = Recorder::default();
+        for _ in 0..3 {
+            assert_eq!(acting.step(&mut adder), Ok(2));
+        }
+        assert_eq!(acting.step(&mut adder), Err(EnvError::Failed("ValueError: boom".into())));
+        assert_eq!(adder.rows.view().len(), 6, "the failed step added no transition");
+    }
+
     #[test]
     fn every_step_reaches_the_adder_as_columns_and_episodes_end_in_order() {
         let mut acting = cartpole_loop("-abs(pole_angle)", 3);
         let mut adder = Recorder::default();
         let mut steps = 0;
         while adder.episodes.len() < 5 {
-            steps += acting.step(&mut adder);
+            steps += acting.step(&mut adder).unwrap();
         }
         let rows = adder.rows.view();
         assert_eq!(rows.len(), steps, "every transition reached the adder");
@@ -281,7 +328,7 @@ mod tests {
         let mut adder = Recorder::default();
         let mut steps = 0;
         for _ in 0..50 {
-            steps += acting.step(&mut adder);
+            steps += acting.step(&mut adder).unwrap();
         }
         let kept = adder.rows.view();
         assert!(acting.skipped_nonfinite() > 0 && !kept.is_empty());
@@ -296,7 +343,7 @@ mod tests {
         let mut acting = cartpole_loop("ln(pole_angle)", 1);
         let mut adder = Recorder::default();
         for _ in 0..3000 {
-            acting.step(&mut adder);
+            acting.step(&mut adder).unwrap();
         }
         let rows = adder.rows.view();
         assert!(acting.skipped_nonfinite() > 0 && adder.episodes.len() >= 3, "{} episodes", adder.episodes.len());
@@ -312,11 +359,11 @@ mod tests {
     fn refreshed_weights_act_and_tag_the_transitions() {
         let mut acting = cartpole_loop("-abs(pole_angle)", 1);
         let mut adder = Recorder::default();
-        acting.step(&mut adder);
+        acting.step(&mut adder).unwrap();
         let n = PolicyShape { widths: vec![4, 64, 64, 2], action_bounds: None }.num_params();
         assert!(acting.refresh(&mut Fixed(3, vec![0.5; n])));
         assert!(!acting.refresh(&mut Fixed(3, vec![0.0; n])), "the same version is not copied again");
-        acting.step(&mut adder);
+        acting.step(&mut adder).unwrap();
         assert_eq!(adder.versions, [0, 3]);
         assert_eq!(acting.version(), 3);
     }

@@ -24,7 +24,7 @@
 //! let actor = Actor::new(shape.clone(), vec![0.0; shape.num_params()], Exploration::of(&config.agent, 2, 1));
 //! let mut acting = EnvironmentLoop::new(envs, actor, 0, rand_chacha::ChaCha8Rng::seed_from_u64(0));
 //! let mut count = Count::default();
-//! for _ in 0..100 { acting.step(&mut count); }
+//! for _ in 0..100 { acting.step(&mut count).unwrap(); }
 //! assert_eq!(count.0, 200);
 //! ```
 #![deny(missing_docs)]

@@ -233,6 +233,11 @@ impl Actor {
         Self { shape, params, exploration, hidden: [Vec::new(), Vec::new()], outputs }
     }
 
+    /// Numbers per action: 1 (an index) for a discrete policy, the action dimension for a continuous one.
+    pub fn action_width(&self) -> usize {
+        self.shape.action_bounds.as_ref().map_or(1, Vec::len)
+    }
+
     /// The policy's parameters, to overwrite with newer ones (length [`PolicyShape::num_params`]).
     pub fn params_mut(&mut self) -> &mut Vec<f32> {
         &mut self.params

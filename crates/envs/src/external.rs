@@ -4,7 +4,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::{EnvError, Space};
+use crate::{EnvError, SignalDef, SignalSet, Space};
 
 /// `[env.external]`: the shape of an environment stepped outside this process.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -14,9 +14,14 @@ pub struct ExternalEnv {
     pub obs_dim: usize,
     /// Action space.
     pub action: ExternalAction,
-    /// Names of the shaping signals the worker evaluates, in the selector's output order.
+    /// Names of the shaping signals the worker evaluates (a Python worker's own functions), in the
+    /// selector's output order; empty when the run's `[[signals]]` expressions are its signals.
     #[serde(default)]
     pub signals: Vec<String>,
+    /// Names for the observation's numbers, one per index, which `[[signals]]` expressions may use
+    /// beside `obs_0`, `obs_1`, … (optional).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub features: Vec<String>,
     /// How `rewardmux run` starts one worker for it: the command and its arguments, to which it adds
     /// `--learner URL --name worker-K` (e.g. `["python", "-m", "rewardmux_worker", "--env", "Acrobot-v1",
     /// "--signals", "python/examples/acrobot_signals.py"]`; relative paths are the current folder's;
@@ -52,6 +57,20 @@ impl ExternalEnv {
         }
     }
 
+    /// The run's `[[signals]]` expressions compiled over the observation: `obs_I` is its number I, and
+    /// each of [`ExternalEnv::features`] names one.
+    pub fn signal_set(&self, defs: &[SignalDef]) -> Result<SignalSet, EnvError> {
+        let index_of = |var: &str| {
+            let by_index = var.strip_prefix("obs_").and_then(|i| i.parse::<usize>().ok()).filter(|&i| i < self.obs_dim);
+            by_index.or_else(|| self.features.iter().position(|f| f == var))
+        };
+        let shown = match self.features.is_empty() {
+            true => format!("obs_0 … obs_{}", self.obs_dim - 1),
+            false => format!("obs_0 … obs_{}, {}", self.obs_dim - 1, self.features.join(", ")),
+        };
+        SignalSet::compile_over("the external environment", &shown, index_of, self.obs_dim, defs)
+    }
+
     /// What a declaration must satisfy for a learner to train on it.
     pub fn check(&self) -> Result<(), EnvError> {
         self.problem().map_or(Ok(()), |why| Err(EnvError::BadConfig(why)))
@@ -76,10 +95,17 @@ impl ExternalEnv {
             {
                 Some("external action bounds must be finite with low < high".into())
             }
+            _ if !self.features.is_empty() && self.features.len() != self.obs_dim => Some(format!(
+                "external features name the observation's numbers, one each: {} names for obs_dim {}",
+                self.features.len(),
+                self.obs_dim
+            )),
             _ => {
-                let names = &self.signals;
-                let repeated = names.iter().enumerate().find(|(i, n)| n.is_empty() || names[..*i].contains(n));
-                repeated.map(|(_, name)| format!("external signal names must be non-empty and distinct ({name:?})"))
+                let distinct = |names: &[String], what: &str| {
+                    let repeated = names.iter().enumerate().find(|(i, n)| n.is_empty() || names[..*i].contains(n));
+                    repeated.map(|(_, name)| format!("external {what} names must be non-empty and distinct ({name:?})"))
+                };
+                distinct(&self.signals, "signal").or_else(|| distinct(&self.features, "feature"))
             }
         }
     }
@@ -103,9 +129,28 @@ mod tests {
             ("obs_dim = 2\naction = { low = [1.0], high = [-1.0] }", "low < high"),
             ("obs_dim = 2\naction = { low = [1.0, 2.0], high = [3.0] }", "one low and one high"),
             ("obs_dim = 2\naction = { discrete = 2 }\nsignals = [\"a\", \"a\"]", "distinct"),
+            ("obs_dim = 2\naction = { discrete = 2 }\nfeatures = [\"x\"]", "1 names for obs_dim 2"),
+            ("obs_dim = 2\naction = { discrete = 2 }\nfeatures = [\"x\", \"x\"]", "feature names must be"),
         ] {
             let env: ExternalEnv = toml::from_str(text).unwrap();
             assert!(env.check().unwrap_err().to_string().contains(expected), "{text}");
         }
+    }
+
+    #[test]
+    fn expressions_read_the_observation_by_index_or_by_name() {
+        let env: ExternalEnv =
+            toml::from_str("obs_dim = 3\naction = { discrete = 2 }\nfeatures = [\"x\", \"y\", \"speed\"]").unwrap();
+        let defs = [
+            SignalDef { name: "a".into(), expr: "obs_0 - 2 * obs_2".into() },
+            SignalDef { name: "b".into(), expr: "-abs(y) + speed".into() },
+        ];
+        let set = env.signal_set(&defs).unwrap();
+        let mut phi = [0.0f32; 2];
+        assert_eq!(set.evaluate(&[1.0, -4.0, 0.5], &mut phi), 0);
+        assert_eq!(phi, [0.0, -3.5]);
+        let unknown = [SignalDef { name: "c".into(), expr: "obs_3 + z".into() }];
+        let err = env.signal_set(&unknown).unwrap_err().to_string();
+        assert!(err.contains("unknown feature \"obs_3\"") && err.contains("obs_0 … obs_2, x, y, speed"), "{err}");
     }
 }

@@ -31,7 +31,7 @@ pub use reacher::{REACHER_XML, Reacher};
 pub use registry::{ENV_SPECS, EnvConfig, EnvSpec, TimeLimit, make, spec};
 pub use signals::{SignalDef, SignalSet, SignalsConfig, potential_difference};
 pub use space::Space;
-pub use vector::{VecEnv, VecStep};
+pub use vector::{VecEnv, VecStep, VectorEnv};
 
 /// Everything that can go wrong when making or driving an environment.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -56,4 +56,7 @@ pub enum EnvError {
         "{0} is an external environment: it is stepped by Python workers (`python -m rewardmux_worker --env {0}`), not here"
     )]
     External(String),
+    /// Stepping or resetting the environment failed where it runs (a Python exception, with its message).
+    #[error("the environment failed: {0}")]
+    Failed(String),
 }

@@ -219,7 +219,7 @@ fn unknown_function_hint(name: &str, known: &[&str]) -> String {
     }
 }
 
-/// Most features an environment may have (the stack buffer of one evaluation).
+/// Most features a built-in environment has, and one signal may use (the stack buffer of one evaluation).
 const MAX_FEATURES: usize = 16;
 
 struct CompiledSignal {
@@ -246,6 +246,20 @@ impl SignalSet {
     pub fn compile(env_id: &str, defs: &[SignalDef]) -> Result<Self, EnvError> {
         let spec = registry::spec(env_id)?;
         assert!(spec.features.len() <= MAX_FEATURES);
+        let index_of = |var: &str| spec.features.iter().position(|f| *f == var);
+        Self::compile_over(spec.id, &spec.features.join(", "), index_of, spec.features.len(), defs)
+    }
+
+    /// Compiles `defs` against `count` features, a variable's index given by `index_of` (`None`: no such
+    /// feature; `known` lists the names for the error). An external environment's features are its
+    /// observation ([`crate::ExternalEnv::signal_set`]).
+    pub fn compile_over(
+        id: &str,
+        known_features: &str,
+        index_of: impl Fn(&str) -> Option<usize>,
+        count: usize,
+        defs: &[SignalDef],
+    ) -> Result<Self, EnvError> {
         let mut signals = Vec::with_capacity(defs.len());
         let known = functions();
         for def in defs {
@@ -277,25 +291,29 @@ impl SignalSet {
                     e.msg()
                 ))
             })?;
-            let feature_of_var = expr
+            let feature_of_var: Vec<usize> = expr
                 .var_names()
                 .iter()
                 .map(|var| {
-                    spec.features.iter().position(|f| f == var).ok_or_else(|| {
+                    index_of(var).ok_or_else(|| {
                         let at = def.expr.find(var.as_str()).unwrap_or(0);
                         EnvError::BadSignal(format!(
-                            "signal {:?}: unknown feature {var:?} at position {at} of {:?} ({} has: {})",
-                            def.name,
-                            def.expr,
-                            spec.id,
-                            spec.features.join(", ")
+                            "signal {:?}: unknown feature {var:?} at position {at} of {:?} ({id} has: {known_features})",
+                            def.name, def.expr,
                         ))
                     })
                 })
                 .collect::<Result<_, _>>()?;
+            if feature_of_var.len() > MAX_FEATURES {
+                return Err(EnvError::BadSignal(format!(
+                    "signal {:?} uses {} features; one signal may use at most {MAX_FEATURES}",
+                    def.name,
+                    feature_of_var.len()
+                )));
+            }
             signals.push(CompiledSignal { name: def.name.clone(), expr, feature_of_var });
         }
-        Ok(Self { signals, features: spec.features.len() })
+        Ok(Self { signals, features: count })
     }
 
     /// Number of signals n.

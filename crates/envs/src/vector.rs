@@ -25,6 +25,42 @@ pub struct VecStep {
     pub finished: Vec<(usize, f64, u32)>,
 }
 
+/// K copies of an environment stepped together with same-step auto-reset: what the acting loop steps.
+/// [`VecEnv`] is the built-in one; the Python worker's extension implements it over Gymnasium.
+pub trait VectorEnv: Send {
+    /// Number of copies K.
+    fn len(&self) -> usize;
+    /// Always false: a vector environment has at least one copy.
+    fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+    /// Observation width.
+    fn obs_dim(&self) -> usize;
+    /// Current observations to act on (`K × obs_dim`).
+    fn obs(&self) -> &[f32];
+    /// Steps every copy with its row of `actions` (`K × action_dim`); an environment that fails (a
+    /// Python exception) is an error, after which the copies are not stepped again.
+    fn step(&mut self, actions: &[f32]) -> Result<&VecStep, EnvError>;
+}
+
+impl VectorEnv for VecEnv {
+    fn len(&self) -> usize {
+        VecEnv::len(self)
+    }
+
+    fn obs_dim(&self) -> usize {
+        VecEnv::obs_dim(self)
+    }
+
+    fn obs(&self) -> &[f32] {
+        VecEnv::obs(self)
+    }
+
+    fn step(&mut self, actions: &[f32]) -> Result<&VecStep, EnvError> {
+        Ok(VecEnv::step(self, actions))
+    }
+}
+
 /// K copies of one environment. After a step that ends an episode, the copy is reset at once
 /// ("same-step" auto-reset): [`VecStep::next_obs`] holds the final state for the transition, and
 /// [`VecEnv::obs`] the new episode's first state to act on.

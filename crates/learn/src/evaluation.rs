@@ -52,7 +52,7 @@ pub fn greedy_episodes(
     let mut acting = EnvironmentLoop::new(envs, actor, 0, ChaCha8Rng::seed_from_u64(0));
     let mut finished = EpisodeReturns::default();
     while (finished.0.len() as u64) < episodes {
-        acting.step(&mut finished);
+        acting.step(&mut finished)?;
     }
     finished.0.truncate(episodes as usize);
     Ok(finished.0)

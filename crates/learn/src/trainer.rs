@@ -201,7 +201,7 @@ impl Trainer {
     pub fn step(&mut self) -> Result<Vec<EpisodeRecord>, LearnError> {
         self.acting.refresh(&mut self.learner);
         let mut adder = ReplayAdder { learner: &mut self.learner, finished: &mut self.finished };
-        let copies = self.acting.step(&mut adder);
+        let copies = self.acting.step(&mut adder)?;
         self.progress.env_steps += copies as u64;
         self.train_for_new_steps(copies)?;
         let records = self.learner.finish_episodes(&mut self.progress, &std::mem::take(&mut self.finished), 0);

@@ -7,6 +7,7 @@ use std::sync::{Condvar, Mutex};
 use std::time::Duration;
 
 use rewardmux_actor::{EnvironmentLoop, VariableSource};
+use rewardmux_envs::EnvError;
 use rewardmux_proto::v1;
 use rewardmux_service::convert::WireAdder;
 use tokio_util::sync::CancellationToken;
@@ -125,13 +126,19 @@ impl Link<'_> {
 
 /// The worker's side of the one acting path: the environment loop with the wire as its adder and the
 /// pushed weights as its variable source.
-pub(crate) fn act_loop(mut acting: EnvironmentLoop, batching: Batching, link: &Link<'_>, counters: &WorkerCounters) {
+/// Returns when the session is over, or with the error of environments that failed.
+pub(crate) fn act_loop(
+    mut acting: EnvironmentLoop,
+    batching: Batching,
+    link: &Link<'_>,
+    counters: &WorkerCounters,
+) -> Result<(), EnvError> {
     let mut adder = WireAdder::new(batching.worker_id);
     let mut weights = PushedWeights(&link.latest.newest);
     while !link.session_over.is_cancelled() {
         acting.refresh(&mut weights);
         let episodes_before = adder.batch.episodes.len();
-        let steps = acting.step(&mut adder);
+        let steps = acting.step(&mut adder)?;
         counters.episodes.fetch_add((adder.batch.episodes.len() - episodes_before) as u64, Ordering::Relaxed);
         counters.env_steps.fetch_add(steps as u64, Ordering::Relaxed);
         counters.skipped_nonfinite.store(acting.skipped_nonfinite(), Ordering::Relaxed);
@@ -143,8 +150,9 @@ pub(crate) fn act_loop(mut acting: EnvironmentLoop, batching: Batching, link: &L
             }
             let sent = if batching.lockstep { link.send_in_lockstep(batch) } else { link.send(batch) };
             if !sent {
-                return;
+                return Ok(());
             }
         }
     }
+    Ok(())
 }

@@ -7,16 +7,19 @@ use std::net::SocketAddr;
 use std::path::PathBuf;
 use std::sync::Arc;
 
+use rewardmux_proto::v1;
 use rewardmux_service::ServiceError;
 use rewardmux_service::auth::load_token;
 use rewardmux_service::metrics::{Collector, METRICS_PATH, serve_metrics};
 use rewardmux_service::transport::DEFAULT_URL;
 use tokio_util::sync::CancellationToken;
 
+use crate::environments::{BuiltinEnvironments, Environments};
 use crate::session::{WorkerCounters, WorkerOptions, run_worker};
 use crate::status::{WorkerMetrics, serve_worker_status};
 
 mod acting;
+pub mod environments;
 pub mod session;
 pub mod status;
 
@@ -58,7 +61,8 @@ pub fn init_logging() {
         .with_writer(std::io::stderr)
         .with_ansi(colours)
         .with_env_filter(tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "warn".into()))
-        .init();
+        .try_init()
+        .ok();
 }
 
 /// The runtime of a service process: two threads for gRPC (libtorch, where there is any, has its own).
@@ -95,9 +99,17 @@ pub async fn spawn_metrics(
     Ok(())
 }
 
-/// Runs a worker until the run finishes or a signal.
+/// Runs a worker of the built-in environments until the run finishes or a signal.
 pub fn run(args: WorkerArgs) -> anyhow::Result<()> {
+    run_with(args, Arc::new(BuiltinEnvironments)).map(drop)
+}
+
+/// Runs a worker of `environments` (the Python worker's Gymnasium copies) until the run finishes or
+/// a signal: the same session, acting loop, servers and signal handling as [`run`]. Returns what the
+/// worker did, over all its sessions.
+pub fn run_with(args: WorkerArgs, environments: Arc<dyn Environments>) -> anyhow::Result<v1::WorkerStatus> {
     let mut options = WorkerOptions::new(&args.learner);
+    options.environments = environments;
     options.num_envs = args.num_envs;
     options.token = load_token(args.token_file.as_deref(), TOKEN_ENV)?;
     options.tls_ca = args.tls_ca;
@@ -118,8 +130,8 @@ pub fn run(args: WorkerArgs) -> anyhow::Result<()> {
             let tokens = options.token.iter().cloned().collect();
             spawn_metrics(metrics, WorkerMetrics(counters.clone()), tokens, cancel.clone()).await?;
         }
-        run_worker(options, counters, cancel.clone()).await?;
+        run_worker(options, counters.clone(), cancel.clone()).await?;
         cancel.cancel();
-        Ok(())
+        Ok(counters.snapshot())
     })
 }

@@ -8,7 +8,6 @@ use std::time::Duration;
 
 use rewardmux_actor::policy::{Actor, Exploration, PolicyShape};
 use rewardmux_actor::{EnvironmentLoop, RunConfig};
-use rewardmux_envs::Env;
 use rewardmux_proto::v1;
 use tokio_stream::StreamExt;
 use tokio_util::sync::CancellationToken;
@@ -20,6 +19,7 @@ use rewardmux_service::convert::environment_message;
 use rewardmux_service::transport::{Client, learner_client};
 
 use crate::acting::{BATCHES_IN_FLIGHT, Batching, LatestWeights, Link, SharedWeights, act_loop};
+use crate::environments::{BuiltinEnvironments, Environments};
 
 /// Runtime settings of a worker.
 #[derive(Debug, Clone)]
@@ -38,6 +38,8 @@ pub struct WorkerOptions {
     pub tls_ca: Option<std::path::PathBuf>,
     /// First and largest wait between reconnection attempts.
     pub backoff: (Duration, Duration),
+    /// Where the environment copies come from (the built-in environments unless told otherwise).
+    pub environments: Arc<dyn Environments>,
 }
 
 impl WorkerOptions {
@@ -51,6 +53,7 @@ impl WorkerOptions {
             token: None,
             tls_ca: None,
             backoff: (Duration::from_millis(100), Duration::from_secs(5)),
+            environments: Arc::new(BuiltinEnvironments),
         }
     }
 }
@@ -101,6 +104,8 @@ pub async fn run_worker(
     while !cancel.is_cancelled() {
         let end = match connect(&options).await {
             Ok(client) => session(client, &options, &counters, &mut identity, &cancel).await,
+            // This worker's own settings (TLS, its token, a file it reads): no retry can fix them.
+            Err(e @ (ServiceError::Tls(_) | ServiceError::Token(_) | ServiceError::Read { .. })) => return Err(e),
             Err(e) => {
                 let url = &options.learner;
                 let why = format!(
@@ -192,15 +197,10 @@ async fn join(
         Err(e) => return Ok(Join::Over(lost(&e))),
     };
     let config = RunConfig::from_toml(&acting)?;
-    let environment = config.environment_shape()?;
-    if environment.external {
-        let id = &environment.id;
-        return Err(ServiceError::Refused(format!(
-            "the run's environment {id} is external: a worker must bring it (python -m rewardmux_worker --env {id})"
-        )));
-    }
+    // Making environments may take a while (a Python worker's Gymnasium copies): not on a runtime thread.
+    let shape = tokio::task::block_in_place(|| options.environments.shape(&config))?;
     let requested = options.num_envs.unwrap_or(0) as u32;
-    let environment = Some(environment_message(&environment));
+    let environment = Some(environment_message(&shape));
     let worker_id = identity.as_ref().map_or(0, |i| i.worker_id);
     let request = v1::RegisterRequest { name: options.name.clone(), num_envs: requested, environment, worker_id };
     let request = match identity {
@@ -218,9 +218,19 @@ async fn join(
     let held = Identity { worker_id: registration.worker_id, secret: registration.worker_secret.clone() };
     *identity = Some(held.clone());
     let copies = options.num_envs.unwrap_or(config.train.num_envs);
-    let envs = config.make_envs(copies, registration.seed)?;
-    let action_dim = envs.first().action_space().flat_dim();
-    let shape = PolicyShape::of(&config.agent, envs.obs_dim(), envs.first().action_space());
+    let envs = tokio::task::block_in_place(|| options.environments.make(&config, copies, registration.seed))?;
+    if (envs.len(), envs.obs_dim()) != (copies, shape.obs_dim) {
+        return Err(ServiceError::Refused(format!(
+            "the environments made are {} copies of {} numbers per observation; the run's {} has {} and this \
+             worker asked for {copies}",
+            envs.len(),
+            envs.obs_dim(),
+            shape.id,
+            shape.obs_dim
+        )));
+    }
+    let action_dim = shape.action_space.flat_dim();
+    let shape = PolicyShape::of(&config.agent, shape.obs_dim, &shape.action_space);
     counters.worker_id.store(u64::from(registration.worker_id), Ordering::Relaxed);
     counters.connected.store(true, Ordering::Relaxed);
 
@@ -255,7 +265,7 @@ async fn join(
         identity: held,
         batch,
         lockstep: config.train.lockstep,
-        acting: EnvironmentLoop::new(envs, actor, first.version, rng)
+        acting: EnvironmentLoop::of_boxed(envs, actor, first.version, rng)
             .with_max_abs_value(config.train.max_abs_value as f32),
         latest: Arc::new(SharedWeights::new(LatestWeights {
             version: first.version,
@@ -292,9 +302,19 @@ async fn session(
     }
     let acting_thread = {
         let (latest, session_over, counters) = (latest.clone(), session_over.clone(), counters.clone());
+        let environments = options.environments.clone();
         tokio::task::spawn_blocking(move || {
-            let link = Link { latest: &latest, batches: &batch_tx, credits: &credit_rx, session_over: &session_over };
-            act_loop(acting, Batching { worker_id: held.worker_id, transitions: batch, lockstep }, &link, &counters)
+            let mut acted = Ok(());
+            let (result, mut acting) = (&mut acted, Some(acting));
+            environments.run_acting(&mut move || {
+                let link =
+                    Link { latest: &latest, batches: &batch_tx, credits: &credit_rx, session_over: &session_over };
+                let batching = Batching { worker_id: held.worker_id, transitions: batch, lockstep };
+                if let Some(acting) = acting.take() {
+                    *result = act_loop(acting, batching, &link, &counters);
+                }
+            });
+            acted
         })
     };
     let outcome = stream_batches(&mut client, &held, batch_rx, &credit_tx, counters, &session_over).await;
@@ -310,10 +330,14 @@ async fn session(
         }
     };
     session_over.cancel();
-    for joined in [weights_joined, acting_thread.await] {
-        if let Err(e) = joined {
-            tracing::error!("a worker task failed: {e}");
-        }
+    let acted = acting_thread.await;
+    for failed in [weights_joined.as_ref().err(), acted.as_ref().err()].into_iter().flatten() {
+        tracing::error!("a worker task failed: {failed}");
+    }
+    if let Ok(Err(e)) = acted {
+        // The environment broke: this worker cannot go on, so it gives its slot back and stops.
+        deregister(&mut client, &held).await;
+        return Err(ServiceError::Env(e));
     }
     if latest.finished() {
         return Ok(SessionEnd::Finished);

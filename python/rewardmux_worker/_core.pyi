@@ -1,0 +1,23 @@
+"""Type stubs of the extension module built from crates/pyworker."""
+
+from pathlib import Path
+
+from .environment import GymEnvironments
+
+BATCH_STEPS: int
+
+class Refused(Exception): ...
+class EnvironmentFailed(Exception): ...
+
+def run_worker(
+    environments: GymEnvironments,
+    learner: str,
+    *,
+    num_envs: int | None = None,
+    listen: str | None = None,
+    metrics_listen: str | None = None,
+    token_file: Path | None = None,
+    tls_ca: Path | None = None,
+    name: str | None = None,
+) -> dict[str, int]: ...
+def init_logging() -> None: ...
