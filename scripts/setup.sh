@@ -100,8 +100,9 @@ fi
 # dependencies (numpy, gymnasium), pytest for its own tests (python/tests), ruff and mypy for its lint
 # and type check (all run by tests/python_worker.rs). The package is python/ itself (a .pth file: a
 # change needs no reinstall), and its acting core, rewardmux_worker._core, is the extension that
-# `cargo build -p rewardmux-pyworker` (and the README's test command) builds into target/debug: the
-# link below points there. `pip install ./python` builds a wheel of both with maturin instead.
+# `cargo build -p rewardmux-pyworker --example _core` (and the README's test command) builds into
+# target/debug/examples: the link below points there. `pip install ./python` builds a wheel of both
+# with maturin instead.
 worker_venv_version="4:numpy==2.4.6:gymnasium==1.4.0:pytest==8.4.2:ruff==0.14.0:mypy==1.18.2"
 worker_venv_stamp="$native/worker-venv/.done-$(echo "$worker_venv_version" | cksum | cut -d' ' -f1)"
 if [ ! -f "$worker_venv_stamp" ]; then
@@ -114,7 +115,7 @@ if [ ! -f "$worker_venv_stamp" ]; then
   echo "$root/python" > "$site/rewardmux-worker.pth"
   touch "$worker_venv_stamp"
 fi
-ln -sfn ../../target/debug/lib_core.so "$root/python/rewardmux_worker/_core.so"
+ln -sfn ../../target/debug/examples/lib_core.so "$root/python/rewardmux_worker/_core.so"
 
 # The deploy test builds the images and plays the Kubernetes manifests with podman
 # (tests/deploy_podman.rs): podman, runc and mmdebstrap from Debian's packages, installed here when

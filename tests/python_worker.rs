@@ -364,6 +364,23 @@ fn stopping_the_python_worker_deregisters_it_and_leaves_the_learner_training_wit
 }
 
 #[test]
+fn the_python_api_example_in_the_operations_guide_runs_as_written() {
+    let guide = std::fs::read_to_string(repo().join("docs/operations.md")).unwrap();
+    let example = guide.split("<!-- python-api-example -->\n```python\n").nth(1).unwrap();
+    let example = example.split("```\n<!-- /python-api-example -->").next().unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let (learner, url) = learner(dir.path(), &acrobot_config("budget = { steps = 1000 }"));
+    // Only the address differs: the guide's learner listens on the default port.
+    let script = example.replace("http://127.0.0.1:50051", &url);
+    let output = python().arg("-c").arg(script).current_dir(repo()).output().unwrap();
+    let out = text(&output);
+    assert!(output.status.success(), "{out}");
+    let steps: u64 = out.split(" steps, ").next().unwrap().trim().parse().unwrap();
+    assert!(steps >= 1000 && out.contains(&format!("{steps} steps seen by the wrapper")), "{out}");
+    finish(learner, Duration::from_secs(60), "the learner");
+}
+
+#[test]
 fn the_library_call_trains_a_users_own_environment_factory() {
     let dir = tempfile::tempdir().unwrap();
     // The run names the wrapper's id as an alias: a worker under another id is refused.

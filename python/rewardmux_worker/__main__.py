@@ -1,11 +1,14 @@
 """``python -m rewardmux_worker --learner URL --env ENV_ID [--num-envs K] [--signals FILE.py] [--token-file F]
-[--listen ADDR] [--metrics-listen ADDR]``"""
+[--listen ADDR] [--metrics-listen ADDR]``, or ``python -m rewardmux_worker check --env ENV_ID [--signals FILE.py]``
+to step the environment offline first and print the config block it needs."""
 
 from __future__ import annotations
 
 import argparse
 import logging
 import sys
+
+import gymnasium as gym
 
 from .signals import load_signals
 from .worker import EnvironmentFailed, Refused, _core, run_worker
@@ -26,6 +29,9 @@ def parse(argv: list[str] | None = None) -> argparse.Namespace:
 
 
 def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else argv
+    if argv[:1] == ["check"]:
+        return check(argv[1:])
     args = parse(argv)
     _core.init_logging()
     logging.basicConfig(level=logging.WARNING, format="%(asctime)s %(levelname)s %(name)s: %(message)s")
@@ -49,6 +55,19 @@ def main(argv: list[str] | None = None) -> int:
         print(f"rewardmux_worker: {error}", file=sys.stderr)
         return 2
     return 0
+
+
+def check(argv: list[str]) -> int:
+    from .check import parse as parse_check
+    from .check import report
+
+    args = parse_check(argv)
+    try:
+        signals = load_signals(args.signals) if args.signals else []
+        return report(args.env, args.signals, signals, args.steps, args.seed)
+    except (OSError, ValueError, gym.error.Error) as error:
+        print(f"rewardmux_worker check: {error}", file=sys.stderr)
+        return 2
 
 
 if __name__ == "__main__":

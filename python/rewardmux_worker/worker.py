@@ -20,7 +20,8 @@ try:
 except ImportError as missing:  # a checkout whose extension was never built
     raise ImportError(
         "rewardmux_worker's acting core (the extension rewardmux_worker._core) is not built: in the repository "
-        "run `cargo build -p rewardmux-pyworker` (scripts/setup.sh links it), or install with `pip install ./python`"
+        "run `cargo build -p rewardmux-pyworker --example _core` (scripts/setup.sh links it), or install with "
+        "`pip install ./python`"
     ) from missing
 
 Refused = _core.Refused

@@ -4,11 +4,12 @@
 
 For each number of copies K: (1) Gymnasium's SyncVectorEnv (same-step auto-reset, as the worker uses)
 stepping the environment with random actions; (2) the Python worker (the Rust acting core: policy,
-exploration, batches, credits; φ of s and s′ for the example signals in Python) streaming to a real `rewardmux learner` whose config
-asks for few updates (replay_ratio 0.01), so that the learner does not hold the worker back. Rates are
-environment steps per second of wall time; a table in Markdown on stdout. `--env HalfCheetah-v5` (DDPG
-2×256, MuJoCo: `pip install "gymnasium[mujoco]"`) measures an environment whose step costs what
-real ones do; CartPole-v1 (DQN 64×64, Fu's signals) is the default.
+exploration, batches, credits; φ of s and s′ for the example signals in Python) streaming to a real
+`rewardmux learner` whose config asks for few updates (replay_ratio 0.01), so that the learner does not
+hold the worker back. Rates are environment steps per second of wall time, with the process's peak
+resident memory after each row (the worker runs in it); a table in Markdown on stdout.
+`--env HalfCheetah-v5` (DDPG 2×256, MuJoCo: `pip install "gymnasium[mujoco]"`) measures an environment
+whose step costs what real ones do; CartPole-v1 (DQN 64×64, Fu's signals) is the default.
 """
 
 from __future__ import annotations
@@ -16,6 +17,7 @@ from __future__ import annotations
 import argparse
 import pathlib
 import platform
+import resource
 import subprocess
 import tempfile
 import time
@@ -108,12 +110,14 @@ def main() -> None:
         f"{args.env}; CPU: {cpu_model()}; Python {platform.python_version()}, Gymnasium {gym.__version__}; "
         f"{args.steps} steps per row\n"
     )
-    print("| copies | Gymnasium SyncVectorEnv (steps/s) | Python worker → learner (steps/s) | ratio |")
-    print("|---:|---:|---:|---:|")
+    print("| copies | Gymnasium SyncVectorEnv (steps/s) | Python worker → learner (steps/s) | ratio | peak RSS (MiB) |")
+    print("|---:|---:|---:|---:|---:|")
     for copies in args.copies:
         baseline = gymnasium_rate(args.env, copies, args.steps)
         worker = worker_rate(pathlib.Path(args.binary), args.env, copies, args.steps)
-        print(f"| {copies} | {baseline:,.0f} | {worker:,.0f} | {worker / baseline:.2f} |", flush=True)
+        # The worker runs in this process: its peak resident memory so far (Linux reports KiB).
+        peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+        print(f"| {copies} | {baseline:,.0f} | {worker:,.0f} | {worker / baseline:.2f} | {peak:.1f} |", flush=True)
 
 
 if __name__ == "__main__":

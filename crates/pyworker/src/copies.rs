@@ -126,7 +126,7 @@ impl Drop for PyCopies {
     fn drop(&mut self) {
         Python::attach(|py| {
             if let Err(e) = self.object.bind(py).call_method0("close") {
-                crate::described(py, &e);
+                super::described(py, &e);
             }
         });
     }
@@ -149,7 +149,7 @@ impl VectorEnv for PyCopies {
         let n = self.num_signals;
         self.step.obs.copy_from_slice(&self.obs);
         self.step.phi.copy_from_slice(&self.phi);
-        Python::attach(|py| self.step_in_python(py, actions).map_err(|e| EnvError::Failed(crate::described(py, &e))))?;
+        Python::attach(|py| self.step_in_python(py, actions).map_err(|e| EnvError::Failed(super::described(py, &e))))?;
         self.step.finished.clear();
         for k in 0..self.returns.len() {
             let signals = k * n..(k + 1) * n;

@@ -46,6 +46,11 @@ pub(crate) fn described(py: Python<'_>, error: &PyErr) -> String {
     error.to_string()
 }
 
+/// A Python exception from making the copies, as the worker's error.
+fn failed(error: PyErr) -> ServiceError {
+    Python::attach(|py| ServiceError::Env(EnvError::Failed(described(py, &error))))
+}
+
 fn shape_of(shape: &Bound<'_, PyAny>) -> PyResult<EnvironmentShape> {
     let discrete: u32 = shape.get_item("discrete_actions")?.extract()?;
     let action_space = if discrete > 0 {
@@ -69,7 +74,7 @@ impl Environments for PyEnvironments {
             let shape = self.0.bind(py).call_method1("shape", (config.acting_toml(),))?;
             shape_of(&shape)
         })
-        .map_err(|e| Python::attach(|py| ServiceError::Env(EnvError::Failed(described(py, &e)))))?;
+        .map_err(failed)?;
         if let Some(signals) = expression_signals(config)? {
             if !shape.signal_names.is_empty() {
                 return Err(ServiceError::Refused(format!(
@@ -90,8 +95,7 @@ impl Environments for PyEnvironments {
             let object = self.0.bind(py).call_method1("make", (config.acting_toml(), copies, seed))?;
             PyCopies::new(object, signals)
         });
-        let made = made.map_err(|e| Python::attach(|py| ServiceError::Env(EnvError::Failed(described(py, &e)))))?;
-        Ok(Box::new(made))
+        Ok(Box::new(made.map_err(failed)?))
     }
 
     fn run_acting(&self, act: &mut (dyn FnMut() + Send)) {

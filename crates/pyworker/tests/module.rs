@@ -6,9 +6,9 @@ use std::path::PathBuf;
 use std::process::Command;
 
 fn module() -> PathBuf {
-    // target/debug/deps/module-… → target/debug/lib_core.so
+    // target/debug/deps/module-… → target/debug/examples/lib_core.so
     let exe = std::env::current_exe().unwrap();
-    exe.parent().and_then(|deps| deps.parent()).unwrap().join("lib_core.so")
+    exe.parent().and_then(|deps| deps.parent()).unwrap().join("examples/lib_core.so")
 }
 
 #[test]

@@ -1,0 +1,118 @@
+"""``python -m rewardmux_worker check --env ID [--signals FILE.py] [--steps N]``: steps an environment
+with random actions, offline, before any learner is involved, as Stable-Baselines3's ``check_env``
+does, and prints the ``[env]`` block a run config needs for it. It checks what the learner would
+refuse or what would silently spoil a run: an observation without a flat form, an action space that
+is neither ``Discrete`` nor a finite ``Box``, and observations, rewards or potentials φ that are not
+finite (the worker drops such transitions, and the learner counts an episode only when it has them
+all). Exit status 1 when it found a problem, 0 otherwise.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from collections.abc import Sequence
+
+import gymnasium as gym
+import numpy as np
+
+from .environment import Signal, environment_shape, make_vector_env, potentials
+
+
+def parse(argv: list[str]) -> argparse.Namespace:
+    parser = argparse.ArgumentParser(prog="python -m rewardmux_worker check", description=__doc__.split("\n\n")[0])
+    parser.add_argument("--env", required=True, help="Gymnasium environment id, e.g. Acrobot-v1")
+    parser.add_argument("--signals", help="Python file defining SIGNALS = {name: function of the observation}")
+    parser.add_argument("--steps", type=int, default=2000, help="random steps to take (default 2000)")
+    parser.add_argument("--seed", type=int, default=0)
+    return parser.parse_args(argv)
+
+
+def config_block(env_id: str, shape: dict, signals_file: str | None) -> str:
+    """The run config's ``[env]`` and ``[env.external]`` for this environment, as TOML."""
+    if shape["discrete_actions"]:
+        action = f"{{ discrete = {shape['discrete_actions']} }}"
+    else:
+        action = f"{{ low = {json.dumps(shape['action_low'])}, high = {json.dumps(shape['action_high'])} }}"
+    worker = ["python", "-m", "rewardmux_worker", "--env", env_id]
+    if signals_file:
+        worker += ["--signals", signals_file]
+    lines = [
+        "[env]",
+        f"id = {json.dumps(env_id)}",
+        "",
+        "[env.external]",
+        f"obs_dim = {shape['obs_dim']}",
+        f"action = {action}",
+        f"signals = {json.dumps(shape['signal_names'])}",
+        f"worker = {json.dumps(worker)}",
+    ]
+    return "\n".join(lines)
+
+
+def problems_of_action_space(space: gym.Space) -> list[str]:
+    if isinstance(space, gym.spaces.Discrete):
+        return [] if space.n >= 2 else [f"a Discrete action space needs at least 2 actions, not {space.n}"]
+    if isinstance(space, gym.spaces.Box):
+        low, high = np.asarray(space.low, dtype=np.float64), np.asarray(space.high, dtype=np.float64)
+        if not (np.isfinite(low).all() and np.isfinite(high).all() and (low < high).all()):
+            return [f"a Box action space needs finite bounds with low < high (low {low}, high {high})"]
+        return []
+    return [f"the action space {space} is neither Discrete nor Box"]
+
+
+def random_steps(env_id: str, signals: Sequence[Signal], steps: int, seed: int) -> tuple[dict, list[str]]:
+    """Steps one copy with random actions; what it saw (ranges, episodes) and what is wrong."""
+    envs = make_vector_env(env_id, 1, None)
+    try:
+        shape = environment_shape(env_id, envs, signals)
+        problems = problems_of_action_space(envs.single_action_space)
+        envs.action_space.seed(seed)
+        obs, _ = envs.reset(seed=seed)
+        observed, rewarded, phis, episodes = [np.asarray(obs, dtype=np.float32).reshape(1, -1)], [], [], 0
+        for _ in range(steps):
+            obs, reward, terminated, truncated, info = envs.step(envs.action_space.sample())
+            flat = np.asarray(obs, dtype=np.float32).reshape(1, -1)
+            if terminated[0] or truncated[0]:
+                episodes += 1
+                flat = np.asarray(info["final_obs"][0], dtype=np.float32).reshape(1, -1)
+            observed.append(flat)
+            rewarded.append(float(reward[0]))
+            phis.append(potentials(signals, flat)[0])
+    finally:
+        envs.close()
+    all_obs = np.concatenate(observed)
+    rewards = np.asarray(rewarded)
+    phi = np.asarray(phis, dtype=np.float32).reshape(len(phis), len(signals))
+    if not np.isfinite(all_obs).all():
+        problems.append(f"{int((~np.isfinite(all_obs)).any(axis=1).sum())} observations are not finite")
+    if not np.isfinite(rewards).all():
+        problems.append(f"{int((~np.isfinite(rewards)).sum())} rewards are not finite")
+    for i, (name, _) in enumerate(signals):
+        bad = int((~np.isfinite(phi[:, i])).sum())
+        if bad:
+            problems.append(f"signal {name!r} is not finite (or raised) at {bad} of {len(phi)} states")
+    summary = {"shape": shape, "steps": steps, "episodes": episodes, "obs": all_obs, "reward": rewards, "phi": phi}
+    return summary, problems
+
+
+def span(values: np.ndarray) -> str:
+    finite = values[np.isfinite(values)]
+    return "no finite values" if finite.size == 0 else f"{finite.min():.4g} … {finite.max():.4g}"
+
+
+def report(env_id: str, signals_file: str | None, signals: Sequence[Signal], steps: int, seed: int) -> int:
+    summary, problems = random_steps(env_id, signals, steps, seed)
+    print(f"# {env_id}: {summary['steps']} random steps, {summary['episodes']} episodes ended")
+    obs = summary["obs"]
+    for i in range(obs.shape[1]):
+        print(f"#   obs_{i}: {span(obs[:, i])}")
+    print(f"#   reward: {span(summary['reward'])}")
+    for i, (name, _) in enumerate(signals):
+        print(f"#   φ {name}: {span(summary['phi'][:, i])}")
+    for problem in problems:
+        print(f"# problem: {problem}")
+    if problems:
+        return 1
+    print(config_block(env_id, summary["shape"], signals_file))
+    return 0
