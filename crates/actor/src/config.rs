@@ -191,10 +191,11 @@ impl RunConfig {
     /// The run's shaping signals, compiled against its environment's features (the learner, the
     /// trainer and every worker compile them this one way).
     pub fn signal_set(&self) -> Result<SignalSet, EnvError> {
+        let definitions = self.signals.definitions()?;
         match &self.env.external {
             // An external environment's expressions read its observation (`obs_0`, …, or its names).
-            Some(external) => external.signal_set(&self.signals.definitions()?),
-            None => SignalSet::compile(&self.env.id, &self.signals.definitions()?),
+            Some(external) => external.signal_set(&definitions),
+            None => SignalSet::compile(&self.env.id, &definitions),
         }
     }
 
@@ -278,8 +279,9 @@ impl RunConfig {
                             [env.external] signals, not both"
                     .into());
             }
-            self.signal_set()?;
         }
+        // For an external environment this also compiles its expressions (`environment_shape` names
+        // the run's signals by them).
         let shape = self.environment_shape()?;
         self.signals.check_for(&self.env.id)?;
         let discrete = matches!(shape.action_space, rewardmux_envs::Space::Discrete { .. });
