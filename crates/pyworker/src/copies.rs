@@ -104,20 +104,20 @@ impl PyCopies {
             self.step.reward[k] = flags[0];
             (self.step.terminated[k], self.step.truncated[k]) = (flags[1] != 0.0, flags[2] != 0.0);
         }
-        if let Some(set) = &self.expressions {
-            let (d, n) = (self.obs_dim, self.num_signals);
-            for k in 0..copies {
-                let rows = k * n..(k + 1) * n;
-                evaluate(
-                    set,
-                    &self.step.next_obs[k * d..(k + 1) * d],
-                    &mut self.features,
-                    &mut self.step.next_phi[rows.clone()],
-                );
-                evaluate(set, &self.obs[k * d..(k + 1) * d], &mut self.features, &mut self.phi[rows]);
-            }
-        }
         Ok(())
+    }
+
+    /// The expressions' φ(s′) and φ of the next s, per copy (no Python is involved: after the GIL is
+    /// given back).
+    fn evaluate_expressions(&mut self) {
+        let Some(set) = &self.expressions else { return };
+        let (d, n) = (self.obs_dim, self.num_signals);
+        for k in 0..self.returns.len() {
+            let rows = k * n..(k + 1) * n;
+            let next_obs = &self.step.next_obs[k * d..(k + 1) * d];
+            evaluate(set, next_obs, &mut self.features, &mut self.step.next_phi[rows.clone()]);
+            evaluate(set, &self.obs[k * d..(k + 1) * d], &mut self.features, &mut self.phi[rows]);
+        }
     }
 }
 
@@ -150,6 +150,7 @@ impl VectorEnv for PyCopies {
         self.step.obs.copy_from_slice(&self.obs);
         self.step.phi.copy_from_slice(&self.phi);
         Python::attach(|py| self.step_in_python(py, actions).map_err(|e| EnvError::Failed(super::described(py, &e))))?;
+        self.evaluate_expressions();
         self.step.finished.clear();
         for k in 0..self.returns.len() {
             let signals = k * n..(k + 1) * n;
