@@ -2,9 +2,10 @@
 with random actions, offline, before any learner is involved, as Stable-Baselines3's ``check_env``
 does, and prints the ``[env]`` block a run config needs for it. It checks what the learner would
 refuse or what would silently spoil a run: an observation without a flat form, an action space that
-is neither ``Discrete`` nor a finite ``Box``, and observations, rewards or potentials φ that are not
-finite (the worker drops such transitions, and the learner counts an episode only when it has them
-all). Exit status 1 when it found a problem, 0 otherwise.
+is neither ``Discrete`` nor a finite ``Box`` (by the learner's own rules, from the extension), and
+observations, rewards or potentials φ that are not finite (the worker drops such transitions, and the
+learner counts an episode only when it has them all). Exit status 1 when it found a problem, 0
+otherwise.
 """
 
 from __future__ import annotations
@@ -13,10 +14,10 @@ import argparse
 import json
 from collections.abc import Sequence
 
-import gymnasium as gym
 import numpy as np
 
 from .environment import Signal, environment_shape, make_vector_env, potentials
+from .worker import _core
 
 
 def parse(argv: list[str]) -> argparse.Namespace:
@@ -50,23 +51,14 @@ def config_block(env_id: str, shape: dict, signals_file: str | None) -> str:
     return "\n".join(lines)
 
 
-def problems_of_action_space(space: gym.Space) -> list[str]:
-    if isinstance(space, gym.spaces.Discrete):
-        return [] if space.n >= 2 else [f"a Discrete action space needs at least 2 actions, not {space.n}"]
-    if isinstance(space, gym.spaces.Box):
-        low, high = np.asarray(space.low, dtype=np.float64), np.asarray(space.high, dtype=np.float64)
-        if not (np.isfinite(low).all() and np.isfinite(high).all() and (low < high).all()):
-            return [f"a Box action space needs finite bounds with low < high (low {low}, high {high})"]
-        return []
-    return [f"the action space {space} is neither Discrete nor Box"]
-
-
 def random_steps(env_id: str, signals: Sequence[Signal], steps: int, seed: int) -> tuple[dict, list[str]]:
     """Steps one copy with random actions; what it saw (ranges, episodes) and what is wrong."""
     envs = make_vector_env(env_id, 1, None)
     try:
         shape = environment_shape(env_id, envs, signals)
-        problems = problems_of_action_space(envs.single_action_space)
+        # The learner's own rules for the declaration, not a copy of them here.
+        problem = _core.external_problem(shape)
+        problems = [problem] if problem else []
         envs.action_space.seed(seed)
         obs, _ = envs.reset(seed=seed)
         observed, rewarded, phis, episodes = [np.asarray(obs, dtype=np.float32).reshape(1, -1)], [], [], 0

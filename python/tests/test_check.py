@@ -5,6 +5,8 @@ from __future__ import annotations
 import tomllib
 from pathlib import Path
 
+import gymnasium as gym
+import numpy as np
 import pytest
 
 from rewardmux_worker.__main__ import main
@@ -46,3 +48,24 @@ def test_a_signal_that_raises_or_is_not_finite_is_a_problem(tmp_path: Path, caps
     assert "# problem: signal 'right' is not finite (or raised) at" in out
     assert "# problem: signal 'log' is not finite (or raised) at" in out
     assert "[env.external]" not in out, "no block for an environment with problems"
+
+
+class Unbounded(gym.Env):
+    """Actions without bounds, which a DDPG actor's tanh cannot scale to."""
+
+    observation_space = gym.spaces.Box(-1.0, 1.0, (2,), dtype=np.float32)
+    action_space = gym.spaces.Box(-np.inf, np.inf, (1,), dtype=np.float32)
+
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        return np.zeros(2, dtype=np.float32), {}
+
+    def step(self, action):
+        return np.zeros(2, dtype=np.float32), 0.0, False, False, {}
+
+
+def test_an_action_space_the_learner_would_refuse_is_a_problem_in_its_words(capsys: pytest.CaptureFixture[str]) -> None:
+    gym.register("UnboundedActions-v0", entry_point=f"{__name__}:Unbounded", max_episode_steps=20)
+    assert main(["check", "--env", "UnboundedActions-v0", "--steps", "30"]) == 1
+    out = capsys.readouterr().out
+    assert "# problem: bad environment config: external action bounds must be finite with low < high" in out, out

@@ -13,7 +13,7 @@ use pyo3::exceptions::{PyException, PyValueError};
 use pyo3::prelude::*;
 use rewardmux_actor::RunConfig;
 use rewardmux_actor::config::EnvironmentShape;
-use rewardmux_envs::{EnvError, SignalSet, Space, VectorEnv};
+use rewardmux_envs::{EnvError, ExternalAction, ExternalEnv, SignalSet, Space, VectorEnv};
 use rewardmux_service::ServiceError;
 use rewardmux_worker::WorkerArgs;
 use rewardmux_worker::environments::Environments;
@@ -162,6 +162,26 @@ fn run_worker(
     Ok(summary.into_any().unbind())
 }
 
+/// What the learner would refuse in the `[env.external]` declaration of `shape` (the dict
+/// `GymEnvironments.shape` returns), or `None`: the learner's own rules (`ExternalEnv::check`), for
+/// `python -m rewardmux_worker check`.
+#[pyfunction]
+fn external_problem(shape: &Bound<'_, PyAny>) -> PyResult<Option<String>> {
+    let shape = shape_of(shape)?;
+    let action = match shape.action_space {
+        Space::Discrete { n } => ExternalAction::Discrete { discrete: n },
+        Space::Box { low, high } => ExternalAction::Box { low, high },
+    };
+    let external = ExternalEnv {
+        obs_dim: shape.obs_dim,
+        action,
+        signals: shape.signal_names,
+        features: Vec::new(),
+        worker: Vec::new(),
+    };
+    Ok(external.check().err().map(|e| e.to_string()))
+}
+
 /// Logs of the Rust side to stderr at `warn` unless `RUST_LOG` says otherwise (once per process).
 #[pyfunction]
 fn init_logging() {
@@ -172,6 +192,7 @@ fn init_logging() {
 fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(run_worker, m)?)?;
     m.add_function(wrap_pyfunction!(init_logging, m)?)?;
+    m.add_function(wrap_pyfunction!(external_problem, m)?)?;
     m.add("Refused", m.py().get_type::<Refused>())?;
     m.add("EnvironmentFailed", m.py().get_type::<EnvironmentFailed>())?;
     m.add("BATCH_STEPS", rewardmux_worker::session::BATCH_STEPS)?;
