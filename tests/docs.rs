@@ -58,7 +58,7 @@ fn documented_rows(doc: &str) -> Vec<(String, String)> {
 fn is_read(key: &str) -> bool {
     let last = key.rsplit('.').next().unwrap();
     let kinds: Vec<Option<String>> = match key.split('.').next().unwrap() {
-        "agent" => ["dqn", "ddpg"].iter().map(|k| Some(format!("agent.kind={k}"))).collect(),
+        "agent" => rewardmux_learn::agent::NAMES.iter().map(|k| Some(format!("agent.kind={k}"))).collect(),
         "strategy" => rewardmux_learn::strategy::NAMES.iter().map(|k| Some(format!("strategy.kind={k}"))).collect(),
         _ => vec![None],
     };
@@ -106,7 +106,7 @@ fn the_configuration_reference_has_every_key_with_its_default_and_no_other() {
     assert_eq!(marked(&doc, "defaults").trim(), format!("```toml\n{dqn}```"), "the block is the command's output");
     let dir = tempfile::tempdir().unwrap();
     let (mut printed, mut commented) = (BTreeSet::new(), BTreeSet::new());
-    for kind in ["dqn", "ddpg"] {
+    for kind in rewardmux_learn::agent::NAMES {
         let text = stdout(&["config", "defaults", "--agent", kind]);
         // A valid config as printed: a user starts from it.
         let file = dir.path().join(format!("{kind}.toml"));
@@ -117,8 +117,8 @@ fn the_configuration_reference_has_every_key_with_its_default_and_no_other() {
     }
     let rows = documented_rows(&doc);
     let row = |key: &str| rows.iter().find(|(k, _)| k == key).map(|(_, d)| d.as_str());
-    // The minimal configs' own keys: given, not defaulted.
-    let given = ["signals", "env.id"];
+    // The minimal configs' own keys: given, not defaulted (TD3's learning_starts follows its batch).
+    let given = ["signals", "env.id", "train.learning_starts"];
     for (key, value) in printed.iter().filter(|(key, _)| !given.contains(&key.as_str())) {
         assert!(rows.contains(&(key.clone(), value.clone())), "no row `{key}` | `{value}` in docs/configuration.md");
     }

@@ -14,7 +14,7 @@ mod budget;
 pub mod located;
 mod strategy;
 
-pub use agent::{AgentConfig, DdpgConfig, DqnConfig, DqnTarget, NetworkInit, TdLoss};
+pub use agent::AgentTable;
 pub use budget::Budget;
 pub use strategy::StrategyTable;
 
@@ -27,8 +27,8 @@ pub struct RunConfig {
     pub signals: SignalsConfig,
     /// The environment.
     pub env: EnvConfig,
-    /// The agent and its hyperparameters.
-    pub agent: AgentConfig,
+    /// The value learner and its hyperparameters (parsed by the learner only).
+    pub agent: AgentTable,
     /// How shaping signals become one shaping reward (parsed by the learner only).
     #[serde(default)]
     pub strategy: StrategyTable,
@@ -41,25 +41,14 @@ pub struct RunConfig {
 }
 
 /// What acting reads of a run config, section by section (`None`: the whole section). Everything else
-/// (`[strategy]`, `[potential]`, the learning rates, replay, budget, schedule) is the learner's alone.
-/// A key added here is a change workers must be upgraded for; a key added anywhere else is not.
+/// (`[strategy]`, `[potential]`, the learner's settings, replay, budget, schedule) is the learner's
+/// alone; of `[agent]` a worker reads the kind and the acting spec the learner derived from it
+/// ([`AgentTable::for_workers`]), never a learner's own keys. A key added here is a change workers
+/// must be upgraded for; a key added anywhere else is not.
 pub const ACTING_KEYS: &[(&str, Option<&[&str]>)] = &[
     ("signals", None),
     ("env", None),
-    (
-        "agent",
-        Some(&[
-            "kind",
-            "hidden",
-            "epsilon_start",
-            "epsilon_decay",
-            "epsilon_min",
-            "epsilon_decay_steps",
-            "ou_theta",
-            "ou_sigma",
-            "ou_dt",
-        ]),
-    ),
+    ("agent", Some(&["kind", "acting"])),
     ("train", Some(&["num_envs", "max_abs_value", "lockstep"])),
 ];
 
@@ -267,8 +256,8 @@ impl RunConfig {
         self.differing_fields(given).into_iter().filter(|f| !f.starts_with("train.budget")).collect()
     }
 
-    /// Checks what serde cannot: value ranges and agreement between sections (the strategy's own
-    /// settings are the learner's to check, `rewardmux_learn::strategy::StrategyConfig::of`).
+    /// Checks what serde cannot: value ranges and agreement between sections (the agent's and the
+    /// strategy's own settings are the learner's to check, `rewardmux_learn::normalize`).
     pub fn validate(&self) -> Result<(), ConfigError> {
         let bad = |m: String| Err(ConfigError::Invalid(m));
         if let Some(external) = &self.env.external {
@@ -282,29 +271,8 @@ impl RunConfig {
         }
         // For an external environment this also compiles its expressions (`environment_shape` names
         // the run's signals by them).
-        let shape = self.environment_shape()?;
+        self.environment_shape()?;
         self.signals.check_for(&self.env.id)?;
-        let discrete = matches!(shape.action_space, rewardmux_envs::Space::Discrete { .. });
-        match (&self.agent, discrete) {
-            (AgentConfig::Dqn(_), false) => {
-                return bad(format!("dqn needs discrete actions; {} has continuous ones", shape.id));
-            }
-            (AgentConfig::Ddpg(_), true) => {
-                return bad(format!("ddpg needs continuous actions; {} has discrete ones", shape.id));
-            }
-            _ => {}
-        }
-        let gamma = self.agent.gamma();
-        if !(0.0..=1.0).contains(&gamma) {
-            return bad(format!("gamma {gamma} is outside [0, 1]"));
-        }
-        let batch = self.agent.batch_size();
-        if batch == 0 || self.agent.replay_capacity() < batch {
-            return bad(format!("batch size {batch} must be positive and at most the replay capacity"));
-        }
-        if self.train.learning_starts < batch {
-            return bad(format!("learning_starts {} is below the batch size {batch}", self.train.learning_starts));
-        }
         if !(self.train.replay_ratio > 0.0 && self.train.replay_ratio.is_finite()) {
             return bad("replay_ratio must be positive".into());
         }
@@ -321,22 +289,6 @@ impl RunConfig {
         }
         if self.train.eval_every > 0 && self.train.eval_episodes == 0 {
             return bad("eval_episodes must be at least 1 when eval_every is set".into());
-        }
-        if let AgentConfig::Dqn(c) = &self.agent {
-            match (c.target_tau, c.target_period) {
-                (Some(_), Some(_)) => return bad("target_tau and target_period exclude each other".into()),
-                (_, Some(0)) => return bad("target_period must be at least 1".into()),
-                (Some(tau), None) if !(tau > 0.0 && tau <= 1.0) => {
-                    return bad(format!("target_tau {tau} is outside (0, 1]"));
-                }
-                _ => {}
-            }
-            if c.epsilon_decay_steps == Some(0) {
-                return bad("epsilon_decay_steps must be at least 1 (leave it out for the per-episode decay)".into());
-            }
-            if let Some(norm) = c.max_grad_norm.filter(|n| !(*n > 0.0 && n.is_finite())) {
-                return bad(format!("max_grad_norm {norm} must be positive and finite"));
-            }
         }
         Ok(())
     }
@@ -358,6 +310,7 @@ fn differences(prefix: &str, a: &toml::Table, b: &toml::Table, out: &mut Vec<Str
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::policy::{ActingSpec, ExplorationSpec};
 
     #[test]
     fn the_acting_part_keeps_what_acting_reads_and_nothing_of_the_learners() {
@@ -370,7 +323,18 @@ mod tests {
              budget = { episodes = 7 }\n[potential]\nterminal = \"observed\"",
         )
         .unwrap();
-        let text = full.acting_toml();
+        let spec = ActingSpec {
+            hidden: vec![24, 24],
+            exploration: ExplorationSpec::EpsilonGreedy {
+                start: 0.9,
+                decay: 0.95,
+                min: 0.05,
+                linear_steps: Some(8000),
+            },
+        };
+        let mut sent = full.clone();
+        sent.agent = full.agent.for_workers(&spec);
+        let text = sent.acting_toml();
         for learner_only in [
             "strategy",
             "whatever",
@@ -386,25 +350,10 @@ mod tests {
         }
         let acting = RunConfig::from_toml(&text).unwrap();
         assert_eq!((acting.env, acting.signals), (full.env.clone(), full.signals.clone()));
-        let (AgentConfig::Dqn(a), AgentConfig::Dqn(f)) = (&acting.agent, &full.agent) else { panic!("{text}") };
-        assert_eq!(
-            (&a.hidden, a.epsilon_start, a.epsilon_decay, a.epsilon_min, a.epsilon_decay_steps),
-            (&f.hidden, f.epsilon_start, f.epsilon_decay, f.epsilon_min, Some(8000))
-        );
+        assert_eq!((acting.agent.kind(), acting.agent.acting().unwrap()), ("dqn", spec), "{text}");
         assert_eq!((acting.train.num_envs, acting.train.max_abs_value), (3, 1000.0));
-    }
-
-    #[test]
-    fn a_schedule_of_no_steps_and_a_clip_of_no_length_are_refused() {
-        for (keys, expected) in [
-            ("epsilon_decay_steps = 0", "epsilon_decay_steps must be at least 1"),
-            ("max_grad_norm = 0.0", "max_grad_norm 0 must be positive"),
-            ("max_grad_norm = nan", "max_grad_norm NaN must be positive"),
-        ] {
-            let text = format!("[env]\nid = \"CartPole-v1\"\n[agent]\nkind = \"dqn\"\n{keys}");
-            let err = RunConfig::from_toml(&text).unwrap_err().to_string();
-            assert!(err.contains(expected), "{keys}: {err}");
-        }
+        let unsent = full.agent.acting().unwrap_err().to_string();
+        assert!(unsent.contains("no acting spec"), "{unsent}");
     }
 
     #[test]

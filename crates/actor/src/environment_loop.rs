@@ -201,7 +201,7 @@ impl EnvironmentLoop {
 mod tests {
     use super::*;
     use crate::config::RunConfig;
-    use crate::policy::PolicyShape;
+    use crate::policy::{ActingSpec, ExplorationSpec, PolicyShape};
     use rand::SeedableRng;
     use rewardmux_envs::{Env, SignalDef, SignalSet, VecEnv, VecStep};
 
@@ -243,16 +243,19 @@ mod tests {
     }
 
     fn cartpole_loop(signal: &str, copies: usize) -> EnvironmentLoop {
-        let config = RunConfig::from_toml(
-            "[env]\nid = \"CartPole-v1\"\n[agent]\nkind = \"dqn\"\nepsilon_start = 0.5\n[strategy]\nkind = \"none\"",
-        )
-        .unwrap();
+        let config =
+            RunConfig::from_toml("[env]\nid = \"CartPole-v1\"\n[agent]\nkind = \"dqn\"\n[strategy]\nkind = \"none\"")
+                .unwrap();
         let defs = [SignalDef { name: "s".into(), expr: signal.into() }];
         let signals = SignalSet::compile("CartPole-v1", &defs).unwrap();
         let envs = VecEnv::new(&config.env, signals, copies, 7).unwrap();
-        let shape = PolicyShape::of(&config.agent.acting(), 4, envs.first().action_space());
+        let acting = ActingSpec {
+            hidden: vec![64, 64],
+            exploration: ExplorationSpec::EpsilonGreedy { start: 0.5, decay: 0.95, min: 0.01, linear_steps: None },
+        };
+        let shape = PolicyShape::of(&acting, 4, envs.first().action_space());
         let params = vec![0.0; shape.num_params()];
-        let exploration = Exploration::of(&config.agent.acting(), copies, 1);
+        let exploration = Exploration::of(&acting, copies, 1);
         EnvironmentLoop::new(envs, Actor::new(shape, params, exploration), 0, ChaCha8Rng::seed_from_u64(1))
     }
 
@@ -360,7 +363,7 @@ mod tests {
         let mut acting = cartpole_loop("-abs(pole_angle)", 1);
         let mut adder = Recorder::default();
         acting.step(&mut adder).unwrap();
-        let n = PolicyShape { widths: vec![4, 64, 64, 2], action_bounds: None }.num_params();
+        let n = PolicyShape { widths: vec![4, 64, 64, 2], action_bounds: None, log_std_range: None }.num_params();
         assert!(acting.refresh(&mut Fixed(3, vec![0.5; n])));
         assert!(!acting.refresh(&mut Fixed(3, vec![0.0; n])), "the same version is not copied again");
         acting.step(&mut adder).unwrap();

@@ -7,7 +7,7 @@
 //! ```
 //! use rand::SeedableRng;
 //! use rewardmux_actor::{Adder, EnvironmentLoop, EpisodeEnd, RunConfig, Transitions};
-//! use rewardmux_actor::policy::{Actor, Exploration, PolicyShape};
+//! use rewardmux_actor::policy::{ActingSpec, Actor, Exploration, ExplorationSpec, PolicyShape};
 //! use rewardmux_envs::Env;
 //!
 //! /// Counts what the loop hands over.
@@ -20,8 +20,11 @@
 //!
 //! let config = RunConfig::from_toml("signals = \"paper-cartpole\"\n[env]\nid = \"CartPole-v1\"\n[agent]\nkind = \"dqn\"").unwrap();
 //! let envs = config.make_envs(2, 0).unwrap();
-//! let shape = PolicyShape::of(&config.agent.acting(), envs.obs_dim(), envs.first().action_space());
-//! let actor = Actor::new(shape.clone(), vec![0.0; shape.num_params()], Exploration::of(&config.agent.acting(), 2, 1));
+//! // What a learner sends its workers for its agent (here DQN's paper schedule).
+//! let epsilon = ExplorationSpec::EpsilonGreedy { start: 0.9, decay: 0.95, min: 0.01, linear_steps: None };
+//! let acting = ActingSpec { hidden: vec![64, 64], exploration: epsilon };
+//! let shape = PolicyShape::of(&acting, envs.obs_dim(), envs.first().action_space());
+//! let actor = Actor::new(shape.clone(), vec![0.0; shape.num_params()], Exploration::of(&acting, 2, 1));
 //! let mut acting = EnvironmentLoop::new(envs, actor, 0, rand_chacha::ChaCha8Rng::seed_from_u64(0));
 //! let mut count = Count::default();
 //! for _ in 0..100 { acting.step(&mut count).unwrap(); }
@@ -36,5 +39,5 @@ pub mod failpoint;
 pub mod policy;
 
 pub use adder::{Adder, EpisodeEnd, TransitionBuffer, Transitions, VariableSource};
-pub use config::{ConfigError, RunConfig, StrategyTable};
+pub use config::{AgentTable, ConfigError, RunConfig, StrategyTable};
 pub use environment_loop::{ActingState, EnvironmentLoop, acting_rng};

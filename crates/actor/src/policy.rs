@@ -11,9 +11,10 @@ use rewardmux_envs::Space;
 use serde::{Deserialize, Serialize};
 
 /// What a worker needs to act, whatever learner trains the policy: the policy network's hidden widths
-/// (its input and output widths follow from the spaces) and its exploration. Each agent's config maps
-/// to one (`AgentConfig::acting`, the one place that knows the agent kinds); acting reads nothing else,
-/// so a new learner that acts as an existing one does needs no acting code of its own.
+/// (its input and output widths follow from the spaces and the exploration) and its exploration. Each
+/// learner's config gives one (`rewardmux_learn::agent`'s registry) and the learner sends it to its
+/// workers; acting reads nothing else, so a new learner that acts as an existing one does needs no
+/// acting code of its own.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct ActingSpec {
     /// Hidden layer widths of the policy network.
@@ -46,16 +47,41 @@ pub enum ExplorationSpec {
         /// Time step.
         dt: f64,
     },
+    /// Gaussian noise N(0, (σ·half range)²) added to a deterministic actor's action and clipped to the
+    /// bounds (TD3): σ is relative to the half range, as CleanRL's and Stable-Baselines3's
+    /// `exploration_noise` in actions scaled to [−1, 1].
+    Gaussian {
+        /// Standard deviation relative to the half range.
+        sigma: f64,
+    },
+    /// The policy is a Gaussian squashed by tanh into the bounds (SAC), and samples its own actions:
+    /// the network gives each action dimension's mean and log σ, the latter squashed into
+    /// [`log_std_min`, `log_std_max`] (CleanRL's `LOG_STD_MIN`/`MAX` and its tanh rescaling).
+    TanhGaussian {
+        /// Smallest log σ.
+        log_std_min: f64,
+        /// Largest log σ.
+        log_std_max: f64,
+    },
 }
 
-/// The shape of the policy network: Q network (DQN: outputs are action values) or actor (DDPG:
-/// `tanh` outputs scaled to the action bounds).
+/// The shape of the policy network: Q network (DQN: outputs are action values), deterministic actor
+/// (DDPG, TD3: `tanh` outputs scaled to the action bounds) or tanh-Gaussian policy (SAC: a mean and a
+/// log σ per action dimension).
 #[derive(Debug, Clone, PartialEq)]
 pub struct PolicyShape {
     /// Layer widths, input first.
     pub widths: Vec<usize>,
     /// `Some((low, high))` per action dimension for an actor; `None` for a Q network.
     pub action_bounds: Option<Vec<(f32, f32)>>,
+    /// For a tanh-Gaussian policy, the range log σ is squashed into; its outputs are the means (before
+    /// tanh) and then the log σ of the action dimensions.
+    pub log_std_range: Option<(f32, f32)>,
+}
+
+/// a = low + (tanh(z) + 1)/2 · (high − low): a pre-activation squashed into `[low, high]`.
+fn squash(z: f32, (low, high): (f32, f32)) -> f32 {
+    low + (z.tanh() + 1.0) * 0.5 * (high - low)
 }
 
 impl PolicyShape {
@@ -66,11 +92,18 @@ impl PolicyShape {
         let widths = |outputs: usize| {
             std::iter::once(obs_dim).chain(acting.hidden.iter().copied()).chain(std::iter::once(outputs)).collect()
         };
+        let log_std_range = match acting.exploration {
+            ExplorationSpec::TanhGaussian { log_std_min, log_std_max } => {
+                Some((log_std_min as f32, log_std_max as f32))
+            }
+            _ => None,
+        };
         match action_space {
-            Space::Discrete { n } => PolicyShape { widths: widths(*n as usize), action_bounds: None },
+            Space::Discrete { n } => PolicyShape { widths: widths(*n as usize), action_bounds: None, log_std_range },
             Space::Box { low, high } => PolicyShape {
-                widths: widths(low.len()),
+                widths: widths(low.len() * if log_std_range.is_some() { 2 } else { 1 }),
                 action_bounds: Some(low.iter().copied().zip(high.iter().copied()).collect()),
+                log_std_range,
             },
         }
     }
@@ -80,8 +113,9 @@ impl PolicyShape {
         self.widths.windows(2).map(|w| w[0] * w[1] + w[1]).sum()
     }
 
-    /// Evaluates the network on `obs` with `params`, writing the outputs (Q values or the action).
-    /// `hidden` is scratch space, resized as needed and reused.
+    /// Evaluates the network on `obs` with `params`, writing the outputs: Q values, the action, or a
+    /// tanh-Gaussian's means (before tanh) then log σ. `hidden` is scratch space, resized as needed and
+    /// reused.
     pub fn forward(&self, params: &[f32], obs: &[f32], hidden: &mut [Vec<f32>; 2], out: &mut [f32]) {
         debug_assert_eq!(params.len(), self.num_params());
         let layers = self.widths.len() - 1;
@@ -102,11 +136,32 @@ impl PolicyShape {
             }));
         }
         let result = &hidden[layers % 2];
-        match &self.action_bounds {
-            None => out.copy_from_slice(result),
-            Some(bounds) => {
-                for ((o, &z), &(low, high)) in out.iter_mut().zip(result).zip(bounds) {
-                    *o = low + (z.tanh() + 1.0) * 0.5 * (high - low);
+        match (&self.action_bounds, self.log_std_range) {
+            (None, _) => out.copy_from_slice(result),
+            (Some(bounds), None) => {
+                for ((o, &z), &bound) in out.iter_mut().zip(result).zip(bounds) {
+                    *o = squash(z, bound);
+                }
+            }
+            (Some(bounds), Some(range)) => {
+                let (mean, log_std) = out.split_at_mut(bounds.len());
+                mean.copy_from_slice(&result[..bounds.len()]);
+                for (o, &z) in log_std.iter_mut().zip(&result[bounds.len()..]) {
+                    *o = squash(z, range);
+                }
+            }
+        }
+    }
+
+    /// The greedy action from [`PolicyShape::forward`]'s `outputs` into `action`: the argmax of Q, the
+    /// actor's action, or a tanh-Gaussian's squashed mean.
+    fn greedy(&self, outputs: &[f32], action: &mut [f32]) {
+        match (&self.action_bounds, self.log_std_range) {
+            (None, _) => action[0] = greedy_action(outputs) as f32,
+            (Some(_), None) => action.copy_from_slice(outputs),
+            (Some(bounds), Some(_)) => {
+                for ((a, &mean), &bound) in action.iter_mut().zip(outputs).zip(bounds) {
+                    *a = squash(mean, bound);
                 }
             }
         }
@@ -214,6 +269,38 @@ impl OrnsteinUhlenbeck {
     }
 }
 
+/// Independent Gaussian noise on a deterministic actor's action: N(0, (σ·(high − low)/2)²) per
+/// dimension, the sum clipped to the bounds (CleanRL's and Stable-Baselines3's TD3).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct GaussianNoise {
+    /// Standard deviation relative to the half range.
+    pub sigma: f64,
+}
+
+impl GaussianNoise {
+    /// Adds noise to `action`, clipped to `bounds`.
+    pub fn perturb(&self, action: &mut [f32], bounds: &[(f32, f32)], rng: &mut impl Rng) {
+        for (a, &(low, high)) in action.iter_mut().zip(bounds) {
+            let n: f64 = StandardNormal.sample(rng);
+            *a = (*a + (self.sigma * f64::from(high - low) * 0.5 * n) as f32).clamp(low, high);
+        }
+    }
+}
+
+/// A tanh-Gaussian policy's own sampling: a = squash(μ + σ·ε) with ε ~ N(0, 1) per dimension, from
+/// `outputs` = the means then log σ ([`PolicyShape::forward`]); returns the mean σ, for metrics.
+fn sample_tanh_gaussian(outputs: &[f32], bounds: &[(f32, f32)], action: &mut [f32], rng: &mut impl Rng) -> f64 {
+    let (mean, log_std) = outputs.split_at(bounds.len());
+    let mut spread = 0.0;
+    for (((a, &m), &log_std), &bound) in action.iter_mut().zip(mean).zip(log_std).zip(bounds) {
+        let n: f64 = StandardNormal.sample(rng);
+        let std = log_std.exp();
+        *a = squash(m + std * n as f32, bound);
+        spread += f64::from(std);
+    }
+    spread / bounds.len() as f64
+}
+
 /// Exploration state of an actor.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub enum Exploration {
@@ -221,7 +308,15 @@ pub enum Exploration {
     Epsilon(EpsilonGreedy),
     /// DDPG: one Ornstein–Uhlenbeck process per environment copy.
     Ou(Vec<OrnsteinUhlenbeck>),
-    /// None: the greedy action (DQN) or the actor's own output (DDPG), for evaluation.
+    /// TD3: Gaussian noise on the actor's action.
+    Gaussian(GaussianNoise),
+    /// SAC: the policy samples its own actions; the mean σ of the last action drawn, for metrics.
+    Sampled {
+        /// The mean σ over the dimensions of the last action.
+        last_std: f64,
+    },
+    /// None: the greedy action (DQN), the actor's own output (DDPG, TD3) or the squashed mean (SAC),
+    /// for evaluation.
     Greedy,
 }
 
@@ -238,14 +333,18 @@ impl Exploration {
             ExplorationSpec::OrnsteinUhlenbeck { theta, sigma, dt } => {
                 Exploration::Ou((0..copies).map(|_| OrnsteinUhlenbeck::new(theta, sigma, dt, action_dim)).collect())
             }
+            ExplorationSpec::Gaussian { sigma } => Exploration::Gaussian(GaussianNoise { sigma }),
+            ExplorationSpec::TanhGaussian { .. } => Exploration::Sampled { last_std: 0.0 },
         }
     }
 
-    /// ε or σ, for metrics.
+    /// ε, the noise's σ, or the mean σ of a sampling policy's last action, for metrics.
     pub fn level(&self) -> f64 {
         match self {
             Exploration::Epsilon(e) => e.epsilon,
             Exploration::Ou(ou) => ou.first().map_or(0.0, |o| o.sigma),
+            Exploration::Gaussian(noise) => noise.sigma,
+            Exploration::Sampled { last_std } => *last_std,
             Exploration::Greedy => 0.0,
         }
     }
@@ -287,17 +386,21 @@ impl Actor {
         for k in 0..copies {
             self.shape.forward(&self.params, &obs[k * d..(k + 1) * d], &mut self.hidden, &mut self.outputs);
             let action = &mut actions[k * a_dim..(k + 1) * a_dim];
+            let bounds = self.shape.action_bounds.as_deref().unwrap_or_default();
             match &mut self.exploration {
                 Exploration::Epsilon(e) => action[0] = e.act(&self.outputs, rng) as f32,
                 Exploration::Ou(ou) => {
                     action.copy_from_slice(&self.outputs);
-                    let bounds = self.shape.action_bounds.as_deref().expect("actor has bounds");
                     ou[k].perturb(action, bounds, rng);
                 }
-                Exploration::Greedy if self.shape.action_bounds.is_none() => {
-                    action[0] = greedy_action(&self.outputs) as f32;
+                Exploration::Gaussian(noise) => {
+                    action.copy_from_slice(&self.outputs);
+                    noise.perturb(action, bounds, rng);
                 }
-                Exploration::Greedy => action.copy_from_slice(&self.outputs),
+                Exploration::Sampled { last_std } => {
+                    *last_std = sample_tanh_gaussian(&self.outputs, bounds, action, rng);
+                }
+                Exploration::Greedy => self.shape.greedy(&self.outputs, action),
             }
         }
     }
@@ -307,7 +410,7 @@ impl Actor {
         match &mut self.exploration {
             Exploration::Epsilon(e) => e.end_episode(),
             Exploration::Ou(ou) => ou[k].reset(),
-            Exploration::Greedy => {}
+            Exploration::Gaussian(_) | Exploration::Sampled { .. } | Exploration::Greedy => {}
         }
     }
 }
@@ -320,16 +423,66 @@ mod tests {
     #[test]
     fn forward_by_hand() {
         // 2 → 2 (ReLU) → 1: W1 = [[1, −1], [2, 0]], b1 = [0, −1]; W2 = [[1, 3]], b2 = [0.5].
-        let shape = PolicyShape { widths: vec![2, 2, 1], action_bounds: None };
+        let shape = PolicyShape { widths: vec![2, 2, 1], action_bounds: None, log_std_range: None };
         let params = [1.0, -1.0, 2.0, 0.0, 0.0, -1.0, 1.0, 3.0, 0.5];
         let mut hidden = [Vec::new(), Vec::new()];
         let mut out = [0.0f32];
         // x = [1, 2]: h = relu([−1, 1]) = [0, 1]; y = 3 + 0.5.
         shape.forward(&params, &[1.0, 2.0], &mut hidden, &mut out);
         assert_eq!(out, [3.5]);
-        let actor = PolicyShape { widths: vec![2, 2, 1], action_bounds: Some(vec![(-2.0, 2.0)]) };
+        let actor = PolicyShape { widths: vec![2, 2, 1], action_bounds: Some(vec![(-2.0, 2.0)]), log_std_range: None };
         actor.forward(&params, &[1.0, 2.0], &mut hidden, &mut out);
         assert!((out[0] - 2.0 * 3.5f32.tanh()).abs() < 1e-6);
+    }
+
+    #[test]
+    fn a_tanh_gaussian_gives_its_mean_and_squashed_log_std_and_samples_within_the_bounds() {
+        // 1 → 2 (no hidden layer): mean z₀ = 2x, log-σ pre-activation z₁ = −x + 1.
+        let acting = ActingSpec {
+            hidden: Vec::new(),
+            exploration: ExplorationSpec::TanhGaussian { log_std_min: -5.0, log_std_max: 2.0 },
+        };
+        let shape = PolicyShape::of(&acting, 1, &Space::Box { low: vec![-2.0], high: vec![2.0] });
+        assert_eq!((shape.widths.as_slice(), shape.log_std_range), ([1, 2].as_slice(), Some((-5.0, 2.0))));
+        let params = [2.0, -1.0, 0.0, 1.0];
+        let (mut hidden, mut out) = ([Vec::new(), Vec::new()], [0.0f32; 2]);
+        shape.forward(&params, &[0.5], &mut hidden, &mut out);
+        // log σ = −5 + (tanh(0.5) + 1)·3.5.
+        assert_eq!(out[0], 1.0);
+        assert!((out[1] - (-5.0 + (0.5f32.tanh() + 1.0) * 3.5)).abs() < 1e-6, "{out:?}");
+        let mut greedy = Actor::new(shape.clone(), params.to_vec(), Exploration::Greedy);
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
+        let mut action = [0.0f32];
+        greedy.act(&[0.5], &mut action, &mut rng);
+        assert!((action[0] - 2.0 * 1.0f32.tanh()).abs() < 1e-6, "the greedy action is the squashed mean");
+        let mut sampling = Actor::new(shape, params.to_vec(), Exploration::of(&acting, 1, 1));
+        let (mut low, mut sum) = (0, 0.0);
+        for _ in 0..2000 {
+            sampling.act(&[0.5], &mut action, &mut rng);
+            assert!((-2.0..=2.0).contains(&action[0]));
+            low += usize::from(action[0] < 2.0 * 1.0f32.tanh());
+            sum += f64::from(action[0]);
+        }
+        let std = f64::from(out[1]).exp();
+        assert!((sampling.exploration.level() - std).abs() < 1e-6, "the level is σ");
+        // tanh is concave above 0, so samples of the squashed Gaussian fall below the squashed mean more often.
+        assert!(low > 1000 && sum / 2000.0 < 2.0 * 1.0f64.tanh(), "{low} below, mean {}", sum / 2000.0);
+    }
+
+    #[test]
+    fn gaussian_noise_scales_with_the_half_range_and_is_clipped() {
+        let noise = GaussianNoise { sigma: 0.1 };
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
+        let (mut sum_sq, n) = (0.0, 4000);
+        for _ in 0..n {
+            let mut a = [0.0f32, 0.95];
+            noise.perturb(&mut a, &[(-4.0, 4.0), (-1.0, 1.0)], &mut rng);
+            sum_sq += f64::from(a[0]).powi(2);
+            assert!(a[1] <= 1.0);
+        }
+        // σ·half range = 0.4: the sample standard deviation within 5 %.
+        let std = (sum_sq / f64::from(n)).sqrt();
+        assert!((std - 0.4).abs() < 0.02, "{std}");
     }
 
     #[test]

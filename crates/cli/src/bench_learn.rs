@@ -213,7 +213,7 @@ fn update_rate(config: &RunConfig, seconds: f64) -> Result<f64> {
     let signals = config.signal_set()?.len();
     let (replay, space) = random_replay(config, signals, &mut rng)?;
     let mut agent = Agent::new(config, replay.shape().obs_dim, &space, signals, 0)?;
-    let batch = config.agent.batch_size();
+    let batch = agent.settings().batch_size();
     let (mut indices, mut staged) = (Vec::new(), StagedBatch::default());
     let case = Case {
         name: String::new(),

@@ -1,10 +1,11 @@
-//! The learner's agent: a value learner (DQN or DDPG, [`values`]), the run's strategy
-//! ([`crate::strategy`]), the one parameter store they share, and one update ([`update`]).
+//! The learner's agent: a value learner (one module each, registered in [`registry`]), the run's
+//! strategy ([`crate::strategy`]), the one parameter store they share, and one update ([`update`]).
 
 use std::collections::BTreeMap;
 
-mod ddpg;
-mod dqn;
+mod actor_critic;
+#[macro_use]
+mod registry;
 mod update;
 
 #[cfg(test)]
@@ -13,20 +14,29 @@ pub(crate) mod tests;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rewardmux_actor::RunConfig;
-use rewardmux_actor::config::{AgentConfig, TerminalPotential};
-use rewardmux_actor::policy::PolicyShape;
+use rewardmux_actor::config::TerminalPotential;
+use rewardmux_actor::policy::{ActingSpec, PolicyShape};
 use rewardmux_envs::Space;
 use tch::Tensor;
 
-use self::{ddpg::Ddpg, dqn::Dqn};
+pub use self::registry::normalize;
+use self::registry::{LearnerContext, LearnerSpec};
 use crate::LearnError;
 use crate::params::{AdamConfig, ParamLayout, ParamStore};
 use crate::replay::{ActionEncoding, StageSpec};
 use crate::strategy::{BuildContext, Strategy, StrategyConfig};
 use crate::update_terms::{SelectionExtras, ValueLearner};
 
+// The value learners: `module => Variant`, one line each (see [`registry`]).
+learners! {
+    dqn => Dqn,
+    ddpg => Ddpg,
+    td3 => Td3,
+}
+
 /// The networks and optimiser state of one run, and its update rule.
 pub struct Agent {
+    settings: LearnerConfig,
     store: ParamStore,
     values: Box<dyn ValueLearner>,
     strategy: Box<dyn Strategy>,
@@ -57,11 +67,18 @@ impl Agent {
         seed: u64,
     ) -> Result<Self, LearnError> {
         let strategy = StrategyConfig::checked(&config.strategy, num_signals)?;
-        let agent = &config.agent;
+        let settings = LearnerConfig::checked(config, action_space)?;
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
-        let mut layout = ParamLayout::new(agent.init());
-        let policy = PolicyShape::of(&agent.acting(), obs_dim, action_space);
-        let (values, encoding, with_target) = build_values(agent, obs_dim, action_space, &mut layout, &mut rng);
+        let mut layout = ParamLayout::new(settings.init());
+        let policy = PolicyShape::of(&settings.acting(), obs_dim, action_space);
+        // The value learner first, so that the policy network's parameters are the flat tensor's prefix.
+        let values =
+            settings.spec().build(&mut LearnerContext { layout: &mut layout, rng: &mut rng, obs_dim, action_space });
+        let encoding = match action_space {
+            Space::Discrete { n } => ActionEncoding::OneHot(*n as usize),
+            Space::Box { .. } => ActionEncoding::Raw,
+        };
+        let with_target = values.has_target();
         let mut context = BuildContext {
             layout: &mut layout,
             rng: &mut rng,
@@ -71,10 +88,11 @@ impl Agent {
         };
         let strategy = strategy.build(&mut context);
         Ok(Self {
+            gamma: settings.gamma(),
+            settings,
             store: ParamStore::new(layout, AdamConfig::default(), with_target),
             values,
             strategy,
-            gamma: agent.gamma(),
             terminal_potential: config.potential.terminal,
             encoding,
             policy,
@@ -87,6 +105,16 @@ impl Agent {
     /// The policy network's shape (Q network or actor).
     pub fn policy_shape(&self) -> &PolicyShape {
         &self.policy
+    }
+
+    /// The value learner's settings, as the run config's `[agent]` declares them.
+    pub fn settings(&self) -> &LearnerConfig {
+        &self.settings
+    }
+
+    /// How workers act for this agent.
+    pub fn acting(&self) -> ActingSpec {
+        self.settings.acting()
     }
 
     /// Copies the policy network's parameters (PyTorch layout) into `out`.
@@ -133,7 +161,7 @@ impl Agent {
     }
 
     /// The policy network's outputs through libtorch at each of the `obs.len() / obs_dim` observations:
-    /// Q values (DQN) or the action within its bounds (DDPG), row after row. What a worker computes in
+    /// Q values (DQN) or the action within its bounds (DDPG, TD3), row after row. What a worker computes in
     /// plain Rust from [`Agent::policy_weights`]; here for evaluation and to check that the two agree.
     pub fn policy_outputs(&self, obs: &[f32]) -> Vec<f32> {
         let obs = self.observations(obs, self.policy.widths[0]);
@@ -171,6 +199,7 @@ impl Agent {
     /// Every tensor of the agent (networks, targets, Adam state, the strategy's state) by name.
     pub fn named_tensors(&self) -> Vec<(String, Tensor)> {
         let mut out = self.store.named_tensors();
+        out.extend(self.values.state());
         out.extend(self.strategy.state());
         out.push(("agent/updates".into(), Tensor::from_slice(&[self.updates as i64])));
         out.push(("agent/skipped_updates".into(), Tensor::from_slice(&[self.skipped_updates as i64])));
@@ -180,6 +209,7 @@ impl Agent {
     /// Restores what [`Agent::named_tensors`] wrote.
     pub fn load_named(&mut self, tensors: &BTreeMap<String, Tensor>) -> Result<(), LearnError> {
         self.store.load_named(tensors)?;
+        self.values.load_state(tensors)?;
         self.strategy.load_state(tensors)?;
         let lacks = || LearnError::Checkpoint("checkpoint lacks agent/updates".into());
         let updates = tensors.get("agent/updates").ok_or_else(lacks)?;
@@ -187,28 +217,5 @@ impl Agent {
         // Checkpoints from before the update guard have no count: none was skipped then.
         self.skipped_updates = tensors.get("agent/skipped_updates").map_or(0, |t| t.int64_value(&[0]) as u64);
         Ok(())
-    }
-}
-
-/// The value learner of `agent` on `action_space`, built into `layout` first (so that the policy
-/// network's parameters are the flat tensor's prefix); with how actions are encoded and whether the
-/// store keeps target networks.
-fn build_values(
-    agent: &AgentConfig,
-    obs_dim: usize,
-    action_space: &Space,
-    layout: &mut ParamLayout,
-    rng: &mut ChaCha8Rng,
-) -> (Box<dyn ValueLearner>, ActionEncoding, bool) {
-    match (agent, action_space) {
-        (AgentConfig::Dqn(c), Space::Discrete { n }) => {
-            let dqn = Dqn::build(c, obs_dim, *n as usize, layout, rng);
-            let with_target = dqn.has_target();
-            (Box::new(dqn), ActionEncoding::OneHot(*n as usize), with_target)
-        }
-        (AgentConfig::Ddpg(c), Space::Box { low, high }) => {
-            (Box::new(Ddpg::build(c, obs_dim, low, high, layout, rng)), ActionEncoding::Raw, true)
-        }
-        _ => panic!("agent and action space disagree (RunConfig::validate rejects this)"),
     }
 }

@@ -269,7 +269,7 @@ impl ExperimentConfig {
                         config.train.budget = Budget::Episodes(cap);
                     }
                     config.validate()?;
-                    let config = StrategyConfig::normalize(config)?;
+                    let config = crate::normalize(config)?;
                     let name = self.run_name(index, strategy, seed);
                     runs.push(PlannedRun { name, cell: index, strategy: strategy.clone(), seed, config });
                 }
@@ -320,7 +320,7 @@ fn has_repeats<T: PartialEq>(items: &[T]) -> bool {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use rewardmux_actor::config::AgentConfig;
+    use crate::agent::LearnerConfig;
 
     fn strategy_of(run: &PlannedRun) -> StrategyConfig {
         StrategyConfig::of(&run.config).unwrap()
@@ -390,7 +390,8 @@ mod tests {
         .unwrap();
         let runs = experiment.plan(dir.path()).unwrap();
         let (paper, ablated) = (&runs[0].config, &runs[1].config);
-        let (AgentConfig::Dqn(a), AgentConfig::Dqn(b)) = (&paper.agent, &ablated.agent) else { panic!() };
+        let parsed = |c: &RunConfig| LearnerConfig::from_table(&c.agent).unwrap();
+        let (LearnerConfig::Dqn(a), LearnerConfig::Dqn(b)) = (parsed(paper), parsed(ablated)) else { panic!() };
         assert_eq!((a.epsilon_min, b.epsilon_min), (0.01, 0.0));
         assert_eq!(b.epsilon_decay, a.epsilon_decay, "the rest of [agent] is the base's");
         let strategy = ablated.strategy.0.clone();

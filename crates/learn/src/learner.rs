@@ -85,14 +85,15 @@ impl Learner {
     ) -> Result<Self, LearnError> {
         let seed = config.train.seed;
         let mut agent = Agent::new(config, obs_dim, action_space, num_signals, seed)?;
+        let (capacity, batch_size) = (agent.settings().replay_capacity(), agent.settings().batch_size());
         let shape = TransitionShape { obs_dim, action_dim: action_space.flat_dim(), num_signals };
         let agent_counts = agent.take_selection_counts();
         Ok(Self {
             agent,
-            replay: ReplayBuffer::new(shape, config.agent.replay_capacity()),
+            replay: ReplayBuffer::new(shape, capacity),
             // A stream apart from the parameter initialisation's and the actors'.
             rng: ChaCha8Rng::seed_from_u64(seed ^ 0x5a3b_1e00),
-            batch_size: config.agent.batch_size(),
+            batch_size,
             learning_starts: config.train.learning_starts,
             staged: StagedBatch::default(),
             indices: Vec::new(),

@@ -1,4 +1,5 @@
-//! The learning core of rewardmux: networks, replay, DQN and DDPG on libtorch, and the
+//! The learning core of rewardmux: networks, replay, the value learners on libtorch (DQN, DDPG, TD3;
+//! one module each in [`agent`], registered in one list), and the
 //! reward-adaptation strategies (`none`, `sum`, the paper's `select`, Fu et al.'s `asr`, and the
 //! `random` control; one module each in [`strategy`]), with a transport-free trainer. No network code: the gRPC learner drives the same [`Agent`] and
 //! [`ReplayBuffer`].
@@ -27,7 +28,7 @@
 //! ```
 #![deny(missing_docs)]
 
-mod agent;
+pub mod agent;
 pub mod arithmetic;
 mod checkpoint;
 pub mod evaluation;
@@ -41,6 +42,7 @@ pub mod metrics;
 mod mlp;
 pub mod params;
 pub mod replay;
+mod rng_position;
 pub mod run_dir;
 pub mod stats;
 pub mod strategy;
@@ -50,9 +52,11 @@ pub mod threads;
 mod trainer;
 mod update_terms;
 
-pub use agent::Agent;
+pub use agent::{Agent, normalize};
 pub use learner::{Learner, Progress, UpdateOutcome};
+pub use params::NetworkInit;
 pub use replay::{ReplayBuffer, Transition, TransitionShape};
+pub use td::TdLoss;
 pub use trainer::{RunSummary, Trainer};
 pub use update_terms::{SelectionExtras, UpdateMetrics};
 

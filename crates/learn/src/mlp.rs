@@ -58,6 +58,12 @@ impl Mlp {
         Self { layers, widths: widths.to_vec(), output }
     }
 
+    /// The indices of its parameters' segments in the store (its layers', in order).
+    pub fn segments(&self) -> std::ops::Range<usize> {
+        let first = self.layers.first().map_or(0, |l| l.0);
+        first..self.layers.last().map_or(first, |l| l.1 + 1)
+    }
+
     /// Buffers for batches of `batch` rows.
     pub fn pass(&self, batch: i64) -> Pass {
         let zeros = |w: i64| Tensor::zeros([batch, w], (Kind::Float, tch::Device::Cpu));

@@ -12,10 +12,22 @@
 
 use std::collections::BTreeMap;
 
-use rewardmux_actor::config::NetworkInit;
+use serde::{Deserialize, Serialize};
 use tch::Tensor;
 
 use crate::LearnError;
+
+/// How network parameters start.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum NetworkInit {
+    /// PyTorch's `nn.Linear`: weights and biases uniform in ±1/√fan_in.
+    #[default]
+    Pytorch,
+    /// Keras' default (the paper used TensorFlow 2.1): Glorot-uniform weights in ±√(6/(fan_in + fan_out)),
+    /// zero biases.
+    GlorotUniform,
+}
 
 /// Where one named parameter (a weight matrix or bias) sits in the flat tensor.
 #[derive(Debug, Clone, PartialEq)]
@@ -32,6 +44,11 @@ impl Segment {
     /// Number of elements.
     pub fn numel(&self) -> i64 {
         self.shape.iter().product()
+    }
+
+    /// Its elements' indices in the flat tensor.
+    pub fn range(&self) -> std::ops::Range<usize> {
+        self.offset as usize..(self.offset + self.numel()) as usize
     }
 
     /// This parameter as a view into `flat` (the online, a target, or a detached copy of the parameters).
@@ -73,6 +90,12 @@ impl ParamLayout {
         let weight = self.add(&format!("{name}.weight"), vec![outputs, inputs], lr, || uniform(weight_bound));
         let bias = self.add(&format!("{name}.bias"), vec![outputs], lr, || uniform(bias_bound));
         (weight, bias)
+    }
+
+    /// Adds a parameter of `shape` whose every element starts at `value` (a learned scalar, as SAC's
+    /// log α), and returns its segment's index.
+    pub fn add_constant(&mut self, name: &str, shape: Vec<i64>, lr: f32, value: f32) -> usize {
+        self.add(name, shape, lr, || value)
     }
 
     fn add(&mut self, name: &str, shape: Vec<i64>, lr: f32, mut init: impl FnMut() -> f32) -> usize {
@@ -117,7 +140,9 @@ pub struct ParamStore {
     /// Host copies of the gradient and the parameters for that pass.
     host_grad: Vec<f32>,
     host_params: Vec<f32>,
-    steps: i64,
+    /// Adam steps each segment took: all alike but where a learner holds some (TD3's delayed actor),
+    /// whose bias correction then counts its own steps, as a separate PyTorch optimiser would.
+    steps: Vec<i64>,
     adam: AdamConfig,
     online_views: Vec<Tensor>,
     frozen_views: Vec<Tensor>,
@@ -144,15 +169,15 @@ impl ParamStore {
             target_views,
             grad,
             grad_views,
-            segments: layout.segments,
             exp_avg: vec![0.0; layout.lr.len()],
             exp_avg_sq: vec![0.0; layout.lr.len()],
             host_grad: vec![0.0; layout.lr.len()],
             host_params: vec![0.0; layout.lr.len()],
+            steps: vec![0; layout.segments.len()],
+            segments: layout.segments,
             lr: layout.lr,
             flat,
             target,
-            steps: 0,
             adam,
         }
     }
@@ -199,7 +224,7 @@ impl ParamStore {
         self.flat.zero_grad();
         loss.backward();
         tch::no_grad(|| self.grad.copy_(&self.flat.grad()));
-        self.adam_step()
+        self.adam_step(0..0)
     }
 
     /// One Adam step with bias correction on the gradient the backward passes wrote:
@@ -212,41 +237,52 @@ impl ParamStore {
     /// The step is all or nothing: when any new moment or parameter would not be finite (a non-finite
     /// or overflowing gradient, an absurd learning rate), nothing changes and it returns `false`, so
     /// the parameters and moments never hold a NaN or an infinity that the next update would spread.
-    pub fn adam_step(&mut self) -> bool {
-        let steps = self.steps + 1;
+    /// The segments in `held` take no step: their parameters, moments and step count stay as they are.
+    pub fn adam_step(&mut self, held: std::ops::Range<usize>) -> bool {
         let AdamConfig { beta1, beta2, eps } = self.adam;
-        let bias1 = 1.0 - beta1.powi(steps as i32);
-        let bias2_sqrt = (1.0 - beta2.powi(steps as i32)).sqrt();
-        let (scale, eps) = ((-bias2_sqrt / bias1) as f32, (eps * bias2_sqrt) as f32);
-        let (beta1, beta2) = (beta1 as f32, beta2 as f32);
         let n = self.lr.len();
         let mut flat = self.flat.detach();
         self.grad.copy_data(&mut self.host_grad, n);
         flat.copy_data(&mut self.host_params, n);
+        let (beta1_f, beta2_f) = (beta1 as f32, beta2 as f32);
         // Moments of parameters whose gradient stays zero (a dead ReLU unit) decay into subnormal
         // floats, which cost the CPU a hundred cycles per operation: they are flushed to zero, a change
         // below 1.2e-38 in m and v and below 1e-30 in a step.
         let flush = |x: f32| if x.abs() < f32::MIN_POSITIVE { 0.0 } else { x };
-        let moments =
-            |m: f32, v: f32, g: f32| (flush(beta1 * m + (1.0 - beta1) * g), flush(beta2 * v + (1.0 - beta2) * g * g));
+        let moments = |m: f32, v: f32, g: f32| {
+            (flush(beta1_f * m + (1.0 - beta1_f) * g), flush(beta2_f * v + (1.0 - beta2_f) * g * g))
+        };
+        let stepping: Vec<usize> = (0..self.segments.len()).filter(|i| !held.contains(i)).collect();
         // First pass: the new parameters into the host copy (discarded if the step is refused), the
         // moments only checked; second pass, once all is finite: the moments written.
         let mut finite = true;
-        let old = self.exp_avg.iter().zip(self.exp_avg_sq.iter());
-        for ((&m, &v), (theta, (&g, &lr))) in
-            old.zip(self.host_params.iter_mut().zip(self.host_grad.iter().zip(&self.lr)))
-        {
-            let (m, v) = moments(m, v, g);
-            *theta += lr * scale * m / (v.sqrt() + eps);
-            finite &= m.is_finite() & v.is_finite() & theta.is_finite();
+        for &i in &stepping {
+            let steps = self.steps[i] + 1;
+            let bias1 = 1.0 - beta1.powi(steps as i32);
+            let bias2_sqrt = (1.0 - beta2.powi(steps as i32)).sqrt();
+            let (scale, eps) = ((-bias2_sqrt / bias1) as f32, (eps * bias2_sqrt) as f32);
+            let range = self.segments[i].range();
+            let old = self.exp_avg[range.clone()].iter().zip(&self.exp_avg_sq[range.clone()]);
+            let new = self.host_params[range.clone()]
+                .iter_mut()
+                .zip(self.host_grad[range.clone()].iter().zip(&self.lr[range]));
+            for ((&m, &v), (theta, (&g, &lr))) in old.zip(new) {
+                let (m, v) = moments(m, v, g);
+                *theta += lr * scale * m / (v.sqrt() + eps);
+                finite &= m.is_finite() & v.is_finite() & theta.is_finite();
+            }
         }
         if !finite {
             return false;
         }
-        for ((m, v), &g) in self.exp_avg.iter_mut().zip(self.exp_avg_sq.iter_mut()).zip(&self.host_grad) {
-            (*m, *v) = moments(*m, *v, g);
+        for &i in &stepping {
+            let range = self.segments[i].range();
+            let moments_of = self.exp_avg[range.clone()].iter_mut().zip(self.exp_avg_sq[range.clone()].iter_mut());
+            for ((m, v), &g) in moments_of.zip(&self.host_grad[range]) {
+                (*m, *v) = moments(*m, *v, g);
+            }
+            self.steps[i] += 1;
         }
-        self.steps = steps;
         tch::no_grad(|| flat.copy_(&Tensor::from_slice(&self.host_params)));
         true
     }
@@ -285,7 +321,11 @@ impl ParamStore {
             out.push((format!("adam/exp_avg/{}", s.name), s.view(&Tensor::from_slice(&self.exp_avg))));
             out.push((format!("adam/exp_avg_sq/{}", s.name), s.view(&Tensor::from_slice(&self.exp_avg_sq))));
         }
-        out.push(("adam/steps".into(), Tensor::from_slice(&[self.steps])));
+        // The most steps any segment took (all took as many but where a learner holds some), and each
+        // segment's own count.
+        let most = self.steps.iter().copied().max().unwrap_or(0);
+        out.push(("adam/steps".into(), Tensor::from_slice(&[most])));
+        out.push(("adam/segment_steps".into(), Tensor::from_slice(&self.steps)));
         out
     }
 
@@ -331,7 +371,15 @@ impl ParamStore {
             }
             Ok(())
         })?;
-        self.steps = get("adam/steps", &[1])?.int64_value(&[0]);
+        let steps = get("adam/steps", &[1])?.int64_value(&[0]);
+        // Checkpoints from before segments could be held have one count for all.
+        match tensors.get("adam/segment_steps") {
+            Some(_) => {
+                let each = get("adam/segment_steps", &[self.segments.len() as i64])?;
+                self.steps = Vec::<i64>::try_from(each).map_err(|e| mismatch(format!("adam/segment_steps: {e}")))?;
+            }
+            None => self.steps.fill(steps),
+        }
         Ok(())
     }
 }

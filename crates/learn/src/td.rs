@@ -5,7 +5,18 @@
 //! both the TD target and δ, and the strategies take φ(s′) = 0 there by default, so δ and ΔΦ agree on
 //! what a terminal state is worth. Truncated transitions bootstrap.
 
-use rewardmux_actor::config::TdLoss;
+use serde::{Deserialize, Serialize};
+
+/// The regression loss of the TD error.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum TdLoss {
+    /// Squared error (the paper's Eq. 2 read as a regression; Keras' `mse`).
+    #[default]
+    Squared,
+    /// Huber with δ = 1 (PyTorch's `smooth_l1_loss`, SB3's DQN default): linear beyond |error| 1.
+    Huber,
+}
 
 /// The bootstrapped environment return r + γ(1 − terminated)·V(s′), from `discount` = γ(1 − terminated),
 /// per transition (all `[B]`); shared by the TD target and the selector's δ.

@@ -114,7 +114,7 @@ impl Trainer {
         let learner = Learner::new(&config, envs.obs_dim(), &action_space, signal_names.len())?;
         let mut policy_params = Vec::new();
         learner.agent().policy_weights(&mut policy_params);
-        let exploration = Exploration::of(&config.agent.acting(), copies, action_space.flat_dim());
+        let exploration = Exploration::of(&learner.agent().acting(), copies, action_space.flat_dim());
         let actor = Actor::new(learner.policy_shape().clone(), policy_params, exploration);
         let rng = rewardmux_actor::acting_rng(seed);
         Ok(Self {

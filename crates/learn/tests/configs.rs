@@ -2,7 +2,6 @@
 
 use rewardmux_actor::RunConfig;
 use rewardmux_learn::Trainer;
-use rewardmux_learn::strategy::StrategyConfig;
 
 #[test]
 fn every_shipped_config_builds_a_trainer() {
@@ -30,7 +29,7 @@ fn inconsistent_configs_are_rejected_with_reasons() {
         format!("signals = \"paper-cartpole\"\n[env]\nid = \"{env}\"\n[agent]\nkind = \"{agent}\"\n{extra}")
     };
     // As the learner and the commands read a config: acting's checks, then the strategy's.
-    let err = |text: String| RunConfig::from_toml(&text).and_then(StrategyConfig::normalize).unwrap_err().to_string();
+    let err = |text: String| RunConfig::from_toml(&text).and_then(rewardmux_learn::normalize).unwrap_err().to_string();
     assert!(err(base("ddpg", "CartPole-v1", "")).contains("ddpg needs continuous actions"));
     assert!(err(base("dqn", "CartPole-v1", "batch_size = 0")).contains("batch size 0"));
     assert!(err(base("dqn", "CartPole-v1", "gamma = 1.5")).contains("gamma 1.5"));
@@ -62,6 +61,27 @@ fn inconsistent_configs_are_rejected_with_reasons() {
     assert!(extra.contains("signal 1: unknown field `weight`, expected `name` or `expr`"), "{extra}");
     let unknown = err(base("dqn", "CartPole-v1", "[strategy]\nkind = \"best\""));
     assert!(unknown.contains("unknown strategy \"best\"") && unknown.contains("none, sum, select, asr"), "{unknown}");
+    for (keys, expected) in [
+        ("epsilon_decay_steps = 0", "epsilon_decay_steps must be at least 1"),
+        ("max_grad_norm = 0.0", "max_grad_norm 0 must be positive"),
+        ("max_grad_norm = nan", "max_grad_norm NaN must be positive"),
+    ] {
+        assert!(err(base("dqn", "CartPole-v1", keys)).contains(expected), "{keys}");
+    }
+    let pendulum =
+        |agent: &str, keys: &str| base(agent, "Pendulum-v1", keys).replace("paper-cartpole", "paper-pendulum");
+    assert!(err(pendulum("dqn", "")).contains("dqn needs discrete actions; Pendulum-v1 has continuous ones"));
+    for (keys, expected) in [
+        ("policy_delay = 0", "agent td3: policy_delay must be at least 1"),
+        ("policy_noise = -0.1", "policy_noise -0.1 must be finite and at least 0"),
+        ("tau = 0.0", "tau 0 is outside (0, 1]"),
+        ("ou_sigma = 0.2", "unknown field `ou_sigma`"),
+    ] {
+        let message = err(pendulum("td3", &format!("{keys}\n[train]\nlearning_starts = 256")));
+        assert!(message.contains(expected), "{keys}: {message}");
+    }
+    let unknown = err(base("ppo", "CartPole-v1", ""));
+    assert!(unknown.contains("unknown agent kind \"ppo\": the agents are dqn, ddpg, td3"), "{unknown}");
 }
 
 #[test]

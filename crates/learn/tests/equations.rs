@@ -100,13 +100,18 @@ fn the_libtorch_policy_and_the_workers_plain_rust_policy_agree() {
     let cases = [
         ("[agent]\nkind = \"dqn\"", Space::Discrete { n: 2 }, 4),
         ("[agent]\nkind = \"ddpg\"", Space::Box { low: vec![-2.0], high: vec![2.0] }, 3),
+        (
+            "[agent]\nkind = \"td3\"\nhidden = [32, 32]\nbatch_size = 64",
+            Space::Box { low: vec![-2.0], high: vec![2.0] },
+            3,
+        ),
     ];
     for (agent_toml, space, obs_dim) in cases {
         let env = if obs_dim == 4 { "CartPole-v1" } else { "Pendulum-v1" };
         let config =
             RunConfig::from_toml(&format!("[env]\nid = \"{env}\"\n{agent_toml}\n[strategy]\nkind = \"none\"")).unwrap();
         let agent = Agent::new(&config, obs_dim, &space, 0, 11).unwrap();
-        let shape = rewardmux_actor::policy::PolicyShape::of(&config.agent.acting(), obs_dim, &space);
+        let shape = rewardmux_actor::policy::PolicyShape::of(&agent.acting(), obs_dim, &space);
         let mut params = Vec::new();
         agent.policy_weights(&mut params);
         let obs: Vec<f32> = (0..10 * obs_dim).map(|i| ((i * 37 % 23) as f32 - 11.0) / 7.0).collect();

@@ -113,12 +113,13 @@ fn checkpoint_round_trip_continues_bit_identically() {
 fn truncation_is_not_termination_in_replay() {
     let mut config = cartpole(r#"kind = "none""#, r#""paper-cartpole""#, 40);
     config.env.max_episode_steps = Some(5);
-    config.agent = rewardmux_actor::config::AgentConfig::Dqn(rewardmux_actor::config::DqnConfig {
+    let dqn = rewardmux_learn::agent::dqn::Config {
         epsilon_start: 0.0,
         epsilon_min: 0.0,
         batch_size: 8,
         ..Default::default()
-    });
+    };
+    config.agent = rewardmux_learn::agent::LearnerConfig::Dqn(dqn).to_table();
     config.train.learning_starts = 8;
     let mut trainer = Trainer::new(config).unwrap();
     trainer.run(|_| {}).unwrap();
@@ -291,8 +292,7 @@ fn an_update_that_would_make_a_parameter_non_finite_changes_nothing_and_is_count
     // infinity into the parameters; instead every such step is refused whole, so the networks stay at
     // their (finite) initial values, the policy can be published and the run checkpointed.
     let mut config = cartpole(r#"kind = "select""#, r#""paper-cartpole""#, 400);
-    let rewardmux_actor::config::AgentConfig::Dqn(dqn) = &mut config.agent else { panic!("dqn") };
-    dqn.lr = 1e38;
+    config.agent.0.insert("lr".into(), toml::Value::from(1e38));
     let mut trainer = Trainer::new(config).unwrap();
     let mut before = Vec::new();
     trainer.agent().policy_weights(&mut before);

@@ -12,7 +12,6 @@ use rewardmux_actor::RunConfig;
 use rewardmux_learn::run_dir::{
     CHECKPOINTS_DIR, CONFIG_FILE, RunWriter, has_checkpoint, load_newest_checkpoint, open_checkpoint,
 };
-use rewardmux_learn::strategy::StrategyConfig;
 use rewardmux_learn::{Learner, Progress};
 use rewardmux_proto::v1::learner_server::LearnerServer;
 use rewardmux_service::ServiceError;
@@ -109,7 +108,7 @@ fn restore_or_start(
 fn check_resumed_config(options: &LearnerOptions) -> Result<(), LearnerError> {
     let path = options.run_dir.join(CONFIG_FILE);
     let text = std::fs::read_to_string(&path).map_err(ServiceError::read(path.clone()))?;
-    let saved = RunConfig::from_toml(&text).and_then(StrategyConfig::normalize).map_err(ServiceError::from)?;
+    let saved = RunConfig::from_toml(&text).and_then(rewardmux_learn::normalize).map_err(ServiceError::from)?;
     let fields = saved.changed_on_resume(&options.config);
     if !fields.is_empty() {
         return Err(LearnerError::ConfigChanged { dir: options.run_dir.clone(), fields });
@@ -158,7 +157,7 @@ pub async fn start_learner(
 ) -> Result<RunningLearner, LearnerError> {
     let mut options = options;
     check_exposure(&options, listen)?;
-    options.config = StrategyConfig::normalize(options.config).map_err(ServiceError::from)?;
+    options.config = rewardmux_learn::normalize(options.config).map_err(ServiceError::from)?;
     let config = &options.config;
     config.validate().map_err(ServiceError::from)?;
     let environment = config.environment_shape().map_err(ServiceError::from)?;
@@ -194,7 +193,7 @@ pub async fn start_learner(
         ..Default::default()
     };
     let shared = Arc::new(Shared {
-        acting_toml: config.acting_toml(),
+        acting_toml: for_workers(config, &learner.agent().acting()),
         seed: train.seed,
         shape,
         limiter,
@@ -353,4 +352,11 @@ async fn serve_grpc(
         }
     };
     Ok((addr, Box::pin(serve)))
+}
+
+/// The acting part of `config` a worker reads, with `acting` in place of the learner's `[agent]`.
+fn for_workers(config: &RunConfig, acting: &rewardmux_actor::policy::ActingSpec) -> String {
+    let mut sent = config.clone();
+    sent.agent = config.agent.for_workers(acting);
+    sent.acting_toml()
 }

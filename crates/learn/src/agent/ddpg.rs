@@ -1,26 +1,104 @@
 //! DDPG (Lillicrap et al. 2016): an actor μ(s) squashed by tanh into the action bounds, a critic
-//! Q(s, a), and Polyak-averaged targets of both.
+//! Q(s, a), Polyak-averaged targets of both, Ornstein–Uhlenbeck exploration.
 //!
 //! Decided: the actor's loss uses the critic from before this update's critic step (both step
 //! together), where the Keras example steps the critic first; with τ = 0.005 targets the difference is
 //! one step of lag in the actor's critic.
 
-use rand_chacha::ChaCha8Rng;
-use rewardmux_actor::config::{DdpgConfig, TdLoss};
-use tch::{Kind, Tensor};
+use rewardmux_actor::policy::{ActingSpec, ExplorationSpec};
+use serde::{Deserialize, Serialize};
+use tch::Tensor;
 
-use crate::mlp::{Backward, Mlp, OutputActivation, Pass};
-use crate::params::{ParamLayout, ParamStore};
+use super::actor_critic::{ActorCritic, PolicyStep};
+use super::registry::{LearnerContext, LearnerSpec, hidden_widths};
+use crate::mlp::{Backward, Pass};
+use crate::params::{NetworkInit, ParamStore};
 use crate::replay::StagedBatch;
-use crate::td::ddpg_actor_loss;
-use crate::update_terms::{Inputs, UpdateMetrics, ValueLearner, ValueNumbers, read, widths};
+use crate::td::{TdLoss, td_loss};
+use crate::update_terms::{Inputs, TdStep, UpdateMetrics, ValueLearner, ValueNumbers, read};
 
-pub(crate) struct Ddpg {
-    actor: Mlp,
-    critic: Mlp,
-    /// The action bounds' half widths and midpoints: a = tanh(z)·half + mid.
-    half_range: Tensor,
-    mid: Tensor,
+/// DDPG hyperparameters; defaults are the paper's Pendulum column.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Config {
+    /// Hidden widths of the actor and of the critic (the paper gives none; 256, 256).
+    pub hidden: Vec<i64>,
+    /// Adam learning rate of the critic (paper: 0.002).
+    pub critic_lr: f32,
+    /// Adam learning rate of the actor (paper: 0.001).
+    pub actor_lr: f32,
+    /// Discount factor γ (paper: 0.99; Reacher 0.95).
+    pub gamma: f32,
+    /// Polyak rate τ of the target networks (paper: 0.005).
+    pub tau: f64,
+    /// Minibatch size (paper: 64).
+    pub batch_size: usize,
+    /// Replay capacity in transitions (paper: 50 000).
+    pub replay_capacity: usize,
+    /// Ornstein–Uhlenbeck σ, the paper's "exploration factor" (Pendulum 0.2, MountainCar 0.9).
+    pub ou_sigma: f64,
+    /// Ornstein–Uhlenbeck mean reversion θ (0.15).
+    pub ou_theta: f64,
+    /// Ornstein–Uhlenbeck time step (the paper gives none; 0.01, as the Keras DDPG example it follows).
+    pub ou_dt: f64,
+    /// Parameter initialisation of every network of the run (the selector's too).
+    pub init: NetworkInit,
+}
+
+impl Default for Config {
+    fn default() -> Self {
+        Self {
+            hidden: vec![256, 256],
+            critic_lr: 0.002,
+            actor_lr: 0.001,
+            gamma: 0.99,
+            tau: 0.005,
+            batch_size: 64,
+            replay_capacity: 50_000,
+            ou_sigma: 0.2,
+            ou_theta: 0.15,
+            ou_dt: 0.01,
+            init: NetworkInit::Pytorch,
+        }
+    }
+}
+
+impl LearnerSpec for Config {
+    fn discrete(&self) -> bool {
+        false
+    }
+
+    fn acting(&self) -> ActingSpec {
+        let (theta, sigma, dt) = (self.ou_theta, self.ou_sigma, self.ou_dt);
+        let exploration = ExplorationSpec::OrnsteinUhlenbeck { theta, sigma, dt };
+        ActingSpec { hidden: hidden_widths(&self.hidden), exploration }
+    }
+
+    fn gamma(&self) -> f32 {
+        self.gamma
+    }
+
+    fn batch_size(&self) -> usize {
+        self.batch_size
+    }
+
+    fn replay_capacity(&self) -> usize {
+        self.replay_capacity
+    }
+
+    fn init(&self) -> NetworkInit {
+        self.init
+    }
+
+    fn build(&self, context: &mut LearnerContext<'_>) -> Box<dyn ValueLearner> {
+        let networks = ActorCritic::build(context, &self.hidden, (self.actor_lr, self.critic_lr));
+        Box::new(Ddpg { networks, tau: self.tau, passes: None })
+    }
+}
+
+/// The DDPG update.
+struct Ddpg {
+    networks: ActorCritic,
     tau: f64,
     passes: Option<Passes>,
 }
@@ -30,92 +108,44 @@ struct Passes {
     batch: usize,
     /// The critic at (s, a), with gradients.
     value: Pass,
-    /// The target critic at (s′, μ′(s′)).
-    next_value: Pass,
-    /// The target actor at s′, the actor at s, and the critic at (s, μ(s)).
+    /// The target actor at s′, the target critic at (s′, μ′(s′)) and its input.
     actor_target: Pass,
-    actor: Pass,
-    critic_at_policy: Pass,
-    /// The critic's inputs [s′, μ′(s′)] and [s, μ(s)].
+    next_value: Pass,
     next_input: Tensor,
-    policy_input: Tensor,
-    q_pi: Vec<f32>,
-    actor_grad: Vec<f32>,
-}
-
-impl Ddpg {
-    pub(crate) fn build(
-        c: &DdpgConfig,
-        obs_dim: usize,
-        low: &[f32],
-        high: &[f32],
-        layout: &mut ParamLayout,
-        rng: &mut ChaCha8Rng,
-    ) -> Self {
-        let a = low.len();
-        let actor =
-            Mlp::build(layout, "actor", &widths(obs_dim, &c.hidden, a), OutputActivation::Tanh, c.actor_lr, rng);
-        let critic_widths = widths(obs_dim + a, &c.hidden, 1);
-        let critic = Mlp::build(layout, "critic", &critic_widths, OutputActivation::Linear, c.critic_lr, rng);
-        let half: Vec<f32> = low.iter().zip(high).map(|(l, h)| (h - l) / 2.0).collect();
-        let mid: Vec<f32> = low.iter().zip(high).map(|(l, h)| (h + l) / 2.0).collect();
-        let (half_range, mid) = (Tensor::from_slice(&half), Tensor::from_slice(&mid));
-        Self { actor, critic, half_range, mid, tau: c.tau, passes: None }
-    }
-
-    /// A tanh-squashed action in the bounds.
-    fn bounded(&self, squashed: &Tensor) -> Tensor {
-        squashed * &self.half_range + &self.mid
-    }
-
-    /// The bounded action of the actor at `obs` with the parameter `views`.
-    fn act(&self, views: &[Tensor], obs: &Tensor) -> Tensor {
-        self.bounded(&self.actor.forward(views, obs))
-    }
+    policy: PolicyStep,
+    td_grad: Vec<f32>,
 }
 
 impl Passes {
     /// The buffers in `slot` for `batch` rows, made anew when the batch size changed.
-    fn of<'a>(slot: &'a mut Option<Passes>, d: &Ddpg, obs_dim: usize, batch: usize) -> &'a mut Passes {
+    fn of<'a>(slot: &'a mut Option<Passes>, n: &ActorCritic, obs_dim: usize, batch: usize) -> &'a mut Passes {
         if slot.as_ref().is_some_and(|p| p.batch != batch) {
             *slot = None;
         }
         slot.get_or_insert_with(|| {
             let b = batch as i64;
-            let width = (obs_dim + d.half_range.size()[0] as usize) as i64;
-            let input = || Tensor::zeros([b, width], (Kind::Float, tch::Device::Cpu));
             Passes {
                 batch,
-                value: d.critic.pass(b),
-                next_value: d.critic.pass(b),
-                actor_target: d.actor.pass(b),
-                actor: d.actor.pass(b),
-                critic_at_policy: d.critic.pass(b),
-                next_input: input(),
-                policy_input: input(),
-                q_pi: Vec::new(),
-                actor_grad: Vec::new(),
+                value: n.critic.pass(b),
+                actor_target: n.actor.pass(b),
+                next_value: n.critic.pass(b),
+                next_input: n.critic_input(obs_dim, b),
+                policy: PolicyStep::new(n, obs_dim, b),
+                td_grad: Vec::new(),
             }
         })
     }
 }
 
 impl ValueLearner for Ddpg {
-    fn forward(&mut self, store: &ParamStore, inputs: &Inputs, batch: &StagedBatch, out: &mut ValueNumbers) {
-        let (frozen, target) = (store.frozen_views(), store.target_views());
-        let d = batch.obs_dim as i64;
-        let mut passes = self.passes.take();
-        let p = Passes::of(&mut passes, self, batch.obs_dim, batch.batch);
-        let raw = self.actor.forward_into(target, &inputs.next_obs, &mut p.actor_target);
-        p.next_input.narrow(1, 0, d).copy_(&inputs.next_obs);
-        p.next_input.narrow(1, d, raw.size()[1]).copy_(&self.bounded(&raw.tanh()));
-        read(self.critic.forward_into(target, &p.next_input, &mut p.next_value), &mut out.v_next);
-        read(self.critic.forward_into(frozen, &inputs.obs_action, &mut p.value), &mut out.q_sa);
-        let raw = self.actor.forward_into(frozen, &inputs.obs, &mut p.actor);
-        p.policy_input.narrow(1, 0, d).copy_(&inputs.obs);
-        p.policy_input.narrow(1, d, raw.size()[1]).copy_(&self.bounded(&raw.tanh()));
-        read(self.critic.forward_into(frozen, &p.policy_input, &mut p.critic_at_policy), &mut p.q_pi);
-        self.passes = passes;
+    fn forward(&mut self, store: &ParamStore, inputs: &Inputs, batch: &StagedBatch, _: u64, out: &mut ValueNumbers) {
+        let (n, frozen, target) = (&self.networks, store.frozen_views(), store.target_views());
+        let p = Passes::of(&mut self.passes, n, batch.obs_dim, batch.batch);
+        let next_action = n.bounded(&n.actor.forward_into(target, &inputs.next_obs, &mut p.actor_target).tanh());
+        n.fill_critic_input(&mut p.next_input, &inputs.next_obs, &next_action);
+        read(n.critic.forward_into(target, &p.next_input, &mut p.next_value), &mut out.v_next);
+        read(n.critic.forward_into(frozen, &inputs.obs_action, &mut p.value), &mut out.q_sa);
+        p.policy.forward(n, frozen, &inputs.obs);
     }
 
     fn backward(
@@ -123,31 +153,20 @@ impl ValueLearner for Ddpg {
         store: &ParamStore,
         inputs: &Inputs,
         batch: &StagedBatch,
-        td_grad: &[f32],
+        step: &TdStep<'_>,
         metrics: &mut UpdateMetrics,
     ) {
+        let n = &self.networks;
+        let p = Passes::of(&mut self.passes, n, batch.obs_dim, batch.batch);
+        metrics.td_loss = td_loss(&step.values.q_sa, step.target, TdLoss::Squared, &mut p.td_grad);
+        let grad_q = Tensor::from_slice(&p.td_grad).view([batch.batch as i64, 1]);
         let (frozen, grads) = (store.frozen_views(), store.grad_views());
-        let rows = batch.batch as i64;
-        let mut passes = self.passes.take();
-        let p = Passes::of(&mut passes, self, batch.obs_dim, batch.batch);
-        let grad_q = Tensor::from_slice(td_grad).view([rows, 1]);
-        self.critic.backward(frozen, &inputs.obs_action, &mut p.value, &grad_q, Some(grads), false);
-        metrics.actor_loss = ddpg_actor_loss(&p.q_pi, &mut p.actor_grad);
-        let grad_q_pi = Tensor::from_slice(&p.actor_grad).view([rows, 1]);
-        let grad_input = self
-            .critic
-            .backward(frozen, &p.policy_input, &mut p.critic_at_policy, &grad_q_pi, None, true)
-            .expect("the input gradient was asked for");
-        let (d, a) = (batch.obs_dim as i64, self.half_range.size()[0]);
-        // a = tanh(z)·half + mid: ∂L/∂z = ∂L/∂a · half · (1 − tanh²z).
-        let squashed = p.actor.output().tanh();
-        let grad_z = Tensor::tanh_backward(&(grad_input.narrow(1, d, a) * &self.half_range), &squashed);
-        self.actor.backward(frozen, &inputs.obs, &mut p.actor, &grad_z, Some(grads), false);
-        self.passes = passes;
+        n.critic.backward(frozen, &inputs.obs_action, &mut p.value, &grad_q, Some(grads), false);
+        metrics.actor_loss = p.policy.backward(n, store, &inputs.obs);
     }
 
-    fn td_loss(&self) -> TdLoss {
-        TdLoss::Squared
+    fn has_target(&self) -> bool {
+        true
     }
 
     fn update_targets(&self, store: &mut ParamStore, _updates: u64) {
@@ -155,26 +174,27 @@ impl ValueLearner for Ddpg {
     }
 
     fn products(&self, batch: i64) -> Vec<[i64; 3]> {
+        let n = &self.networks;
         [
-            self.actor.products(batch, Backward::None),
-            self.critic.products(batch, Backward::None),
-            self.critic.products(batch, Backward::Weights),
-            self.actor.products(batch, Backward::Weights),
-            self.critic.products(batch, Backward::Input),
+            n.actor.products(batch, Backward::None),
+            n.critic.products(batch, Backward::None),
+            n.critic.products(batch, Backward::Weights),
+            n.actor.products(batch, Backward::Weights),
+            n.critic.products(batch, Backward::Input),
         ]
         .concat()
     }
 
     fn policy_outputs(&self, store: &ParamStore, obs: &Tensor) -> Tensor {
-        self.act(store.online_views(), obs)
+        self.networks.act(store.online_views(), obs)
     }
 
     fn greedy_action_input(&self, store: &ParamStore, obs: &Tensor) -> Tensor {
-        self.act(store.online_views(), obs)
+        self.networks.act(store.online_views(), obs)
     }
 
     fn q_sa_with_graph(&self, store: &ParamStore, inputs: &Inputs, _action_index: &[i64]) -> Tensor {
-        self.critic.forward(store.online_views(), &inputs.obs_action).squeeze_dim(1)
+        self.networks.critic.forward(store.online_views(), &inputs.obs_action).squeeze_dim(1)
     }
 
     #[cfg(test)]
@@ -183,15 +203,15 @@ impl ValueLearner for Ddpg {
         store: &ParamStore,
         inputs: &Inputs,
         _batch: &StagedBatch,
-    ) -> (Tensor, Tensor, Option<Tensor>) {
-        let target = store.target_views();
-        let v = tch::no_grad(|| {
-            let a = self.act(target, &inputs.next_obs);
-            self.critic.forward(target, &Tensor::cat(&[&inputs.next_obs, &a], 1)).squeeze_dim(1)
+        _: u64,
+    ) -> crate::update_terms::Reference {
+        let (n, target) = (&self.networks, store.target_views());
+        let v_next = tch::no_grad(|| {
+            let a = n.act(target, &inputs.next_obs);
+            n.critic.forward(target, &Tensor::cat(&[&inputs.next_obs, &a], 1)).squeeze_dim(1)
         });
-        let at_policy = Tensor::cat(&[&inputs.obs, &self.act(store.online_views(), &inputs.obs)], 1);
-        let q_pi = self.critic.forward(store.frozen_views(), &at_policy);
-        let q_sa = self.q_sa_with_graph(store, inputs, &[]);
-        (q_sa, v, Some(-q_pi.mean(Kind::Float)))
+        let q_sa = vec![self.q_sa_with_graph(store, inputs, &[])];
+        let (followed, extra) = (q_sa[0].shallow_clone(), Some(n.actor_loss_reference(store, &inputs.obs, &n.critic)));
+        crate::update_terms::Reference { q_sa, followed, v_next, loss: TdLoss::Squared, extra }
     }
 }

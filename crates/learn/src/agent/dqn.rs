@@ -1,15 +1,166 @@
-//! DQN (Mnih et al. 2015): one Q network, optionally a soft or hard-copied target network.
+//! DQN (Mnih et al. 2015): one Q network, optionally a soft or hard-copied target network, ε-greedy.
 
-use rand_chacha::ChaCha8Rng;
-use rewardmux_actor::config::{DqnConfig, DqnTarget, TdLoss};
+use rewardmux_actor::policy::{ActingSpec, ExplorationSpec};
+use serde::{Deserialize, Serialize};
 use tch::{Kind, Tensor};
 
+use super::registry::{LearnerContext, LearnerSpec, hidden_widths};
 use crate::mlp::{Backward, Mlp, OutputActivation, Pass};
-use crate::params::{ParamLayout, ParamStore};
+use crate::params::{NetworkInit, ParamStore};
 use crate::replay::StagedBatch;
-use crate::update_terms::{Inputs, UpdateMetrics, ValueLearner, ValueNumbers, read, widths};
+use crate::td::{TdLoss, td_loss};
+use crate::update_terms::{Inputs, TdStep, UpdateMetrics, ValueLearner, ValueNumbers, read, widths};
 
-pub(crate) struct Dqn {
+/// DQN hyperparameters; defaults are the paper's CartPole column.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Config {
+    /// Hidden layer widths of the Q network (the paper gives none; 64, 64).
+    pub hidden: Vec<i64>,
+    /// Adam learning rate of the Q network (paper: 0.001).
+    pub lr: f32,
+    /// Discount factor γ (paper: 0.95).
+    pub gamma: f32,
+    /// Minibatch size (paper: 64).
+    pub batch_size: usize,
+    /// Replay capacity in transitions (paper: 50 000).
+    pub replay_capacity: usize,
+    /// Initial ε of ε-greedy (paper: 0.9).
+    pub epsilon_start: f64,
+    /// ε multiplier applied after every episode (paper: 0.95); unused with `epsilon_decay_steps`.
+    pub epsilon_decay: f64,
+    /// Floor of ε (the paper gives none; 0.01).
+    pub epsilon_min: f64,
+    /// When set, ε falls linearly from `epsilon_start` to `epsilon_min` over this many actions of each
+    /// actor (every copy's action counts, as Stable-Baselines3 counts `num_timesteps`; its
+    /// `exploration_fraction` × `total_timesteps`) instead of the paper's per-episode decay.
+    pub epsilon_decay_steps: Option<u64>,
+    /// Polyak rate of a target network; absent (with `target_period`) = no target network, as in the
+    /// paper's CartPole.
+    pub target_tau: Option<f64>,
+    /// Updates between two hard copies of the Q network into a target network (Mnih et al. 2015);
+    /// exclusive with `target_tau`.
+    pub target_period: Option<u64>,
+    /// Parameter initialisation of every network of the run (the selector's too).
+    pub init: NetworkInit,
+    /// TD loss.
+    pub loss: TdLoss,
+    /// The Q network's gradient is scaled down to this L2 norm when longer (PyTorch's
+    /// `clip_grad_norm_`, Stable-Baselines3's DQN: 10); absent = no clipping, as in the paper. The
+    /// selector's gradient is not part of the norm: each network's loss is its own.
+    pub max_grad_norm: Option<f64>,
+}
+
+/// How a DQN's target network follows the Q network.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum DqnTarget {
+    /// No target network: V(s′) from the Q network itself.
+    None,
+    /// Polyak averaging with this rate after every update.
+    Soft(f64),
+    /// A hard copy every this many updates.
+    Hard(u64),
+}
+
+impl Config {
+    /// The target network `target_tau`/`target_period` ask for.
+    pub fn target(&self) -> DqnTarget {
+        match (self.target_tau, self.target_period) {
+            (Some(tau), _) => DqnTarget::Soft(tau),
+            (None, Some(period)) => DqnTarget::Hard(period),
+            (None, None) => DqnTarget::None,
+        }
+    }
+}
+
+impl Default for Config {
+    fn default() -> Self {
+        Self {
+            hidden: vec![64, 64],
+            lr: 0.001,
+            gamma: 0.95,
+            batch_size: 64,
+            replay_capacity: 50_000,
+            epsilon_start: 0.9,
+            epsilon_decay: 0.95,
+            epsilon_min: 0.01,
+            epsilon_decay_steps: None,
+            target_tau: None,
+            target_period: None,
+            init: NetworkInit::Pytorch,
+            loss: TdLoss::Squared,
+            max_grad_norm: None,
+        }
+    }
+}
+
+impl LearnerSpec for Config {
+    fn discrete(&self) -> bool {
+        true
+    }
+
+    fn acting(&self) -> ActingSpec {
+        let (start, decay, min, linear_steps) =
+            (self.epsilon_start, self.epsilon_decay, self.epsilon_min, self.epsilon_decay_steps);
+        ActingSpec {
+            hidden: hidden_widths(&self.hidden),
+            exploration: ExplorationSpec::EpsilonGreedy { start, decay, min, linear_steps },
+        }
+    }
+
+    fn gamma(&self) -> f32 {
+        self.gamma
+    }
+
+    fn batch_size(&self) -> usize {
+        self.batch_size
+    }
+
+    fn replay_capacity(&self) -> usize {
+        self.replay_capacity
+    }
+
+    fn init(&self) -> NetworkInit {
+        self.init
+    }
+
+    fn check(&self) -> Result<(), String> {
+        match (self.target_tau, self.target_period) {
+            (Some(_), Some(_)) => return Err("target_tau and target_period exclude each other".into()),
+            (_, Some(0)) => return Err("target_period must be at least 1".into()),
+            (Some(tau), None) if !(tau > 0.0 && tau <= 1.0) => return Err(format!("target_tau {tau} is outside (0, 1]")),
+            _ => {}
+        }
+        if self.epsilon_decay_steps == Some(0) {
+            return Err("epsilon_decay_steps must be at least 1 (leave it out for the per-episode decay)".into());
+        }
+        if let Some(norm) = self.max_grad_norm.filter(|n| !(*n > 0.0 && n.is_finite())) {
+            return Err(format!("max_grad_norm {norm} must be positive and finite"));
+        }
+        Ok(())
+    }
+
+    fn unset_settings(&self) -> &'static [(&'static str, &'static str)] {
+        &[
+            ("epsilon_decay_steps = 8000", "ε decays per episode, as above"),
+            ("target_tau = 0.005", "no target network (with target_period unset too)"),
+            ("target_period = 500", "no target network (with target_tau unset too)"),
+            ("max_grad_norm = 10.0", "no gradient clipping"),
+        ]
+    }
+
+    fn build(&self, context: &mut LearnerContext<'_>) -> Box<dyn ValueLearner> {
+        let rewardmux_envs::Space::Discrete { n } = context.action_space else {
+            unreachable!("LearnerConfig::checked refuses dqn on continuous actions")
+        };
+        let (actions, widths) = (*n as usize, widths(context.obs_dim, &self.hidden, *n as usize));
+        let q = Mlp::build(context.layout, "q", &widths, OutputActivation::Linear, self.lr, context.rng);
+        Box::new(Dqn { q, target: self.target(), loss: self.loss, max_grad_norm: self.max_grad_norm, actions, passes: None })
+    }
+}
+
+/// The DQN update.
+struct Dqn {
     q: Mlp,
     target: DqnTarget,
     loss: TdLoss,
@@ -25,23 +176,13 @@ struct Passes {
     next_value: Pass,
     values: Vec<f32>,
     next_values: Vec<f32>,
-    /// ∂L/∂Q(s, ·): the TD gradient at the action taken, zero elsewhere.
+    /// ∂L/∂Q(s, a), and ∂L/∂Q(s, ·): that at the action taken, zero elsewhere.
+    td_grad: Vec<f32>,
     q_grad: Vec<f32>,
 }
 
 impl Dqn {
-    pub(crate) fn build(
-        c: &DqnConfig,
-        obs_dim: usize,
-        actions: usize,
-        layout: &mut ParamLayout,
-        rng: &mut ChaCha8Rng,
-    ) -> Self {
-        let q = Mlp::build(layout, "q", &widths(obs_dim, &c.hidden, actions), OutputActivation::Linear, c.lr, rng);
-        Self { q, target: c.target(), loss: c.loss, max_grad_norm: c.max_grad_norm, actions, passes: None }
-    }
-
-    pub(crate) fn has_target(&self) -> bool {
+    fn has_target(&self) -> bool {
         self.target != DqnTarget::None
     }
 }
@@ -54,13 +195,21 @@ impl Passes {
         }
         slot.get_or_insert_with(|| {
             let (value, next_value) = (q.pass(batch as i64), q.pass(batch as i64));
-            Passes { batch, value, next_value, values: Vec::new(), next_values: Vec::new(), q_grad: Vec::new() }
+            Passes {
+                batch,
+                value,
+                next_value,
+                values: Vec::new(),
+                next_values: Vec::new(),
+                td_grad: Vec::new(),
+                q_grad: Vec::new(),
+            }
         })
     }
 }
 
 impl ValueLearner for Dqn {
-    fn forward(&mut self, store: &ParamStore, inputs: &Inputs, batch: &StagedBatch, out: &mut ValueNumbers) {
+    fn forward(&mut self, store: &ParamStore, inputs: &Inputs, batch: &StagedBatch, _: u64, out: &mut ValueNumbers) {
         let frozen = store.frozen_views();
         // Without a target network the bootstrap is the online network's own max.
         let next_params = if self.has_target() { store.target_views() } else { frozen };
@@ -79,14 +228,15 @@ impl ValueLearner for Dqn {
         store: &ParamStore,
         inputs: &Inputs,
         batch: &StagedBatch,
-        td_grad: &[f32],
-        _metrics: &mut UpdateMetrics,
+        step: &TdStep<'_>,
+        metrics: &mut UpdateMetrics,
     ) {
         let (q, p) = (&self.q, Passes::of(&mut self.passes, &self.q, batch.batch));
+        metrics.td_loss = td_loss(&step.values.q_sa, step.target, self.loss, &mut p.td_grad);
         let n = p.values.len() / batch.batch;
         p.q_grad.clear();
         p.q_grad.resize(p.values.len(), 0.0);
-        for ((row, &a), &g) in p.q_grad.chunks_exact_mut(n).zip(&batch.action_index).zip(td_grad) {
+        for ((row, &a), &g) in p.q_grad.chunks_exact_mut(n).zip(&batch.action_index).zip(&p.td_grad) {
             row[a as usize] = g;
         }
         let grad_out = Tensor::from_slice(&p.q_grad).view([batch.batch as i64, n as i64]);
@@ -96,8 +246,8 @@ impl ValueLearner for Dqn {
         }
     }
 
-    fn td_loss(&self) -> TdLoss {
-        self.loss
+    fn has_target(&self) -> bool {
+        Dqn::has_target(self)
     }
 
     fn update_targets(&self, store: &mut ParamStore, updates: u64) {
@@ -132,9 +282,12 @@ impl ValueLearner for Dqn {
         store: &ParamStore,
         inputs: &Inputs,
         batch: &StagedBatch,
-    ) -> (Tensor, Tensor, Option<Tensor>) {
-        let next = if self.has_target() { store.target_views() } else { store.frozen_views() };
-        let v = tch::no_grad(|| self.q.forward(next, &inputs.next_obs).max_dim(1, false).0);
-        (self.q_sa_with_graph(store, inputs, &batch.action_index), v, None)
+        _: u64,
+    ) -> crate::update_terms::Reference {
+        let next = if Dqn::has_target(self) { store.target_views() } else { store.frozen_views() };
+        let v_next = tch::no_grad(|| self.q.forward(next, &inputs.next_obs).max_dim(1, false).0);
+        let q_sa = vec![self.q_sa_with_graph(store, inputs, &batch.action_index)];
+        let followed = q_sa[0].shallow_clone();
+        crate::update_terms::Reference { q_sa, followed, v_next, loss: self.loss, extra: None }
     }
 }

@@ -10,11 +10,11 @@
 use tch::Tensor;
 
 use super::Agent;
-use crate::update_terms::{Inputs, UpdateMetrics, ValueNumbers};
+use crate::update_terms::{Inputs, TdStep, UpdateMetrics, ValueNumbers};
 
 use crate::replay::{StagedBatch, field};
 use crate::strategy::ShapingBatch;
-use crate::td::{bootstrap, td_loss, td_target};
+use crate::td::{bootstrap, td_target};
 
 /// The update's per-transition numbers on the CPU, kept across updates.
 #[derive(Default)]
@@ -23,8 +23,6 @@ pub(super) struct Workspace {
     /// F per transition.
     shaping: Vec<f32>,
     target: Vec<f32>,
-    /// ∂L/∂Q(s, a).
-    grad: Vec<f32>,
 }
 
 impl Agent {
@@ -39,6 +37,7 @@ impl Agent {
     pub fn update(&mut self, batch: &StagedBatch, want_metrics: bool) -> (Option<UpdateMetrics>, f64) {
         let (b, d, w) = (batch.batch as i64, batch.obs_dim as i64, batch.action_width as i64);
         let mut work = std::mem::take(&mut self.work);
+        let update = self.updates + 1;
         let (metrics, shaping_sum, stepped) = tch::no_grad(|| {
             let sizes = [b * d, b * d, b * (d + w)];
             let upload = Tensor::from_slice(&batch.floats[..(sizes.iter().sum::<i64>() as usize)]);
@@ -49,7 +48,7 @@ impl Agent {
                 obs_action: parts[2].view([b, d + w]),
             };
             let mut metrics = UpdateMetrics::default();
-            self.values.forward(&self.store, &inputs, batch, &mut work.values);
+            self.values.forward(&self.store, &inputs, batch, update, &mut work.values);
             let numbers = &mut work.values;
             bootstrap(
                 batch.field(field::REWARD),
@@ -68,12 +67,12 @@ impl Agent {
             self.strategy.shape(&shaping_batch, &mut work.shaping, &mut metrics);
             let sum: f64 = work.shaping.iter().map(|&f| f64::from(f)).sum();
             td_target(&work.values.bootstrap, &work.shaping, &mut work.target);
-            metrics.td_loss = td_loss(&work.values.q_sa, &work.target, self.values.td_loss(), &mut work.grad);
-            self.values.backward(&self.store, &inputs, batch, &work.grad, &mut metrics);
-            let stepped = metrics.td_loss.is_finite() && self.store.adam_step();
+            let step = TdStep { target: &work.target, values: &work.values, update };
+            self.values.backward(&self.store, &inputs, batch, &step, &mut metrics);
+            let stepped = metrics.td_loss.is_finite() && self.store.adam_step(self.values.held(update));
             (metrics, sum, stepped)
         });
-        self.updates += 1;
+        self.updates = update;
         if !stepped {
             self.skipped_updates += 1;
         }

@@ -64,17 +64,11 @@ impl Strategy for RandomSignal {
     }
 
     fn state(&self) -> Vec<(String, Tensor)> {
-        let position = self.rng.get_word_pos();
-        let halves = [(position >> 64) as i64, position as u64 as i64];
-        vec![(POSITION.into(), Tensor::from_slice(&halves))]
+        vec![crate::rng_position::save(POSITION, &self.rng)]
     }
 
     fn load_state(&mut self, tensors: &BTreeMap<String, Tensor>) -> Result<(), LearnError> {
-        let lacks = || LearnError::Checkpoint(format!("checkpoint lacks {POSITION}"));
-        let halves = Vec::<i64>::try_from(tensors.get(POSITION).ok_or_else(lacks)?)?;
-        let [high, low] = halves[..] else { return Err(LearnError::Checkpoint(format!("{POSITION} is not two numbers"))) };
-        self.rng.set_word_pos((u128::from(high as u64) << 64) | u128::from(low as u64));
-        Ok(())
+        crate::rng_position::restore(tensors, POSITION, &mut self.rng)
     }
 }
 

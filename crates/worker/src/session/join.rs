@@ -101,6 +101,8 @@ pub(super) async fn join(
         Err(e) => return Ok(Join::Over(lost(&e))),
     };
     let config = RunConfig::from_toml(&acting)?;
+    // Before anything is made or registered: a learner without an acting spec cannot be served.
+    let acting_spec = config.agent.acting()?;
     // Making environments may take a while (a Python worker's Gymnasium copies): not on a runtime thread.
     let shape = tokio::task::block_in_place(|| options.environments.shape(&config))?;
     let requested = options.num_envs.unwrap_or(0) as u32;
@@ -138,7 +140,6 @@ pub(super) async fn join(
         )));
     }
     let action_dim = shape.action_space.flat_dim();
-    let acting_spec = config.agent.acting();
     let shape = PolicyShape::of(&acting_spec, shape.obs_dim, &shape.action_space);
     counters.worker_id.store(u64::from(registration.worker_id), Ordering::Relaxed);
     counters.connected.store(true, Ordering::Relaxed);

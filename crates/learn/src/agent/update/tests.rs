@@ -8,8 +8,8 @@ use super::super::Agent;
 use super::super::tests::{cartpole_agent, random_batch};
 use crate::replay::{StagedBatch, TransitionShape, field};
 use crate::strategy::ShapingBatch;
+use crate::td::TdLoss;
 use crate::update_terms::{Inputs, ValueNumbers};
-use rewardmux_actor::config::TdLoss;
 
 /// The gradient of every loss of the next update by autograd, from the same numbers; F from the
 /// strategy's own reference where F depends on parameters, else the previous update's (the same batch
@@ -23,10 +23,11 @@ fn autograd_gradient(agent: &Agent, batch: &StagedBatch) -> Tensor {
         obs_action: tensor(field::OBS_ACTION).view([b, d + w]),
     };
     let store = &agent.store;
-    let (q_sa, next_value, actor_loss) = agent.values.autograd_reference(store, &inputs, batch);
-    let bootstrap = tensor(field::REWARD).addcmul(&tensor(field::DISCOUNT), &next_value);
+    let reference = agent.values.autograd_reference(store, &inputs, batch, agent.updates + 1);
+    let bootstrap = tensor(field::REWARD).addcmul(&tensor(field::DISCOUNT), &reference.v_next);
     let host = |t: &Tensor| Vec::<f32>::try_from(t.detach()).unwrap();
-    let values = ValueNumbers { q_sa: host(&q_sa), v_next: host(&next_value), bootstrap: host(&bootstrap) };
+    let (q_sa, v_next) = (host(&reference.followed), host(&reference.v_next));
+    let values = ValueNumbers { q_sa, v_next, bootstrap: host(&bootstrap) };
     let shaping_batch = ShapingBatch {
         staged: batch,
         inputs: &inputs,
@@ -40,11 +41,13 @@ fn autograd_gradient(agent: &Agent, batch: &StagedBatch) -> Tensor {
         None => (Tensor::from_slice(&agent.work.shaping), None),
     };
     let y = (bootstrap + shaping).detach();
-    let td = match agent.values.td_loss() {
+    // Each critic regresses on its own: the sum of their losses gives each its own gradient.
+    let td = reference.q_sa.iter().map(|q_sa| match reference.loss {
         TdLoss::Huber => q_sa.huber_loss(&y, Reduction::Mean, 1.0),
         TdLoss::Squared => q_sa.mse_loss(&y, Reduction::Mean),
-    };
-    let total = [actor_loss, selector_loss].into_iter().flatten().fold(td, |sum, l| sum + l);
+    });
+    let td = td.reduce(|sum, l| sum + l).expect("a value learner has a critic");
+    let total = [reference.extra, selector_loss].into_iter().flatten().fold(td, |sum, l| sum + l);
     let gradient = Tensor::run_backward(&[total], &[store.flat()], false, false);
     gradient[0].copy()
 }
@@ -80,6 +83,21 @@ fn the_written_out_update_has_autograds_gradient() {
             3,
         ),
         ("CartPole-v1", "kind = \"dqn\"\nhidden = [16, 16]", "asr", Space::Discrete { n: 2 }, 4),
+        // TD3's checked update (the fourth) steps the actor; its twin critics and smoothing every update.
+        (
+            "Pendulum-v1",
+            "kind = \"td3\"\nhidden = [16, 16]\nbatch_size = 32",
+            "select",
+            Space::Box { low: vec![-2.0], high: vec![2.0] },
+            3,
+        ),
+        (
+            "Pendulum-v1",
+            "kind = \"td3\"\nhidden = [16, 16]\nbatch_size = 32",
+            "asr",
+            Space::Box { low: vec![-2.0], high: vec![2.0] },
+            3,
+        ),
     ];
     for (env, agent, strategy, space, obs_dim) in cases {
         // The strategy's own keys, when a case has some, follow its `[strategy]` header.
