@@ -181,7 +181,7 @@ enum ConfigCommand {
     /// Print a whole run config with every setting: defaults written out, settings unset by default
     /// commented, the other strategies' tables commented (a valid config: `config check` reads it).
     Defaults {
-        /// The agent kind (dqn, ddpg, td3): a CartPole run for one of discrete actions, a Pendulum run otherwise.
+        /// The agent kind (dqn, ddpg, td3, sac): a CartPole run for one of discrete actions, a Pendulum run otherwise.
         #[arg(long, default_value = "dqn")]
         agent: String,
     },

@@ -32,6 +32,7 @@ learners! {
     dqn => Dqn,
     ddpg => Ddpg,
     td3 => Td3,
+    sac => Sac,
 }
 
 /// The networks and optimiser state of one run, and its update rule.

@@ -80,8 +80,15 @@ fn inconsistent_configs_are_rejected_with_reasons() {
         let message = err(pendulum("td3", &format!("{keys}\n[train]\nlearning_starts = 256")));
         assert!(message.contains(expected), "{keys}: {message}");
     }
+    for (keys, expected) in [
+        ("alpha = 0.0", "agent sac: alpha 0 must be positive and finite"),
+        ("target_entropy = inf", "target_entropy inf must be finite"),
+    ] {
+        let message = err(pendulum("sac", &format!("{keys}\n[train]\nlearning_starts = 256")));
+        assert!(message.contains(expected), "{keys}: {message}");
+    }
     let unknown = err(base("ppo", "CartPole-v1", ""));
-    assert!(unknown.contains("unknown agent kind \"ppo\": the agents are dqn, ddpg, td3"), "{unknown}");
+    assert!(unknown.contains("unknown agent kind \"ppo\": the agents are dqn, ddpg, td3, sac"), "{unknown}");
 }
 
 #[test]

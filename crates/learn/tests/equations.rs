@@ -105,6 +105,12 @@ fn the_libtorch_policy_and_the_workers_plain_rust_policy_agree() {
             Space::Box { low: vec![-2.0], high: vec![2.0] },
             3,
         ),
+        // SAC's outputs: the means before tanh, then log σ squashed into its range.
+        (
+            "[agent]\nkind = \"sac\"\nhidden = [32, 32]\nbatch_size = 64",
+            Space::Box { low: vec![-2.0], high: vec![2.0] },
+            3,
+        ),
     ];
     for (agent_toml, space, obs_dim) in cases {
         let env = if obs_dim == 4 { "CartPole-v1" } else { "Pendulum-v1" };

@@ -98,6 +98,21 @@ fn the_written_out_update_has_autograds_gradient() {
             Space::Box { low: vec![-2.0], high: vec![2.0] },
             3,
         ),
+        // SAC with α tuned (its log α takes a gradient) and fixed, on one and two action dimensions.
+        (
+            "Pendulum-v1",
+            "kind = \"sac\"\nhidden = [16, 16]\nbatch_size = 32",
+            "select",
+            Space::Box { low: vec![-2.0], high: vec![2.0] },
+            3,
+        ),
+        (
+            "Pendulum-v1",
+            "kind = \"sac\"\nhidden = [16, 16]\nbatch_size = 32\nalpha = 0.2",
+            "asr",
+            Space::Box { low: vec![-2.0, -0.5], high: vec![2.0, 1.0] },
+            3,
+        ),
     ];
     for (env, agent, strategy, space, obs_dim) in cases {
         // The strategy's own keys, when a case has some, follow its `[strategy]` header.
