@@ -59,8 +59,8 @@ struct Ending {
 
 /// Reports the end of the run in `dir` (the folder's rows and final checkpoint are written).
 pub fn report(dir: &Path, config: &RunConfig, counts: &Counts, json: bool) -> Result<()> {
-    let returns = crate::plot_cmd::read_returns(&dir.join("episodes.csv"))?;
-    let learning_curve = crate::plot_cmd::run_folder_curve(dir, config, &returns)?;
+    let returns = rewardmux_learn::run_dir::read_returns(&dir.join(rewardmux_learn::run_dir::EPISODES_FILE))?;
+    let learning_curve = rewardmux_experiment::plot::run_folder_curve(dir, config, &returns)?;
     let budget = config.train.budget;
     let used = budget.used(counts.episodes, counts.env_steps);
     let ending = Ending {

@@ -20,14 +20,7 @@ mod ending;
 mod env_cmd;
 mod eval_cmd;
 mod experiment_cmd;
-mod experiment_dir;
-mod experiment_external;
 mod learner_cmd;
-mod plot_cmd;
-mod report_cmd;
-mod report_compare;
-mod report_declared;
-mod report_results;
 mod service_cmd;
 mod status_cmd;
 mod tls_cmd;
@@ -361,11 +354,11 @@ fn main() -> ExitCode {
         }
         Command::Experiment { config, plan: true, .. } => experiment_cmd::plan(&config),
         Command::Experiment { config, out, parallel, only, learner_listen, .. } => {
-            let out = out.unwrap_or_else(|| experiment_dir::default_out(&config));
+            let out = out.unwrap_or_else(|| rewardmux_experiment::folder::default_out(&config));
             experiment_cmd::experiment(&config, &out, parallel, only, learner_listen)
         }
         Command::Tls { command: TlsCommand::Init { dir, names, days } } => tls_cmd::init(&dir, &names, days),
-        Command::Report { dir } => report_cmd::report(&dir).map(|path| say!("report: {}", path.display())),
+        Command::Report { dir } => experiment_cmd::report(&dir),
         Command::Bench { command: BenchCommand::Envs { seconds, json } } => bench_cmd::envs(seconds, json, &mut stdout),
         Command::Bench { command: BenchCommand::Ingest { total, batch, json } } => {
             bench_cmd::ingest(total, batch, json, &mut stdout)

@@ -1,16 +1,17 @@
 //! `rewardmux learner | worker | status | checkpoint | run`: the distributed service from the shell.
 
-use std::io::{BufRead, BufReader};
 use std::net::SocketAddr;
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Stdio};
 use std::time::Duration;
 
 use anyhow::{Context, Result, bail};
 use indicatif::{ProgressBar, ProgressStyle};
 use rewardmux_actor::RunConfig;
 use rewardmux_actor::config::Budget;
-use rewardmux_learn::run_dir::SUMMARY_FILE;
+use rewardmux_experiment::supervise::{
+    ChildGuard, let_workers_exit, spawn_learner, spawn_worker, worker_command, workers_gone,
+};
+use rewardmux_learn::run_dir::{EPISODES_FILE, SUMMARY_FILE, read_returns};
 use rewardmux_learner::{LearnerOptions, start_learner};
 use rewardmux_proto::v1;
 use rewardmux_service::auth::load_token;
@@ -108,10 +109,9 @@ fn finish_run_folder(config: &RunConfig, run_dir: &Path) -> Result<()> {
         return Ok(());
     }
     // Transitions a worker dropped as non-finite never reach the learner: each worker counts its own.
-    let summary = rewardmux_learn::RunSummary::of(config, &progress, updates, 0);
-    std::fs::write(run_dir.join(SUMMARY_FILE), serde_json::to_vec_pretty(&summary)?)?;
-    let returns = crate::plot_cmd::read_returns(&run_dir.join("episodes.csv"))?;
-    let png = crate::plot_cmd::run_folder_curve(run_dir, config, &returns)?;
+    rewardmux_learn::RunSummary::of(config, &progress, updates, 0).write(run_dir)?;
+    let returns = read_returns(&run_dir.join(EPISODES_FILE))?;
+    let png = rewardmux_experiment::plot::run_folder_curve(run_dir, config, &returns)?;
     say!("run folder: {} ({}, {})", run_dir.display(), SUMMARY_FILE, png.display());
     Ok(())
 }
@@ -153,133 +153,6 @@ pub fn shutdown(target: &Target<'_>) -> Result<()> {
         say!("{} is stopping: a final checkpoint, then it exits", target.url);
         Ok(())
     })
-}
-
-/// A child process killed (and reaped) when dropped, so an error in `run` leaves no stray processes.
-pub(crate) struct ChildGuard(pub(crate) Child);
-
-impl Drop for ChildGuard {
-    fn drop(&mut self) {
-        let _ = self.0.kill();
-        let _ = self.0.wait();
-    }
-}
-
-/// Starts `rewardmux learner` on `listen` (port 0: a free one) writing to `out`; returns it and its URL.
-pub(crate) fn spawn_learner(
-    exe: &Path,
-    config_file: &Path,
-    out: &Path,
-    listen: SocketAddr,
-    extra: &[&str],
-) -> Result<(ChildGuard, String)> {
-    let mut learner = Command::new(exe)
-        .args(["learner", "--listen", &listen.to_string(), "--config"])
-        .arg(config_file)
-        .arg("--out")
-        .arg(out)
-        .args(extra)
-        .stdout(Stdio::piped())
-        .spawn()
-        .context("starting the learner process")?;
-    let stdout = learner.stdout.take().context("learner stdout")?;
-    let mut learner = ChildGuard(learner);
-    let mut first = String::new();
-    let mut reader = BufReader::new(stdout);
-    reader.read_line(&mut first)?;
-    // The rest of its output is drained, so that its last lines never meet a closed pipe.
-    std::thread::spawn(move || std::io::copy(&mut reader, &mut std::io::sink()));
-    let Some(addr) = first.trim().strip_prefix("listening on ").map(str::to_owned) else {
-        // Its stderr (the reason, if it gave one) is this process's, printed above. Its stdout at its end
-        // means it is exiting; anything else, and it is stopped when the guard drops.
-        if first.is_empty() {
-            bail!("the learner exited before it listened ({})", learner.0.wait()?);
-        }
-        bail!("the learner said {first:?} instead of its address");
-    };
-    Ok((learner, format!("http://{addr}")))
-}
-
-/// Gives worker processes five seconds to exit by themselves (they stop when the learner announces the
-/// end of the run), then kills what is left.
-pub(crate) fn let_workers_exit(workers: &mut Vec<ChildGuard>) -> Result<()> {
-    let deadline = std::time::Instant::now() + Duration::from_secs(5);
-    for worker in workers.iter_mut() {
-        while worker.0.try_wait()?.is_none() && std::time::Instant::now() < deadline {
-            std::thread::sleep(Duration::from_millis(100));
-        }
-    }
-    workers.clear();
-    Ok(())
-}
-
-/// Starts worker `index` of `launch` for the learner at `url`, its stderr into `out/worker-INDEX.log`.
-pub(crate) fn spawn_worker(launch: &[String], url: &str, index: usize, out: &Path) -> Result<ChildGuard> {
-    let name = format!("worker-{index}");
-    let log = std::fs::File::create(out.join(format!("{name}.log")))?;
-    Command::new(&launch[0])
-        .args(&launch[1..])
-        .args(["--learner", url, "--name", &name])
-        .stdout(Stdio::null())
-        .stderr(log)
-        .spawn()
-        .map(ChildGuard)
-        .with_context(|| format!("starting a worker: {}", launch.join(" ")))
-}
-
-/// The command that starts one worker of the run: the Rust worker for a built-in environment, the
-/// `[env.external] worker` command for an external one (its `python` the project's worker venv's
-/// where there is one, `$REWARDMUX_PYTHON` first).
-pub(crate) fn worker_command(config: &RunConfig, exe: &Path) -> Result<Vec<String>> {
-    let Some(external) = &config.env.external else {
-        return Ok(vec![exe.display().to_string(), "worker".into()]);
-    };
-    let id = &config.env.id;
-    let Some(program) = external.worker.first() else {
-        bail!(
-            "{id} is an external environment: say how to start its worker in the config, e.g. [env.external] \
-             worker = [\"python\", \"-m\", \"rewardmux_worker\", \"--env\", \"{id}\", \"--signals\", \"my_signals.py\"], \
-             or start rewardmux learner and the workers by hand (docs/operations.md)"
-        );
-    };
-    let mut command = external.worker.clone();
-    if program == "python" {
-        command[0] = worker_python(exe);
-    }
-    Ok(command)
-}
-
-/// `$REWARDMUX_PYTHON`, else the worker venv that `scripts/setup.sh` makes (beside the current folder or
-/// the binary's checkout), else `python3`.
-fn worker_python(exe: &Path) -> String {
-    if let Ok(python) = std::env::var("REWARDMUX_PYTHON") {
-        return python;
-    }
-    let venv = Path::new(".native/worker-venv/bin/python");
-    let beside_binary = exe.ancestors().nth(3).map(|root| root.join(venv));
-    [Some(venv.to_owned()), beside_binary]
-        .into_iter()
-        .flatten()
-        .find(|p| p.exists())
-        .map_or_else(|| "python3".into(), |p| p.display().to_string())
-}
-
-/// Whether every worker has exited (the run cannot go on), with the last lines of the first failed one's log.
-pub(crate) fn workers_gone(children: &mut [ChildGuard], out: &Path) -> Option<String> {
-    let mut failed = None;
-    for (i, child) in children.iter_mut().enumerate() {
-        match child.0.try_wait() {
-            Ok(Some(status)) if !status.success() && failed.is_none() => failed = Some((i, status)),
-            Ok(Some(_)) => {}
-            _ => return None,
-        }
-    }
-    let (i, status) = failed?;
-    let log = out.join(format!("worker-{i}.log"));
-    let text = std::fs::read_to_string(&log).unwrap_or_default();
-    let tail: Vec<&str> = text.lines().rev().take(5).collect();
-    let tail: Vec<&str> = tail.into_iter().rev().collect();
-    Some(format!("every worker exited; worker-{i} with {status} ({}):\n{}", log.display(), tail.join("\n")))
 }
 
 /// Shows the learner's progress toward `budget` until the run ends; Ctrl-C asks it to shut down
@@ -423,7 +296,7 @@ fn run_processes(
         say!("{watch}")
     }
     let mut children: Vec<ChildGuard> =
-        (0..workers).map(|i| spawn_worker(&launch, &url, i, out)).collect::<Result<_>>()?;
+        (0..workers).map(|i| spawn_worker(&launch, &url, i, out)).collect::<Result<_, _>>()?;
     let start = std::time::Instant::now();
     let followed = follow_progress(&url, config.train.budget, &mut children, out);
     // Asked to stop (or at its budget), the learner writes its final checkpoint and exits.

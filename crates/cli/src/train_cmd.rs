@@ -8,9 +8,7 @@ use anyhow::{Context, Result};
 use indicatif::{ProgressBar, ProgressStyle};
 use rewardmux_actor::RunConfig;
 use rewardmux_learn::Trainer;
-use rewardmux_learn::run_dir::{
-    CHECKPOINTS_DIR, CONFIG_FILE, RunWriter, has_checkpoint, prune_checkpoints, write_atomically,
-};
+use rewardmux_learn::run_dir::{CHECKPOINTS_DIR, CONFIG_FILE, has_checkpoint, prune_checkpoints, write_atomically};
 use signal_hook::consts::{SIGINT, SIGTERM};
 
 use crate::config_cmd::Overrides;
@@ -55,16 +53,6 @@ pub fn resumed_config(dir: &Path, given: Option<&Path>, overrides: &Overrides) -
     Ok(config)
 }
 
-/// Continues `trainer` from the newest checkpoint under `dir`, its rows written after that
-/// checkpoint cut away, appending from there; returns the note of a checkpoint refused on the way.
-pub fn resume_trainer(trainer: &mut Trainer, dir: &Path) -> Result<Option<String>> {
-    let note = trainer.load_checkpoint(&dir.join(CHECKPOINTS_DIR))?;
-    let summary = trainer.summary();
-    RunWriter::truncate(dir, summary.episodes, summary.updates)?;
-    trainer.write_to(dir, true)?;
-    Ok(note)
-}
-
 /// Seconds between two checkpoints of `rewardmux train`: what a killed run loses at most.
 const CHECKPOINT_SECONDS: u64 = 60;
 
@@ -85,7 +73,7 @@ pub fn train(config: RunConfig, out: &Path, resume: bool, quiet: bool, json: boo
     if resume {
         // With --json, stdout holds the one object at the end.
         let note = |text: String| if json { eprintln!("{text}") } else { say!("{text}") };
-        if let Some(text) = resume_trainer(&mut trainer, out)? {
+        if let Some(text) = trainer.resume_from(out)? {
             note(text);
         }
         note(format!("resuming {} at episode {}", out.display(), trainer.summary().episodes));
@@ -122,7 +110,7 @@ pub fn train(config: RunConfig, out: &Path, resume: bool, quiet: bool, json: boo
         );
     }
     let seconds = start.elapsed().as_secs_f64();
-    std::fs::write(out.join("summary.json"), serde_json::to_vec_pretty(&summary)?)?;
+    summary.write(out)?;
     let counts = crate::ending::Counts {
         episodes: summary.episodes,
         env_steps: summary.env_steps,

@@ -44,6 +44,7 @@ pub mod replay;
 pub mod run_dir;
 pub mod stats;
 pub mod strategy;
+mod summary;
 mod td;
 pub mod tensorboard;
 pub mod threads;
@@ -53,7 +54,8 @@ mod update_terms;
 pub use agent::Agent;
 pub use learner::{Learner, Progress, UpdateOutcome};
 pub use replay::{ReplayBuffer, Transition, TransitionShape};
-pub use trainer::{RunSummary, Trainer};
+pub use summary::{ExperimentRecord, Provenance, RunSummary};
+pub use trainer::Trainer;
 pub use update_terms::{SelectionExtras, UpdateMetrics};
 
 /// Everything that can go wrong in the learning core.

@@ -1,6 +1,6 @@
 //! The paper's convergence measure, the other measures of a run, and the spreads the reports print.
 
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 /// Episodes in the moving average (the paper: "the averaged total reward over the past 50 episodes").
 pub const CONVERGENCE_WINDOW: usize = 50;
@@ -23,7 +23,7 @@ pub fn moving_average(returns: &[f64], window: usize) -> Vec<f64> {
 }
 
 /// Where the moving average peaks.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct Convergence {
     /// 1-based episode whose window first reaches the maximum (the paper's "episodes until convergence").
     pub episode: usize,

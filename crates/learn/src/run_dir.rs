@@ -139,6 +139,26 @@ pub struct UpdateRecord {
     pub metrics: UpdateMetrics,
 }
 
+/// The `env_return` column of an `episodes.csv` that [`RunWriter`] wrote (the trainer's or the learner's).
+pub fn read_returns(csv: &Path) -> Result<Vec<f64>, LearnError> {
+    let bad = |what: String| LearnError::RunFile(format!("{}{what}", csv.display()));
+    let text =
+        std::fs::read_to_string(csv).map_err(|e| LearnError::RunFile(format!("reading {}: {e}", csv.display())))?;
+    let mut lines = text.lines();
+    let header = lines.next().ok_or_else(|| bad(" is empty".into()))?;
+    let column =
+        header.split(',').position(|h| h == "env_return").ok_or_else(|| bad(" has no env_return column".into()))?;
+    lines
+        .enumerate()
+        .map(|(i, line)| {
+            line.split(',')
+                .nth(column)
+                .and_then(|v| v.parse().ok())
+                .ok_or_else(|| bad(format!(" line {}: no return", i + 2)))
+        })
+        .collect()
+}
+
 /// `episodes.csv` and `updates.jsonl` in a run folder, and the same rows as TensorBoard scalars (a new
 /// event file per open: a resumed run's steps that go back over a truncated stretch are the newer ones,
 /// as TensorBoard's reader purges a tag's out-of-order steps).

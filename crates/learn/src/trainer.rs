@@ -15,9 +15,8 @@ use serde::{Deserialize, Serialize};
 
 use crate::evaluation::{EvaluationPoint, EvaluationWriter, evaluation_due, greedy_episodes};
 use crate::learner::{Learner, Progress};
-use crate::metrics::{CONVERGENCE_WINDOW, Convergence, convergence, first_reaching};
-use crate::run_dir::{EpisodeRecord, RunWriter, load_newest_checkpoint, write_checkpoint};
-use crate::{Agent, LearnError, ReplayBuffer};
+use crate::run_dir::{CHECKPOINTS_DIR, EpisodeRecord, RunWriter, load_newest_checkpoint, write_checkpoint};
+use crate::{Agent, LearnError, ReplayBuffer, RunSummary};
 
 /// Counters and generator state that, with the agent and replay, make a run resumable.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -41,41 +40,6 @@ impl Adder for ReplayAdder<'_> {
 
     fn end_episode(&mut self, episode: EpisodeEnd) {
         self.finished.push(episode);
-    }
-}
-
-/// What a finished (or interrupted) run measured.
-#[derive(Debug, Clone, PartialEq, Serialize)]
-pub struct RunSummary {
-    /// Episodes finished.
-    pub episodes: u64,
-    /// Environment steps.
-    pub env_steps: u64,
-    /// Gradient updates.
-    pub updates: u64,
-    /// The paper's measure: the 50-episode moving average's first peak.
-    pub convergence: Option<Convergence>,
-    /// First episode whose moving average reached the threshold, if any.
-    pub first_at_threshold: Option<usize>,
-    /// Transitions not trained on because a φ was not finite.
-    pub skipped_nonfinite: u64,
-}
-
-impl RunSummary {
-    /// The measures of a run of `config` that has seen `progress` and done `updates`.
-    pub fn of(config: &RunConfig, progress: &Progress, updates: u64, skipped_nonfinite: u64) -> Self {
-        let threshold = config
-            .train
-            .return_threshold
-            .or_else(|| rewardmux_envs::spec(&config.env.id).ok().and_then(|s| s.reward_threshold));
-        RunSummary {
-            episodes: progress.episodes,
-            env_steps: progress.env_steps,
-            updates,
-            convergence: convergence(&progress.returns, CONVERGENCE_WINDOW),
-            first_at_threshold: threshold.and_then(|t| first_reaching(&progress.returns, CONVERGENCE_WINDOW, t)),
-            skipped_nonfinite,
-        }
     }
 }
 
@@ -286,6 +250,16 @@ impl Trainer {
         self.update_credit = file.update_credit;
         self.acting.restore(file.acting);
         self.acting.refresh(&mut self.learner);
+        Ok(note)
+    }
+
+    /// Continues the run in `dir` from its newest checkpoint, its rows written after that checkpoint
+    /// cut away, appending from there; returns the note of a checkpoint refused on the way.
+    pub fn resume_from(&mut self, dir: &Path) -> Result<Option<String>, LearnError> {
+        let note = self.load_checkpoint(&dir.join(CHECKPOINTS_DIR))?;
+        let summary = self.summary();
+        RunWriter::truncate(dir, summary.episodes, summary.updates)?;
+        self.write_to(dir, true)?;
         Ok(note)
     }
 }

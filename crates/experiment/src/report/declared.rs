@@ -5,13 +5,13 @@
 
 use std::fmt::Write as _;
 
-use anyhow::Result;
 use rewardmux_learn::experiment::Comparison;
 use rewardmux_learn::hypothesis::{Hypothesis, Role};
 use rewardmux_learn::metrics::Metric;
 use rewardmux_learn::stats::holm;
 
-use crate::report_compare::{ALPHA, Test, digits, p_text};
+use super::compare::{ALPHA, Test, digits, p_text};
+use crate::Result;
 
 type Tested<'a> = (&'a Comparison, Metric, Test);
 
@@ -68,7 +68,7 @@ fn shown_or_not(c: &Comparison, p: f64) -> String {
 }
 
 /// The gates, the family and the secondary comparisons of a declared experiment.
-pub(crate) fn declared_sections(md: &mut String, tested: &[Tested]) -> Result<()> {
+pub(super) fn declared_sections(md: &mut String, tested: &[Tested]) -> Result<()> {
     let of_role = |role: Role| tested.iter().filter(move |(c, _, _)| c.role == role).collect::<Vec<_>>();
     let (gates, family, secondary) = (of_role(Role::Gate), of_role(Role::Family), of_role(Role::Secondary));
     let p_of = |rows: &[&Tested]| rows.iter().map(|(c, m, t)| declared_p(c, *m, t)).collect::<Vec<f64>>();

@@ -1,29 +1,26 @@
 //! One run of an experiment over an external environment: its own learner process and one worker
 //! process (the config's `[env.external] worker`), in lockstep so that the grid repeats as a grid over
 //! a built-in environment does, resumed from its checkpoint like every run (`--auto-resume`), and
-//! complete once its `summary.json` is written.
+//! complete once its `summary.json` has the runner's record.
 
 use std::net::SocketAddr;
 use std::path::Path;
 use std::time::{Duration, Instant};
 
-use anyhow::{Result, bail};
 use indicatif::ProgressBar;
+use rewardmux_learn::RunSummary;
 use rewardmux_learn::experiment::PlannedRun;
-use rewardmux_learn::run_dir::{SUMMARY_FILE, has_checkpoint, write_atomically};
+use rewardmux_learn::run_dir::{has_checkpoint, write_atomically};
 
-use crate::experiment_cmd::Progress;
-use crate::experiment_dir::CompletedRun;
-use crate::service_cmd::{spawn_learner, spawn_worker, worker_command, workers_gone};
+use crate::folder::Progress;
+use crate::runner::Settings;
+use crate::supervise::{let_workers_exit, spawn_learner, spawn_worker, worker_command, workers_gone};
+use crate::{ExperimentError, Result};
 
-/// Trains `run` to its budget with a learner and a worker process on loopback; with `learner_listen`,
-/// the learner serves there and its workers are started apart (a Kubernetes pod's second container).
-pub fn train_external_run(
-    run: &PlannedRun,
-    dir: &Path,
-    learner_listen: Option<SocketAddr>,
-    bar: &ProgressBar,
-) -> Result<()> {
+/// Trains `run` to its budget with a learner and a worker process on loopback; with
+/// `settings.learner_listen`, the learner serves there and its workers are started apart (a Kubernetes
+/// pod's second container).
+pub(crate) fn train_external_run(run: &PlannedRun, dir: &Path, settings: &Settings, bar: &ProgressBar) -> Result<()> {
     let mut config = run.config.clone();
     // Decided: always lockstep, so that every number of the report is a function of its seed.
     config.train.lockstep = true;
@@ -36,19 +33,19 @@ pub fn train_external_run(
     if has_checkpoint(&dir.join("checkpoints")) {
         progress.resumes += 1;
     }
-    let exe = std::env::current_exe()?;
+    let exe = &settings.exe;
     let start = Instant::now();
     let loopback = SocketAddr::from(([127, 0, 0, 1], 0));
-    let (mut learner, url) =
-        spawn_learner(&exe, &config_file, dir, learner_listen.unwrap_or(loopback), &["--auto-resume"])?;
-    let mut workers = match learner_listen {
+    let listen = settings.learner_listen.unwrap_or(loopback);
+    let (mut learner, url) = spawn_learner(exe, &config_file, dir, listen, &["--auto-resume"])?;
+    let mut workers = match settings.learner_listen {
         Some(_) => {
             bar.set_message(format!("learner at {url}, waiting for its workers"));
             Vec::new()
         }
         None => {
             bar.set_message("learner and worker");
-            vec![spawn_worker(&worker_command(&config, &exe)?, &url, 0, dir)?]
+            vec![spawn_worker(&worker_command(&config, exe)?, &url, 0, dir)?]
         }
     };
     let status = loop {
@@ -56,27 +53,23 @@ pub fn train_external_run(
             break status;
         }
         if let Some(why) = workers_gone(&mut workers, dir) {
-            bail!("{why}");
+            return Err(ExperimentError::WorkersGone(why));
         }
         std::thread::sleep(Duration::from_millis(200));
     };
-    crate::service_cmd::let_workers_exit(&mut workers)?;
+    let_workers_exit(&mut workers)?;
     progress.wall_seconds += start.elapsed().as_secs_f64();
     write_atomically(&progress_file, &serde_json::to_vec(&progress)?)?;
     if !status.success() {
-        bail!("the learner exited with {status} (its run folder: {})", dir.display());
+        return Err(ExperimentError::LearnerFailed { status, dir: dir.into() });
     }
     let (done, updates) = rewardmux_learner::final_progress(dir)?;
     if !config.train.budget.spent(done.episodes, done.env_steps) {
-        bail!("the learner stopped before its budget (run it again to continue)");
+        return Err(ExperimentError::BeforeBudget);
     }
-    let summary = CompletedRun {
-        episodes: done.episodes,
-        env_steps: done.env_steps,
-        updates,
-        wall_seconds: progress.wall_seconds,
-        resumes: progress.resumes,
-        provenance: Some(crate::experiment_dir::Provenance::here()),
-    };
-    Ok(write_atomically(&dir.join(SUMMARY_FILE), &serde_json::to_vec_pretty(&summary)?)?)
+    // The learner's own summary (a worker counts the transitions it dropped as non-finite, so 0 here),
+    // completed with the runner's record.
+    let mut summary = RunSummary::of(&config, &done, updates, 0);
+    summary.experiment = Some(progress.record(&settings.provenance));
+    Ok(summary.write(dir)?)
 }

@@ -3,35 +3,36 @@
 
 use std::path::Path;
 
-use anyhow::Result;
 use rewardmux_learn::evaluation::{EVALUATION_FILE, read_evaluation_means};
 use rewardmux_learn::experiment::ExperimentConfig;
 use rewardmux_learn::metrics::{RunMetrics, Spread};
 use rewardmux_learn::run_dir::EPISODES_FILE;
 
-use crate::experiment_dir::{CompletedRun, completed, run_dir};
-use crate::plot_cmd::read_returns;
+use rewardmux_learn::run_dir::read_returns;
+
+use crate::Result;
+use crate::folder::{CompletedRun, completed, run_dir};
 
 /// One complete run of a (cell, strategy).
-pub(crate) struct SeedResult {
-    pub(crate) seed: u64,
-    pub(crate) returns: Vec<f64>,
-    pub(crate) metrics: RunMetrics,
-    pub(crate) run: CompletedRun,
+pub(super) struct SeedResult {
+    pub(super) seed: u64,
+    pub(super) returns: Vec<f64>,
+    pub(super) metrics: RunMetrics,
+    pub(super) run: CompletedRun,
 }
 
 /// The complete runs of one (cell, strategy) and how many seeds are missing.
-pub(crate) struct StrategyResult {
-    pub(crate) strategy: String,
-    pub(crate) seeds: Vec<SeedResult>,
-    pub(crate) missing: usize,
+pub(super) struct StrategyResult {
+    pub(super) strategy: String,
+    pub(super) seeds: Vec<SeedResult>,
+    pub(super) missing: usize,
 }
 
 /// Results of every (cell, strategy), in the experiment file's order.
-pub(crate) type Cells = Vec<Vec<StrategyResult>>;
+pub(super) type Cells = Vec<Vec<StrategyResult>>;
 
 /// The complete runs of every (cell, strategy, seed) under `dir`.
-pub(crate) fn load_results(dir: &Path, experiment: &ExperimentConfig) -> Result<Cells> {
+pub(super) fn load_results(dir: &Path, experiment: &ExperimentConfig) -> Result<Cells> {
     let mut cells = Vec::new();
     for (index, cell) in experiment.cells.iter().enumerate() {
         let mut strategies = Vec::new();
@@ -57,7 +58,7 @@ pub(crate) fn load_results(dir: &Path, experiment: &ExperimentConfig) -> Result<
 }
 
 /// `median [q1, q3]` with `digits` decimals, or a dash without data.
-pub(crate) fn spread_text(values: &[f64], digits: usize) -> String {
+pub(super) fn spread_text(values: &[f64], digits: usize) -> String {
     match Spread::of(values) {
         Some(s) => format!("{:.digits$} [{:.digits$}, {:.digits$}]", s.median, s.q1, s.q3),
         None => "–".into(),
@@ -66,13 +67,21 @@ pub(crate) fn spread_text(values: &[f64], digits: usize) -> String {
 
 /// Writes a complete run folder `name` under `dir` with these returns (for the report's tests).
 #[cfg(test)]
-pub(crate) fn write_hand_made_run(dir: &Path, name: &str, returns: &[f64]) {
+pub(super) fn write_hand_made_run(dir: &Path, name: &str, returns: &[f64]) {
     let folder = run_dir(dir, name);
     std::fs::create_dir_all(&folder).unwrap();
     let rows: String = returns.iter().enumerate().map(|(k, r)| format!("{},{},{r}\n", k + 1, k + 1)).collect();
     std::fs::write(folder.join(EPISODES_FILE), format!("episode,env_steps,env_return\n{rows}")).unwrap();
     let episodes = returns.len() as u64;
-    let run =
-        CompletedRun { episodes, env_steps: episodes, updates: 36, wall_seconds: 1.0, resumes: 0, provenance: None };
-    std::fs::write(folder.join("summary.json"), serde_json::to_vec(&run).unwrap()).unwrap();
+    let record = rewardmux_learn::ExperimentRecord { wall_seconds: 1.0, resumes: 0, provenance: None };
+    let summary = rewardmux_learn::RunSummary {
+        episodes,
+        env_steps: episodes,
+        updates: 36,
+        convergence: None,
+        first_at_threshold: None,
+        skipped_nonfinite: 0,
+        experiment: Some(record),
+    };
+    summary.write(&folder).unwrap();
 }

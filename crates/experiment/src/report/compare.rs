@@ -8,16 +8,16 @@
 
 use std::fmt::Write as _;
 
-use anyhow::Result;
 use rewardmux_learn::experiment::{Comparison, ExperimentConfig};
 use rewardmux_learn::hypothesis::{Hypothesis, Role};
 use rewardmux_learn::metrics::{Metric, Spread};
 use rewardmux_learn::stats::{HodgesLehmann, Wilcoxon, hodges_lehmann, holm, sign_test, smallest_wilcoxon_p, wilcoxon};
 
-use crate::report_results::{Cells, StrategyResult, spread_text};
+use super::results::{Cells, StrategyResult, spread_text};
+use crate::{ExperimentError, Result};
 
 /// The level of every verdict and interval.
-pub(crate) const ALPHA: f64 = 0.05;
+pub(super) const ALPHA: f64 = 0.05;
 
 /// The comparisons the report tests: the declared ones, or the default family.
 fn family(experiment: &ExperimentConfig) -> Vec<Comparison> {
@@ -71,12 +71,12 @@ fn pairs(a: &StrategyResult, b: &StrategyResult, metric: Metric) -> Vec<(f64, f6
 }
 
 /// One comparison's statistics on one metric.
-pub(crate) struct Test {
-    pub(crate) differences: Vec<f64>,
-    pub(crate) pairs: usize,
-    pub(crate) a_median: Option<f64>,
-    pub(crate) b_median: Option<f64>,
-    pub(crate) hl: Option<HodgesLehmann>,
+pub(super) struct Test {
+    pub(super) differences: Vec<f64>,
+    pub(super) pairs: usize,
+    pub(super) a_median: Option<f64>,
+    pub(super) b_median: Option<f64>,
+    pub(super) hl: Option<HodgesLehmann>,
     wilcoxon: Option<Wilcoxon>,
     sign: (usize, usize, f64),
 }
@@ -106,7 +106,7 @@ impl Test {
         self.wilcoxon.is_some_and(|w| w.w_plus > (w.n * (w.n + 1)) as f64 / 4.0)
     }
 
-    pub(crate) fn estimate_text(&self, digits: usize) -> String {
+    pub(super) fn estimate_text(&self, digits: usize) -> String {
         let Some(hl) = self.hl else { return "–".into() };
         match hl.interval {
             Some((lo, hi)) => format!("{:+.digits$} [{lo:+.digits$}, {hi:+.digits$}]", hl.estimate),
@@ -135,23 +135,23 @@ fn verdict(test: &Test, metric: Metric, adjusted: f64, a: &str) -> String {
     format!("**{a} {word}**")
 }
 
-pub(crate) fn digits(metric: Metric) -> usize {
+pub(super) fn digits(metric: Metric) -> usize {
     if metric.lower_is_better() { 0 } else { 2 }
 }
 
-pub(crate) fn p_text(p: f64) -> String {
+pub(super) fn p_text(p: f64) -> String {
     if p < 1e-4 { format!("{p:.1e}") } else { format!("{p:.4}") }
 }
 
 /// Each comparison whose arms both exist, with its metric and statistics.
-pub(crate) fn tested<'a>(
+pub(super) fn tested<'a>(
     experiment: &ExperimentConfig,
     cells: &Cells,
     comparisons: &'a [Comparison],
 ) -> Result<Vec<(&'a Comparison, Metric, Test)>> {
     let mut tested = Vec::new();
     for c in comparisons {
-        let metric = experiment.comparison_metric(c).map_err(anyhow::Error::msg)?;
+        let metric = experiment.comparison_metric(c).map_err(ExperimentError::Comparison)?;
         let (Some(a), Some(b)) = (arm(experiment, cells, &c.a), arm(experiment, cells, &c.b)) else { continue };
         tested.push((c, metric, Test::of(&pairs(a, b, metric))));
     }
@@ -159,11 +159,11 @@ pub(crate) fn tested<'a>(
 }
 
 /// The tested family: one row per comparison, Holm-adjusted over all of them.
-pub(crate) fn paired_section(md: &mut String, experiment: &ExperimentConfig, cells: &Cells) -> Result<()> {
+pub(super) fn paired_section(md: &mut String, experiment: &ExperimentConfig, cells: &Cells) -> Result<()> {
     let comparisons = family(experiment);
     let tested = tested(experiment, cells, &comparisons)?;
     if comparisons.iter().any(|c| c.role != Role::Family || c.test != Hypothesis::Difference) {
-        crate::report_declared::declared_sections(md, &tested)?;
+        super::declared::declared_sections(md, &tested)?;
         return every_metric_table(md, experiment, cells, &comparisons);
     }
     if tested.is_empty() {
@@ -263,7 +263,7 @@ fn every_metric_table(
 }
 
 /// Every arm's measures over its complete seeds: median [IQR].
-pub(crate) fn metrics_section(md: &mut String, experiment: &ExperimentConfig, cells: &Cells) -> Result<()> {
+pub(super) fn metrics_section(md: &mut String, experiment: &ExperimentConfig, cells: &Cells) -> Result<()> {
     let metrics: Vec<Metric> = shown_metrics(experiment, cells)
         .into_iter()
         .filter(|m| *m != Metric::PeakReturn && *m != Metric::PeakEpisode)

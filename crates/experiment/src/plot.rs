@@ -4,15 +4,16 @@
 use std::path::Path;
 use std::sync::OnceLock;
 
-use anyhow::{Context, Result, bail};
 use plotters::prelude::*;
 use rewardmux_learn::metrics::{CONVERGENCE_WINDOW, Spread, moving_average};
+
+use crate::{ExperimentError, Result};
 
 /// Debian's `fonts-dejavu-core` (in the base image); without it the figure is drawn without text.
 const FONT_FILE: &str = "/usr/share/fonts/truetype/dejavu/DejaVuSans.ttf";
 
 /// Registers the font once; whether text can be drawn.
-pub(crate) fn have_font() -> bool {
+fn have_font() -> bool {
     static REGISTERED: OnceLock<bool> = OnceLock::new();
     *REGISTERED.get_or_init(|| match std::fs::read(FONT_FILE) {
         // plotters keeps the font for the life of the process, so the bytes are leaked once.
@@ -21,25 +22,6 @@ pub(crate) fn have_font() -> bool {
         }
         Err(_) => false,
     })
-}
-
-/// Reads the `env_return` column of an `episodes.csv` (the trainer's or the learner's).
-pub fn read_returns(csv: &Path) -> Result<Vec<f64>> {
-    let text = std::fs::read_to_string(csv).with_context(|| format!("reading {}", csv.display()))?;
-    let mut lines = text.lines();
-    let header = lines.next().with_context(|| format!("{} is empty", csv.display()))?;
-    let Some(column) = header.split(',').position(|h| h == "env_return") else {
-        bail!("{} has no env_return column", csv.display());
-    };
-    lines
-        .enumerate()
-        .map(|(i, line)| {
-            line.split(',')
-                .nth(column)
-                .and_then(|v| v.parse().ok())
-                .with_context(|| format!("{} line {}: no return", csv.display(), i + 2))
-        })
-        .collect()
 }
 
 /// The smallest and largest of `values`, widened to a non-empty range (0..1 without values).
@@ -291,7 +273,7 @@ pub struct SelectorMap {
 
 /// Draws one panel per map, each cell coloured by the chosen signal, with a legend row, into `out`.
 pub fn selector_map_figure(maps: &[SelectorMap], title: &str, out: &Path) -> Result<()> {
-    let Some(first) = maps.first() else { bail!("no selector maps to draw") };
+    let Some(first) = maps.first() else { return Err(ExperimentError::Draw("no selector maps to draw".into())) };
     let text = have_font();
     let legend_height = if text { 40 } else { 0 };
     let root = BitMapBackend::new(out, (360 * maps.len() as u32, 380 + legend_height)).into_drawing_area();
@@ -346,7 +328,7 @@ mod tests {
             .collect::<Vec<_>>()
             .join("\n");
         std::fs::write(dir.path().join("episodes.csv"), csv).unwrap();
-        let returns = read_returns(&dir.path().join("episodes.csv")).unwrap();
+        let returns = rewardmux_learn::run_dir::read_returns(&dir.path().join("episodes.csv")).unwrap();
         assert_eq!(returns[79], 250.0);
         let config =
             rewardmux_actor::RunConfig::from_toml("[env]\nid = \"CartPole-v1\"\n[agent]\nkind = \"dqn\"\n").unwrap();

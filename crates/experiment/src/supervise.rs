@@ -1,0 +1,134 @@
+//! The processes of a run trained apart from this one: a `rewardmux learner` process and its workers,
+//! each killed when its guard drops, so that an error leaves no stray processes.
+
+use std::io::{BufRead, BufReader};
+use std::net::SocketAddr;
+use std::path::Path;
+use std::process::{Child, Command, Stdio};
+use std::time::Duration;
+
+use rewardmux_actor::RunConfig;
+
+use crate::{ExperimentError, Result};
+
+/// A child process killed (and reaped) when dropped, so an error in `run` leaves no stray processes.
+pub struct ChildGuard(pub Child);
+
+impl Drop for ChildGuard {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
+/// Starts `rewardmux learner` on `listen` (port 0: a free one) writing to `out`; returns it and its URL.
+pub fn spawn_learner(
+    exe: &Path,
+    config_file: &Path,
+    out: &Path,
+    listen: SocketAddr,
+    extra: &[&str],
+) -> Result<(ChildGuard, String)> {
+    let mut learner = Command::new(exe)
+        .args(["learner", "--listen", &listen.to_string(), "--config"])
+        .arg(config_file)
+        .arg("--out")
+        .arg(out)
+        .args(extra)
+        .stdout(Stdio::piped())
+        .spawn()
+        .map_err(|source| ExperimentError::Spawn { what: "the learner process".into(), source })?;
+    let stdout = learner.stdout.take().expect("its stdout is piped");
+    let mut learner = ChildGuard(learner);
+    let mut first = String::new();
+    let mut reader = BufReader::new(stdout);
+    reader.read_line(&mut first)?;
+    // The rest of its output is drained, so that its last lines never meet a closed pipe.
+    std::thread::spawn(move || std::io::copy(&mut reader, &mut std::io::sink()));
+    let Some(addr) = first.trim().strip_prefix("listening on ").map(str::to_owned) else {
+        // Its stderr (the reason, if it gave one) is this process's, printed above. Its stdout at its end
+        // means it is exiting; anything else, and it is stopped when the guard drops.
+        if first.is_empty() {
+            return Err(ExperimentError::LearnerSilent(learner.0.wait()?));
+        }
+        return Err(ExperimentError::LearnerSaid(first));
+    };
+    Ok((learner, format!("http://{addr}")))
+}
+
+/// Gives worker processes five seconds to exit by themselves (they stop when the learner announces the
+/// end of the run), then kills what is left.
+pub fn let_workers_exit(workers: &mut Vec<ChildGuard>) -> Result<()> {
+    let deadline = std::time::Instant::now() + Duration::from_secs(5);
+    for worker in workers.iter_mut() {
+        while worker.0.try_wait()?.is_none() && std::time::Instant::now() < deadline {
+            std::thread::sleep(Duration::from_millis(100));
+        }
+    }
+    workers.clear();
+    Ok(())
+}
+
+/// Starts worker `index` of `launch` for the learner at `url`, its stderr into `out/worker-INDEX.log`.
+pub fn spawn_worker(launch: &[String], url: &str, index: usize, out: &Path) -> Result<ChildGuard> {
+    let name = format!("worker-{index}");
+    let log = std::fs::File::create(out.join(format!("{name}.log")))?;
+    Command::new(&launch[0])
+        .args(&launch[1..])
+        .args(["--learner", url, "--name", &name])
+        .stdout(Stdio::null())
+        .stderr(log)
+        .spawn()
+        .map(ChildGuard)
+        .map_err(|source| ExperimentError::Spawn { what: format!("a worker: {}", launch.join(" ")), source })
+}
+
+/// The command that starts one worker of the run: the Rust worker for a built-in environment, the
+/// `[env.external] worker` command for an external one (its `python` the project's worker venv's
+/// where there is one, `$REWARDMUX_PYTHON` first).
+pub fn worker_command(config: &RunConfig, exe: &Path) -> Result<Vec<String>> {
+    let Some(external) = &config.env.external else {
+        return Ok(vec![exe.display().to_string(), "worker".into()]);
+    };
+    let Some(program) = external.worker.first() else {
+        return Err(ExperimentError::NoWorkerCommand(config.env.id.clone()));
+    };
+    let mut command = external.worker.clone();
+    if program == "python" {
+        command[0] = worker_python(exe);
+    }
+    Ok(command)
+}
+
+/// `$REWARDMUX_PYTHON`, else the worker venv that `scripts/setup.sh` makes (beside the current folder or
+/// the binary's checkout), else `python3`.
+fn worker_python(exe: &Path) -> String {
+    if let Ok(python) = std::env::var("REWARDMUX_PYTHON") {
+        return python;
+    }
+    let venv = Path::new(".native/worker-venv/bin/python");
+    let beside_binary = exe.ancestors().nth(3).map(|root| root.join(venv));
+    [Some(venv.to_owned()), beside_binary]
+        .into_iter()
+        .flatten()
+        .find(|p| p.exists())
+        .map_or_else(|| "python3".into(), |p| p.display().to_string())
+}
+
+/// Whether every worker has exited (the run cannot go on), with the last lines of the first failed one's log.
+pub fn workers_gone(children: &mut [ChildGuard], out: &Path) -> Option<String> {
+    let mut failed = None;
+    for (i, child) in children.iter_mut().enumerate() {
+        match child.0.try_wait() {
+            Ok(Some(status)) if !status.success() && failed.is_none() => failed = Some((i, status)),
+            Ok(Some(_)) => {}
+            _ => return None,
+        }
+    }
+    let (i, status) = failed?;
+    let log = out.join(format!("worker-{i}.log"));
+    let text = std::fs::read_to_string(&log).unwrap_or_default();
+    let tail: Vec<&str> = text.lines().rev().take(5).collect();
+    let tail: Vec<&str> = tail.into_iter().rev().collect();
+    Some(format!("every worker exited; worker-{i} with {status} ({}):\n{}", log.display(), tail.join("\n")))
+}
