@@ -137,14 +137,24 @@ pub fn learning_curve(
             .legend(move |(x, y)| PathElement::new([(x, y), (x + 18, y)], colour.stroke_width(2)));
     }
     if text {
-        chart
-            .configure_series_labels()
-            .position(SeriesLabelPosition::UpperLeft)
-            .background_style(WHITE.mix(0.85))
-            .border_style(BLACK)
-            .draw()?;
+        draw_legend(&mut chart, SeriesLabelPosition::UpperLeft, 0.85)?;
     }
     root.present()?;
+    Ok(())
+}
+
+/// The legend of `chart`'s labelled series at `position`, framed, on white of `opacity`.
+fn draw_legend<'a, DB: DrawingBackend + 'a, CT: CoordTranslate>(
+    chart: &mut ChartContext<'a, DB, CT>,
+    position: SeriesLabelPosition,
+    opacity: f64,
+) -> Result<()> {
+    chart
+        .configure_series_labels()
+        .position(position)
+        .background_style(WHITE.mix(opacity))
+        .border_style(BLACK)
+        .draw()?;
     Ok(())
 }
 
@@ -235,12 +245,7 @@ pub fn learning_curve_panels(panels: &[(String, Vec<CurveBand>)], out: &Path) ->
             }
         }
         if text && !bands.is_empty() {
-            chart
-                .configure_series_labels()
-                .position(SeriesLabelPosition::LowerRight)
-                .background_style(WHITE.mix(0.8))
-                .border_style(BLACK)
-                .draw()?;
+            draw_legend(&mut chart, SeriesLabelPosition::LowerRight, 0.8)?;
         }
     }
     root.present()?;
