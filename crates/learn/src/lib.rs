@@ -46,6 +46,7 @@ mod rng_position;
 pub mod run_dir;
 pub mod stats;
 pub mod strategy;
+mod summary;
 mod td;
 pub mod tensorboard;
 pub mod threads;
@@ -56,8 +57,9 @@ pub use agent::{Agent, normalize};
 pub use learner::{Learner, Progress, UpdateOutcome};
 pub use params::NetworkInit;
 pub use replay::{ReplayBuffer, Transition, TransitionShape};
+pub use summary::{ExperimentRecord, Provenance, RunSummary};
 pub use td::TdLoss;
-pub use trainer::{RunSummary, Trainer};
+pub use trainer::Trainer;
 pub use update_terms::{SelectionExtras, UpdateMetrics};
 
 /// Everything that can go wrong in the learning core.
