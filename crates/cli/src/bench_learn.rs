@@ -9,6 +9,7 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rewardmux_actor::{RunConfig, Transitions};
 use rewardmux_envs::{Env, make};
+use rewardmux_learn::agent::LearnerConfig;
 use rewardmux_learn::matmul::product_seconds;
 use rewardmux_learn::replay::{ReplayBuffer, StagedBatch, TransitionShape};
 use rewardmux_learn::strategy::{NAMES, StrategyConfig};
@@ -17,12 +18,23 @@ use serde::Serialize;
 
 use crate::bench_cmd::{Case, median_rates, random_actions};
 
-/// The networks measured: the paper's (64-wide DQN, 2×256 DDPG) and a 256-wide DQN.
-const UPDATE_CASES: [(&str, &str, &str); 3] = [
-    ("DQN 4-64-64-2", "CartPole-v1", "kind = \"dqn\"\nhidden = [64, 64]"),
-    ("DQN 4-256-256-2", "CartPole-v1", "kind = \"dqn\"\nhidden = [256, 256]"),
-    ("DDPG 2x256 (Pendulum)", "Pendulum-v1", "kind = \"ddpg\"\nhidden = [256, 256]"),
-];
+/// The networks measured, for every registered learner at batch 64: 64- and 256-wide Q networks on
+/// CartPole for one of discrete actions (the paper's DQN and a wider one), 2×256 networks on Pendulum
+/// for one of continuous actions (the paper's DDPG). (name, environment, `[agent]` keys.)
+fn update_cases() -> Vec<(String, &'static str, String)> {
+    let mut cases = Vec::new();
+    for kind in rewardmux_learn::agent::NAMES {
+        let learner = LearnerConfig::default_named(kind).expect("a registered name");
+        let (upper, keys) =
+            (kind.to_uppercase(), |w: i64| format!("kind = \"{kind}\"\nhidden = [{w}, {w}]\nbatch_size = {BATCH}"));
+        if learner.discrete() {
+            cases.extend([64, 256].map(|w| (format!("{upper} 4-{w}-{w}-2"), "CartPole-v1", keys(w))));
+        } else {
+            cases.push((format!("{upper} 2x256 (Pendulum)"), "Pendulum-v1", keys(256)));
+        }
+    }
+    cases
+}
 
 /// Minibatch size of every row.
 const BATCH: i64 = 64;
@@ -80,7 +92,7 @@ fn random_replay(
 pub fn updates(seconds: f64, json: bool, out: &mut impl Write) -> Result<()> {
     let mut cases = Vec::new();
     let mut products = Vec::new();
-    for (name, env_id, agent) in UPDATE_CASES {
+    for (name, env_id, agent) in update_cases() {
         for strategy in NAMES {
             let signals = if env_id == "CartPole-v1" { "paper-cartpole" } else { "paper-pendulum" };
             let config = RunConfig::from_toml(&format!(
