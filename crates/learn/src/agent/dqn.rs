@@ -4,7 +4,7 @@ use rewardmux_actor::policy::{ActingSpec, ExplorationSpec};
 use serde::{Deserialize, Serialize};
 use tch::{Kind, Tensor};
 
-use super::registry::{LearnerContext, LearnerSpec, hidden_widths};
+use super::registry::{Common, LearnerContext, LearnerSpec, hidden_widths};
 use crate::mlp::{Backward, Mlp, OutputActivation, Pass};
 use crate::params::{NetworkInit, ParamStore};
 use crate::replay::StagedBatch;
@@ -108,20 +108,8 @@ impl LearnerSpec for Config {
         }
     }
 
-    fn gamma(&self) -> f32 {
-        self.gamma
-    }
-
-    fn batch_size(&self) -> usize {
-        self.batch_size
-    }
-
-    fn replay_capacity(&self) -> usize {
-        self.replay_capacity
-    }
-
-    fn init(&self) -> NetworkInit {
-        self.init
+    fn common(&self) -> Common {
+        common_of!(self)
     }
 
     fn check(&self) -> Result<(), String> {

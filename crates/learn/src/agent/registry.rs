@@ -22,20 +22,38 @@ pub(crate) struct LearnerContext<'a> {
     pub action_space: &'a Space,
 }
 
+/// The settings every learner has, whatever it calls them beside.
+pub(crate) struct Common {
+    /// Discount factor γ.
+    pub gamma: f32,
+    /// Minibatch size.
+    pub batch_size: usize,
+    /// Replay capacity in transitions.
+    pub replay_capacity: usize,
+    /// How its parameters (and the strategy's) start.
+    pub init: NetworkInit,
+}
+
+/// `Common`'s fields of a learner config that has them under their own names.
+macro_rules! common_of {
+    ($config:expr) => {
+        $crate::agent::registry::Common {
+            gamma: $config.gamma,
+            batch_size: $config.batch_size,
+            replay_capacity: $config.replay_capacity,
+            init: $config.init,
+        }
+    };
+}
+
 /// What each registered learner's config provides.
 pub(crate) trait LearnerSpec {
     /// Whether it acts on discrete actions (else on continuous ones).
     fn discrete(&self) -> bool;
     /// How workers act for it.
     fn acting(&self) -> ActingSpec;
-    /// Discount factor γ.
-    fn gamma(&self) -> f32;
-    /// Minibatch size.
-    fn batch_size(&self) -> usize;
-    /// Replay capacity in transitions.
-    fn replay_capacity(&self) -> usize;
-    /// How its parameters (and the strategy's) start.
-    fn init(&self) -> NetworkInit;
+    /// γ, the batch, the replay and the initialisation.
+    fn common(&self) -> Common;
     /// Checks what serde cannot.
     fn check(&self) -> Result<(), String> {
         Ok(())
@@ -101,18 +119,19 @@ impl LearnerConfig {
     pub fn checked(config: &RunConfig, action_space: &Space) -> Result<Self, ConfigError> {
         let parsed = Self::from_table(&config.agent)?;
         let spec = parsed.spec();
+        let common = spec.common();
         let (name, discrete) = (parsed.name(), matches!(action_space, Space::Discrete { .. }));
         let bad = |m: String| Err(ConfigError::Invalid(m));
         if spec.discrete() != discrete {
             let (needs, has) = if discrete { ("continuous", "discrete") } else { ("discrete", "continuous") };
             return bad(format!("{name} needs {needs} actions; {} has {has} ones", config.env.id));
         }
-        let gamma = spec.gamma();
+        let gamma = common.gamma;
         if !(0.0..=1.0).contains(&gamma) {
             return bad(format!("gamma {gamma} is outside [0, 1]"));
         }
-        let batch = spec.batch_size();
-        if batch == 0 || spec.replay_capacity() < batch {
+        let batch = common.batch_size;
+        if batch == 0 || common.replay_capacity < batch {
             return bad(format!("batch size {batch} must be positive and at most the replay capacity"));
         }
         if config.train.learning_starts < batch {
@@ -154,22 +173,22 @@ impl LearnerConfig {
 
     /// Discount factor γ.
     pub fn gamma(&self) -> f32 {
-        self.spec().gamma()
+        self.spec().common().gamma
     }
 
     /// Minibatch size.
     pub fn batch_size(&self) -> usize {
-        self.spec().batch_size()
+        self.spec().common().batch_size
     }
 
     /// Replay capacity.
     pub fn replay_capacity(&self) -> usize {
-        self.spec().replay_capacity()
+        self.spec().common().replay_capacity
     }
 
     /// Parameter initialisation.
     pub fn init(&self) -> NetworkInit {
-        self.spec().init()
+        self.spec().common().init
     }
 
     /// Its settings unset by default: an example line and what leaving it out means.

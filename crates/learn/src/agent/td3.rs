@@ -21,7 +21,7 @@ use serde::{Deserialize, Serialize};
 use tch::Tensor;
 
 use super::actor_critic::{ActorCritic, PolicyStep};
-use super::registry::{LearnerContext, LearnerSpec, hidden_widths};
+use super::registry::{Common, LearnerContext, LearnerSpec, hidden_widths};
 use crate::LearnError;
 use crate::mlp::{Backward, Mlp, Pass};
 use crate::params::{NetworkInit, ParamStore};
@@ -88,20 +88,8 @@ impl LearnerSpec for Config {
         ActingSpec { hidden: hidden_widths(&self.hidden), exploration }
     }
 
-    fn gamma(&self) -> f32 {
-        self.gamma
-    }
-
-    fn batch_size(&self) -> usize {
-        self.batch_size
-    }
-
-    fn replay_capacity(&self) -> usize {
-        self.replay_capacity
-    }
-
-    fn init(&self) -> NetworkInit {
-        self.init
+    fn common(&self) -> Common {
+        common_of!(self)
     }
 
     fn check(&self) -> Result<(), String> {
