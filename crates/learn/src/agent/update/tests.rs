@@ -202,3 +202,33 @@ fn max_grad_norm_scales_the_q_networks_gradient_alone_to_that_norm() {
     assert!(!selector_free.is_empty());
     assert_eq!(selector_clipped, selector_free, "the selector's gradient is not part of the clip");
 }
+
+#[test]
+fn a_learner_restored_from_its_tensors_updates_as_the_original() {
+    // Everything an update reads must be in the checkpoint: TD3's smoothing generator, its held
+    // actor's own Adam step count and last loss; SAC's sampling generator and log α.
+    crate::threads::init_torch_threads(Default::default());
+    let space = Space::Box { low: vec![-2.0], high: vec![2.0] };
+    for agent in ["td3", "sac", "ddpg"] {
+        let text = format!(
+            "signals = [{{ name = \"a\", expr = \"0\" }}, {{ name = \"b\", expr = \"0\" }}]\n[env]\nid = \"Pendulum-v1\"\n\
+             [agent]\nkind = \"{agent}\"\nhidden = [16, 16]\nbatch_size = 32\n[strategy]\nkind = \"random\"\n\
+             [train]\nlearning_starts = 32\n"
+        );
+        let config = RunConfig::from_toml(&text).unwrap();
+        let mut original = Agent::new(&config, 3, &space, 2, 9).unwrap();
+        let batch = random_batch(&original, TransitionShape { obs_dim: 3, action_dim: 1, num_signals: 2 }, &space);
+        for _ in 0..3 {
+            original.update(&batch, false);
+        }
+        let saved = original.named_tensors().into_iter().collect();
+        let mut restored = Agent::new(&config, 3, &space, 2, 9).unwrap();
+        restored.load_named(&saved).unwrap();
+        for _ in 0..3 {
+            original.update(&batch, false);
+            restored.update(&batch, false);
+        }
+        let values = |agent: &Agent| Vec::<f32>::try_from(agent.store.flat().detach()).unwrap();
+        assert_eq!(values(&original), values(&restored), "{agent}");
+    }
+}
