@@ -34,6 +34,33 @@ fn adam_matches_hand_computed_steps() {
 }
 
 #[test]
+fn a_held_segment_keeps_its_values_and_its_own_step_count() {
+    // Weight (segment 0) and bias (segment 1) of one 1 → 1 layer; the weight is held for one step.
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
+    let mut layout = ParamLayout::default();
+    layout.add_linear("l", 1, 1, 0.1, &mut rng);
+    let mut store = ParamStore::new(layout, AdamConfig::default(), false);
+    let values = |store: &ParamStore| Vec::<f32>::try_from(store.flat().detach()).unwrap();
+    let before = values(&store);
+    let _ = store.grad().shallow_clone().fill_(0.5);
+    assert!(store.adam_step(0..1));
+    let held = values(&store);
+    assert_eq!(held[0], before[0], "the held weight does not move");
+    assert_ne!(held[1], before[1], "the bias steps");
+    assert!(store.adam_step(0..0));
+    // The weight's first step, bias-corrected as a first step (m̂/√v̂ = 1): −lr, not a second step's.
+    let first = f64::from(values(&store)[0] - held[0]);
+    assert!((first + 0.1).abs() < 1e-6, "{first}");
+    let steps: Vec<i64> = store
+        .named_tensors()
+        .into_iter()
+        .find(|(n, _)| n == "adam/segment_steps")
+        .map(|(_, t)| Vec::try_from(t).unwrap())
+        .unwrap();
+    assert_eq!(steps, [1, 2]);
+}
+
+#[test]
 fn cached_views_follow_in_place_steps_and_carry_gradients() {
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(2);
     let mut layout = ParamLayout::default();
