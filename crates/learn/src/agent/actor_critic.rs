@@ -66,14 +66,7 @@ impl ActorCritic {
 
     /// A buffer for a critic's inputs [s, a] of `rows` transitions.
     pub(crate) fn critic_input(&self, obs_dim: usize, rows: i64) -> Tensor {
-        Tensor::zeros([rows, obs_dim as i64 + self.action_dim()], (Kind::Float, tch::Device::Cpu))
-    }
-
-    /// Writes [`obs`, `action`] into `input`.
-    pub(crate) fn fill_critic_input(&self, input: &mut Tensor, obs: &Tensor, action: &Tensor) {
-        let d = obs.size()[1];
-        input.narrow(1, 0, d).copy_(obs);
-        input.narrow(1, d, self.action_dim()).copy_(action);
+        critic_input(rows, obs_dim + self.action_dim() as usize)
     }
 
     /// −mean `critic`(s, μ(s)) by autograd, the actor's gradient only: the reference of [`PolicyStep`].
@@ -82,6 +75,18 @@ impl ActorCritic {
         let at_policy = Tensor::cat(&[obs, &self.act(store.online_views(), obs)], 1);
         -critic.forward(store.frozen_views(), &at_policy).mean(Kind::Float)
     }
+}
+
+/// A buffer for the critic inputs [s, a] of `rows` transitions, `width` = |s| + |a| wide.
+pub(crate) fn critic_input(rows: i64, width: usize) -> Tensor {
+    Tensor::zeros([rows, width as i64], (Kind::Float, tch::Device::Cpu))
+}
+
+/// Writes [`obs`, `action`] (`B × |s|` and `B × |a|`) into the critic input `input`.
+pub(crate) fn fill_critic_input(input: &mut Tensor, obs: &Tensor, action: &Tensor) {
+    let d = obs.size()[1];
+    input.narrow(1, 0, d).copy_(obs);
+    input.narrow(1, d, input.size()[1] - d).copy_(action);
 }
 
 /// A critic Q(s, a) of `inputs` = |s| + |a| and `hidden` widths named `name`.
@@ -121,7 +126,7 @@ impl PolicyStep {
     /// μ(s) and Q(s, μ(s)) at `obs` with the `frozen` parameter views.
     pub(crate) fn forward(&mut self, networks: &ActorCritic, frozen: &[Tensor], obs: &Tensor) {
         let action = networks.bounded(&networks.actor.forward_into(frozen, obs, &mut self.actor).tanh());
-        networks.fill_critic_input(&mut self.policy_input, obs, &action);
+        fill_critic_input(&mut self.policy_input, obs, &action);
         read(networks.critic.forward_into(frozen, &self.policy_input, &mut self.critic_at_policy), &mut self.q_pi);
     }
 

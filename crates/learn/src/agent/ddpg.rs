@@ -9,7 +9,7 @@ use rewardmux_actor::policy::{ActingSpec, ExplorationSpec};
 use serde::{Deserialize, Serialize};
 use tch::Tensor;
 
-use super::actor_critic::{ActorCritic, PolicyStep};
+use super::actor_critic::{ActorCritic, PolicyStep, fill_critic_input};
 use super::registry::{Common, LearnerContext, LearnerSpec, hidden_widths};
 use crate::mlp::{Backward, Pass};
 use crate::params::{NetworkInit, ParamStore};
@@ -130,7 +130,7 @@ impl ValueLearner for Ddpg {
         let (n, frozen, target) = (&self.networks, store.frozen_views(), store.target_views());
         let p = Passes::of(&mut self.passes, n, batch.obs_dim, batch.batch);
         let next_action = n.bounded(&n.actor.forward_into(target, &inputs.next_obs, &mut p.actor_target).tanh());
-        n.fill_critic_input(&mut p.next_input, &inputs.next_obs, &next_action);
+        fill_critic_input(&mut p.next_input, &inputs.next_obs, &next_action);
         read(n.critic.forward_into(target, &p.next_input, &mut p.next_value), &mut out.v_next);
         read(n.critic.forward_into(frozen, &inputs.obs_action, &mut p.value), &mut out.q_sa);
         p.policy.forward(n, frozen, &inputs.obs);

@@ -19,8 +19,9 @@ use rand_distr::{Distribution, StandardNormal};
 use rewardmux_actor::policy::{ActingSpec, ExplorationSpec};
 use rewardmux_envs::Space;
 use serde::{Deserialize, Serialize};
-use tch::{Kind, Tensor};
+use tch::Tensor;
 
+use super::actor_critic::{critic_input, fill_critic_input};
 use super::registry::{Common, LearnerContext, LearnerSpec, hidden_widths};
 use crate::LearnError;
 use crate::mlp::{Backward, Mlp, OutputActivation, Pass};
@@ -254,7 +255,7 @@ impl Passes {
         }
         slot.get_or_insert_with(|| {
             let b = batch as i64;
-            let input = || Tensor::zeros([b, (obs_dim + s.squash.dims()) as i64], (Kind::Float, tch::Device::Cpu));
+            let input = || critic_input(b, obs_dim + s.squash.dims());
             let passes = || [s.critics[0].pass(b), s.critics[1].pass(b)];
             Passes {
                 batch,
@@ -275,14 +276,6 @@ impl Passes {
             }
         })
     }
-}
-
-/// Writes [`obs`, the `B × A` `action`] into `input`.
-fn fill_input(input: &mut Tensor, obs: &Tensor, action: &[f32]) {
-    let d = obs.size()[1];
-    input.narrow(1, 0, d).copy_(obs);
-    let a = input.size()[1] - d;
-    input.narrow(1, d, a).copy_(&Tensor::from_slice(action).view([-1, a]));
 }
 
 impl Sac {
@@ -333,7 +326,8 @@ impl ValueLearner for Sac {
         p.now.draw(rows, a, &mut self.noise);
         // The target: min Q′(s′, a′) − α·log π(a′|s′), a′ from the current policy.
         self.sample(frozen, &inputs.next_obs, &mut p.actor_next, &mut p.next);
-        fill_input(&mut p.next_input, &inputs.next_obs, &p.next.action);
+        let action = |host: &[f32]| Tensor::from_slice(host).view([rows as i64, a as i64]);
+        fill_critic_input(&mut p.next_input, &inputs.next_obs, &action(&p.next.action));
         for k in 0..2 {
             read(self.critics[k].forward_into(target, &p.next_input, &mut p.next_value[k]), &mut p.q_next[k]);
             read(self.critics[k].forward_into(frozen, &inputs.obs_action, &mut p.value[k]), &mut p.q[k]);
@@ -345,7 +339,7 @@ impl ValueLearner for Sac {
         out.q_sa.extend(p.q[0].iter().zip(&p.q[1]).map(|(&q1, &q2)| q1.min(q2)));
         // The policy's loss at s.
         self.sample(frozen, &inputs.obs, &mut p.actor, &mut p.now);
-        fill_input(&mut p.policy_input, &inputs.obs, &p.now.action);
+        fill_critic_input(&mut p.policy_input, &inputs.obs, &action(&p.now.action));
         for k in 0..2 {
             read(self.critics[k].forward_into(frozen, &p.policy_input, &mut p.at_policy[k]), &mut p.q_pi[k]);
         }

@@ -20,7 +20,7 @@ use rewardmux_envs::Space;
 use serde::{Deserialize, Serialize};
 use tch::Tensor;
 
-use super::actor_critic::{ActorCritic, PolicyStep};
+use super::actor_critic::{ActorCritic, PolicyStep, fill_critic_input};
 use super::registry::{Common, LearnerContext, LearnerSpec, hidden_widths};
 use crate::LearnError;
 use crate::mlp::{Backward, Mlp, Pass};
@@ -220,7 +220,7 @@ impl ValueLearner for Td3 {
         let mut rng = self.smoothing.clone();
         let next_action = self.smoothed(&n.bounded(&raw.tanh()), &mut p.next_action, &mut rng);
         self.smoothing = rng;
-        n.fill_critic_input(&mut p.next_input, &inputs.next_obs, &next_action);
+        fill_critic_input(&mut p.next_input, &inputs.next_obs, &next_action);
         read(n.critic.forward_into(target, &p.next_input, &mut p.next_value), &mut out.v_next);
         read(self.critic2.forward_into(target, &p.next_input, &mut p.next_value2), &mut p.v2_next);
         // Clipped double Q: the smaller target bootstraps.

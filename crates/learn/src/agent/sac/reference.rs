@@ -2,6 +2,7 @@
 
 use super::*;
 use crate::update_terms::Reference;
+use tch::Kind;
 
 /// The squashed sample and log π(a|s) of the policy's outputs `raw` at draws `eps`.
 fn sample(sac: &Sac, raw: &Tensor, eps: &Tensor) -> (Tensor, Tensor) {
