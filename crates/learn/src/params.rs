@@ -252,11 +252,11 @@ impl ParamStore {
         let moments = |m: f32, v: f32, g: f32| {
             (flush(beta1_f * m + (1.0 - beta1_f) * g), flush(beta2_f * v + (1.0 - beta2_f) * g * g))
         };
-        let stepping: Vec<usize> = (0..self.segments.len()).filter(|i| !held.contains(i)).collect();
+        let stepping = || (0..self.segments.len()).filter(|i| !held.contains(i));
         // First pass: the new parameters into the host copy (discarded if the step is refused), the
         // moments only checked; second pass, once all is finite: the moments written.
         let mut finite = true;
-        for &i in &stepping {
+        for i in stepping() {
             let steps = self.steps[i] + 1;
             let bias1 = 1.0 - beta1.powi(steps as i32);
             let bias2_sqrt = (1.0 - beta2.powi(steps as i32)).sqrt();
@@ -275,7 +275,7 @@ impl ParamStore {
         if !finite {
             return false;
         }
-        for &i in &stepping {
+        for i in stepping() {
             let range = self.segments[i].range();
             let moments_of = self.exp_avg[range.clone()].iter_mut().zip(self.exp_avg_sq[range.clone()].iter_mut());
             for ((m, v), &g) in moments_of.zip(&self.host_grad[range]) {

@@ -27,7 +27,7 @@ impl AgentTable {
         self.0.get("kind").and_then(toml::Value::as_str).unwrap_or_default()
     }
 
-    /// What a worker sends to its workers in place of this table: the kind and how to act.
+    /// What a learner sends its workers in place of this table: the kind and how to act.
     pub fn for_workers(&self, acting: &ActingSpec) -> Self {
         let spec = toml::Table::try_from(acting).expect("an acting spec is a table of plain values");
         let mut table = Self::of_kind(self.kind());

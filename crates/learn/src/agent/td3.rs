@@ -115,10 +115,14 @@ impl LearnerSpec for Config {
         Box::new(Td3 {
             networks,
             critic2,
-            bounds: low.iter().copied().zip(high.iter().copied()).collect(),
+            smoothing: Smoothing {
+                sigma: self.policy_noise,
+                clip: self.noise_clip,
+                bounds: low.iter().copied().zip(high.iter().copied()).collect(),
+                // Seeded from the initialisation's generator, so from the run's seed.
+                rng: ChaCha8Rng::from_rng(context.rng),
+            },
             settings: self.clone(),
-            // Seeded from the initialisation's generator, so from the run's seed.
-            smoothing: ChaCha8Rng::from_rng(context.rng),
             last_actor_loss: 0.0,
             passes: None,
         })
@@ -131,10 +135,8 @@ const SMOOTHING_POSITION: &str = "td3/smoothing_word_pos";
 struct Td3 {
     networks: ActorCritic,
     critic2: Mlp,
-    bounds: Vec<(f32, f32)>,
     settings: Config,
-    /// The target-policy smoothing noise's generator.
-    smoothing: ChaCha8Rng,
+    smoothing: Smoothing,
     last_actor_loss: f64,
     passes: Option<Passes>,
 }
@@ -190,23 +192,28 @@ impl Td3 {
     fn delayed_step(&self, update: u64) -> bool {
         update.is_multiple_of(self.settings.policy_delay)
     }
+}
 
-    /// ã′ = clip(`action` + clip(σ·ε, −c, c)·half range, low, high) in place, ε ~ N(0, 1) from `rng`
+/// Target-policy smoothing: its noise, the bounds it clips to, and its generator.
+#[derive(Clone)]
+struct Smoothing {
+    sigma: f64,
+    clip: f64,
+    bounds: Vec<(f32, f32)>,
+    rng: ChaCha8Rng,
+}
+
+impl Smoothing {
+    /// ã′ = clip(`action` + clip(σ·ε, −c, c)·half range, low, high), ε ~ N(0, 1), through `host`
     /// (CleanRL's target-policy smoothing).
-    fn smooth(&self, action: &mut [f32], rng: &mut ChaCha8Rng) {
-        let (sigma, clip) = (self.settings.policy_noise, self.settings.noise_clip);
-        for (a, &(low, high)) in action.iter_mut().zip(self.bounds.iter().cycle()) {
-            let n: f64 = StandardNormal.sample(rng);
-            let noise = (sigma * n).clamp(-clip, clip) as f32 * (high - low) / 2.0;
+    fn apply(&mut self, action: &Tensor, host: &mut Vec<f32>) -> Tensor {
+        read(action, host);
+        for (a, &(low, high)) in host.iter_mut().zip(self.bounds.iter().cycle()) {
+            let n: f64 = StandardNormal.sample(&mut self.rng);
+            let noise = (self.sigma * n).clamp(-self.clip, self.clip) as f32 * (high - low) / 2.0;
             *a = (*a + noise).clamp(low, high);
         }
-    }
-
-    /// ã′ from the target actor's `action`, through `host`, drawing from `rng`.
-    fn smoothed(&self, action: &Tensor, host: &mut Vec<f32>, rng: &mut ChaCha8Rng) -> Tensor {
-        read(action, host);
-        self.smooth(host, rng);
-        Tensor::from_slice(host).view([-1, self.networks.action_dim()])
+        Tensor::from_slice(host).view([-1, self.bounds.len() as i64])
     }
 }
 
@@ -217,9 +224,7 @@ impl ValueLearner for Td3 {
         let p = Passes::of(&mut passes, self, batch.obs_dim, batch.batch);
         let n = &self.networks;
         let raw = n.actor.forward_into(target, &inputs.next_obs, &mut p.actor_target);
-        let mut rng = self.smoothing.clone();
-        let next_action = self.smoothed(&n.bounded(&raw.tanh()), &mut p.next_action, &mut rng);
-        self.smoothing = rng;
+        let next_action = self.smoothing.apply(&n.bounded(&raw.tanh()), &mut p.next_action);
         fill_critic_input(&mut p.next_input, &inputs.next_obs, &next_action);
         read(n.critic.forward_into(target, &p.next_input, &mut p.next_value), &mut out.v_next);
         read(self.critic2.forward_into(target, &p.next_input, &mut p.next_value2), &mut p.v2_next);
@@ -311,13 +316,13 @@ impl ValueLearner for Td3 {
 
     fn state(&self) -> Vec<(String, Tensor)> {
         vec![
-            crate::rng_position::save(SMOOTHING_POSITION, &self.smoothing),
+            crate::rng_position::save(SMOOTHING_POSITION, &self.smoothing.rng),
             ("td3/last_actor_loss".into(), Tensor::from_slice(&[self.last_actor_loss])),
         ]
     }
 
     fn load_state(&mut self, tensors: &BTreeMap<String, Tensor>) -> Result<(), LearnError> {
-        crate::rng_position::restore(tensors, SMOOTHING_POSITION, &mut self.smoothing)?;
+        crate::rng_position::restore(tensors, SMOOTHING_POSITION, &mut self.smoothing.rng)?;
         let lacks = || LearnError::Checkpoint("checkpoint lacks td3/last_actor_loss".into());
         self.last_actor_loss = tensors.get("td3/last_actor_loss").ok_or_else(lacks)?.double_value(&[0]);
         Ok(())
@@ -334,7 +339,7 @@ impl ValueLearner for Td3 {
         let (n, target, online) = (&self.networks, store.target_views(), store.online_views());
         let v_next = tch::no_grad(|| {
             let mut host = Vec::new();
-            let action = self.smoothed(&n.act(target, &inputs.next_obs), &mut host, &mut self.smoothing.clone());
+            let action = self.smoothing.clone().apply(&n.act(target, &inputs.next_obs), &mut host);
             let next = Tensor::cat(&[&inputs.next_obs, &action], 1);
             n.critic.forward(target, &next).minimum(&self.critic2.forward(target, &next)).squeeze_dim(1)
         });
