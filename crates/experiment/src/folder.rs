@@ -108,3 +108,52 @@ pub fn read_invocations(dir: &Path) -> Result<Vec<Invocation>> {
     let Ok(text) = std::fs::read_to_string(dir.join("invocations.jsonl")) else { return Ok(Vec::new()) };
     text.lines().map(|l| serde_json::from_str(l).map_err(ExperimentError::Invocations)).collect()
 }
+
+/// Adds one line to `dir/invocations.jsonl`. Several `--only` processes finish into one folder (the
+/// Kubernetes Indexed Job), so the line goes out in one write under an exclusive lock: `writeln!` on a
+/// `File` writes the record and its newline separately, and two processes' records then shared a line.
+pub fn append_invocation(dir: &Path, invocation: &Invocation) -> Result<()> {
+    use std::io::Write;
+    let mut line = serde_json::to_string(invocation)?;
+    line.push('\n');
+    let mut file = std::fs::OpenOptions::new().create(true).append(true).open(dir.join("invocations.jsonl"))?;
+    file.lock()?;
+    file.write_all(line.as_bytes())?;
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn invocations_appended_at_once_from_many_writers_stay_one_per_line() {
+        let dir = tempfile::tempdir().unwrap();
+        let (writers, each) = (8, 200);
+        std::thread::scope(|scope| {
+            for writer in 0..writers {
+                let dir = dir.path();
+                scope.spawn(move || {
+                    for run in 0..each {
+                        let invocation = Invocation {
+                            command: format!("rewardmux experiment --only {writer}"),
+                            cores: 2,
+                            parallel: 1,
+                            runs: run,
+                            wall_seconds: 0.5,
+                            provenance: None,
+                        };
+                        append_invocation(dir, &invocation).unwrap();
+                    }
+                });
+            }
+        });
+        let read = read_invocations(dir.path()).unwrap();
+        assert_eq!(read.len(), writers * each);
+        for writer in 0..writers {
+            let command = format!("rewardmux experiment --only {writer}");
+            let runs: Vec<usize> = read.iter().filter(|i| i.command == command).map(|i| i.runs).collect();
+            assert_eq!(runs, (0..each).collect::<Vec<_>>(), "writer {writer}'s lines, in its order");
+        }
+    }
+}

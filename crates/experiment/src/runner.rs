@@ -19,7 +19,7 @@ use rewardmux_learn::metrics::{CONVERGENCE_WINDOW, moving_average};
 use rewardmux_learn::run_dir::{CONFIG_FILE, NETWORKS_FILE, has_checkpoint, prune_checkpoints, write_atomically};
 use rewardmux_learn::{Provenance, Trainer};
 
-use crate::folder::{Invocation, Progress, completed, load_experiment, run_dir};
+use crate::folder::{Invocation, Progress, append_invocation, completed, load_experiment, run_dir};
 use crate::{ExperimentError, Result};
 
 /// How an invocation trains its runs, beside the grid itself.
@@ -155,7 +155,6 @@ impl Grid {
     }
 
     fn record_invocation(&self, elapsed: Duration, schedule: &Schedule<'_>, settings: &Settings) -> Result<()> {
-        use std::io::Write;
         let invocation = Invocation {
             command: settings.command.clone(),
             cores: std::thread::available_parallelism().map_or(1, usize::from),
@@ -164,10 +163,7 @@ impl Grid {
             wall_seconds: elapsed.as_secs_f64(),
             provenance: Some(settings.provenance.clone()),
         };
-        let path = self.out.join("invocations.jsonl");
-        let mut file = std::fs::OpenOptions::new().create(true).append(true).open(path)?;
-        writeln!(file, "{}", serde_json::to_string(&invocation)?)?;
-        Ok(())
+        append_invocation(&self.out, &invocation)
     }
 }
 
