@@ -12,9 +12,6 @@ macro_rules! say {
     }};
 }
 
-mod bench_arithmetic;
-mod bench_cmd;
-mod bench_learn;
 mod config_cmd;
 mod ending;
 mod env_cmd;
@@ -359,18 +356,20 @@ fn main() -> ExitCode {
         }
         Command::Tls { command: TlsCommand::Init { dir, names, days } } => tls_cmd::init(&dir, &names, days),
         Command::Report { dir } => experiment_cmd::report(&dir),
-        Command::Bench { command: BenchCommand::Envs { seconds, json } } => bench_cmd::envs(seconds, json, &mut stdout),
+        Command::Bench { command: BenchCommand::Envs { seconds, json } } => {
+            rewardmux_bench::envs(seconds, json, &mut stdout).map_err(anyhow::Error::from_boxed)
+        }
         Command::Bench { command: BenchCommand::Ingest { total, batch, json } } => {
-            bench_cmd::ingest(total, batch, json, &mut stdout)
+            rewardmux_bench::ingest(total, batch, json, &mut stdout).map_err(anyhow::Error::from_boxed)
         }
         Command::Bench { command: BenchCommand::Train { seconds, json } } => {
-            bench_learn::train(seconds, json, &mut stdout)
+            rewardmux_bench::train(seconds, json, &mut stdout).map_err(anyhow::Error::from_boxed)
         }
         Command::Bench { command: BenchCommand::Arithmetic { seconds, json } } => {
-            bench_arithmetic::arithmetic(seconds, json, &mut stdout)
+            rewardmux_bench::arithmetic(seconds, json, &mut stdout).map_err(anyhow::Error::from_boxed)
         }
         Command::Bench { command: BenchCommand::Updates { seconds, json } } => {
-            bench_learn::updates(seconds, json, &mut stdout)
+            rewardmux_bench::updates(seconds, json, &mut stdout).map_err(anyhow::Error::from_boxed)
         }
     };
     match result {

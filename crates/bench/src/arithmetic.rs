@@ -4,10 +4,11 @@
 
 use std::io::Write;
 
-use anyhow::{Context, Result, bail};
 use rewardmux_learn::arithmetic::{Arithmetic, MODE_VARIABLE, cpu_kind};
 use rewardmux_learn::metrics::Spread;
 use serde::{Deserialize, Serialize};
+
+use crate::Result;
 
 /// Child processes per mode, alternated so that a slow spell of the machine hits both alike.
 const ROUNDS: usize = 2;
@@ -36,9 +37,9 @@ fn rates_in(mode: Arithmetic, seconds: f64) -> Result<Vec<UpdateRate>> {
         child.env_remove(name);
     }
     let mode_name = mode.name();
-    let output = child.env(MODE_VARIABLE, mode_name).output().context("running bench updates")?;
+    let output = child.env(MODE_VARIABLE, mode_name).output().map_err(|e| format!("running bench updates: {e}"))?;
     if !output.status.success() {
-        bail!("bench updates ({mode_name}) failed: {}", String::from_utf8_lossy(&output.stderr));
+        return Err(format!("bench updates ({mode_name}) failed: {}", String::from_utf8_lossy(&output.stderr)).into());
     }
     Ok(serde_json::from_slice(&output.stdout)?)
 }

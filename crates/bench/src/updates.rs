@@ -4,7 +4,6 @@
 use std::io::Write;
 use std::time::Instant;
 
-use anyhow::Result;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rewardmux_actor::{RunConfig, Transitions};
@@ -16,7 +15,8 @@ use rewardmux_learn::strategy::{NAMES, StrategyConfig};
 use rewardmux_learn::{Agent, Trainer};
 use serde::Serialize;
 
-use crate::bench_cmd::{Case, median_rates, random_actions};
+use crate::Result;
+use crate::rates::{Case, median_rates, random_actions};
 
 /// The networks measured, for every registered learner at batch 64: 64- and 256-wide Q networks on
 /// CartPole for one of discrete actions (the paper's DQN and a wider one), 2×256 networks on Pendulum
@@ -179,7 +179,8 @@ pub fn train(seconds: f64, json: bool, out: &mut impl Write) -> Result<()> {
     let mut rows = Vec::new();
     for (name, file) in TRAIN_CASES {
         for strategy in ["none", "select"] {
-            let mut config = crate::train_cmd::load_config(&root.join(file))?;
+            let mut config =
+                rewardmux_learn::normalize(RunConfig::from_toml(&std::fs::read_to_string(root.join(file))?)?)?;
             if strategy == "none" {
                 config.strategy = StrategyConfig::default_named("none").expect("registered").to_table();
             }

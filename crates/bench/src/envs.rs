@@ -1,74 +1,17 @@
 //! `rewardmux bench envs | ingest`: single-core environment steps per second, and transitions per
-//! second into a real learner over loopback (the learning benchmarks are in `bench_learn`).
+//! second into a real learner over loopback.
 
 use std::io::Write;
 use std::time::{Duration, Instant};
 
-use anyhow::Result;
 use mujoco_rs::prelude::*;
-use rand::{Rng, SeedableRng};
+use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
-use rewardmux_envs::{ENV_SPECS, Env, EnvConfig, REACHER_XML, Space, make};
+use rewardmux_envs::{ENV_SPECS, Env, EnvConfig, REACHER_XML, make};
 use rewardmux_service::auth::as_worker;
-use serde::Serialize;
 
-/// One measured row.
-#[derive(Serialize)]
-pub(crate) struct Row {
-    pub(crate) name: String,
-    pub(crate) steps_per_s: f64,
-}
-
-/// Valid random actions, drawn before timing so the loop measures stepping only.
-pub(crate) fn random_actions(space: &Space, count: usize, rng: &mut impl Rng) -> Vec<Vec<f32>> {
-    (0..count)
-        .map(|_| match space {
-            Space::Discrete { n } => vec![rng.random_range(0..*n) as f32],
-            Space::Box { low, high } => low.iter().zip(high).map(|(&l, &h)| rng.random_range(l..=h)).collect(),
-        })
-        .collect()
-}
-
-/// Rounds per benchmark: rows are timed in turn, round after round, and each row reports its median
-/// rate, so a slow spell on the machine hits every row alike instead of one.
-pub(crate) const ROUNDS: usize = 5;
-
-/// A row to measure: its name and one call (which does `per_call` units of work).
-pub(crate) struct Case<'a> {
-    pub(crate) name: String,
-    pub(crate) per_call: u64,
-    pub(crate) call: Box<dyn FnMut() + 'a>,
-}
-
-/// Times every case for `seconds / ROUNDS` per round (so `seconds` in all), interleaved, after one
-/// warm-up call each; returns the median units per second of each case.
-pub(crate) fn median_rates(cases: Vec<Case<'_>>, seconds: f64) -> Vec<Row> {
-    let slice = Duration::from_secs_f64(seconds / ROUNDS as f64);
-    let mut cases = cases;
-    let mut rates = vec![Vec::with_capacity(ROUNDS); cases.len()];
-    for case in &mut cases {
-        (case.call)();
-    }
-    for _ in 0..ROUNDS {
-        for (case, rates) in cases.iter_mut().zip(&mut rates) {
-            let start = Instant::now();
-            let mut calls = 0u64;
-            while start.elapsed() < slice {
-                (case.call)();
-                calls += 1;
-            }
-            rates.push((calls * case.per_call) as f64 / start.elapsed().as_secs_f64());
-        }
-    }
-    cases
-        .into_iter()
-        .zip(rates)
-        .map(|(case, mut r)| {
-            r.sort_by(f64::total_cmp);
-            Row { name: case.name, steps_per_s: r[ROUNDS / 2] }
-        })
-        .collect()
-}
+use crate::Result;
+use crate::rates::{Case, Row, median_rates, random_actions, write_rows};
 
 /// Measures every environment (with resets at episode ends) and raw MuJoCo stepping of the Reacher model;
 /// `seconds` per row.
@@ -109,19 +52,6 @@ pub fn envs(seconds: f64, json: bool, out: &mut impl Write) -> Result<()> {
     });
     let rows = median_rates(cases, seconds);
     write_rows(&rows, json, "environment | steps/s (1 core)", out)
-}
-
-/// Rows as one JSON list, or as a two-column Markdown table under `header` ("name | unit").
-fn write_rows(rows: &[Row], json: bool, header: &str, out: &mut impl Write) -> Result<()> {
-    if json {
-        writeln!(out, "{}", serde_json::to_string(rows)?)?;
-    } else {
-        writeln!(out, "| {header} |\n|---|---:|")?;
-        for row in rows {
-            writeln!(out, "| {} | {:.0} |", row.name, row.steps_per_s)?;
-        }
-    }
-    Ok(())
 }
 
 /// Transitions per second from a client stream into a real learner's replay over loopback, for
@@ -191,7 +121,7 @@ pub fn ingest(total: usize, batch: usize, json: bool, out: &mut impl Write) -> R
             let rate = (batches * batch) as f64 / start.elapsed().as_secs_f64();
             cancel.cancel();
             server.await??;
-            anyhow::Ok(rate)
+            Ok::<_, crate::Error>(rate)
         })?;
         rows.push(Row { name: format!("{env_id} batches of {batch}"), steps_per_s: rate });
     }
