@@ -11,6 +11,7 @@ use rewardmux_envs::{Env, EnvConfig, EnvError, SignalSet, SignalsConfig, VecEnv}
 
 mod agent;
 mod budget;
+pub mod layers;
 pub mod located;
 mod strategy;
 

@@ -7,7 +7,7 @@ use std::path::Path;
 use anyhow::{Context, Result, bail};
 use rewardmux_actor::RunConfig;
 use rewardmux_actor::config::located::at_unknown_field;
-use rewardmux_actor::config::{ConfigError, TrainConfig};
+use rewardmux_actor::config::{ConfigError, TrainConfig, layers};
 use rewardmux_learn::agent::LearnerConfig;
 use rewardmux_learn::strategy::StrategyConfig;
 
@@ -41,11 +41,9 @@ pub fn load(path: Option<&Path>, overrides: &Overrides) -> Result<RunConfig> {
         return load_text(&text, &origin);
     }
     let mut table: toml::Table = toml::from_str(&text).with_context(|| format!("in {origin}"))?;
-    for assignment in &overrides.set {
-        set(&mut table, assignment)?;
-    }
-    if let Some(seed) = overrides.seed {
-        set(&mut table, &format!("train.seed={seed}"))?;
+    let seed = overrides.seed.map(|seed| format!("train.seed={seed}"));
+    for text in overrides.set.iter().chain(&seed) {
+        layers::merge(&mut table, &layers::assignment(text)?);
     }
     parse_checked(&table.to_string()).map_err(|error| {
         // A key or value the file itself gets wrong is shown in the file; anything else comes of the
@@ -93,31 +91,6 @@ fn parse_checked(text: &str) -> Result<RunConfig, ConfigError> {
             other => other,
         })
     })
-}
-
-/// Applies one `KEY=VALUE` to `table`, making the tables a dotted key passes through.
-fn set(table: &mut toml::Table, assignment: &str) -> Result<()> {
-    let Some((key, value)) = assignment.split_once('=') else {
-        bail!("--set {assignment:?}: write KEY=VALUE, e.g. --set agent.lr=0.0005");
-    };
-    let value: toml::Value = match toml::from_str::<toml::Table>(&format!("v = {value}")) {
-        Ok(mut parsed) => parsed.remove("v").expect("the key just written"),
-        Err(_) => toml::Value::String(value.to_owned()),
-    };
-    let path: Vec<&str> = key.trim().split('.').collect();
-    let (last, parents) = path.split_last().expect("split gives at least one part");
-    let mut at = table;
-    for part in parents {
-        let entry = at.entry((*part).to_owned()).or_insert_with(|| toml::Value::Table(toml::Table::new()));
-        let toml::Value::Table(inner) = entry else { bail!("--set {key}: {part} is not a table") };
-        at = inner;
-    }
-    // Another kind (of strategy, of agent) starts from its own defaults: the old kind's keys go.
-    if *last == "kind" && at.get("kind") != Some(&value) {
-        at.clear();
-    }
-    at.insert((*last).to_owned(), value);
-    Ok(())
 }
 
 /// `rewardmux config check [FILE]`: the config as a run would use it, every default written out.

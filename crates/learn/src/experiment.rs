@@ -283,25 +283,8 @@ impl ExperimentConfig {
 fn with_overrides(text: &str, overrides: Option<&toml::Table>) -> Result<String, ConfigError> {
     let Some(overrides) = overrides else { return Ok(text.to_owned()) };
     let mut base: toml::Table = toml::from_str(text)?;
-    merge(&mut base, overrides);
+    rewardmux_actor::config::layers::merge(&mut base, overrides);
     Ok(base.to_string())
-}
-
-/// Tables merge key by key, except one whose `kind` changes (a strategy or agent of another kind): it
-/// is replaced whole, since its other keys belong to the old kind.
-fn merge(base: &mut toml::Table, overrides: &toml::Table) {
-    for (key, value) in overrides {
-        match (base.get_mut(key), value) {
-            (Some(toml::Value::Table(inner)), toml::Value::Table(over))
-                if over.get("kind").is_none_or(|kind| inner.get("kind") == Some(kind)) =>
-            {
-                merge(inner, over)
-            }
-            _ => {
-                base.insert(key.clone(), value.clone());
-            }
-        }
-    }
 }
 
 /// `base` when it is the strategy `name`, else `name`'s defaults.
