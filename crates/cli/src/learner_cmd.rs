@@ -3,8 +3,15 @@
 use std::net::SocketAddr;
 use std::path::PathBuf;
 
-use crate::{config_cmd, service_cmd};
+use rewardmux_learner::{LearnerOptions, defaults};
+use rewardmux_service::auth::load_token;
 use rewardmux_service::transport::DEFAULT_PORT;
+use rewardmux_worker::TOKEN_ENV;
+
+use crate::{config_cmd, service_cmd};
+
+/// Where `rewardmux learner` reads the operator token from without --admin-token-file.
+const ADMIN_TOKEN_ENV: &str = "REWARDMUX_ADMIN_TOKEN";
 
 /// The flags of `rewardmux learner`.
 #[derive(clap::Args)]
@@ -35,10 +42,10 @@ pub struct LearnerFlags {
     #[arg(long)]
     token_file: Option<PathBuf>,
     /// Updates between periodic checkpoints (0: only on shutdown and request).
-    #[arg(long, default_value_t = 5000)]
+    #[arg(long, default_value_t = defaults::CHECKPOINT_EVERY)]
     checkpoint_every: u64,
     /// Checkpoints kept on disk, newest first (0: all).
-    #[arg(long, default_value_t = 3)]
+    #[arg(long, default_value_t = defaults::KEEP_CHECKPOINTS)]
     keep_checkpoints: usize,
     /// Serve TLS with this PEM certificate chain (needs --tls-key).
     #[arg(long, requires = "tls_key")]
@@ -55,24 +62,24 @@ pub struct LearnerFlags {
     #[arg(long)]
     any_worker_may_stop_the_run: bool,
     /// Most registered workers held at once; past it a registration is refused.
-    #[arg(long, default_value_t = 256)]
+    #[arg(long, default_value_t = defaults::MAX_WORKERS)]
     max_workers: usize,
     /// Most registered workers held at once that registered from one address (a proxy or ingress in
     /// front of the learner makes every worker one address: raise it to --max-workers there).
-    #[arg(long, default_value_t = 64)]
+    #[arg(long, default_value_t = defaults::MAX_WORKERS_PER_PEER)]
     max_workers_per_peer: usize,
     /// Most connections open at once; one past it is closed as it is accepted. A connection that has
     /// not sent its HTTP/2 preface 10 s after connecting is closed, so idle ones cannot hold the slots.
-    #[arg(long, default_value_t = 1024, value_parser = clap::value_parser!(u32).range(1..=1_000_000))]
+    #[arg(long, default_value_t = defaults::MAX_CONNECTIONS, value_parser = clap::value_parser!(u32).range(1..=1_000_000))]
     max_connections: u32,
     /// Seconds the learner thread may show no sign of life before health turns NOT_SERVING (probes
     /// then restart a stuck learner).
-    #[arg(long, default_value_t = 30)]
+    #[arg(long, default_value_t = defaults::STALL_SECONDS)]
     stall_seconds: u64,
     /// Seconds a registered worker is kept after it last registered or sent transitions; an open
     /// stream alone does not keep it. A killed worker's slot is free after it: at 120 s, a worker
     /// crash-looping on one host every 2 s stays under the per-peer cap.
-    #[arg(long, default_value_t = 120)]
+    #[arg(long, default_value_t = defaults::WORKER_IDLE_SECONDS)]
     worker_idle_seconds: u64,
 }
 
@@ -87,22 +94,20 @@ pub fn learner(flags: LearnerFlags) -> anyhow::Result<()> {
             (flags.run_dir, flags.auto_resume && checkpointed)
         }
     };
-    let args = service_cmd::LearnerArgs {
-        listen: flags.listen,
-        run_dir,
+    let options = LearnerOptions {
         resume,
-        token_file: flags.token_file.as_deref(),
+        token: load_token(flags.token_file.as_deref(), TOKEN_ENV)?,
+        admin_token: load_token(flags.admin_token_file.as_deref(), ADMIN_TOKEN_ENV)?,
+        any_worker_may_stop_the_run: flags.any_worker_may_stop_the_run,
+        tls: flags.tls_cert.zip(flags.tls_key),
         checkpoint_every: flags.checkpoint_every,
         keep_checkpoints: flags.keep_checkpoints,
-        tls: flags.tls_cert.zip(flags.tls_key),
-        metrics_listen: flags.metrics_listen,
-        admin_token_file: flags.admin_token_file.as_deref(),
-        any_worker_may_stop_the_run: flags.any_worker_may_stop_the_run,
         max_workers: flags.max_workers,
         max_workers_per_peer: flags.max_workers_per_peer,
         max_connections: flags.max_connections as usize,
         stall_limit: std::time::Duration::from_secs(flags.stall_seconds),
         worker_idle: std::time::Duration::from_secs(flags.worker_idle_seconds),
+        ..LearnerOptions::new(config, run_dir)
     };
-    service_cmd::learner(config, args)
+    service_cmd::learner(options, flags.listen, flags.metrics_listen)
 }

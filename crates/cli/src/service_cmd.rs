@@ -17,88 +17,37 @@ use rewardmux_proto::v1;
 use rewardmux_service::auth::load_token;
 use rewardmux_service::transport::{Client, learner_client};
 use rewardmux_worker::{TOKEN_ENV, cancel_on_signals, runtime, spawn_metrics};
-
-/// Where `rewardmux learner` reads the operator token from without --admin-token-file.
-const ADMIN_TOKEN_ENV: &str = "REWARDMUX_ADMIN_TOKEN";
 use tokio_stream::StreamExt;
-
-/// Runtime settings of `rewardmux learner` beyond the config.
-pub struct LearnerArgs<'a> {
-    /// Address to bind.
-    pub listen: SocketAddr,
-    /// Run folder.
-    pub run_dir: PathBuf,
-    /// Continue from the folder's latest checkpoint.
-    pub resume: bool,
-    /// File holding the bearer token.
-    pub token_file: Option<&'a Path>,
-    /// Updates between checkpoints.
-    pub checkpoint_every: u64,
-    /// Checkpoints kept on disk (0: all).
-    pub keep_checkpoints: usize,
-    /// PEM certificate chain and key to serve TLS.
-    pub tls: Option<(PathBuf, PathBuf)>,
-    /// Where to serve Prometheus metrics, if anywhere.
-    pub metrics_listen: Option<SocketAddr>,
-    /// File holding the operator token for Shutdown and Checkpoint.
-    pub admin_token_file: Option<&'a Path>,
-    /// Serve a non-loopback address without an operator token.
-    pub any_worker_may_stop_the_run: bool,
-    /// Most registered workers held at once.
-    pub max_workers: usize,
-    /// Most registered workers held at once from one address.
-    pub max_workers_per_peer: usize,
-    /// Most connections open at once.
-    pub max_connections: usize,
-    /// How long the learner thread may show no sign of life before health turns NOT_SERVING.
-    pub stall_limit: std::time::Duration,
-    /// How long a worker without a stream stays registered.
-    pub worker_idle: std::time::Duration,
-}
 
 /// Serves a learner until its budget, a `Shutdown` RPC or a signal; a run that reached its budget gets
 /// the run folder's `summary.json` and `learning-curve.png`, as `rewardmux train` leaves them.
-pub fn learner(config: RunConfig, args: LearnerArgs<'_>) -> Result<()> {
-    let listen = args.listen;
-    let run_dir = args.run_dir.clone();
+pub fn learner(options: LearnerOptions, listen: SocketAddr, metrics_listen: Option<SocketAddr>) -> Result<()> {
+    let (config, run_dir) = (options.config.clone(), options.run_dir.clone());
     if config.train.eval_every > 0 {
         tracing::warn!(
             "train.eval_every = {} is not done by a learner (only `rewardmux train` evaluates as it goes): \
              evaluate the finished run with `rewardmux eval {}`",
             config.train.eval_every,
-            args.run_dir.display()
+            run_dir.display()
         );
     }
-    let (finished_config, mut options) = (config.clone(), LearnerOptions::new(config, args.run_dir));
-    options.resume = args.resume;
-    options.token = load_token(args.token_file, TOKEN_ENV)?;
-    options.checkpoint_every = args.checkpoint_every;
-    options.keep_checkpoints = args.keep_checkpoints;
-    options.tls = args.tls;
-    options.admin_token = load_token(args.admin_token_file, ADMIN_TOKEN_ENV)?;
-    options.any_worker_may_stop_the_run = args.any_worker_may_stop_the_run;
     let metrics_tokens: Vec<String> = options.token.iter().chain(&options.admin_token).cloned().collect();
-    if let Some(listen) = args.metrics_listen {
+    if let Some(listen) = metrics_listen {
         // Before the learner writes anything: a refused start leaves no run folder behind.
         rewardmux_service::metrics::check_exposure(listen, !metrics_tokens.is_empty())?;
     }
-    options.max_workers = args.max_workers;
-    options.max_workers_per_peer = args.max_workers_per_peer;
-    options.max_connections = args.max_connections;
-    options.stall_limit = args.stall_limit;
-    options.worker_idle = args.worker_idle;
     runtime()?.block_on(async move {
         let cancel = cancel_on_signals();
         let running = start_learner(options, listen, cancel.clone()).await?;
         // The first line of stdout: `rewardmux run` and scripts read the bound address from it.
         say!("listening on {}", running.addr);
-        if let Some(listen) = args.metrics_listen {
+        if let Some(listen) = metrics_listen {
             spawn_metrics(listen, running.metrics.clone(), metrics_tokens, cancel).await?;
         }
         running.run().await?;
         Ok::<_, anyhow::Error>(())
     })?;
-    finish_run_folder(&finished_config, &run_dir)
+    finish_run_folder(&config, &run_dir)
 }
 
 /// `summary.json` and `learning-curve.png` of a run that reached its budget (nothing otherwise: an

@@ -24,7 +24,7 @@ pub mod thread;
 pub mod validate;
 
 pub use builder::{RunningLearner, final_progress, start_learner};
-pub use options::LearnerOptions;
+pub use options::{LearnerOptions, defaults};
 
 use std::path::PathBuf;
 

@@ -6,6 +6,24 @@ use std::time::Duration;
 
 use rewardmux_actor::RunConfig;
 
+/// The defaults of the options `rewardmux learner` has flags for (its `--help` shows them).
+pub mod defaults {
+    /// [`super::LearnerOptions::checkpoint_every`].
+    pub const CHECKPOINT_EVERY: u64 = 5000;
+    /// [`super::LearnerOptions::keep_checkpoints`].
+    pub const KEEP_CHECKPOINTS: usize = 3;
+    /// [`super::LearnerOptions::max_workers`].
+    pub const MAX_WORKERS: usize = 256;
+    /// [`super::LearnerOptions::max_workers_per_peer`].
+    pub const MAX_WORKERS_PER_PEER: usize = 64;
+    /// [`super::LearnerOptions::max_connections`].
+    pub const MAX_CONNECTIONS: u32 = 1024;
+    /// [`super::LearnerOptions::stall_limit`], in seconds.
+    pub const STALL_SECONDS: u64 = 30;
+    /// [`super::LearnerOptions::worker_idle`], in seconds.
+    pub const WORKER_IDLE_SECONDS: u64 = 120;
+}
+
 /// Runtime settings of the learner (the hyperparameters are in the run config).
 #[derive(Debug, Clone)]
 pub struct LearnerOptions {
@@ -59,16 +77,16 @@ impl LearnerOptions {
             admin_token: None,
             any_worker_may_stop_the_run: false,
             tls: None,
-            checkpoint_every: 5000,
-            keep_checkpoints: 3,
+            checkpoint_every: defaults::CHECKPOINT_EVERY,
+            keep_checkpoints: defaults::KEEP_CHECKPOINTS,
             publish_every: 10,
             max_batch_transitions: 4096,
             insert_timeout: Duration::from_secs(30),
-            max_workers: 256,
-            max_workers_per_peer: 64,
-            max_connections: 1024,
-            stall_limit: Duration::from_secs(30),
-            worker_idle: Duration::from_secs(120),
+            max_workers: defaults::MAX_WORKERS,
+            max_workers_per_peer: defaults::MAX_WORKERS_PER_PEER,
+            max_connections: defaults::MAX_CONNECTIONS as usize,
+            stall_limit: Duration::from_secs(defaults::STALL_SECONDS),
+            worker_idle: Duration::from_secs(defaults::WORKER_IDLE_SECONDS),
         }
     }
 }
