@@ -5,7 +5,8 @@
 Prints Markdown tables: environment steps/s against Gymnasium and EnvPool (one core), gradient
 updates/s against Python PyTorch on the same network, batch and optimiser (one thread; PyTorch's
 default Adam and its fastest variant, fused Adam with `_foreach_lerp_` targets), and training end to
-end against Stable-Baselines3 (the same networks, one update per environment step).
+end against Stable-Baselines3 (the same networks, one update per environment step). TD3 and SAC are
+CleanRL's updates (twin_critics.py) and Stable-Baselines3's TD3 and SAC.
 Timings are noisy: compare the rows of one run, not runs of different days.
 """
 
@@ -124,8 +125,12 @@ def torch_rates():
 
         rates[(f"DQN 4-{width}-{width}-2 none", fused)] = median_rate(dqn_update, 1)
 
+    from twin_critics import sac_updater, td3_updater
+
     for fused in [False, True]:
         rates[("DDPG 2x256 (Pendulum) none", fused)] = median_rate(ddpg_updater(fused), 1)
+        rates[("TD3 2x256 (Pendulum) none", fused)] = median_rate(td3_updater(mlp, fused), 1)
+        rates[("SAC 2x256 (Pendulum) none", fused)] = median_rate(sac_updater(mlp, fused), 1)
     return rates, torch.__version__
 
 
@@ -171,11 +176,14 @@ def sb3_rates():
     learning starts, with the networks and batch of `rewardmux bench train`'s configs."""
     import gymnasium as gym
     import torch
-    from stable_baselines3 import DDPG, DQN
+    from stable_baselines3 import DDPG, DQN, SAC, TD3
+    from stable_baselines3.common.noise import NormalActionNoise
 
     torch.set_num_threads(1)
     rates = {}
     steps = int(600 * SECONDS)
+    twin_settings = dict(learning_starts=64, batch_size=64, train_freq=1, gradient_steps=1, buffer_size=1_000_000,
+                         policy_kwargs={"net_arch": [256, 256]}, device="cpu", seed=0)
     dqn = DQN("MlpPolicy", gym.make("CartPole-v1"), learning_starts=64, batch_size=64, train_freq=1,
               gradient_steps=1, buffer_size=50_000, policy_kwargs={"net_arch": [64, 64]}, device="cpu", seed=0)
     dqn.learn(200)
@@ -188,6 +196,17 @@ def sb3_rates():
     start = time.perf_counter()
     ddpg.learn(steps // 4, reset_num_timesteps=False)
     rates["Pendulum DDPG none"] = (steps // 4) / (time.perf_counter() - start)
+    # configs/pendulum-td3.toml and pendulum-sac.toml: CleanRL's settings but a batch of 64.
+    noise = NormalActionNoise(np.zeros(1), np.full(1, 0.1 * 2.0))
+    for name, model in [
+        ("Pendulum TD3 none", TD3("MlpPolicy", gym.make("Pendulum-v1"), action_noise=noise, learning_rate=3e-4,
+                                  **twin_settings)),
+        ("Pendulum SAC none", SAC("MlpPolicy", gym.make("Pendulum-v1"), learning_rate=3e-4, **twin_settings)),
+    ]:
+        model.learn(200)
+        start = time.perf_counter()
+        model.learn(steps // 4, reset_num_timesteps=False)
+        rates[name] = (steps // 4) / (time.perf_counter() - start)
     return rates
 
 
@@ -208,7 +227,8 @@ def main():
     rust_updates = rust("updates")
     print(f"| network (batch 64, Adam, 1 thread) | rewardmux updates/s | PyTorch {version} | ratio | PyTorch fused Adam | ratio |")
     print("|---|---:|---:|---:|---:|---:|")
-    for name in ["DQN 4-64-64-2 none", "DQN 4-256-256-2 none", "DDPG 2x256 (Pendulum) none"]:
+    for name in ["DQN 4-64-64-2 none", "DQN 4-256-256-2 none", "DDPG 2x256 (Pendulum) none", "TD3 2x256 (Pendulum) none",
+                 "SAC 2x256 (Pendulum) none"]:
         r, t, f = rust_updates[name], torch_r[(name, False)], torch_r[(name, True)]
         print(f"| {name} | {r:,.0f} | {t:,.0f} | {r / t:.2f}x | {f:,.0f} | {r / f:.2f}x |")
     sb3 = sb3_rates()

@@ -154,12 +154,15 @@ pub fn updates(seconds: f64, json: bool, out: &mut impl Write) -> Result<()> {
     Ok(())
 }
 
-/// The paper configs `bench train` runs, with their update-bench twin (the same networks).
-const TRAIN_CASES: [(&str, &str); 4] = [
+/// The configs `bench train` runs (the paper's, and TD3's and SAC's on Pendulum), with their update-bench
+/// twin (the same networks).
+const TRAIN_CASES: [(&str, &str); 6] = [
     ("CartPole DQN", "configs/paper/cartpole-select.toml"),
     ("Pendulum DDPG", "configs/paper/pendulum-select.toml"),
     ("MountainCarContinuous DDPG", "configs/paper/mountaincar-select.toml"),
     ("Reacher DDPG", "configs/paper/reacher-select.toml"),
+    ("Pendulum TD3", "configs/pendulum-td3.toml"),
+    ("Pendulum SAC", "configs/pendulum-sac.toml"),
 ];
 
 /// One row of `bench train`.
