@@ -130,6 +130,20 @@ pub enum ExperimentError {
         /// The run folder.
         dir: PathBuf,
     },
+    /// A local run's learner could not be reached.
+    #[error(transparent)]
+    Service(#[from] rewardmux_service::ServiceError),
+    /// A local run's learner answered an RPC with an error.
+    #[error(transparent)]
+    Rpc(#[from] tonic::Status),
+    /// A new local run failed before anything was trained; what it wrote is gone but its worker logs.
+    #[error("nothing was trained: {} keeps only the worker logs", out.display())]
+    Untrained {
+        /// The run folder.
+        out: PathBuf,
+        /// Why the run failed.
+        source: Box<ExperimentError>,
+    },
     /// An external run's learner stopped short of its budget.
     #[error("the learner stopped before its budget (run it again to continue)")]
     BeforeBudget,

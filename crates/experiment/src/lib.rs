@@ -6,7 +6,8 @@
 //! the incomplete runs, [`Grid::train`] trains them several at a time, each resumable from its
 //! checkpoint), [`Settings`] (how an invocation trains), [`CompletedRun`] (a run's `summary.json`
 //! with the runner's record), [`report::write`] (the report, its tables and figures), the figures in
-//! [`plot`], the process guards of [`supervise`], and [`ExperimentError`].
+//! [`plot`], the process guards of [`supervise`], one run as local processes ([`local_run`]), and
+//! [`ExperimentError`].
 //!
 //! ```no_run
 //! use std::path::Path;
@@ -30,6 +31,7 @@
 mod error;
 mod external;
 pub mod folder;
+pub mod local_run;
 pub mod plot;
 pub mod report;
 mod runner;
