@@ -31,6 +31,7 @@
 pub mod agent;
 pub mod arithmetic;
 mod checkpoint;
+pub mod config_template;
 pub mod evaluation;
 pub mod experiment;
 // In the actor crate, so that the lean worker (no libtorch) has the same test hook.
