@@ -41,7 +41,7 @@ pub fn load(path: Option<&Path>, overrides: &Overrides) -> Result<RunConfig> {
     let mut table: toml::Table = toml::from_str(&text).with_context(|| format!("in {origin}"))?;
     let seed = overrides.seed.map(|seed| format!("train.seed={seed}"));
     for text in overrides.set.iter().chain(&seed) {
-        layers::merge(&mut table, &layers::assignment(text)?);
+        layers::set(&mut table, text)?;
     }
     parse_checked(&table.to_string()).map_err(|error| {
         // A key or value the file itself gets wrong is shown in the file; anything else comes of the

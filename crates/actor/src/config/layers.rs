@@ -1,5 +1,7 @@
-//! Settings layered over a run config's TOML, one way for every source: an experiment's `overrides`
-//! tables and the command line's `--set KEY=VALUE` are both tables merged with [`merge`].
+//! Settings layered over a run config's TOML, in one place and by one rule for every source: an
+//! experiment's `overrides` tables merge ([`merge`]) and the command line's `--set KEY=VALUE` replaces
+//! the value at its key ([`set`]); in both, a strategy or agent of another `kind` starts from its own
+//! defaults.
 
 use super::ConfigError;
 
@@ -21,24 +23,36 @@ pub fn merge(base: &mut toml::Table, over: &toml::Table) {
     }
 }
 
-/// `KEY=VALUE` as the table it sets: `agent.lr=0.0005` is `{ agent = { lr = 0.0005 } }`. The value is
-/// TOML; a bare word is taken as a string.
-pub fn assignment(text: &str) -> Result<toml::Table, ConfigError> {
+/// Applies `--set KEY=VALUE` to `table`: the value at the dotted key is replaced whole (a budget of
+/// steps over one of episodes is one budget, not both), making the tables the key passes through. A
+/// `kind` that changes clears its table, as [`merge`] replaces one, since the other keys belong to the
+/// old kind. The value is TOML; a bare word is taken as a string.
+pub fn set(table: &mut toml::Table, text: &str) -> Result<(), ConfigError> {
     let Some((key, value)) = text.split_once('=') else {
         return Err(ConfigError::Invalid(format!("--set {text:?}: write KEY=VALUE, e.g. --set agent.lr=0.0005")));
     };
-    let mut value: toml::Value = match toml::from_str::<toml::Table>(&format!("v = {value}")) {
+    let value: toml::Value = match toml::from_str::<toml::Table>(&format!("v = {value}")) {
         Ok(mut parsed) => parsed.remove("v").expect("the key just written"),
         Err(_) => toml::Value::String(value.to_owned()),
     };
-    let parts: Vec<&str> = key.trim().split('.').collect();
-    if parts.iter().any(|part| part.is_empty()) {
+    let path: Vec<&str> = key.trim().split('.').collect();
+    if path.iter().any(|part| part.is_empty()) {
         return Err(ConfigError::Invalid(format!("--set {text:?}: {key:?} is not a dotted name like agent.lr")));
     }
-    for part in parts.iter().skip(1).rev() {
-        value = toml::Value::Table(toml::Table::from_iter([((*part).to_owned(), value)]));
+    let (last, parents) = path.split_last().expect("split gives at least one part");
+    let mut at = table;
+    for part in parents {
+        let entry = at.entry((*part).to_owned()).or_insert_with(|| toml::Value::Table(toml::Table::new()));
+        let toml::Value::Table(inner) = entry else {
+            return Err(ConfigError::Invalid(format!("--set {key}: {part} is not a table")));
+        };
+        at = inner;
     }
-    Ok(toml::Table::from_iter([(parts[0].to_owned(), value)]))
+    if *last == "kind" && at.get("kind") != Some(&value) {
+        at.clear();
+    }
+    at.insert((*last).to_owned(), value);
+    Ok(())
 }
 
 #[cfg(test)]
@@ -48,7 +62,7 @@ mod tests {
     fn layered(base: &str, assignments: &[&str]) -> toml::Table {
         let mut table: toml::Table = toml::from_str(base).unwrap();
         for text in assignments {
-            merge(&mut table, &assignment(text).unwrap());
+            set(&mut table, text).unwrap();
         }
         table
     }
@@ -71,12 +85,21 @@ mod tests {
     }
 
     #[test]
+    fn a_set_value_replaces_the_whole_value_at_its_key() {
+        let base = "[train]\nseed = 1\nbudget = { episodes = 300 }\n";
+        let table = layered(base, &["train.budget={ steps = 4000 }"]);
+        let expected: toml::Table = toml::from_str("[train]\nseed = 1\nbudget = { steps = 4000 }\n").unwrap();
+        assert_eq!(table, expected);
+    }
+
+    #[test]
     fn a_bare_word_is_a_string_and_a_malformed_assignment_says_how_to_write_one() {
         assert_eq!(layered("", &["strategy.kind=sum"])["strategy"]["kind"].as_str(), Some("sum"));
         assert_eq!(layered("", &["train.budget={ steps = 5 }"])["train"]["budget"]["steps"].as_integer(), Some(5));
-        let error = assignment("agent.lr").unwrap_err().to_string();
-        assert!(error.contains("write KEY=VALUE, e.g. --set agent.lr=0.0005"), "{error}");
-        let error = assignment("agent..lr=1").unwrap_err().to_string();
-        assert!(error.contains("is not a dotted name"), "{error}");
+        let mut table: toml::Table = toml::from_str("signals = \"paper-cartpole\"").unwrap();
+        let mut error = |text: &str| set(&mut table, text).unwrap_err().to_string();
+        assert!(error("agent.lr").contains("write KEY=VALUE, e.g. --set agent.lr=0.0005"));
+        assert!(error("agent..lr=1").contains("is not a dotted name"));
+        assert!(error("signals.near=1").contains("signals is not a table"));
     }
 }
