@@ -137,6 +137,7 @@ def torch_rates():
 def ddpg_updater(fused):
     import torch
     import torch.nn.functional as F
+    from twin_critics import soft_update
 
     b = 64
 
@@ -161,12 +162,7 @@ def ddpg_updater(fused):
         a_opt.zero_grad()
         a_loss.backward()
         a_opt.step()
-        with torch.no_grad():
-            if fused:
-                torch._foreach_lerp_(targets, online, 0.005)
-            else:
-                for t, s in zip(targets, online):
-                    t.lerp_(s, 0.005)
+        soft_update(torch, targets, online, fused)
 
     return ddpg_update
 

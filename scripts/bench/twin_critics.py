@@ -29,7 +29,8 @@ def _batch(torch):
     return obs, nxt, act, rew
 
 
-def _soft_update(torch, targets, online, fused):
+def soft_update(torch, targets, online, fused):
+    """Polyak targets at tau 0.005 (fused: one _foreach_lerp_ over all of them)."""
     with torch.no_grad():
         if fused:
             torch._foreach_lerp_(targets, online, 0.005)
@@ -69,7 +70,7 @@ def td3_updater(mlp, fused):
             a_opt.zero_grad()
             a_loss.backward()
             a_opt.step()
-            _soft_update(torch, targets, online, fused)
+            soft_update(torch, targets, online, fused)
 
     return update
 
@@ -121,6 +122,6 @@ def sac_updater(mlp, fused):
         alpha_opt.zero_grad()
         alpha_loss.backward()
         alpha_opt.step()
-        _soft_update(torch, targets, online, fused)
+        soft_update(torch, targets, online, fused)
 
     return update
