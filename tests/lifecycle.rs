@@ -86,6 +86,25 @@ fn run_trains_to_its_budget_and_its_output_agrees_with_the_run_folder() {
 }
 
 #[test]
+fn run_with_a_token_in_the_environment_follows_its_learner_with_that_token() {
+    // The learner and workers that `run` starts take $REWARDMUX_TOKEN from it, so the learner requires
+    // it: `run`'s own client, which follows the progress, must send it too.
+    let dir = tempfile::tempdir().unwrap();
+    let (config, out) = (config(dir.path(), "{ episodes = 5 }"), dir.path().join("run"));
+    let output = bin()
+        .args(["run", "--config"])
+        .arg(&config)
+        .arg("--out")
+        .arg(&out)
+        .env("REWARDMUX_TOKEN", "a-token-for-this-test")
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert!(output.status.success(), "{stderr}");
+    assert!(rewardmux_learn::run_dir::read_returns(&out.join("episodes.csv")).unwrap().len() >= 5, "{stderr}");
+}
+
+#[test]
 fn at_the_budget_the_learner_checkpoints_and_its_workers_exit_by_themselves() {
     let dir = tempfile::tempdir().unwrap();
     let (mut learner, url) = learner(dir.path(), "{ steps = 3000 }", &["--checkpoint-every", "0"]);

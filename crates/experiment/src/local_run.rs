@@ -12,8 +12,9 @@ use indicatif::{ProgressBar, ProgressStyle};
 use rewardmux_actor::RunConfig;
 use rewardmux_actor::config::Budget;
 use rewardmux_proto::v1;
+use rewardmux_service::auth::load_token;
 use rewardmux_service::transport::learner_client;
-use rewardmux_worker::{cancel_on_signals, runtime};
+use rewardmux_worker::{TOKEN_ENV, cancel_on_signals, runtime};
 use tokio_stream::StreamExt;
 
 use crate::supervise::{ChildGuard, let_workers_exit, spawn_learner, spawn_worker, worker_command, workers_gone};
@@ -97,7 +98,9 @@ fn train_processes(run: &LocalRun<'_>, announce: impl FnOnce(&str)) -> Result<En
 fn follow_progress(url: &str, budget: Budget, children: &mut [ChildGuard], out: &Path) -> Result<bool> {
     runtime()?.block_on(async {
         let cancel = cancel_on_signals();
-        let mut client = learner_client(url, None, None).await?;
+        // The learner took $REWARDMUX_TOKEN from this process's environment: this client sends it too.
+        let token = load_token(None, TOKEN_ENV)?;
+        let mut client = learner_client(url, token.as_deref(), None).await?;
         let bar = ProgressBar::new(budget.total());
         bar.set_style(ProgressStyle::with_template("{bar:40} {pos}/{len} {msg} [{elapsed_precise}<{eta_precise}]")?);
         let mut stream = client.watch_status(v1::WatchStatusRequest { interval_ms: 500 }).await?.into_inner();
