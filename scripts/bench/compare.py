@@ -8,9 +8,16 @@ default Adam and its fastest variant, fused Adam with `_foreach_lerp_` targets),
 end against Stable-Baselines3 (the same networks, one update per environment step). TD3 and SAC are
 CleanRL's updates (twin_critics.py) and Stable-Baselines3's TD3 and SAC.
 Timings are noisy: compare the rows of one run, not runs of different days.
+
+Both sides run one arithmetic, REWARDMUX_ARITHMETIC's (portable unless it says native): rewardmux sets
+MKL's, ATen's and oneDNN's switches at its start (crates/learn/src/arithmetic.rs), and PyTorch, which
+links the same libraries, reads them at its first use, so they are set here before torch loads. Before
+this, PyTorch ran native against rewardmux's portable default, whose products MKL computes on its slower
+compatible path.
 """
 
 import json
+import os
 import subprocess
 import sys
 import time
@@ -19,6 +26,14 @@ import numpy as np
 
 BINARY = sys.argv[1]
 SECONDS = float(sys.argv[2]) if len(sys.argv) > 2 else 3.0
+ARITHMETIC = os.environ.setdefault("REWARDMUX_ARITHMETIC", "portable")
+if ARITHMETIC == "portable":
+    # The switches of rewardmux's Arithmetic::Portable on a CPU with AVX2; one set already is kept, as
+    # rewardmux keeps it.
+    for variable, value in [("MKL_CBWR", "COMPATIBLE"), ("ATEN_CPU_CAPABILITY", "avx2"), ("ONEDNN_MAX_CPU_ISA", "AVX2")]:
+        os.environ.setdefault(variable, value)
+elif ARITHMETIC != "native":
+    sys.exit(f"REWARDMUX_ARITHMETIC={ARITHMETIC!r}: wanted portable or native")
 
 
 def median_rate(fn, units_per_call, seconds=SECONDS, rounds=5):
@@ -207,6 +222,8 @@ def sb3_rates():
 
 
 def main():
+    switches = ", ".join(f"{v}={os.environ[v]}" for v in ["MKL_CBWR", "ATEN_CPU_CAPABILITY", "ONEDNN_MAX_CPU_ISA"] if v in os.environ)
+    print(f"arithmetic of both sides: {ARITHMETIC} ({switches or 'no switches'})\n")
     gym_rates = gymnasium_rates()
     pool_rates = envpool_rates()
     rust_envs = rust("envs")

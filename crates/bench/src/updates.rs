@@ -39,6 +39,10 @@ fn update_cases() -> Vec<(String, &'static str, String)> {
 /// Minibatch size of every row.
 const BATCH: i64 = 64;
 
+/// The updates whose products a row's bound averages: a multiple of every delay in the configs timed
+/// (TD3's actor steps every second update), so each kind of update counts in its share.
+const BOUND_UPDATES: u64 = 12;
+
 /// One row of `bench updates`.
 #[derive(Serialize)]
 struct UpdateRow {
@@ -46,7 +50,7 @@ struct UpdateRow {
     updates_per_s: f64,
     /// This row's time per update over its strategy's `none` row's.
     vs_none: f64,
-    /// Floating-point operations of the update's matrix products.
+    /// Floating-point operations of the matrix products of an update, on average.
     matmul_flop: f64,
     /// The update rate the matrix products alone would allow, at the product rates measured in this
     /// run on the same shapes.
@@ -101,7 +105,7 @@ pub fn updates(seconds: f64, json: bool, out: &mut impl Write) -> Result<()> {
             let mut rng = ChaCha8Rng::seed_from_u64(1);
             let (replay, space) = random_replay(&config, 2, &mut rng)?;
             let mut agent = Agent::new(&config, replay.shape().obs_dim, &space, 2, 0)?;
-            products.push(agent.matmul_products(BATCH));
+            products.push((1..=BOUND_UPDATES).map(|u| agent.matmul_products(BATCH, u)).collect::<Vec<_>>());
             let (mut indices, mut staged) = (Vec::new(), StagedBatch::default());
             cases.push(Case {
                 name: format!("{name} {strategy}"),
@@ -114,7 +118,7 @@ pub fn updates(seconds: f64, json: bool, out: &mut impl Write) -> Result<()> {
             });
         }
     }
-    let timed = product_seconds(products.iter().flatten().copied());
+    let timed = product_seconds(products.iter().flatten().flatten().copied());
     let rows = median_rates(cases, seconds);
     let rows: Vec<UpdateRow> = rows
         .iter()
@@ -122,12 +126,13 @@ pub fn updates(seconds: f64, json: bool, out: &mut impl Write) -> Result<()> {
         .enumerate()
         .map(|(i, (row, products))| {
             let none = &rows[i - i % NAMES.len()];
-            let bound_seconds: f64 = products.iter().map(|p| timed[p]).sum();
+            let updates = products.len() as f64;
+            let bound_seconds = products.iter().flatten().map(|p| timed[p]).sum::<f64>() / updates;
             UpdateRow {
                 name: row.name.clone(),
                 updates_per_s: row.steps_per_s,
                 vs_none: none.steps_per_s / row.steps_per_s,
-                matmul_flop: products.iter().map(|[m, k, n]| 2.0 * (m * k * n) as f64).sum(),
+                matmul_flop: products.iter().flatten().map(|[m, k, n]| 2.0 * (m * k * n) as f64).sum::<f64>() / updates,
                 bound_per_s: 1.0 / bound_seconds,
                 bound_fraction: row.steps_per_s * bound_seconds,
             }

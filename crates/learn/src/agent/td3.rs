@@ -286,20 +286,23 @@ impl ValueLearner for Td3 {
         }
     }
 
-    /// An update with the actor's step (the others skip its four products).
-    fn products(&self, batch: i64) -> Vec<[i64; 3]> {
+    /// The critics' products every update; the actor's step's only on its delayed updates.
+    fn products(&self, batch: i64, update: u64) -> Vec<[i64; 3]> {
         let (actor, critic) = (&self.networks.actor, &self.networks.critic);
         let critics = [critic.products(batch, Backward::None), critic.products(batch, Backward::Weights)].concat();
-        [
-            actor.products(batch, Backward::None),
-            critics.clone(),
-            critics,
-            actor.products(batch, Backward::None),
-            critic.products(batch, Backward::None),
-            critic.products(batch, Backward::Input),
-            actor.products(batch, Backward::Weights),
-        ]
-        .concat()
+        let mut products = [actor.products(batch, Backward::None), critics.clone(), critics].concat();
+        if self.delayed_step(update) {
+            products.extend(
+                [
+                    actor.products(batch, Backward::None),
+                    critic.products(batch, Backward::None),
+                    critic.products(batch, Backward::Input),
+                    actor.products(batch, Backward::Weights),
+                ]
+                .concat(),
+            );
+        }
+        products
     }
 
     fn policy_outputs(&self, store: &ParamStore, obs: &Tensor) -> Tensor {
