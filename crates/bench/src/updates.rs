@@ -187,8 +187,7 @@ pub fn train(seconds: f64, json: bool, out: &mut impl Write) -> Result<()> {
     let mut rows = Vec::new();
     for (name, file) in TRAIN_CASES {
         for strategy in ["none", "select"] {
-            let mut config =
-                rewardmux_learn::normalize(RunConfig::from_toml(&std::fs::read_to_string(root.join(file))?)?)?;
+            let mut config = rewardmux_learn::config_file::load(Some(&root.join(file)), &Default::default())?;
             if strategy == "none" {
                 config.strategy = StrategyConfig::default_named("none").expect("registered").to_table();
             }

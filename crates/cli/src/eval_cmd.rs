@@ -23,7 +23,7 @@ pub fn eval(dir: &Path, episodes: u64, json: bool) -> Result<()> {
         };
         bail!("{} is not a run folder (it has no {CONFIG_FILE}): {hint}", dir.display());
     }
-    let config = crate::train_cmd::load_config(&dir.join(CONFIG_FILE))?;
+    let config = crate::config_cmd::load(Some(&dir.join(CONFIG_FILE)), &Default::default())?;
     if config.env.external.is_some() {
         bail!("{} is an external environment: rewardmux cannot step it (its Python worker does)", config.env.id);
     }

@@ -321,11 +321,11 @@ fn main() -> ExitCode {
             env_cmd::trace(&env, &state, &actions, signals.as_deref(), &mut stdout)
         }
         Command::Run { config, workers, listen, resume: Some(dir), json, overrides, .. } => {
-            train_cmd::resumed_config(&dir, config.as_deref(), &overrides)
+            config_cmd::resumed(&dir, config.as_deref(), &overrides)
                 .and_then(|c| service_cmd::run(&c, workers, &dir, listen, true, json))
         }
         Command::Run { config, workers, out, listen, resume: None, json, overrides } => {
-            let out = out.unwrap_or_else(|| train_cmd::fresh_run_dir("run"));
+            let out = out.unwrap_or_else(|| rewardmux_learn::run_dir::fresh("run"));
             config_cmd::load(config.as_deref(), &overrides)
                 .and_then(|c| service_cmd::run(&c, workers, &out, listen, false, json))
         }
@@ -342,11 +342,11 @@ fn main() -> ExitCode {
         Command::Checkpoint(target) => service_cmd::checkpoint(&target.target()),
         Command::Shutdown(target) => service_cmd::shutdown(&target.target()),
         Command::Train { config, resume: Some(dir), quiet, json, overrides, .. } => {
-            train_cmd::resumed_config(&dir, config.as_deref(), &overrides)
+            config_cmd::resumed(&dir, config.as_deref(), &overrides)
                 .and_then(|c| train_cmd::train(c, &dir, true, quiet, json))
         }
         Command::Train { config, out, resume: None, quiet, json, overrides } => {
-            let out = out.unwrap_or_else(|| train_cmd::fresh_run_dir("train"));
+            let out = out.unwrap_or_else(|| rewardmux_learn::run_dir::fresh("train"));
             config_cmd::load(config.as_deref(), &overrides).and_then(|c| train_cmd::train(c, &out, false, quiet, json))
         }
         Command::Experiment { config, plan: true, .. } => experiment_cmd::plan(&config),

@@ -119,7 +119,7 @@ pub fn run(config: &RunConfig, workers: usize, out: &Path, listen: SocketAddr, r
         bail!("--workers must be at least 1");
     }
     if !resume {
-        crate::train_cmd::ensure_new_run_dir(out)?;
+        rewardmux_learn::run_dir::ensure_new(out)?;
     }
     let run = LocalRun { config, workers, out, listen, resume };
     // With --json, stdout holds the one object at the end.

@@ -4,54 +4,12 @@ use std::path::Path;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 
-use anyhow::{Context, Result};
+use anyhow::Result;
 use indicatif::{ProgressBar, ProgressStyle};
 use rewardmux_actor::RunConfig;
 use rewardmux_learn::Trainer;
-use rewardmux_learn::run_dir::{CHECKPOINTS_DIR, CONFIG_FILE, has_checkpoint, prune_checkpoints, write_atomically};
+use rewardmux_learn::run_dir::{CHECKPOINTS_DIR, CONFIG_FILE, prune_checkpoints, write_atomically};
 use signal_hook::consts::{SIGINT, SIGTERM};
-
-use crate::config_cmd::Overrides;
-
-/// Reads and validates a run config file, its strategy written out in full.
-pub fn load_config(path: &Path) -> Result<RunConfig> {
-    crate::config_cmd::load(Some(path), &Default::default())
-}
-
-/// `runs/<kind>-<unix seconds>`: a folder name that a second run does not collide with.
-pub fn fresh_run_dir(kind: &str) -> std::path::PathBuf {
-    let seconds = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0, |d| d.as_secs());
-    std::path::PathBuf::from(format!("runs/{kind}-{seconds}"))
-}
-
-/// Refuses a run folder that already holds a run: starting afresh there would overwrite its metrics
-/// and checkpoints.
-pub fn ensure_new_run_dir(out: &Path) -> Result<()> {
-    if has_checkpoint(&out.join(CHECKPOINTS_DIR)) || out.join("episodes.csv").exists() {
-        anyhow::bail!(
-            "{} already holds a run; continue it with --resume {} or choose another folder",
-            out.display(),
-            out.display()
-        );
-    }
-    std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))
-}
-
-/// The config to resume the run in `dir` with: `given` (the command's --config), else the run's own
-/// `config.toml`, with the command's --set and --seed over it; only the budget may differ from the
-/// run's, as for `learner --resume`.
-pub fn resumed_config(dir: &Path, given: Option<&Path>, overrides: &Overrides) -> Result<RunConfig> {
-    let own = dir.join(CONFIG_FILE);
-    if !own.exists() {
-        anyhow::bail!("{} holds no run to resume (no {CONFIG_FILE})", dir.display());
-    }
-    let config = crate::config_cmd::load(Some(given.unwrap_or(&own)), overrides)?;
-    let changed = crate::config_cmd::load(Some(&own), &Overrides::default())?.changed_on_resume(&config);
-    if !changed.is_empty() {
-        return Err(rewardmux_learner::LearnerError::ConfigChanged { dir: dir.to_owned(), fields: changed }.into());
-    }
-    Ok(config)
-}
 
 /// Seconds between two checkpoints of `rewardmux train`: what a killed run loses at most.
 const CHECKPOINT_SECONDS: u64 = 60;
@@ -64,7 +22,7 @@ const KEEP_CHECKPOINTS: usize = 3;
 /// says how to continue.
 pub fn train(config: RunConfig, out: &Path, resume: bool, quiet: bool, json: bool) -> Result<()> {
     if !resume {
-        ensure_new_run_dir(out)?;
+        rewardmux_learn::run_dir::ensure_new(out)?;
     }
     let _lock = rewardmux_learn::run_dir::lock(out)?;
     write_atomically(&out.join(CONFIG_FILE), toml::to_string(&config)?.as_bytes())?;

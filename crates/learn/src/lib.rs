@@ -31,6 +31,7 @@
 pub mod agent;
 pub mod arithmetic;
 mod checkpoint;
+pub mod config_file;
 pub mod config_template;
 pub mod evaluation;
 pub mod experiment;
@@ -87,6 +88,9 @@ pub enum LearnError {
     /// A checkpoint is incomplete or does not fit this run.
     #[error("checkpoint: {0}")]
     Checkpoint(String),
+    /// The run folder already holds a run that was not asked to resume.
+    #[error("{dir} already holds a run: continue it with --resume {dir} or choose another --out", dir = .0.display())]
+    RunExists(std::path::PathBuf),
     /// Another process trains into this run folder now.
     #[error("{} is in use by process {holder}: another run trains into it; wait for it or choose another folder", dir.display())]
     RunInUse {

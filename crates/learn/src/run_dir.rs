@@ -51,6 +51,21 @@ pub use crate::checkpoint::{
     verify_checkpoint, write_checkpoint,
 };
 
+/// Refuses a run folder that already holds a run (a checkpoint or episode rows): starting afresh there
+/// would overwrite its metrics and checkpoints. Makes the folder otherwise.
+pub fn ensure_new(dir: &Path) -> Result<(), LearnError> {
+    if has_checkpoint(&dir.join(CHECKPOINTS_DIR)) || dir.join(EPISODES_FILE).exists() {
+        return Err(LearnError::RunExists(dir.to_owned()));
+    }
+    Ok(std::fs::create_dir_all(dir)?)
+}
+
+/// `runs/<kind>-<unix seconds>`: a folder name that a second run does not collide with.
+pub fn fresh(kind: &str) -> std::path::PathBuf {
+    let seconds = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0, |d| d.as_secs());
+    std::path::PathBuf::from(format!("runs/{kind}-{seconds}"))
+}
+
 /// The run folder's lock file.
 pub const LOCK_FILE: &str = ".lock";
 

@@ -9,6 +9,7 @@ use std::sync::{Arc, Mutex};
 use crate::rate_limiter::RateLimiter;
 use crate::validate::BatchShape;
 use rewardmux_actor::RunConfig;
+use rewardmux_learn::config_file::ConfigFileError;
 use rewardmux_learn::run_dir::{
     CHECKPOINTS_DIR, CONFIG_FILE, RunWriter, has_checkpoint, load_newest_checkpoint, open_checkpoint,
 };
@@ -82,7 +83,7 @@ fn restore_or_start(
     let checkpoints = options.run_dir.join(CHECKPOINTS_DIR);
     if !options.resume {
         if has_checkpoint(&checkpoints) {
-            return Err(LearnerError::RunExists(options.run_dir.clone()));
+            return Err(rewardmux_learn::LearnError::RunExists(options.run_dir.clone()).into());
         }
         return Ok(Default::default());
     }
@@ -106,12 +107,10 @@ fn restore_or_start(
 /// Refuses to resume a run with a config that differs from the one it was trained with, but for the
 /// budget (continuing a run further, or stopping it sooner, changes nothing else).
 fn check_resumed_config(options: &LearnerOptions) -> Result<(), LearnerError> {
-    let path = options.run_dir.join(CONFIG_FILE);
-    let text = std::fs::read_to_string(&path).map_err(ServiceError::read(path.clone()))?;
-    let saved = RunConfig::from_toml(&text).and_then(rewardmux_learn::normalize).map_err(ServiceError::from)?;
+    let saved = rewardmux_learn::config_file::load(Some(&options.run_dir.join(CONFIG_FILE)), &Default::default())?;
     let fields = saved.changed_on_resume(&options.config);
     if !fields.is_empty() {
-        return Err(LearnerError::ConfigChanged { dir: options.run_dir.clone(), fields });
+        return Err(ConfigFileError::ChangedOnResume { dir: options.run_dir.clone(), fields }.into());
     }
     if saved.train.budget != options.config.train.budget {
         tracing::info!(from = ?saved.train.budget, to = ?options.config.train.budget, "resuming with another budget");

@@ -40,21 +40,9 @@ pub enum LearnerError {
     /// The run config cannot be written out as TOML.
     #[error("writing the run config: {0}")]
     ConfigToml(#[from] toml::ser::Error),
-    /// The run folder already holds a run that this learner was not asked to resume.
-    #[error("{dir} already holds a run: continue it with --resume {dir} or choose another --out", dir = .0.display())]
-    RunExists(PathBuf),
-    /// `--resume` was given a config that differs from the run's (but for the budget).
-    #[error(
-        "{} was trained with another config ({} differ; only train.budget may change on --resume): \
-         resume with the run folder's own config.toml",
-        dir.display(), fields.join(", ")
-    )]
-    ConfigChanged {
-        /// The run folder.
-        dir: PathBuf,
-        /// The settings that differ.
-        fields: Vec<String>,
-    },
+    /// The run config could not be read, or a resume was given another config than the run's.
+    #[error(transparent)]
+    ConfigFile(#[from] rewardmux_learn::config_file::ConfigFileError),
     /// A file of the run folder could not be written.
     #[error("writing {}: {source}", path.display())]
     Write {
