@@ -9,7 +9,7 @@ use rand_chacha::ChaCha8Rng;
 use rewardmux_actor::{RunConfig, Transitions};
 use rewardmux_envs::{Env, make};
 use rewardmux_learn::agent::LearnerConfig;
-use rewardmux_learn::matmul::product_seconds;
+use rewardmux_learn::matmul::{Product, product_seconds};
 use rewardmux_learn::replay::{ReplayBuffer, StagedBatch, TransitionShape};
 use rewardmux_learn::strategy::{NAMES, StrategyConfig};
 use rewardmux_learn::{Agent, Trainer};
@@ -132,7 +132,7 @@ pub fn updates(seconds: f64, json: bool, out: &mut impl Write) -> Result<()> {
                 name: row.name.clone(),
                 updates_per_s: row.steps_per_s,
                 vs_none: none.steps_per_s / row.steps_per_s,
-                matmul_flop: products.iter().flatten().map(|[m, k, n]| 2.0 * (m * k * n) as f64).sum::<f64>() / updates,
+                matmul_flop: products.iter().flatten().map(Product::flop).sum::<f64>() / updates,
                 bound_per_s: 1.0 / bound_seconds,
                 bound_fraction: row.steps_per_s * bound_seconds,
             }

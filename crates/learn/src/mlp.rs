@@ -10,6 +10,7 @@
 use rand::Rng;
 use tch::{Kind, Tensor};
 
+use crate::matmul::{Layout, Product};
 use crate::params::ParamLayout;
 
 /// What the last layer's output goes through.
@@ -164,21 +165,24 @@ impl Mlp {
         }
     }
 
-    /// The matrix products (m, k, n) of a pass over `batch` rows: the forward's, and with `backward`
-    /// the weight, bias and (where needed) input gradients' of [`Mlp::backward`].
-    pub fn products(&self, batch: i64, backward: Backward) -> Vec<[i64; 3]> {
+    /// The matrix products of a pass over `batch` rows, in the layouts it computes them: the forward's,
+    /// and with `backward` the weight, bias and (where needed) input gradients' of [`Mlp::backward`].
+    pub fn products(&self, batch: i64, backward: Backward) -> Vec<Product> {
+        let product = |m, k, n, layout| Product { m, k, n, layout };
         let layers: Vec<(i64, i64)> = self.widths.windows(2).map(|w| (w[0], w[1])).collect();
-        let mut out: Vec<[i64; 3]> = layers.iter().map(|&(i, o)| [batch, i, o]).collect();
+        let mut out: Vec<Product> =
+            layers.iter().map(|&(i, o)| product(batch, i, o, Layout::RightTransposed)).collect();
         for (l, &(i, o)) in layers.iter().enumerate() {
+            let input_gradient = product(batch, o, i, Layout::Plain);
             match backward {
                 Backward::None => {}
                 Backward::Weights => {
-                    out.extend([[o, batch, i], [1, batch, o]]);
+                    out.extend([product(o, batch, i, Layout::LeftTransposed), product(1, batch, o, Layout::Plain)]);
                     if l > 0 {
-                        out.push([batch, o, i]);
+                        out.push(input_gradient);
                     }
                 }
-                Backward::Input => out.push([batch, o, i]),
+                Backward::Input => out.push(input_gradient),
             }
         }
         out

@@ -103,9 +103,9 @@ pub(crate) trait ValueLearner: Send {
     /// Its target networks after the Adam step of update number `updates` (counted from 1).
     fn update_targets(&self, store: &mut ParamStore, updates: u64);
 
-    /// The matrix products (m, k, n) of its part of update number `update` (counted from 1) of
+    /// The matrix products of its part of update number `update` (counted from 1) of
     /// `batch` rows: TD3's differ between the updates with and without the delayed actor step.
-    fn products(&self, batch: i64, update: u64) -> Vec<[i64; 3]>;
+    fn products(&self, batch: i64, update: u64) -> Vec<crate::matmul::Product>;
 
     /// The policy network's outputs at `obs`: Q values or the bounded action.
     fn policy_outputs(&self, store: &ParamStore, obs: &Tensor) -> Tensor;

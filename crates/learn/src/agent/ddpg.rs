@@ -161,7 +161,7 @@ impl ValueLearner for Ddpg {
         store.polyak_update(self.tau);
     }
 
-    fn products(&self, batch: i64, _update: u64) -> Vec<[i64; 3]> {
+    fn products(&self, batch: i64, _update: u64) -> Vec<crate::matmul::Product> {
         let n = &self.networks;
         [
             n.actor.products(batch, Backward::None),

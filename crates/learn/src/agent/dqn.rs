@@ -246,7 +246,7 @@ impl ValueLearner for Dqn {
         }
     }
 
-    fn products(&self, batch: i64, _update: u64) -> Vec<[i64; 3]> {
+    fn products(&self, batch: i64, _update: u64) -> Vec<crate::matmul::Product> {
         [self.q.products(batch, Backward::None), self.q.products(batch, Backward::Weights)].concat()
     }
 

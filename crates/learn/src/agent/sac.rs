@@ -400,7 +400,7 @@ impl ValueLearner for Sac {
         store.polyak_update(self.tau);
     }
 
-    fn products(&self, batch: i64, _update: u64) -> Vec<[i64; 3]> {
+    fn products(&self, batch: i64, _update: u64) -> Vec<crate::matmul::Product> {
         let (actor, critic) = (&self.actor, &self.critics[0]);
         let forward = critic.products(batch, Backward::None);
         [

@@ -287,7 +287,7 @@ impl ValueLearner for Td3 {
     }
 
     /// The critics' products every update; the actor's step's only on its delayed updates.
-    fn products(&self, batch: i64, update: u64) -> Vec<[i64; 3]> {
+    fn products(&self, batch: i64, update: u64) -> Vec<crate::matmul::Product> {
         let (actor, critic) = (&self.networks.actor, &self.networks.critic);
         let critics = [critic.products(batch, Backward::None), critic.products(batch, Backward::Weights)].concat();
         let mut products = [actor.products(batch, Backward::None), critics.clone(), critics].concat();

@@ -26,10 +26,10 @@ pub(super) struct Workspace {
 }
 
 impl Agent {
-    /// The matrix products (m, k, n) update number `update` (counted from 1) of a `batch`-row minibatch
+    /// The matrix products update number `update` (counted from 1) of a `batch`-row minibatch
     /// computes, in the order of [`Agent::update`]: what the bench divides by the machine's measured
     /// product rate.
-    pub fn matmul_products(&self, batch: i64, update: u64) -> Vec<[i64; 3]> {
+    pub fn matmul_products(&self, batch: i64, update: u64) -> Vec<crate::matmul::Product> {
         [self.values.products(batch, update), self.strategy.products(batch)].concat()
     }
 

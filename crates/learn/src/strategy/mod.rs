@@ -43,8 +43,8 @@ pub(crate) trait Strategy: Send {
         None
     }
 
-    /// The matrix products (m, k, n) one update of `batch` rows adds (see [`crate::Agent::matmul_products`]).
-    fn products(&self, _batch: i64) -> Vec<[i64; 3]> {
+    /// The matrix products one update of `batch` rows adds (see [`crate::Agent::matmul_products`]).
+    fn products(&self, _batch: i64) -> Vec<crate::matmul::Product> {
         Vec::new()
     }
 

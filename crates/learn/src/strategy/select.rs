@@ -173,7 +173,7 @@ impl Strategy for Selector {
         Some(choices.into_iter().map(|k| k as usize).collect())
     }
 
-    fn products(&self, batch: i64) -> Vec<[i64; 3]> {
+    fn products(&self, batch: i64) -> Vec<crate::matmul::Product> {
         self.selector.products(batch, Backward::Weights)
     }
 
