@@ -7,7 +7,7 @@ mod support;
 use std::path::Path;
 
 use support::python::{python, text};
-use support::rewardmux;
+use support::{bin, rewardmux};
 
 /// The mean of the closing greedy evaluation that `run` or `train` printed.
 fn closing_mean(said: &str) -> f64 {
@@ -140,6 +140,43 @@ fn a_run_whose_workers_cannot_start_leaves_only_their_logs_and_can_run_again() {
             std::fs::read_dir(&out).unwrap().map(|e| e.unwrap().file_name().into_string().unwrap()).collect();
         left.sort();
         assert_eq!(left, ["notes.txt", "worker-0.log"], "attempt {attempt}");
+    }
+}
+
+#[test]
+fn an_external_configs_worker_runs_in_the_configs_folder_from_any_current_folder() {
+    // Before, the worker ran in the current folder: a shipped config's `--signals python/examples/…`
+    // worked only from the repository root.
+    let dir = tempfile::tempdir().unwrap();
+    let shipped =
+        std::fs::read_to_string(support::python::repo().join("configs/external/acrobot-select.toml")).unwrap();
+    let with_worker = |worker: &str| -> String {
+        let lines = shipped.lines().filter(|l| !l.starts_with("worker_dir = "));
+        lines.map(|l| if l.starts_with("worker = ") { worker } else { l }).map(|l| format!("{l}\n")).collect()
+    };
+    // The worker writes its working folder to a relative path, then fails (nothing is trained).
+    let config = with_worker("worker = [\"sh\", \"-c\", \"pwd > where.txt; exit 3\"]");
+    let (folder, elsewhere) = (dir.path().join("my-configs"), dir.path().join("elsewhere"));
+    for d in [&folder, &elsewhere] {
+        std::fs::create_dir(d).unwrap();
+    }
+    std::fs::write(folder.join("acrobot.toml"), &config).unwrap();
+    std::fs::create_dir(folder.join("env")).unwrap();
+    std::fs::write(
+        folder.join("moved.toml"),
+        config.replace("[env.external]\n", "[env.external]\nworker_dir = \"env\"\n"),
+    )
+    .unwrap();
+    for (file, expected) in [("acrobot.toml", folder.clone()), ("moved.toml", folder.join("env"))] {
+        let said = bin()
+            .current_dir(&elsewhere)
+            .args(["run", "--config", &format!("../my-configs/{file}"), "--out", "run"])
+            .output()
+            .unwrap();
+        assert!(!said.status.success(), "{}", text(&said));
+        let wrote = std::fs::read_to_string(expected.join("where.txt")).unwrap_or_else(|e| panic!("{file}: {e}"));
+        assert_eq!(Path::new(wrote.trim()), expected.canonicalize().unwrap(), "{file}");
+        assert!(!elsewhere.join("where.txt").exists(), "{file}: the worker ran in the current folder");
     }
 }
 

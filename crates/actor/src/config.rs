@@ -238,6 +238,7 @@ impl RunConfig {
         // How to launch a worker is the launcher's business, not the worker's.
         if let Some(toml::Value::Table(external)) = acting.get_mut("env").and_then(|env| env.get_mut("external")) {
             external.remove("worker");
+            external.remove("worker_dir");
         }
         acting.to_string()
     }
@@ -252,9 +253,18 @@ impl RunConfig {
     }
 
     /// The settings of `given` that a run trained with `self` cannot be resumed with: every difference
-    /// but the budget (continuing a run further, or stopping it sooner, changes nothing else).
+    /// but the budget (continuing a run further, or stopping it sooner, changes nothing else) and the
+    /// folder external workers start in.
     pub fn changed_on_resume(&self, given: &RunConfig) -> Vec<String> {
-        self.differing_fields(given).into_iter().filter(|f| !f.starts_with("train.budget")).collect()
+        // Where the workers start is not what is trained: a checkout moved elsewhere resumes.
+        let launch_only = |f: &String| f.starts_with("train.budget") || f == "env.external.worker_dir";
+        self.differing_fields(given).into_iter().filter(|f| !launch_only(f)).collect()
+    }
+
+    /// Anchors an external environment's worker folder to `config_dir`, the folder of the file this
+    /// config was read from ([`rewardmux_envs::ExternalEnv::anchor_worker`]).
+    pub fn anchor_worker(&mut self, config_dir: &std::path::Path) -> std::io::Result<()> {
+        self.env.external.as_mut().map_or(Ok(()), |external| external.anchor_worker(config_dir))
     }
 
     /// Checks what serde cannot: value ranges and agreement between sections (the agent's and the

@@ -24,10 +24,16 @@ pub struct ExternalEnv {
     pub features: Vec<String>,
     /// How `rewardmux run` starts one worker for it: the command and its arguments, to which it adds
     /// `--learner URL --name worker-K` (e.g. `["python", "-m", "rewardmux_worker", "--env", "Acrobot-v1",
-    /// "--signals", "python/examples/acrobot_signals.py"]`; relative paths are the current folder's;
-    /// `python` is the project's worker venv where there is one). The launcher's, never sent to workers.
+    /// "--signals", "acrobot_signals.py"]`; relative paths are [`ExternalEnv::worker_dir`]'s; `python` is
+    /// the project's worker venv where there is one). The launcher's, never sent to workers.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub worker: Vec<String>,
+    /// The folder [`ExternalEnv::worker`] runs in. In a config file it is relative to the file's
+    /// folder, and unset means that folder: a config works from any current folder. Reading a file
+    /// makes it absolute ([`ExternalEnv::anchor_worker`]), so a run folder's copy of the config starts
+    /// its workers where the original did.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub worker_dir: Option<std::path::PathBuf>,
 }
 
 /// `action = { discrete = 3 }` or `action = { low = [-1.0], high = [1.0] }`.
@@ -49,6 +55,23 @@ pub enum ExternalAction {
 }
 
 impl ExternalEnv {
+    /// Makes [`ExternalEnv::worker_dir`] absolute for a config read from a file in `config_dir`: unset
+    /// becomes that folder, a relative one is taken from it (resolved where it exists: a missing one
+    /// is the worker's start to report). Nothing without a worker command.
+    pub fn anchor_worker(&mut self, config_dir: &std::path::Path) -> std::io::Result<()> {
+        if self.worker.is_empty() {
+            return Ok(());
+        }
+        // A file named without a folder ("x.toml") has the empty path as its parent.
+        let config_dir = if config_dir.as_os_str().is_empty() { std::path::Path::new(".") } else { config_dir };
+        let base = config_dir.canonicalize()?;
+        self.worker_dir = Some(match &self.worker_dir {
+            Some(dir) => base.join(dir).canonicalize().unwrap_or_else(|_| base.join(dir)),
+            None => base,
+        });
+        Ok(())
+    }
+
     /// The declared action space.
     pub fn action_space(&self) -> Space {
         match &self.action {

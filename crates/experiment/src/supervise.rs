@@ -3,7 +3,7 @@
 
 use std::io::{BufRead, BufReader};
 use std::net::SocketAddr;
-use std::path::Path;
+use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::Duration;
 
@@ -69,26 +69,37 @@ pub fn let_workers_exit(workers: &mut Vec<ChildGuard>) -> Result<()> {
     Ok(())
 }
 
+/// How one worker of a run starts: its command, and the folder it runs in (the config's
+/// `[env.external] worker_dir`; none for the Rust worker, which reads no files of its own).
+#[derive(Debug, Clone)]
+pub struct WorkerLaunch {
+    /// The program and its arguments.
+    pub command: Vec<String>,
+    /// Its working folder, where its relative paths resolve.
+    pub dir: Option<PathBuf>,
+}
+
 /// Starts worker `index` of `launch` for the learner at `url`, its stderr into `out/worker-INDEX.log`.
-pub fn spawn_worker(launch: &[String], url: &str, index: usize, out: &Path) -> Result<ChildGuard> {
+pub fn spawn_worker(launch: &WorkerLaunch, url: &str, index: usize, out: &Path) -> Result<ChildGuard> {
     let name = format!("worker-{index}");
     let log = std::fs::File::create(out.join(format!("{name}.log")))?;
-    Command::new(&launch[0])
-        .args(&launch[1..])
-        .args(["--learner", url, "--name", &name])
-        .stdout(Stdio::null())
-        .stderr(log)
-        .spawn()
-        .map(ChildGuard)
-        .map_err(|source| ExperimentError::Spawn { what: format!("a worker: {}", launch.join(" ")), source })
+    let mut command = Command::new(&launch.command[0]);
+    command.args(&launch.command[1..]).args(["--learner", url, "--name", &name]);
+    if let Some(dir) = &launch.dir {
+        command.current_dir(dir);
+    }
+    command.stdout(Stdio::null()).stderr(log).spawn().map(ChildGuard).map_err(|source| {
+        let place = launch.dir.as_ref().map_or(String::new(), |dir| format!(" (in {})", dir.display()));
+        ExperimentError::Spawn { what: format!("a worker: {}{place}", launch.command.join(" ")), source }
+    })
 }
 
 /// The command that starts one worker of the run: the Rust worker for a built-in environment, the
-/// `[env.external] worker` command for an external one (its `python` the project's worker venv's
-/// where there is one, `$REWARDMUX_PYTHON` first).
-pub fn worker_command(config: &RunConfig, exe: &Path) -> Result<Vec<String>> {
+/// `[env.external] worker` command in its `worker_dir` for an external one (its `python` the project's
+/// worker venv's where there is one, `$REWARDMUX_PYTHON` first).
+pub fn worker_command(config: &RunConfig, exe: &Path) -> Result<WorkerLaunch> {
     let Some(external) = &config.env.external else {
-        return Ok(vec![exe.display().to_string(), "worker".into()]);
+        return Ok(WorkerLaunch { command: vec![exe.display().to_string(), "worker".into()], dir: None });
     };
     let Some(program) = external.worker.first() else {
         return Err(ExperimentError::NoWorkerCommand(config.env.id.clone()));
@@ -97,7 +108,7 @@ pub fn worker_command(config: &RunConfig, exe: &Path) -> Result<Vec<String>> {
     if program == "python" {
         command[0] = worker_python(exe);
     }
-    Ok(command)
+    Ok(WorkerLaunch { command, dir: external.worker_dir.clone() })
 }
 
 /// `$REWARDMUX_PYTHON`, else the worker venv that `scripts/setup.sh` makes (beside the current folder or
@@ -108,10 +119,12 @@ fn worker_python(exe: &Path) -> String {
     }
     let venv = Path::new(".native/worker-venv/bin/python");
     let beside_binary = exe.ancestors().nth(3).map(|root| root.join(venv));
+    // Absolute: the worker runs in its own folder, where a relative path would name another file.
     [Some(venv.to_owned()), beside_binary]
         .into_iter()
         .flatten()
         .find(|p| p.exists())
+        .and_then(|p| std::path::absolute(p).ok())
         .map_or_else(|| "python3".into(), |p| p.display().to_string())
 }
 

@@ -78,8 +78,17 @@ pub enum ConfigFileError {
 }
 
 /// The run config at `path` (the embedded default without one) with `overrides` applied, checked, its
-/// strategy written out in full.
+/// strategy written out in full, an external environment's worker folder anchored to the file's.
 pub fn load(path: Option<&Path>, overrides: &Overrides) -> Result<RunConfig, ConfigFileError> {
+    let mut config = load_unanchored(path, overrides)?;
+    if let Some(path) = path {
+        let dir = path.parent().unwrap_or(Path::new(""));
+        config.anchor_worker(dir).map_err(|source| ConfigFileError::Read { path: path.to_owned(), source })?;
+    }
+    Ok(config)
+}
+
+fn load_unanchored(path: Option<&Path>, overrides: &Overrides) -> Result<RunConfig, ConfigFileError> {
     let (text, origin) = match path {
         Some(path) => {
             let text = std::fs::read_to_string(path)
@@ -185,6 +194,38 @@ mod tests {
             source = cause.source();
         }
         text
+    }
+
+    #[test]
+    fn an_external_workers_folder_is_the_config_files_and_a_run_folders_copy_keeps_it() {
+        let dir = tempfile::tempdir().unwrap();
+        let folder = dir.path().join("configs");
+        std::fs::create_dir_all(folder.join("env")).unwrap();
+        let shipped = std::fs::read_to_string(
+            Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs/external/acrobot-select.toml"),
+        )
+        .unwrap();
+        let unset: String =
+            shipped.lines().filter(|l| !l.starts_with("worker_dir")).map(|l| format!("{l}\n")).collect();
+        std::fs::write(folder.join("unset.toml"), &unset).unwrap();
+        let relative = unset.replace("[env.external]\n", "[env.external]\nworker_dir = \"env\"\n");
+        std::fs::write(folder.join("relative.toml"), relative).unwrap();
+        let worker_dir = |file: &Path| {
+            let config = load(Some(file), &Overrides::default()).unwrap();
+            (config.env.external.clone().unwrap().worker_dir.unwrap(), config)
+        };
+        let (at, config) = worker_dir(&folder.join("unset.toml"));
+        assert_eq!(at, folder.canonicalize().unwrap());
+        assert_eq!(worker_dir(&folder.join("relative.toml")).0, folder.join("env").canonicalize().unwrap());
+        // A run folder's copy starts its workers where the original did, and never tells the workers.
+        let run = dir.path().join("run");
+        std::fs::create_dir(&run).unwrap();
+        std::fs::write(run.join(CONFIG_FILE), toml::to_string(&config).unwrap()).unwrap();
+        assert_eq!(worker_dir(&run.join(CONFIG_FILE)).0, at);
+        assert!(!config.acting_toml().contains("worker"), "{}", config.acting_toml());
+        // The same config from another folder (a moved checkout) resumes the run.
+        let moved = resumed(&run, Some(&folder.join("relative.toml")), &Overrides::default()).unwrap();
+        assert_ne!(moved.env.external.unwrap().worker_dir.unwrap(), at);
     }
 
     #[test]

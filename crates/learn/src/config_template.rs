@@ -45,6 +45,7 @@ const UNSET: &[(&str, &str, &str, &str)] = &[
         "worker = [\"python\", \"-m\", \"rewardmux_worker\", \"--env\", \"Acrobot-v1\"]",
         "workers start apart",
     ),
+    ("env", "", "worker_dir = \"../..\"", "the config file's folder (worker's relative paths start there)"),
     ("train", "", "return_threshold = 475.0", "Gymnasium's reward_threshold for the id"),
     ("train", "", "lockstep = true", "workers act ahead, within the rate limiter"),
     ("train.budget", "", "steps = 100000", "a budget of episodes, as above (one or the other)"),

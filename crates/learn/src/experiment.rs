@@ -256,10 +256,11 @@ impl ExperimentConfig {
             let path = base_dir.join(&cell.config);
             let text = std::fs::read_to_string(&path)
                 .map_err(|e| std::io::Error::new(e.kind(), format!("cell {}: {}: {e}", cell.label, path.display())))?;
-            let base = with_overrides(&text, self.overrides.as_ref())
+            let mut base = with_overrides(&text, self.overrides.as_ref())
                 .and_then(|text| with_overrides(&text, cell.overrides.as_ref()))
                 .and_then(|text| RunConfig::from_toml(&text))
                 .map_err(|e| ConfigError::Invalid(format!("cell {}: {}: {e}", cell.label, path.display())))?;
+            base.anchor_worker(path.parent().unwrap_or(Path::new("")))?;
             for strategy in &cell.strategies {
                 for &seed in &self.seeds {
                     let mut config = base.clone();

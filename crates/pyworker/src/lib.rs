@@ -178,6 +178,7 @@ fn external_problem(shape: &Bound<'_, PyAny>) -> PyResult<Option<String>> {
         signals: shape.signal_names,
         features: Vec::new(),
         worker: Vec::new(),
+        worker_dir: None,
     };
     Ok(external.check().err().map(|e| e.to_string()))
 }
