@@ -1,8 +1,11 @@
-"""What stacking twin critics into one product per layer would save, measured before building it.
+"""The matrix products of an update, timed apart: how their layout changes their cost, and what stacking
+twin critics into one product per layer would save, measured before building it.
 
-    .native/pyenv/bin/python scripts/bench/stacking.py        # after scripts/bench/compare.sh made the venv
+    .native/pyenv/bin/python scripts/bench/products.py        # after scripts/bench/compare.sh made the venv
 
-Times, on one thread of libtorch (PyTorch's, the same MKL that rewardmux links), each product of one
+Layouts: each 64x256x256 product of a 2x256 update with both operands as they are (what `bench updates`
+timed for its bound before 2595388) and as the update stores them (input · Wᵀ forward, gᵀ · input weight
+gradient, on transposed views). Stacking: times, on one thread of libtorch (PyTorch's, the same MKL that rewardmux links), each product of one
 TD3/SAC critic update on Pendulum's 2x256 critics at batch 64 done twice as two products (what rewardmux
 does: one per critic) against once as one stacked product: the first layer as one `addmm` of the shared
 input with both critics' weights side by side, the others as one `bmm` over a stack of two. Both
@@ -67,21 +70,56 @@ def rows():
     ]
 
 
-def main():
-    if len(sys.argv) > 1 and sys.argv[1] == "--child":
-        for name, two, one in rows():
-            print(f"{name}\t{two}\t{one}")
-        return
-    print("| arithmetic | product (m x k x n) | two products, µs | one stacked, µs | stacked / two |")
+def layout_rows():
+    """(product, plain µs, as the update stores it µs) for the 64x256x256 products of a 2x256 update."""
+    import torch
+
+    torch.set_num_threads(1)
+    b, w = BATCH, WIDTH
+    x, weights, out = torch.randn(b, w), torch.randn(w, w), torch.empty(b, w)
+    g, g_rows, grad_w = torch.randn(b, w), torch.randn(w, b), torch.empty(w, w)
+    weights_t = torch.randn(w, w).t()
+    return [
+        (
+            "forward, input · Wᵀ",
+            microseconds(lambda: torch.mm(x, weights, out=out)),
+            microseconds(lambda: torch.mm(x, weights_t, out=out)),
+        ),
+        (
+            "weight gradient, gᵀ · input",
+            microseconds(lambda: torch.mm(g_rows, x, out=grad_w)),
+            microseconds(lambda: torch.mm(g.t(), x, out=grad_w)),
+        ),
+    ]
+
+
+def child(kind):
+    for name, first, second in (rows() if kind == "stacking" else layout_rows()):
+        print(f"{name}\t{first}\t{second}")
+
+
+def table(kind, header):
+    print(header)
     print("|---|---|---:|---:|---:|")
     for arithmetic in ["portable", "native"]:
         env = {k: v for k, v in os.environ.items() if k not in PORTABLE}
         if arithmetic == "portable":
             env.update(PORTABLE)
-        out = subprocess.run([sys.executable, __file__, "--child"], env=env, check=True, capture_output=True, text=True)
+        command = [sys.executable, __file__, "--child", kind]
+        out = subprocess.run(command, env=env, check=True, capture_output=True, text=True)
         for line in out.stdout.splitlines():
-            name, two, one = line.split("\t")
-            print(f"| {arithmetic} | {name} | {float(two):.1f} | {float(one):.1f} | {float(one) / float(two):.2f} |")
+            name, first, second = line.split("\t")
+            ratio = float(second) / float(first)
+            print(f"| {arithmetic} | {name} | {float(first):.1f} | {float(second):.1f} | {ratio:.2f} |")
+    print()
+
+
+def main():
+    if len(sys.argv) > 2 and sys.argv[1] == "--child":
+        child(sys.argv[2])
+        return
+    table("layout", "| arithmetic | product 64x256x256 | plain, µs | as the update stores it, µs | ratio |")
+    table("stacking", "| arithmetic | product (m x k x n) | two products, µs | one stacked, µs | stacked / two |")
 
 
 main()
