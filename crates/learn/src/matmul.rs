@@ -19,9 +19,8 @@ pub enum Layout {
 }
 
 /// One matrix product of an update: an `m × k` by a `k × n` matrix, its operands stored as [`Layout`]
-/// says. The layout is part of it because MKL's kernels differ by layout, and on its reproducible
-/// path (`MKL_CBWR=COMPATIBLE`) the plain layout of a 64×256×256 product took about three times as long
-/// as the update's transposed ones: a bound timed in the wrong layout was no bound.
+/// says. The layout is part of it because MKL picks its kernels by layout too, so the bound times each
+/// product as the update computes it (`scripts/bench/products.py` times the layouts side by side).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash)]
 pub struct Product {
     /// Rows of the left operand and of the result.
