@@ -101,9 +101,13 @@ fn gymnasium_cartpole_through_the_python_worker_is_the_rust_cartpole_and_trains(
     );
 }
 
+/// The shipped Acrobot config with `budget`, to be written anywhere: its worker still starts in the
+/// repository root, where its paths are (the shipped `worker_dir` is relative to configs/external/).
 fn acrobot_config(budget: &str) -> String {
     let text = std::fs::read_to_string(repo().join("configs/external/acrobot-select.toml")).unwrap();
-    text.replace("budget = { steps = 60000 }", budget)
+    let root = format!("worker_dir = {:?}", repo().canonicalize().unwrap().display().to_string());
+    assert!(text.contains("worker_dir = \"../..\""), "{text}");
+    text.replace("budget = { steps = 60000 }", budget).replace("worker_dir = \"../..\"", &root)
 }
 
 #[test]
