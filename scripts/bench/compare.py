@@ -23,14 +23,14 @@ import sys
 import time
 
 import numpy as np
+from arithmetic import PORTABLE
 
 BINARY = sys.argv[1]
 SECONDS = float(sys.argv[2]) if len(sys.argv) > 2 else 3.0
 ARITHMETIC = os.environ.setdefault("REWARDMUX_ARITHMETIC", "portable")
 if ARITHMETIC == "portable":
-    # The switches of rewardmux's Arithmetic::Portable on a CPU with AVX2; one set already is kept, as
-    # rewardmux keeps it.
-    for variable, value in [("MKL_CBWR", "COMPATIBLE"), ("ATEN_CPU_CAPABILITY", "avx2"), ("ONEDNN_MAX_CPU_ISA", "AVX2")]:
+    # One set already is kept, as rewardmux keeps it.
+    for variable, value in PORTABLE.items():
         os.environ.setdefault(variable, value)
 elif ARITHMETIC != "native":
     sys.exit(f"REWARDMUX_ARITHMETIC={ARITHMETIC!r}: wanted portable or native")
@@ -222,7 +222,7 @@ def sb3_rates():
 
 
 def main():
-    switches = ", ".join(f"{v}={os.environ[v]}" for v in ["MKL_CBWR", "ATEN_CPU_CAPABILITY", "ONEDNN_MAX_CPU_ISA"] if v in os.environ)
+    switches = ", ".join(f"{v}={os.environ[v]}" for v in PORTABLE if v in os.environ)
     print(f"arithmetic of both sides: {ARITHMETIC} ({switches or 'no switches'})\n")
     gym_rates = gymnasium_rates()
     pool_rates = envpool_rates()

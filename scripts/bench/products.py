@@ -18,7 +18,8 @@ import subprocess
 import sys
 import time
 
-PORTABLE = {"MKL_CBWR": "COMPATIBLE", "ATEN_CPU_CAPABILITY": "avx2", "ONEDNN_MAX_CPU_ISA": "AVX2"}
+from arithmetic import PORTABLE
+
 BATCH, WIDTH, INPUTS = 64, 256, 4
 
 

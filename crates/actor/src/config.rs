@@ -261,10 +261,12 @@ impl RunConfig {
         self.differing_fields(given).into_iter().filter(|f| !launch_only(f)).collect()
     }
 
-    /// Anchors an external environment's worker folder to `config_dir`, the folder of the file this
+    /// Anchors an external environment's worker folder to the folder of `config_file`, the file this
     /// config was read from ([`rewardmux_envs::ExternalEnv::anchor_worker`]).
-    pub fn anchor_worker(&mut self, config_dir: &std::path::Path) -> std::io::Result<()> {
-        self.env.external.as_mut().map_or(Ok(()), |external| external.anchor_worker(config_dir))
+    pub fn anchor_worker(&mut self, config_file: &std::path::Path) -> std::io::Result<()> {
+        // A file named without a folder ("x.toml") has the empty path as its parent.
+        let dir = config_file.parent().filter(|d| !d.as_os_str().is_empty()).unwrap_or(std::path::Path::new("."));
+        self.env.external.as_mut().map_or(Ok(()), |external| external.anchor_worker(dir))
     }
 
     /// Checks what serde cannot: value ranges and agreement between sections (the agent's and the

@@ -62,8 +62,6 @@ impl ExternalEnv {
         if self.worker.is_empty() {
             return Ok(());
         }
-        // A file named without a folder ("x.toml") has the empty path as its parent.
-        let config_dir = if config_dir.as_os_str().is_empty() { std::path::Path::new(".") } else { config_dir };
         let base = config_dir.canonicalize()?;
         self.worker_dir = Some(match &self.worker_dir {
             Some(dir) => base.join(dir).canonicalize().unwrap_or_else(|_| base.join(dir)),

@@ -82,8 +82,7 @@ pub enum ConfigFileError {
 pub fn load(path: Option<&Path>, overrides: &Overrides) -> Result<RunConfig, ConfigFileError> {
     let mut config = load_unanchored(path, overrides)?;
     if let Some(path) = path {
-        let dir = path.parent().unwrap_or(Path::new(""));
-        config.anchor_worker(dir).map_err(|source| ConfigFileError::Read { path: path.to_owned(), source })?;
+        config.anchor_worker(path).map_err(|source| ConfigFileError::Read { path: path.to_owned(), source })?;
     }
     Ok(config)
 }
@@ -143,11 +142,19 @@ pub fn resumed(dir: &Path, given: Option<&Path>, overrides: &Overrides) -> Resul
         return Err(ConfigFileError::NoRun(dir.to_owned()));
     }
     let config = load(Some(given.unwrap_or(&own)), overrides)?;
-    let fields = load(Some(&own), &Overrides::default())?.changed_on_resume(&config);
+    check_resumable(dir, &config)?;
+    Ok(config)
+}
+
+/// Refuses `config` for the run in `dir` when it differs from the run's own `config.toml` in more than
+/// [`RunConfig::changed_on_resume`] allows; returns the run's own config.
+pub fn check_resumable(dir: &Path, config: &RunConfig) -> Result<RunConfig, ConfigFileError> {
+    let own = load(Some(&dir.join(CONFIG_FILE)), &Overrides::default())?;
+    let fields = own.changed_on_resume(config);
     if !fields.is_empty() {
         return Err(ConfigFileError::ChangedOnResume { dir: dir.to_owned(), fields });
     }
-    Ok(config)
+    Ok(own)
 }
 
 /// A TOML error's message without the located snippet (`TOML parse error at line …`, the gutter, the

@@ -260,7 +260,7 @@ impl ExperimentConfig {
                 .and_then(|text| with_overrides(&text, cell.overrides.as_ref()))
                 .and_then(|text| RunConfig::from_toml(&text))
                 .map_err(|e| ConfigError::Invalid(format!("cell {}: {}: {e}", cell.label, path.display())))?;
-            base.anchor_worker(path.parent().unwrap_or(Path::new("")))?;
+            base.anchor_worker(&path)?;
             for strategy in &cell.strategies {
                 for &seed in &self.seeds {
                     let mut config = base.clone();

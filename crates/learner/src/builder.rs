@@ -9,7 +9,6 @@ use std::sync::{Arc, Mutex};
 use crate::rate_limiter::RateLimiter;
 use crate::validate::BatchShape;
 use rewardmux_actor::RunConfig;
-use rewardmux_learn::config_file::ConfigFileError;
 use rewardmux_learn::run_dir::{
     CHECKPOINTS_DIR, CONFIG_FILE, RunWriter, has_checkpoint, load_newest_checkpoint, open_checkpoint,
 };
@@ -107,11 +106,7 @@ fn restore_or_start(
 /// Refuses to resume a run with a config that differs from the one it was trained with, but for the
 /// budget (continuing a run further, or stopping it sooner, changes nothing else).
 fn check_resumed_config(options: &LearnerOptions) -> Result<(), LearnerError> {
-    let saved = rewardmux_learn::config_file::load(Some(&options.run_dir.join(CONFIG_FILE)), &Default::default())?;
-    let fields = saved.changed_on_resume(&options.config);
-    if !fields.is_empty() {
-        return Err(ConfigFileError::ChangedOnResume { dir: options.run_dir.clone(), fields }.into());
-    }
+    let saved = rewardmux_learn::config_file::check_resumable(&options.run_dir, &options.config)?;
     if saved.train.budget != options.config.train.budget {
         tracing::info!(from = ?saved.train.budget, to = ?options.config.train.budget, "resuming with another budget");
     }
