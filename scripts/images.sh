@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Builds the two images of deploy/docker/Dockerfile with podman on this machine, no container registry
 # needed: the lean worker image (`worker`) and the full runtime image (`runtime`), from the release
-# builds here (ARTIFACTS=prebuilt) and, for the runtime, a Debian 12 base made from Debian's packages
+# builds here (the `prebuilt` stage, tagged, as ARTIFACTS) and, for the runtime, a Debian 12 base made from Debian's packages
 # with mmdebstrap (kept as localhost/rewardmux-base:bookworm). Prints each image's size.
 # Usage: scripts/images.sh [TAG]      (default 0.1.0; REWARDMUX_BIN and REWARDMUX_WORKER_BIN name the
 #                                      binaries, else target/release's, built first)
@@ -20,7 +20,11 @@ fi
 bin=${REWARDMUX_BIN:-$root/target/release/rewardmux}
 worker=${REWARDMUX_WORKER_BIN:-$root/target/release/rewardmux-worker}
 context=$(mktemp -d)
-trap 'rm -rf "$context"' EXIT
+# The artifacts stage is built once, tagged, and removed on exit: left to each target's build, it stayed
+# behind as an untagged ~500 MB image per run (a cache no later build hits, the binaries being new),
+# and ten runs filled this machine's disk.
+artifacts=localhost/rewardmux-artifacts:$tag
+trap 'rm -rf "$context"; podman rmi --force "$artifacts" >/dev/null 2>&1 || true' EXIT
 "$root/scripts/image-artifacts.sh" "$bin" "$worker" "$context/out"
 cp -r "$root/configs" "$context/configs"
 base=localhost/rewardmux-base:bookworm
@@ -30,9 +34,10 @@ if ! podman image exists "$base"; then
   podman import --quiet "$context/base.tar" "$base" >/dev/null
   rm "$context/base.tar"
 fi
+podman build --quiet --target prebuilt -f "$root/deploy/docker/Dockerfile" -t "$artifacts" "$context" >/dev/null
 for target in worker runtime; do
   name=$([ "$target" = worker ] && echo rewardmux-worker || echo rewardmux)
-  podman build --quiet --build-arg ARTIFACTS=prebuilt --build-arg BASE="$base" --target "$target" \
+  podman build --quiet --build-arg ARTIFACTS="$artifacts" --build-arg BASE="$base" --target "$target" \
     -f "$root/deploy/docker/Dockerfile" -t "$name:$tag" "$context" >/dev/null
   echo "$name:$tag $(podman image inspect --format '{{.Size}}' "$name:$tag") bytes"
 done

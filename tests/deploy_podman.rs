@@ -53,6 +53,14 @@ impl Podman {
         String::from_utf8(output.stdout).unwrap()
     }
 
+    /// The ids of the images no tag names.
+    fn untagged_images(&self) -> std::collections::BTreeSet<String> {
+        self.run(&["images", "--all", "--quiet", "--no-trunc", "--filter", "dangling=true"])
+            .lines()
+            .map(str::to_owned)
+            .collect()
+    }
+
     /// `podman ARGS`, whatever it says (teardown of what may not exist).
     fn quietly(&self, args: &[&str]) {
         let _ = self.command("podman").args(args).output();
@@ -273,6 +281,20 @@ impl Drop for Played<'_> {
     }
 }
 
+/// The two images of one tag, removed when dropped, so that a failing run does not leave ~700 MB.
+struct Images<'a> {
+    podman: &'a Podman,
+    tag: &'a str,
+}
+
+impl Drop for Images<'_> {
+    fn drop(&mut self) {
+        for image in ["rewardmux", "rewardmux-worker"] {
+            self.podman.quietly(&["rmi", &format!("{image}:{}", self.tag)]);
+        }
+    }
+}
+
 /// Held while the test runs: podman's images, pods, volumes and secrets are the machine's, not the test
 /// process's, so a second test suite on the machine (a CI clone beside a developer's tree) would remove
 /// this one's image and pods under it (seen: "Trying to pull localhost/rewardmux:played").
@@ -290,10 +312,14 @@ fn the_images_build_and_the_played_manifests_train_a_run_and_resume_a_killed_one
     let started = Instant::now();
     let tag = "played";
     let worker_bin = lean_worker().get_program().to_owned();
+    let untagged_before = podman.untagged_images();
+    let _images = Images { podman: &podman, tag };
     let mut images = podman.command(root().join("scripts/images.sh"));
     images.arg(tag).env("REWARDMUX_BIN", env!("CARGO_BIN_EXE_rewardmux")).env("REWARDMUX_WORKER_BIN", worker_bin);
     let built = images.output().unwrap();
     assert!(built.status.success(), "{}", text(&built));
+    let left = podman.untagged_images().difference(&untagged_before).cloned().collect::<Vec<_>>();
+    assert!(left.is_empty(), "the build left untagged images behind, which fill the disk build by build: {left:?}");
     let sizes = String::from_utf8(built.stdout).unwrap();
     let worker_bytes: u64 =
         sizes.lines().find(|l| l.starts_with("rewardmux-worker:")).unwrap().split(' ').nth(1).unwrap().parse().unwrap();
@@ -337,8 +363,5 @@ fn the_images_build_and_the_played_manifests_train_a_run_and_resume_a_killed_one
     let numbers = episode_numbers(&played.run_folder());
     assert_eq!(numbers, (1..=numbers.len() as u64).collect::<Vec<_>>(), "every episode once");
     drop(played);
-    for image in ["rewardmux", "rewardmux-worker"] {
-        podman.quietly(&["rmi", &format!("{image}:{tag}")]);
-    }
     eprintln!("played and torn down in {:.0} s", started.elapsed().as_secs_f64());
 }

@@ -14,7 +14,7 @@
 #     docker build -f deploy/docker/Dockerfile --target python-worker -t rewardmux-python-worker:0.1.0 .
 # The build stage needs crates.io and PyPI; the runtime image needs nothing from outside. Where no
 # registry is reachable, scripts/images.sh builds the same images with podman from a release build on
-# the host (ARTIFACTS=prebuilt: the build stage is skipped) and a Debian base made from Debian's
+# the host (its `prebuilt` stage, tagged and passed as ARTIFACTS: the build stage is skipped) and a Debian base made from Debian's
 # packages (BASE).
 ARG ARTIFACTS=build
 ARG BASE=debian:bookworm-slim
