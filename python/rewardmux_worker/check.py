@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 from collections.abc import Sequence
 
 import numpy as np
@@ -37,11 +38,13 @@ def config_block(env_id: str, shape: dict, signals_file: str | None) -> str:
         action = f"{{ low = {json.dumps(shape['action_low'])}, high = {json.dumps(shape['action_high'])} }}"
     worker = ["python", "-m", "rewardmux_worker", "--env", env_id]
     if signals_file:
-        worker += ["--signals", signals_file]
+        # Absolute: the worker runs in the config file's folder (or its worker_dir), not in this one.
+        worker += ["--signals", os.path.abspath(signals_file)]
     lines = [
         "[env]",
         f"id = {json.dumps(env_id)}",
         "",
+        '# The worker command runs in this file\'s folder (worker_dir = "…" names another, relative to it).',
         "[env.external]",
         f"obs_dim = {shape['obs_dim']}",
         f"action = {action}",

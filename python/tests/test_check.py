@@ -29,6 +29,18 @@ def test_a_sound_environment_gets_the_config_block_it_needs(capsys: pytest.Captu
     }
 
 
+def test_a_signals_path_relative_to_this_folder_is_printed_absolute(
+    monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    # The worker runs in the config file's folder, wherever it is saved: a path relative to the folder
+    # the check ran in would find no file there.
+    monkeypatch.chdir(EXAMPLES.parent)
+    assert main(["check", "--env", "CartPole-v1", "--signals", "examples/cartpole_fu_signals.py", "--steps", "50"]) == 0
+    block = tomllib.loads("\n".join(line for line in capsys.readouterr().out.splitlines() if not line.startswith("#")))
+    signals = block["env"]["external"]["worker"][-1]
+    assert signals == str(EXAMPLES / "cartpole_fu_signals.py"), signals
+
+
 def test_continuous_actions_get_their_bounds(capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["check", "--env", "Pendulum-v1", "--steps", "50"]) == 0
     block = tomllib.loads("\n".join(line for line in capsys.readouterr().out.splitlines() if not line.startswith("#")))

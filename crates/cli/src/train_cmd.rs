@@ -5,8 +5,9 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 
 use anyhow::Result;
-use indicatif::{ProgressBar, ProgressStyle};
+use indicatif::ProgressBar;
 use rewardmux_actor::RunConfig;
+use rewardmux_experiment::progress;
 use rewardmux_learn::Trainer;
 use rewardmux_learn::run_dir::{CHECKPOINTS_DIR, CONFIG_FILE, prune_checkpoints, write_atomically};
 use signal_hook::consts::{SIGINT, SIGTERM};
@@ -42,14 +43,16 @@ pub fn train(config: RunConfig, out: &Path, resume: bool, quiet: bool, json: boo
     for signal in [SIGINT, SIGTERM] {
         signal_hook::flag::register(signal, Arc::clone(&stop))?;
     }
-    let bar = if quiet || json { ProgressBar::hidden() } else { ProgressBar::new(budget.total()) };
-    bar.set_style(ProgressStyle::with_template("{bar:40} {pos}/{len} {msg} [{elapsed_precise}<{eta_precise}]")?);
-    let (start, updates_before) = (std::time::Instant::now(), trainer.summary().updates);
+    let bar = if quiet || json { ProgressBar::hidden() } else { progress::bar(budget.total()) };
+    let (start, before) = (std::time::Instant::now(), trainer.summary());
     let mut since_save = std::time::Instant::now();
     while !trainer.done() && !stop.load(Ordering::Relaxed) {
         for record in trainer.step()? {
             bar.set_position(budget.used(record.episode, record.env_steps));
-            bar.set_message(format!("return {:.1}", record.env_return));
+            let updates = trainer.agent().updates() - before.updates;
+            let steps = record.env_steps - before.env_steps;
+            let line = progress::Line::of_returns(trainer.returns(), updates, steps, start.elapsed().as_secs_f64());
+            bar.set_message(line.to_string());
         }
         if since_save.elapsed().as_secs() >= CHECKPOINT_SECONDS {
             save(&mut trainer, out)?;
@@ -73,7 +76,7 @@ pub fn train(config: RunConfig, out: &Path, resume: bool, quiet: bool, json: boo
         episodes: summary.episodes,
         env_steps: summary.env_steps,
         updates: summary.updates,
-        updates_before,
+        updates_before: before.updates,
         seconds,
     };
     crate::ending::report(out, &config, &counts, json)

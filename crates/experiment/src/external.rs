@@ -13,6 +13,7 @@ use rewardmux_learn::experiment::PlannedRun;
 use rewardmux_learn::run_dir::{has_checkpoint, write_atomically};
 
 use crate::folder::Progress;
+use crate::progress::{Line, StatusPoll};
 use crate::runner::Settings;
 use crate::supervise::{let_workers_exit, spawn_learner, spawn_worker, worker_command, workers_gone};
 use crate::{ExperimentError, Result};
@@ -48,12 +49,19 @@ pub(crate) fn train_external_run(run: &PlannedRun, dir: &Path, settings: &Settin
             vec![spawn_worker(&worker_command(&config, exe)?, &url, 0, dir)?]
         }
     };
+    let budget = config.train.budget;
+    bar.set_length(budget.total());
+    let mut poll = StatusPoll::new(&url)?;
     let status = loop {
         if let Some(status) = learner.0.try_wait()? {
             break status;
         }
         if let Some(why) = workers_gone(&mut workers, dir) {
             return Err(ExperimentError::WorkersGone(why));
+        }
+        if let Some(status) = poll.status() {
+            bar.set_position(budget.used(status.episodes, status.env_steps));
+            bar.set_message(Line::of_status(&status).to_string());
         }
         std::thread::sleep(Duration::from_millis(200));
     };

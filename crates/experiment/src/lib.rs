@@ -6,8 +6,8 @@
 //! the incomplete runs, [`Grid::train`] trains them several at a time, each resumable from its
 //! checkpoint), [`Settings`] (how an invocation trains), [`CompletedRun`] (a run's `summary.json`
 //! with the runner's record), [`report::write`] (the report, its tables and figures), the figures in
-//! [`plot`], the process guards of [`supervise`], one run as local processes ([`local_run`]), and
-//! [`ExperimentError`].
+//! [`plot`], the process guards of [`supervise`], one run as local processes ([`local_run`]), the
+//! progress line every command shows ([`progress`]), and [`ExperimentError`].
 //!
 //! ```no_run
 //! use std::path::Path;
@@ -33,6 +33,7 @@ mod external;
 pub mod folder;
 pub mod local_run;
 pub mod plot;
+pub mod progress;
 pub mod report;
 mod runner;
 pub mod supervise;

@@ -8,7 +8,6 @@ use std::net::SocketAddr;
 use std::path::Path;
 use std::time::{Duration, Instant};
 
-use indicatif::{ProgressBar, ProgressStyle};
 use rewardmux_actor::RunConfig;
 use rewardmux_actor::config::Budget;
 use rewardmux_proto::v1;
@@ -17,6 +16,7 @@ use rewardmux_service::transport::learner_client;
 use rewardmux_worker::{TOKEN_ENV, cancel_on_signals, runtime};
 use tokio_stream::StreamExt;
 
+use crate::progress::Line;
 use crate::supervise::{ChildGuard, let_workers_exit, spawn_learner, spawn_worker, worker_command, workers_gone};
 use crate::{ExperimentError, Result};
 
@@ -101,8 +101,7 @@ fn follow_progress(url: &str, budget: Budget, children: &mut [ChildGuard], out: 
         // The learner took $REWARDMUX_TOKEN from this process's environment: this client sends it too.
         let token = load_token(None, TOKEN_ENV)?;
         let mut client = learner_client(url, token.as_deref(), None).await?;
-        let bar = ProgressBar::new(budget.total());
-        bar.set_style(ProgressStyle::with_template("{bar:40} {pos}/{len} {msg} [{elapsed_precise}<{eta_precise}]")?);
+        let bar = crate::progress::bar(budget.total());
         let mut stream = client.watch_status(v1::WatchStatusRequest { interval_ms: 500 }).await?.into_inner();
         let mut workers_checked = tokio::time::interval(Duration::from_secs(1));
         loop {
@@ -110,7 +109,7 @@ fn follow_progress(url: &str, budget: Budget, children: &mut [ChildGuard], out: 
                 next = stream.next() => match next {
                     Some(Ok(s)) => {
                         bar.set_position(budget.used(s.episodes, s.env_steps));
-                        bar.set_message(format!("avg return {:.1} | {:.0} updates/s | {:.0} steps/s", s.recent_mean_return, s.updates_per_s, s.ingest_per_s));
+                        bar.set_message(Line::of_status(&s).to_string());
                     }
                     _ => break,
                 },

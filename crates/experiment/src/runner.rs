@@ -15,11 +15,11 @@ use std::time::{Duration, Instant};
 
 use indicatif::{MultiProgress, ProgressBar, ProgressStyle};
 use rewardmux_learn::experiment::{ExperimentConfig, PlannedRun};
-use rewardmux_learn::metrics::{CONVERGENCE_WINDOW, moving_average};
 use rewardmux_learn::run_dir::{CONFIG_FILE, NETWORKS_FILE, has_checkpoint, prune_checkpoints, write_atomically};
 use rewardmux_learn::{Provenance, Trainer};
 
 use crate::folder::{Invocation, Progress, append_invocation, completed, load_experiment, run_dir};
+use crate::progress::Line;
 use crate::{ExperimentError, Result};
 
 /// How an invocation trains its runs, beside the grid itself.
@@ -203,12 +203,14 @@ fn train_run(
     bar.set_length(budget.total());
     // Wall time is added up at every checkpoint, which also starts the next interval.
     let mut since_save = Instant::now();
+    let (started, before) = (Instant::now(), trainer.summary());
     while !trainer.done() {
         for record in trainer.step()? {
             bar.set_position(budget.used(record.episode, record.env_steps));
-            if let Some(&ma) = moving_average(trainer.returns(), CONVERGENCE_WINDOW).last() {
-                bar.set_message(format!("avg50 {ma:.1}"));
-            }
+            let updates = trainer.agent().updates() - before.updates;
+            let steps = record.env_steps - before.env_steps;
+            let line = Line::of_returns(trainer.returns(), updates, steps, started.elapsed().as_secs_f64());
+            bar.set_message(line.to_string());
         }
         if since_save.elapsed() >= checkpoint_every {
             progress.wall_seconds += since_save.elapsed().as_secs_f64();
