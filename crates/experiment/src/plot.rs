@@ -80,6 +80,14 @@ fn expanding_mean(returns: &[f64], window: usize) -> Vec<f64> {
         .collect()
 }
 
+/// The curve a figure draws of `returns`, one value per episode: the mean so far before the
+/// [`CONVERGENCE_WINDOW`] fills, then the moving average over it, so that a short run is drawn too.
+pub fn mean_curve(returns: &[f64]) -> Vec<f64> {
+    let mut curve = expanding_mean(returns, CONVERGENCE_WINDOW);
+    curve.extend(moving_average(returns, CONVERGENCE_WINDOW));
+    curve
+}
+
 /// Draws `returns` (grey), their mean so far (light blue) until the moving average (blue) starts, and
 /// `references` (dashed), with a legend, into a `width × height` PNG at `out`.
 pub fn learning_curve(
@@ -171,7 +179,7 @@ pub fn run_folder_curve(
     Ok(out)
 }
 
-/// One strategy's moving-average curve over seeds: `spreads[k]` is at episode `first_episode + k`.
+/// One strategy's [`mean_curve`] over seeds: `spreads[k]` is at episode `first_episode + k`.
 pub struct CurveBand {
     /// Strategy name (legend).
     pub strategy: String,
@@ -223,8 +231,10 @@ pub fn learning_curve_panels(panels: &[(String, Vec<CurveBand>)], out: &Path) ->
         let margin = 0.05 * (hi - lo);
         let mut chart = builder.build_cartesian_2d(1.0..last, (lo - margin)..(hi + margin))?;
         let mut mesh = chart.configure_mesh();
+        let whole = |x: &f64| format!("{x:.0}");
         if text {
-            mesh.x_desc("episode").y_desc(format!("return, {CONVERGENCE_WINDOW}-episode average"));
+            mesh.x_desc("episode").x_label_formatter(&whole);
+            mesh.y_desc(format!("return, {CONVERGENCE_WINDOW}-episode average (mean so far before)"));
         } else {
             mesh.x_labels(0).y_labels(0);
         }
@@ -236,8 +246,15 @@ pub fn learning_curve_panels(panels: &[(String, Vec<CurveBand>)], out: &Path) ->
             let lower = band.spreads.iter().enumerate().rev().map(|(k, s)| (x(k), s.q1));
             chart
                 .draw_series(std::iter::once(Polygon::new(upper.chain(lower).collect::<Vec<_>>(), colour.mix(0.2))))?;
-            let median = band.spreads.iter().enumerate().map(|(k, s)| (x(k), s.median));
-            let series = chart.draw_series(LineSeries::new(median, colour.stroke_width(2)))?;
+            // Thin while the window fills (a mean of fewer episodes), as the run folder's figure does.
+            let filled = CONVERGENCE_WINDOW.saturating_sub(band.first_episode).min(band.spreads.len());
+            let median: Vec<_> = band.spreads.iter().enumerate().map(|(k, s)| (x(k), s.median)).collect();
+            chart.draw_series(LineSeries::new(
+                median[..(filled + 1).min(median.len())].to_vec(),
+                colour.stroke_width(1),
+            ))?;
+            let series = chart
+                .draw_series(LineSeries::new(median[filled.min(median.len())..].to_vec(), colour.stroke_width(2)))?;
             if text {
                 series
                     .label(band.strategy.as_str())

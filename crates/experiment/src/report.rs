@@ -9,10 +9,10 @@ use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
 use rewardmux_learn::experiment::ExperimentConfig;
-use rewardmux_learn::metrics::{CONVERGENCE_WINDOW, Convergence, Spread, moving_average};
+use rewardmux_learn::metrics::{CONVERGENCE_WINDOW, Convergence, Spread};
 
 use crate::folder::{Invocation, load_experiment, read_invocations, trained_by};
-use crate::plot::{CurveBand, learning_curve_panels};
+use crate::plot::{CurveBand, learning_curve_panels, mean_curve};
 use crate::{ExperimentError, Result};
 use results::{Cells, StrategyResult, load_results, spread_text};
 
@@ -111,8 +111,9 @@ fn curves_section(md: &mut String, dir: &Path, experiment: &ExperimentConfig, ce
     writeln!(md, "\n## Learning curves\n")?;
     writeln!(
         md,
-        "{CONVERGENCE_WINDOW}-episode moving average of the return; line: median over seeds, band: interquartile \
-         range (over the episodes every complete seed has).\n\n![learning curves](learning-curves.png)"
+        "{CONVERGENCE_WINDOW}-episode moving average of the return (before episode {CONVERGENCE_WINDOW}, thin: the \
+         mean so far); line: median over seeds, band: interquartile range (over the episodes every complete \
+         seed has).\n\n![learning curves](learning-curves.png)"
     )?;
 
     Ok(())
@@ -166,14 +167,14 @@ fn invocations_section(md: &mut String, invocations: &[Invocation]) -> Result<()
     Ok(())
 }
 
-/// The median and IQR of the seeds' moving averages, episode by episode, over the episodes all have.
+/// The median and IQR of the seeds' [`mean_curve`]s, episode by episode, over the episodes all have.
 fn curve_band(s: &StrategyResult) -> Option<CurveBand> {
-    let averages: Vec<Vec<f64>> = s.seeds.iter().map(|r| moving_average(&r.returns, CONVERGENCE_WINDOW)).collect();
-    let common = averages.iter().map(Vec::len).min().filter(|&n| n > 0)?;
+    let curves: Vec<Vec<f64>> = s.seeds.iter().map(|r| mean_curve(&r.returns)).collect();
+    let common = curves.iter().map(Vec::len).min().filter(|&n| n > 0)?;
     let spreads = (0..common)
-        .map(|k| Spread::of(&averages.iter().map(|a| a[k]).collect::<Vec<_>>()).expect("at least one seed"))
+        .map(|k| Spread::of(&curves.iter().map(|a| a[k]).collect::<Vec<_>>()).expect("at least one seed"))
         .collect();
-    Some(CurveBand { strategy: s.strategy.clone(), first_episode: CONVERGENCE_WINDOW, spreads })
+    Some(CurveBand { strategy: s.strategy.clone(), first_episode: 1, spreads })
 }
 
 #[cfg(test)]
@@ -199,6 +200,25 @@ mod tests {
         assert!(text.contains(row), "{text}");
         assert!(text.contains("| Car-asr-seed1 | 100 | 100 | 36 | 1 | 0 | 70, 200.00 |"), "{text}");
         assert!(dir.path().join("learning-curves.png").exists());
+    }
+
+    #[test]
+    fn runs_shorter_than_the_window_get_a_band_of_their_mean_so_far() {
+        // A 30-episode run (HalfCheetah's budget) never fills the 50-episode window.
+        let dir = tempfile::tempdir().unwrap();
+        let experiment =
+            "seeds = [0, 1]\n[[cells]]\nlabel = \"Short\"\nconfig = \"unused.toml\"\nstrategies = [\"none\"]\n";
+        std::fs::write(dir.path().join("experiment.toml"), experiment).unwrap();
+        for seed in 0..2u32 {
+            let returns: Vec<f64> = (1..=30).map(|e| f64::from(e + 10 * seed)).collect();
+            write_hand_made_run(dir.path(), &format!("Short-none-seed{seed}"), &returns);
+        }
+        let (_, experiment) = load_experiment(&dir.path().join("experiment.toml")).unwrap();
+        let cells = load_results(dir.path(), &experiment).unwrap();
+        let band = curve_band(&cells[0][0]).expect("a band for runs under 50 episodes");
+        assert_eq!((band.first_episode, band.spreads.len()), (1, 30));
+        // Episode 30: seed 0's mean so far is 15.5, seed 1's 25.5.
+        assert_eq!(band.spreads[29].median, 20.5);
     }
 
     #[test]
