@@ -3,7 +3,8 @@
 use serde::{Deserialize, Serialize};
 
 use crate::classic::{CartPole, ContinuousCarReward, MountainCar, MountainCarContinuous, Pendulum};
-use crate::{Env, EnvError, Reacher, Spaces, Step};
+use crate::signals::MAX_FEATURES;
+use crate::{Env, EnvError, Reacher, SignalDef, SignalSet, Spaces, Step};
 
 /// What is known of an environment id before making it.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -101,6 +102,19 @@ pub fn spec(id: &str) -> Result<&'static EnvSpec, EnvError> {
         let known: Vec<_> = ENV_SPECS.iter().map(|s| s.id).collect();
         EnvError::UnknownEnv(format!("{id:?} (known: {})", known.join(", ")))
     })
+}
+
+// Beside the specs it reads rather than in `signals`: the registry imports signals (through
+// `[env.external]`), so signals importing the registry back would close a circle.
+impl SignalSet {
+    /// Compiles `defs` against the features of the built-in environment `env_id`. Errors name the
+    /// signal and the character position.
+    pub fn compile(env_id: &str, defs: &[SignalDef]) -> Result<Self, EnvError> {
+        let spec = spec(env_id)?;
+        assert!(spec.features.len() <= MAX_FEATURES);
+        let index_of = |var: &str| spec.features.iter().position(|f| *f == var);
+        Self::compile_over(spec.id, &spec.features.join(", "), index_of, spec.features.len(), defs)
+    }
 }
 
 /// An environment and its variant options, as written in a run config's `[env]` table.

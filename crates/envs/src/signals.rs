@@ -9,7 +9,7 @@
 use exmex::prelude::*;
 use serde::{Deserialize, Serialize};
 
-use crate::{EnvError, registry};
+use crate::EnvError;
 
 /// One named signal, as written in a config: `{ name = "angle", expr = "-10 * abs(pole_angle)" }`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -220,7 +220,7 @@ fn unknown_function_hint(name: &str, known: &[&str]) -> String {
 }
 
 /// Most features a built-in environment has, and one signal may use (the stack buffer of one evaluation).
-const MAX_FEATURES: usize = 16;
+pub(crate) const MAX_FEATURES: usize = 16;
 
 struct CompiledSignal {
     name: String,
@@ -242,17 +242,10 @@ impl std::fmt::Debug for SignalSet {
 }
 
 impl SignalSet {
-    /// Compiles `defs` against the features of `env_id`. Errors name the signal and the character position.
-    pub fn compile(env_id: &str, defs: &[SignalDef]) -> Result<Self, EnvError> {
-        let spec = registry::spec(env_id)?;
-        assert!(spec.features.len() <= MAX_FEATURES);
-        let index_of = |var: &str| spec.features.iter().position(|f| *f == var);
-        Self::compile_over(spec.id, &spec.features.join(", "), index_of, spec.features.len(), defs)
-    }
-
     /// Compiles `defs` against `count` features, a variable's index given by `index_of` (`None`: no such
-    /// feature; `known` lists the names for the error). An external environment's features are its
-    /// observation ([`crate::ExternalEnv::signal_set`]).
+    /// feature; `known` lists the names for the error). A built-in environment's features are its
+    /// registry entry's ([`SignalSet::compile`]), an external environment's its observation
+    /// ([`crate::ExternalEnv::signal_set`]).
     pub fn compile_over(
         id: &str,
         known_features: &str,

@@ -29,7 +29,6 @@
 //! ```
 
 mod error;
-mod external;
 pub mod folder;
 pub mod local_run;
 pub mod plot;

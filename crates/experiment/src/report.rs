@@ -37,7 +37,7 @@ pub fn write(dir: &Path) -> Result<PathBuf> {
     let mut md = String::new();
     let runs = cells.iter().flatten().flat_map(|s| &s.seeds).map(|seed| &seed.run);
     convergence_table(&mut md, &experiment, &cells, &trained_by(&invocations, runs))?;
-    compare::paired_section(&mut md, &experiment, &cells)?;
+    paired_sections(&mut md, &experiment, &cells)?;
     compare::metrics_section(&mut md, &experiment, &cells)?;
     curves_section(&mut md, dir, &experiment, &cells)?;
     selector::selector_maps_section(&mut md, dir, &experiment, &cells)?;
@@ -46,6 +46,22 @@ pub fn write(dir: &Path) -> Result<PathBuf> {
     let path = dir.join("report.md");
     std::fs::write(&path, md)?;
     Ok(path)
+}
+
+/// The paired comparisons: the declared hypotheses' sections where the experiment declares any,
+/// otherwise the one Holm-adjusted family; then every metric as context. Chosen here, so that
+/// `compare` (the tests and their text) and `declared` (which reads them) import one way.
+fn paired_sections(md: &mut String, experiment: &ExperimentConfig, cells: &Cells) -> Result<()> {
+    let comparisons = compare::family(experiment);
+    let tested = compare::tested(experiment, cells, &comparisons)?;
+    if compare::declares_hypotheses(&comparisons) {
+        declared::declared_sections(md, &tested)?;
+    } else if tested.is_empty() {
+        return Ok(());
+    } else {
+        compare::family_section(md, &tested)?;
+    }
+    compare::every_metric_table(md, experiment, cells, &comparisons)
 }
 
 /// The introduction and the paper's convergence table.

@@ -22,6 +22,8 @@ use crate::folder::{Invocation, Progress, append_invocation, completed, load_exp
 use crate::progress::Line;
 use crate::{ExperimentError, Result};
 
+mod external;
+
 /// How an invocation trains its runs, beside the grid itself.
 #[derive(Debug, Clone)]
 pub struct Settings {
@@ -176,7 +178,7 @@ fn train_run(
     bar: &ProgressBar,
 ) -> Result<()> {
     if run.config.env.external.is_some() {
-        return crate::external::train_external_run(run, dir, settings, bar);
+        return external::train_external_run(run, dir, settings, bar);
     }
     // Two experiment commands on one --out would otherwise train the same run side by side.
     let _lock = rewardmux_learn::run_dir::lock(dir)?;

@@ -16,6 +16,7 @@ pub mod metrics;
 pub mod options;
 pub mod rate_limiter;
 pub mod registry;
+pub mod returns;
 pub mod rpc;
 pub mod snapshot;
 pub mod state;

@@ -8,6 +8,7 @@ use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 use crate::accounting::close_episodes;
 use crate::rate_limiter::{RateLimitError, RateLimiter};
 pub use crate::registry::{WorkerEntry, WorkerRegistry};
+use crate::returns::ReturnTracker;
 use crate::validate::{BatchShape, validate_batch};
 use rewardmux_actor::EpisodeEnd;
 use rewardmux_learn::{Progress, UpdateMetrics};
@@ -146,13 +147,28 @@ pub struct Shared {
     /// Fired when the learner thread panicked, so health turns NOT_SERVING.
     pub failure: tokio::sync::Notify,
     /// The status every reader shares while it is fresh ([`crate::snapshot`]).
-    pub status_cache: Mutex<crate::snapshot::StatusCache>,
+    pub status_cache: Mutex<StatusCache>,
     /// Permits of the WatchStatus streams served now.
     pub status_watchers: Arc<tokio::sync::Semaphore>,
     /// When the learner thread last went round its loop (Unix ms): health follows it.
     pub heartbeat: std::sync::atomic::AtomicU64,
     /// How long the learner thread may show no sign of life before health turns NOT_SERVING.
     pub stall_limit: Duration,
+}
+
+/// The shared status and what it was built from.
+#[derive(Debug, Default)]
+pub struct StatusCache {
+    pub(crate) built: Option<Built>,
+    pub(crate) returns: ReturnTracker,
+}
+
+/// A status as built, with when and from which registry and refusal counts.
+#[derive(Debug)]
+pub(crate) struct Built {
+    pub(crate) at: Instant,
+    pub(crate) changes: (u64, u64),
+    pub(crate) status: Arc<v1::LearnerStatus>,
 }
 
 /// Milliseconds since the Unix epoch.

@@ -2,7 +2,7 @@
 
 use rewardmux_proto::v1;
 
-use crate::snapshot::ReturnTracker;
+use crate::returns::ReturnTracker;
 use crate::state::{Shared, State, WorkerRegistry};
 
 /// The status RPC's message from the state (rates as last computed), the moving averages of its

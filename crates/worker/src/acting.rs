@@ -12,7 +12,7 @@ use rewardmux_proto::v1;
 use rewardmux_service::convert::WireAdder;
 use tokio_util::sync::CancellationToken;
 
-use crate::session::WorkerCounters;
+use crate::counters::WorkerCounters;
 
 /// The newest policy the learner pushed.
 #[derive(Default)]

@@ -14,11 +14,13 @@ use rewardmux_service::metrics::{Collector, METRICS_PATH, serve_metrics};
 use rewardmux_service::transport::DEFAULT_URL;
 use tokio_util::sync::CancellationToken;
 
+use crate::counters::WorkerCounters;
 use crate::environments::{BuiltinEnvironments, Environments};
-use crate::session::{WorkerCounters, WorkerOptions, run_worker};
+use crate::session::{WorkerOptions, run_worker};
 use crate::status::{WorkerMetrics, serve_worker_status};
 
 mod acting;
+pub mod counters;
 pub mod environments;
 pub mod session;
 pub mod status;

@@ -3,7 +3,7 @@
 //! reconnects with exponential backoff when the learner goes away.
 
 use std::sync::Arc;
-use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::atomic::Ordering;
 use std::time::Duration;
 
 use rewardmux_proto::v1;
@@ -16,6 +16,7 @@ use rewardmux_service::auth::{as_worker, with_worker_secret};
 use rewardmux_service::transport::{Client, learner_client};
 
 use crate::acting::{BATCHES_IN_FLIGHT, Batching, LatestWeights, Link, SharedWeights, act_loop};
+use crate::counters::WorkerCounters;
 use crate::environments::{BuiltinEnvironments, Environments};
 
 mod join;
@@ -65,17 +66,6 @@ impl WorkerOptions {
 /// ended at a best 50-episode mean of 11.5 (two runs), where 32 gave 236.8, 283.5 and 366.1 (`train`:
 /// 199.4) at about the same updates/s (Intel Xeon, `rewardmux run` on `configs/default.toml`).
 pub const BATCH_STEPS: usize = 32;
-
-/// Counters a worker serves on its own status endpoint.
-#[derive(Debug, Default)]
-pub struct WorkerCounters {
-    worker_id: AtomicU64,
-    connected: AtomicBool,
-    pub(crate) env_steps: AtomicU64,
-    pub(crate) episodes: AtomicU64,
-    weights_version: AtomicU64,
-    pub(crate) skipped_nonfinite: AtomicU64,
-}
 
 async fn connect(options: &WorkerOptions) -> Result<Client, ServiceError> {
     learner_client(&options.learner, options.token.as_deref(), options.tls_ca.as_deref()).await
@@ -284,20 +274,6 @@ async fn stream_batches(
             }
             Some(Err(e)) => return Some(e),
             None => return Some(Status::unavailable("transition stream closed")),
-        }
-    }
-}
-
-impl WorkerCounters {
-    /// The counters now, as the status RPC reports them.
-    pub fn snapshot(&self) -> v1::WorkerStatus {
-        v1::WorkerStatus {
-            worker_id: self.worker_id.load(Ordering::Relaxed) as u32,
-            connected: self.connected.load(Ordering::Relaxed),
-            env_steps: self.env_steps.load(Ordering::Relaxed),
-            episodes: self.episodes.load(Ordering::Relaxed),
-            weights_version: self.weights_version.load(Ordering::Relaxed),
-            skipped_nonfinite: self.skipped_nonfinite.load(Ordering::Relaxed),
         }
     }
 }

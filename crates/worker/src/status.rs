@@ -10,7 +10,7 @@ use tokio_util::sync::CancellationToken;
 use tonic::service::interceptor::InterceptedService;
 use tonic::{Request, Response, Status};
 
-use crate::session::WorkerCounters;
+use crate::counters::WorkerCounters;
 use rewardmux_service::ServiceError;
 use rewardmux_service::auth::RequireToken;
 

@@ -19,8 +19,11 @@ use crate::{ExperimentError, Result};
 /// The level of every verdict and interval.
 pub(super) const ALPHA: f64 = 0.05;
 
+/// A comparison, the metric it is tested on and the test's numbers.
+pub(super) type Tested<'a> = (&'a Comparison, Metric, Test);
+
 /// The comparisons the report tests: the declared ones, or the default family.
-fn family(experiment: &ExperimentConfig) -> Vec<Comparison> {
+pub(super) fn family(experiment: &ExperimentConfig) -> Vec<Comparison> {
     if !experiment.comparisons.is_empty() {
         return experiment.comparisons.clone();
     }
@@ -148,7 +151,7 @@ pub(super) fn tested<'a>(
     experiment: &ExperimentConfig,
     cells: &Cells,
     comparisons: &'a [Comparison],
-) -> Result<Vec<(&'a Comparison, Metric, Test)>> {
+) -> Result<Vec<Tested<'a>>> {
     let mut tested = Vec::new();
     for c in comparisons {
         let metric = experiment.comparison_metric(c).map_err(ExperimentError::Comparison)?;
@@ -158,17 +161,14 @@ pub(super) fn tested<'a>(
     Ok(tested)
 }
 
+/// Whether the comparisons declare hypotheses of their own (roles other than the family, or tests
+/// other than a difference): [`super::declared`] reports those.
+pub(super) fn declares_hypotheses(comparisons: &[Comparison]) -> bool {
+    comparisons.iter().any(|c| c.role != Role::Family || c.test != Hypothesis::Difference)
+}
+
 /// The tested family: one row per comparison, Holm-adjusted over all of them.
-pub(super) fn paired_section(md: &mut String, experiment: &ExperimentConfig, cells: &Cells) -> Result<()> {
-    let comparisons = family(experiment);
-    let tested = tested(experiment, cells, &comparisons)?;
-    if comparisons.iter().any(|c| c.role != Role::Family || c.test != Hypothesis::Difference) {
-        super::declared::declared_sections(md, &tested)?;
-        return every_metric_table(md, experiment, cells, &comparisons);
-    }
-    if tested.is_empty() {
-        return Ok(());
-    }
+pub(super) fn family_section(md: &mut String, tested: &[Tested<'_>]) -> Result<()> {
     let adjusted = holm(&tested.iter().map(|(_, _, t)| t.p()).collect::<Vec<_>>());
     writeln!(md, "\n## Paired comparisons\n")?;
     writeln!(
@@ -212,7 +212,7 @@ pub(super) fn paired_section(md: &mut String, experiment: &ExperimentConfig, cel
             verdict(t, *metric, holm_p, arm_a)
         )?;
     }
-    every_metric_table(md, experiment, cells, &comparisons)
+    Ok(())
 }
 
 /// The metrics a report shows: the fixed ones, greedy evaluation where some run has it, and every
@@ -233,7 +233,7 @@ fn shown_metrics(experiment: &ExperimentConfig, cells: &Cells) -> Vec<Metric> {
 }
 
 /// Every comparison of the family on every metric: the HL estimate and the unadjusted p, as context.
-fn every_metric_table(
+pub(super) fn every_metric_table(
     md: &mut String,
     experiment: &ExperimentConfig,
     cells: &Cells,

@@ -10,10 +10,8 @@ use rewardmux_learn::hypothesis::{Hypothesis, Role};
 use rewardmux_learn::metrics::Metric;
 use rewardmux_learn::stats::holm;
 
-use super::compare::{ALPHA, Test, digits, p_text};
+use super::compare::{ALPHA, Test, Tested, digits, p_text};
 use crate::Result;
-
-type Tested<'a> = (&'a Comparison, Metric, Test);
 
 /// The p of a comparison's declared hypothesis; 1 when no shifted difference is non-zero.
 fn declared_p(c: &Comparison, metric: Metric, t: &Test) -> f64 {

@@ -16,8 +16,9 @@ use rewardmux_service::auth::with_worker_secret;
 use rewardmux_service::convert::environment_message;
 use rewardmux_service::transport::Client;
 
-use super::{BATCH_STEPS, SessionEnd, WorkerCounters, WorkerOptions};
+use super::{BATCH_STEPS, SessionEnd, WorkerOptions};
 use crate::acting::{LatestWeights, SharedWeights};
+use crate::counters::WorkerCounters;
 
 fn lost(e: &Status) -> SessionEnd {
     SessionEnd::Lost { why: format!("{}: {}", e.code(), e.message()), joined: false }

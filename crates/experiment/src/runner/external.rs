@@ -12,16 +12,16 @@ use rewardmux_learn::RunSummary;
 use rewardmux_learn::experiment::PlannedRun;
 use rewardmux_learn::run_dir::{has_checkpoint, write_atomically};
 
+use super::Settings;
 use crate::folder::Progress;
 use crate::progress::{Line, StatusPoll};
-use crate::runner::Settings;
 use crate::supervise::{let_workers_exit, spawn_learner, spawn_worker, worker_command, workers_gone};
 use crate::{ExperimentError, Result};
 
 /// Trains `run` to its budget with a learner and a worker process on loopback; with
 /// `settings.learner_listen`, the learner serves there and its workers are started apart (a Kubernetes
 /// pod's second container).
-pub(crate) fn train_external_run(run: &PlannedRun, dir: &Path, settings: &Settings, bar: &ProgressBar) -> Result<()> {
+pub(super) fn train_external_run(run: &PlannedRun, dir: &Path, settings: &Settings, bar: &ProgressBar) -> Result<()> {
     let mut config = run.config.clone();
     // Decided: always lockstep, so that every number of the report is a function of its seed.
     config.train.lockstep = true;
