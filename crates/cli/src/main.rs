@@ -28,6 +28,7 @@ use std::process::ExitCode;
 use std::net::SocketAddr;
 use std::path::PathBuf;
 
+use clap::builder::PossibleValuesParser;
 use clap::{Args, Parser, Subcommand};
 use rewardmux_service::transport as learner;
 
@@ -171,8 +172,9 @@ enum ConfigCommand {
     /// Print a whole run config with every setting: defaults written out, settings unset by default
     /// commented, the other strategies' tables commented (a valid config: `config check` reads it).
     Defaults {
-        /// The agent kind (dqn, ddpg, td3, sac): a CartPole run for one of discrete actions, a Pendulum run otherwise.
-        #[arg(long, default_value = "dqn")]
+        /// The agent kind, one of the registered learners: a CartPole run for one of discrete actions, a
+        /// Pendulum run otherwise.
+        #[arg(long, default_value = "dqn", value_parser = PossibleValuesParser::new(rewardmux_learn::agent::NAMES.iter().copied()))]
         agent: String,
     },
     /// Parse, check and print a run config (default: the one `rewardmux run` uses without --config).

@@ -162,8 +162,10 @@ impl Agent {
     }
 
     /// The policy network's outputs through libtorch at each of the `obs.len() / obs_dim` observations:
-    /// Q values (DQN) or the action within its bounds (DDPG, TD3), row after row. What a worker computes in
-    /// plain Rust from [`Agent::policy_weights`]; here for evaluation and to check that the two agree.
+    /// what the learner's acting spec reads (Q values for ε-greedy, the action within its bounds for a
+    /// deterministic actor, the mean before tanh and the log standard deviation for a tanh-Gaussian), row
+    /// after row. What a worker computes in plain Rust from [`Agent::policy_weights`]; here for
+    /// evaluation and to check that the two agree.
     pub fn policy_outputs(&self, obs: &[f32]) -> Vec<f32> {
         let obs = self.observations(obs, self.policy.widths[0]);
         let out = tch::no_grad(|| self.values.policy_outputs(&self.store, &obs));

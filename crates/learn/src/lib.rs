@@ -1,4 +1,4 @@
-//! The learning core of rewardmux: networks, replay, the value learners on libtorch (DQN, DDPG, TD3;
+//! The learning core of rewardmux: networks, replay, the value learners on libtorch (DQN, DDPG, TD3, SAC;
 //! one module each in [`agent`], registered in one list), and the
 //! reward-adaptation strategies (`none`, `sum`, the paper's `select`, Fu et al.'s `asr`, and the
 //! `random` control; one module each in [`strategy`]), with a transport-free trainer. No network code: the gRPC learner drives the same [`Agent`] and
