@@ -1,6 +1,6 @@
 //! What a newcomer is told when a run ends: the trained policy played without exploration, and what a
 //! return means for the environment (its step limit, Gymnasium's solved threshold), from facts checked
-//! against Gymnasium's own registry.
+//! against Gymnasium's own registry; and what a start that is refused or fails leaves behind.
 
 mod support;
 
@@ -140,6 +140,24 @@ fn a_run_whose_workers_cannot_start_leaves_only_their_logs_and_can_run_again() {
             std::fs::read_dir(&out).unwrap().map(|e| e.unwrap().file_name().into_string().unwrap()).collect();
         left.sort();
         assert_eq!(left, ["notes.txt", "worker-0.log"], "attempt {attempt}");
+    }
+}
+
+#[test]
+fn a_network_width_of_zero_or_beyond_memory_is_refused_by_name_before_anything_is_written() {
+    let dir = tempfile::tempdir().unwrap();
+    for (command, setting, expected) in [
+        ("train", "agent.hidden=[0]", "agent dqn: hidden width 0 is outside 1 ..= 16384"),
+        ("run", "agent.hidden=[100000000, 100000000]", "agent dqn: hidden width 100000000 is outside"),
+        ("train", "strategy.hidden=[0]", "strategy select: selector hidden width 0 is outside"),
+    ] {
+        let out = dir.path().join(command);
+        let said = rewardmux(&[command, "--set", setting, "--out", out.to_str().unwrap()]);
+        let stderr = String::from_utf8_lossy(&said.stderr);
+        // Before: a zero width panicked in the initialisation and a huge one aborted on allocation.
+        let refused = said.status.code() == Some(1) && stderr.contains(expected) && !stderr.contains("panicked");
+        assert!(refused, "{command} --set {setting}: {:?} {stderr}", said.status);
+        assert!(!out.exists(), "{command} --set {setting} wrote {}", out.display());
     }
 }
 

@@ -15,7 +15,7 @@ pub mod layers;
 pub mod located;
 mod strategy;
 
-pub use agent::AgentTable;
+pub use agent::{AgentTable, MAX_HIDDEN_WEIGHTS, MAX_HIDDEN_WIDTH, check_hidden_widths};
 pub use budget::Budget;
 pub use strategy::StrategyTable;
 

@@ -92,6 +92,38 @@ fn inconsistent_configs_are_rejected_with_reasons() {
 }
 
 #[test]
+fn hidden_widths_of_zero_below_or_beyond_memory_are_refused_for_every_learner_and_the_selector() {
+    let config = |agent: &str, env: &str, signals: &str, hidden: &str, strategy: &str| {
+        format!(
+            "signals = \"{signals}\"\n[env]\nid = \"{env}\"\n[agent]\nkind = \"{agent}\"\nhidden = {hidden}\n\
+             [strategy]\nkind = \"select\"\n{strategy}\n[train]\nlearning_starts = 256\n"
+        )
+    };
+    let read = |text: String| RunConfig::from_toml(&text).and_then(rewardmux_learn::normalize);
+    let learners = [
+        ("dqn", "CartPole-v1", "paper-cartpole"),
+        ("ddpg", "Pendulum-v1", "paper-pendulum"),
+        ("td3", "Pendulum-v1", "paper-pendulum"),
+        ("sac", "Pendulum-v1", "paper-pendulum"),
+    ];
+    for (agent, env, signals) in learners {
+        // The widest allowed is only checked here, never built (1 GiB).
+        read(config(agent, env, signals, "[16384, 16384]", "")).unwrap();
+        for (hidden, expected) in [
+            ("[0]", "hidden width 0 is outside 1 ..= 16384"),
+            ("[64, -1]", "hidden width -1 is outside"),
+            ("[100000000]", "hidden width 100000000 is outside"),
+            ("[16384, 16384, 16384]", "hidden widths [16384, 16384, 16384] hold 536870912 weights between them"),
+        ] {
+            let error = read(config(agent, env, signals, hidden, "")).unwrap_err().to_string();
+            assert!(error.contains(&format!("agent {agent}: {expected}")), "{agent} {hidden}: {error}");
+        }
+    }
+    let error = read(config("dqn", "CartPole-v1", "paper-cartpole", "[64]", "hidden = [0]")).unwrap_err().to_string();
+    assert!(error.contains("strategy select: selector hidden width 0 is outside 1 ..= 16384"), "{error}");
+}
+
+#[test]
 fn every_shipped_experiment_plans_its_grid() {
     let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs/experiments");
     let mut planned = 0;

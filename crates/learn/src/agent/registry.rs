@@ -4,7 +4,7 @@
 //! parsing, `config defaults`, the docs test and the benches read the list, never the kinds.
 
 use rand_chacha::ChaCha8Rng;
-use rewardmux_actor::config::{AgentTable, ConfigError, RunConfig};
+use rewardmux_actor::config::{AgentTable, ConfigError, RunConfig, check_hidden_widths};
 use rewardmux_actor::policy::ActingSpec;
 use rewardmux_envs::Space;
 
@@ -32,6 +32,8 @@ pub(crate) struct Common {
     pub replay_capacity: usize,
     /// How its parameters (and the strategy's) start.
     pub init: NetworkInit,
+    /// The hidden widths of its networks.
+    pub hidden: Vec<i64>,
 }
 
 /// `Common`'s fields of a learner config that has them under their own names.
@@ -42,6 +44,7 @@ macro_rules! common_of {
             batch_size: $config.batch_size,
             replay_capacity: $config.replay_capacity,
             init: $config.init,
+            hidden: $config.hidden.clone(),
         }
     };
 }
@@ -140,7 +143,8 @@ impl LearnerConfig {
                 "learning_starts {starts} is below the batch size {batch}: set [train] learning_starts = {batch} or more"
             ));
         }
-        spec.check().map_err(|e| ConfigError::Invalid(format!("agent {name}: {e}")))?;
+        let checked = check_hidden_widths(&common.hidden).and_then(|()| spec.check());
+        checked.map_err(|e| ConfigError::Invalid(format!("agent {name}: {e}")))?;
         Ok(parsed)
     }
 

@@ -3,6 +3,7 @@
 //! learns by cross-entropy toward the signal whose λΔΦ is closest to the TD difference δ, divided by
 //! |λΔΦᵢ| + c (Eq. 6).
 
+use rewardmux_actor::config::check_hidden_widths;
 use serde::{Deserialize, Serialize};
 use tch::Tensor;
 
@@ -96,6 +97,10 @@ impl StrategySpec for Config {
         let widths = widths(inputs, &self.hidden, n);
         let selector = Mlp::build(context.layout, "selector", &widths, OutputActivation::Linear, self.lr, context.rng);
         Box::new(Selector { selector, config: self.clone(), counts: vec![0; n], pass: None, scratch: Scratch::default() })
+    }
+
+    fn check(&self, _num_signals: usize) -> Result<(), String> {
+        check_hidden_widths(&self.hidden).map_err(|e| format!("selector {e}"))
     }
 
     fn has_selector(&self) -> bool {
