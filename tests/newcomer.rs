@@ -144,12 +144,14 @@ fn a_run_whose_workers_cannot_start_leaves_only_their_logs_and_can_run_again() {
 }
 
 #[test]
-fn a_network_width_of_zero_or_beyond_memory_is_refused_by_name_before_anything_is_written() {
+fn a_network_or_a_replay_beyond_memory_is_refused_by_name_before_anything_is_written() {
     let dir = tempfile::tempdir().unwrap();
     for (command, setting, expected) in [
         ("train", "agent.hidden=[0]", "agent dqn: hidden width 0 is outside 1 ..= 16384"),
         ("run", "agent.hidden=[100000000, 100000000]", "agent dqn: hidden width 100000000 is outside"),
         ("train", "strategy.hidden=[0]", "strategy select: selector hidden width 0 is outside"),
+        // It aborted allocating 16 TB of replay.
+        ("train", "agent.replay_capacity=1000000000000", "replay_capacity 1000000000000 is above 100000000"),
     ] {
         let out = dir.path().join(command);
         let said = rewardmux(&[command, "--set", setting, "--out", out.to_str().unwrap()]);

@@ -15,7 +15,7 @@ pub mod layers;
 pub mod located;
 mod strategy;
 
-pub use agent::{AgentTable, MAX_HIDDEN_WEIGHTS, MAX_HIDDEN_WIDTH, check_hidden_widths};
+pub use agent::{AgentTable, MAX_HIDDEN_WEIGHTS, MAX_HIDDEN_WIDTH, check_hidden_widths, check_learning_rates};
 pub use budget::Budget;
 pub use strategy::StrategyTable;
 
@@ -40,6 +40,14 @@ pub struct RunConfig {
     #[serde(default)]
     pub potential: PotentialConfig,
 }
+
+/// The most updates per environment step (`train.replay_ratio`): the field's highest are tens (REDQ's
+/// 20); a ratio of 1e9 made one step a billion updates, which nothing, Ctrl-C included, interrupted.
+pub const MAX_REPLAY_RATIO: f64 = 1024.0;
+
+/// The most environment copies one process steps (`train.num_envs`): 10⁸ CartPoles filled memory and
+/// were killed; samplers of the field step hundreds to a few thousand.
+pub const MAX_NUM_ENVS: usize = 4096;
 
 /// What acting reads of a run config, section by section (`None`: the whole section). Everything else
 /// (`[strategy]`, `[potential]`, the learner's settings, replay, budget, schedule) is the learner's
@@ -286,11 +294,18 @@ impl RunConfig {
         // the run's signals by them).
         self.environment_shape()?;
         self.signals.check_for(&self.env.id)?;
-        if !(self.train.replay_ratio > 0.0 && self.train.replay_ratio.is_finite()) {
+        let ratio = self.train.replay_ratio;
+        if !(ratio > 0.0 && ratio.is_finite()) {
             return bad("replay_ratio must be positive".into());
+        }
+        if ratio > MAX_REPLAY_RATIO {
+            return bad(format!("replay_ratio {ratio} is above {MAX_REPLAY_RATIO} updates per environment step"));
         }
         if self.train.num_envs == 0 {
             return bad("num_envs must be at least 1".into());
+        }
+        if self.train.num_envs > MAX_NUM_ENVS {
+            return bad(format!("num_envs {} is above {MAX_NUM_ENVS} copies in one process", self.train.num_envs));
         }
         if self.train.budget.total() == 0 {
             // Before, a zero budget gave an empty run folder and exit 0: no error, nothing trained.

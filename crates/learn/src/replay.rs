@@ -4,6 +4,10 @@ use rand::Rng;
 use rewardmux_actor::Transitions;
 use rewardmux_envs::potential_difference;
 
+/// The most transitions a replay may hold (10⁸, a hundred times Stable-Baselines3's default): the
+/// buffer is allocated whole at the start, and 10¹² aborted on allocation.
+pub const MAX_CAPACITY: usize = 100_000_000;
+
 /// One stored transition, borrowed from the buffer's columns.
 #[derive(Debug, Clone, Copy)]
 pub struct Transition<'a> {

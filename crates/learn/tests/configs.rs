@@ -124,6 +124,49 @@ fn hidden_widths_of_zero_below_or_beyond_memory_are_refused_for_every_learner_an
 }
 
 #[test]
+fn settings_that_trained_backwards_aborted_or_never_returned_are_refused_by_name() {
+    let read = |text: String| RunConfig::from_toml(&text).and_then(rewardmux_learn::normalize);
+    let pendulum = |agent: &str, keys: &str| {
+        format!(
+            "signals = \"paper-pendulum\"\n[env]\nid = \"Pendulum-v1\"\n[agent]\nkind = \"{agent}\"\n{keys}\n\
+             [train]\nlearning_starts = 256\n"
+        )
+    };
+    let cartpole = |keys: &str| format!("signals = \"paper-cartpole\"\n[env]\nid = \"CartPole-v1\"\n{keys}");
+    // Every learning rate of every learner and of the selector; each accepted at a positive value.
+    let rates = [
+        (pendulum("ddpg", "critic_lr = -0.002"), "agent ddpg: critic_lr -0.002 must be positive and finite"),
+        (pendulum("td3", "actor_lr = 0"), "agent td3: actor_lr 0 must be positive and finite"),
+        (pendulum("sac", "alpha_lr = inf"), "agent sac: alpha_lr inf must be positive and finite"),
+        (cartpole("[agent]\nkind = \"dqn\"\nlr = -1.0"), "agent dqn: lr -1 must be positive and finite"),
+        (cartpole("[agent]\nkind = \"dqn\"\n[strategy]\nkind = \"select\"\nlr = 0.0"), "strategy select: lr 0 must be"),
+    ];
+    for (text, expected) in rates {
+        let error = read(text.clone()).unwrap_err().to_string();
+        assert!(error.contains(expected), "{expected}: {error}");
+        read(
+            text.replace("= -0.002", "= 0.002")
+                .replace("= 0\n", "= 1\n")
+                .replace("= inf", "= 0.001")
+                .replace("= -1.0", "= 1.0")
+                .replace("lr = 0.0", "lr = 0.5"),
+        )
+        .unwrap();
+    }
+    for (keys, expected) in [
+        (
+            "[agent]\nkind = \"dqn\"\nreplay_capacity = 1000000000000",
+            "replay_capacity 1000000000000 is above 100000000",
+        ),
+        ("[agent]\nkind = \"dqn\"\n[train]\nreplay_ratio = 1e9", "replay_ratio 1000000000 is above 1024"),
+        ("[agent]\nkind = \"dqn\"\n[train]\nnum_envs = 100000000", "num_envs 100000000 is above 4096"),
+    ] {
+        let error = read(cartpole(keys)).unwrap_err().to_string();
+        assert!(error.contains(expected), "{keys}: {error}");
+    }
+}
+
+#[test]
 fn every_shipped_experiment_plans_its_grid() {
     let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs/experiments");
     let mut planned = 0;

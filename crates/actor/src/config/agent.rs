@@ -51,6 +51,19 @@ impl AgentTable {
     }
 }
 
+/// Checks every learning rate of an `[agent]` or `[strategy]` table, a key named `lr` or ending in
+/// `_lr` (the registered learners' and strategies' convention): positive and finite. A negative one
+/// trained away from the target and a zero one not at all, both without a word.
+pub fn check_learning_rates(table: &toml::Table) -> Result<(), String> {
+    for (key, value) in table.iter().filter(|(key, _)| *key == "lr" || key.ends_with("_lr")) {
+        let rate = value.as_float().or_else(|| value.as_integer().map(|i| i as f64));
+        if let Some(rate) = rate.filter(|rate| !(*rate > 0.0 && rate.is_finite())) {
+            return Err(format!("{key} {rate} must be positive and finite"));
+        }
+    }
+    Ok(())
+}
+
 /// The widest hidden layer a config may ask for. Two layers this wide hold 268 M weights between them
 /// (1 GiB of f32, before Adam's moments and a target copy), where the field's networks are 64 to 400
 /// wide: a wider one is a typo, refused before the learner or a worker allocates it.

@@ -4,12 +4,13 @@
 //! parsing, `config defaults`, the docs test and the benches read the list, never the kinds.
 
 use rand_chacha::ChaCha8Rng;
-use rewardmux_actor::config::{AgentTable, ConfigError, RunConfig, check_hidden_widths};
+use rewardmux_actor::config::{AgentTable, ConfigError, RunConfig, check_hidden_widths, check_learning_rates};
 use rewardmux_actor::policy::ActingSpec;
 use rewardmux_envs::Space;
 
 use super::{LearnerConfig, NAMES};
 use crate::params::{NetworkInit, ParamLayout};
+use crate::replay::MAX_CAPACITY;
 use crate::update_terms::ValueLearner;
 
 /// What a learner's value networks are built from: the parameter layout (the learner's networks come
@@ -137,13 +138,19 @@ impl LearnerConfig {
         if batch == 0 || common.replay_capacity < batch {
             return bad(format!("batch size {batch} must be positive and at most the replay capacity"));
         }
+        if common.replay_capacity > MAX_CAPACITY {
+            let capacity = common.replay_capacity;
+            return bad(format!("agent {name}: replay_capacity {capacity} is above {MAX_CAPACITY} transitions"));
+        }
         if config.train.learning_starts < batch {
             let starts = config.train.learning_starts;
             return bad(format!(
                 "learning_starts {starts} is below the batch size {batch}: set [train] learning_starts = {batch} or more"
             ));
         }
-        let checked = check_hidden_widths(&common.hidden).and_then(|()| spec.check());
+        let checked = check_hidden_widths(&common.hidden)
+            .and_then(|()| check_learning_rates(&config.agent.0))
+            .and_then(|()| spec.check());
         checked.map_err(|e| ConfigError::Invalid(format!("agent {name}: {e}")))?;
         Ok(parsed)
     }

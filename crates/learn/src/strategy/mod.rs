@@ -10,7 +10,7 @@
 use std::collections::BTreeMap;
 
 use rand_chacha::ChaCha8Rng;
-use rewardmux_actor::config::{ConfigError, RunConfig, StrategyTable};
+use rewardmux_actor::config::{ConfigError, RunConfig, StrategyTable, check_learning_rates};
 use serde::{Deserialize, Serialize};
 use tch::Tensor;
 
@@ -216,7 +216,7 @@ impl StrategyConfig {
         let checked = if num_signals == 0 && spec.needs_signals() {
             Err("needs at least one shaping signal".into())
         } else {
-            spec.check(num_signals)
+            spec.check(num_signals).and_then(|()| check_learning_rates(&table.0))
         };
         checked.map_err(|e| ConfigError::Invalid(format!("strategy {}: {e}", parsed.name())))?;
         Ok(parsed)
