@@ -1,7 +1,8 @@
 //! Registrations that come and go, each against a real learner process on loopback: a slot is held by
 //! sending transitions, not by holding a stream open; a worker that comes back keeps its slot; one that
 //! stops gives it back; one address holds only its share; a registration has one stream; a learner
-//! that stops answering does not hold a worker for good.
+//! that stops answering does not hold a worker for good; one cannot ask for more environment copies
+//! than a process steps.
 
 mod support;
 
@@ -205,4 +206,21 @@ fn a_learner_that_never_answers_is_given_up_after_the_join_deadline_and_tried_ag
     assert!(waited >= Duration::from_secs(29) && waited < Duration::from_secs(40), "gave up after {waited:?}");
     let said = std::fs::read_to_string(log.path()).unwrap();
     assert!(said.contains("the learner did not answer GetRunConfig within 30 s"), "{said}");
+}
+
+#[test]
+fn a_registration_asking_for_more_environment_copies_than_a_process_steps_is_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    let (_learner, url) = learner(dir.path(), &[]);
+    runtime().block_on(async {
+        let mut client = LearnerClient::connect(url).await.unwrap();
+        // Before: the learner allocated an episode in progress for each of 4e9 copies and aborted.
+        let request = v1::RegisterRequest { name: "greedy".into(), num_envs: u32::MAX, ..Default::default() };
+        let status = client.register(request).await.unwrap_err();
+        assert_eq!(status.code(), Code::InvalidArgument, "{status:?}");
+        assert!(status.message().contains("num_envs 4294967295 is above 4096"), "{status:?}");
+        register(&mut client, "fair").await.unwrap();
+        let s = client.get_status(v1::StatusRequest {}).await.unwrap().into_inner();
+        assert_eq!(s.workers.iter().map(|w| w.name.as_str()).collect::<Vec<_>>(), ["fair"]);
+    });
 }

@@ -6,6 +6,7 @@ use std::sync::Arc;
 use std::time::Duration;
 
 use crate::validate::environment_mismatch;
+use rewardmux_actor::config::MAX_NUM_ENVS;
 use rewardmux_proto::v1;
 use rewardmux_proto::v1::learner_server::Learner as LearnerRpc;
 use rewardmux_service::ServiceError;
@@ -100,9 +101,15 @@ impl LearnerRpc for LearnerService {
             tracing::warn!("refused worker {:?}: {why}", request.name);
             return Err(Status::failed_precondition(why));
         }
+        let num_envs = if request.num_envs == 0 { self.shared.num_envs } else { request.num_envs };
+        // Each copy's episode in progress is kept: a request for 4e9 of them aborted the learner.
+        if num_envs as usize > MAX_NUM_ENVS {
+            return Err(Status::invalid_argument(format!(
+                "num_envs {num_envs} is above {MAX_NUM_ENVS} copies in one worker"
+            )));
+        }
         let mut state = self.shared.lock();
         let (version, now) = (state.counters.weights_version, unix_ms());
-        let num_envs = if request.num_envs == 0 { self.shared.num_envs } else { request.num_envs };
         if let (id @ 1.., Some(secret)) = (request.worker_id, presented) {
             let again = state.workers.register_again(id, Some(&secret), request.name.clone(), num_envs, peer, now);
             if let Some(session) = again {
