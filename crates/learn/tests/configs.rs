@@ -154,6 +154,17 @@ fn settings_that_trained_backwards_aborted_or_never_returned_are_refused_by_name
         .unwrap();
     }
     for (keys, expected) in [
+        ("tau = 2.0", "agent ddpg: tau 2 is outside (0, 1]"),
+        ("ou_theta = -0.15", "agent ddpg: ou_theta -0.15 must be finite and at least 0"),
+        ("ou_dt = 0.0", "agent ddpg: ou_dt 0 must be positive and finite"),
+        ("[strategy]\nkind = \"select\"\nc_eps = 0.0", "strategy select: c_eps 0 must be positive and finite"),
+        ("[strategy]\nkind = \"select\"\nscale = nan", "strategy select: scale NaN must be finite"),
+    ] {
+        let error = read(pendulum("ddpg", keys)).unwrap_err().to_string();
+        assert!(error.contains(expected), "{keys}: {error}");
+    }
+    read(pendulum("ddpg", "ou_sigma = 0.0")).unwrap();
+    for (keys, expected) in [
         (
             "[agent]\nkind = \"dqn\"\nreplay_capacity = 1000000000000",
             "replay_capacity 1000000000000 is above 100000000",

@@ -78,6 +78,22 @@ impl LearnerSpec for Config {
         common_of!(self)
     }
 
+    fn check(&self) -> Result<(), String> {
+        if !(self.tau > 0.0 && self.tau <= 1.0) {
+            return Err(format!("tau {} is outside (0, 1]", self.tau));
+        }
+        // σ = 0 is no exploration, a choice; a negative θ makes the noise grow without bound.
+        for (name, value) in [("ou_sigma", self.ou_sigma), ("ou_theta", self.ou_theta)] {
+            if !(value >= 0.0 && value.is_finite()) {
+                return Err(format!("{name} {value} must be finite and at least 0"));
+            }
+        }
+        if !(self.ou_dt > 0.0 && self.ou_dt.is_finite()) {
+            return Err(format!("ou_dt {} must be positive and finite", self.ou_dt));
+        }
+        Ok(())
+    }
+
     fn build(&self, context: &mut LearnerContext<'_>) -> Box<dyn ValueLearner> {
         let networks = ActorCritic::build(context, &self.hidden, (self.actor_lr, self.critic_lr));
         Box::new(Ddpg { networks, tau: self.tau, passes: None })

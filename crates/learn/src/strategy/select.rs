@@ -100,6 +100,13 @@ impl StrategySpec for Config {
     }
 
     fn check(&self, _num_signals: usize) -> Result<(), String> {
+        // Eq. 6 divides by |ΔΦᵢ| + c: c keeps it finite only when positive.
+        if !(self.c_eps > 0.0 && self.c_eps.is_finite()) {
+            return Err(format!("c_eps {} must be positive and finite", self.c_eps));
+        }
+        if !self.scale.is_finite() {
+            return Err(format!("scale {} must be finite", self.scale));
+        }
         check_hidden_widths(&self.hidden).map_err(|e| format!("selector {e}"))
     }
 
