@@ -11,12 +11,16 @@ use rewardmux_envs::{Env, EnvConfig, EnvError, SignalSet, SignalsConfig, VecEnv}
 
 mod agent;
 mod budget;
+mod checks;
 pub mod layers;
 pub mod located;
 mod strategy;
 
-pub use agent::{AgentTable, MAX_HIDDEN_WEIGHTS, MAX_HIDDEN_WIDTH, check_hidden_widths, check_learning_rates};
+pub use agent::AgentTable;
 pub use budget::Budget;
+pub use checks::{
+    MAX_HIDDEN_WEIGHTS, MAX_HIDDEN_WIDTH, check_hidden_widths, check_learning_rates, non_negative, positive, unit_rate,
+};
 pub use strategy::StrategyTable;
 
 /// One training run: what to train on, how, and for how long.

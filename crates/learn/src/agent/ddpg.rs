@@ -5,6 +5,7 @@
 //! together), where the Keras example steps the critic first; with τ = 0.005 targets the difference is
 //! one step of lag in the actor's critic.
 
+use rewardmux_actor::config::{non_negative, positive, unit_rate};
 use rewardmux_actor::policy::{ActingSpec, ExplorationSpec};
 use serde::{Deserialize, Serialize};
 use tch::Tensor;
@@ -79,19 +80,11 @@ impl LearnerSpec for Config {
     }
 
     fn check(&self) -> Result<(), String> {
-        if !(self.tau > 0.0 && self.tau <= 1.0) {
-            return Err(format!("tau {} is outside (0, 1]", self.tau));
-        }
+        unit_rate("tau", self.tau)?;
         // σ = 0 is no exploration, a choice; a negative θ makes the noise grow without bound.
-        for (name, value) in [("ou_sigma", self.ou_sigma), ("ou_theta", self.ou_theta)] {
-            if !(value >= 0.0 && value.is_finite()) {
-                return Err(format!("{name} {value} must be finite and at least 0"));
-            }
-        }
-        if !(self.ou_dt > 0.0 && self.ou_dt.is_finite()) {
-            return Err(format!("ou_dt {} must be positive and finite", self.ou_dt));
-        }
-        Ok(())
+        non_negative("ou_sigma", self.ou_sigma)?;
+        non_negative("ou_theta", self.ou_theta)?;
+        positive("ou_dt", self.ou_dt)
     }
 
     fn build(&self, context: &mut LearnerContext<'_>) -> Box<dyn ValueLearner> {

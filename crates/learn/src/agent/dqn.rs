@@ -1,5 +1,6 @@
 //! DQN (Mnih et al. 2015): one Q network, optionally a soft or hard-copied target network, ε-greedy.
 
+use rewardmux_actor::config::{positive, unit_rate};
 use rewardmux_actor::policy::{ActingSpec, ExplorationSpec};
 use serde::{Deserialize, Serialize};
 use tch::{Kind, Tensor};
@@ -116,16 +117,13 @@ impl LearnerSpec for Config {
         match (self.target_tau, self.target_period) {
             (Some(_), Some(_)) => return Err("target_tau and target_period exclude each other".into()),
             (_, Some(0)) => return Err("target_period must be at least 1".into()),
-            (Some(tau), None) if !(tau > 0.0 && tau <= 1.0) => return Err(format!("target_tau {tau} is outside (0, 1]")),
+            (Some(tau), None) => unit_rate("target_tau", tau)?,
             _ => {}
         }
         if self.epsilon_decay_steps == Some(0) {
             return Err("epsilon_decay_steps must be at least 1 (leave it out for the per-episode decay)".into());
         }
-        if let Some(norm) = self.max_grad_norm.filter(|n| !(*n > 0.0 && n.is_finite())) {
-            return Err(format!("max_grad_norm {norm} must be positive and finite"));
-        }
-        Ok(())
+        self.max_grad_norm.map_or(Ok(()), |norm| positive("max_grad_norm", norm))
     }
 
     fn unset_settings(&self) -> &'static [(&'static str, &'static str)] {

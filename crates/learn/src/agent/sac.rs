@@ -16,6 +16,7 @@ use std::collections::BTreeMap;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal};
+use rewardmux_actor::config::{positive, unit_rate};
 use rewardmux_actor::policy::{ActingSpec, ExplorationSpec};
 use rewardmux_envs::Space;
 use serde::{Deserialize, Serialize};
@@ -94,16 +95,11 @@ impl LearnerSpec for Config {
     }
 
     fn check(&self) -> Result<(), String> {
-        if let Some(alpha) = self.alpha.filter(|a| !(*a > 0.0 && a.is_finite())) {
-            return Err(format!("alpha {alpha} must be positive and finite"));
-        }
+        self.alpha.map_or(Ok(()), |alpha| positive("alpha", alpha))?;
         if let Some(entropy) = self.target_entropy.filter(|e| !e.is_finite()) {
             return Err(format!("target_entropy {entropy} must be finite"));
         }
-        if !(self.tau > 0.0 && self.tau <= 1.0) {
-            return Err(format!("tau {} is outside (0, 1]", self.tau));
-        }
-        Ok(())
+        unit_rate("tau", self.tau)
     }
 
     fn unset_settings(&self) -> &'static [(&'static str, &'static str)] {

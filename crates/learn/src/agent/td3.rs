@@ -15,6 +15,7 @@ use std::collections::BTreeMap;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal};
+use rewardmux_actor::config::{non_negative, unit_rate};
 use rewardmux_actor::policy::{ActingSpec, ExplorationSpec};
 use rewardmux_envs::Space;
 use serde::{Deserialize, Serialize};
@@ -93,19 +94,13 @@ impl LearnerSpec for Config {
     }
 
     fn check(&self) -> Result<(), String> {
-        let non_negative = |name: &str, x: f64| {
-            if x >= 0.0 && x.is_finite() { Ok(()) } else { Err(format!("{name} {x} must be finite and at least 0")) }
-        };
         non_negative("exploration_noise", self.exploration_noise)?;
         non_negative("policy_noise", self.policy_noise)?;
         non_negative("noise_clip", self.noise_clip)?;
         if self.policy_delay == 0 {
             return Err("policy_delay must be at least 1".into());
         }
-        if !(self.tau > 0.0 && self.tau <= 1.0) {
-            return Err(format!("tau {} is outside (0, 1]", self.tau));
-        }
-        Ok(())
+        unit_rate("tau", self.tau)
     }
 
     fn build(&self, context: &mut LearnerContext<'_>) -> Box<dyn ValueLearner> {

@@ -3,7 +3,7 @@
 //! learns by cross-entropy toward the signal whose λΔΦ is closest to the TD difference δ, divided by
 //! |λΔΦᵢ| + c (Eq. 6).
 
-use rewardmux_actor::config::check_hidden_widths;
+use rewardmux_actor::config::{check_hidden_widths, positive};
 use serde::{Deserialize, Serialize};
 use tch::Tensor;
 
@@ -101,9 +101,7 @@ impl StrategySpec for Config {
 
     fn check(&self, _num_signals: usize) -> Result<(), String> {
         // Eq. 6 divides by |ΔΦᵢ| + c: c keeps it finite only when positive.
-        if !(self.c_eps > 0.0 && self.c_eps.is_finite()) {
-            return Err(format!("c_eps {} must be positive and finite", self.c_eps));
-        }
+        positive("c_eps", self.c_eps)?;
         if !self.scale.is_finite() {
             return Err(format!("scale {} must be finite", self.scale));
         }
