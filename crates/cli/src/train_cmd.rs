@@ -49,10 +49,7 @@ pub fn train(config: RunConfig, out: &Path, resume: bool, quiet: bool, json: boo
     while !trainer.done() && !stop.load(Ordering::Relaxed) {
         for record in trainer.step()? {
             bar.set_position(budget.used(record.episode, record.env_steps));
-            let updates = trainer.agent().updates() - before.updates;
-            let steps = record.env_steps - before.env_steps;
-            let line = progress::Line::of_returns(trainer.returns(), updates, steps, start.elapsed().as_secs_f64());
-            bar.set_message(line.to_string());
+            bar.set_message(progress::Line::of_trainer(&trainer, &record, &before, start).to_string());
         }
         if since_save.elapsed().as_secs() >= CHECKPOINT_SECONDS {
             save(&mut trainer, out)?;

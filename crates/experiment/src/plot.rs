@@ -253,8 +253,7 @@ pub fn learning_curve_panels(panels: &[(String, Vec<CurveBand>)], out: &Path) ->
                 median[..(filled + 1).min(median.len())].to_vec(),
                 colour.stroke_width(1),
             ))?;
-            let series = chart
-                .draw_series(LineSeries::new(median[filled.min(median.len())..].to_vec(), colour.stroke_width(2)))?;
+            let series = chart.draw_series(LineSeries::new(median[filled..].to_vec(), colour.stroke_width(2)))?;
             if text {
                 series
                     .label(band.strategy.as_str())

@@ -7,6 +7,8 @@ use std::time::{Duration, Instant};
 
 use indicatif::{ProgressBar, ProgressStyle};
 use rewardmux_learn::metrics::CONVERGENCE_WINDOW;
+use rewardmux_learn::run_dir::EpisodeRecord;
+use rewardmux_learn::{RunSummary, Trainer};
 use rewardmux_proto::v1;
 use rewardmux_service::auth::load_token;
 use rewardmux_service::transport::{Client, learner_client};
@@ -49,6 +51,14 @@ impl Line {
             updates_per_s: per_second(updates),
             steps_per_s: per_second(steps),
         }
+    }
+
+    /// The line of an in-process [`Trainer`] as `record` leaves it: its returns, and its updates and
+    /// environment steps since `before` (its summary when this invocation began, `started`).
+    pub fn of_trainer(trainer: &Trainer, record: &EpisodeRecord, before: &RunSummary, started: Instant) -> Self {
+        let updates = trainer.agent().updates() - before.updates;
+        let steps = record.env_steps - before.env_steps;
+        Self::of_returns(trainer.returns(), updates, steps, started.elapsed().as_secs_f64())
     }
 
     /// The line of a learner process, from its status (whose window mean is NaN until it fills).

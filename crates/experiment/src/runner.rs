@@ -209,10 +209,7 @@ fn train_run(
     while !trainer.done() {
         for record in trainer.step()? {
             bar.set_position(budget.used(record.episode, record.env_steps));
-            let updates = trainer.agent().updates() - before.updates;
-            let steps = record.env_steps - before.env_steps;
-            let line = Line::of_returns(trainer.returns(), updates, steps, started.elapsed().as_secs_f64());
-            bar.set_message(line.to_string());
+            bar.set_message(Line::of_trainer(&trainer, &record, &before, started).to_string());
         }
         if since_save.elapsed() >= checkpoint_every {
             progress.wall_seconds += since_save.elapsed().as_secs_f64();
