@@ -122,6 +122,15 @@ pub struct TrainConfig {
     /// it costs the overlap of acting and learning.
     #[serde(skip_serializing_if = "std::ops::Not::not")]
     pub lockstep: bool,
+    /// Updates between two logged batches of the selector's per-transition arithmetic (δ, every λΔΦᵢ,
+    /// every distance, the target and the choice, `selection.csv`), so that a question about why a
+    /// selector chose what it chose is answered from data (0: none; strategies with a selector only).
+    #[serde(skip_serializing_if = "is_zero")]
+    pub selection_log_every: u64,
+}
+
+fn is_zero(value: &u64) -> bool {
+    *value == 0
 }
 
 impl Default for TrainConfig {
@@ -138,6 +147,7 @@ impl Default for TrainConfig {
             eval_episodes: 10,
             max_abs_value: 1e6,
             lockstep: false,
+            selection_log_every: 0,
         }
     }
 }

@@ -68,8 +68,14 @@ pub struct Invocation {
     pub parallel: usize,
     /// Runs this invocation started or continued.
     pub runs: usize,
-    /// Wall-clock seconds of the invocation.
-    pub wall_seconds: f64,
+    /// Wall-clock seconds of the invocation; absent while it runs, and for good if it was stopped
+    /// before it could record its end.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub wall_seconds: Option<f64>,
+    /// Tells this invocation's line from the others (process id and start time), so that its end
+    /// completes the line its start wrote; absent in lines written before starts were recorded.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub id: Option<String>,
     /// What trained the runs; absent in invocations recorded before it was.
     #[serde(default, flatten, skip_serializing_if = "Option::is_none")]
     pub provenance: Option<Provenance>,
@@ -109,16 +115,34 @@ pub fn read_invocations(dir: &Path) -> Result<Vec<Invocation>> {
     text.lines().map(|l| serde_json::from_str(l).map_err(ExperimentError::Invocations)).collect()
 }
 
-/// Adds one line to `dir/invocations.jsonl`. Several `--only` processes finish into one folder (the
-/// Kubernetes Indexed Job), so the line goes out in one write under an exclusive lock: `writeln!` on a
-/// `File` writes the record and its newline separately, and two processes' records then shared a line.
-pub fn append_invocation(dir: &Path, invocation: &Invocation) -> Result<()> {
-    use std::io::Write;
+/// Adds one line to `dir/invocations.jsonl`, or, for an invocation whose start wrote its line already
+/// (the same `id`), puts the new line in its place: a start is recorded when it happens, so an
+/// invocation stopped before its end still names what trained its runs. Several `--only` processes
+/// write into one folder (the Kubernetes Indexed Job), so the file is read and written under an
+/// exclusive lock, each line in one write: `writeln!` on a `File` writes the record and its newline
+/// separately, and two processes' records then shared a line.
+pub fn record_invocation(dir: &Path, invocation: &Invocation) -> Result<()> {
+    use std::io::{Read, Seek, Write};
     let mut line = serde_json::to_string(invocation)?;
     line.push('\n');
-    let mut file = std::fs::OpenOptions::new().create(true).append(true).open(dir.join("invocations.jsonl"))?;
+    let path = dir.join("invocations.jsonl");
+    let mut file = std::fs::OpenOptions::new().create(true).read(true).append(true).open(&path)?;
     file.lock()?;
-    file.write_all(line.as_bytes())?;
+    let mut text = String::new();
+    file.read_to_string(&mut text)?;
+    let same = |l: &&str| {
+        invocation.id.is_some() && serde_json::from_str::<Invocation>(l).is_ok_and(|i| i.id == invocation.id)
+    };
+    let Some(started) = text.lines().find(same) else {
+        file.write_all(line.as_bytes())?;
+        return Ok(());
+    };
+    let replaced = text.replacen(&format!("{started}\n"), &line, 1);
+    // Rewritten in place, still under the lock; appends go to the end whatever the position.
+    let mut file = std::fs::OpenOptions::new().write(true).open(&path)?;
+    file.rewind()?;
+    file.write_all(replaced.as_bytes())?;
+    file.set_len(replaced.len() as u64)?;
     Ok(())
 }
 
@@ -140,10 +164,11 @@ mod tests {
                             cores: 2,
                             parallel: 1,
                             runs: run,
-                            wall_seconds: 0.5,
+                            wall_seconds: Some(0.5),
+                            id: None,
                             provenance: None,
                         };
-                        append_invocation(dir, &invocation).unwrap();
+                        record_invocation(dir, &invocation).unwrap();
                     }
                 });
             }
@@ -155,5 +180,26 @@ mod tests {
             let runs: Vec<usize> = read.iter().filter(|i| i.command == command).map(|i| i.runs).collect();
             assert_eq!(runs, (0..each).collect::<Vec<_>>(), "writer {writer}'s lines, in its order");
         }
+    }
+
+    #[test]
+    fn an_invocations_end_completes_the_line_its_start_wrote() {
+        let dir = tempfile::tempdir().unwrap();
+        let line = |id: &str, wall_seconds: Option<f64>| Invocation {
+            command: format!("rewardmux experiment {id}"),
+            cores: 2,
+            parallel: 2,
+            runs: 3,
+            wall_seconds,
+            id: Some(id.into()),
+            provenance: None,
+        };
+        record_invocation(dir.path(), &line("a", None)).unwrap();
+        record_invocation(dir.path(), &line("b", None)).unwrap();
+        record_invocation(dir.path(), &line("a", Some(12.5))).unwrap();
+        let read = read_invocations(dir.path()).unwrap();
+        let summary: Vec<(Option<String>, Option<f64>)> = read.into_iter().map(|i| (i.id, i.wall_seconds)).collect();
+        let expected = vec![(Some("a".into()), Some(12.5)), (Some("b".into()), None)];
+        assert_eq!(summary, expected, "a's end replaced its start in place; b, never ended, keeps its start");
     }
 }

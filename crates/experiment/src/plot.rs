@@ -288,6 +288,9 @@ pub struct SelectorMap {
     pub cells: usize,
     /// Chosen signal per cell, row by row from the bottom (`cells × cells`).
     pub choices: Vec<usize>,
+    /// The signal of the larger |ΔΦ| at the same states (`None` where two share it): the size rule,
+    /// the map's null.
+    pub size_rule: Vec<Option<usize>>,
     /// Named parts of the grid the report gives shares for separately, with the cells in each.
     pub regions: Vec<(&'static str, Vec<usize>)>,
 }

@@ -20,6 +20,7 @@ mod compare;
 mod declared;
 mod results;
 mod selector;
+mod size_rule;
 
 /// Writes `report.md`, `learning-curves.png` and the selector maps into `dir`; returns the report's path.
 pub fn write(dir: &Path) -> Result<PathBuf> {
@@ -167,18 +168,15 @@ fn invocations_section(md: &mut String, invocations: &[Invocation]) -> Result<()
         writeln!(md, "| Command | Cores | Runs at a time | Runs trained | Wall time (min) |")?;
         writeln!(md, "|---|---|---|---|---|")?;
         for i in invocations {
-            writeln!(
-                md,
-                "| `{}` | {} | {} | {} | {:.1} |",
-                i.command,
-                i.cores,
-                i.parallel,
-                i.runs,
-                i.wall_seconds / 60.0
-            )?;
+            let wall =
+                i.wall_seconds.map_or("no end recorded (running, or stopped)".into(), |s| format!("{:.1}", s / 60.0));
+            writeln!(md, "| `{}` | {} | {} | {} | {wall} |", i.command, i.cores, i.parallel, i.runs)?;
         }
-        let total: f64 = invocations.iter().map(|i| i.wall_seconds).sum();
-        writeln!(md, "\nTotal wall time: {:.1} min.", total / 60.0)?;
+        let total: f64 = invocations.iter().filter_map(|i| i.wall_seconds).sum();
+        let unended = invocations.iter().filter(|i| i.wall_seconds.is_none()).count();
+        let besides =
+            if unended > 0 { format!(", besides {unended} invocation(s) with no end recorded") } else { String::new() };
+        writeln!(md, "\nTotal wall time: {:.1} min{besides}.", total / 60.0)?;
     }
     Ok(())
 }

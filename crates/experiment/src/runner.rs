@@ -18,7 +18,7 @@ use rewardmux_learn::experiment::{ExperimentConfig, PlannedRun};
 use rewardmux_learn::run_dir::{CONFIG_FILE, NETWORKS_FILE, has_checkpoint, prune_checkpoints, write_atomically};
 use rewardmux_learn::{Provenance, Trainer};
 
-use crate::folder::{Invocation, Progress, append_invocation, completed, load_experiment, run_dir};
+use crate::folder::{Invocation, Progress, completed, load_experiment, record_invocation, run_dir};
 use crate::progress::Line;
 use crate::{ExperimentError, Result};
 
@@ -119,6 +119,8 @@ impl Grid {
     /// records the invocation; returns one line per run that failed (the others are complete).
     pub fn train(&self, schedule: &Schedule<'_>, settings: &Settings) -> Result<Vec<String>> {
         let started = Instant::now();
+        let id = invocation_id();
+        self.record_invocation(&id, None, schedule, settings)?;
         let bars = MultiProgress::new();
         let grid = bars.add(ProgressBar::new(self.runs.len() as u64));
         grid.set_style(ProgressStyle::with_template("runs {bar:30} {pos}/{len} [{elapsed_precise}<{eta_precise}]")?);
@@ -152,21 +154,35 @@ impl Grid {
             }
         });
         grid.finish_and_clear();
-        self.record_invocation(started.elapsed(), schedule, settings)?;
+        self.record_invocation(&id, Some(started.elapsed()), schedule, settings)?;
         Ok(failures.into_inner().expect("threads joined"))
     }
 
-    fn record_invocation(&self, elapsed: Duration, schedule: &Schedule<'_>, settings: &Settings) -> Result<()> {
+    /// The invocation's line: at its start without a wall time, at its end with one, in the same place.
+    fn record_invocation(
+        &self,
+        id: &str,
+        elapsed: Option<Duration>,
+        schedule: &Schedule<'_>,
+        settings: &Settings,
+    ) -> Result<()> {
         let invocation = Invocation {
             command: settings.command.clone(),
             cores: std::thread::available_parallelism().map_or(1, usize::from),
             parallel: schedule.workers,
             runs: schedule.pending.len(),
-            wall_seconds: elapsed.as_secs_f64(),
+            wall_seconds: elapsed.map(|e| e.as_secs_f64()),
+            id: Some(id.to_owned()),
             provenance: Some(settings.provenance.clone()),
         };
-        append_invocation(&self.out, &invocation)
+        record_invocation(&self.out, &invocation)
     }
+}
+
+/// This process's id and the start time in nanoseconds: unique among the invocations of one folder.
+fn invocation_id() -> String {
+    let since_epoch = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).unwrap_or_default();
+    format!("{}-{}", std::process::id(), since_epoch.as_nanos())
 }
 
 /// Trains one run to its budget, continuing from its newest checkpoint when it has one.

@@ -48,6 +48,7 @@ const UNSET: &[(&str, &str, &str, &str)] = &[
     ("env", "", "worker_dir = \"../..\"", "the config file's folder (worker's relative paths start there)"),
     ("train", "", "return_threshold = 475.0", "Gymnasium's reward_threshold for the id"),
     ("train", "", "lockstep = true", "workers act ahead, within the rate limiter"),
+    ("train", "", "selection_log_every = 100", "no selection.csv (select: per-transition δ, ΔΦ, distances)"),
     ("train.budget", "", "steps = 100000", "a budget of episodes, as above (one or the other)"),
 ];
 
@@ -67,17 +68,19 @@ pub fn defaults(kind: &str) -> Result<String, ConfigError> {
          # docs/configuration.md says what each means). The run needs only `signals`, [env] id and [agent]\n\
          # kind; settings unset by default are commented at the end of their table.\n\n"
     );
-    out += &with_unset_lines(&toml::to_string(&config).expect("a checked config serialises"), &learner);
+    let strategy = StrategyConfig::of(&config)?;
+    out += &with_unset_lines(&toml::to_string(&config).expect("a checked config serialises"), &learner, &strategy);
     out += "\n# The other strategies, each a [strategy] to put in place of the one above:\n";
     #[derive(serde::Serialize)]
     struct Strategy<T> {
         strategy: T,
     }
     for name in crate::strategy::NAMES.iter().filter(|n| **n != config.strategy.kind()) {
-        let table = StrategyConfig::default_named(name).expect("a registered name").to_table();
-        let mut text = toml::to_string(&Strategy { strategy: table }).expect("a strategy's table serialises");
-        if *name == "sum" {
-            text += &unset_line("weights = [1.0, 1.0]", "1 each")[2..];
+        let strategy = StrategyConfig::default_named(name).expect("a registered name");
+        let mut text =
+            toml::to_string(&Strategy { strategy: strategy.to_table() }).expect("a strategy's table serialises");
+        for (setting, why) in strategy.unset_settings() {
+            text += &unset_line(setting, why)[2..];
         }
         out += "#\n";
         out.extend(text.lines().filter(|l| !l.is_empty()).map(|l| format!("# {l}\n")));
@@ -91,8 +94,8 @@ fn unset_line(setting: &str, why: &str) -> String {
 }
 
 /// `text` (TOML as toml writes it: tables in blocks) with the unset lines of [`UNSET`] and of
-/// `learner`'s registration after each table.
-fn with_unset_lines(text: &str, learner: &LearnerConfig) -> String {
+/// `learner`'s and `strategy`'s registrations after each table.
+fn with_unset_lines(text: &str, learner: &LearnerConfig, strategy: &StrategyConfig) -> String {
     let mut out = String::new();
     let mut table = String::new();
     let actions = if learner.discrete() { "discrete" } else { "continuous" };
@@ -100,10 +103,13 @@ fn with_unset_lines(text: &str, learner: &LearnerConfig) -> String {
         for (_, _, setting, why) in UNSET.iter().filter(|(t, k, ..)| *t == table && (k.is_empty() || *k == actions)) {
             out.push_str(&unset_line(setting, why));
         }
-        if table == "agent" {
-            for (setting, why) in learner.unset_settings() {
-                out.push_str(&unset_line(setting, why));
-            }
+        let registered = match table {
+            "agent" => learner.unset_settings(),
+            "strategy" => strategy.unset_settings(),
+            _ => &[],
+        };
+        for (setting, why) in registered {
+            out.push_str(&unset_line(setting, why));
         }
     };
     for line in text.lines() {

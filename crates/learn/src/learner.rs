@@ -63,6 +63,22 @@ impl std::fmt::Debug for Learner {
     }
 }
 
+/// How often an update leaves rows in the run folder (from `[train]`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct UpdateLogs {
+    /// Updates between two rows of `updates.jsonl`.
+    pub metrics_interval: u64,
+    /// Updates between two logged batches of `selection.csv` (0: none).
+    pub selection_log_every: u64,
+}
+
+impl UpdateLogs {
+    /// The cadences `train` sets.
+    pub fn of(train: &rewardmux_actor::config::TrainConfig) -> Self {
+        Self { metrics_interval: train.metrics_interval, selection_log_every: train.selection_log_every }
+    }
+}
+
 /// What one update reports.
 #[derive(Debug, Clone, PartialEq)]
 pub struct UpdateOutcome {
@@ -211,18 +227,25 @@ impl Learner {
         UpdateOutcome { metrics, shaping_sum, batch_size: self.batch_size }
     }
 
-    /// One update, and every `metrics_interval` updates its row of update metrics into `writer` (at
-    /// `env_steps`): the bookkeeping the in-process trainer and the learner service share.
+    /// One update, and every `logs.metrics_interval` updates its row of update metrics into `writer`
+    /// (at `env_steps`), every `logs.selection_log_every` its selector's per-transition rows: the
+    /// bookkeeping the in-process trainer and the learner service share.
     pub fn update_recorded(
         &mut self,
-        metrics_interval: u64,
+        logs: UpdateLogs,
         env_steps: u64,
         writer: Option<&mut RunWriter>,
     ) -> Result<UpdateOutcome, LearnError> {
-        let due = (self.agent.updates() + 1).is_multiple_of(metrics_interval.max(1));
+        let due = (self.agent.updates() + 1).is_multiple_of(logs.metrics_interval.max(1));
         let outcome = self.update(writer.is_some() && due);
-        if let (Some(metrics), Some(writer)) = (outcome.metrics, writer) {
-            writer.update(&UpdateRecord { update: self.agent.updates(), env_steps, metrics })?;
+        let Some(writer) = writer else { return Ok(outcome) };
+        let update = self.agent.updates();
+        if let Some(metrics) = outcome.metrics {
+            writer.update(&UpdateRecord { update, env_steps, metrics })?;
+        }
+        let every = logs.selection_log_every;
+        if let Some(extras) = self.agent.last_selection().filter(|_| every > 0 && update.is_multiple_of(every)) {
+            writer.selection(update, &extras)?;
         }
         Ok(outcome)
     }

@@ -5,6 +5,7 @@
 //! episodes.csv           one row per finished episode, the columns of EPISODE_COLUMNS + selected_<signal>
 //! updates.jsonl          one row of losses every `metrics_interval` updates
 //! evaluation.csv         greedy evaluation episodes, when `train.eval_every` asks for them
+//! selection.csv          the selector's per-transition arithmetic, when `train.selection_log_every` asks
 //! checkpoints/NNNNNNNNNN one folder per checkpoint, with manifest.json; checkpoints/latest names the newest
 //! networks.safetensors   the trained online networks (experiments, once complete)
 //! summary.json           written last, once a run is complete
@@ -29,7 +30,12 @@ use serde::Serialize;
 
 use crate::evaluation::EVALUATION_FILE;
 use crate::tensorboard::EventWriter;
+use crate::update_terms::SelectionExtras;
 use crate::{LearnError, UpdateMetrics};
+
+pub mod selection_log;
+
+use selection_log::SelectionLog;
 
 /// The run config of a run folder.
 pub const CONFIG_FILE: &str = "config.toml";
@@ -182,6 +188,7 @@ pub struct RunWriter {
     episodes: BufWriter<File>,
     updates: BufWriter<File>,
     events: EventWriter,
+    selection_log: SelectionLog,
     selection_tags: Vec<String>,
     /// The update count and time of the last update row, for updates per second.
     last_update: Option<(u64, std::time::Instant)>,
@@ -206,6 +213,7 @@ impl RunWriter {
             episodes,
             updates: BufWriter::new(open(UPDATES_FILE)?),
             events: EventWriter::create(dir)?,
+            selection_log: SelectionLog::open(dir, signal_names, append)?,
             selection_tags: signal_names.iter().map(|n| format!("selection/{n}")).collect(),
             last_update: None,
         })
@@ -235,7 +243,8 @@ impl RunWriter {
                 .ok()
                 .and_then(|v| v["update"].as_u64())
                 .is_some_and(|u| u <= updates)
-        })
+        })?;
+        selection_log::truncate(dir, updates)
     }
 
     /// Appends one episode row (selection columns left empty for strategies without a selector).
@@ -300,13 +309,19 @@ impl RunWriter {
         self.events.scalars(r.env_steps, &scalars)
     }
 
-    /// Flushes both files to the disk (a checkpoint calls this first, so the rows hold at least what it
+    /// Appends the per-transition rows of a logged update (see [`selection_log`]).
+    pub fn selection(&mut self, update: u64, extras: &SelectionExtras<'_>) -> std::io::Result<()> {
+        self.selection_log.write(update, extras)
+    }
+
+    /// Flushes the files to the disk (a checkpoint calls this first, so the rows hold at least what it
     /// does even after a power cut).
     pub fn flush(&mut self) -> std::io::Result<()> {
         for file in [&mut self.episodes, &mut self.updates] {
             file.flush()?;
             file.get_ref().sync_data()?;
         }
+        self.selection_log.flush()?;
         self.events.flush()
     }
 }

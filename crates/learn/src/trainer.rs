@@ -209,8 +209,8 @@ impl Trainer {
     }
 
     fn update(&mut self) -> Result<(), LearnError> {
-        let interval = self.config.train.metrics_interval;
-        self.learner.update_recorded(interval, self.progress.env_steps, self.writer.as_mut())?;
+        let logs = crate::learner::UpdateLogs::of(&self.config.train);
+        self.learner.update_recorded(logs, self.progress.env_steps, self.writer.as_mut())?;
         Ok(())
     }
 

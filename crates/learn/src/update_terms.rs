@@ -36,6 +36,10 @@ pub struct SelectionExtras<'a> {
     pub shaping: &'a [f32],
     /// The TD difference δ per transition.
     pub delta: &'a [f32],
+    /// λΔΦᵢ per transition and signal (`B × n`, row-major).
+    pub dphi: &'a [f32],
+    /// The distance of each signal to δ that chose the target (`B × n`; see `denominator`).
+    pub distance: &'a [f32],
 }
 
 /// The staged batch as tensors: s, s′ and [s, a].

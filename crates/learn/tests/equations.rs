@@ -4,6 +4,7 @@
 
 use rewardmux_actor::{RunConfig, Transitions};
 use rewardmux_envs::Space;
+use rewardmux_learn::agent::LearnerConfig;
 use rewardmux_learn::replay::{ReplayBuffer, StagedBatch, TransitionShape};
 use rewardmux_learn::threads::init_torch_threads;
 use rewardmux_learn::{Agent, Trainer};
@@ -95,23 +96,17 @@ fn a_restored_trainer_holds_every_tensor_generator_and_counter_of_the_original()
 }
 
 #[test]
-fn the_libtorch_policy_and_the_workers_plain_rust_policy_agree() {
+fn every_registered_learners_libtorch_policy_and_the_workers_plain_rust_policy_agree() {
     init_torch_threads(Default::default());
-    let cases = [
-        ("[agent]\nkind = \"dqn\"", Space::Discrete { n: 2 }, 4),
-        ("[agent]\nkind = \"ddpg\"", Space::Box { low: vec![-2.0], high: vec![2.0] }, 3),
-        (
-            "[agent]\nkind = \"td3\"\nhidden = [32, 32]\nbatch_size = 64",
-            Space::Box { low: vec![-2.0], high: vec![2.0] },
-            3,
-        ),
-        // SAC's outputs: the means before tanh, then log σ squashed into its range.
-        (
-            "[agent]\nkind = \"sac\"\nhidden = [32, 32]\nbatch_size = 64",
-            Space::Box { low: vec![-2.0], high: vec![2.0] },
-            3,
-        ),
-    ];
+    // Every registered learner, on the environment its actions fit: what a worker computes from the
+    // published weights must be what libtorch computes (SAC's outputs: the means before tanh, then
+    // log σ squashed into its range).
+    let cases = rewardmux_learn::agent::NAMES.iter().map(|&kind| {
+        let discrete = LearnerConfig::default_named(kind).expect("a registered learner").discrete();
+        let (space, obs_dim) =
+            if discrete { (Space::Discrete { n: 2 }, 4) } else { (Space::Box { low: vec![-2.0], high: vec![2.0] }, 3) };
+        (format!("[agent]\nkind = \"{kind}\"\nhidden = [32, 32]\nbatch_size = 64"), space, obs_dim)
+    });
     for (agent_toml, space, obs_dim) in cases {
         let env = if obs_dim == 4 { "CartPole-v1" } else { "Pendulum-v1" };
         let config =

@@ -306,3 +306,37 @@ fn an_update_that_would_make_a_parameter_non_finite_changes_nothing_and_is_count
     let dir = tempfile::tempdir().unwrap();
     trainer.save_checkpoint(dir.path()).unwrap();
 }
+
+/// `selection.csv` holds what chose each target: every row's distances recompute from its δ and ΔΦ
+/// by Eq. 6 (or the plain distance), and its target is their minimum.
+#[test]
+fn the_selection_log_recomputes_every_target() {
+    for (denominator, eq6) in [("discounted", true), ("none", false)] {
+        let strategy = format!("kind = \"select\"\ndenominator = \"{denominator}\"");
+        let mut config = cartpole(&strategy, r#""paper-cartpole""#, 464);
+        config.train.selection_log_every = 50;
+        let dir = tempfile::tempdir().unwrap();
+        let mut trainer = Trainer::new(config).unwrap();
+        trainer.write_to(dir.path(), false).unwrap();
+        trainer.run(|_| {}).unwrap();
+        trainer.flush().unwrap();
+        let text = std::fs::read_to_string(dir.path().join("selection.csv")).unwrap();
+        let mut lines = text.lines();
+        let header = "update,row,delta,dphi_pole_angle,dphi_cart_position,distance_pole_angle,distance_cart_position,target,choice";
+        assert_eq!(lines.next(), Some(header));
+        let rows: Vec<Vec<f32>> = lines.map(|l| l.split(',').map(|v| v.parse().unwrap()).collect()).collect();
+        // 400 updates (464 steps, the first 64 fill replay), every 50th logged, 64 rows each.
+        assert_eq!(rows.len(), 8 * 64, "{denominator}");
+        let updates: std::collections::BTreeSet<u32> = rows.iter().map(|r| r[0] as u32).collect();
+        assert_eq!(updates, (1..=8).map(|k| 50 * k).collect(), "{denominator}");
+        for row in &rows {
+            let (delta, dphi, distance) = (row[2], &row[3..5], &row[5..7]);
+            for (&p, &d) in dphi.iter().zip(distance) {
+                let expected = if eq6 { (delta - p).abs() * (1.0 / (p.abs() + 0.001)) } else { (delta - p).abs() };
+                assert_eq!(d, expected, "{denominator}: {row:?}");
+            }
+            let nearest = if distance[1] < distance[0] { 1.0 } else { 0.0 };
+            assert_eq!(row[7], nearest, "{denominator}: the target is the nearest signal: {row:?}");
+        }
+    }
+}

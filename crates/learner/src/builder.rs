@@ -219,7 +219,7 @@ pub async fn start_learner(
     });
     let schedule = Schedule {
         budget: train.budget,
-        metrics_interval: train.metrics_interval,
+        logs: rewardmux_learn::learner::UpdateLogs::of(train),
         publish_every: options.publish_every,
         checkpoint_every: options.checkpoint_every,
         keep_checkpoints: options.keep_checkpoints,

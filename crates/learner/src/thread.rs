@@ -44,8 +44,8 @@ pub struct ServiceFile {
 pub struct Schedule {
     /// When the run stops.
     pub budget: Budget,
-    /// Updates between two rows of `updates.jsonl`.
-    pub metrics_interval: u64,
+    /// Updates between two rows of `updates.jsonl` and of `selection.csv`.
+    pub logs: rewardmux_learn::learner::UpdateLogs,
     /// Updates between two published policy versions.
     pub publish_every: u64,
     /// Updates between periodic checkpoints (0: none).
@@ -224,8 +224,7 @@ impl LearnerThread {
         }
         // Progress changes only on this thread (inserts), so it cannot move during the update.
         let env_steps = self.shared.lock().progress.env_steps;
-        let outcome =
-            self.learner.update_recorded(self.schedule.metrics_interval, env_steps, Some(&mut self.writer))?;
+        let outcome = self.learner.update_recorded(self.schedule.logs, env_steps, Some(&mut self.writer))?;
         let updates = self.learner.agent().updates();
         {
             let mut state = self.shared.lock();

@@ -12,6 +12,7 @@ use rewardmux_learn::run_dir::{CONFIG_FILE, NETWORKS_FILE};
 use rewardmux_learn::strategy::StrategyConfig;
 
 use super::results::Cells;
+use super::size_rule::{Agreement, agreement_verdict, size_rule_choices};
 use crate::folder::run_dir;
 use crate::plot::{SelectorMap, selector_map_figure};
 use crate::{ExperimentError, Result};
@@ -47,7 +48,8 @@ pub(super) fn selector_maps_section(
     Ok(())
 }
 
-/// The share table and figure of one cell's selector maps, one per seed.
+/// The share table and figure of one cell's selector maps, one per seed, each share beside the size
+/// rule's on the same states, and the cell's test of agreement with that rule.
 fn selector_map_table(md: &mut String, dir: &Path, name: &str, maps: &[SelectorMap]) -> Result<()> {
     let Some(first) = maps.first() else { return Ok(()) };
     let file = format!("selector-map-{name}.png");
@@ -56,28 +58,44 @@ fn selector_map_table(md: &mut String, dir: &Path, name: &str, maps: &[SelectorM
     writeln!(
         md,
         "The signal the trained selector picks, Σ(s, π(s)) with π the greedy policy, over {} × {} \
-         ({}), one panel per seed. Share of the map per signal:\n",
+         ({}), one panel per seed. Share of the map per signal, and in brackets the share the **size rule** \
+         (\"pick the larger |ΔΦ|\", |γφᵢ(s′) − φᵢ(s)| for the same s, the greedy action and the \
+         environment's s′) predicts on the same states: Eq. 6's denominator favours the larger difference \
+         whatever its sign, so a map that follows this rule shows the signals' sizes, not which one is \
+         right; where two signals share the largest |ΔΦ| the rule predicts nothing, and its shares add up \
+         to less. *Agreement* is the share of the predicted states where the selector picks what the rule \
+         picks; *by chance*, what two independent maps with these shares would agree on (Σₖ pₖqₖ).\n",
         first.x_label, first.y_label, first.fixed
     )?;
     let mut columns: Vec<String> = first.signals.clone();
     for (region, _) in &first.regions {
         columns.extend(first.signals.iter().map(|s| format!("{s} where {region}")));
     }
+    columns.extend(["agreement with the size rule".into(), "by chance".into()]);
     writeln!(md, "| Seed | {} |", columns.join(" | "))?;
     writeln!(md, "|---|{}", "---|".repeat(columns.len()))?;
+    let n = first.signals.len();
+    let mut agreements = Vec::with_capacity(maps.len());
     for map in maps {
         let all: Vec<usize> = (0..map.choices.len()).collect();
         let parts = std::iter::once(&all).chain(map.regions.iter().map(|(_, cells)| cells));
-        let shares: Vec<String> = parts
+        let mut row: Vec<String> = parts
             .flat_map(|cells| {
-                (0..map.signals.len()).map(move |k| {
-                    let count = cells.iter().filter(|&&c| map.choices[c] == k).count();
-                    format!("{:.0} %", 100.0 * count as f64 / cells.len().max(1) as f64)
+                (0..n).map(move |k| {
+                    let share = |picks: &dyn Fn(usize) -> bool| {
+                        100.0 * cells.iter().filter(|&&c| picks(c)).count() as f64 / cells.len().max(1) as f64
+                    };
+                    let (selector, rule) = (share(&|c| map.choices[c] == k), share(&|c| map.size_rule[c] == Some(k)));
+                    format!("{selector:.0} % ({rule:.0} %)")
                 })
             })
             .collect();
-        writeln!(md, "| {} | {} |", map.seed, shares.join(" | "))?;
+        let agreement = Agreement::of(&map.choices, &map.size_rule, n);
+        row.extend([agreement.observed, agreement.chance].map(|share| format!("{:.0} %", 100.0 * share)));
+        agreements.push(agreement);
+        writeln!(md, "| {} | {} |", map.seed, row.join(" | "))?;
     }
+    writeln!(md, "\n{}", agreement_verdict(&agreements))?;
     writeln!(md, "\n![selector map]({file})")?;
     Ok(())
 }
@@ -88,18 +106,25 @@ fn selector_map_table(md: &mut String, dir: &Path, name: &str, maps: &[SelectorM
 fn trained_selector_map(folder: &Path, seed: u64) -> Result<Option<SelectorMap>> {
     let path = folder.join(CONFIG_FILE);
     let text = std::fs::read_to_string(&path)?;
-    let config = RunConfig::from_toml(&text).map_err(|source| ExperimentError::Config { path, source })?;
+    let checked = RunConfig::from_toml(&text).and_then(|c| StrategyConfig::of(&c).map(|s| (c, s)));
+    let (config, strategy) = checked.map_err(|source| ExperimentError::Config { path, source })?;
     let Some(grid) = StateGrid::of(&config.env.id) else { return Ok(None) };
     let mut trainer = Trainer::new(config.clone())?;
     trainer.load_networks(&folder.join(NETWORKS_FILE))?;
     let mut env = rewardmux_envs::make(&config.env)?;
     let obs_dim = trainer.obs_dim();
-    let mut obs = vec![0.0; grid.cells * grid.cells * obs_dim];
-    for (k, row) in obs.chunks_exact_mut(obs_dim).enumerate() {
-        let (x, y) = grid.point(k % grid.cells, k / grid.cells);
-        env.set_state(&(grid.state)(x, y), row)?;
+    let states: Vec<Vec<f64>> = (0..grid.cells * grid.cells)
+        .map(|k| {
+            let (x, y) = grid.point(k % grid.cells, k / grid.cells);
+            (grid.state)(x, y)
+        })
+        .collect();
+    let mut obs = vec![0.0; states.len() * obs_dim];
+    for (state, row) in states.iter().zip(obs.chunks_exact_mut(obs_dim)) {
+        env.set_state(state, row)?;
     }
     let Some(choices) = trainer.agent().selector_choices(&obs, obs_dim) else { return Ok(None) };
+    let size_rule = size_rule_choices(&config, &strategy, &trainer, &mut env, &states)?;
     let regions = grid
         .regions
         .iter()
@@ -121,6 +146,7 @@ fn trained_selector_map(folder: &Path, seed: u64) -> Result<Option<SelectorMap>>
         y_range: grid.y_range,
         cells: grid.cells,
         choices,
+        size_rule,
         regions,
     }))
 }
@@ -157,7 +183,7 @@ impl StateGrid {
                 state: |x, v| vec![x, v],
                 regions: &[],
             }),
-            // The state-dependent signal set of the CartPole study switches sign at |x| = 1.
+            // The gated study's state-dependent set switches at x = 0; the 20-seed study's at |x| = 1.
             "CartPole-v1" => Some(StateGrid {
                 x_label: "cart position",
                 y_label: "pole angle",
@@ -166,7 +192,12 @@ impl StateGrid {
                 y_range: (-0.2095, 0.2095),
                 cells: 96,
                 state: |x, angle| vec![x, 0.0, angle, 0.0],
-                regions: &[("x within ±1", |x, _| x.abs() < 1.0), ("x beyond ±1", |x, _| x.abs() >= 1.0)],
+                regions: &[
+                    ("x < 0", |x, _| x < 0.0),
+                    ("x > 0", |x, _| x > 0.0),
+                    ("x within ±1", |x, _| x.abs() < 1.0),
+                    ("x beyond ±1", |x, _| x.abs() >= 1.0),
+                ],
             }),
             "Reacher-v5" => Some(StateGrid {
                 x_label: "fingertip − target x (m)",

@@ -58,10 +58,11 @@ pub(crate) trait Strategy: Send {
         Ok(())
     }
 
-    /// For a strategy whose F or loss depends on parameters: F and its loss by autograd, the reference
-    /// the written-out update is checked against (`None`: F depends on no parameter, no loss).
+    /// For a strategy whose F changes from one update of a batch to the next (it depends on parameters
+    /// or on draws) or that has a loss: the F the next update applies and its loss by autograd, the
+    /// reference the written-out update is checked against (`None`: the previous update's F again, no loss).
     #[cfg(test)]
-    fn autograd_reference(&self, _batch: &ShapingBatch<'_>) -> Option<(Vec<f32>, Tensor)> {
+    fn autograd_reference(&self, _batch: &ShapingBatch<'_>) -> Option<(Vec<f32>, Option<Tensor>)> {
         None
     }
 }
@@ -143,6 +144,16 @@ pub(crate) trait StrategySpec {
     /// Whether a trained run has a selector network whose choices can be drawn over states.
     fn has_selector(&self) -> bool {
         false
+    }
+    /// Settings unset by default, as `config defaults` comments them: an example and what leaving it
+    /// out means.
+    fn unset_settings(&self) -> &'static [(&'static str, &'static str)] {
+        &[]
+    }
+    /// The discount of the potential difference whose size this strategy's choice favours: the size
+    /// rule, the null its selector maps are set beside, picks the signal of the larger one.
+    fn size_rule_discount(&self, gamma: f32) -> f32 {
+        gamma
     }
 }
 
@@ -246,6 +257,17 @@ impl StrategyConfig {
     /// Whether a trained run of this strategy has a selector network whose choices can be drawn.
     pub fn has_selector(&self) -> bool {
         self.spec().has_selector()
+    }
+
+    /// Its settings unset by default (see [`StrategySpec::unset_settings`]).
+    pub fn unset_settings(&self) -> &'static [(&'static str, &'static str)] {
+        self.spec().unset_settings()
+    }
+
+    /// The discount of the potential difference whose size the choice favours, at the run's `gamma`
+    /// (see the size rule in the report's selector maps).
+    pub fn size_rule_discount(&self, gamma: f32) -> f32 {
+        self.spec().size_rule_discount(gamma)
     }
 }
 

@@ -70,6 +70,14 @@ impl Strategy for RandomSignal {
     fn load_state(&mut self, tensors: &BTreeMap<String, Tensor>) -> Result<(), LearnError> {
         crate::rng_position::restore(tensors, POSITION, &mut self.rng)
     }
+
+    #[cfg(test)]
+    fn autograd_reference(&self, batch: &ShapingBatch<'_>) -> Option<(Vec<f32>, Option<Tensor>)> {
+        // The draws the next update makes, from a copy of the generator.
+        let (mut rng, n, mut dphi) = (self.rng.clone(), batch.num_signals(), Vec::new());
+        batch.scaled_differences(self.scale, &mut dphi);
+        Some((dphi.chunks_exact(n).map(|row| row[rng.random_range(0..n)]).collect(), None))
+    }
 }
 
 #[cfg(test)]

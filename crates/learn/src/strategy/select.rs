@@ -9,7 +9,7 @@ use tch::Tensor;
 
 mod equations;
 
-pub use equations::{selected_shaping, selector_loss, selector_targets};
+pub use equations::{Distance, nearest_signals, selected_shaping, selector_distances, selector_loss};
 
 use super::{BuildContext, ShapingBatch, Strategy, StrategySpec};
 use crate::mlp::{Backward, Mlp, OutputActivation, Pass};
@@ -30,7 +30,10 @@ pub enum SelectShaping {
     Mixture,
 }
 
-/// Eq. 6's denominator |ΔΦᵢ| + c: which potential difference.
+/// Eq. 6's denominator |ΔΦᵢ| + c: which potential difference, or none. A declared choice because the
+/// denominator favours the larger |ΔΦ| whatever its sign: with one signal three times another, Eq. 6
+/// picks the larger whenever |δ| exceeds three times the smaller, so a study of selection needs the
+/// choices without it beside it.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum Denominator {
@@ -40,6 +43,12 @@ pub enum Denominator {
     Discounted,
     /// |λ(φᵢ(s′) − φᵢ(s))| + c, as the paper prints it.
     Printed,
+    /// No denominator: the plain distance |δ − λΔΦᵢ|, which weighs no signal by its size.
+    None,
+    /// |δ/σ_δ − λΔΦᵢ/σᵢ|, σ the root mean square of δ and of each λΔΦᵢ over every transition the
+    /// selector has trained on (this update's included): scale-free, so that multiplying a signal by
+    /// a constant changes no choice.
+    ScaleFree,
 }
 
 /// The selector's input.
@@ -96,7 +105,8 @@ impl StrategySpec for Config {
         let n = context.num_signals;
         let widths = widths(inputs, &self.hidden, n);
         let selector = Mlp::build(context.layout, "selector", &widths, OutputActivation::Linear, self.lr, context.rng);
-        Box::new(Selector { selector, config: self.clone(), counts: vec![0; n], pass: None, scratch: Scratch::default() })
+        let (config, counts, scales) = (self.clone(), vec![0; n], RunningScales::new(n));
+        Box::new(Selector { selector, config, counts, pass: None, scratch: Scratch::default(), scales })
     }
 
     fn check(&self, _num_signals: usize) -> Result<(), String> {
@@ -111,6 +121,11 @@ impl StrategySpec for Config {
     fn has_selector(&self) -> bool {
         true
     }
+
+    fn size_rule_discount(&self, gamma: f32) -> f32 {
+        // The printed denominator weighs each signal by its undiscounted difference.
+        if self.denominator == Denominator::Printed { 1.0 } else { gamma }
+    }
 }
 
 struct Selector {
@@ -120,6 +135,63 @@ struct Selector {
     /// The selector's buffers for the batch size they were made for.
     pass: Option<(usize, Pass)>,
     scratch: Scratch,
+    /// Sums of squares for `denominator = "scale_free"` (kept, and checkpointed, whatever the choice).
+    scales: RunningScales,
+}
+
+/// Running sums of δ² and of each λΔΦᵢ² over the transitions trained on, in f64.
+#[derive(Clone)]
+struct RunningScales {
+    transitions: f64,
+    delta: f64,
+    signals: Vec<f64>,
+}
+
+/// The checkpoint tensor of [`RunningScales`]: transitions, Σδ², then ΣλΔΦᵢ² per signal.
+const SCALES_TENSOR: &str = "strategy/select/scales";
+
+impl RunningScales {
+    fn new(n: usize) -> Self {
+        Self { transitions: 0.0, delta: 0.0, signals: vec![0.0; n] }
+    }
+
+    fn add(&mut self, delta: &[f32], dphi: &[f32]) {
+        let n = self.signals.len();
+        self.transitions += delta.len() as f64;
+        self.delta += delta.iter().map(|&d| f64::from(d) * f64::from(d)).sum::<f64>();
+        for row in dphi.chunks_exact(n) {
+            for (sum, &p) in self.signals.iter_mut().zip(row) {
+                *sum += f64::from(p) * f64::from(p);
+            }
+        }
+    }
+
+    /// σ_δ and each σᵢ into `signals`; a scale that is still zero (a signal never non-zero) counts as 1.
+    fn roots(&self, signals: &mut Vec<f32>) -> f32 {
+        let root = |sum: f64| {
+            let rms = (sum / self.transitions.max(1.0)).sqrt() as f32;
+            if rms > 0.0 && rms.is_finite() { rms } else { 1.0 }
+        };
+        signals.clear();
+        signals.extend(self.signals.iter().map(|&s| root(s)));
+        root(self.delta)
+    }
+
+    fn to_tensor(&self) -> Tensor {
+        let values: Vec<f64> = [self.transitions, self.delta].into_iter().chain(self.signals.iter().copied()).collect();
+        Tensor::from_slice(&values)
+    }
+
+    fn load(&mut self, tensor: &Tensor) -> Result<(), crate::LearnError> {
+        let values = Vec::<f64>::try_from(tensor)?;
+        if values.len() != self.signals.len() + 2 {
+            let message = format!("{SCALES_TENSOR} has {} values for {} signals", values.len(), self.signals.len());
+            return Err(crate::LearnError::Checkpoint(message));
+        }
+        (self.transitions, self.delta) = (values[0], values[1]);
+        self.signals.copy_from_slice(&values[2..]);
+        Ok(())
+    }
 }
 
 /// CPU buffers of the per-transition arithmetic, reused across updates.
@@ -133,6 +205,8 @@ struct Scratch {
     choice: Vec<i64>,
     target: Vec<i64>,
     grad: Vec<f32>,
+    distance: Vec<f32>,
+    signal_scales: Vec<f32>,
 }
 
 impl Strategy for Selector {
@@ -150,7 +224,10 @@ impl Strategy for Selector {
         logits.copy_data(&mut scratch.logits, logits.numel());
         selected_shaping(&scratch.logits, &scratch.dphi, n, config.shaping, &mut scratch.shaping, &mut scratch.choice);
         td_difference(&batch.values.bootstrap, &batch.values.q_sa, &mut scratch.delta);
-        selector_targets(&scratch.delta, &scratch.dphi, denominator, config.c_eps, &mut scratch.target);
+        self.scales.add(&scratch.delta, &scratch.dphi);
+        let distance = config.distance(denominator, &self.scales, &mut scratch.signal_scales);
+        selector_distances(&scratch.delta, &scratch.dphi, distance, &mut scratch.distance);
+        nearest_signals(&scratch.distance, n, &mut scratch.target);
         for &k in &scratch.choice {
             self.counts[k as usize] += 1;
         }
@@ -170,7 +247,27 @@ impl Strategy for Selector {
 
     fn last_selection(&self) -> Option<SelectionExtras<'_>> {
         let s = &self.scratch;
-        Some(SelectionExtras { choice: &s.choice, target: &s.target, shaping: &s.shaping, delta: &s.delta })
+        Some(SelectionExtras {
+            choice: &s.choice,
+            target: &s.target,
+            shaping: &s.shaping,
+            delta: &s.delta,
+            dphi: &s.dphi,
+            distance: &s.distance,
+        })
+    }
+
+    fn state(&self) -> Vec<(String, Tensor)> {
+        vec![(SCALES_TENSOR.into(), self.scales.to_tensor())]
+    }
+
+    fn load_state(&mut self, tensors: &std::collections::BTreeMap<String, Tensor>) -> Result<(), crate::LearnError> {
+        match tensors.get(SCALES_TENSOR) {
+            Some(tensor) => self.scales.load(tensor),
+            // Checkpoints from before the scale-free choice: only that choice reads the sums.
+            None if self.config.denominator != Denominator::ScaleFree => Ok(()),
+            None => Err(crate::LearnError::Checkpoint(format!("checkpoint lacks {SCALES_TENSOR}"))),
+        }
     }
 
     fn choices(&self, store: &ParamStore, obs: &Tensor, action: &Tensor) -> Option<Vec<usize>> {
@@ -188,7 +285,7 @@ impl Strategy for Selector {
     }
 
     #[cfg(test)]
-    fn autograd_reference(&self, batch: &ShapingBatch<'_>) -> Option<(Vec<f32>, Tensor)> {
+    fn autograd_reference(&self, batch: &ShapingBatch<'_>) -> Option<(Vec<f32>, Option<Tensor>)> {
         let config = &self.config;
         let logits = self.selector.forward(batch.store.online_views(), config.input_of(batch));
         let host = Vec::<f32>::try_from(logits.detach().flatten(0, -1)).unwrap();
@@ -197,8 +294,14 @@ impl Strategy for Selector {
         let (mut f, mut choice, mut targets) = (Vec::new(), Vec::new(), Vec::new());
         selected_shaping(&host, &dphi, batch.num_signals(), config.shaping, &mut f, &mut choice);
         td_difference(&batch.values.bootstrap, &batch.values.q_sa, &mut delta);
-        selector_targets(&delta, &dphi, denominator, config.c_eps, &mut targets);
-        Some((f, logits.cross_entropy_for_logits(&Tensor::from_slice(&targets))))
+        // The sums as the update will hold them, this batch added.
+        let mut scales = self.scales.clone();
+        scales.add(&delta, &dphi);
+        let (mut signal_scales, mut distances) = (Vec::new(), Vec::new());
+        let distance = config.distance(denominator, &scales, &mut signal_scales);
+        selector_distances(&delta, &dphi, distance, &mut distances);
+        nearest_signals(&distances, batch.num_signals(), &mut targets);
+        Some((f, Some(logits.cross_entropy_for_logits(&Tensor::from_slice(&targets)))))
     }
 }
 
@@ -208,13 +311,26 @@ impl Config {
     fn differences<'a>(&self, batch: &ShapingBatch<'_>, dphi: &mut Vec<f32>, printed: &'a mut Vec<f32>) -> &'a [f32] {
         batch.scaled_differences(self.scale, dphi);
         match self.denominator {
-            Denominator::Discounted => {
+            Denominator::Discounted | Denominator::None | Denominator::ScaleFree => {
                 printed.clone_from(dphi);
                 printed
             }
             Denominator::Printed => {
                 batch.scaled_undiscounted_differences(self.scale, printed);
                 printed
+            }
+        }
+    }
+
+    /// The distance of this config's `denominator` over `denominator`'s differences, with the running
+    /// scales' roots into `signal_scales` for the scale-free choice.
+    fn distance<'a>(&self, denominator: &'a [f32], scales: &RunningScales, signal_scales: &'a mut Vec<f32>) -> Distance<'a> {
+        match self.denominator {
+            Denominator::Discounted | Denominator::Printed => Distance::Eq6 { denominator, c: self.c_eps },
+            Denominator::None => Distance::Plain,
+            Denominator::ScaleFree => {
+                let delta = scales.roots(signal_scales);
+                Distance::ScaleFree { delta, signals: signal_scales }
             }
         }
     }

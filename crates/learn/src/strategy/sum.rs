@@ -29,6 +29,10 @@ impl StrategySpec for Config {
         }
     }
 
+    fn unset_settings(&self) -> &'static [(&'static str, &'static str)] {
+        &[("weights = [1.0, 1.0]", "1 each")]
+    }
+
     fn build(&self, context: &mut BuildContext<'_>) -> Box<dyn Strategy> {
         let weights = self.weights.clone().unwrap_or_else(|| vec![1.0; context.num_signals]);
         Box::new(FixedSum { weights, scale: self.scale })

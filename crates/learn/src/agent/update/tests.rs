@@ -4,8 +4,8 @@ use rewardmux_actor::RunConfig;
 use rewardmux_envs::Space;
 use tch::{Reduction, Tensor};
 
-use super::super::Agent;
 use super::super::tests::{cartpole_agent, random_batch};
+use super::super::{Agent, LearnerConfig};
 use crate::replay::{StagedBatch, TransitionShape, field};
 use crate::strategy::ShapingBatch;
 use crate::td::TdLoss;
@@ -37,7 +37,7 @@ fn autograd_gradient(agent: &Agent, batch: &StagedBatch) -> Tensor {
         updates: agent.updates,
     };
     let (shaping, selector_loss) = match agent.strategy.autograd_reference(&shaping_batch) {
-        Some((f, loss)) => (Tensor::from_slice(&f), Some(loss)),
+        Some((f, loss)) => (Tensor::from_slice(&f), loss),
         None => (Tensor::from_slice(&agent.work.shaping), None),
     };
     let y = (bootstrap + shaping).detach();
@@ -52,89 +52,86 @@ fn autograd_gradient(agent: &Agent, batch: &StagedBatch) -> Tensor {
     gradient[0].copy()
 }
 
-#[test]
-fn the_written_out_update_has_autograds_gradient() {
-    crate::threads::init_torch_threads(Default::default());
-    let cases = [
-        ("CartPole-v1", "kind = \"dqn\"\nhidden = [16, 16]", "select", Space::Discrete { n: 2 }, 4),
-        ("CartPole-v1", "kind = \"dqn\"\nhidden = [16, 16]\ntarget_tau = 0.01", "sum", Space::Discrete { n: 2 }, 4),
-        // The ablation options through the same check: Huber loss, a hard-copied target, Keras' init,
-        // and a selector on s alone with the printed denominator and Eq. 5's probability-scaled F.
-        (
-            "CartPole-v1",
-            "kind = \"dqn\"\nhidden = [16, 16]\nloss = \"huber\"\ntarget_period = 2\ninit = \"glorot_uniform\"\n\
-             [strategy]\ninput = \"state\"\ndenominator = \"printed\"\nshaping = \"probability\"",
-            "select",
-            Space::Discrete { n: 2 },
-            4,
-        ),
-        (
-            "Pendulum-v1",
-            "kind = \"ddpg\"\nhidden = [16, 16]",
-            "select",
-            Space::Box { low: vec![-2.0], high: vec![2.0] },
-            3,
-        ),
-        (
-            "Pendulum-v1",
-            "kind = \"ddpg\"\nhidden = [16, 16]",
-            "none",
-            Space::Box { low: vec![-2.0], high: vec![2.0] },
-            3,
-        ),
-        ("CartPole-v1", "kind = \"dqn\"\nhidden = [16, 16]", "asr", Space::Discrete { n: 2 }, 4),
-        // TD3's checked update (the fourth) steps the actor; its twin critics and smoothing every update.
-        (
-            "Pendulum-v1",
-            "kind = \"td3\"\nhidden = [16, 16]\nbatch_size = 32",
-            "select",
-            Space::Box { low: vec![-2.0], high: vec![2.0] },
-            3,
-        ),
-        (
-            "Pendulum-v1",
-            "kind = \"td3\"\nhidden = [16, 16]\nbatch_size = 32",
-            "asr",
-            Space::Box { low: vec![-2.0], high: vec![2.0] },
-            3,
-        ),
-        // SAC with α tuned (its log α takes a gradient) and fixed, on one and two action dimensions.
-        (
-            "Pendulum-v1",
-            "kind = \"sac\"\nhidden = [16, 16]\nbatch_size = 32",
-            "select",
-            Space::Box { low: vec![-2.0], high: vec![2.0] },
-            3,
-        ),
-        (
-            "Pendulum-v1",
-            "kind = \"sac\"\nhidden = [16, 16]\nbatch_size = 32\nalpha = 0.2",
-            "asr",
-            Space::Box { low: vec![-2.0, -0.5], high: vec![2.0, 1.0] },
-            3,
-        ),
-    ];
-    for (env, agent, strategy, space, obs_dim) in cases {
-        // The strategy's own keys, when a case has some, follow its `[strategy]` header.
-        let (agent, strategy_keys) = agent.split_once("[strategy]\n").unwrap_or((agent, ""));
-        let text = format!(
-            "signals = [{{ name = \"a\", expr = \"0\" }}, {{ name = \"b\", expr = \"0\" }}]\n[env]\nid = \"{env}\"\n\
-             [agent]\n{agent}\n[strategy]\nkind = \"{strategy}\"\n{strategy_keys}\n"
-        );
-        let config = RunConfig::from_toml(&text).unwrap();
-        let mut agent = Agent::new(&config, obs_dim, &space, 2, 9).unwrap();
-        let shape = TransitionShape { obs_dim, action_dim: space.flat_dim(), num_signals: 2 };
-        let batch = random_batch(&agent, shape, &space);
-        // A few updates first, so that targets and the online networks differ.
-        for _ in 0..3 {
-            agent.update(&batch, false);
-        }
-        let reference = autograd_gradient(&agent, &batch);
+/// A small run of `learner` under `strategy` over two signals, on the environment its actions fit
+/// (CartPole for discrete actions, Pendulum for continuous ones, unless `action` says otherwise), with
+/// `agent_keys` and `strategy_keys` added to their tables: the config, the action space and the
+/// observation width.
+fn small_run(
+    learner: &str,
+    agent_keys: &str,
+    strategy: &str,
+    strategy_keys: &str,
+    action: Option<Space>,
+) -> (RunConfig, Space, usize) {
+    let discrete = LearnerConfig::default_named(learner).expect("a registered learner").discrete();
+    let (env, obs_dim, default_action) = if discrete {
+        ("CartPole-v1", 4, Space::Discrete { n: 2 })
+    } else {
+        ("Pendulum-v1", 3, Space::Box { low: vec![-2.0], high: vec![2.0] })
+    };
+    let text = format!(
+        "signals = [{{ name = \"a\", expr = \"0\" }}, {{ name = \"b\", expr = \"0\" }}]\n[env]\nid = \"{env}\"\n\
+         [agent]\nkind = \"{learner}\"\nhidden = [16, 16]\nbatch_size = 32\n{agent_keys}\n\
+         [strategy]\nkind = \"{strategy}\"\n{strategy_keys}\n[train]\nlearning_starts = 32\n"
+    );
+    (RunConfig::from_toml(&text).unwrap(), action.unwrap_or(default_action), obs_dim)
+}
+
+/// Every registered learner with every registered strategy: the pairs each registration line is
+/// checked in, with no list to keep.
+fn registered_pairs() -> impl Iterator<Item = (&'static str, &'static str)> {
+    crate::agent::NAMES.iter().flat_map(|&learner| crate::strategy::NAMES.iter().map(move |&s| (learner, s)))
+}
+
+/// The options beside the defaults, through the same checks: (learner, its keys, strategy, its keys).
+/// SAC's case runs on two action dimensions.
+const OPTION_CASES: &[(&str, &str, &str, &str)] = &[
+    ("dqn", "target_tau = 0.01", "sum", ""),
+    // Huber loss, a hard-copied target, Keras' init, and a selector on s alone with the printed
+    // denominator and Eq. 5's probability-scaled F.
+    (
+        "dqn",
+        "loss = \"huber\"\ntarget_period = 2\ninit = \"glorot_uniform\"",
+        "select",
+        "input = \"state\"\ndenominator = \"printed\"\nshaping = \"probability\"",
+    ),
+    // The distances beside Eq. 6: the plain one, and the scale-free one with its running scales.
+    ("dqn", "", "select", "denominator = \"none\""),
+    ("dqn", "", "select", "denominator = \"scale_free\""),
+    ("ddpg", "", "select", "denominator = \"scale_free\""),
+    // SAC with α fixed (the default tunes it), on two action dimensions below.
+    ("sac", "alpha = 0.2", "asr", ""),
+];
+
+/// The written-out gradient of `config`'s fourth update against autograd's (TD3's fourth steps its
+/// actor; the first three make targets and online networks differ).
+fn assert_update_is_autograds(config: &RunConfig, space: &Space, obs_dim: usize, label: &str) {
+    let mut agent = Agent::new(config, obs_dim, space, 2, 9).unwrap();
+    let shape = TransitionShape { obs_dim, action_dim: space.flat_dim(), num_signals: 2 };
+    let batch = random_batch(&agent, shape, space);
+    for _ in 0..3 {
         agent.update(&batch, false);
-        let written = agent.store.grad().copy();
-        let scale = reference.abs().max().double_value(&[]);
-        let error = (&written - &reference).abs().max().double_value(&[]);
-        assert!(scale > 0.0 && error <= 1e-5 * scale, "{env} {strategy}: max error {error} at scale {scale}");
+    }
+    let reference = autograd_gradient(&agent, &batch);
+    agent.update(&batch, false);
+    let written = agent.store.grad().copy();
+    let scale = reference.abs().max().double_value(&[]);
+    let error = (&written - &reference).abs().max().double_value(&[]);
+    assert!(scale > 0.0 && error <= 1e-5 * scale, "{label}: max error {error} at scale {scale}");
+}
+
+#[test]
+fn every_registered_update_has_autograds_gradient() {
+    crate::threads::init_torch_threads(Default::default());
+    for (learner, strategy) in registered_pairs() {
+        let (config, space, obs_dim) = small_run(learner, "", strategy, "", None);
+        assert_update_is_autograds(&config, &space, obs_dim, &format!("{learner} {strategy}"));
+    }
+    for &(learner, agent_keys, strategy, strategy_keys) in OPTION_CASES {
+        let two_dimensions = (learner == "sac").then(|| Space::Box { low: vec![-2.0, -0.5], high: vec![2.0, 1.0] });
+        let (config, space, obs_dim) = small_run(learner, agent_keys, strategy, strategy_keys, two_dimensions);
+        let label = format!("{learner} {agent_keys:?} {strategy} {strategy_keys:?}");
+        assert_update_is_autograds(&config, &space, obs_dim, &label);
     }
 }
 
@@ -204,31 +201,27 @@ fn max_grad_norm_scales_the_q_networks_gradient_alone_to_that_norm() {
 }
 
 #[test]
-fn a_learner_restored_from_its_tensors_updates_as_the_original() {
+fn every_registered_learner_restored_from_its_tensors_updates_as_the_original() {
     // Everything an update reads must be in the checkpoint: TD3's smoothing generator, its held
-    // actor's own Adam step count and last loss; SAC's sampling generator and log α.
+    // actor's own Adam step count and last loss; SAC's sampling generator and log α; ASR's weights;
+    // the selector's running scales.
     crate::threads::init_torch_threads(Default::default());
-    let space = Space::Box { low: vec![-2.0], high: vec![2.0] };
-    for agent in ["td3", "sac", "ddpg"] {
-        let text = format!(
-            "signals = [{{ name = \"a\", expr = \"0\" }}, {{ name = \"b\", expr = \"0\" }}]\n[env]\nid = \"Pendulum-v1\"\n\
-             [agent]\nkind = \"{agent}\"\nhidden = [16, 16]\nbatch_size = 32\n[strategy]\nkind = \"random\"\n\
-             [train]\nlearning_starts = 32\n"
-        );
-        let config = RunConfig::from_toml(&text).unwrap();
-        let mut original = Agent::new(&config, 3, &space, 2, 9).unwrap();
-        let batch = random_batch(&original, TransitionShape { obs_dim: 3, action_dim: 1, num_signals: 2 }, &space);
+    for (learner, strategy) in registered_pairs() {
+        let (config, space, obs_dim) = small_run(learner, "", strategy, "", None);
+        let shape = TransitionShape { obs_dim, action_dim: space.flat_dim(), num_signals: 2 };
+        let mut original = Agent::new(&config, obs_dim, &space, 2, 9).unwrap();
+        let batch = random_batch(&original, shape, &space);
         for _ in 0..3 {
             original.update(&batch, false);
         }
         let saved = original.named_tensors().into_iter().collect();
-        let mut restored = Agent::new(&config, 3, &space, 2, 9).unwrap();
+        let mut restored = Agent::new(&config, obs_dim, &space, 2, 9).unwrap();
         restored.load_named(&saved).unwrap();
         for _ in 0..3 {
             original.update(&batch, false);
             restored.update(&batch, false);
         }
         let values = |agent: &Agent| Vec::<f32>::try_from(agent.store.flat().detach()).unwrap();
-        assert_eq!(values(&original), values(&restored), "{agent}");
+        assert_eq!(values(&original), values(&restored), "{learner} {strategy}");
     }
 }

@@ -12,20 +12,55 @@
 
 use super::SelectShaping;
 
-/// The selector's target (Eq. 6, Algorithm 1 lines 9–10), the whole equation: for each transition the
-/// index of the signal minimising |δ − ΔΦᵢ| / (|Dᵢ| + c) (first on ties). `delta` has B values; `dphi`
-/// is `B × n`, row-major, as applied (λΔΦᵢ); `denominator` (`B × n`) is the difference Dᵢ of the
-/// denominator: `dphi` itself by default, the undiscounted λ(φᵢ(s′) − φᵢ(s)) as the paper prints it;
-/// `c` the paper's small constant. Computed on the CPU: B·n is tiny, and each libtorch operation it
-/// replaces costs more than the whole loop. (The reciprocal is taken first and multiplied, as the
-/// committed runs computed it, so they reproduce bit for bit.)
-pub fn selector_targets(delta: &[f32], dphi: &[f32], denominator: &[f32], c: f32, out: &mut Vec<i64>) {
+/// How far a signal's ΔΦᵢ is from δ (Eq. 6 and the choices beside it, `denominator` in the config).
+#[derive(Debug, Clone, Copy)]
+pub enum Distance<'a> {
+    /// Eq. 6: |δ − ΔΦᵢ| / (|Dᵢ| + c), with Dᵢ (`B × n`) the denominator's differences: ΔΦᵢ itself by
+    /// default, the undiscounted λ(φᵢ(s′) − φᵢ(s)) as the paper prints it. It favours the larger |Dᵢ|.
+    Eq6 {
+        /// Dᵢ per transition and signal.
+        denominator: &'a [f32],
+        /// The paper's small constant.
+        c: f32,
+    },
+    /// |δ − ΔΦᵢ|: weighs no signal by its size.
+    Plain,
+    /// |δ/σ_δ − ΔΦᵢ/σᵢ|: each side divided by its running scale (see `RunningScales`), so that
+    /// multiplying a signal by a constant changes no choice.
+    ScaleFree {
+        /// σ_δ.
+        delta: f32,
+        /// σᵢ, one per signal.
+        signals: &'a [f32],
+    },
+}
+
+/// Every signal's [`Distance`] to δ, `B × n` into `out`. `delta` has B values; `dphi` is `B × n`,
+/// row-major, as applied (λΔΦᵢ). (Eq. 6 takes the reciprocal first and multiplies, as the committed runs
+/// computed it, so they reproduce bit for bit.)
+pub fn selector_distances(delta: &[f32], dphi: &[f32], distance: Distance<'_>, out: &mut Vec<f32>) {
     let n = (dphi.len() / delta.len().max(1)).max(1);
     out.clear();
-    out.extend(delta.iter().zip(dphi.chunks_exact(n).zip(denominator.chunks_exact(n))).map(|(&d, (row, den))| {
-        let distances = row.iter().zip(den).map(|(&p, &q)| (d - p).abs() * (1.0 / (q.abs() + c)));
-        first_extreme(distances, |candidate, best| candidate < best)
-    }));
+    for (row, (&d, differences)) in delta.iter().zip(dphi.chunks_exact(n)).enumerate() {
+        match distance {
+            Distance::Eq6 { denominator, c } => {
+                let den = &denominator[row * n..(row + 1) * n];
+                out.extend(differences.iter().zip(den).map(|(&p, &q)| (d - p).abs() * (1.0 / (q.abs() + c))));
+            }
+            Distance::Plain => out.extend(differences.iter().map(|&p| (d - p).abs())),
+            Distance::ScaleFree { delta: sd, signals } => {
+                out.extend(differences.iter().zip(signals).map(|(&p, &sp)| (d / sd - p / sp).abs()));
+            }
+        }
+    }
+}
+
+/// The signal nearest δ in each row of `distances` (`B × n`), the first on ties: the selector's target
+/// (Eq. 6, Algorithm 1 lines 9–10). Computed on the CPU: B·n is tiny, and each libtorch operation it
+/// replaces costs more than the whole loop.
+pub fn nearest_signals(distances: &[f32], n: usize, out: &mut Vec<i64>) {
+    out.clear();
+    out.extend(distances.chunks_exact(n.max(1)).map(|row| first_extreme(row.iter().copied(), |a, b| a < b)));
 }
 
 /// The selector's loss (Algorithm 1, line 11): the batch mean of the cross-entropy of its logits
@@ -99,6 +134,17 @@ mod tests {
         Tensor::from_slice(v)
     }
 
+    /// The Eq. 6 targets of a batch, distances and nearest signal in one call.
+    fn selector_targets(delta: &[f32], dphi: &[f32], distance: Distance<'_>, out: &mut Vec<i64>) {
+        let mut distances = Vec::new();
+        selector_distances(delta, dphi, distance, &mut distances);
+        nearest_signals(&distances, dphi.len() / delta.len(), out);
+    }
+
+    fn eq6(denominator: &[f32]) -> Distance<'_> {
+        Distance::Eq6 { denominator, c: 0.001 }
+    }
+
     fn values(x: &Tensor) -> Vec<f32> {
         Vec::<f32>::try_from(x.to_kind(Kind::Float).flatten(0, -1)).unwrap()
     }
@@ -113,19 +159,33 @@ mod tests {
         let delta = [1.0, 1.0, -2.0, 1.0];
         let dphi = [0.9, 3.0, 0.0, 1.5, -1.0, 1.0, 0.5, 2.0];
         let mut target = Vec::new();
-        selector_targets(&delta, &dphi, &dphi, 0.001, &mut target);
+        selector_targets(&delta, &dphi, eq6(&dphi), &mut target);
         assert_eq!(target, vec![0, 1, 0, 1]);
         // c keeps a zero ΔΦ finite: δ = 0.01, ΔΦ = [0, 0.02]: distances 0.01/0.001 = 10 and
         // 0.01/0.021 ≈ 0.48 → signal 1. Equal distances (δ = 0, ΔΦ = ±1) pick the first.
-        selector_targets(&[0.01], &[0.0, 0.02], &[0.0, 0.02], 0.001, &mut target);
+        selector_targets(&[0.01], &[0.0, 0.02], eq6(&[0.0, 0.02]), &mut target);
         assert_eq!(target, vec![1]);
-        selector_targets(&[0.0], &[1.0, -1.0], &[1.0, -1.0], 0.001, &mut target);
+        selector_targets(&[0.0], &[1.0, -1.0], eq6(&[1.0, -1.0]), &mut target);
         assert_eq!(target, vec![0]);
         // The printed denominator changes the pick: δ = 1, ΔΦ = [0.5, 2] with undiscounted differences
         // [0.5, 0.1] (signal 1's φ(s′) is large, so γ matters): 0.5/0.501 ≈ 0.998 and 1/0.101 ≈ 9.9
         // → signal 0, where the discounted denominator picked 1 above.
-        selector_targets(&[1.0], &[0.5, 2.0], &[0.5, 0.1], 0.001, &mut target);
+        selector_targets(&[1.0], &[0.5, 2.0], eq6(&[0.5, 0.1]), &mut target);
         assert_eq!(target, vec![0]);
+        // The plain distance weighs no signal by its size: δ = 1, ΔΦ = [0.5, 2] are 0.5 and 1 away →
+        // signal 0, where the discounted denominator picked 1. With ΔΦ_bad = −3·ΔΦ_good and δ = 4·ΔΦ_good,
+        // Eq. 6 picks bad (3/(1 + c) ≈ 3.0 against 7/(3 + c) ≈ 2.33), the plain distance good (3 against 7).
+        selector_targets(&[1.0], &[0.5, 2.0], Distance::Plain, &mut target);
+        assert_eq!(target, vec![0]);
+        selector_targets(&[4.0], &[1.0, -3.0], eq6(&[1.0, -3.0]), &mut target);
+        assert_eq!(target, vec![1], "Eq. 6 picks the larger signal");
+        selector_targets(&[4.0], &[1.0, -3.0], Distance::Plain, &mut target);
+        assert_eq!(target, vec![0], "the plain distance picks the nearer one");
+        // Scale-free: with σ_bad = 3σ_good the two signals are one signal up to sign, and δ picks by sign
+        // alone: δ/σ_δ = 2 against ΔΦ/σ = [1, −1] → good; δ = −2 → bad.
+        let scales = Distance::ScaleFree { delta: 2.0, signals: &[1.0, 3.0] };
+        selector_targets(&[4.0, -4.0], &[1.0, -3.0, 1.0, -3.0], scales, &mut target);
+        assert_eq!(target, vec![0, 1]);
     }
 
     #[test]
