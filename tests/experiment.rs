@@ -73,8 +73,13 @@ fn a_tiny_grid_runs_skips_when_complete_and_reports_from_saved_runs() {
     let cpu = rewardmux_learn::arithmetic::cpu_kind();
     let trained_by = format!("on {cpu}, portable arithmetic.");
     assert!(text.contains("**Trained by:** commit `") && text.contains(&trained_by), "{text}");
-    // Each run records it too: an invocation killed before its end writes no invocations.jsonl line.
+    // Both invocations wrote their line at the start and completed it at the end, in place: one line
+    // each, with its wall time.
     let invocations = std::fs::read_to_string(out.join("invocations.jsonl")).unwrap();
+    let lines: Vec<serde_json::Value> = invocations.lines().map(|l| serde_json::from_str(l).unwrap()).collect();
+    assert_eq!(lines.len(), 2, "{invocations}");
+    assert!(lines.iter().all(|l| l["id"].is_string() && l["wall_seconds"].is_number()), "{invocations}");
+    // Each run records what trained it too, so the report names it from the runs alone.
     std::fs::remove_file(out.join("invocations.jsonl")).unwrap();
     assert!(rewardmux(&["report", out.to_str().unwrap()]).status.success());
     let without = std::fs::read_to_string(out.join("report.md")).unwrap();

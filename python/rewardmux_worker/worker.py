@@ -1,7 +1,7 @@
 """A rollout worker for the Rust learner: the Rust worker's own session and acting core
 (``rewardmux_worker._core``: registration, reconnects with backoff, the pushed weights, the policy,
-ε / OU exploration, bounds, batching under the learner's flow control, lockstep, the status and metrics
-servers) stepping Gymnasium copies made here (:class:`GymEnvironments`).
+every learner's exploration (ε, OU, Gaussian, SAC's sampling), bounds, batching under the learner's
+flow control, lockstep, the status and metrics servers) stepping Gymnasium copies made here (:class:`GymEnvironments`).
 """
 
 from __future__ import annotations

@@ -100,7 +100,7 @@ pub struct EpisodeEnd {
     pub env_return: f64,
     /// Steps in the episode.
     pub length: u32,
-    /// Exploration parameter when it ended (ε for DQN, OU σ for DDPG).
+    /// Exploration level when it ended: ε for DQN, OU σ for DDPG, the Gaussian σ for TD3, SAC's mean σ.
     pub exploration: f64,
     /// Policy version the episode's last action was taken with.
     pub weights_version: u64,

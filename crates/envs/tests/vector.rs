@@ -53,12 +53,15 @@ fn potentials_follow_the_state() {
 
 #[test]
 fn same_seed_gives_same_episodes() {
-    let run = || {
-        let mut v = VecEnv::new(&EnvConfig::new("Pendulum-v1"), SignalSet::compile("Pendulum-v1", &[]).unwrap(), 2, 42)
-            .unwrap();
+    let run = |seed: u64| {
+        let mut v =
+            VecEnv::new(&EnvConfig::new("Pendulum-v1"), SignalSet::compile("Pendulum-v1", &[]).unwrap(), 2, seed)
+                .unwrap();
         (0..10).map(|_| v.step(&[0.5, -0.5]).next_obs.clone()).collect::<Vec<_>>()
     };
-    assert_eq!(run(), run());
+    assert_eq!(run(42), run(42));
+    // A reset that ignored its seed would pass the line above: another seed starts elsewhere.
+    assert_ne!(run(42), run(43));
 }
 
 #[test]

@@ -180,12 +180,6 @@ pub async fn start_learner(
     let config_toml = toml::to_string(config)?;
     write_file(options.run_dir.join(CONFIG_FILE), &config_toml)?;
     let (command_tx, command_rx) = std::sync::mpsc::channel();
-    let figures = LearnerFigures {
-        updates: learner.agent().updates(),
-        replay_len: learner.replay().len() as u64,
-        replay_capacity: learner.replay().capacity() as u64,
-        ..Default::default()
-    };
     let shared = Arc::new(Shared {
         acting_toml: for_workers(config, &learner.agent().acting()),
         seed: train.seed,
@@ -193,17 +187,7 @@ pub async fn start_learner(
         limiter,
         commands: Mutex::new(command_tx),
         weights,
-        state: Mutex::new(State {
-            rates: Rates::starting(progress.env_steps, figures.updates),
-            progress,
-            counters,
-            learner: figures,
-            workers: WorkerRegistry::new(
-                options.max_workers,
-                options.max_workers_per_peer,
-                options.worker_idle.as_millis() as u64,
-            ),
-        }),
+        state: Mutex::new(starting_state(&options, &learner, progress, counters)),
         insert_timeout: options.insert_timeout,
         lockstep: train.lockstep,
         cancel: cancel.clone(),
@@ -217,14 +201,7 @@ pub async fn start_learner(
         heartbeat: crate::state::unix_ms().into(),
         stall_limit: options.stall_limit,
     });
-    let schedule = Schedule {
-        budget: train.budget,
-        logs: rewardmux_learn::learner::UpdateLogs::of(train),
-        publish_every: options.publish_every,
-        checkpoint_every: options.checkpoint_every,
-        keep_checkpoints: options.keep_checkpoints,
-        lockstep: train.lockstep.then_some(train.replay_ratio),
-    };
+    let schedule = schedule_of(&options);
     let checkpoints = options.run_dir.join(CHECKPOINTS_DIR);
     let thread = LearnerThread {
         learner,
@@ -242,6 +219,37 @@ pub async fn start_learner(
     let (addr, serve) =
         serve_grpc(shared.clone(), connections, options.token.clone(), options.tls.as_ref(), cancel).await?;
     Ok(RunningLearner { addr, metrics: LearnerMetrics::new(shared.clone()), serve, thread, shared, run_lock })
+}
+
+/// The state a run starts with: its restored progress and counters, the learner's figures, no workers.
+fn starting_state(options: &LearnerOptions, learner: &Learner, progress: Progress, counters: ServiceCounters) -> State {
+    let figures = LearnerFigures {
+        updates: learner.agent().updates(),
+        replay_len: learner.replay().len() as u64,
+        replay_capacity: learner.replay().capacity() as u64,
+        ..Default::default()
+    };
+    let idle_ms = options.worker_idle.as_millis() as u64;
+    State {
+        rates: Rates::starting(progress.env_steps, figures.updates),
+        progress,
+        counters,
+        learner: figures,
+        workers: WorkerRegistry::new(options.max_workers, options.max_workers_per_peer, idle_ms),
+    }
+}
+
+/// The learner thread's schedule, from the run's `[train]` and the service's options.
+fn schedule_of(options: &LearnerOptions) -> Schedule {
+    let train = &options.config.train;
+    Schedule {
+        budget: train.budget,
+        logs: rewardmux_learn::learner::UpdateLogs::of(train),
+        publish_every: options.publish_every,
+        checkpoint_every: options.checkpoint_every,
+        keep_checkpoints: options.keep_checkpoints,
+        lockstep: train.lockstep.then_some(train.replay_ratio),
+    }
 }
 
 /// Health follows the learner thread: NOT_SERVING for good once it failed, and for as long as it has

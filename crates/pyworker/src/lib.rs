@@ -1,6 +1,6 @@
 //! `rewardmux_worker._core`: the Python worker's acting core. Everything but the environments is the
-//! Rust worker's own code — registration, reconnects, the weights stream, the policy forward, ε / OU
-//! exploration and its schedule, bounds, batching, lockstep, the status and metrics servers — run with
+//! Rust worker's own code — registration, reconnects, the weights stream, the policy forward, every
+//! learner's exploration (ε, OU, Gaussian, SAC's sampling) and its schedule, bounds, batching, lockstep, the status and metrics servers — run with
 //! the GIL released. Python brings only what must be Python: Gymnasium's copies and the user's signal
 //! functions, behind an object the session calls to make and step them (`rewardmux_worker.environment`).
 // PyO3's macros expand to the unsafe FFI glue of a CPython extension; this crate writes none itself.

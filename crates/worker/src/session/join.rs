@@ -5,8 +5,10 @@ use std::sync::Arc;
 use std::sync::atomic::Ordering;
 use std::time::Duration;
 
+use rewardmux_actor::config::EnvironmentShape;
 use rewardmux_actor::policy::{Actor, Exploration, PolicyShape};
 use rewardmux_actor::{EnvironmentLoop, RunConfig};
+use rewardmux_envs::VectorEnv;
 use rewardmux_proto::v1;
 use tokio_stream::StreamExt;
 use tonic::{Status, Streaming};
@@ -85,21 +87,10 @@ pub(super) async fn join(
     counters: &WorkerCounters,
     identity: &mut Option<Identity>,
 ) -> Result<Join, ServiceError> {
-    // A wrong token, an environment the run cannot use or a name it refuses: retrying cannot fix them.
-    let refused = |e: &Status| {
-        matches!(
-            e.code(),
-            tonic::Code::Unauthenticated | tonic::Code::FailedPrecondition | tonic::Code::InvalidArgument
-        )
-    };
-    let reply = match answered("GetRunConfig", client.get_run_config(v1::RunConfigRequest {})).await {
-        Ok(reply) => reply,
+    let reply = answered("GetRunConfig", client.get_run_config(v1::RunConfigRequest {})).await;
+    let acting = match settled(reply)? {
+        Ok(r) => r.acting_config_toml,
         Err(end) => return Ok(Join::Over(end)),
-    };
-    let acting = match reply {
-        Ok(r) => r.into_inner().acting_config_toml,
-        Err(e) if refused(&e) => return Err(ServiceError::Refused(e.message().into())),
-        Err(e) => return Ok(Join::Over(lost(&e))),
     };
     let config = RunConfig::from_toml(&acting)?;
     // Before anything is made or registered: a learner without an acting spec cannot be served.
@@ -114,14 +105,9 @@ pub(super) async fn join(
         Some(held) => with_worker_secret(request, &held.secret),
         None => tonic::Request::new(request),
     };
-    let reply = match answered("Register", client.register(request)).await {
-        Ok(reply) => reply,
+    let registration = match settled(answered("Register", client.register(request)).await)? {
+        Ok(registration) => registration,
         Err(end) => return Ok(Join::Over(end)),
-    };
-    let registration = match reply {
-        Ok(r) => r.into_inner(),
-        Err(e) if refused(&e) => return Err(ServiceError::Refused(e.message().into())),
-        Err(e) => return Ok(Join::Over(lost(&e))),
     };
     if registration.session > 1 {
         tracing::info!("registered again as worker {} (session {})", registration.worker_id, registration.session);
@@ -130,16 +116,7 @@ pub(super) async fn join(
     *identity = Some(held.clone());
     let copies = options.num_envs.unwrap_or(config.train.num_envs);
     let envs = tokio::task::block_in_place(|| options.environments.make(&config, copies, registration.seed))?;
-    if (envs.len(), envs.obs_dim()) != (copies, shape.obs_dim) {
-        return Err(ServiceError::Refused(format!(
-            "the environments made are {} copies of {} numbers per observation; the run's {} has {} and this \
-             worker asked for {copies}",
-            envs.len(),
-            envs.obs_dim(),
-            shape.id,
-            shape.obs_dim
-        )));
-    }
+    check_copies(envs.as_ref(), copies, &shape)?;
     let action_dim = shape.action_space.flat_dim();
     let shape = PolicyShape::of(&acting_spec, shape.obs_dim, &shape.action_space);
     counters.worker_id.store(u64::from(registration.worker_id), Ordering::Relaxed);
@@ -176,6 +153,42 @@ pub(super) async fn join(
         })),
         weights,
     })))
+}
+
+/// A learner's answer as joining takes it: the reply, or the end of the session for a lost connection;
+/// a wrong token, an environment the run cannot use or a name it refuses is an error, since retrying
+/// cannot fix them.
+fn settled<T>(
+    answer: Result<Result<tonic::Response<T>, Status>, SessionEnd>,
+) -> Result<Result<T, SessionEnd>, ServiceError> {
+    match answer {
+        Err(end) => Ok(Err(end)),
+        Ok(Ok(reply)) => Ok(Ok(reply.into_inner())),
+        Ok(Err(e))
+            if matches!(
+                e.code(),
+                tonic::Code::Unauthenticated | tonic::Code::FailedPrecondition | tonic::Code::InvalidArgument
+            ) =>
+        {
+            Err(ServiceError::Refused(e.message().into()))
+        }
+        Ok(Err(e)) => Ok(Err(lost(&e))),
+    }
+}
+
+/// Refuses environments that are not the copies asked for of the run's observation width.
+fn check_copies(envs: &dyn VectorEnv, copies: usize, shape: &EnvironmentShape) -> Result<(), ServiceError> {
+    if (envs.len(), envs.obs_dim()) == (copies, shape.obs_dim) {
+        return Ok(());
+    }
+    Err(ServiceError::Refused(format!(
+        "the environments made are {} copies of {} numbers per observation; the run's {} has {} and this worker \
+         asked for {copies}",
+        envs.len(),
+        envs.obs_dim(),
+        shape.id,
+        shape.obs_dim
+    )))
 }
 
 /// Transitions per batch: as asked, but never so many that one more step of every copy would take a
