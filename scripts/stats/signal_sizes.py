@@ -12,8 +12,8 @@ the ratio of the medians is the factor between their weights.
 
 import argparse
 
-import gymnasium as gym
 import numpy as np
+from cartpole_transitions import random_transitions
 
 FORMS = {
     "abs(pole_angle)": lambda s: np.abs(s[:, 2]),
@@ -31,16 +31,7 @@ def main() -> None:
     parser.add_argument("--gamma", type=float, default=0.95)
     args = parser.parse_args()
 
-    env = gym.make("CartPole-v1")
-    rng = np.random.default_rng(args.seed)
-    obs, _ = env.reset(seed=args.seed)
-    states, next_states = [], []
-    for _ in range(args.steps):
-        next_obs, _, terminated, truncated, _ = env.step(int(rng.integers(2)))
-        states.append(obs)
-        next_states.append(next_obs)
-        obs = env.reset()[0] if terminated or truncated else next_obs
-    s, s2 = np.array(states, dtype=np.float64), np.array(next_states, dtype=np.float64)
+    s, s2 = random_transitions(args.steps, args.seed)
     print(f"{len(s)} random-policy CartPole-v1 transitions (seed {args.seed}), γ = {args.gamma}, terminal φ observed")
     print("| potential at weight 1 | median |ΔΦ| | mean |ΔΦ| |")
     print("|---|---:|---:|")

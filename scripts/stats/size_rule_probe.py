@@ -11,8 +11,8 @@ share of transitions on which each picks the bad signal.
 
 import argparse
 
-import gymnasium as gym
 import numpy as np
+from cartpole_transitions import random_transitions
 
 
 def main() -> None:
@@ -24,19 +24,12 @@ def main() -> None:
     parser.add_argument("--c", type=float, default=0.001)
     args = parser.parse_args()
 
-    env = gym.make("CartPole-v1")
-    rng = np.random.default_rng(args.seed)
-    obs, _ = env.reset(seed=args.seed)
-    pairs = []
-    for _ in range(args.steps):
-        next_obs, _, terminated, truncated, _ = env.step(int(rng.integers(2)))
-        pairs.append((obs[2], next_obs[2]))
-        obs = env.reset()[0] if terminated or truncated else next_obs
-    theta, next_theta = np.abs(np.array(pairs, dtype=np.float64)).T
+    s, s2 = random_transitions(args.steps, args.seed)
+    theta, next_theta = np.abs(s[:, 2]), np.abs(s2[:, 2])
     weights = np.array([-100.0, 300.0])  # good, bad: φᵢ = wᵢ·|θ|
     dphi = args.gamma * next_theta[:, None] * weights - theta[:, None] * weights
     size = np.argmax(np.abs(dphi), axis=1)
-    print(f"{len(pairs)} random-policy CartPole-v1 transitions (seed {args.seed}), γ = {args.gamma}, c = {args.c}")
+    print(f"{len(s)} random-policy CartPole-v1 transitions (seed {args.seed}), γ = {args.gamma}, c = {args.c}")
     print(f"size rule (larger |ΔΦ|) picks bad: {100 * np.mean(size == 1):.1f} %")
     for delta in args.delta:
         eq6 = np.argmin(np.abs(delta - dphi) / (np.abs(dphi) + args.c), axis=1)
