@@ -146,6 +146,12 @@ impl Agent {
         self.strategy.take_selection_counts()
     }
 
+    /// Hands the strategy the environment returns of episodes that just ended (see
+    /// [`crate::strategy::Strategy::observe_returns`]).
+    pub fn observe_returns(&mut self, returns: &[f64]) {
+        self.strategy.observe_returns(returns);
+    }
+
     /// What staging must compute on the CPU for this agent (see [`StageSpec`]).
     pub fn stage_spec(&self) -> StageSpec {
         StageSpec {

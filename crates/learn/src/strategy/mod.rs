@@ -26,6 +26,10 @@ pub(crate) trait Strategy: Send {
     /// it with the value networks'), its losses into `metrics`.
     fn shape(&mut self, batch: &ShapingBatch<'_>, shaping: &mut Vec<f32>, metrics: &mut UpdateMetrics);
 
+    /// The environment returns of episodes that just ended, in the order they ended (a strategy that
+    /// learns from returns, as an online selection does; ignored by the others).
+    fn observe_returns(&mut self, _returns: &[f64]) {}
+
     /// How often each signal was chosen since the last call, then reset (strategies that choose one
     /// signal per transition; empty for the others, whose `episodes.csv` has no selection columns).
     fn take_selection_counts(&mut self) -> Vec<u64> {
@@ -205,6 +209,8 @@ strategies! {
     select => Select,
     asr => Asr,
     random => Random,
+    bipars => Bipars,
+    exp3 => Exp3,
 }
 
 impl StrategyConfig {

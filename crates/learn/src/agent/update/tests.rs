@@ -204,22 +204,26 @@ fn max_grad_norm_scales_the_q_networks_gradient_alone_to_that_norm() {
 fn every_registered_learner_restored_from_its_tensors_updates_as_the_original() {
     // Everything an update reads must be in the checkpoint: TD3's smoothing generator, its held
     // actor's own Adam step count and last loss; SAC's sampling generator and log α; ASR's weights;
-    // the selector's running scales.
+    // the selector's running scales; Exp3's weights, arm and block. Episodes end between updates, so
+    // that a strategy that learns from returns has learnt some.
     crate::threads::init_torch_threads(Default::default());
     for (learner, strategy) in registered_pairs() {
         let (config, space, obs_dim) = small_run(learner, "", strategy, "", None);
         let shape = TransitionShape { obs_dim, action_dim: space.flat_dim(), num_signals: 2 };
         let mut original = Agent::new(&config, obs_dim, &space, 2, 9).unwrap();
         let batch = random_batch(&original, shape, &space);
-        for _ in 0..3 {
+        for episode in 0..3 {
             original.update(&batch, false);
+            original.observe_returns(&[f64::from(episode) * 10.0]);
         }
         let saved = original.named_tensors().into_iter().collect();
         let mut restored = Agent::new(&config, obs_dim, &space, 2, 9).unwrap();
         restored.load_named(&saved).unwrap();
-        for _ in 0..3 {
+        for episode in 0..3 {
             original.update(&batch, false);
             restored.update(&batch, false);
+            original.observe_returns(&[f64::from(episode) * 7.0]);
+            restored.observe_returns(&[f64::from(episode) * 7.0]);
         }
         let values = |agent: &Agent| Vec::<f32>::try_from(agent.store.flat().detach()).unwrap();
         assert_eq!(values(&original), values(&restored), "{learner} {strategy}");
