@@ -309,7 +309,7 @@ fn tls_learner_serves_verified_clients_only() {
     // Plain HTTP/2 to a TLS port, TLS without a CA, and TLS with another CA all fail, each saying why.
     // (hyper reports this one as a protocol error or a closed connection, depending on timing.)
     let (ok, _, stderr) = status_command(&url, &[]);
-    assert!(!ok && stderr.contains("transport error"), "{stderr}");
+    assert!(!ok && (stderr.contains("transport error") || stderr.contains("cannot connect to")), "{stderr}");
     let (ok, _, stderr) = status_command(&https, &[]);
     assert!(!ok && stderr.contains("an https:// learner needs --tls-ca"), "{stderr}");
     let other = rcgen::generate_simple_self_signed(vec!["localhost".to_owned()]).unwrap();

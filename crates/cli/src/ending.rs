@@ -49,6 +49,8 @@ struct Ending {
     past_budget: Option<PastBudget>,
     /// The first peak of the 50-episode moving average of the training returns (none before 50).
     moving_average_peak: Option<Convergence>,
+    /// Whether that peak is the last window: the curve was still rising when the run ended.
+    still_rising: bool,
     /// `None` for an external environment, which only its worker can step.
     greedy: Option<Greedy>,
     /// What a return means for the environment, in words (built-in environments).
@@ -63,6 +65,8 @@ pub fn report(dir: &Path, config: &RunConfig, counts: &Counts, json: bool) -> Re
     let learning_curve = rewardmux_experiment::plot::run_folder_curve(dir, config, &returns)?;
     let budget = config.train.budget;
     let used = budget.used(counts.episodes, counts.env_steps);
+    let moving_average_peak = convergence(&returns, CONVERGENCE_WINDOW);
+    let still_rising = moving_average_peak.as_ref().is_some_and(|c| c.episode == returns.len());
     let ending = Ending {
         episodes: counts.episodes,
         env_steps: counts.env_steps,
@@ -70,7 +74,8 @@ pub fn report(dir: &Path, config: &RunConfig, counts: &Counts, json: bool) -> Re
         seconds: counts.seconds,
         updates_per_second: counts.updates.saturating_sub(counts.updates_before) as f64 / counts.seconds,
         past_budget: (used > budget.total()).then(|| PastBudget { used, budget: budget.total() }),
-        moving_average_peak: convergence(&returns, CONVERGENCE_WINDOW),
+        moving_average_peak,
+        still_rising,
         greedy: greedy(dir, config)?,
         returns_mean: crate::eval_cmd::what_returns_mean(config),
         run_folder: dir.to_owned(),
@@ -82,6 +87,22 @@ pub fn report(dir: &Path, config: &RunConfig, counts: &Counts, json: bool) -> Re
         print_lines(&ending);
     }
     Ok(())
+}
+
+/// The moving average's peak in words: a peak in the last window reads as a curve still rising, not as
+/// the run's converged value.
+fn peak_words(peak: Option<&Convergence>, still_rising: bool) -> String {
+    match peak {
+        Some(c) if still_rising => format!(
+            "{CONVERGENCE_WINDOW}-episode moving average still rising at the last episode, {}, with {:.2}: \
+             not converged, more episodes may do better",
+            c.episode, c.value
+        ),
+        Some(c) => {
+            format!("{CONVERGENCE_WINDOW}-episode moving average peaks at episode {} with {:.2}", c.episode, c.value)
+        }
+        None => format!("fewer than {CONVERGENCE_WINDOW} episodes: no moving average yet"),
+    }
 }
 
 fn greedy(dir: &Path, config: &RunConfig) -> Result<Option<Greedy>> {
@@ -109,12 +130,7 @@ fn print_lines(e: &Ending) {
         e.seconds,
         e.updates_per_second
     );
-    match &e.moving_average_peak {
-        Some(c) => {
-            say!("{CONVERGENCE_WINDOW}-episode moving average peaks at episode {} with {:.2}", c.episode, c.value)
-        }
-        None => say!("fewer than {CONVERGENCE_WINDOW} episodes: no moving average yet"),
-    }
+    say!("{}", peak_words(e.moving_average_peak.as_ref(), e.still_rising));
     match &e.greedy {
         Some(g) => say!(
             "greedy policy (no exploration; the returns above include it): mean return {:.2} over {} episodes \
@@ -134,4 +150,23 @@ fn print_lines(e: &Ending) {
         e.run_folder.display(),
         e.learning_curve.file_name().map_or(String::new(), |n| n.to_string_lossy().into_owned())
     );
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_peak_in_the_last_window_is_said_to_be_still_rising() {
+        let rising: Vec<f64> = (0..120).map(f64::from).collect();
+        let peak = convergence(&rising, CONVERGENCE_WINDOW).unwrap();
+        assert_eq!(peak.episode, 120);
+        let words = peak_words(Some(&peak), peak.episode == rising.len());
+        assert!(words.contains("still rising at the last episode, 120") && !words.contains("peaks"), "{words}");
+        let mut settled = rising.clone();
+        settled.extend(std::iter::repeat_n(0.0, 30));
+        let peak = convergence(&settled, CONVERGENCE_WINDOW).unwrap();
+        let words = peak_words(Some(&peak), peak.episode == settled.len());
+        assert_eq!(words, "50-episode moving average peaks at episode 120 with 94.50");
+    }
 }

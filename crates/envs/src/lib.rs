@@ -20,6 +20,7 @@ mod external;
 mod negated_power;
 mod reacher;
 mod registry;
+mod scan;
 pub mod signals;
 mod space;
 mod vector;

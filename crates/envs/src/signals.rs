@@ -122,29 +122,6 @@ fn named_operators(keep: impl Fn(&exmex::Operator<'static, f64>) -> bool) -> Vec
     names
 }
 
-/// The first name called as a function, `name(`, that is not one of `known` (exmex's own message for
-/// it is about parentheses).
-fn unknown_function<'a>(expr: &'a str, known: &[&str]) -> Option<&'a str> {
-    let bytes = expr.as_bytes();
-    let mut at = 0;
-    while at < bytes.len() {
-        if bytes[at].is_ascii_alphabetic() || bytes[at] == b'_' {
-            let start = at;
-            while at < bytes.len() && (bytes[at].is_ascii_alphanumeric() || bytes[at] == b'_') {
-                at += 1;
-            }
-            let name = &expr[start..at];
-            let next = expr[at..].trim_start().as_bytes().first();
-            if next == Some(&b'(') && !known.contains(&name) {
-                return Some(name);
-            }
-        } else {
-            at += 1;
-        }
-    }
-    None
-}
-
 /// What to write instead of the unknown function `name`.
 fn unknown_function_hint(name: &str, known: &[&str]) -> String {
     if infix_operators().contains(&name) {
@@ -194,12 +171,22 @@ impl SignalSet {
             if signals.iter().any(|s: &CompiledSignal| s.name == def.name) {
                 return Err(EnvError::BadSignal(format!("signal {:?} is defined twice", def.name)));
             }
-            if let Some(unknown) = unknown_function(&def.expr, &known) {
+            if let Some(unknown) = crate::scan::unknown_function(&def.expr, &known) {
                 return Err(EnvError::BadSignal(format!(
                     "signal {:?}: unknown function {unknown:?} in {:?} ({})",
                     def.name,
                     def.expr,
                     unknown_function_hint(unknown, &known)
+                )));
+            }
+            if let Some((at, literal)) = crate::scan::exponent_literal(&def.expr) {
+                let decimal = literal.parse::<f64>().map_or_else(|_| "a decimal".to_owned(), |v| v.to_string());
+                return Err(EnvError::BadSignal(format!(
+                    "signal {:?}: {literal} at position {at} of {:?} is in exponent notation, which the grammar \
+                     has not (it would read as {} times a feature named e): write {decimal}",
+                    def.name,
+                    def.expr,
+                    literal.split(['e', 'E']).next().unwrap_or(literal)
                 )));
             }
             if let Some(at) = crate::negated_power::negated_power(&def.expr) {
@@ -279,20 +266,13 @@ impl SignalSet {
 
 /// Where in `expr` the parser's complaint points: the first quoted token of the message found in it.
 fn position_hint(expr: &str, msg: &str) -> String {
-    let at = msg
-        .split(['\'', '`', '"'])
+    msg.split(['\'', '`', '"'])
         .skip(1)
         .step_by(2)
         .filter(|token| !token.is_empty())
         .find_map(|token| expr.find(token))
         .map(|at| format!(" at position {at}"))
-        .unwrap_or_default();
-    // exmex reads no exponent: `1e-3` parses as the number 1 next to a variable `e`.
-    let bytes = expr.as_bytes();
-    let exponent = bytes.windows(3).any(|w| {
-        w[0].is_ascii_digit() && matches!(w[1], b'e' | b'E') && (w[2].is_ascii_digit() || w[2] == b'-' || w[2] == b'+')
-    });
-    if exponent { format!("{at} (numbers are written out, 0.001 not 1e-3)") } else { at }
+        .unwrap_or_default()
 }
 
 /// The potential-based shaping term ΔΦ = γ·φ(s′)·(1 − terminated) − φ(s) (paper Eq. 3).
@@ -397,7 +377,11 @@ mod tests {
     #[test]
     fn an_exponent_is_said_to_be_unsupported() {
         let err = compile("CartPole-v1", &["1e-3 * pole_angle"]).unwrap_err().to_string();
-        assert!(err.contains("numbers are written out, 0.001 not 1e-3"), "{err}");
+        assert!(
+            err.contains("1e-3 at position 0") && err.contains("exponent notation") && err.contains("write 0.001"),
+            "{err}"
+        );
+        assert!(!err.contains("node"), "refused before exmex's parser: {err}");
         assert!(compile("CartPole-v1", &["0.001 * pole_angle ^ 2 + PI * cart_position"]).is_ok());
     }
 

@@ -5,7 +5,7 @@
 use std::path::{Path, PathBuf};
 
 use rewardmux_actor::RunConfig;
-use rewardmux_actor::config::located::at_unknown_field;
+use rewardmux_actor::config::located::{at_setting, at_unknown_field, did_you_mean};
 use rewardmux_actor::config::{ConfigError, layers};
 
 use crate::run_dir::CONFIG_FILE;
@@ -169,7 +169,7 @@ fn without_snippet(message: &str) -> &str {
 
 /// The run config `text`, checked, its strategy written out in full.
 fn parse_checked(text: &str) -> Result<RunConfig, ConfigError> {
-    RunConfig::from_toml(text).and_then(|config| {
+    let checked = RunConfig::from_toml(text).and_then(|config| {
         // The agent's and the strategy's tables are parsed apart from the text: an unknown field is
         // found again there.
         crate::normalize(config).map_err(|error| match error {
@@ -179,7 +179,23 @@ fn parse_checked(text: &str) -> Result<RunConfig, ConfigError> {
                 .map_or(ConfigError::Parse(e), ConfigError::Located),
             other => other,
         })
-    })
+    });
+    checked.map_err(|error| explained(text, error))
+}
+
+/// `error` with a caret under the setting a range check refuses, where the text writes it, and "did
+/// you mean" under an unknown field that is a typo of a known one.
+fn explained(text: &str, error: ConfigError) -> ConfigError {
+    let error = match error {
+        ConfigError::Invalid(message) => {
+            at_setting(text, &message).map_or(ConfigError::Invalid(message), ConfigError::Located)
+        }
+        other => other,
+    };
+    match did_you_mean(&error.to_string()) {
+        Some(hint) => ConfigError::Located(format!("{error}\n{hint}")),
+        None => error,
+    }
 }
 
 /// Whether `path` parses as TOML with an experiment's own keys (`[[cells]]`, `seeds`).

@@ -36,6 +36,15 @@ pub enum ServiceError {
     /// The learner is shutting down.
     #[error("the learner is shutting down")]
     Stopping,
+    /// Nothing answered at the address (the innermost cause only: tonic and hyper each repeat their
+    /// own words down the chain, "transport error: transport error: tcp connect error: …").
+    #[error("cannot connect to {url}: {cause}")]
+    Unreachable {
+        /// The address tried.
+        url: String,
+        /// The innermost cause, as the system said it.
+        cause: String,
+    },
     /// The server could not start or stopped with an error.
     #[error("transport: {0}")]
     Transport(#[from] tonic::transport::Error),

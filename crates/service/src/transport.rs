@@ -93,7 +93,7 @@ pub async fn learner_client(url: &str, token: Option<&str>, tls_ca: Option<&Path
         }
         None => {}
     }
-    let channel = endpoint.connect().await.map_err(explain_tls)?;
+    let channel = endpoint.connect().await.map_err(|e| explain_connect(url, e))?;
     Ok(LearnerClient::with_interceptor(channel, AttachToken::new(token)?)
         .max_decoding_message_size(MAX_MESSAGE_BYTES)
         .max_encoding_message_size(MAX_MESSAGE_BYTES))
@@ -117,12 +117,14 @@ pub fn is_loopback_url(url: &str) -> bool {
     host == "localhost" || host.parse::<std::net::IpAddr>().is_ok_and(|ip| ip.is_loopback())
 }
 
-/// Turns rustls' refusal of a self-signed certificate used as the server's own into advice.
-fn explain_tls(e: tonic::transport::Error) -> ServiceError {
-    let mut text = e.to_string();
+/// Why connecting to `url` failed, said once: rustls' refusal of a self-signed certificate used as
+/// the server's own as advice, anything else as its innermost cause.
+fn explain_connect(url: &str, e: tonic::transport::Error) -> ServiceError {
+    let (mut text, mut innermost) = (e.to_string(), e.to_string());
     let mut source = std::error::Error::source(&e);
     while let Some(s) = source {
-        text.push_str(&s.to_string());
+        innermost = s.to_string();
+        text.push_str(&innermost);
         source = s.source();
     }
     if text.contains("CaUsedAsEndEntity") {
@@ -133,7 +135,7 @@ fn explain_tls(e: tonic::transport::Error) -> ServiceError {
                 .into(),
         );
     }
-    ServiceError::Transport(e)
+    ServiceError::Unreachable { url: url.to_owned(), cause: innermost }
 }
 
 /// The health service's name, which every rewardmux server serves.

@@ -21,6 +21,12 @@ pub fn unit_rate<T: Into<f64> + Display + Copy>(name: &str, value: T) -> Result<
     if x > 0.0 && x <= 1.0 { Ok(()) } else { Err(format!("{name} {value} is outside (0, 1]")) }
 }
 
+/// `value` of setting `name` a probability in [0, 1], as ε is.
+pub fn probability<T: Into<f64> + Display + Copy>(name: &str, value: T) -> Result<(), String> {
+    let x: f64 = value.into();
+    if (0.0..=1.0).contains(&x) { Ok(()) } else { Err(format!("{name} {value} is outside [0, 1]")) }
+}
+
 /// Checks every learning rate of an `[agent]` or `[strategy]` table, a key named `lr` or ending in
 /// `_lr` (the registered learners' and strategies' convention): positive and finite. A negative one
 /// trained away from the target and a zero one not at all, both without a word.

@@ -1,6 +1,6 @@
 //! DQN (Mnih et al. 2015): one Q network, optionally a soft or hard-copied target network, ε-greedy.
 
-use rewardmux_actor::config::{positive, unit_rate};
+use rewardmux_actor::config::{positive, probability, unit_rate};
 use rewardmux_actor::policy::{ActingSpec, ExplorationSpec};
 use serde::{Deserialize, Serialize};
 use tch::{Kind, Tensor};
@@ -122,6 +122,14 @@ impl LearnerSpec for Config {
         }
         if self.epsilon_decay_steps == Some(0) {
             return Err("epsilon_decay_steps must be at least 1 (leave it out for the per-episode decay)".into());
+        }
+        // ε is a probability; a decay above 1 made it grow each episode (4,433 by episode 20), silently.
+        probability("epsilon_start", self.epsilon_start)?;
+        probability("epsilon_min", self.epsilon_min)?;
+        unit_rate("epsilon_decay", self.epsilon_decay)?;
+        if self.epsilon_min > self.epsilon_start {
+            let (min, start) = (self.epsilon_min, self.epsilon_start);
+            return Err(format!("epsilon_min {min} is above epsilon_start {start}: ε would rise, not decay"));
         }
         self.max_grad_norm.map_or(Ok(()), |norm| positive("max_grad_norm", norm))
     }
