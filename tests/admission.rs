@@ -1,7 +1,7 @@
 //! Nothing is decoded before it is checked, each against a real learner process on loopback: a
 //! transition stream proves its worker from its metadata before any batch of it is read, a batch larger
 //! than the run allows is refused before it is decoded, a TLS handshake that never ends is cut, and
-//! idle connections cannot hold the connection cap's slots.
+//! idle connections cannot hold the connection cap's slots, nor one address all of them.
 
 mod support;
 
@@ -131,4 +131,42 @@ fn idle_connections_hold_the_connection_slots_only_until_the_preface_timeout() {
     let waited = start.elapsed();
     assert!(waited >= Duration::from_secs(8) && waited < Duration::from_secs(15), "closed after {waited:?}");
     assert!(status().status.success(), "served again once the silent ones are gone");
+}
+
+/// The HTTP/2 client preface and an empty SETTINGS frame: what any HTTP/2 client sends first.
+const PREFACE_AND_SETTINGS: &[u8] = b"PRI * HTTP/2.0\r\n\r\nSM\r\n\r\n\x00\x00\x00\x04\x00\x00\x00\x00\x00";
+
+#[test]
+fn a_flood_of_idle_http2_connections_from_one_address_leaves_room_for_another() {
+    use tokio::io::AsyncWriteExt;
+    let dir = tempfile::tempdir().unwrap();
+    let (_learner, url) = learner(dir.path(), &[]);
+    let address: std::net::SocketAddr = url.trim_start_matches("http://").parse().unwrap();
+    runtime().block_on(async {
+        // 1,100 connections from 127.0.0.2 (another peer on loopback), each a whole HTTP/2 start, then
+        // silence; more than the 1,024 of --max-connections. Those past the address's share are
+        // closed as they are accepted.
+        let mut flood = Vec::new();
+        for _ in 0..1100 {
+            let socket = tokio::net::TcpSocket::new_v4().unwrap();
+            socket.bind("127.0.0.2:0".parse().unwrap()).unwrap();
+            if let Ok(mut stream) = socket.connect(address).await {
+                let _ = stream.write_all(PREFACE_AND_SETTINGS).await;
+                flood.push(stream);
+            }
+        }
+        tokio::time::sleep(Duration::from_millis(500)).await;
+        // A worker from 127.0.0.1 registers and streams within 2 s (before: refused until keepalive
+        // closed the silent ones, 44 s).
+        let honest = async {
+            let mut client = LearnerClient::connect(url.clone()).await.expect("a slot for another address");
+            let worker = register(&mut client, "honest").await.unwrap();
+            let request =
+                as_worker(tokio_stream::iter([batch(worker.worker_id, 4)]), worker.worker_id, &worker.worker_secret);
+            let mut acks = client.stream_transitions(request).await.unwrap().into_inner();
+            acks.message().await.unwrap().expect("its batch is acked");
+        };
+        tokio::time::timeout(Duration::from_secs(2), honest).await.expect("served within 2 s");
+        drop(flood);
+    });
 }

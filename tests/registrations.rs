@@ -2,7 +2,7 @@
 //! sending transitions, not by holding a stream open; a worker that comes back keeps its slot; one that
 //! stops gives it back; one address holds only its share; a registration has one stream; a learner
 //! that stops answering does not hold a worker for good; one cannot ask for more environment copies
-//! than a process steps.
+//! than a process steps; a crash-looping worker does not use up its address's slots.
 
 mod support;
 
@@ -222,5 +222,31 @@ fn a_registration_asking_for_more_environment_copies_than_a_process_steps_is_ref
         register(&mut client, "fair").await.unwrap();
         let s = client.get_status(v1::StatusRequest {}).await.unwrap().into_inner();
         assert_eq!(s.workers.iter().map(|w| w.name.as_str()).collect::<Vec<_>>(), ["fair"]);
+    });
+}
+
+#[test]
+fn a_crash_looping_worker_does_not_use_up_its_addresss_registrations() {
+    let dir = tempfile::tempdir().unwrap();
+    let (_learner, url) = learner(dir.path(), &[]);
+    runtime().block_on(async {
+        let mut client = LearnerClient::connect(url.clone()).await.unwrap();
+        // 300 crash-restarts of one name: each registers, streams one batch and is gone without
+        // deregistering. Before, the 65th was refused for its address until the idle time (120 s).
+        for restart in 0..300 {
+            let worker = register(&mut client, "crashing").await.unwrap_or_else(|e| panic!("restart {restart}: {e}"));
+            let (tx, mut acks) = open_stream(&mut client, &worker, 1).await;
+            drop(tx);
+            assert!(acks.message().await.unwrap().is_none(), "the stream ends with its worker");
+        }
+        let again = register(&mut client, "crashing").await.expect("the crashing worker registers at once");
+        let other = register(&mut client, "other").await.expect("and another beside it");
+        let s = client.get_status(v1::StatusRequest {}).await.unwrap().into_inner();
+        let names = listed(&s);
+        assert!(
+            names.contains(&(again.worker_id, "crashing".into())) && names.contains(&(other.worker_id, "other".into()))
+        );
+        // 64 from one address by default: the 65th restart and each after it evicted the oldest.
+        assert_eq!(s.evicted_registrations, 300 + 2 - 64, "{names:?}");
     });
 }

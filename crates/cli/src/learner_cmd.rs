@@ -72,6 +72,10 @@ pub struct LearnerFlags {
     /// not sent its HTTP/2 preface 10 s after connecting is closed, so idle ones cannot hold the slots.
     #[arg(long, default_value_t = defaults::MAX_CONNECTIONS, value_parser = clap::value_parser!(u32).range(1..=1_000_000))]
     max_connections: u32,
+    /// Most connections open at once from one IP address, so that one address (idle or not) cannot
+    /// hold every slot; behind a proxy every worker is one address: raise it to --max-connections there.
+    #[arg(long, default_value_t = defaults::MAX_CONNECTIONS_PER_PEER, value_parser = clap::value_parser!(u32).range(1..=1_000_000))]
+    max_connections_per_peer: u32,
     /// Seconds the learner thread may show no sign of life before health turns NOT_SERVING (probes
     /// then restart a stuck learner).
     #[arg(long, default_value_t = defaults::STALL_SECONDS)]
@@ -105,6 +109,7 @@ pub fn learner(flags: LearnerFlags) -> anyhow::Result<()> {
         max_workers: flags.max_workers,
         max_workers_per_peer: flags.max_workers_per_peer,
         max_connections: flags.max_connections as usize,
+        max_connections_per_peer: flags.max_connections_per_peer as usize,
         stall_limit: std::time::Duration::from_secs(flags.stall_seconds),
         worker_idle: std::time::Duration::from_secs(flags.worker_idle_seconds),
         ..LearnerOptions::new(config, run_dir)

@@ -215,7 +215,8 @@ pub async fn start_learner(
     };
     let thread =
         rewardmux_learn::threads::spawn_torch_thread("learner", move || thread.run()).map_err(LearnerError::Thread)?;
-    let connections = Connections { listen, max: options.max_connections };
+    let connections =
+        Connections { listen, max: options.max_connections, max_per_peer: options.max_connections_per_peer };
     let (addr, serve) =
         serve_grpc(shared.clone(), connections, options.token.clone(), options.tls.as_ref(), cancel).await?;
     Ok(RunningLearner { addr, metrics: LearnerMetrics::new(shared.clone()), serve, thread, shared, run_lock })
@@ -296,13 +297,14 @@ type ServeFuture = Pin<Box<dyn std::future::Future<Output = Result<(), ServiceEr
 struct Connections {
     listen: SocketAddr,
     max: usize,
+    max_per_peer: usize,
 }
 
 /// Binds `listen` and returns the address and the server future: health, the learner service and
 /// reflection, the last two behind the token.
 async fn serve_grpc(
     shared: Arc<Shared>,
-    Connections { listen, max: max_connections }: Connections,
+    Connections { listen, max: max_connections, max_per_peer }: Connections,
     token: Option<String>,
     tls: Option<&(PathBuf, PathBuf)>,
     cancel: CancellationToken,
@@ -336,9 +338,10 @@ async fn serve_grpc(
         .add_service(InterceptedService::new(reflection_v1alpha, auth));
     let serve = async move {
         let stopped = cancel.clone();
-        let serving = router.serve_with_incoming_shutdown(admitted_incoming(listener, max_connections), async move {
-            stopped.cancelled().await
-        });
+        let serving = router
+            .serve_with_incoming_shutdown(admitted_incoming(listener, max_connections, max_per_peer), async move {
+                stopped.cancelled().await
+            });
         // A graceful shutdown waits for every open stream, and a client that never closes one (a
         // reflection stream, say) kept a stopped learner alive for good: it gets SHUTDOWN_DRAIN.
         let drain_over = async {

@@ -41,6 +41,11 @@ impl prometheus_client::collector::Collector for LearnerMetrics {
             s.rejected_batches,
         )?;
         f.counter(
+            "evicted_registrations",
+            "Registrations evicted at a cap because their transition stream had closed",
+            s.evicted_registrations,
+        )?;
+        f.counter(
             "skipped_updates",
             "Updates that changed nothing because a loss, gradient or Adam step was not finite",
             s.skipped_updates,

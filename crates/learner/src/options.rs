@@ -18,6 +18,8 @@ pub mod defaults {
     pub const MAX_WORKERS_PER_PEER: usize = 64;
     /// [`super::LearnerOptions::max_connections`].
     pub const MAX_CONNECTIONS: u32 = 1024;
+    /// [`super::LearnerOptions::max_connections_per_peer`].
+    pub const MAX_CONNECTIONS_PER_PEER: u32 = 64;
     /// [`super::LearnerOptions::stall_limit`], in seconds.
     pub const STALL_SECONDS: u64 = 30;
     /// [`super::LearnerOptions::worker_idle`], in seconds.
@@ -61,6 +63,8 @@ pub struct LearnerOptions {
     pub max_workers_per_peer: usize,
     /// Most connections open at once (see `rewardmux_service::connections`).
     pub max_connections: usize,
+    /// Most connections open at once from one IP address.
+    pub max_connections_per_peer: usize,
     /// How long a registered worker is kept after it last registered or sent transitions (an open
     /// stream does not keep it).
     pub worker_idle: Duration,
@@ -85,6 +89,7 @@ impl LearnerOptions {
             max_workers: defaults::MAX_WORKERS,
             max_workers_per_peer: defaults::MAX_WORKERS_PER_PEER,
             max_connections: defaults::MAX_CONNECTIONS as usize,
+            max_connections_per_peer: defaults::MAX_CONNECTIONS_PER_PEER as usize,
             stall_limit: Duration::from_secs(defaults::STALL_SECONDS),
             worker_idle: Duration::from_secs(defaults::WORKER_IDLE_SECONDS),
         }

@@ -5,7 +5,9 @@
 //! registrations that each keep one stream open after one empty batch can no longer hold the door shut
 //! for ever. A worker that reconnects proves its old registration and keeps its slot; one that stops
 //! deregisters; one peer address may hold only its share of the slots; and a registration has at most
-//! one transition stream, a newer one ending the older.
+//! one transition stream, a newer one ending the older. At a cap, a registration whose stream has
+//! closed (a worker that crashed without deregistering, or stopped) is evicted before a newcomer is
+//! refused, so that a crash-looping worker cannot use up its host's slots.
 
 use std::collections::BTreeMap;
 use std::net::IpAddr;
@@ -36,6 +38,8 @@ pub struct WorkerEntry {
     peer: Option<IpAddr>,
     /// Its open transition stream: a number of its own and the token that ends it.
     stream: Option<(u64, CancellationToken)>,
+    /// Whether its last stream closed and none has opened since (it may be evicted at a cap).
+    stream_closed: bool,
     /// Each copy's episode in progress, as the learner counts it.
     episodes: Vec<OpenEpisode>,
 }
@@ -66,6 +70,8 @@ pub struct WorkerRegistry {
     streams_opened: u64,
     /// Changes a client could see at once: registrations, streams opened and closed, entries removed.
     changes: u64,
+    /// Registrations evicted at a cap since the learner started.
+    evicted: u64,
 }
 
 impl Default for WorkerRegistry {
@@ -78,7 +84,7 @@ impl WorkerRegistry {
     /// An empty registry holding at most `max_workers`, `max_per_peer` of them from one address, and
     /// forgetting those inactive for `idle_ms`.
     pub fn new(max_workers: usize, max_per_peer: usize, idle_ms: u64) -> Self {
-        Self { workers: BTreeMap::new(), max_workers, max_per_peer, idle_ms, streams_opened: 0, changes: 0 }
+        Self { workers: BTreeMap::new(), max_workers, max_per_peer, idle_ms, streams_opened: 0, changes: 0, evicted: 0 }
     }
 
     /// Adds worker `id` (seen now, not connected until a stream opens) with its stream secret, after
@@ -93,11 +99,12 @@ impl WorkerRegistry {
         now_ms: u64,
     ) -> Result<(), ServiceError> {
         self.forget_idle(now_ms);
-        if self.workers.len() >= self.max_workers {
+        if self.workers.len() >= self.max_workers && !self.evict_closed(|_| true) {
             return Err(ServiceError::TooManyWorkers(self.max_workers));
         }
         if let Some(ip) = peer
             && self.workers.values().filter(|w| w.peer == Some(ip)).count() >= self.max_per_peer
+            && !self.evict_closed(|w| w.peer == Some(ip))
         {
             return Err(ServiceError::TooManyFromPeer(ip.to_string(), self.max_per_peer));
         }
@@ -134,6 +141,7 @@ impl WorkerRegistry {
         self.verify(id, secret).ok()?;
         let entry = self.workers.get_mut(&id)?;
         entry.end_stream();
+        entry.stream_closed = false;
         entry.name = name;
         entry.num_envs = num_envs;
         entry.peer = peer;
@@ -143,6 +151,22 @@ impl WorkerRegistry {
         let session = entry.sessions;
         self.changes += 1;
         Some(session)
+    }
+
+    /// Evicts the least recently seen entry among those `among` picks whose stream has closed;
+    /// whether there was one.
+    fn evict_closed(&mut self, among: impl Fn(&WorkerEntry) -> bool) -> bool {
+        let oldest =
+            self.workers.iter().filter(|(_, w)| w.stream_closed && among(w)).min_by_key(|(_, w)| w.last_seen_unix_ms);
+        let Some((&id, _)) = oldest else { return false };
+        self.workers.remove(&id);
+        (self.evicted, self.changes) = (self.evicted + 1, self.changes + 1);
+        true
+    }
+
+    /// Registrations evicted at a cap since the learner started.
+    pub fn evicted(&self) -> u64 {
+        self.evicted
     }
 
     /// Worker `id` (proven by `secret`) gives its slot back; its stream ends.
@@ -216,6 +240,7 @@ impl WorkerRegistry {
         self.streams_opened += 1;
         let token = CancellationToken::new();
         w.stream = Some((self.streams_opened, token.clone()));
+        w.stream_closed = false;
         self.changes += 1;
         Some((self.streams_opened, token))
     }
@@ -226,6 +251,7 @@ impl WorkerRegistry {
             && w.stream.as_ref().is_some_and(|(n, _)| *n == number)
         {
             w.stream = None;
+            w.stream_closed = true;
             self.changes += 1;
         }
     }
@@ -244,6 +270,28 @@ mod tests {
 
     fn registry_of(max_workers: usize, max_per_peer: usize, idle_ms: u64) -> WorkerRegistry {
         WorkerRegistry::new(max_workers, max_per_peer, idle_ms)
+    }
+
+    #[test]
+    fn at_a_cap_a_registration_whose_stream_closed_is_evicted_and_one_still_streaming_is_not() {
+        let mut registry = registry_of(3, 2, 120_000);
+        let other = Some(IpAddr::V4(std::net::Ipv4Addr::new(127, 0, 0, 2)));
+        // A crash loop from one address: each registration streams, then its stream closes.
+        for id in 0..300 {
+            registry.register(id, "crashing".into(), 1, format!("s{id}"), LOCAL, u64::from(id)).unwrap();
+            let (number, _) = registry.stream_opened(id).unwrap();
+            registry.stream_closed(id, number);
+        }
+        assert_eq!((registry.iter().count(), registry.evicted()), (2, 298), "its share, the oldest evicted");
+        registry.register(500, "honest".into(), 1, "h".into(), other, 400).unwrap();
+        registry.stream_opened(500).unwrap();
+        // Registered and streaming, or registered and not yet streaming: neither is evicted.
+        registry.register(501, "fresh".into(), 1, "f".into(), LOCAL, 401).unwrap();
+        assert!(registry.verify(500, Some("h")).is_ok() && registry.verify(501, Some("f")).is_ok());
+        registry.register(502, "also".into(), 1, "a".into(), LOCAL, 402).unwrap();
+        let refused = registry.register(503, "more".into(), 1, "m".into(), other, 403);
+        assert!(matches!(refused, Err(ServiceError::TooManyWorkers(3))), "nothing closed is left: {refused:?}");
+        assert!(registry.register_again(500, Some("h"), "honest".into(), 1, other, 404).is_some(), "it keeps its slot");
     }
 
     #[test]

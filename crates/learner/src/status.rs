@@ -30,6 +30,7 @@ pub fn learner_status(state: &State, returns: &ReturnTracker, rate_limiter: Stri
         workers: worker_infos(&state.workers),
         rejected_batches: state.counters.rejected_batches,
         skipped_updates: learner.skipped_updates,
+        evicted_registrations: state.workers.evicted(),
     }
 }
 

@@ -1,13 +1,16 @@
-//! The connections a server admits: at most `max` at once, and each must send its first
+//! The connections a server admits: at most `max` at once and `max_per_peer` from one IP address (so
+//! that one address cannot take every slot, idle or not), and each must send its first
 //! [`PREFACE_BYTES`] bytes (the whole HTTP/2 client preface, or the start of a TLS ClientHello, whose
 //! handshake has its own timeout) within [`PREFACE_TIMEOUT`]. A connection past the cap is
 //! closed as it is accepted, so its client fails at once instead of waiting in the backlog. The two go
 //! together: a cap alone would let idle TCP connections lock every honest client out, and without one
 //! nothing bounds the connections (and their buffers) at all.
 
+use std::collections::HashMap;
 use std::io;
+use std::net::IpAddr;
 use std::pin::Pin;
-use std::sync::Arc;
+use std::sync::{Arc, Mutex};
 use std::task::{Context, Poll};
 use std::time::Duration;
 
@@ -26,6 +29,7 @@ pub const PREFACE_BYTES: usize = 24;
 pub struct Admitted {
     stream: TcpStream,
     _slot: OwnedSemaphorePermit,
+    _peer_slot: PeerSlot,
     /// Until the peer's first [`PREFACE_BYTES`] bytes arrive.
     silence: Option<Pin<Box<tokio::time::Sleep>>>,
     /// Bytes read so far, counted up to [`PREFACE_BYTES`].
@@ -92,22 +96,66 @@ impl Connected for Admitted {
     }
 }
 
-/// The connections of `listener` the server admits (at most `max` open at once), each with
-/// `TCP_NODELAY` set ([`crate::transport::nodelay_incoming`]'s).
-pub fn admitted_incoming(listener: TcpListener, max: usize) -> impl tokio_stream::Stream<Item = io::Result<Admitted>> {
+/// Open connections by peer address.
+type PeerCounts = Arc<Mutex<HashMap<IpAddr, usize>>>;
+
+/// One of a peer address's connection slots, given back when its connection closes.
+struct PeerSlot {
+    counts: PeerCounts,
+    ip: IpAddr,
+}
+
+impl PeerSlot {
+    /// A slot of `ip`'s, unless it holds `max_per_peer` already.
+    fn take(counts: &PeerCounts, ip: IpAddr, max_per_peer: usize) -> Option<Self> {
+        let mut open = counts.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
+        let held = open.entry(ip).or_insert(0);
+        if *held >= max_per_peer {
+            return None;
+        }
+        *held += 1;
+        Some(Self { counts: Arc::clone(counts), ip })
+    }
+}
+
+impl Drop for PeerSlot {
+    fn drop(&mut self) {
+        let mut open = self.counts.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
+        if let Some(held) = open.get_mut(&self.ip) {
+            *held -= 1;
+            if *held == 0 {
+                open.remove(&self.ip);
+            }
+        }
+    }
+}
+
+/// The connections of `listener` the server admits (at most `max` open at once, `max_per_peer` of
+/// them from one IP address), each with `TCP_NODELAY` set ([`crate::transport::nodelay_incoming`]'s).
+pub fn admitted_incoming(
+    listener: TcpListener,
+    max: usize,
+    max_per_peer: usize,
+) -> impl tokio_stream::Stream<Item = io::Result<Admitted>> {
     use tokio_stream::StreamExt;
     let slots = Arc::new(Semaphore::new(max));
+    let peers = PeerCounts::default();
     crate::transport::nodelay_incoming(listener).filter_map(move |accepted| {
         let stream = match accepted {
             Ok(stream) => stream,
             Err(e) => return Some(Err(e)),
         };
+        let peer = stream.peer_addr().ok()?;
+        // The peer's share first: a flood from one address must not take the global slots it is refused.
+        let Some(peer_slot) = PeerSlot::take(&peers, peer.ip(), max_per_peer) else {
+            tracing::warn!("closed a connection from {peer}: it holds {max_per_peer} (--max-connections-per-peer)");
+            return None;
+        };
         let Ok(slot) = Arc::clone(&slots).try_acquire_owned() else {
-            let peer = stream.peer_addr().map_or_else(|_| "a peer".to_owned(), |a| a.to_string());
             tracing::warn!("closed a connection from {peer}: {max} connections are open (--max-connections)");
             return None;
         };
         let silence = Some(Box::pin(tokio::time::sleep(PREFACE_TIMEOUT)));
-        Some(Ok(Admitted { stream, _slot: slot, silence, received: 0 }))
+        Some(Ok(Admitted { stream, _slot: slot, _peer_slot: peer_slot, silence, received: 0 }))
     })
 }
