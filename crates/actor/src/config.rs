@@ -19,7 +19,7 @@ mod strategy;
 pub use agent::AgentTable;
 pub use budget::Budget;
 pub use checks::{
-    MAX_HIDDEN_WEIGHTS, MAX_HIDDEN_WIDTH, check_hidden_widths, check_learning_rates, non_negative, positive,
+    MAX_HIDDEN_WEIGHTS, MAX_HIDDEN_WIDTH, check_hidden_widths, check_learning_rates, finite, non_negative, positive,
     probability, unit_rate,
 };
 pub use strategy::StrategyTable;

@@ -174,8 +174,8 @@ impl Learner {
                 }
             })
             .collect();
-        let returns: Vec<f64> = ends.iter().map(|end| end.env_return).collect();
-        self.agent.observe_returns(&returns);
+        // These episodes' returns, just pushed.
+        self.agent.observe_returns(&progress.returns[progress.returns.len() - ends.len()..]);
         if !ends.is_empty() {
             stats.shaping_sum = 0.0;
             stats.shaping_count = 0;

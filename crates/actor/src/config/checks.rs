@@ -21,6 +21,11 @@ pub fn unit_rate<T: Into<f64> + Display + Copy>(name: &str, value: T) -> Result<
     if x > 0.0 && x <= 1.0 { Ok(()) } else { Err(format!("{name} {value} is outside (0, 1]")) }
 }
 
+/// `value` of setting `name` finite.
+pub fn finite<T: Into<f64> + Display + Copy>(name: &str, value: T) -> Result<(), String> {
+    if value.into().is_finite() { Ok(()) } else { Err(format!("{name} {value} must be finite")) }
+}
+
 /// `value` of setting `name` a probability in [0, 1], as ε is.
 pub fn probability<T: Into<f64> + Display + Copy>(name: &str, value: T) -> Result<(), String> {
     let x: f64 = value.into();

@@ -21,14 +21,14 @@
 //! al. (1999) does not hold for it (Devlin & Kudenko 2012 keep it for potentials that change with time,
 //! not with the action); BiPaRS relies on its upper level instead, and so does this strategy.
 
-use rewardmux_actor::config::{check_hidden_widths, positive};
+use rewardmux_actor::config::{check_hidden_widths, finite, positive};
 use serde::{Deserialize, Serialize};
 use tch::Tensor;
 
 use super::{BuildContext, ShapingBatch, Strategy, StrategySpec};
 use crate::mlp::{Backward, Mlp, OutputActivation, Pass};
 use crate::replay::field;
-use crate::update_terms::{UpdateMetrics, widths};
+use crate::update_terms::{UpdateMetrics, read, widths};
 
 /// The weight network z(s, a) and the true-reward value V₀(s).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -54,9 +54,7 @@ impl StrategySpec for Config {
     fn check(&self, _num_signals: usize) -> Result<(), String> {
         positive("lr", self.lr)?;
         positive("value_lr", self.value_lr)?;
-        if !self.scale.is_finite() {
-            return Err(format!("scale {} must be finite", self.scale));
-        }
+        finite("scale", self.scale)?;
         check_hidden_widths(&self.hidden).map_err(|e| format!("weight network {e}"))
     }
 
@@ -105,10 +103,10 @@ impl Strategy for LearnedWeights {
         let [weight_pass, value_pass, next_pass] = passes;
         let (frozen, inputs, s) = (batch.store.frozen_views(), batch.inputs, &mut self.scratch);
         batch.scaled_differences(self.config.scale, &mut s.dphi);
-        to_host(weights.forward_into(frozen, &inputs.obs_action, weight_pass), &mut s.z);
+        read(weights.forward_into(frozen, &inputs.obs_action, weight_pass), &mut s.z);
         s.z.iter_mut().for_each(|z| *z = sigmoid(*z));
-        to_host(value.forward_into(frozen, &inputs.obs, value_pass), &mut s.value);
-        to_host(value.forward_into(frozen, &inputs.next_obs, next_pass), &mut s.next_value);
+        read(value.forward_into(frozen, &inputs.obs, value_pass), &mut s.value);
+        read(value.forward_into(frozen, &inputs.next_obs, next_pass), &mut s.next_value);
         let (reward, discount) = (batch.staged.field(field::REWARD), batch.staged.field(field::DISCOUNT));
         true_td_differences(reward, discount, &s.value, &s.next_value, &mut s.delta);
         weighted_shaping(&s.z, &s.dphi, n, shaping);
@@ -152,11 +150,6 @@ impl Strategy for LearnedWeights {
 
 fn sigmoid(x: f32) -> f32 {
     1.0 / (1.0 + (-x).exp())
-}
-
-fn to_host(tensor: &Tensor, out: &mut Vec<f32>) {
-    out.resize(tensor.numel(), 0.0);
-    tensor.copy_data(out, tensor.numel());
 }
 
 /// δ₀ = r + γ(1 − terminated)·V₀(s′) − V₀(s) per transition, `discount` = γ(1 − terminated).

@@ -20,6 +20,8 @@ use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 use tch::Tensor;
 
+use rewardmux_actor::config::finite;
+
 use super::{BuildContext, ShapingBatch, Strategy, StrategySpec};
 use crate::LearnError;
 use crate::update_terms::UpdateMetrics;
@@ -55,9 +57,7 @@ impl StrategySpec for Config {
         if self.block_episodes == 0 {
             return Err("block_episodes must be at least 1".into());
         }
-        if !self.scale.is_finite() {
-            return Err(format!("scale {} must be finite", self.scale));
-        }
+        finite("scale", self.scale)?;
         Ok(())
     }
 

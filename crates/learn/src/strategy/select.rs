@@ -3,7 +3,7 @@
 //! learns by cross-entropy toward the signal whose λΔΦ is closest to the TD difference δ, divided by
 //! |λΔΦᵢ| + c (Eq. 6).
 
-use rewardmux_actor::config::{check_hidden_widths, positive};
+use rewardmux_actor::config::{check_hidden_widths, finite, positive};
 use serde::{Deserialize, Serialize};
 use tch::Tensor;
 
@@ -15,7 +15,7 @@ use super::{BuildContext, ShapingBatch, Strategy, StrategySpec};
 use crate::mlp::{Backward, Mlp, OutputActivation, Pass};
 use crate::params::ParamStore;
 use crate::td::td_difference;
-use crate::update_terms::{SelectionExtras, UpdateMetrics, widths};
+use crate::update_terms::{SelectionExtras, UpdateMetrics, read, widths};
 
 /// How the selector's output becomes F.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
@@ -112,9 +112,7 @@ impl StrategySpec for Config {
     fn check(&self, _num_signals: usize) -> Result<(), String> {
         // Eq. 6 divides by |ΔΦᵢ| + c: c keeps it finite only when positive.
         positive("c_eps", self.c_eps)?;
-        if !self.scale.is_finite() {
-            return Err(format!("scale {} must be finite", self.scale));
-        }
+        finite("scale", self.scale)?;
         check_hidden_widths(&self.hidden).map_err(|e| format!("selector {e}"))
     }
 
@@ -220,8 +218,7 @@ impl Strategy for Selector {
         let input = config.input_of(batch);
         let frozen = batch.store.frozen_views();
         let logits = self.selector.forward_into(frozen, input, pass);
-        scratch.logits.resize(logits.numel(), 0.0);
-        logits.copy_data(&mut scratch.logits, logits.numel());
+        read(logits, &mut scratch.logits);
         selected_shaping(&scratch.logits, &scratch.dphi, n, config.shaping, &mut scratch.shaping, &mut scratch.choice);
         td_difference(&batch.values.bootstrap, &batch.values.q_sa, &mut scratch.delta);
         self.scales.add(&scratch.delta, &scratch.dphi);
