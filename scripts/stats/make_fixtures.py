@@ -1,5 +1,5 @@
-"""Writes crates/learn/tests/fixtures/stats.json: SciPy's exact paired statistics on fixed cases, which
-crates/learn/tests/stats_scipy.rs checks `rewardmux_learn::stats` against.
+"""Writes crates/experiment/tests/fixtures/stats.json: SciPy's exact paired statistics on fixed cases, which
+crates/experiment/tests/stats_scipy.rs checks `rewardmux_experiment::stats` against.
 
     python3 -m venv /tmp/stats && /tmp/stats/bin/pip install scipy numpy
     /tmp/stats/bin/python scripts/stats/make_fixtures.py
@@ -19,7 +19,7 @@ import scipy
 from scipy import stats
 
 ROOT = pathlib.Path(__file__).resolve().parents[2]
-OUT = ROOT / "crates/learn/tests/fixtures/stats.json"
+OUT = ROOT / "crates/experiment/tests/fixtures/stats.json"
 
 
 def w_plus(x):

@@ -41,7 +41,7 @@ pub fn check(path: Option<&Path>, overrides: &Overrides) -> Result<()> {
     Ok(())
 }
 
-/// `rewardmux config defaults --agent KIND`: [`rewardmux_learn::config_template::defaults`].
+/// `rewardmux config defaults --agent KIND`: [`crate::config_template::defaults`].
 pub fn defaults(kind: &str) -> Result<String> {
-    Ok(rewardmux_learn::config_template::defaults(kind)?)
+    Ok(crate::config_template::defaults(kind)?)
 }

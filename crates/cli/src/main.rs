@@ -13,6 +13,7 @@ macro_rules! say {
 }
 
 mod config_cmd;
+mod config_template;
 mod ending;
 mod env_cmd;
 mod eval_cmd;

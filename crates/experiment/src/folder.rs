@@ -4,7 +4,7 @@
 
 use std::path::{Path, PathBuf};
 
-use rewardmux_learn::experiment::ExperimentConfig;
+use crate::config::ExperimentConfig;
 use rewardmux_learn::{ExperimentRecord, Provenance, RunSummary};
 use serde::{Deserialize, Serialize};
 

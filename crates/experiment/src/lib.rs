@@ -1,6 +1,8 @@
-//! Experiments over rewardmux's runs: the grid runner, the orchestration of runs over external
-//! environments (with the supervision of their learner and worker processes), and the reports, their
-//! statistics and figures, written from the saved runs alone.
+//! Experiments over rewardmux's runs: the experiment file and its grid ([`config`]), the grid runner,
+//! the orchestration of runs over external environments (with the supervision of their learner and
+//! worker processes), and the reports, their
+//! statistics ([`stats`]: exact paired tests; [`hypothesis`]: what a declared comparison tests) and figures,
+//! written from the saved runs alone. None of this is learning, so it is kept out of `rewardmux_learn`.
 //!
 //! Main types and functions: [`Grid`] (an experiment claimed in its folder; [`Grid::schedule`] chooses
 //! the incomplete runs, [`Grid::train`] trains them several at a time, each resumable from its
@@ -28,13 +30,16 @@
 //! rewardmux_experiment::report::write(out).unwrap();
 //! ```
 
+pub mod config;
 mod error;
 pub mod folder;
+pub mod hypothesis;
 pub mod local_run;
 pub mod plot;
 pub mod progress;
 pub mod report;
 mod runner;
+pub mod stats;
 pub mod supervise;
 
 pub use error::{ExperimentError, Result};

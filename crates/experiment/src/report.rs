@@ -8,7 +8,7 @@
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
-use rewardmux_learn::experiment::ExperimentConfig;
+use crate::config::ExperimentConfig;
 use rewardmux_learn::metrics::{CONVERGENCE_WINDOW, Convergence, Spread};
 
 use crate::folder::{Invocation, load_experiment, read_invocations, trained_by};

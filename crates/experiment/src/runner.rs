@@ -13,8 +13,8 @@ use std::sync::Mutex;
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::time::{Duration, Instant};
 
+use crate::config::{ExperimentConfig, PlannedRun};
 use indicatif::{MultiProgress, ProgressBar, ProgressStyle};
-use rewardmux_learn::experiment::{ExperimentConfig, PlannedRun};
 use rewardmux_learn::run_dir::{CONFIG_FILE, NETWORKS_FILE, has_checkpoint, prune_checkpoints, write_atomically};
 use rewardmux_learn::{Provenance, Trainer};
 

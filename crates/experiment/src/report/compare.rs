@@ -8,10 +8,10 @@
 
 use std::fmt::Write as _;
 
-use rewardmux_learn::experiment::{Comparison, ExperimentConfig};
-use rewardmux_learn::hypothesis::{Hypothesis, Role};
+use crate::config::{Comparison, ExperimentConfig};
+use crate::hypothesis::{Hypothesis, Role};
+use crate::stats::{HodgesLehmann, Wilcoxon, hodges_lehmann, holm, sign_test, smallest_wilcoxon_p, wilcoxon};
 use rewardmux_learn::metrics::{Metric, Spread};
-use rewardmux_learn::stats::{HodgesLehmann, Wilcoxon, hodges_lehmann, holm, sign_test, smallest_wilcoxon_p, wilcoxon};
 
 use super::results::{Cells, StrategyResult, spread_text};
 use crate::{ExperimentError, Result};

@@ -1,14 +1,14 @@
 //! The report of an experiment that declares its hypotheses (`role`, `test`, `margin`, `gates` in its
-//! `[[comparisons]]`; `rewardmux_learn::hypothesis`): the gates first, one-sided at 0.05 and not
+//! `[[comparisons]]`; `crate::hypothesis`): the gates first, one-sided at 0.05 and not
 //! adjusted; then the confirmatory family, Holm-adjusted over the family alone, each claim untestable
 //! where a gate it names failed; then the secondary comparisons, unadjusted and labelled so.
 
 use std::fmt::Write as _;
 
-use rewardmux_learn::experiment::Comparison;
-use rewardmux_learn::hypothesis::{Hypothesis, Role};
+use crate::config::Comparison;
+use crate::hypothesis::{Hypothesis, Role};
+use crate::stats::holm;
 use rewardmux_learn::metrics::Metric;
-use rewardmux_learn::stats::holm;
 
 use super::compare::{ALPHA, Test, Tested, digits, p_text};
 use crate::Result;

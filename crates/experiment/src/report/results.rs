@@ -3,8 +3,8 @@
 
 use std::path::Path;
 
+use crate::config::ExperimentConfig;
 use rewardmux_learn::evaluation::{EVALUATION_FILE, read_evaluation_means};
-use rewardmux_learn::experiment::ExperimentConfig;
 use rewardmux_learn::metrics::{RunMetrics, Spread};
 use rewardmux_learn::run_dir::EPISODES_FILE;
 

@@ -4,10 +4,10 @@
 use std::fmt::Write as _;
 use std::path::Path;
 
+use crate::config::ExperimentConfig;
 use rewardmux_actor::RunConfig;
 use rewardmux_envs::Env;
 use rewardmux_learn::Trainer;
-use rewardmux_learn::experiment::ExperimentConfig;
 use rewardmux_learn::run_dir::{CONFIG_FILE, NETWORKS_FILE};
 use rewardmux_learn::strategy::StrategyConfig;
 

@@ -7,11 +7,11 @@
 //! cell's seeds, how far the selector's map agrees with the rule beyond what two maps with the same
 //! shares would agree on by chance.
 
+use crate::stats::{hodges_lehmann, wilcoxon};
 use rewardmux_actor::policy::{Actor, Exploration};
 use rewardmux_actor::{RunConfig, acting_rng};
 use rewardmux_envs::{Env, TimeLimit, potential_difference};
 use rewardmux_learn::Trainer;
-use rewardmux_learn::stats::{hodges_lehmann, wilcoxon};
 use rewardmux_learn::strategy::StrategyConfig;
 
 use super::results::spread_text;

@@ -7,9 +7,9 @@ use std::net::SocketAddr;
 use std::path::Path;
 use std::time::{Duration, Instant};
 
+use crate::config::PlannedRun;
 use indicatif::ProgressBar;
 use rewardmux_learn::RunSummary;
-use rewardmux_learn::experiment::PlannedRun;
 use rewardmux_learn::run_dir::{has_checkpoint, write_atomically};
 
 use super::Settings;

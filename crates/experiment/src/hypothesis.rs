@@ -97,7 +97,7 @@ impl Hypothesis {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::experiment::ExperimentConfig;
+    use crate::config::ExperimentConfig;
 
     #[test]
     fn an_experiment_refuses_declarations_that_do_not_fit_their_test() {

@@ -10,12 +10,12 @@ use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
 
-use crate::LearnError;
 use crate::hypothesis::{Hypothesis, Role};
-use crate::metrics::Metric;
 use rewardmux_actor::config::{Budget, ConfigError, RunConfig, StrategyTable};
+use rewardmux_learn::LearnError;
+use rewardmux_learn::metrics::Metric;
 
-use crate::strategy::{NAMES as STRATEGIES, StrategyConfig};
+use rewardmux_learn::strategy::{NAMES as STRATEGIES, StrategyConfig};
 
 /// One experiment file.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -270,7 +270,7 @@ impl ExperimentConfig {
                         config.train.budget = Budget::Episodes(cap);
                     }
                     config.validate()?;
-                    let config = crate::normalize(config)?;
+                    let config = rewardmux_learn::normalize(config)?;
                     let name = self.run_name(index, strategy, seed);
                     runs.push(PlannedRun { name, cell: index, strategy: strategy.clone(), seed, config });
                 }
@@ -304,7 +304,7 @@ fn has_repeats<T: PartialEq>(items: &[T]) -> bool {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::agent::LearnerConfig;
+    use rewardmux_learn::agent::LearnerConfig;
 
     fn strategy_of(run: &PlannedRun) -> StrategyConfig {
         StrategyConfig::of(&run.config).unwrap()

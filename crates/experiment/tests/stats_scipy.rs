@@ -1,7 +1,7 @@
-//! `rewardmux_learn::stats` against SciPy's exact values on fixed cases
+//! `rewardmux_experiment::stats` against SciPy's exact values on fixed cases
 //! (`scripts/stats/make_fixtures.py` wrote `tests/fixtures/stats.json`).
 
-use rewardmux_learn::stats::{hodges_lehmann, sign_test, wilcoxon};
+use rewardmux_experiment::stats::{hodges_lehmann, sign_test, wilcoxon};
 
 fn close(a: f64, b: f64) -> bool {
     (a - b).abs() <= 1e-9 * b.abs().max(1e-12)

@@ -5,8 +5,8 @@
 use rewardmux_actor::RunConfig;
 use rewardmux_actor::config::{ConfigError, TrainConfig};
 
-use crate::agent::LearnerConfig;
-use crate::strategy::StrategyConfig;
+use rewardmux_learn::agent::LearnerConfig;
+use rewardmux_learn::strategy::StrategyConfig;
 
 /// The smallest run of `learner` (CartPole for discrete actions, Pendulum for continuous ones): what
 /// `config defaults` fills in around `[agent] kind`, with `learning_starts` raised to a batch larger
@@ -59,10 +59,10 @@ const UNSET: &[(&str, &str, &str, &str)] = &[
 /// config as it stands (`config check` reads it).
 pub fn defaults(kind: &str) -> Result<String, ConfigError> {
     let Some(learner) = LearnerConfig::default_named(kind) else {
-        let known = crate::agent::NAMES.join(", ");
+        let known = rewardmux_learn::agent::NAMES.join(", ");
         return Err(ConfigError::Invalid(format!("unknown agent kind {kind:?} (known: {known})")));
     };
-    let config = crate::normalize(RunConfig::from_toml(&minimal(&learner))?)?;
+    let config = rewardmux_learn::normalize(RunConfig::from_toml(&minimal(&learner))?)?;
     let mut out = format!(
         "# Every setting of a {kind} run with its default (`rewardmux config defaults --agent {kind}`;\n\
          # docs/configuration.md says what each means). The run needs only `signals`, [env] id and [agent]\n\
@@ -75,7 +75,7 @@ pub fn defaults(kind: &str) -> Result<String, ConfigError> {
     struct Strategy<T> {
         strategy: T,
     }
-    for name in crate::strategy::NAMES.iter().filter(|n| **n != config.strategy.kind()) {
+    for name in rewardmux_learn::strategy::NAMES.iter().filter(|n| **n != config.strategy.kind()) {
         let strategy = StrategyConfig::default_named(name).expect("a registered name");
         let mut text =
             toml::to_string(&Strategy { strategy: strategy.to_table() }).expect("a strategy's table serialises");
