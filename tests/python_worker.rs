@@ -2,7 +2,8 @@
 //! real Rust learner on loopback: its CartPole transitions (Gymnasium stepped by the Rust acting core)
 //! are the Rust CartPole's from the same states, it trains Acrobot (which rewardmux does not implement) above
 //! random, a mismatched environment is refused with what differs, and killing it leaves the learner
-//! training with a Rust worker beside it.
+//! training with a Rust worker beside it. The worker as a library, with the user's own code, is
+//! tests/python_api.rs.
 
 mod support;
 
@@ -12,7 +13,7 @@ use std::time::Duration;
 
 use rewardmux_envs::Env;
 use rewardmux_proto::v1::LearnerStatus;
-use support::python::{finish, learner, learner_with, python, repo, text};
+use support::python::{CARTPOLE, acrobot_config, finish, learner, learner_with, python, repo, returns, text};
 use support::{Proc, bin, runtime, wait_for};
 
 /// `python -m rewardmux_worker --learner URL --env ENV [--signals python/examples/SIGNALS]` + `extra`.
@@ -25,20 +26,9 @@ fn python_worker(url: &str, env: &str, signals: Option<&str>, extra: &[&str]) ->
     cmd
 }
 
-fn returns(run: &Path) -> Vec<f64> {
-    let text = std::fs::read_to_string(run.join("episodes.csv")).unwrap();
-    let mut lines = text.lines();
-    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
-    let column = header.iter().position(|c| *c == "env_return").unwrap();
-    lines.map(|l| l.split(',').nth(column).unwrap().parse().unwrap()).collect()
-}
-
 fn mean(values: &[f64]) -> f64 {
     values.iter().sum::<f64>() / values.len() as f64
 }
-
-const CARTPOLE: &str = "signals = \"fu-cartpole\"\n[env]\nid = \"CartPole-v1\"\n[agent]\nkind = \"dqn\"\n\
-                        hidden = [64, 64]\n[strategy]\nkind = \"select\"\n[train]\nnum_envs = 2\n";
 
 #[test]
 #[ignore = "full tier: needs the Python worker's extension, which cargo test --workspace builds (run with -- --include-ignored)"]
@@ -99,15 +89,6 @@ fn gymnasium_cartpole_through_the_python_worker_is_the_rust_cartpole_and_trains(
         best > 3.0 * first && best > 60.0,
         "through the Python worker: first 20 episodes {first:.1}, best 10 {best:.1}"
     );
-}
-
-/// The shipped Acrobot config with `budget`, to be written anywhere: its worker still starts in the
-/// repository root, where its paths are (the shipped `worker_dir` is relative to configs/external/).
-fn acrobot_config(budget: &str) -> String {
-    let text = std::fs::read_to_string(repo().join("configs/external/acrobot-select.toml")).unwrap();
-    let root = format!("worker_dir = {:?}", repo().canonicalize().unwrap().display().to_string());
-    assert!(text.contains("worker_dir = \"../..\""), "{text}");
-    text.replace("budget = { steps = 60000 }", budget).replace("worker_dir = \"../..\"", &root)
 }
 
 #[test]
@@ -339,121 +320,6 @@ fn stopping_the_python_worker_deregisters_it_and_leaves_the_learner_training_wit
         .await;
         assert!(after.workers.iter().any(|w| w.name == "rust" && w.connected), "{after:?}");
     });
-}
-
-#[test]
-#[ignore = "full tier: needs the Python worker's extension, which cargo test --workspace builds (run with -- --include-ignored)"]
-fn the_python_api_example_in_the_operations_guide_runs_as_written() {
-    let guide = std::fs::read_to_string(repo().join("docs/operations.md")).unwrap();
-    let example = guide.split("<!-- python-api-example -->\n```python\n").nth(1).unwrap();
-    let example = example.split("```\n<!-- /python-api-example -->").next().unwrap();
-    let dir = tempfile::tempdir().unwrap();
-    let (learner, url) = learner(dir.path(), &acrobot_config("budget = { steps = 1000 }"));
-    // Only the address differs: the guide's learner listens on the default port.
-    let script = example.replace("http://127.0.0.1:50051", &url);
-    let output = python().arg("-c").arg(script).current_dir(repo()).output().unwrap();
-    let out = text(&output);
-    assert!(output.status.success(), "{out}");
-    let steps: u64 = out.split(" steps, ").next().unwrap().trim().parse().unwrap();
-    assert!(steps >= 1000 && out.contains(&format!("{steps} steps seen by the wrapper")), "{out}");
-    finish(learner, Duration::from_secs(60), "the learner");
-}
-
-#[test]
-#[ignore = "full tier: needs the Python worker's extension, which cargo test --workspace builds (run with -- --include-ignored)"]
-fn the_library_call_trains_a_users_own_environment_factory() {
-    let dir = tempfile::tempdir().unwrap();
-    // The run names the wrapper's id as an alias: a worker under another id is refused.
-    let config =
-        format!("{CARTPOLE}budget = {{ episodes = 30 }}\n").replace("[agent]", "aliases = [\"mine\"]\n[agent]");
-    let (learner, url) = learner(dir.path(), &config);
-    // The user's own environment object: a wrapper around Gymnasium's CartPole that the worker cannot
-    // make from an id, with signals as plain Python functions.
-    let script = format!(
-        "import gymnasium as gym\n\
-         from rewardmux_worker import run_worker\n\
-         class Mine(gym.Wrapper):\n    pass\n\
-         done = run_worker(lambda: Mine(gym.make('CartPole-v1')), label='mine', learner={url:?},\n\
-             signals=[('cart_position', lambda o: -abs(float(o[0]))), ('pole_angle', lambda o: -abs(float(o[2])))])\n\
-         print('episodes', done['episodes'])\n"
-    );
-    let output = python().arg("-c").arg(script).output().unwrap();
-    assert!(output.status.success(), "{}", text(&output));
-    let episodes: u64 = text(&output).split("episodes ").nth(1).unwrap().trim().parse().unwrap();
-    assert!(episodes >= 30, "{}", text(&output));
-    finish(learner, Duration::from_secs(60), "the learner");
-    assert!(returns(&dir.path().join("run")).len() >= 30);
-}
-
-#[test]
-#[ignore = "full tier: needs the Python worker's extension, which cargo test --workspace builds (run with -- --include-ignored)"]
-fn a_raising_signal_or_a_diverging_environment_drops_transitions_and_never_kills_the_worker() {
-    let dir = tempfile::tempdir().unwrap();
-    // A step budget: most of these episodes lose a transition, and the learner counts only the episodes
-    // it received whole, so an episode budget could take any time (a fresh-clone run waited 15 min).
-    let config =
-        format!("{CARTPOLE}budget = {{ steps = 3000 }}\n").replace("[agent]", "aliases = [\"diverging\"]\n[agent]");
-    let (learner, url) = learner(dir.path(), &config);
-    // Every 40th step the environment returns an absurd observation (a simulator blowing up) and a NaN
-    // reward; the cart-position signal raises on a positive position. Before, the first was sent,
-    // refused with INVALID_ARGUMENT and the worker exited; the second killed it.
-    let script = format!(
-        "import gymnasium as gym, math\n\
-         from rewardmux_worker import run_worker\n\
-         class Diverging(gym.Wrapper):\n\
-         \x20   steps = 0\n\
-         \x20   def step(self, action):\n\
-         \x20       obs, reward, terminated, truncated, info = self.env.step(action)\n\
-         \x20       Diverging.steps += 1\n\
-         \x20       if Diverging.steps % 40 == 0:\n\
-         \x20           obs = obs.copy(); obs[1] = 1e30; reward = math.nan\n\
-         \x20       return obs, reward, terminated, truncated, info\n\
-         def position(o):\n\
-         \x20   if o[0] > 0.0:\n\
-         \x20       raise ValueError('right of centre')\n\
-         \x20   return -abs(float(o[0]))\n\
-         done = run_worker(lambda: Diverging(gym.make('CartPole-v1')), learner={url:?}, label='diverging',\n\
-         \x20   signals=[('cart_position', position), ('pole_angle', lambda o: -abs(float(o[2])))])\n\
-         print('skipped', done['skipped_nonfinite'], 'episodes', done['episodes'])\n"
-    );
-    let output = python().arg("-c").arg(script).output().unwrap();
-    assert!(output.status.success(), "{}", text(&output));
-    let out = text(&output);
-    let skipped: u64 = out.split("skipped ").nth(1).unwrap().split_whitespace().next().unwrap().parse().unwrap();
-    assert!(skipped > 0, "{out}");
-    assert!(out.contains("signal 'cart_position' raised ValueError('right of centre')"), "logged once: {out}");
-    // The learner exits at its budget, which the surviving worker's transitions reached.
-    finish(learner, Duration::from_secs(60), "the learner");
-}
-
-#[test]
-#[ignore = "full tier: needs the Python worker's extension, which cargo test --workspace builds (run with -- --include-ignored)"]
-fn an_environment_that_raises_stops_the_worker_cleanly_and_gives_its_slot_back() {
-    let dir = tempfile::tempdir().unwrap();
-    let config =
-        format!("{CARTPOLE}budget = {{ steps = 10000000 }}\n").replace("[agent]", "aliases = [\"broken\"]\n[agent]");
-    let (_learner, url) = learner(dir.path(), &config);
-    let script = format!(
-        "import gymnasium as gym\n\
-         from rewardmux_worker import EnvironmentFailed, run_worker\n\
-         class Broken(gym.Wrapper):\n\
-         \x20   steps = 0\n\
-         \x20   def step(self, action):\n\
-         \x20       Broken.steps += 1\n\
-         \x20       if Broken.steps == 500:\n\
-         \x20           raise RuntimeError('the simulator lost its licence')\n\
-         \x20       return self.env.step(action)\n\
-         try:\n\
-         \x20   run_worker(lambda: Broken(gym.make('CartPole-v1')), learner={url:?}, label='broken',\n\
-         \x20       signals=[('cart_position', lambda o: -abs(float(o[0]))), ('pole_angle', lambda o: -abs(float(o[2])))])\n\
-         except EnvironmentFailed as failed:\n\
-         \x20   print('stopped:', failed)\n"
-    );
-    let output = python().arg("-c").arg(script).output().unwrap();
-    let out = text(&output);
-    assert!(output.status.success() && out.contains("stopped: RuntimeError: the simulator lost its licence"), "{out}");
-    let s = runtime().block_on(wait_for(&url, Duration::from_secs(5), "steps in", |s| s.env_steps > 0));
-    assert!(s.workers.is_empty(), "its slot given back: {:?}", s.workers);
 }
 
 #[test]

@@ -5,6 +5,8 @@ from pathlib import Path
 from .environment import GymEnvironments
 
 BATCH_STEPS: int
+#: The default of a run's ``train.max_abs_value``: a transition with a value beyond it is dropped.
+MAX_ABS_VALUE: float
 
 class Refused(Exception): ...
 class EnvironmentFailed(Exception): ...

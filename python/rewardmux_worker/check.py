@@ -17,7 +17,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from .environment import Signal, environment_shape, make_vector_env, potentials
+from .environment import GymCopies, Signal, environment_shape, make_vector_env
 from .worker import _core
 
 
@@ -55,40 +55,57 @@ def config_block(env_id: str, shape: dict, signals_file: str | None) -> str:
 
 
 def random_steps(env_id: str, signals: Sequence[Signal], steps: int, seed: int) -> tuple[dict, list[str]]:
-    """Steps one copy with random actions; what it saw (ranges, episodes) and what is wrong."""
+    """Steps one copy with random actions through the worker's own copies (:class:`GymCopies`, so its
+    same-step auto-reset and φ of the true last observation); what it saw (ranges, episodes) and what is
+    wrong."""
     envs = make_vector_env(env_id, 1, None)
+    shape = environment_shape(env_id, envs, signals)
+    # The learner's own rules for the declaration, not a copy of them here.
+    problem = _core.external_problem(shape)
+    problems = [problem] if problem else []
+    envs.action_space.seed(seed)
+    copies = GymCopies(envs, signals, seed)
+    d, n = copies.obs_dim, copies.num_signals
     try:
-        shape = environment_shape(env_id, envs, signals)
-        # The learner's own rules for the declaration, not a copy of them here.
-        problem = _core.external_problem(shape)
-        problems = [problem] if problem else []
-        envs.action_space.seed(seed)
-        obs, _ = envs.reset(seed=seed)
-        observed, rewarded, phis, episodes = [np.asarray(obs, dtype=np.float32).reshape(1, -1)], [], [], 0
+        first, _ = copies.observations()
+        observed, rewarded, phis, episodes = [first.copy()], [], [], 0
         for _ in range(steps):
-            obs, reward, terminated, truncated, info = envs.step(envs.action_space.sample())
-            flat = np.asarray(obs, dtype=np.float32).reshape(1, -1)
-            if terminated[0] or truncated[0]:
-                episodes += 1
-                flat = np.asarray(info["final_obs"][0], dtype=np.float32).reshape(1, -1)
-            observed.append(flat)
-            rewarded.append(float(reward[0]))
-            phis.append(potentials(signals, flat)[0])
+            action = np.asarray(envs.action_space.sample(), dtype=np.float32).ravel()
+            rows, rewards = copies.step(action)
+            observed.append(rows[:, :d].copy())
+            phis.append(rows[0, d : d + n].copy())
+            rewarded.append(float(rewards[0]))
+            episodes += int(rows[0, -2] or rows[0, -1])
     finally:
-        envs.close()
+        copies.close()
     all_obs = np.concatenate(observed)
     rewards = np.asarray(rewarded)
-    phi = np.asarray(phis, dtype=np.float32).reshape(len(phis), len(signals))
-    if not np.isfinite(all_obs).all():
-        problems.append(f"{int((~np.isfinite(all_obs)).any(axis=1).sum())} observations are not finite")
-    if not np.isfinite(rewards).all():
-        problems.append(f"{int((~np.isfinite(rewards)).sum())} rewards are not finite")
+    phi = np.asarray(phis, dtype=np.float32).reshape(len(phis), n)
+    problems += value_problems(all_obs, rewards, phi, signals)
+    summary = {"shape": shape, "steps": steps, "episodes": episodes, "obs": all_obs, "reward": rewards, "phi": phi}
+    return summary, problems
+
+
+def value_problems(obs: np.ndarray, rewards: np.ndarray, phi: np.ndarray, signals: Sequence[Signal]) -> list[str]:
+    """What the worker would drop: values that are not finite, or beyond the run's bound
+    ``train.max_abs_value`` (its default; a run that raises it accepts larger ones)."""
+    bound = _core.MAX_ABS_VALUE
+    problems = []
+    for what, values in [("observations", obs), ("rewards", rewards.reshape(-1, 1))]:
+        if not np.isfinite(values).all():
+            problems.append(f"{int((~np.isfinite(values)).any(axis=1).sum())} {what} are not finite")
+        elif (np.abs(values) > bound).any():
+            problems.append(
+                f"{int((np.abs(values) > bound).any(axis=1).sum())} {what} exceed train.max_abs_value = {bound:g} "
+                "(the worker drops such transitions: raise it in the run config if they are real)"
+            )
     for i, (name, _) in enumerate(signals):
         bad = int((~np.isfinite(phi[:, i])).sum())
         if bad:
             problems.append(f"signal {name!r} is not finite (or raised) at {bad} of {len(phi)} states")
-    summary = {"shape": shape, "steps": steps, "episodes": episodes, "obs": all_obs, "reward": rewards, "phi": phi}
-    return summary, problems
+        elif (np.abs(phi[:, i]) > bound).any():
+            problems.append(f"signal {name!r} exceeds train.max_abs_value = {bound:g} at some states")
+    return problems
 
 
 def span(values: np.ndarray) -> str:

@@ -23,18 +23,39 @@ Signal = tuple[str, Callable[[np.ndarray], float]]
 def make_vector_env(
     env: str | Callable[[], gym.Env], copies: int, max_episode_steps: int | None
 ) -> gym.vector.VectorEnv:
-    """``copies`` copies of a Gymnasium id (with the run's step limit) or of a factory the user gives,
-    their observations flat (see :func:`flat_observations`)."""
+    """``copies`` copies of a Gymnasium id or of a factory the user gives, with the run's step limit
+    (see :func:`with_step_limit`), their observations flat (see :func:`flat_observations`)."""
     if isinstance(env, str):
         def make() -> gym.Env:
             if max_episode_steps is None:
                 return gym.make(env)
             return gym.make(env, max_episode_steps=max_episode_steps)
     else:
-        make = env
+        def make() -> gym.Env:
+            return with_step_limit(env(), max_episode_steps)
     first = flat_observations(make())
     factories = [lambda: first] + [lambda: flat_observations(make())] * (copies - 1)
     return gym.vector.SyncVectorEnv(factories, autoreset_mode=gym.vector.AutoresetMode.SAME_STEP)
+
+
+def with_step_limit(env: gym.Env, max_episode_steps: int | None) -> gym.Env:
+    """A factory's environment with the run's step limit, a ``TimeLimit`` around it (a registered id gets
+    it from ``gym.make``). A ``TimeLimit`` the factory put inside that ends episodes sooner would make the
+    run's limit a lie: refused, never dropped."""
+    if max_episode_steps is None:
+        return env
+    inner = env
+    while isinstance(inner, gym.Wrapper):
+        sooner = getattr(inner, "_max_episode_steps", None) if isinstance(inner, gym.wrappers.TimeLimit) else None
+        if sooner is not None and sooner < max_episode_steps:
+            env.close()
+            raise ValueError(
+                f"the factory's environment ends its episodes at {sooner} steps (a TimeLimit inside it), but "
+                f"the run sets [env] max_episode_steps = {max_episode_steps}: raise the factory's limit to at "
+                f"least that, or set the run's to {sooner}"
+            )
+        inner = inner.env
+    return gym.wrappers.TimeLimit(env, max_episode_steps)
 
 
 def flat_observations(env: gym.Env) -> gym.Env:
@@ -96,7 +117,8 @@ class GymCopies:
     """K copies stepped for the Rust acting core (``rewardmux_worker._core``), which acts, checks
     bounds, batches and keeps the episode books: this class only steps Gymnasium with same-step
     auto-reset and evaluates the signals. A step's numbers go back in one float32 array it owns, a row
-    per copy (see :meth:`step`): one array crosses into Rust per step, not seven."""
+    per copy, and the rewards in float64 as Gymnasium returned them, so that a return is summed from the
+    environment's own numbers (see :meth:`step`): two arrays cross into Rust per step, not seven."""
 
     def __init__(self, envs: gym.vector.VectorEnv, signals: Sequence[Signal], seed: int):
         self.envs, self.signals = envs, list(signals)
@@ -109,14 +131,14 @@ class GymCopies:
         self.num_signals = len(self.signals)
         self.phi = potentials(self.signals, self.obs)
         d, n = self.obs_dim, self.num_signals
-        self.out = np.empty((self.copies, 2 * d + 2 * n + 3), dtype=np.float32)
-        # Views of `out`: s′, φ(s′), the next s, its φ, reward, terminated, truncated.
+        self.out = np.empty((self.copies, 2 * d + 2 * n + 2), dtype=np.float32)
+        self.rewards = np.empty(self.copies, dtype=np.float64)
+        # Views of `out`: s′, φ(s′), the next s, its φ, terminated, truncated.
         self.columns = (
             self.out[:, :d],
             self.out[:, d : d + n],
             self.out[:, d + n : 2 * d + n],
             self.out[:, 2 * d + n : 2 * d + 2 * n],
-            self.out[:, -3],
             self.out[:, -2],
             self.out[:, -1],
         )
@@ -132,13 +154,14 @@ class GymCopies:
         """The states to act on and their φ (``K × obs_dim``, ``K × n``)."""
         return np.ascontiguousarray(self.obs), np.ascontiguousarray(self.phi)
 
-    def step(self, actions: np.ndarray) -> np.ndarray:
+    def step(self, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Steps every copy with ``actions`` (flat float32, as the Rust actor writes them). Returns, a row
         per copy: s′ and φ(s′) of the state reached (a finished copy's last observation), the state to
-        act on next and its φ (a finished copy's reset state), reward, terminated and truncated (0 or 1)."""
+        act on next and its φ (a finished copy's reset state), terminated and truncated (0 or 1); and the
+        ``K`` rewards, float64."""
         chosen = actions.astype(np.int64) if self.discrete else actions.reshape(self.action_shape)
         obs, reward, terminated, truncated, info = self.envs.step(chosen)
-        next_obs, next_phi, obs_out, phi_out, reward_out, terminated_out, truncated_out = self.columns
+        next_obs, next_phi, obs_out, phi_out, terminated_out, truncated_out = self.columns
         obs = self._flat(obs)
         next_obs[:] = obs
         done = terminated | truncated
@@ -150,9 +173,9 @@ class GymCopies:
         phi_out[:] = next_phi
         if len(finished):
             phi_out[finished] = potentials(self.signals, obs[finished])
-        reward_out[:], terminated_out[:], truncated_out[:] = reward, terminated, truncated
+        self.rewards[:], terminated_out[:], truncated_out[:] = reward, terminated, truncated
         self.obs, self.phi = obs_out, phi_out
-        return self.out
+        return self.out, self.rewards
 
 
 class GymEnvironments:
@@ -190,5 +213,5 @@ class GymEnvironments:
 
     def make(self, acting_toml: str, copies: int, seed: int) -> GymCopies:
         """``copies`` copies with the run's step limit, reset with seeds ``seed, seed + 1, …``."""
-        limit = self._max_episode_steps(acting_toml) if isinstance(self.env, str) else None
+        limit = self._max_episode_steps(acting_toml)
         return GymCopies(make_vector_env(self.env, copies, limit), self.signals, seed)

@@ -81,3 +81,25 @@ def test_an_action_space_the_learner_would_refuse_is_a_problem_in_its_words(caps
     assert main(["check", "--env", "UnboundedActions-v0", "--steps", "30"]) == 1
     out = capsys.readouterr().out
     assert "# problem: bad environment config: external action bounds must be finite with low < high" in out, out
+
+
+class Huge(gym.Env):
+    """Rewards beyond the run's default bound (train.max_abs_value), which the worker would drop."""
+
+    observation_space = gym.spaces.Box(-1.0, 1.0, (2,), dtype=np.float32)
+    action_space = gym.spaces.Discrete(2)
+
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        return np.zeros(2, dtype=np.float32), {}
+
+    def step(self, action):
+        return np.zeros(2, dtype=np.float32), 2e6, False, False, {}
+
+
+def test_values_beyond_the_runs_bound_are_a_problem(capsys: pytest.CaptureFixture[str]) -> None:
+    gym.register("HugeRewards-v0", entry_point=f"{__name__}:Huge", max_episode_steps=10)
+    assert main(["check", "--env", "HugeRewards-v0", "--steps", "25"]) == 1
+    out = capsys.readouterr().out
+    assert "# problem: 25 rewards exceed train.max_abs_value = 1e+06" in out, out
+    assert "# HugeRewards-v0: 25 random steps, 2 episodes ended" in out, out

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import gymnasium as gym
 import numpy as np
 import pytest
 
@@ -45,8 +46,9 @@ def test_the_copies_reset_on_the_same_step_and_take_phi_of_the_true_last_observa
     # Always push right: both copies fall within a few dozen steps.
     for _ in range(200):
         before = obs.copy()
-        rows = copies.step(np.ones(2, dtype=np.float32))
-        assert rows.shape == (2, 4 + 2 + 4 + 2 + 3) and rows.dtype == np.float32
+        rows, rewards = copies.step(np.ones(2, dtype=np.float32))
+        assert rows.shape == (2, 4 + 2 + 4 + 2 + 2) and rows.dtype == np.float32
+        assert rewards.dtype == np.float64 and np.array_equal(rewards, [1.0, 1.0]), "CartPole pays 1 per step"
         next_obs, next_phi, obs, phi = rows[:, :4], rows[:, 4:6], rows[:, 6:10], rows[:, 10:12]
         done = (rows[:, -2] == 1.0) | (rows[:, -1] == 1.0)
         assert set(rows[:, -2:].ravel()) <= {0.0, 1.0}
@@ -83,7 +85,23 @@ def test_the_environments_refuse_an_env_option_gymnasium_cannot_honour() -> None
     steps = 0
     while True:
         steps += 1
-        rows = copies.step(np.zeros(1, dtype=np.float32))
+        rows, _ = copies.step(np.zeros(1, dtype=np.float32))
         if rows[0, -2] or rows[0, -1]:
             break
     assert (steps, rows[0, -1]) == (50, 1.0), "the run's step limit"
+
+
+def test_a_factorys_environment_gets_the_runs_step_limit_or_is_refused() -> None:
+    run = '[env]\nid = "mine"\nmax_episode_steps = 30\n'
+    # Gymnasium's own TimeLimit inside (999 steps) ends later than the run's: the run's limit holds.
+    copies = GymEnvironments(lambda: gym.make("MountainCarContinuous-v0"), []).make(run, 1, 0)
+    steps, rows = 0, None
+    while rows is None or not (rows[0, -2] or rows[0, -1]):
+        steps += 1
+        rows, _ = copies.step(np.zeros(1, dtype=np.float32))
+    assert (steps, rows[0, -1]) == (30, 1.0)
+    copies.close()
+    # One that ends sooner would make the run's limit a lie.
+    sooner = GymEnvironments(lambda: gym.make("CartPole-v1", max_episode_steps=20), [])
+    with pytest.raises(ValueError, match=r"ends its episodes at 20 steps .* max_episode_steps = 30"):
+        sooner.make(run, 1, 0)

@@ -43,3 +43,25 @@ pub fn finish(mut child: Proc, limit: Duration, what: &str) {
 pub fn text(output: &Output) -> String {
     format!("{}{}", String::from_utf8_lossy(&output.stdout), String::from_utf8_lossy(&output.stderr))
 }
+
+/// The `env_return` column of a run folder's `episodes.csv`.
+pub fn returns(run: &Path) -> Vec<f64> {
+    let text = std::fs::read_to_string(run.join("episodes.csv")).unwrap();
+    let mut lines = text.lines();
+    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+    let column = header.iter().position(|c| *c == "env_return").unwrap();
+    lines.map(|l| l.split(',').nth(column).unwrap().parse().unwrap()).collect()
+}
+
+/// A CartPole run with Fu et al.'s signals, two copies; a test appends its `budget`.
+pub const CARTPOLE: &str = "signals = \"fu-cartpole\"\n[env]\nid = \"CartPole-v1\"\n[agent]\nkind = \"dqn\"\n\
+                        hidden = [64, 64]\n[strategy]\nkind = \"select\"\n[train]\nnum_envs = 2\n";
+
+/// The shipped Acrobot config with `budget`, to be written anywhere: its worker still starts in the
+/// repository root, where its paths are (the shipped `worker_dir` is relative to configs/external/).
+pub fn acrobot_config(budget: &str) -> String {
+    let text = std::fs::read_to_string(repo().join("configs/external/acrobot-select.toml")).unwrap();
+    let root = format!("worker_dir = {:?}", repo().canonicalize().unwrap().display().to_string());
+    assert!(text.contains("worker_dir = \"../..\""), "{text}");
+    text.replace("budget = { steps = 60000 }", budget).replace("worker_dir = \"../..\"", &root)
+}

@@ -44,9 +44,32 @@ pub struct EnvironmentLoop {
     row_ok: Vec<bool>,
     /// The copy of each row handed to the adder in this step.
     copies: Vec<u32>,
-    /// Per copy: a transition of its episode in progress was dropped, so its summary is not reported (a
-    /// return with a reward the learner never received, beyond its bounds, made it refuse the batch).
+    book: EpisodeBook,
+}
+
+/// Per copy, the episode in progress. Kept here, once, for every [`VectorEnv`] (the built-in copies and
+/// the Python worker's alike): a return is the f64 sum of the rewards as the environment returned them
+/// and a length counts the steps taken since the copy's reset, wherever the environment runs.
+#[derive(Debug)]
+struct EpisodeBook {
+    returns: Vec<f64>,
+    lengths: Vec<u32>,
+    /// A transition of the episode was dropped, so its summary is not reported (a return with a reward
+    /// the learner never received, beyond its bounds, made it refuse the batch).
     broken: Vec<bool>,
+}
+
+impl EpisodeBook {
+    fn new(copies: usize) -> Self {
+        Self { returns: vec![0.0; copies], lengths: vec![0; copies], broken: vec![false; copies] }
+    }
+
+    /// Books copy `k`'s step; the episode's return and length when the step ended it.
+    fn record(&mut self, k: usize, env_reward: f64, ended: bool) -> Option<(f64, u32)> {
+        self.returns[k] += env_reward;
+        self.lengths[k] += 1;
+        ended.then(|| (std::mem::take(&mut self.returns[k]), std::mem::take(&mut self.lengths[k])))
+    }
 }
 
 impl std::fmt::Debug for EnvironmentLoop {
@@ -65,7 +88,7 @@ impl EnvironmentLoop {
     /// [`EnvironmentLoop::new`] for environments made at run time (the worker's factory).
     pub fn of_boxed(envs: Box<dyn VectorEnv>, actor: Actor, version: u64, rng: ChaCha8Rng) -> Self {
         let action_dim = actor.action_width();
-        let broken = vec![false; envs.len()];
+        let book = EpisodeBook::new(envs.len());
         Self {
             actions: vec![0.0; envs.len() * action_dim],
             envs,
@@ -77,7 +100,7 @@ impl EnvironmentLoop {
             max_abs_value: f32::INFINITY,
             row_ok: Vec::new(),
             copies: Vec::new(),
-            broken,
+            book,
         }
     }
 
@@ -133,22 +156,27 @@ impl EnvironmentLoop {
                 adder.add(&self.kept.view(), &self.copies, self.version);
             }
         }
-        for (broken, ok) in self.broken.iter_mut().zip(&self.row_ok) {
+        for (broken, ok) in self.book.broken.iter_mut().zip(&self.row_ok) {
             *broken |= !ok;
         }
-        for &(k, env_return, length) in &step.finished {
+        for k in 0..copies {
+            let Some((env_return, length)) =
+                self.book.record(k, step.env_reward[k], step.terminated[k] || step.truncated[k])
+            else {
+                continue;
+            };
             let exploration = self.actor.exploration.level();
             self.actor.end_episode(k);
             // Reported only when every transition of it was sent and its return is a number.
             let copy = k as u32;
-            if !self.broken[k] && env_return.is_finite() {
+            if !self.book.broken[k] && env_return.is_finite() {
                 adder.end_episode(EpisodeEnd { env_return, length, exploration, weights_version: self.version, copy });
             } else if self.row_ok[k] {
                 adder.end_unreported_episode(copy);
             }
             // A dropped last transition hides this end from the learner, which then counts this episode
             // and the next as one: the next is not reported either.
-            self.broken[k] = !self.row_ok[k];
+            self.book.broken[k] = !self.row_ok[k];
         }
         Ok(self.envs.len())
     }

@@ -9,8 +9,11 @@ pub struct VecStep {
     pub obs: Vec<f32>,
     /// The state each copy reached, before any reset (`K × obs_dim`).
     pub next_obs: Vec<f32>,
-    /// Environment rewards.
+    /// Environment rewards, as trained (f32).
     pub reward: Vec<f32>,
+    /// The same rewards as the environment returned them, for the episode's return: the acting loop
+    /// sums these in f64, so a return is the same wherever the environment runs (here or in Python).
+    pub env_reward: Vec<f64>,
     /// Terminal flags (no bootstrap).
     pub terminated: Vec<bool>,
     /// Time-limit flags (bootstrap).
@@ -21,8 +24,23 @@ pub struct VecStep {
     pub next_phi: Vec<f32>,
     /// Whether each transition's φ values are all finite (a transition that is not must not be trained on).
     pub phi_finite: Vec<bool>,
-    /// Episodes that ended in this step: `(copy, return in env reward, length)`.
-    pub finished: Vec<(usize, f64, u32)>,
+}
+
+impl VecStep {
+    /// Zeroed buffers for `copies` copies of width `obs_dim` with `signals` potentials.
+    pub fn zeroed(copies: usize, obs_dim: usize, signals: usize) -> Self {
+        Self {
+            obs: vec![0.0; copies * obs_dim],
+            next_obs: vec![0.0; copies * obs_dim],
+            reward: vec![0.0; copies],
+            env_reward: vec![0.0; copies],
+            terminated: vec![false; copies],
+            truncated: vec![false; copies],
+            phi: vec![0.0; copies * signals],
+            next_phi: vec![0.0; copies * signals],
+            phi_finite: vec![true; copies],
+        }
+    }
 }
 
 /// K copies of an environment stepped together with same-step auto-reset: what the acting loop steps.
@@ -73,7 +91,6 @@ pub struct VecEnv {
     /// φ of the current states (`K × n`).
     phi: Vec<f32>,
     features: Vec<f64>,
-    returns: Vec<f64>,
     step: VecStep,
 }
 
@@ -99,18 +116,7 @@ impl VecEnv {
             obs: vec![0.0; copies * obs_dim],
             phi: vec![0.0; copies * n],
             features: vec![0.0; features],
-            returns: vec![0.0; copies],
-            step: VecStep {
-                obs: vec![0.0; copies * obs_dim],
-                next_obs: vec![0.0; copies * obs_dim],
-                reward: vec![0.0; copies],
-                terminated: vec![false; copies],
-                truncated: vec![false; copies],
-                phi: vec![0.0; copies * n],
-                next_phi: vec![0.0; copies * n],
-                phi_finite: vec![true; copies],
-                finished: Vec::with_capacity(copies),
-            },
+            step: VecStep::zeroed(copies, obs_dim, n),
             signals,
         };
         for k in 0..copies {
@@ -124,7 +130,6 @@ impl VecEnv {
         self.envs[k].reset(seed, &mut self.obs[k * d..(k + 1) * d]);
         self.envs[k].features(&mut self.features);
         self.signals.evaluate(&self.features, &mut self.phi[k * n..(k + 1) * n]);
-        self.returns[k] = 0.0;
     }
 
     /// Number of copies K.
@@ -164,7 +169,6 @@ impl VecEnv {
         let a_dim = actions.len() / self.envs.len();
         self.step.obs.copy_from_slice(&self.obs);
         self.step.phi.copy_from_slice(&self.phi);
-        self.step.finished.clear();
         for k in 0..self.envs.len() {
             let rows = k * d..(k + 1) * d;
             let out = self.envs[k].step(&actions[k * a_dim..(k + 1) * a_dim], &mut self.step.next_obs[rows.clone()]);
@@ -173,11 +177,10 @@ impl VecEnv {
             let bad = self.signals.evaluate(&self.features, next_phi);
             self.step.phi_finite[k] = bad == 0 && self.phi[k * n..(k + 1) * n].iter().all(|p| p.is_finite());
             self.step.reward[k] = out.reward as f32;
+            self.step.env_reward[k] = out.reward;
             self.step.terminated[k] = out.terminated;
             self.step.truncated[k] = out.truncated;
-            self.returns[k] += out.reward;
             if out.terminated || out.truncated {
-                self.step.finished.push((k, self.returns[k], self.envs[k].elapsed()));
                 self.reset_copy(k, None);
             } else {
                 self.obs[rows.clone()].copy_from_slice(&self.step.next_obs[rows]);

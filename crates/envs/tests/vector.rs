@@ -1,4 +1,4 @@
-//! The vectorised environment: auto-reset, potentials of final states, episode bookkeeping, and the
+//! The vectorised environment: auto-reset, potentials of final states, rewards, and the
 //! Fu et al. MountainCar variant as an option of the same code path.
 
 use rewardmux_envs::{ContinuousCarReward, Env, EnvConfig, SignalSet, SignalsConfig, VecEnv, make};
@@ -12,7 +12,7 @@ fn auto_reset_keeps_final_state_for_the_transition() {
     let mut config = EnvConfig::new("CartPole-v1");
     config.max_episode_steps = Some(5);
     let mut vec_env = VecEnv::new(&config, cartpole_signals(), 3, 7).unwrap();
-    let mut finished = 0;
+    let (mut finished, mut lengths) = (0, [0u32; 3]);
     for _ in 0..12 {
         let before = vec_env.obs().to_vec();
         let step = vec_env.step(&[0.0, 1.0, 0.0]).clone();
@@ -27,11 +27,13 @@ fn auto_reset_keeps_final_state_for_the_transition() {
                 assert_eq!(&vec_env.obs()[row.clone()], &step.next_obs[row]);
             }
         }
-        for &(k, ret, len) in &step.finished {
-            assert!(step.terminated[k] || step.truncated[k]);
-            assert!((1..=5).contains(&len));
-            assert_eq!(ret, f64::from(len), "CartPole pays 1 per step");
-            finished += 1;
+        for (k, length) in lengths.iter_mut().enumerate() {
+            assert_eq!((step.env_reward[k], step.reward[k]), (1.0, 1.0), "CartPole pays 1 per step");
+            *length += 1;
+            assert!(*length <= 5, "the step limit ends every episode by its fifth step");
+            if step.terminated[k] || step.truncated[k] {
+                (finished, *length) = (finished + 1, 0);
+            }
         }
     }
     assert!(finished >= 6, "{finished}");

@@ -1,8 +1,9 @@
 //! Gymnasium's copies as the acting loop's [`VectorEnv`]: each step holds the GIL for the Python
-//! `GymCopies.step` call and the one array it returns and keeps the episode bookkeeping (returns, lengths, which copies
-//! finished, whether φ is finite) here, as [`rewardmux_envs::VecEnv`] keeps it for the built-in ones.
+//! `GymCopies.step` call and the two arrays it returns (the rows in f32, the rewards as Gymnasium gave
+//! them, in f64), and checks here whether φ is finite, as [`rewardmux_envs::VecEnv`] does for the
+//! built-in copies. The episodes' returns and lengths are the acting loop's, as for the built-in ones.
 
-use numpy::{PyArray1, PyReadonlyArray2};
+use numpy::{PyArray1, PyReadonlyArray1, PyReadonlyArray2};
 use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
 use rewardmux_envs::{EnvError, SignalSet, VecStep, VectorEnv};
@@ -19,8 +20,7 @@ pub(crate) struct PyCopies {
     /// The states to act on next and their φ (after any reset).
     obs: Vec<f32>,
     phi: Vec<f32>,
-    returns: Vec<f64>,
-    lengths: Vec<u32>,
+    copies: usize,
     step: VecStep,
 }
 
@@ -64,34 +64,27 @@ impl PyCopies {
                 evaluate(set, o, &mut features, p);
             }
         }
-        let zeros = |width: usize| vec![0.0f32; copies * width];
-        let step = VecStep {
-            obs: zeros(obs_dim),
-            next_obs: zeros(obs_dim),
-            reward: zeros(1),
-            terminated: vec![false; copies],
-            truncated: vec![false; copies],
-            phi: zeros(num_signals),
-            next_phi: zeros(num_signals),
-            phi_finite: vec![true; copies],
-            finished: Vec::with_capacity(copies),
-        };
-        let (returns, lengths) = (vec![0.0; copies], vec![0; copies]);
+        let step = VecStep::zeroed(copies, obs_dim, num_signals);
         let object = object.unbind();
-        Ok(Self { object, obs_dim, num_signals, expressions, features, obs, phi, returns, lengths, step })
+        Ok(Self { object, obs_dim, num_signals, expressions, features, obs, phi, copies, step })
     }
 
-    /// Calls `GymCopies.step` and copies the row it returns per copy into the step's columns: s′,
-    /// φ(s′), the next s, its φ, reward, terminated, truncated.
+    /// Calls `GymCopies.step` and copies the row it returns per copy into the step's columns (s′,
+    /// φ(s′), the next s, its φ, terminated, truncated), and its rewards.
     fn step_in_python(&mut self, py: Python<'_>, actions: &[f32]) -> PyResult<()> {
-        let copies = self.returns.len();
+        let copies = self.copies;
         let d = self.obs_dim;
         // Python's own potentials, when it has them; the expressions' are filled in after.
         let n = if self.expressions.is_some() { 0 } else { self.num_signals };
-        let width = 2 * d + 2 * n + 3;
+        let width = 2 * d + 2 * n + 2;
         let out = self.object.bind(py).call_method1("step", (PyArray1::from_slice(py, actions),))?;
-        let rows: PyReadonlyArray2<'_, f32> = out.extract()?;
+        let (rows, rewards): (PyReadonlyArray2<'_, f32>, PyReadonlyArray1<'_, f64>) = out.extract()?;
         let rows = numbers(&rows, copies * width, "a step's rows")?;
+        let rewards = numbers(&rewards, copies, "a step's rewards")?;
+        self.step.env_reward.copy_from_slice(rewards);
+        for (trained, &reward) in self.step.reward.iter_mut().zip(rewards) {
+            *trained = reward as f32;
+        }
         for (k, row) in rows.chunks_exact(width).enumerate() {
             let (next_obs, rest) = row.split_at(d);
             let (next_phi, rest) = rest.split_at(n);
@@ -101,8 +94,7 @@ impl PyCopies {
             self.step.next_phi[k * n..(k + 1) * n].copy_from_slice(next_phi);
             self.obs[k * d..(k + 1) * d].copy_from_slice(obs);
             self.phi[k * n..(k + 1) * n].copy_from_slice(phi);
-            self.step.reward[k] = flags[0];
-            (self.step.terminated[k], self.step.truncated[k]) = (flags[1] != 0.0, flags[2] != 0.0);
+            (self.step.terminated[k], self.step.truncated[k]) = (flags[0] != 0.0, flags[1] != 0.0);
         }
         Ok(())
     }
@@ -112,7 +104,7 @@ impl PyCopies {
     fn evaluate_expressions(&mut self) {
         let Some(set) = &self.expressions else { return };
         let (d, n) = (self.obs_dim, self.num_signals);
-        for k in 0..self.returns.len() {
+        for k in 0..self.copies {
             let rows = k * n..(k + 1) * n;
             let next_obs = &self.step.next_obs[k * d..(k + 1) * d];
             evaluate(set, next_obs, &mut self.features, &mut self.step.next_phi[rows.clone()]);
@@ -134,7 +126,7 @@ impl Drop for PyCopies {
 
 impl VectorEnv for PyCopies {
     fn len(&self) -> usize {
-        self.returns.len()
+        self.copies
     }
 
     fn obs_dim(&self) -> usize {
@@ -151,17 +143,10 @@ impl VectorEnv for PyCopies {
         self.step.phi.copy_from_slice(&self.phi);
         Python::attach(|py| self.step_in_python(py, actions).map_err(|e| EnvError::Failed(super::described(py, &e))))?;
         self.evaluate_expressions();
-        self.step.finished.clear();
-        for k in 0..self.returns.len() {
+        for k in 0..self.copies {
             let signals = k * n..(k + 1) * n;
             let finite = |phi: &[f32]| phi[signals.clone()].iter().all(|p| p.is_finite());
             self.step.phi_finite[k] = finite(&self.step.phi) && finite(&self.step.next_phi);
-            self.returns[k] += f64::from(self.step.reward[k]);
-            self.lengths[k] += 1;
-            if self.step.terminated[k] || self.step.truncated[k] {
-                self.step.finished.push((k, self.returns[k], self.lengths[k]));
-                (self.returns[k], self.lengths[k]) = (0.0, 0);
-            }
         }
         Ok(&self.step)
     }

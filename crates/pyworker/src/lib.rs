@@ -197,5 +197,6 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("Refused", m.py().get_type::<Refused>())?;
     m.add("EnvironmentFailed", m.py().get_type::<EnvironmentFailed>())?;
     m.add("BATCH_STEPS", rewardmux_worker::session::BATCH_STEPS)?;
+    m.add("MAX_ABS_VALUE", rewardmux_actor::config::TrainConfig::default().max_abs_value)?;
     Ok(())
 }
