@@ -159,3 +159,27 @@ fn an_environment_that_raises_stops_the_worker_cleanly_and_gives_its_slot_back()
     let s = runtime().block_on(wait_for(&url, Duration::from_secs(5), "steps in", |s| s.env_steps > 0));
     assert!(s.workers.is_empty(), "its slot given back: {:?}", s.workers);
 }
+
+#[test]
+#[ignore = "full tier: needs the Python worker's extension, which cargo test --workspace builds (run with -- --include-ignored)"]
+fn the_python_worker_takes_exactly_the_rust_workers_flags_and_its_own_two() {
+    let flags = |output: std::process::Output| {
+        assert!(output.status.success(), "{}", text(&output));
+        let help = String::from_utf8_lossy(&output.stdout).into_owned();
+        let mut flags: Vec<String> = help
+            .split(|c: char| !(c.is_ascii_alphanumeric() || c == '-'))
+            .filter(|w| w.starts_with("--") && w.len() > 2)
+            .map(str::to_owned)
+            .collect();
+        flags.sort();
+        flags.dedup();
+        flags
+    };
+    let rust = flags(support::bin().args(["worker", "--help"]).output().unwrap());
+    let python = flags(python().args(["-m", "rewardmux_worker", "--help"]).current_dir(repo()).output().unwrap());
+    let mut expected = rust.clone();
+    expected.extend(["--env".to_owned(), "--signals".to_owned()]);
+    expected.sort();
+    assert!(rust.len() >= 8 && rust.contains(&"--num-envs".to_owned()), "{rust:?}");
+    assert_eq!(python, expected, "the Python worker's flags against `rewardmux worker --help`'s");
+}

@@ -7,6 +7,7 @@ from __future__ import annotations
 import argparse
 import logging
 import sys
+from typing import Any
 
 import gymnasium as gym
 
@@ -14,37 +15,37 @@ from .signals import load_signals
 from .worker import EnvironmentFailed, Refused, _core, run_worker
 
 
-def parse(argv: list[str] | None = None) -> argparse.Namespace:
-    parser = argparse.ArgumentParser(prog="python -m rewardmux_worker", description=__doc__.split("``")[0] or None)
-    parser.add_argument("--learner", default="http://127.0.0.1:50051", help="the learner's URL (http:// or https://)")
+def parse(argv: list[str]) -> tuple[argparse.Namespace, dict[str, Any]]:
+    """What is Python's (``--env``, ``--signals``), and the rest parsed by the Rust worker's own flag
+    declaration (``rewardmux worker --help``'s flags: one declaration, so they cannot drift apart) as
+    :func:`run_worker`'s keyword arguments. ``ValueError`` for a flag the worker refuses."""
+    parser = argparse.ArgumentParser(
+        prog="python -m rewardmux_worker",
+        description=(__doc__ or "").split("``")[0] or None,
+        epilog="the worker's flags (those of `rewardmux worker`):\n" + _core.worker_flags_help(),
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        allow_abbrev=False,
+    )
     parser.add_argument("--env", required=True, help="Gymnasium environment id, e.g. Acrobot-v1")
-    parser.add_argument("--num-envs", type=int, help="environment copies stepped together (default: the run's)")
     parser.add_argument("--signals", help="Python file defining SIGNALS = {name: function of the observation}")
-    parser.add_argument("--token-file", help="file holding the learner's bearer token (else $REWARDMUX_TOKEN)")
-    parser.add_argument("--tls-ca", help="CA certificate (PEM) to trust for an https:// learner")
-    parser.add_argument("--name", help="name shown in the learner's status")
-    parser.add_argument("--listen", help="serve this worker's status and health over gRPC on HOST:PORT")
-    parser.add_argument("--metrics-listen", help="serve Prometheus metrics over HTTP at /metrics on HOST:PORT")
-    return parser.parse_args(argv)
+    own, rest = parser.parse_known_args(argv)
+    return own, _core.parse_worker_flags(rest)
 
 
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
     if argv[:1] == ["check"]:
         return check(argv[1:])
-    args = parse(argv)
     _core.init_logging()
     logging.basicConfig(level=logging.WARNING, format="%(asctime)s %(levelname)s %(name)s: %(message)s")
     try:
+        args, flags = parse(argv)
         signals = load_signals(args.signals) if args.signals else []
     except (OSError, ValueError) as error:
         print(f"rewardmux_worker: {error}", file=sys.stderr)
         return 2
     try:
-        run_worker(
-            args.env, signals, args.learner, num_envs=args.num_envs, name=args.name, token_file=args.token_file,
-            tls_ca=args.tls_ca, listen=args.listen, metrics_listen=args.metrics_listen,
-        )
+        run_worker(args.env, signals, **flags)
     except Refused as refused:
         print(f"rewardmux_worker: the learner refused this worker: {refused}", file=sys.stderr)
         return 1

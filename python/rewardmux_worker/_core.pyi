@@ -1,10 +1,13 @@
 """Type stubs of the extension module built from crates/pyworker."""
 
 from pathlib import Path
+from typing import Any
 
 from .environment import GymEnvironments
 
 BATCH_STEPS: int
+#: The learner URL a worker connects to unless told another.
+DEFAULT_URL: str
 #: The default of a run's ``train.max_abs_value``: a transition with a value beyond it is dropped.
 MAX_ABS_VALUE: float
 
@@ -24,3 +27,5 @@ def run_worker(
 ) -> dict[str, int]: ...
 def init_logging() -> None: ...
 def external_problem(shape: dict) -> str | None: ...
+def parse_worker_flags(argv: list[str]) -> dict[str, Any]: ...
+def worker_flags_help() -> str: ...

@@ -31,7 +31,7 @@ EnvironmentFailed = _core.EnvironmentFailed
 def run_worker(
     env: str | Callable[[], gym.Env],
     signals: Sequence[Signal],
-    learner: str = "http://127.0.0.1:50051",
+    learner: str = _core.DEFAULT_URL,
     *,
     label: str | None = None,
     num_envs: int | None = None,

@@ -3,6 +3,7 @@ the settings it refuses at once instead of retrying (the Rust worker's own rules
 
 from __future__ import annotations
 
+import inspect
 import os
 import signal
 import subprocess
@@ -12,6 +13,8 @@ import time
 import pytest
 
 from rewardmux_worker import run_worker
+from rewardmux_worker.__main__ import parse
+from rewardmux_worker.worker import _core
 
 
 def test_a_worker_with_no_learner_says_what_to_do_and_stops_on_sigterm() -> None:
@@ -48,3 +51,23 @@ def test_a_ca_with_a_plaintext_url_is_refused_not_retried(tmp_path) -> None:
     ca.write_text("not read")
     with pytest.raises(ValueError, match=r"is not https://: write https://HOST:PORT"):
         run_worker("CartPole-v1", [], "http://127.0.0.1:9", tls_ca=ca)
+
+
+def test_the_command_line_takes_the_rust_workers_own_flags() -> None:
+    args, flags = parse(["--env", "CartPole-v1", "--num-envs", "3", "--listen", "127.0.0.1:0", "--name", "w"])
+    assert args.env == "CartPole-v1" and args.signals is None
+    assert flags == {
+        "learner": _core.DEFAULT_URL,
+        "num_envs": 3,
+        "listen": "127.0.0.1:0",
+        "metrics_listen": None,
+        "token_file": None,
+        "tls_ca": None,
+        "name": "w",
+    }
+    # Every flag is a keyword of the library call, which the command line runs.
+    assert set(flags) < set(inspect.signature(run_worker).parameters)
+    with pytest.raises(ValueError, match="unexpected argument '--num-env'"):
+        parse(["--env", "CartPole-v1", "--num-env", "3"])
+    with pytest.raises(ValueError, match="invalid value 'three' for '--num-envs"):
+        parse(["--env", "CartPole-v1", "--num-envs", "three"])

@@ -1,7 +1,7 @@
 //! `rewardmux_worker._core`: the Python worker's acting core. Everything but the environments is the
 //! Rust worker's own code — registration, reconnects, the weights stream, the policy forward, every
-//! learner's exploration (ε, OU, Gaussian, SAC's sampling) and its schedule, bounds, batching, lockstep, the status and metrics servers — run with
-//! the GIL released. Python brings only what must be Python: Gymnasium's copies and the user's signal
+//! learner's exploration (ε, OU, Gaussian, SAC's sampling) and its schedule, bounds, batching, lockstep,
+//! the status and metrics servers, the flags — run with the GIL released. Python brings only what must be Python: Gymnasium's copies and the user's signal
 //! functions, behind an object the session calls to make and step them (`rewardmux_worker.environment`).
 // PyO3's macros expand to the unsafe FFI glue of a CPython extension; this crate writes none itself.
 #![allow(unsafe_code)]
@@ -162,6 +162,46 @@ fn run_worker(
     Ok(summary.into_any().unbind())
 }
 
+/// The worker's flags as `python -m rewardmux_worker` takes them: [`WorkerArgs`], the one declaration that
+/// `rewardmux worker` and `rewardmux-worker` parse too, so the three cannot drift apart.
+#[derive(clap::Parser)]
+#[command(
+    name = "python -m rewardmux_worker",
+    no_binary_name = true,
+    disable_help_flag = true,
+    help_template = "{options}"
+)]
+struct PythonWorkerFlags {
+    #[command(flatten)]
+    args: WorkerArgs,
+}
+
+/// `argv` (the command line but `--env` and `--signals`, which are Python's) parsed by the Rust worker's
+/// own flag declaration, as `run_worker`'s keyword arguments; `ValueError` with clap's message for what
+/// it refuses.
+#[pyfunction]
+fn parse_worker_flags(py: Python<'_>, argv: Vec<String>) -> PyResult<Py<PyAny>> {
+    use clap::Parser;
+    let flags = PythonWorkerFlags::try_parse_from(argv).map_err(|e| PyValueError::new_err(e.render().to_string()))?;
+    let WorkerArgs { learner, num_envs, listen, metrics_listen, token_file, tls_ca, name } = flags.args;
+    let kwargs = pyo3::types::PyDict::new(py);
+    kwargs.set_item("learner", learner)?;
+    kwargs.set_item("num_envs", num_envs)?;
+    kwargs.set_item("listen", listen.map(|a| a.to_string()))?;
+    kwargs.set_item("metrics_listen", metrics_listen.map(|a| a.to_string()))?;
+    kwargs.set_item("token_file", token_file)?;
+    kwargs.set_item("tls_ca", tls_ca)?;
+    kwargs.set_item("name", name)?;
+    Ok(kwargs.into_any().unbind())
+}
+
+/// The help of the flags [`parse_worker_flags`] takes, as clap writes it.
+#[pyfunction]
+fn worker_flags_help() -> String {
+    use clap::CommandFactory;
+    PythonWorkerFlags::command().render_help().to_string()
+}
+
 /// What the learner would refuse in the `[env.external]` declaration of `shape` (the dict
 /// `GymEnvironments.shape` returns), or `None`: the learner's own rules (`ExternalEnv::check`), for
 /// `python -m rewardmux_worker check`.
@@ -194,6 +234,9 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(run_worker, m)?)?;
     m.add_function(wrap_pyfunction!(init_logging, m)?)?;
     m.add_function(wrap_pyfunction!(external_problem, m)?)?;
+    m.add_function(wrap_pyfunction!(parse_worker_flags, m)?)?;
+    m.add_function(wrap_pyfunction!(worker_flags_help, m)?)?;
+    m.add("DEFAULT_URL", rewardmux_service::transport::DEFAULT_URL)?;
     m.add("Refused", m.py().get_type::<Refused>())?;
     m.add("EnvironmentFailed", m.py().get_type::<EnvironmentFailed>())?;
     m.add("BATCH_STEPS", rewardmux_worker::session::BATCH_STEPS)?;
