@@ -127,6 +127,12 @@ pub async fn serving(url: &str) -> bool {
     health.check(request).await.is_ok_and(|r| r.into_inner().status == ServingStatus::Serving as i32)
 }
 
+/// The learner's status at `url`, asked once.
+pub async fn status(url: &str) -> v1::LearnerStatus {
+    let mut client = v1::learner_client::LearnerClient::connect(url.to_owned()).await.unwrap();
+    client.get_status(v1::StatusRequest {}).await.unwrap().into_inner()
+}
+
 /// Polls the status until `done` holds (or fails after `limit`).
 pub async fn wait_for(
     url: &str,
