@@ -6,9 +6,16 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{Result, bail};
 use rewardmux_actor::RunConfig;
-use rewardmux_learn::Trainer;
-use rewardmux_learn::evaluation::greedy_episodes;
-use rewardmux_learn::run_dir::{CHECKPOINTS_DIR, CONFIG_FILE, NETWORKS_FILE, has_checkpoint, open_checkpoint};
+use rewardmux_learn::run_dir::CONFIG_FILE;
+
+/// [`rewardmux_learn::folder_run::greedy_of_run`], the note of a checkpoint passed over on stderr.
+pub(crate) fn greedy_of_run(dir: &Path, config: &RunConfig, episodes: u64) -> Result<(Vec<(f64, u32)>, PathBuf)> {
+    let greedy = rewardmux_learn::folder_run::greedy_of_run(dir, config, episodes)?;
+    if let Some(note) = greedy.note {
+        eprintln!("{note}");
+    }
+    Ok((greedy.played, greedy.source))
+}
 
 /// Prints each episode's return and length, then their mean.
 pub fn eval(dir: &Path, episodes: u64, json: bool) -> Result<()> {
@@ -40,31 +47,6 @@ pub fn eval(dir: &Path, episodes: u64, json: bool) -> Result<()> {
     }
     say!("mean return over {episodes} greedy episodes: {mean:.2} (policy from {})", source.display());
     Ok(())
-}
-
-/// The greedy policy of the run folder `dir` (its latest checkpoint, else its trained networks) played
-/// for `episodes` episodes: each one's return and length, and the file the policy came from.
-pub(crate) fn greedy_of_run(dir: &Path, config: &RunConfig, episodes: u64) -> Result<(Vec<(f64, u32)>, PathBuf)> {
-    let mut trainer = Trainer::new(config.clone())?;
-    let checkpoints = dir.join(CHECKPOINTS_DIR);
-    let source = if has_checkpoint(&checkpoints) {
-        // The agent file of any checkpoint (trainer's or learner's) holds the online networks by name.
-        let (folder, note) = open_checkpoint(&checkpoints)?;
-        if let Some(note) = note {
-            eprintln!("{note}");
-        }
-        trainer.load_networks(&folder.join("agent.safetensors"))?;
-        folder
-    } else if dir.join(NETWORKS_FILE).exists() {
-        trainer.load_networks(&dir.join(NETWORKS_FILE))?;
-        dir.join(NETWORKS_FILE)
-    } else {
-        bail!("{} holds no checkpoint and no {NETWORKS_FILE}: nothing to evaluate", dir.display());
-    };
-    let mut params = Vec::new();
-    trainer.agent().policy_weights(&mut params);
-    let played = greedy_episodes(config, trainer.agent().policy_shape(), &params, episodes)?;
-    Ok((played, source))
 }
 
 /// The environment's returns in words, with this run's step limit and Gymnasium's solved threshold.

@@ -6,7 +6,7 @@ use std::path::Path;
 use anyhow::{Context, Result, bail};
 use rewardmux_actor::RunConfig;
 use rewardmux_experiment::local_run::{self, Ended, LocalRun};
-use rewardmux_learn::run_dir::{EPISODES_FILE, SUMMARY_FILE, read_returns};
+use rewardmux_learn::run_dir::SUMMARY_FILE;
 use rewardmux_learner::{LearnerOptions, start_learner};
 use rewardmux_proto::v1;
 use rewardmux_service::auth::load_token;
@@ -44,18 +44,11 @@ pub fn learner(options: LearnerOptions, listen: SocketAddr, metrics_listen: Opti
     finish_run_folder(&config, &run_dir)
 }
 
-/// `summary.json` and `learning-curve.png` of a run that reached its budget (nothing otherwise: an
-/// interrupted run is not complete, and experiments skip only complete ones).
+/// Finishes the run folder of a run that reached its budget, and says where it is.
 fn finish_run_folder(config: &RunConfig, run_dir: &Path) -> Result<()> {
-    let (progress, updates) = rewardmux_learner::final_progress(run_dir)?;
-    if !config.train.budget.spent(progress.episodes, progress.env_steps) {
-        return Ok(());
+    if let Some(png) = rewardmux_experiment::folder::finish_learner_run(config, run_dir)? {
+        say!("run folder: {} ({SUMMARY_FILE}, {})", run_dir.display(), png.display());
     }
-    // Transitions a worker dropped as non-finite never reach the learner: each worker counts its own.
-    rewardmux_learn::RunSummary::of(config, &progress, updates, 0).write(run_dir)?;
-    let returns = read_returns(&run_dir.join(EPISODES_FILE))?;
-    let png = rewardmux_experiment::plot::run_folder_curve(run_dir, config, &returns)?;
-    say!("run folder: {} ({}, {})", run_dir.display(), SUMMARY_FILE, png.display());
     Ok(())
 }
 

@@ -95,9 +95,6 @@ pub enum ExperimentError {
         /// Runs in the plan.
         runs: usize,
     },
-    /// A run folder's saved config is not the run's.
-    #[error("{} was started with another config; move it away or use another --out", .0.display())]
-    OtherConfig(PathBuf),
     /// A process of an external run could not be started.
     #[error("starting {what}")]
     Spawn {

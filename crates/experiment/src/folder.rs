@@ -1,6 +1,7 @@
 //! An experiment folder as the experiment runner writes it and the report reads it: the experiment
 //! file, one run folder per (cell, strategy, seed) in `rewardmux_learn::run_dir`'s layout with a
-//! `summary.json` once complete, `progress.json` between checkpoints, and `invocations.jsonl`.
+//! `summary.json` once complete, `progress.json` between checkpoints, and `invocations.jsonl`; and a
+//! learner's run folder finished once its budget is spent ([`finish_learner_run`]).
 
 use std::path::{Path, PathBuf};
 
@@ -18,6 +19,9 @@ pub struct CompletedRun {
     /// The wall time, resumes and provenance.
     pub record: ExperimentRecord,
 }
+
+/// A run's progress file (beside its checkpoints).
+pub(crate) const PROGRESS_FILE: &str = "progress.json";
 
 /// `progress.json`, written with every checkpoint: what [`ExperimentRecord`] adds up across resumptions.
 #[derive(Debug, Default, Serialize, Deserialize)]
@@ -144,6 +148,20 @@ pub fn record_invocation(dir: &Path, invocation: &Invocation) -> Result<()> {
     file.write_all(replaced.as_bytes())?;
     file.set_len(replaced.len() as u64)?;
     Ok(())
+}
+
+/// `summary.json` and `learning-curve.png` of the learner's run in `run_dir` once it reached its budget;
+/// the figure's path, or `None` for a run that stopped before (an interrupted run is not complete, and
+/// experiments skip only complete ones).
+pub fn finish_learner_run(config: &rewardmux_actor::RunConfig, run_dir: &Path) -> Result<Option<PathBuf>> {
+    let (progress, updates) = rewardmux_learner::final_progress(run_dir)?;
+    if !config.train.budget.spent(progress.episodes, progress.env_steps) {
+        return Ok(None);
+    }
+    // Transitions a worker dropped as non-finite never reach the learner: each worker counts its own.
+    RunSummary::of(config, &progress, updates, 0).write(run_dir)?;
+    let returns = rewardmux_learn::run_dir::read_returns(&run_dir.join(rewardmux_learn::run_dir::EPISODES_FILE))?;
+    Ok(Some(crate::plot::run_folder_curve(run_dir, config, &returns)?))
 }
 
 #[cfg(test)]

@@ -10,15 +10,15 @@
 use std::net::SocketAddr;
 use std::path::{Path, PathBuf};
 use std::sync::Mutex;
-use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 use std::time::{Duration, Instant};
 
 use crate::config::{ExperimentConfig, PlannedRun};
 use indicatif::{MultiProgress, ProgressBar, ProgressStyle};
-use rewardmux_learn::run_dir::{CONFIG_FILE, NETWORKS_FILE, has_checkpoint, prune_checkpoints, write_atomically};
-use rewardmux_learn::{Provenance, Trainer};
+use rewardmux_learn::run_dir::{CHECKPOINTS_DIR, CONFIG_FILE, NETWORKS_FILE, has_checkpoint, write_atomically};
+use rewardmux_learn::{Checkpointing, FolderRun, Provenance};
 
-use crate::folder::{Invocation, Progress, completed, load_experiment, record_invocation, run_dir};
+use crate::folder::{Invocation, PROGRESS_FILE, Progress, completed, load_experiment, record_invocation, run_dir};
 use crate::progress::Line;
 use crate::{ExperimentError, Result};
 
@@ -186,67 +186,39 @@ fn invocation_id() -> String {
 }
 
 /// Trains one run to its budget, continuing from its newest checkpoint when it has one.
-fn train_run(
-    run: &PlannedRun,
-    dir: &Path,
-    checkpoint_every: Duration,
-    settings: &Settings,
-    bar: &ProgressBar,
-) -> Result<()> {
+fn train_run(run: &PlannedRun, dir: &Path, every: Duration, settings: &Settings, bar: &ProgressBar) -> Result<()> {
     if run.config.env.external.is_some() {
         return external::train_external_run(run, dir, settings, bar);
     }
-    // Two experiment commands on one --out would otherwise train the same run side by side.
-    let _lock = rewardmux_learn::run_dir::lock(dir)?;
-    let config_text = toml::to_string(&run.config)?;
-    let mut trainer = Trainer::new(run.config.clone())?;
+    let resume = has_checkpoint(&dir.join(CHECKPOINTS_DIR));
+    let (mut folder, note) = FolderRun::open(run.config.clone(), dir, resume, Checkpointing { every, keep: 1 })?;
     let mut progress = Progress::default();
-    if has_checkpoint(&dir.join("checkpoints")) {
-        let saved = std::fs::read_to_string(dir.join(CONFIG_FILE)).unwrap_or_default();
-        if saved != config_text {
-            return Err(ExperimentError::OtherConfig(dir.into()));
-        }
-        if let Some(note) = trainer.resume_from(dir)? {
+    if resume {
+        if let Some(note) = note {
             bar.println(format!("{}: {note}", run.name));
         }
-        progress = serde_json::from_slice(&std::fs::read(dir.join("progress.json"))?)?;
+        progress = serde_json::from_slice(&std::fs::read(dir.join(PROGRESS_FILE))?)?;
         progress.resumes += 1;
-    } else {
-        // Nothing saved yet: whatever a previous attempt wrote is started over.
-        std::fs::create_dir_all(dir)?;
-        std::fs::write(dir.join(CONFIG_FILE), &config_text)?;
-        trainer.write_to(dir, false)?;
     }
     let budget = run.config.train.budget;
     bar.set_length(budget.total());
-    // Wall time is added up at every checkpoint, which also starts the next interval.
-    let mut since_save = Instant::now();
-    let (started, before) = (Instant::now(), trainer.summary());
-    while !trainer.done() {
-        for record in trainer.step()? {
+    let (started, before) = (Instant::now(), folder.trainer.summary());
+    // Wall time is added up at every checkpoint.
+    folder.train(
+        &AtomicBool::new(false),
+        |trainer, record| {
             bar.set_position(budget.used(record.episode, record.env_steps));
-            bar.set_message(Line::of_trainer(&trainer, &record, &before, started).to_string());
-        }
-        if since_save.elapsed() >= checkpoint_every {
-            progress.wall_seconds += since_save.elapsed().as_secs_f64();
-            since_save = Instant::now();
-            save(&mut trainer, dir, &progress)?;
-        }
-    }
-    progress.wall_seconds += since_save.elapsed().as_secs_f64();
-    save(&mut trainer, dir, &progress)?;
+            bar.set_message(Line::of_trainer(trainer, record, &before, started).to_string());
+        },
+        |since_last| {
+            progress.wall_seconds += since_last.as_secs_f64();
+            Ok(write_atomically(&dir.join(PROGRESS_FILE), &serde_json::to_vec(&progress)?)?)
+        },
+    )?;
     // The trained networks alone: what the report draws the selector from, small enough to commit.
+    let trainer = &folder.trainer;
     trainer.agent().save_networks(&dir.join(NETWORKS_FILE)).map_err(rewardmux_learn::LearnError::from)?;
     let mut summary = trainer.summary();
     summary.experiment = Some(progress.record(&settings.provenance));
     Ok(summary.write(dir)?)
-}
-
-fn save(trainer: &mut Trainer, dir: &Path, progress: &Progress) -> Result<()> {
-    trainer.flush()?;
-    let checkpoints = dir.join("checkpoints");
-    trainer.save_checkpoint(&checkpoints)?;
-    write_atomically(&dir.join("progress.json"), &serde_json::to_vec(progress)?)?;
-    prune_checkpoints(&checkpoints, 1)?;
-    Ok(())
 }

@@ -33,6 +33,7 @@ pub mod arithmetic;
 mod checkpoint;
 pub mod config_file;
 pub mod evaluation;
+pub mod folder_run;
 // In the actor crate, so that the lean worker (no libtorch) has the same test hook.
 pub use rewardmux_actor::failpoint;
 pub mod learner;
@@ -52,6 +53,7 @@ mod trainer;
 mod update_terms;
 
 pub use agent::{Agent, normalize};
+pub use folder_run::{Checkpointing, FolderRun};
 pub use learner::{Learner, Progress, UpdateOutcome};
 pub use params::NetworkInit;
 pub use replay::{ReplayBuffer, Transition, TransitionShape};
@@ -81,6 +83,12 @@ pub enum LearnError {
     /// A row file of a run folder does not parse.
     #[error("run file: {0}")]
     RunFile(String),
+    /// A run folder's config does not allow resuming it with the one given.
+    #[error(transparent)]
+    Resume(Box<config_file::ConfigFileError>),
+    /// A run folder has no trained policy to play.
+    #[error("{} holds no checkpoint and no {}: nothing to evaluate", .0.display(), run_dir::NETWORKS_FILE)]
+    NoPolicy(std::path::PathBuf),
     /// A checkpoint is incomplete or does not fit this run.
     #[error("checkpoint: {0}")]
     Checkpoint(String),

@@ -28,7 +28,7 @@ pub(super) fn train_external_run(run: &PlannedRun, dir: &Path, settings: &Settin
     std::fs::create_dir_all(dir)?;
     let config_file = dir.join("config-in.toml");
     std::fs::write(&config_file, toml::to_string(&config)?)?;
-    let progress_file = dir.join("progress.json");
+    let progress_file = dir.join(crate::folder::PROGRESS_FILE);
     let mut progress: Progress =
         std::fs::read(&progress_file).ok().and_then(|bytes| serde_json::from_slice(&bytes).ok()).unwrap_or_default();
     if has_checkpoint(&dir.join("checkpoints")) {
