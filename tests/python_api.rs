@@ -128,6 +128,12 @@ fn a_raising_signal_or_a_diverging_environment_drops_transitions_and_never_kills
     assert!(out.contains("signal 'cart_position' raised ValueError('right of centre')"), "logged once: {out}");
     // The learner exits at its budget, which the surviving worker's transitions reached.
     finish(learner, Duration::from_secs(60), "the learner");
+    // The worker counts the episodes the learner counts, those it sent whole: not the ones it sent
+    // incomplete, which were most (before, it counted them too). Its last batch may not have arrived.
+    let printed = out.split("skipped ").nth(1).unwrap().split_whitespace().nth(2).unwrap();
+    let episodes: usize = printed.parse().unwrap();
+    let recorded = returns(&dir.path().join("run")).len();
+    assert!(recorded <= episodes && episodes <= recorded + 20, "the worker counted {episodes}, the learner {recorded}");
 }
 
 #[test]

@@ -36,7 +36,10 @@ fn a_run_stopped_by_its_flag_keeps_its_episodes_and_resumes_with_a_larger_budget
         .train(
             &stop,
             |trainer, _| stop.store(trainer.summary().episodes >= 3, Ordering::Relaxed),
-            |_| Ok(checkpoints += 1),
+            |_| {
+                checkpoints += 1;
+                Ok(())
+            },
         )
         .unwrap();
     assert!(!end.done && end.checkpoint.exists() && checkpoints == 1, "{end:?}");

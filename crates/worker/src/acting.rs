@@ -139,7 +139,9 @@ pub(crate) fn act_loop(
         acting.refresh(&mut weights);
         let episodes_before = adder.batch.episodes.len();
         let steps = acting.step(&mut adder)?;
-        counters.episodes.fetch_add((adder.batch.episodes.len() - episodes_before) as u64, Ordering::Relaxed);
+        // As the learner counts them: an episode with a dropped transition is sent as incomplete, not counted.
+        let complete = adder.batch.episodes[episodes_before..].iter().filter(|e| !e.incomplete).count();
+        counters.episodes.fetch_add(complete as u64, Ordering::Relaxed);
         counters.env_steps.fetch_add(steps as u64, Ordering::Relaxed);
         counters.skipped_nonfinite.store(acting.skipped_nonfinite(), Ordering::Relaxed);
         if adder.batch.len as usize >= batching.transitions {
