@@ -1,7 +1,8 @@
 //! Nothing is decoded before it is checked, each against a real learner process on loopback: a
 //! transition stream proves its worker from its metadata before any batch of it is read, a batch larger
-//! than the run allows is refused before it is decoded, a TLS handshake that never ends is cut, and
-//! idle connections cannot hold the connection cap's slots, nor one address all of them.
+//! than the run allows is refused before it is decoded, a TLS handshake that never ends is cut, idle
+//! connections cannot hold the connection cap's slots, nor one address all of them, and a connection
+//! without an RPC that passes the token check is closed 5 s after its preface.
 
 mod support;
 
@@ -168,5 +169,64 @@ fn a_flood_of_idle_http2_connections_from_one_address_leaves_room_for_another() 
         };
         tokio::time::timeout(Duration::from_secs(2), honest).await.expect("served within 2 s");
         drop(flood);
+    });
+}
+
+/// A unary `GetStatus` on the HTTP/2 connection `send` with bearer `token`: its response's gRPC status.
+async fn status_on(send: &mut h2::client::SendRequest<bytes::Bytes>, token: &str) -> Result<String, h2::Error> {
+    let request = http::Request::post("http://127.0.0.1/rewardmux.v1.Learner/GetStatus")
+        .header("content-type", "application/grpc")
+        .header("te", "trailers")
+        .header("authorization", format!("Bearer {token}"))
+        .body(())
+        .unwrap();
+    let (response, mut body) = send.clone().ready().await?.send_request(request, false)?;
+    // An empty StatusRequest: no compression, length 0.
+    body.send_data(bytes::Bytes::from_static(&[0, 0, 0, 0, 0]), true)?;
+    let mut response = response.await?;
+    let headers = response.headers().get("grpc-status").map(|v| v.to_str().unwrap().to_owned());
+    while let Some(chunk) = response.body_mut().data().await {
+        let _ = response.body_mut().flow_control().release_capacity(chunk?.len());
+    }
+    let trailers = response.body_mut().trailers().await?.unwrap_or_default();
+    let status = trailers.get("grpc-status").map(|v| v.to_str().unwrap().to_owned());
+    Ok(status.or(headers).unwrap_or_default())
+}
+
+#[test]
+fn a_connection_without_an_rpc_that_passes_the_token_check_is_closed_soon_after_its_preface() {
+    let dir = tempfile::tempdir().unwrap();
+    let token_file = dir.path().join("token");
+    std::fs::write(&token_file, "s3cret\n").unwrap();
+    let (_learner, url) = learner(dir.path(), &["--token-file", token_file.to_str().unwrap()]);
+    let address: std::net::SocketAddr = url.trim_start_matches("http://").parse().unwrap();
+    runtime().block_on(async {
+        // Three HTTP/2 connections that answer PINGs and SETTINGS (the h2 crate does): one silent, one
+        // whose RPC has the wrong token, one whose RPC has the right one.
+        let connect = || async {
+            let (send, connection) =
+                h2::client::handshake(tokio::net::TcpStream::connect(address).await.unwrap()).await.unwrap();
+            let start = Instant::now();
+            let closed = tokio::spawn(async move {
+                let _ = connection.await;
+                start.elapsed()
+            });
+            (send, closed)
+        };
+        let (_silent, silent_closed) = connect().await;
+        let (mut wrong, wrong_closed) = connect().await;
+        let (mut right, right_closed) = connect().await;
+        assert_eq!(status_on(&mut wrong, "guess").await.unwrap(), "16", "UNAUTHENTICATED");
+        assert_eq!(status_on(&mut right, "s3cret").await.unwrap(), "0", "OK");
+        for (what, closed) in [("silent", silent_closed), ("wrong token", wrong_closed)] {
+            let after = tokio::time::timeout(Duration::from_secs(15), closed).await.expect(what).unwrap();
+            assert!(
+                after >= Duration::from_secs(4) && after < Duration::from_secs(9),
+                "{what}: closed after {after:?}"
+            );
+        }
+        // Past the first RPC's deadline, the vouched-for connection still serves.
+        assert!(!right_closed.is_finished(), "the connection with the right token was closed");
+        assert_eq!(status_on(&mut right, "s3cret").await.unwrap(), "0", "served on the same connection");
     });
 }

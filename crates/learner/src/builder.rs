@@ -16,7 +16,7 @@ use rewardmux_learn::{Learner, Progress};
 use rewardmux_proto::v1::learner_server::LearnerServer;
 use rewardmux_service::ServiceError;
 use rewardmux_service::auth::RequireToken;
-use rewardmux_service::connections::admitted_incoming;
+use rewardmux_service::connections::{Vouched, admitted_incoming};
 use rewardmux_service::transport::{
     CONNECTION_WINDOW_BYTES, MAX_MESSAGE_BYTES, STREAM_WINDOW_BYTES, reflection_services, server_builder,
 };
@@ -165,7 +165,7 @@ pub async fn start_learner(
     let mut learner = Learner::new(config, shape.obs_dim, &shape.action_space, shape.num_signals)?;
     let train = &config.train;
     let slack = train.replay_ratio * RATE_LIMITER_SLACK;
-    let limiter = Arc::new(RateLimiter::new(train.replay_ratio, train.learning_starts as u64, slack)?);
+    let limiter = Arc::new(RateLimiter::new(train.replay_ratio, train.learning_starts() as u64, slack)?);
     std::fs::create_dir_all(&options.run_dir)
         .map_err(|source| LearnerError::Write { path: options.run_dir.clone(), source })?;
     // Before anything of the folder is read or cut back: a second learner on it must change nothing.
@@ -314,7 +314,8 @@ async fn serve_grpc(
     let (health_reporter, health) = tonic_health::server::health_reporter();
     health_reporter.set_serving::<LearnerServer<LearnerService>>().await;
     tokio::spawn(follow_health(shared.clone(), health_reporter, cancel.clone()));
-    let auth = RequireToken::new(token).also_accepting(shared.admin_token.clone());
+    let vouched = Vouched::default();
+    let auth = RequireToken::new(token).also_accepting(shared.admin_token.clone()).vouching(vouched.clone());
     let served = [<LearnerServer<LearnerService> as tonic::server::NamedService>::NAME];
     let (reflection, reflection_v1alpha) = reflection_services(&served)?;
     let decoding_limit = shared.shape.max_wire_bytes().min(MAX_MESSAGE_BYTES);
@@ -338,10 +339,10 @@ async fn serve_grpc(
         .add_service(InterceptedService::new(reflection_v1alpha, auth));
     let serve = async move {
         let stopped = cancel.clone();
-        let serving = router
-            .serve_with_incoming_shutdown(admitted_incoming(listener, max_connections, max_per_peer), async move {
-                stopped.cancelled().await
-            });
+        let serving = router.serve_with_incoming_shutdown(
+            admitted_incoming(listener, max_connections, max_per_peer, Some(vouched)),
+            async move { stopped.cancelled().await },
+        );
         // A graceful shutdown waits for every open stream, and a client that never closes one (a
         // reflection stream, say) kept a stopped learner alive for good: it gets SHUTDOWN_DRAIN.
         let drain_over = async {

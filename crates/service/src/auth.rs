@@ -9,6 +9,8 @@ use tonic::{Request, Status};
 #[derive(Clone, Default)]
 pub struct RequireToken {
     tokens: Vec<Arc<str>>,
+    /// Where a connection whose RPC passed is vouched for, so it keeps its slot.
+    vouched: Option<crate::connections::Vouched>,
 }
 
 impl std::fmt::Debug for RequireToken {
@@ -20,7 +22,13 @@ impl std::fmt::Debug for RequireToken {
 impl RequireToken {
     /// Requires `token`, or nothing when `None`.
     pub fn new(token: Option<String>) -> Self {
-        Self { tokens: token.into_iter().map(Arc::from).collect() }
+        Self { tokens: token.into_iter().map(Arc::from).collect(), vouched: None }
+    }
+
+    /// Vouches in `vouched` for the connection of every request that passes.
+    pub fn vouching(mut self, vouched: crate::connections::Vouched) -> Self {
+        self.vouched = Some(vouched);
+        self
     }
 
     /// Also accepts `token` where a token is required (nothing changes when none is).
@@ -49,14 +57,17 @@ pub fn one_of<T: AsRef<str>>(presented: &str, tokens: &[T]) -> bool {
 
 impl tonic::service::Interceptor for RequireToken {
     fn call(&mut self, request: Request<()>) -> Result<Request<()>, Status> {
-        if self.tokens.is_empty() {
-            return Ok(request);
+        if !self.tokens.is_empty() {
+            match bearer_token(&request) {
+                Some(token) if one_of(token, &self.tokens) => {}
+                Some(_) => return Err(Status::unauthenticated("wrong bearer token")),
+                None => return Err(Status::unauthenticated("missing bearer token (authorization: Bearer …)")),
+            }
         }
-        match bearer_token(&request) {
-            Some(token) if one_of(token, &self.tokens) => Ok(request),
-            Some(_) => Err(Status::unauthenticated("wrong bearer token")),
-            None => Err(Status::unauthenticated("missing bearer token (authorization: Bearer …)")),
+        if let (Some(vouched), Some(peer)) = (&self.vouched, request.remote_addr()) {
+            vouched.vouch(peer);
         }
+        Ok(request)
     }
 }
 

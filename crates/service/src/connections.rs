@@ -1,15 +1,18 @@
 //! The connections a server admits: at most `max` at once and `max_per_peer` from one IP address (so
 //! that one address cannot take every slot, idle or not), and each must send its first
 //! [`PREFACE_BYTES`] bytes (the whole HTTP/2 client preface, or the start of a TLS ClientHello, whose
-//! handshake has its own timeout) within [`PREFACE_TIMEOUT`]. A connection past the cap is
-//! closed as it is accepted, so its client fails at once instead of waiting in the backlog. The two go
-//! together: a cap alone would let idle TCP connections lock every honest client out, and without one
-//! nothing bounds the connections (and their buffers) at all.
+//! handshake has its own timeout) within [`PREFACE_TIMEOUT`], then make an RPC that passes the token
+//! check within [`FIRST_RPC_TIMEOUT`] of it ([`Vouched`]: with a token set, no valid token, no slot). A
+//! connection past the cap is closed as it is accepted, so its client fails at once instead of waiting
+//! in the backlog. They go together: a cap alone would let idle connections (TCP, or HTTP/2 that
+//! answers PINGs) lock every honest client out, and without one nothing bounds the connections (and
+//! their buffers) at all.
 
 use std::collections::HashMap;
 use std::io;
-use std::net::IpAddr;
+use std::net::{IpAddr, SocketAddr};
 use std::pin::Pin;
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
 use std::task::{Context, Poll};
 use std::time::Duration;
@@ -24,6 +27,53 @@ pub const PREFACE_TIMEOUT: Duration = Duration::from_secs(10);
 /// The length of HTTP/2's client preface (`PRI * HTTP/2.0\r\n\r\nSM\r\n\r\n`): until it is in, the
 /// server waits with no timeout of its own, so one byte and silence would hold a slot for good.
 pub const PREFACE_BYTES: usize = 24;
+/// How long a connection may go after its preface without an RPC that passed the token check. An
+/// honest client sends its first RPC at once (a channel connects when it has one to send).
+pub const FIRST_RPC_TIMEOUT: Duration = Duration::from_secs(5);
+
+/// The admitted connections by the peer's socket address, each with whether it has made an RPC that
+/// passed the token check: the token interceptor vouches for a connection ([`Vouched::vouch`], from the
+/// request's remote address), the connection reads it.
+#[derive(Clone, Default)]
+pub struct Vouched(Arc<Mutex<HashMap<SocketAddr, Arc<AtomicBool>>>>);
+
+impl std::fmt::Debug for Vouched {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str("Vouched")
+    }
+}
+
+impl Vouched {
+    fn open(&self) -> std::sync::MutexGuard<'_, HashMap<SocketAddr, Arc<AtomicBool>>> {
+        self.0.lock().unwrap_or_else(std::sync::PoisonError::into_inner)
+    }
+
+    /// The connection from `peer` made an RPC that passed the token check: it keeps its slot.
+    pub fn vouch(&self, peer: SocketAddr) {
+        if let Some(flag) = self.open().get(&peer) {
+            flag.store(true, Ordering::Relaxed);
+        }
+    }
+
+    fn enter(&self, peer: SocketAddr) -> VouchSlot {
+        let flag = Arc::new(AtomicBool::new(false));
+        self.open().insert(peer, Arc::clone(&flag));
+        VouchSlot { vouched: self.clone(), peer, flag }
+    }
+}
+
+/// A connection's entry in [`Vouched`], removed when it closes.
+struct VouchSlot {
+    vouched: Vouched,
+    peer: SocketAddr,
+    flag: Arc<AtomicBool>,
+}
+
+impl Drop for VouchSlot {
+    fn drop(&mut self) {
+        self.vouched.open().remove(&self.peer);
+    }
+}
 
 /// An accepted connection holding one of the server's connection slots until it closes.
 pub struct Admitted {
@@ -34,6 +84,43 @@ pub struct Admitted {
     silence: Option<Pin<Box<tokio::time::Sleep>>>,
     /// Bytes read so far, counted up to [`PREFACE_BYTES`].
     received: usize,
+    /// Whether an RPC of this connection passed the token check (`None`: no such deadline here).
+    vouch: Option<VouchSlot>,
+    /// From the preface until an RPC is vouched for.
+    unvouched: Option<Pin<Box<tokio::time::Sleep>>>,
+}
+
+impl Admitted {
+    /// The read's error when a deadline passed: the preface's, then the first RPC's.
+    fn deadline_passed(&mut self, cx: &mut Context<'_>, read: &Poll<io::Result<()>>, got: usize) -> Option<io::Error> {
+        if let Some(silence) = &mut self.silence {
+            match read {
+                Poll::Ready(Ok(())) => {
+                    self.received += got;
+                    if self.received >= PREFACE_BYTES {
+                        self.silence = None;
+                        let first_rpc = self.vouch.as_ref().map(|_| Box::pin(tokio::time::sleep(FIRST_RPC_TIMEOUT)));
+                        self.unvouched = first_rpc;
+                    }
+                }
+                // Polled with the read, the timer wakes this task when it expires.
+                Poll::Pending if silence.as_mut().poll(cx).is_ready() => {
+                    let message = format!("{} bytes in the {PREFACE_TIMEOUT:?} after connecting", self.received);
+                    return Some(io::Error::new(io::ErrorKind::TimedOut, message));
+                }
+                _ => {}
+            }
+            return None;
+        }
+        let timer = self.unvouched.as_mut()?;
+        if self.vouch.as_ref().is_some_and(|v| v.flag.load(Ordering::Relaxed)) {
+            self.unvouched = None;
+        } else if read.is_pending() && timer.as_mut().poll(cx).is_ready() {
+            let message = format!("no RPC that passed the token check in the {FIRST_RPC_TIMEOUT:?} after its preface");
+            return Some(io::Error::new(io::ErrorKind::TimedOut, message));
+        }
+        None
+    }
 }
 
 impl AsyncRead for Admitted {
@@ -41,23 +128,11 @@ impl AsyncRead for Admitted {
         let this = self.get_mut();
         let before = buf.filled().len();
         let read = Pin::new(&mut this.stream).poll_read(cx, buf);
-        if let Some(silence) = &mut this.silence {
-            match &read {
-                Poll::Ready(Ok(())) => {
-                    this.received += buf.filled().len() - before;
-                    if this.received >= PREFACE_BYTES {
-                        this.silence = None;
-                    }
-                }
-                // Polled with the read, the timer wakes this task when it expires.
-                Poll::Pending if silence.as_mut().poll(cx).is_ready() => {
-                    let message = format!("{} bytes in the {PREFACE_TIMEOUT:?} after connecting", this.received);
-                    return Poll::Ready(Err(io::Error::new(io::ErrorKind::TimedOut, message)));
-                }
-                _ => {}
-            }
+        let got = buf.filled().len() - before;
+        match this.deadline_passed(cx, &read, got) {
+            Some(error) => Poll::Ready(Err(error)),
+            None => read,
         }
-        read
     }
 }
 
@@ -131,11 +206,14 @@ impl Drop for PeerSlot {
 }
 
 /// The connections of `listener` the server admits (at most `max` open at once, `max_per_peer` of
-/// them from one IP address), each with `TCP_NODELAY` set ([`crate::transport::nodelay_incoming`]'s).
+/// them from one IP address; with `vouched`, each closed unless it makes an RPC that passes the token
+/// check within [`FIRST_RPC_TIMEOUT`] of its preface), each with `TCP_NODELAY` set
+/// ([`crate::transport::nodelay_incoming`]'s).
 pub fn admitted_incoming(
     listener: TcpListener,
     max: usize,
     max_per_peer: usize,
+    vouched: Option<Vouched>,
 ) -> impl tokio_stream::Stream<Item = io::Result<Admitted>> {
     use tokio_stream::StreamExt;
     let slots = Arc::new(Semaphore::new(max));
@@ -156,6 +234,8 @@ pub fn admitted_incoming(
             return None;
         };
         let silence = Some(Box::pin(tokio::time::sleep(PREFACE_TIMEOUT)));
-        Some(Ok(Admitted { stream, _slot: slot, _peer_slot: peer_slot, silence, received: 0 }))
+        let vouch = vouched.as_ref().map(|v| v.enter(peer));
+        let (_slot, _peer_slot) = (slot, peer_slot);
+        Some(Ok(Admitted { stream, _slot, _peer_slot, silence, received: 0, vouch, unvouched: None }))
     })
 }
