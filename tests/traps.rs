@@ -1,6 +1,7 @@
 //! The traps a new user fell into (issue 45), each refused with what to write instead: exploration out of
 //! range, a range error without its line, a typo without a suggestion, exponent notation in a signal,
-//! and `status` with no learner behind the address.
+//! `status` with no learner behind the address, and a minimal SAC or TD3 config, once refused for a
+//! default `learning_starts` below its batch.
 
 mod support;
 
@@ -70,4 +71,36 @@ fn status_without_a_learner_says_so_once() {
     let stderr = refused(&["status", "--learner", &url]);
     assert!(stderr.contains(&format!("cannot connect to http://{url}: Connection refused")), "{stderr}");
     assert!(!stderr.contains("transport error") && stderr.matches("Connection refused").count() == 1, "{stderr}");
+}
+
+#[test]
+fn a_minimal_sac_or_td3_config_waits_for_its_own_batch_unless_told_otherwise() {
+    let dir = tempfile::tempdir().unwrap();
+    for (kind, set, expected) in [
+        ("sac", None, "learning_starts = 256"),
+        ("td3", None, "learning_starts = 256"),
+        ("ddpg", None, "learning_starts = 64"),
+        ("sac", Some("train.learning_starts=1000"), "learning_starts = 1000"),
+    ] {
+        let path = dir.path().join(format!("{kind}.toml"));
+        std::fs::write(
+            &path,
+            format!("signals = \"paper-pendulum\"\n[env]\nid = \"Pendulum-v1\"\n[agent]\nkind = \"{kind}\"\n"),
+        )
+        .unwrap();
+        let mut args = vec!["config", "check", path.to_str().unwrap()];
+        args.extend(set.iter().flat_map(|s| ["--set", s]));
+        let out = rewardmux(&args);
+        let text = String::from_utf8_lossy(&out.stdout);
+        assert!(out.status.success(), "{kind}: {}", String::from_utf8_lossy(&out.stderr));
+        assert!(text.lines().any(|l| l == expected), "{kind} {set:?}: {text}");
+    }
+    // Set below the batch, it is still refused with what to write.
+    std::fs::write(
+        dir.path().join("low.toml"),
+        "signals = \"paper-pendulum\"\n[env]\nid = \"Pendulum-v1\"\n[agent]\nkind = \"sac\"\n[train]\nlearning_starts = 100\n",
+    )
+    .unwrap();
+    let stderr = refused(&["config", "check", dir.path().join("low.toml").to_str().unwrap()]);
+    assert!(stderr.contains("learning_starts 100 is below the batch size 256"), "{stderr}");
 }

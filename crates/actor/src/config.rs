@@ -96,8 +96,11 @@ pub struct TrainConfig {
     pub budget: Budget,
     /// Gradient updates per environment step (Algorithm 1: 1).
     pub replay_ratio: f64,
-    /// Transitions in replay before the first update (at least the batch size).
-    pub learning_starts: usize,
+    /// Transitions in replay before the first update (at least the batch size). Unset, it follows the
+    /// learner's batch: [`DEFAULT_LEARNING_STARTS`] or the batch size if larger, written out in full by
+    /// `rewardmux_learn::normalize` (a SAC run's batch of 256 needs no setting of its own).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub learning_starts: Option<usize>,
     /// Updates between two rows of update metrics.
     pub metrics_interval: u64,
     /// Moving-average return that counts as solved, for the first-episode-to-threshold measure
@@ -134,13 +137,24 @@ fn is_zero(value: &u64) -> bool {
     *value == 0
 }
 
+/// Transitions in replay before the first update when unset and the batch is no larger.
+pub const DEFAULT_LEARNING_STARTS: usize = 64;
+
+impl TrainConfig {
+    /// Transitions in replay before the first update: as set, else [`DEFAULT_LEARNING_STARTS`] (a
+    /// normalized config has it set, to the batch size when that is larger).
+    pub fn learning_starts(&self) -> usize {
+        self.learning_starts.unwrap_or(DEFAULT_LEARNING_STARTS)
+    }
+}
+
 impl Default for TrainConfig {
     fn default() -> Self {
         Self {
             seed: 0,
             budget: Budget::Episodes(1000),
             replay_ratio: 1.0,
-            learning_starts: 64,
+            learning_starts: None,
             metrics_interval: 100,
             return_threshold: None,
             num_envs: 1,

@@ -3,22 +3,17 @@
 //! the other strategies' tables, all read from the registries.
 
 use rewardmux_actor::RunConfig;
-use rewardmux_actor::config::{ConfigError, TrainConfig};
+use rewardmux_actor::config::ConfigError;
 
 use rewardmux_learn::agent::LearnerConfig;
 use rewardmux_learn::strategy::StrategyConfig;
 
 /// The smallest run of `learner` (CartPole for discrete actions, Pendulum for continuous ones): what
-/// `config defaults` fills in around `[agent] kind`, with `learning_starts` raised to a batch larger
-/// than its default (TD3's 256).
+/// `config defaults` fills in around `[agent] kind`.
 fn minimal(learner: &LearnerConfig) -> String {
     let (signals, env) =
         if learner.discrete() { ("paper-cartpole", "CartPole-v1") } else { ("paper-pendulum", "Pendulum-v1") };
-    let mut text = format!("signals = \"{signals}\"\n[env]\nid = \"{env}\"\n[agent]\nkind = \"{}\"\n", learner.name());
-    if learner.batch_size() > TrainConfig::default().learning_starts {
-        text += &format!("[train]\nlearning_starts = {}\n", learner.batch_size());
-    }
-    text
+    format!("signals = \"{signals}\"\n[env]\nid = \"{env}\"\n[agent]\nkind = \"{}\"\n", learner.name())
 }
 
 /// The settings outside `[agent]` unset by default, as commented lines at the end of their table: an

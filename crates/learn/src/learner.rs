@@ -110,7 +110,7 @@ impl Learner {
             // A stream apart from the parameter initialisation's and the actors'.
             rng: ChaCha8Rng::seed_from_u64(seed ^ 0x5a3b_1e00),
             batch_size,
-            learning_starts: config.train.learning_starts,
+            learning_starts: config.train.learning_starts(),
             staged: StagedBatch::default(),
             indices: Vec::new(),
             // A strategy that chooses reports a (zero) share per signal from the first episode on.

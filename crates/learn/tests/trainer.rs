@@ -120,7 +120,7 @@ fn truncation_is_not_termination_in_replay() {
         ..Default::default()
     };
     config.agent = rewardmux_learn::agent::LearnerConfig::Dqn(dqn).to_table();
-    config.train.learning_starts = 8;
+    config.train.learning_starts = Some(8);
     let mut trainer = Trainer::new(config).unwrap();
     trainer.run(|_| {}).unwrap();
     let replay = trainer.replay();

@@ -142,8 +142,8 @@ impl LearnerConfig {
             let capacity = common.replay_capacity;
             return bad(format!("agent {name}: replay_capacity {capacity} is above {MAX_CAPACITY} transitions"));
         }
-        if config.train.learning_starts < batch {
-            let starts = config.train.learning_starts;
+        if config.train.learning_starts() < batch {
+            let starts = config.train.learning_starts();
             return bad(format!(
                 "learning_starts {starts} is below the batch size {batch}: set [train] learning_starts = {batch} or more"
             ));
@@ -209,8 +209,14 @@ impl LearnerConfig {
 }
 
 /// `config` with its `[agent]` and `[strategy]` parsed, checked and written out in full (every setting
-/// with its value, defaults included), as the run folder's `config.toml` records it.
+/// with its value, defaults included, `train.learning_starts` too), as the run folder's `config.toml`
+/// records it.
 pub fn normalize(mut config: RunConfig) -> Result<RunConfig, ConfigError> {
+    // Unset, the first update waits for a whole batch of the learner's (SAC's and TD3's 256).
+    if config.train.learning_starts.is_none() {
+        let batch = LearnerConfig::from_table(&config.agent)?.batch_size();
+        config.train.learning_starts = Some(batch.max(rewardmux_actor::config::DEFAULT_LEARNING_STARTS));
+    }
     config.agent = LearnerConfig::of(&config)?.to_table();
     crate::strategy::StrategyConfig::normalize(config)
 }
