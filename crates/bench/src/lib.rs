@@ -1,11 +1,13 @@
 //! What `rewardmux bench` measures, each benchmark writing its table (or, with `json`, one JSON list) to
 //! the writer it is given: environment steps per second and transitions per second into a learner over
 //! loopback ([`envs`], [`ingest`]), gradient updates per second against the matrix-product bound and
-//! training end to end ([`updates`], [`train`]), and what portable arithmetic costs ([`arithmetic`]).
+//! the core's measured FMA peak ([`peak`]) and training end to end ([`updates`], [`train`]), and what
+//! portable arithmetic costs ([`arithmetic`]).
 //! Rows are timed in turn, round after round, so a slow spell of the machine hits every row alike.
 
 mod arithmetic;
 mod envs;
+pub mod peak;
 mod rates;
 mod updates;
 

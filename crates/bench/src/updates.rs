@@ -57,6 +57,12 @@ struct UpdateRow {
     bound_per_s: f64,
     /// `updates_per_s / bound_per_s`.
     bound_fraction: f64,
+    /// The products' floating-point operations per second: `updates_per_s × matmul_flop`.
+    flop_per_s: f64,
+    /// `flop_per_s` over the core's FMA peak measured in this run ([`crate::peak`]).
+    peak_fraction: f64,
+    /// The instructions the peak was measured with.
+    peak_kind: &'static str,
 }
 
 /// A replay of 10 000 random transitions of `config`'s shapes, with `signals` signals.
@@ -119,6 +125,7 @@ pub fn updates(seconds: f64, json: bool, out: &mut impl Write) -> Result<()> {
         }
     }
     let timed = product_seconds(products.iter().flatten().flatten().copied());
+    let peak = crate::peak::fma_peak();
     let rows = median_rates(cases, seconds);
     let rows: Vec<UpdateRow> = rows
         .iter()
@@ -128,13 +135,17 @@ pub fn updates(seconds: f64, json: bool, out: &mut impl Write) -> Result<()> {
             let none = &rows[i - i % NAMES.len()];
             let updates = products.len() as f64;
             let bound_seconds = products.iter().flatten().map(|p| timed[p]).sum::<f64>() / updates;
+            let matmul_flop = products.iter().flatten().map(Product::flop).sum::<f64>() / updates;
             UpdateRow {
                 name: row.name.clone(),
                 updates_per_s: row.steps_per_s,
                 vs_none: none.steps_per_s / row.steps_per_s,
-                matmul_flop: products.iter().flatten().map(Product::flop).sum::<f64>() / updates,
+                matmul_flop,
                 bound_per_s: 1.0 / bound_seconds,
                 bound_fraction: row.steps_per_s * bound_seconds,
+                flop_per_s: row.steps_per_s * matmul_flop,
+                peak_fraction: row.steps_per_s * matmul_flop / peak.flop_per_s,
+                peak_kind: peak.kind,
             }
         })
         .collect();
@@ -142,18 +153,25 @@ pub fn updates(seconds: f64, json: bool, out: &mut impl Write) -> Result<()> {
         writeln!(out, "{}", serde_json::to_string(&rows)?)?;
         return Ok(());
     }
-    writeln!(out, "| agent, strategy | updates/s (1 thread) | vs none | MFLOP in products | bound/s | of bound |")?;
-    writeln!(out, "|---|---:|---:|---:|---:|---:|")?;
+    let gflop = peak.flop_per_s / 1e9;
+    writeln!(out, "This core's FMA peak, measured: {gflop:.1} GFLOP/s ({}, one thread)\n", peak.kind)?;
+    writeln!(
+        out,
+        "| agent, strategy | updates/s (1 thread) | vs none | MFLOP in products | bound/s | of bound | GFLOP/s | of peak |"
+    )?;
+    writeln!(out, "|---|---:|---:|---:|---:|---:|---:|---:|")?;
     for r in &rows {
         writeln!(
             out,
-            "| {} | {:.0} | {:.2} | {:.1} | {:.0} | {:.2} |",
+            "| {} | {:.0} | {:.2} | {:.1} | {:.0} | {:.2} | {:.1} | {:.2} |",
             r.name,
             r.updates_per_s,
             r.vs_none,
             r.matmul_flop / 1e6,
             r.bound_per_s,
-            r.bound_fraction
+            r.bound_fraction,
+            r.flop_per_s / 1e9,
+            r.peak_fraction
         )?;
     }
     Ok(())
