@@ -15,8 +15,8 @@ use rewardmux_learn::run_dir::{
 use rewardmux_learn::{Learner, Progress};
 use rewardmux_proto::v1::learner_server::LearnerServer;
 use rewardmux_service::ServiceError;
-use rewardmux_service::auth::RequireToken;
-use rewardmux_service::connections::{Vouched, admitted_incoming};
+use rewardmux_service::auth::{RequireToken, Vouched};
+use rewardmux_service::connections::admitted_incoming;
 use rewardmux_service::transport::{
     CONNECTION_WINDOW_BYTES, MAX_MESSAGE_BYTES, STREAM_WINDOW_BYTES, reflection_services, server_builder,
 };

@@ -1,6 +1,9 @@
 //! The optional bearer token: required on every RPC but health when the server has one.
 
-use std::sync::Arc;
+use std::collections::HashMap;
+use std::net::SocketAddr;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, Mutex};
 
 use tonic::{Request, Status};
 
@@ -10,7 +13,7 @@ use tonic::{Request, Status};
 pub struct RequireToken {
     tokens: Vec<Arc<str>>,
     /// Where a connection whose RPC passed is vouched for, so it keeps its slot.
-    vouched: Option<crate::connections::Vouched>,
+    vouched: Option<Vouched>,
 }
 
 impl std::fmt::Debug for RequireToken {
@@ -26,7 +29,7 @@ impl RequireToken {
     }
 
     /// Vouches in `vouched` for the connection of every request that passes.
-    pub fn vouching(mut self, vouched: crate::connections::Vouched) -> Self {
+    pub fn vouching(mut self, vouched: Vouched) -> Self {
         self.vouched = Some(vouched);
         self
     }
@@ -37,6 +40,58 @@ impl RequireToken {
             self.tokens.extend(token.map(Arc::from));
         }
         self
+    }
+}
+
+/// The admitted connections by the peer's socket address, each with whether it has made an RPC that
+/// passed the token check: the token interceptor vouches for a connection ([`Vouched::vouch`], from the
+/// request's remote address), the connection reads it (`connections`: a connection without one is
+/// closed soon after its preface).
+#[derive(Clone, Default)]
+pub struct Vouched(Arc<Mutex<HashMap<SocketAddr, Arc<AtomicBool>>>>);
+
+impl std::fmt::Debug for Vouched {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str("Vouched")
+    }
+}
+
+impl Vouched {
+    fn open(&self) -> std::sync::MutexGuard<'_, HashMap<SocketAddr, Arc<AtomicBool>>> {
+        self.0.lock().unwrap_or_else(std::sync::PoisonError::into_inner)
+    }
+
+    /// The connection from `peer` made an RPC that passed the token check: it keeps its slot.
+    pub fn vouch(&self, peer: SocketAddr) {
+        if let Some(flag) = self.open().get(&peer) {
+            flag.store(true, Ordering::Relaxed);
+        }
+    }
+
+    pub(crate) fn enter(&self, peer: SocketAddr) -> VouchSlot {
+        let flag = Arc::new(AtomicBool::new(false));
+        self.open().insert(peer, Arc::clone(&flag));
+        VouchSlot { vouched: self.clone(), peer, flag }
+    }
+}
+
+/// A connection's entry in [`Vouched`], removed when it closes.
+pub(crate) struct VouchSlot {
+    vouched: Vouched,
+    peer: SocketAddr,
+    flag: Arc<AtomicBool>,
+}
+
+impl VouchSlot {
+    /// Whether an RPC of this connection passed the token check.
+    pub(crate) fn vouched(&self) -> bool {
+        self.flag.load(Ordering::Relaxed)
+    }
+}
+
+impl Drop for VouchSlot {
+    fn drop(&mut self) {
+        self.vouched.open().remove(&self.peer);
     }
 }
 

@@ -2,7 +2,8 @@
 //! that one address cannot take every slot, idle or not), and each must send its first
 //! [`PREFACE_BYTES`] bytes (the whole HTTP/2 client preface, or the start of a TLS ClientHello, whose
 //! handshake has its own timeout) within [`PREFACE_TIMEOUT`], then make an RPC that passes the token
-//! check within [`FIRST_RPC_TIMEOUT`] of it ([`Vouched`]: with a token set, no valid token, no slot). A
+//! check within [`FIRST_RPC_TIMEOUT`] of it ([`Vouched`], which the token check keeps: with a token set,
+//! no valid token, no slot). A
 //! connection past the cap is closed as it is accepted, so its client fails at once instead of waiting
 //! in the backlog. They go together: a cap alone would let idle connections (TCP, or HTTP/2 that
 //! answers PINGs) lock every honest client out, and without one nothing bounds the connections (and
@@ -10,9 +11,8 @@
 
 use std::collections::HashMap;
 use std::io;
-use std::net::{IpAddr, SocketAddr};
+use std::net::IpAddr;
 use std::pin::Pin;
-use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
 use std::task::{Context, Poll};
 use std::time::Duration;
@@ -22,6 +22,8 @@ use tokio::net::{TcpListener, TcpStream};
 use tokio::sync::{OwnedSemaphorePermit, Semaphore};
 use tonic::transport::server::{Connected, TcpConnectInfo};
 
+use crate::auth::{VouchSlot, Vouched};
+
 /// How long an accepted connection may take to send its first [`PREFACE_BYTES`] bytes.
 pub const PREFACE_TIMEOUT: Duration = Duration::from_secs(10);
 /// The length of HTTP/2's client preface (`PRI * HTTP/2.0\r\n\r\nSM\r\n\r\n`): until it is in, the
@@ -30,50 +32,6 @@ pub const PREFACE_BYTES: usize = 24;
 /// How long a connection may go after its preface without an RPC that passed the token check. An
 /// honest client sends its first RPC at once (a channel connects when it has one to send).
 pub const FIRST_RPC_TIMEOUT: Duration = Duration::from_secs(5);
-
-/// The admitted connections by the peer's socket address, each with whether it has made an RPC that
-/// passed the token check: the token interceptor vouches for a connection ([`Vouched::vouch`], from the
-/// request's remote address), the connection reads it.
-#[derive(Clone, Default)]
-pub struct Vouched(Arc<Mutex<HashMap<SocketAddr, Arc<AtomicBool>>>>);
-
-impl std::fmt::Debug for Vouched {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.write_str("Vouched")
-    }
-}
-
-impl Vouched {
-    fn open(&self) -> std::sync::MutexGuard<'_, HashMap<SocketAddr, Arc<AtomicBool>>> {
-        self.0.lock().unwrap_or_else(std::sync::PoisonError::into_inner)
-    }
-
-    /// The connection from `peer` made an RPC that passed the token check: it keeps its slot.
-    pub fn vouch(&self, peer: SocketAddr) {
-        if let Some(flag) = self.open().get(&peer) {
-            flag.store(true, Ordering::Relaxed);
-        }
-    }
-
-    fn enter(&self, peer: SocketAddr) -> VouchSlot {
-        let flag = Arc::new(AtomicBool::new(false));
-        self.open().insert(peer, Arc::clone(&flag));
-        VouchSlot { vouched: self.clone(), peer, flag }
-    }
-}
-
-/// A connection's entry in [`Vouched`], removed when it closes.
-struct VouchSlot {
-    vouched: Vouched,
-    peer: SocketAddr,
-    flag: Arc<AtomicBool>,
-}
-
-impl Drop for VouchSlot {
-    fn drop(&mut self) {
-        self.vouched.open().remove(&self.peer);
-    }
-}
 
 /// An accepted connection holding one of the server's connection slots until it closes.
 pub struct Admitted {
@@ -113,7 +71,7 @@ impl Admitted {
             return None;
         }
         let timer = self.unvouched.as_mut()?;
-        if self.vouch.as_ref().is_some_and(|v| v.flag.load(Ordering::Relaxed)) {
+        if self.vouch.as_ref().is_some_and(VouchSlot::vouched) {
             self.unvouched = None;
         } else if read.is_pending() && timer.as_mut().poll(cx).is_ready() {
             let message = format!("no RPC that passed the token check in the {FIRST_RPC_TIMEOUT:?} after its preface");
