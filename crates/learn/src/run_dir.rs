@@ -9,7 +9,7 @@
 //! checkpoints/NNNNNNNNNN one folder per checkpoint, with manifest.json; checkpoints/latest names the newest
 //! networks.safetensors   the trained online networks (experiments, once complete)
 //! summary.json           written last, once a run is complete
-//! .lock                  locked while a process trains into the folder (its pid inside)
+//! .lock                  while a process trains into the folder: its pid (the folder is locked)
 //! ```
 //!
 //! `episodes.csv`'s `mean_shaping` and `selected_<signal>` columns describe the learner's updates, not
@@ -24,7 +24,7 @@
 
 use std::fs::File;
 use std::io::{BufWriter, Write};
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 use serde::Serialize;
 
@@ -75,26 +75,38 @@ pub fn fresh(kind: &str) -> std::path::PathBuf {
 /// The run folder's lock file.
 pub const LOCK_FILE: &str = ".lock";
 
-/// An exclusive lock on a run folder, held while a process trains into it (released when dropped, or
-/// by the kernel when the process dies: a killed learner never leaves a stale lock).
+/// An exclusive lock on a run folder, held while a process trains into it: a lock on the folder itself
+/// (released when dropped, or by the kernel when the process dies: a killed learner never leaves a
+/// stale lock) and [`LOCK_FILE`] naming the holder's pid for the one refused, removed as the lock is
+/// released (a killed process leaves it, naming a dead pid, for the next holder to overwrite).
 #[derive(Debug)]
-pub struct RunLock(#[allow(dead_code)] File);
+pub struct RunLock {
+    /// Fields drop after `drop`'s body: the pid file goes while the folder is still locked.
+    _folder: File,
+    pid_file: PathBuf,
+}
+
+impl Drop for RunLock {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_file(&self.pid_file);
+    }
+}
 
 /// Locks the run folder `dir` (created if need be) for this process. Before, two learners on one
 /// `--out` wrote the same rows and pruned each other's checkpoints; now the second is refused, naming
 /// the process that holds the folder.
 pub fn lock(dir: &Path) -> Result<RunLock, LearnError> {
     std::fs::create_dir_all(dir)?;
-    let path = dir.join(LOCK_FILE);
-    let mut file = std::fs::OpenOptions::new().create(true).truncate(false).read(true).write(true).open(&path)?;
-    match file.try_lock() {
+    let pid_file = dir.join(LOCK_FILE);
+    // The folder's own descriptor carries the lock, so the pid file can go when the run ends.
+    let folder = File::open(dir)?;
+    match folder.try_lock() {
         Ok(()) => {
-            file.set_len(0)?;
-            write!(file, "{}", std::process::id())?;
-            Ok(RunLock(file))
+            std::fs::write(&pid_file, std::process::id().to_string())?;
+            Ok(RunLock { _folder: folder, pid_file })
         }
         Err(std::fs::TryLockError::WouldBlock) => {
-            let holder = std::fs::read_to_string(&path).unwrap_or_default();
+            let holder = std::fs::read_to_string(&pid_file).unwrap_or_default();
             Err(LearnError::RunInUse { dir: dir.to_owned(), holder: holder.trim().to_owned() })
         }
         Err(std::fs::TryLockError::Error(e)) => Err(e.into()),
@@ -358,5 +370,25 @@ mod tests {
         assert!(episodes.lines().last().unwrap().starts_with("3,30,"));
         let updates = std::fs::read_to_string(dir.path().join(UPDATES_FILE)).unwrap();
         assert_eq!(updates.lines().count(), 3);
+    }
+
+    #[test]
+    fn a_locked_folder_refuses_a_second_holder_by_pid_and_its_pid_file_goes_with_the_lock() {
+        let dir = tempfile::tempdir().unwrap();
+        let held = lock(dir.path()).unwrap();
+        let pid_file = dir.path().join(LOCK_FILE);
+        assert_eq!(std::fs::read_to_string(&pid_file).unwrap(), std::process::id().to_string());
+        // Another open descriptor of the folder, as another process's: refused, naming the holder.
+        match lock(dir.path()) {
+            Err(LearnError::RunInUse { holder, .. }) => assert_eq!(holder, std::process::id().to_string()),
+            other => panic!("a second lock: {other:?}"),
+        }
+        drop(held);
+        assert!(!pid_file.exists(), "the pid file outlived the lock");
+        // A pid file a killed holder left (a dead pid) does not hold the folder.
+        std::fs::write(&pid_file, "999999999").unwrap();
+        let again = lock(dir.path()).unwrap();
+        assert_eq!(std::fs::read_to_string(&pid_file).unwrap(), std::process::id().to_string());
+        drop(again);
     }
 }
