@@ -110,8 +110,8 @@ tool_venv tensorboard tensorboard 2.22.0 "≈44 MB download, ≈180 MB on disk"
 # dependencies (numpy, gymnasium), pytest for its own tests (python/tests), ruff and mypy for its lint
 # and type check (all run by tests/python_worker.rs). The package is python/ itself (a .pth file: a
 # change needs no reinstall), and its acting core, rewardmux_worker._core, is the extension that
-# `cargo build -p rewardmux-pyworker --example _core` (and the README's test command) builds into
-# target/debug/examples: the link below points there. `pip install ./python` builds a wheel of both
+# `cargo build -p rewardmux-pyworker --example _core` builds into target/debug/examples (below): the
+# link points there. `pip install ./python` builds a wheel of both
 # with maturin instead.
 worker_venv_version="4:numpy==2.4.6:gymnasium==1.4.0:pytest==8.4.2:ruff==0.14.0:mypy==1.18.2"
 worker_venv_stamp="$native/worker-venv/.done-$(echo "$worker_venv_version" | cksum | cut -d' ' -f1)"
@@ -126,6 +126,13 @@ if [ ! -f "$worker_venv_stamp" ]; then
   touch "$worker_venv_stamp"
 fi
 ln -sfn ../../target/debug/examples/lib_core.so "$root/python/rewardmux_worker/_core.so"
+# Built here, not only by the test suite: a user who runs the main job and then their own environment
+# (python -m rewardmux_worker) needs it, and a fresh build of it alone takes a couple of minutes once
+# (a no-op after that; the test command reuses it).
+if [ ! -e "$root/target/debug/examples/lib_core.so" ]; then
+  echo "setup: the Python worker's acting core (cargo build -p rewardmux-pyworker --example _core, once)…"
+fi
+(cd "$root" && cargo build --quiet -p rewardmux-pyworker --example _core)
 
 # The deploy test builds the images and plays the Kubernetes manifests with podman
 # (tests/deploy_podman.rs): podman, runc and mmdebstrap from Debian's packages, installed here when
