@@ -97,7 +97,10 @@ fn status_json(s: &v1::LearnerStatus, signals: &[String]) -> serde_json::Value {
         "recent_mean_return": finite(s.recent_mean_return), "best_mean_return": finite(s.best_mean_return),
         "convergence_episode": s.convergence_episode, "replay_len": s.replay_len, "replay_capacity": s.replay_capacity,
         "ingest_per_s": s.ingest_per_s, "updates_per_s": s.updates_per_s, "rate_limiter": s.rate_limiter,
-        "selection_fraction": s.selection_fraction, "signal_names": signals, "td_loss": s.td_loss, "actor_loss": s.actor_loss,
+        "selection_fraction": s.selection_fraction, "signal_names": signals,
+        "selection": signals.iter().zip(&s.selection_fraction).map(|(n, f)| (n.clone(), serde_json::json!(f)))
+            .collect::<serde_json::Map<_, _>>(),
+        "td_loss": s.td_loss, "actor_loss": s.actor_loss,
         "selector_loss": s.selector_loss, "weights_version": s.weights_version, "rejected_batches": s.rejected_batches,
         "workers": s.workers.iter().map(|w| serde_json::json!({
             "worker_id": w.worker_id, "name": w.name, "connected": w.connected,
@@ -152,5 +155,19 @@ async fn run_facts(client: &mut Client) -> RunFacts {
             signals: shape.signal_names,
         },
         None => RunFacts { signals: Vec::new(), has_actor: true },
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_json_status_keys_each_signals_share_by_its_name() {
+        let status = v1::LearnerStatus { selection_fraction: vec![0.25, 0.75], ..Default::default() };
+        let json = status_json(&status, &["pole_angle".to_owned(), "cart_position".to_owned()]);
+        assert_eq!(json["selection"], serde_json::json!({ "pole_angle": 0.25, "cart_position": 0.75 }));
+        // The parallel arrays stay, for readers of earlier versions.
+        assert_eq!(json["signal_names"][1], "cart_position");
     }
 }
