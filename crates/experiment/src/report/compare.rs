@@ -40,9 +40,10 @@ pub(super) fn family(experiment: &ExperimentConfig) -> Vec<Comparison> {
     };
     let mut out = Vec::new();
     for cell in &experiment.cells {
-        if cell.strategies.iter().any(|s| s == "select") {
-            for other in cell.strategies.iter().filter(|s| *s != "select") {
-                out.push(comparison(format!("{}/select", cell.label), format!("{}/{other}", cell.label)));
+        let anchor = &experiment.anchor;
+        if cell.strategies.contains(anchor) {
+            for other in cell.strategies.iter().filter(|s| *s != anchor) {
+                out.push(comparison(format!("{}/{anchor}", cell.label), format!("{}/{other}", cell.label)));
             }
         }
     }
@@ -297,4 +298,28 @@ pub(super) fn metrics_section(md: &mut String, experiment: &ExperimentConfig, ce
         }
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_default_family_compares_the_declared_anchor_with_every_other_strategy_of_its_cell() {
+        let file = |anchor: &str| {
+            format!(
+                "seeds = [1]\n{anchor}[[cells]]\nlabel = \"c\"\nconfig = \"x.toml\"\n\
+                 strategies = [\"none\", \"sum\", \"select\", \"bipars\"]\n"
+            )
+        };
+        let arms = |text: &str| -> Vec<(String, String)> {
+            family(&ExperimentConfig::from_toml(text).unwrap()).into_iter().map(|c| (c.a, c.b)).collect()
+        };
+        let pair = |a: &str, b: &str| (format!("c/{a}"), format!("c/{b}"));
+        assert_eq!(arms(&file("")), [pair("select", "none"), pair("select", "sum"), pair("select", "bipars")]);
+        let bipars = arms(&file("anchor = \"bipars\"\n"));
+        assert_eq!(bipars, [pair("bipars", "none"), pair("bipars", "sum"), pair("bipars", "select")]);
+        let error = ExperimentConfig::from_toml(&file("anchor = \"selekt\"\n")).unwrap_err().to_string();
+        assert!(error.contains("anchor \"selekt\" is not a strategy"), "{error}");
+    }
 }
