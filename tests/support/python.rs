@@ -44,13 +44,9 @@ pub fn text(output: &Output) -> String {
     format!("{}{}", String::from_utf8_lossy(&output.stdout), String::from_utf8_lossy(&output.stderr))
 }
 
-/// The `env_return` column of a run folder's `episodes.csv`.
+/// The `env_return` column of a run folder's `episodes.csv`, read as the report reads it.
 pub fn returns(run: &Path) -> Vec<f64> {
-    let text = std::fs::read_to_string(run.join("episodes.csv")).unwrap();
-    let mut lines = text.lines();
-    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
-    let column = header.iter().position(|c| *c == "env_return").unwrap();
-    lines.map(|l| l.split(',').nth(column).unwrap().parse().unwrap()).collect()
+    rewardmux_learn::run_dir::read_returns(&run.join(rewardmux_learn::run_dir::EPISODES_FILE)).unwrap()
 }
 
 /// A CartPole run with Fu et al.'s signals, two copies; a test appends its `budget`.
