@@ -3,9 +3,8 @@
 //! [`PREFACE_BYTES`] bytes (the whole HTTP/2 client preface, or the start of a TLS ClientHello, whose
 //! handshake has its own timeout) within [`PREFACE_TIMEOUT`], then make an RPC that passes the token
 //! check within [`FIRST_RPC_TIMEOUT`] of it ([`Vouched`], which the token check keeps: with a token set,
-//! no valid token, no slot). A
-//! connection past the cap is closed as it is accepted, so its client fails at once instead of waiting
-//! in the backlog. They go together: a cap alone would let idle connections (TCP, or HTTP/2 that
+//! no valid token, no slot). A connection past the cap is closed as it is accepted, so its client fails
+//! at once instead of waiting in the backlog. They go together: a cap alone would let idle connections (TCP, or HTTP/2 that
 //! answers PINGs) lock every honest client out, and without one nothing bounds the connections (and
 //! their buffers) at all.
 
