@@ -114,7 +114,7 @@ pub fn run(config: &RunConfig, workers: usize, out: &Path, listen: SocketAddr, r
     if !resume {
         rewardmux_learn::run_dir::ensure_new(out)?;
     }
-    let run = LocalRun { config, workers, out, listen, resume };
+    let run = LocalRun { config, workers, out, listen, resume, stop_on_signals: true };
     // With --json, stdout holds the one object at the end.
     let announce = |line: &str| if json { eprintln!("{line}") } else { say!("{line}") };
     match local_run::train(&run, announce)? {

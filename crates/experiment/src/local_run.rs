@@ -1,30 +1,32 @@
-//! `rewardmux run`: one run's learner and workers as processes on loopback, followed to the run's end.
-//! The learner stops at the budget, or on Ctrl-C / SIGTERM gracefully (its final checkpoint first); a
-//! new run that fails before anything was trained leaves only its worker logs behind.
+//! One run's learner and workers as processes on loopback, followed to the learner's exit: `rewardmux
+//! run` and an experiment's runs over an external environment both train this way ([`train_processes`]
+//! is their one loop). The learner stops at the budget, or when asked (Ctrl-C / SIGTERM for `rewardmux
+//! run`) gracefully, its final checkpoint first; a new `rewardmux run` that fails before anything was
+//! trained leaves only its worker logs behind.
 
 use std::collections::BTreeSet;
 use std::ffi::OsString;
 use std::net::SocketAddr;
 use std::path::Path;
+use std::process::ExitStatus;
 use std::time::{Duration, Instant};
 
+use indicatif::ProgressBar;
 use rewardmux_actor::RunConfig;
-use rewardmux_actor::config::Budget;
-use rewardmux_proto::v1;
-use rewardmux_service::auth::load_token;
-use rewardmux_service::transport::learner_client;
-use rewardmux_worker::{TOKEN_ENV, cancel_on_signals, runtime};
-use tokio_stream::StreamExt;
 
-use crate::progress::Line;
+use crate::progress::{Line, StatusPoll};
 use crate::supervise::{ChildGuard, let_workers_exit, spawn_learner, spawn_worker, worker_command, workers_gone};
 use crate::{ExperimentError, Result};
+
+/// The file a run's learner process reads its config from: the config as resolved, written into the
+/// run folder at each start.
+pub const CONFIG_IN_FILE: &str = "config-in.toml";
 
 /// One run to train with local processes.
 pub struct LocalRun<'a> {
     /// The run's config as resolved (file, `--set`, `--seed`).
     pub config: &'a RunConfig,
-    /// Worker processes.
+    /// Worker processes to start (0: they are started apart, as a Kubernetes pod's second container).
     pub workers: usize,
     /// The run folder.
     pub out: &'a Path,
@@ -32,6 +34,10 @@ pub struct LocalRun<'a> {
     pub listen: SocketAddr,
     /// Continue the run in `out` from its newest checkpoint (or start there without one).
     pub resume: bool,
+    /// Ctrl-C and SIGTERM ask the learner to stop at its final checkpoint. Only for a process that trains
+    /// this one run: a signal handler, once installed, stays for the life of the process, and would
+    /// swallow the signals meant for a grid's in-process runs.
+    pub stop_on_signals: bool,
 }
 
 /// How a local run ended.
@@ -47,26 +53,33 @@ pub enum Ended {
     Interrupted,
 }
 
-/// Trains `run`, calling `announce` with the line that says where the learner is.
+/// Trains `run` (`rewardmux run`), calling `announce` with the line that says where the learner is; a
+/// new run that fails untrained leaves only its worker logs.
 pub fn train(run: &LocalRun<'_>, announce: impl FnOnce(&str)) -> Result<Ended> {
-    if run.resume {
-        return train_processes(run, announce);
-    }
-    let before = entries(run.out)?;
-    match train_processes(run, announce) {
-        Err(error) if untrained(run.out) => {
-            remove_what_the_run_wrote(run.out, &before)?;
-            Err(ExperimentError::Untrained { out: run.out.to_owned(), source: Box::new(error) })
+    // Drawn from the first status on, after the announcement.
+    let bar = crate::progress::bar(run.config.train.budget.total());
+    let outcome = if run.resume {
+        train_processes(run, &bar, announce)
+    } else {
+        let before = entries(run.out)?;
+        match train_processes(run, &bar, announce) {
+            Err(error) if untrained(run.out) => {
+                remove_what_the_run_wrote(run.out, &before)?;
+                Err(ExperimentError::Untrained { out: run.out.to_owned(), source: Box::new(error) })
+            }
+            outcome => outcome,
         }
-        outcome => outcome,
-    }
+    };
+    bar.finish_and_clear();
+    outcome
 }
 
-/// The learner and its workers of [`train`], from a folder made ready for them.
-fn train_processes(run: &LocalRun<'_>, announce: impl FnOnce(&str)) -> Result<Ended> {
+/// The one loop of a run trained by processes: its config written for the learner, the learner and
+/// `run.workers` workers started, their progress shown on `bar` until the learner exits (at the budget,
+/// or asked to stop), then the workers given time to exit. `announce` gets the learner's line.
+pub fn train_processes(run: &LocalRun<'_>, bar: &ProgressBar, announce: impl FnOnce(&str)) -> Result<Ended> {
     let out = run.out;
-    // The config as resolved, for the learner process to read.
-    let config_file = out.join("run-config.toml");
+    let config_file = out.join(CONFIG_IN_FILE);
     std::fs::write(&config_file, toml::to_string(run.config)?)?;
     let exe = std::env::current_exe()?;
     let launch = worker_command(run.config, &exe)?;
@@ -76,14 +89,12 @@ fn train_processes(run: &LocalRun<'_>, announce: impl FnOnce(&str)) -> Result<En
     let extra: &[&str] = if run.resume { &["--auto-resume"] } else { &[] };
     let (mut learner, url) = spawn_learner(&exe, &config_file, out, run.listen, extra)?;
     announce(&format!("learner at {url} (watch it: rewardmux status --watch --learner {url})"));
-    let mut children: Vec<ChildGuard> =
+    let mut workers: Vec<ChildGuard> =
         (0..run.workers).map(|i| spawn_worker(&launch, &url, i, out)).collect::<Result<_>>()?;
     let start = Instant::now();
-    let followed = follow_progress(&url, run.config.train.budget, &mut children, out);
-    // Asked to stop (or at its budget), the learner writes its final checkpoint and exits.
-    let status = learner.0.wait()?;
-    let interrupted = followed?;
-    let_workers_exit(&mut children)?;
+    let followed = follow(run, &url, &mut learner, &mut workers, bar);
+    let_workers_exit(&mut workers)?;
+    let (status, interrupted) = followed?;
     if !status.success() {
         return Err(ExperimentError::LearnerFailed { status, dir: out.to_owned() });
     }
@@ -93,45 +104,42 @@ fn train_processes(run: &LocalRun<'_>, announce: impl FnOnce(&str)) -> Result<En
     Ok(Ended::Budget { seconds: start.elapsed().as_secs_f64(), updates_before })
 }
 
-/// Shows the learner's progress toward `budget` until the run ends; Ctrl-C asks it to shut down
-/// gracefully (final checkpoint) instead, and so does every worker failing. True when interrupted.
-fn follow_progress(url: &str, budget: Budget, children: &mut [ChildGuard], out: &Path) -> Result<bool> {
-    runtime()?.block_on(async {
-        let cancel = cancel_on_signals();
-        // The learner took $REWARDMUX_TOKEN from this process's environment: this client sends it too.
-        let token = load_token(None, TOKEN_ENV)?;
-        let mut client = learner_client(url, token.as_deref(), None).await?;
-        let bar = crate::progress::bar(budget.total());
-        let mut stream = client.watch_status(v1::WatchStatusRequest { interval_ms: 500 }).await?.into_inner();
-        let mut workers_checked = tokio::time::interval(Duration::from_secs(1));
-        loop {
-            tokio::select! {
-                next = stream.next() => match next {
-                    Some(Ok(s)) => {
-                        bar.set_position(budget.used(s.episodes, s.env_steps));
-                        bar.set_message(Line::of_status(&s).to_string());
-                    }
-                    _ => break,
-                },
-                () = cancel.cancelled() => {
-                    bar.set_message("stopping: final checkpoint…");
-                    // The learner may already be gone; the wait after this tells how it ended.
-                    let _ = client.shutdown(v1::ShutdownRequest {}).await;
-                    bar.finish_and_clear();
-                    return Ok(true);
-                }
-                _ = workers_checked.tick() => {
-                    if let Some(why) = workers_gone(children, out) {
-                        bar.finish_and_clear();
-                        let _ = client.shutdown(v1::ShutdownRequest {}).await;
-                        return Err(ExperimentError::WorkersGone(why));
-                    }
-                }
-            }
+/// Shows the learner's progress toward the budget until it exits; a signal (with
+/// `run.stop_on_signals`) asks it to shut down gracefully, and so does every worker failing, which is
+/// then the error. Returns how it exited and whether it was asked to stop.
+fn follow(
+    run: &LocalRun<'_>,
+    url: &str,
+    learner: &mut ChildGuard,
+    workers: &mut [ChildGuard],
+    bar: &ProgressBar,
+) -> Result<(ExitStatus, bool)> {
+    let budget = run.config.train.budget;
+    bar.set_length(budget.total());
+    let mut poll = StatusPoll::new(url)?;
+    let signalled = run.stop_on_signals.then(|| poll.cancel_on_signals());
+    let mut interrupted = false;
+    loop {
+        if let Some(status) = learner.0.try_wait()? {
+            return Ok((status, interrupted));
         }
-        bar.finish_and_clear();
-        Ok(false)
-    })
+        if !interrupted && signalled.as_ref().is_some_and(|s| s.is_cancelled()) {
+            bar.set_message("stopping: final checkpoint…");
+            // The learner may already be gone; its exit tells how it ended.
+            poll.shutdown();
+            interrupted = true;
+        }
+        if !interrupted && let Some(why) = workers_gone(workers, run.out) {
+            poll.shutdown();
+            learner.0.wait()?;
+            return Err(ExperimentError::WorkersGone(why));
+        }
+        if !interrupted && let Some(status) = poll.status() {
+            bar.set_position(budget.used(status.episodes, status.env_steps));
+            bar.set_message(Line::of_status(&status).to_string());
+        }
+        std::thread::sleep(Duration::from_millis(100));
+    }
 }
 
 /// Whether nothing of the run in `out` was trained: no checkpoint with a transition in it, and no

@@ -86,8 +86,8 @@ impl std::fmt::Display for Line {
     }
 }
 
-/// A learner process's status for a loop with no async runtime of its own (an external experiment
-/// run's supervision): asked for at most once a second, and nothing while the learner does not answer
+/// A learner process's status for a loop with no async runtime of its own (the supervision of a run's
+/// processes, [`crate::local_run::train_processes`]): asked for at most once a second, and nothing while the learner does not answer
 /// (not yet listening, or gone), so that the progress line never holds up the supervision.
 pub(crate) struct StatusPoll {
     runtime: tokio::runtime::Runtime,
@@ -117,15 +117,37 @@ impl StatusPoll {
         let Self { runtime, url, token, client, .. } = self;
         runtime.block_on(async {
             let asked = async {
-                if client.is_none() {
-                    *client = learner_client(url, token.as_deref(), None).await.ok();
-                }
-                let status = client.as_mut()?.get_status(v1::StatusRequest {}).await;
+                let status = connected(client, url, token.as_deref()).await?.get_status(v1::StatusRequest {}).await;
                 status.map(tonic::Response::into_inner).ok()
             };
             tokio::time::timeout(Self::ANSWER_WITHIN, asked).await.ok().flatten()
         })
     }
+
+    /// A token fired by Ctrl-C or SIGTERM from now on (the handler runs on this poll's runtime).
+    pub(crate) fn cancel_on_signals(&self) -> tokio_util::sync::CancellationToken {
+        let _inside = self.runtime.enter();
+        rewardmux_worker::cancel_on_signals()
+    }
+
+    /// Asks the learner to shut down gracefully (its final checkpoint, then exit); a learner already
+    /// gone, or one that does not answer within two seconds, is not waited for.
+    pub(crate) fn shutdown(&mut self) {
+        let Self { runtime, url, token, client, .. } = self;
+        runtime.block_on(async {
+            let asked =
+                async { connected(client, url, token.as_deref()).await?.shutdown(v1::ShutdownRequest {}).await.ok() };
+            let _ = tokio::time::timeout(Duration::from_secs(2), asked).await;
+        });
+    }
+}
+
+/// The client of `url`, connected now if it was not (none while the learner does not answer).
+async fn connected<'c>(client: &'c mut Option<Client>, url: &str, token: Option<&str>) -> Option<&'c mut Client> {
+    if client.is_none() {
+        *client = learner_client(url, token, None).await.ok();
+    }
+    client.as_mut()
 }
 
 #[cfg(test)]

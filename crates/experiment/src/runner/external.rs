@@ -1,11 +1,12 @@
 //! One run of an experiment over an external environment: its own learner process and one worker
 //! process (the config's `[env.external] worker`), in lockstep so that the grid repeats as a grid over
-//! a built-in environment does, resumed from its checkpoint like every run (`--auto-resume`), and
-//! complete once its `summary.json` has the runner's record.
+//! a built-in environment does, trained by `rewardmux run`'s loop ([`train_processes`]), resumed from
+//! its checkpoint like every run (`--auto-resume`), and complete once its `summary.json` has the
+//! runner's record.
 
 use std::net::SocketAddr;
 use std::path::Path;
-use std::time::{Duration, Instant};
+use std::time::Instant;
 
 use crate::config::PlannedRun;
 use indicatif::ProgressBar;
@@ -14,8 +15,7 @@ use rewardmux_learn::run_dir::{has_checkpoint, write_atomically};
 
 use super::Settings;
 use crate::folder::Progress;
-use crate::progress::{Line, StatusPoll};
-use crate::supervise::{let_workers_exit, spawn_learner, spawn_worker, worker_command, workers_gone};
+use crate::local_run::{Ended, LocalRun, train_processes};
 use crate::{ExperimentError, Result};
 
 /// Trains `run` to its budget with a learner and a worker process on loopback; with
@@ -26,50 +26,30 @@ pub(super) fn train_external_run(run: &PlannedRun, dir: &Path, settings: &Settin
     // Decided: always lockstep, so that every number of the report is a function of its seed.
     config.train.lockstep = true;
     std::fs::create_dir_all(dir)?;
-    let config_file = dir.join("config-in.toml");
-    std::fs::write(&config_file, toml::to_string(&config)?)?;
     let progress_file = dir.join(crate::folder::PROGRESS_FILE);
     let mut progress: Progress =
         std::fs::read(&progress_file).ok().and_then(|bytes| serde_json::from_slice(&bytes).ok()).unwrap_or_default();
     if has_checkpoint(&dir.join("checkpoints")) {
         progress.resumes += 1;
     }
-    let exe = &settings.exe;
+    let processes = LocalRun {
+        config: &config,
+        workers: if settings.learner_listen.is_some() { 0 } else { 1 },
+        out: dir,
+        listen: settings.learner_listen.unwrap_or(SocketAddr::from(([127, 0, 0, 1], 0))),
+        resume: true,
+        stop_on_signals: false,
+    };
+    let announce = |line: &str| match settings.learner_listen {
+        Some(_) => bar.set_message(format!("{line}, waiting for its workers")),
+        None => bar.set_message("learner and worker"),
+    };
     let start = Instant::now();
-    let loopback = SocketAddr::from(([127, 0, 0, 1], 0));
-    let listen = settings.learner_listen.unwrap_or(loopback);
-    let (mut learner, url) = spawn_learner(exe, &config_file, dir, listen, &["--auto-resume"])?;
-    let mut workers = match settings.learner_listen {
-        Some(_) => {
-            bar.set_message(format!("learner at {url}, waiting for its workers"));
-            Vec::new()
-        }
-        None => {
-            bar.set_message("learner and worker");
-            vec![spawn_worker(&worker_command(&config, exe)?, &url, 0, dir)?]
-        }
-    };
-    let budget = config.train.budget;
-    bar.set_length(budget.total());
-    let mut poll = StatusPoll::new(&url)?;
-    let status = loop {
-        if let Some(status) = learner.0.try_wait()? {
-            break status;
-        }
-        if let Some(why) = workers_gone(&mut workers, dir) {
-            return Err(ExperimentError::WorkersGone(why));
-        }
-        if let Some(status) = poll.status() {
-            bar.set_position(budget.used(status.episodes, status.env_steps));
-            bar.set_message(Line::of_status(&status).to_string());
-        }
-        std::thread::sleep(Duration::from_millis(200));
-    };
-    let_workers_exit(&mut workers)?;
+    let ended = train_processes(&processes, bar, announce);
     progress.wall_seconds += start.elapsed().as_secs_f64();
     write_atomically(&progress_file, &serde_json::to_vec(&progress)?)?;
-    if !status.success() {
-        return Err(ExperimentError::LearnerFailed { status, dir: dir.into() });
+    if !matches!(ended?, Ended::Budget { .. }) {
+        return Err(ExperimentError::BeforeBudget);
     }
     let (done, updates) = rewardmux_learner::final_progress(dir)?;
     if !config.train.budget.spent(done.episodes, done.env_steps) {
