@@ -1,4 +1,4 @@
-//! The learner without transport: replay, agent and sampling generator, fed transitions from anywhere
+//! The learner without transport: replay table, agent and sampling generator, fed transitions from anywhere
 //! (the in-process [`crate::Trainer`] or the gRPC service) and stepped one update at a time. It also
 //! keeps the per-episode statistics both paths write to `episodes.csv`, so a run folder reads the same
 //! whichever command made it.
@@ -17,6 +17,7 @@ use tch::Tensor;
 
 use crate::replay::{ReplayBuffer, StagedBatch, TransitionShape};
 use crate::run_dir::{EpisodeRecord, RunWriter, UpdateRecord};
+use crate::table::{Pace, Table};
 use crate::{Agent, LearnError, UpdateMetrics};
 
 /// What a run has seen: environment steps, finished episodes and their returns (checkpointed). The
@@ -61,13 +62,12 @@ pub fn fractions(counts: &[u64]) -> Vec<f64> {
     counts.iter().map(|&c| if total > 0 { c as f64 / total as f64 } else { 0.0 }).collect()
 }
 
-/// Replay, agent, and the generator that samples minibatches.
+/// Replay table, agent, and the generator that samples minibatches.
 pub struct Learner {
     agent: Agent,
-    replay: ReplayBuffer,
+    table: Table,
     rng: ChaCha8Rng,
     batch_size: usize,
-    learning_starts: usize,
     staged: StagedBatch,
     indices: Vec<usize>,
     stats: EpisodeStats,
@@ -76,7 +76,7 @@ pub struct Learner {
 
 impl std::fmt::Debug for Learner {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("Learner").field("agent", &self.agent).field("replay_len", &self.replay.len()).finish()
+        f.debug_struct("Learner").field("agent", &self.agent).field("replay_len", &self.table.replay().len()).finish()
     }
 }
 
@@ -108,13 +108,14 @@ pub struct UpdateOutcome {
 }
 
 impl Learner {
-    /// Builds the agent and an empty replay for `config` on `obs_dim` observations and `action_space`.
-    /// Fails on a `[strategy]` that does not parse or fit.
+    /// Builds the agent and an empty replay table paced by `pace` for `config` on `obs_dim` observations
+    /// and `action_space`. Fails on a `[strategy]` that does not parse or fit.
     pub fn new(
         config: &RunConfig,
         obs_dim: usize,
         action_space: &Space,
         num_signals: usize,
+        pace: Pace,
     ) -> Result<Self, LearnError> {
         let seed = config.train.seed;
         let mut agent = Agent::new(config, obs_dim, action_space, num_signals, seed)?;
@@ -123,11 +124,10 @@ impl Learner {
         let agent_counts = agent.take_selection_counts();
         Ok(Self {
             agent,
-            replay: ReplayBuffer::new(shape, capacity),
+            table: Table::new(ReplayBuffer::new(shape, capacity), &config.train, pace)?,
             // A stream apart from the parameter initialisation's and the actors'.
             rng: ChaCha8Rng::seed_from_u64(seed ^ 0x5a3b_1e00),
             batch_size,
-            learning_starts: config.train.learning_starts(),
             staged: StagedBatch::default(),
             indices: Vec::new(),
             // A strategy that chooses reports a (zero) share per signal from the first episode on.
@@ -152,7 +152,12 @@ impl Learner {
 
     /// The replay buffer.
     pub fn replay(&self) -> &ReplayBuffer {
-        &self.replay
+        self.table.replay()
+    }
+
+    /// The replay table and its rate limiter.
+    pub fn table(&self) -> &Table {
+        &self.table
     }
 
     /// The policy network's shape.
@@ -160,9 +165,9 @@ impl Learner {
         self.agent.policy_shape()
     }
 
-    /// Stores transitions in replay.
+    /// Stores transitions in the replay table.
     pub fn insert(&mut self, transitions: &Transitions<'_>) {
-        self.replay.add(transitions);
+        self.table.insert(transitions);
     }
 
     /// The run's progress.
@@ -175,9 +180,12 @@ impl Learner {
         self.progress = progress;
     }
 
-    /// Counts `steps` more environment steps (the transitions produced, whether or not they were kept).
-    pub fn count_steps(&mut self, steps: u64) {
+    /// Counts `steps` more environment steps (the transitions produced, whether or not they were kept);
+    /// returns the updates they pay for in lockstep (see [`Table::pay`]).
+    #[must_use = "in lockstep, the steps' updates are due now"]
+    pub fn count_steps(&mut self, steps: u64) -> usize {
         self.progress.env_steps += steps;
+        self.table.pay(steps as usize)
     }
 
     /// Counts the episodes that ended together (in one step of the trainer, in one batch of a worker)
@@ -225,29 +233,13 @@ impl Learner {
 
     /// Whether replay holds enough transitions to learn (`learning_starts`).
     pub fn ready(&self) -> bool {
-        self.replay.len() >= self.learning_starts
-    }
-
-    /// How many updates `new_steps` more environment steps pay for at `replay_ratio`, the fraction
-    /// carried in `credit`; none before replay holds `learning_starts` (nor does credit build up then).
-    /// The trainer's schedule, and a lockstep learner's per batch.
-    pub fn updates_for(&self, new_steps: usize, replay_ratio: f64, credit: &mut f64) -> usize {
-        if !self.ready() {
-            return 0;
-        }
-        *credit += replay_ratio * new_steps as f64;
-        let mut due = 0;
-        while *credit >= 1.0 {
-            *credit -= 1.0;
-            due += 1;
-        }
-        due
+        self.table.ready()
     }
 
     /// Samples a minibatch uniformly, stages it and takes one gradient step.
     pub fn update(&mut self, want_metrics: bool) -> UpdateOutcome {
-        self.replay.sample_indices(&mut self.rng, self.batch_size, &mut self.indices);
-        self.replay.stage(&self.indices, &self.agent.stage_spec(), &mut self.staged);
+        let spec = self.agent.stage_spec();
+        self.table.sample(&mut self.rng, self.batch_size, &spec, &mut self.indices, &mut self.staged);
         let (metrics, shaping_sum) = self.agent.update(&self.staged, want_metrics);
         let stats = &mut self.stats;
         stats.shaping_sum += shaping_sum;
@@ -292,11 +284,11 @@ impl Learner {
             return Err(LearnError::Checkpoint("a parameter is not finite: nothing is checkpointed".into()));
         }
         Tensor::write_safetensors(&self.agent.named_tensors(), dir.join("agent.safetensors"))?;
-        let (columns, terminated) = self.replay.columns();
+        let (columns, terminated) = self.table.replay().columns();
         let mut replay: Vec<(String, Tensor)> =
             columns.iter().map(|(n, v)| (n.to_string(), Tensor::from_slice(v))).collect();
         replay.push(("terminated".into(), Tensor::from_slice(terminated)));
-        let (cursor, len, inserted) = self.replay.counters();
+        let (cursor, len, inserted) = self.table.replay().counters();
         replay.push(("counters".into(), Tensor::from_slice(&[cursor as i64, len as i64, inserted as i64])));
         Tensor::write_safetensors(&replay, dir.join("replay.safetensors"))?;
         std::fs::write(dir.join("sampler.json"), serde_json::to_vec(&self.rng)?)?;
@@ -313,9 +305,9 @@ impl Learner {
         let missing = |name: &str| LearnError::Checkpoint(format!("replay lacks {name}"));
         let counters = Vec::<i64>::try_from(replay.get("counters").ok_or_else(|| missing("counters"))?)?;
         let terminated = Vec::<u8>::try_from(replay.get("terminated").ok_or_else(|| missing("terminated"))?)?;
-        self.replay = ReplayBuffer::from_columns(
-            self.replay.shape(),
-            self.replay.capacity(),
+        let restored = ReplayBuffer::from_columns(
+            self.table.replay().shape(),
+            self.table.replay().capacity(),
             |name, expected| {
                 let v = Vec::<f32>::try_from(replay.get(name).ok_or_else(|| missing(name))?)?;
                 if v.len() != expected {
@@ -327,6 +319,7 @@ impl Learner {
             terminated,
             (counters[0] as usize, counters[1] as usize, counters[2] as u64),
         )?;
+        self.table.restore_replay(restored);
         self.rng = serde_json::from_slice(&std::fs::read(dir.join("sampler.json"))?)?;
         Ok(())
     }
@@ -357,7 +350,7 @@ mod tests {
              [strategy]\nkind = \"random\"\n[train]\nlearning_starts = 64",
         )
         .unwrap();
-        let mut learner = Learner::new(&config, 4, &Space::Discrete { n: 2 }, 2).unwrap();
+        let mut learner = Learner::new(&config, 4, &Space::Discrete { n: 2 }, 2, Pace::Lockstep).unwrap();
         let rows = 64;
         let obs: Vec<f32> = (0..rows * 4).map(|i| (i % 7) as f32 * 0.01).collect();
         learner.insert(&Transitions {

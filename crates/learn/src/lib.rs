@@ -46,6 +46,7 @@ mod rng_position;
 pub mod run_dir;
 pub mod strategy;
 mod summary;
+pub mod table;
 mod td;
 pub mod tensorboard;
 pub mod threads;
@@ -89,6 +90,9 @@ pub enum LearnError {
     /// A run folder has no trained policy to play.
     #[error("{} holds no checkpoint and no {}: nothing to evaluate", .0.display(), run_dir::NETWORKS_FILE)]
     NoPolicy(std::path::PathBuf),
+    /// The replay table's rate limiter cannot work with these settings.
+    #[error(transparent)]
+    RateLimiter(#[from] table::rate_limiter::RateLimitError),
     /// A checkpoint is incomplete or does not fit this run.
     #[error("checkpoint: {0}")]
     Checkpoint(String),

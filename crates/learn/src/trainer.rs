@@ -16,12 +16,19 @@ use serde::{Deserialize, Serialize};
 use crate::evaluation::{EvaluationPoint, EvaluationWriter, evaluation_due, greedy_episodes};
 use crate::learner::{Learner, Progress};
 use crate::run_dir::{CHECKPOINTS_DIR, EpisodeRecord, RunWriter, load_newest_checkpoint, write_checkpoint};
+use crate::table::Pace;
+use crate::table::rate_limiter::RateLimiterState;
 use crate::{Agent, LearnError, ReplayBuffer, RunSummary};
 
 /// Counters and generator state that, with the agent and replay, make a run resumable.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 struct TrainerFile {
     progress: Progress,
+    /// The replay table's counters and credit.
+    #[serde(default)]
+    table: Option<RateLimiterState>,
+    /// Where a checkpoint written before the table kept its own counters has the credit.
+    #[serde(default, skip_serializing)]
     update_credit: f64,
     acting: ActingState,
 }
@@ -50,7 +57,6 @@ pub struct Trainer {
     config: RunConfig,
     acting: EnvironmentLoop,
     learner: Learner,
-    update_credit: f64,
     finished: Vec<EpisodeEnd>,
     signal_names: Vec<String>,
     writer: Option<RunWriter>,
@@ -74,7 +80,8 @@ impl Trainer {
         let envs = config.make_envs(copies, seed)?;
         let signal_names: Vec<String> = envs.signals().names().map(str::to_owned).collect();
         let action_space = envs.first().action_space().clone();
-        let learner = Learner::new(&config, envs.obs_dim(), &action_space, signal_names.len())?;
+        // One process is always lockstep: every update is paid for by the steps before it.
+        let learner = Learner::new(&config, envs.obs_dim(), &action_space, signal_names.len(), Pace::Lockstep)?;
         let mut policy_params = Vec::new();
         learner.agent().policy_weights(&mut policy_params);
         let exploration = Exploration::of(&learner.agent().acting(), copies, action_space.flat_dim());
@@ -85,7 +92,6 @@ impl Trainer {
                 .with_max_abs_value(config.train.max_abs_value as f32),
             config,
             learner,
-            update_credit: 0.0,
             finished: Vec::new(),
             signal_names,
             writer: None,
@@ -164,8 +170,10 @@ impl Trainer {
         self.acting.refresh(&mut self.learner);
         let mut adder = ReplayAdder { learner: &mut self.learner, finished: &mut self.finished };
         let copies = self.acting.step(&mut adder)?;
-        self.learner.count_steps(copies as u64);
-        self.train_for_new_steps(copies)?;
+        let due = self.learner.count_steps(copies as u64);
+        for _ in 0..due {
+            self.update()?;
+        }
         let records = self.learner.finish_episodes(&std::mem::take(&mut self.finished), 0);
         if let Some(w) = &mut self.writer {
             for record in &records {
@@ -197,15 +205,6 @@ impl Trainer {
         Ok(episodes.iter().map(|(r, _)| r).sum::<f64>() / episodes.len() as f64)
     }
 
-    /// Adds `replay_ratio` updates per new environment step to the credit and spends it.
-    fn train_for_new_steps(&mut self, new_steps: usize) -> Result<(), LearnError> {
-        let due = self.learner.updates_for(new_steps, self.config.train.replay_ratio, &mut self.update_credit);
-        for _ in 0..due {
-            self.update()?;
-        }
-        Ok(())
-    }
-
     fn update(&mut self) -> Result<(), LearnError> {
         let logs = crate::learner::UpdateLogs::of(&self.config.train);
         self.learner.update_recorded(logs, self.learner.progress().env_steps, self.writer.as_mut())?;
@@ -228,7 +227,8 @@ impl Trainer {
             self.learner.save(tmp)?;
             let file = TrainerFile {
                 progress: self.learner.progress().clone(),
-                update_credit: self.update_credit,
+                table: Some(self.learner.table().state()),
+                update_credit: 0.0,
                 acting: self.acting.state(),
             };
             std::fs::write(tmp.join("trainer.json"), serde_json::to_vec(&file)?)?;
@@ -245,7 +245,8 @@ impl Trainer {
             Ok(serde_json::from_slice::<TrainerFile>(&std::fs::read(folder.join("trainer.json"))?)?)
         })?;
         self.learner.restore_progress(file.progress);
-        self.update_credit = file.update_credit;
+        let credit_only = RateLimiterState { credit: file.update_credit, ..Default::default() };
+        self.learner.table().restore(file.table.unwrap_or(credit_only));
         self.acting.restore(file.acting);
         self.acting.refresh(&mut self.learner);
         Ok(note)

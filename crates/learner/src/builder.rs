@@ -6,11 +6,11 @@ use std::path::{Path, PathBuf};
 use std::pin::Pin;
 use std::sync::{Arc, Mutex};
 
-use crate::rate_limiter::RateLimiter;
 use crate::validate::BatchShape;
 use rewardmux_learn::run_dir::{
     CHECKPOINTS_DIR, CONFIG_FILE, RunWriter, has_checkpoint, load_newest_checkpoint, open_checkpoint,
 };
+use rewardmux_learn::table::Pace;
 use rewardmux_learn::{Learner, Progress};
 use rewardmux_proto::v1::learner_server::LearnerServer;
 use rewardmux_service::ServiceError;
@@ -28,10 +28,6 @@ use crate::rpc::LearnerService;
 use crate::state::{LearnerFigures, Rates, ServiceCounters, Shared, State, WorkerRegistry};
 use crate::thread::{LearnerThread, Schedule, ServiceFile};
 use crate::{LearnerError, LearnerOptions, status};
-
-/// Transitions the workers may run ahead of (or behind) the configured replay ratio: one default
-/// worker batch, so the ratio holds within a batch whatever the relative speeds.
-pub const RATE_LIMITER_SLACK: f64 = 256.0;
 
 /// How long a TLS handshake may take before the connection is closed.
 pub const TLS_HANDSHAKE_TIMEOUT: std::time::Duration = std::time::Duration::from_secs(10);
@@ -71,13 +67,12 @@ impl RunningLearner {
     }
 }
 
-/// Restores `learner` (its progress included), the limiter and the counters from the run folder's
-/// latest checkpoint (and cuts its row files back to it), or checks that the folder holds no run yet;
-/// returns a copy of the progress for the status and the counters.
+/// Restores `learner` (its progress and its table's counters included) and the counters from the run
+/// folder's latest checkpoint (and cuts its row files back to it), or checks that the folder holds no
+/// run yet; returns a copy of the progress for the status and the counters.
 fn restore_or_start(
     options: &LearnerOptions,
     learner: &mut Learner,
-    limiter: &RateLimiter,
 ) -> Result<(Progress, ServiceCounters), LearnerError> {
     let checkpoints = options.run_dir.join(CHECKPOINTS_DIR);
     if !options.resume {
@@ -97,7 +92,12 @@ fn restore_or_start(
     if let Some(why) = &file.written_after_failure {
         tracing::warn!("resuming from the checkpoint a failed learner thread wrote ({why}): its last complete update");
     }
-    limiter.restore(file.limiter);
+    // A checkpoint from before the table kept the lockstep credit has it among the counters.
+    let mut table = file.limiter;
+    if file.counters.update_credit != 0.0 {
+        table.credit = file.counters.update_credit;
+    }
+    learner.table().restore(table);
     RunWriter::truncate(&options.run_dir, file.progress.episodes, learner.agent().updates())
         .map_err(rewardmux_learn::LearnError::from)?;
     learner.restore_progress(file.progress.clone());
@@ -163,15 +163,14 @@ pub async fn start_learner(
         max_transitions: options.max_batch_transitions,
         max_abs_value: config.train.max_abs_value as f32,
     };
-    let mut learner = Learner::new(config, shape.obs_dim, &shape.action_space, shape.num_signals)?;
     let train = &config.train;
-    let slack = train.replay_ratio * RATE_LIMITER_SLACK;
-    let limiter = Arc::new(RateLimiter::new(train.replay_ratio, train.learning_starts() as u64, slack)?);
+    let pace = Pace::of(train);
+    let mut learner = Learner::new(config, shape.obs_dim, &shape.action_space, shape.num_signals, pace)?;
     std::fs::create_dir_all(&options.run_dir)
         .map_err(|source| LearnerError::Write { path: options.run_dir.clone(), source })?;
     // Before anything of the folder is read or cut back: a second learner on it must change nothing.
     let run_lock = rewardmux_learn::run_dir::lock(&options.run_dir)?;
-    let (progress, mut counters) = restore_or_start(&options, &mut learner, &limiter)?;
+    let (progress, mut counters) = restore_or_start(&options, &mut learner)?;
     let mut params = Vec::new();
     learner.agent().policy_weights(&mut params);
     counters.weights_version += 1;
@@ -185,12 +184,11 @@ pub async fn start_learner(
         acting_toml: config.for_workers(&learner.agent().acting()),
         seed: train.seed,
         shape,
-        limiter,
+        limiter: learner.table().limiter().clone(),
         commands: Mutex::new(command_tx),
         weights,
         state: Mutex::new(starting_state(&options, &learner, progress, counters)),
         insert_timeout: options.insert_timeout,
-        lockstep: train.lockstep,
         cancel: cancel.clone(),
         environment,
         num_envs: train.num_envs as u32,
@@ -250,7 +248,6 @@ fn schedule_of(options: &LearnerOptions) -> Schedule {
         publish_every: options.publish_every,
         checkpoint_every: options.checkpoint_every,
         keep_checkpoints: options.keep_checkpoints,
-        lockstep: train.lockstep.then_some(train.replay_ratio),
     }
 }
 

@@ -2,8 +2,8 @@
 //! weights push, status, checkpoints and shutdown, over gRPC (`proto/rewardmux/v1`).
 //!
 //! One path of a transition, in Acme's words: a worker's adder fills a wire batch → [`rpc`] validates
-//! it and waits for the rate limiter ([`state::Shared::ingest`]) → the [`thread`] that owns libtorch
-//! inserts it into the replay table and takes the updates the limiter allows → new weights go out
+//! it and waits for the replay table's rate limiter ([`state::Shared::ingest`]) → the [`thread`] that
+//! owns libtorch and the table (`rewardmux_learn::table`) inserts it and takes the updates the table allows → new weights go out
 //! through a `watch` channel to every worker's weights stream. [`builder::start_learner`] reads the
 //! config once and hands each part explicit values; [`status`] builds every `v1` message the learner
 //! sends; [`metrics`] reads the same state for Prometheus. One cancellation token stops the server,
@@ -14,7 +14,6 @@ pub mod accounting;
 pub mod builder;
 pub mod metrics;
 pub mod options;
-pub mod rate_limiter;
 pub mod registry;
 pub mod returns;
 pub mod rpc;
@@ -54,7 +53,7 @@ pub enum LearnerError {
     },
     /// The rate limiter's settings cannot work.
     #[error(transparent)]
-    RateLimiter(#[from] crate::rate_limiter::RateLimitError),
+    RateLimiter(#[from] rewardmux_learn::table::rate_limiter::RateLimitError),
     /// The learner thread could not be started.
     #[error("starting the learner thread: {0}")]
     Thread(std::io::Error),

@@ -6,11 +6,11 @@ use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
 use crate::accounting::close_episodes;
-use crate::rate_limiter::{RateLimitError, RateLimiter};
 pub use crate::registry::{WorkerEntry, WorkerRegistry};
 use crate::returns::ReturnTracker;
 use crate::validate::{BatchShape, validate_batch};
 use rewardmux_actor::EpisodeEnd;
+use rewardmux_learn::table::rate_limiter::{RateLimitError, RateLimiter};
 use rewardmux_learn::{Progress, UpdateMetrics};
 use rewardmux_proto::v1;
 use rewardmux_service::ServiceError;
@@ -37,8 +37,9 @@ pub struct ServiceCounters {
     pub next_worker_id: u32,
     /// The newest published policy version.
     pub weights_version: u64,
-    /// Lockstep: the fraction of an update the steps so far have paid for (see `Learner::updates_for`).
-    #[serde(default)]
+    /// Where a checkpoint written before the replay table kept its own lockstep credit had it (read,
+    /// never written: the table's counters in `service.json` hold it now).
+    #[serde(default, skip_serializing)]
     pub update_credit: f64,
 }
 
@@ -122,7 +123,7 @@ pub struct Shared {
     pub seed: u64,
     /// What a batch must look like.
     pub shape: BatchShape,
-    /// The samples-per-insert rate limiter.
+    /// The replay table's rate limiter (the learner thread owns the table; a batch waits here first).
     pub limiter: Arc<RateLimiter>,
     /// Commands to the learner thread.
     pub commands: Mutex<Sender<Command>>,
@@ -132,8 +133,6 @@ pub struct Shared {
     pub state: Mutex<State>,
     /// How long a batch may wait for admission.
     pub insert_timeout: Duration,
-    /// `train.lockstep`: each batch is trained on before it is acknowledged, not rate-limited.
-    pub lockstep: bool,
     /// Stops everything.
     pub cancel: CancellationToken,
     /// The run's environment (its signal names in the selector's output order), which a registering
@@ -219,7 +218,8 @@ impl Shared {
     /// learner thread.
     pub async fn ingest(&self, batch: v1::TransitionBatch, stream_worker: u32) -> Result<v1::BatchAck, Status> {
         let (n, ends) = self.check(&batch, stream_worker)?;
-        if self.lockstep {
+        // Lockstep: each batch is trained on before it is acknowledged, not waited on.
+        if self.limiter.is_lockstep() {
             return self.ingest_in_lockstep(batch, ends, n).await;
         }
         match self.limiter.await_and_finalize_insert(n as u64, self.insert_timeout).await {

@@ -6,9 +6,9 @@ use std::sync::Arc;
 use std::sync::mpsc::{Receiver, RecvTimeoutError, TryRecvError};
 use std::time::Duration;
 
-use crate::rate_limiter::{RateLimitError, RateLimiterState};
 use rewardmux_actor::config::Budget;
 use rewardmux_learn::run_dir::{RunWriter, prune_checkpoints, write_checkpoint};
+use rewardmux_learn::table::rate_limiter::{RateLimitError, RateLimiterState};
 use rewardmux_learn::{LearnError, Learner, Progress};
 use rewardmux_proto::v1;
 use rewardmux_service::convert::transitions;
@@ -28,7 +28,7 @@ pub struct ServiceFile {
     pub progress: Progress,
     /// The service's counters.
     pub counters: ServiceCounters,
-    /// The rate limiter's counts.
+    /// The replay table's counts and lockstep credit.
     pub limiter: RateLimiterState,
     /// Updates done (also in the agent's tensors; here for readers without libtorch).
     pub updates: u64,
@@ -52,8 +52,6 @@ pub struct Schedule {
     pub checkpoint_every: u64,
     /// Checkpoints kept (0: all).
     pub keep_checkpoints: usize,
-    /// `train.lockstep`: updates per batch at `replay_ratio`, one publish per batch.
-    pub lockstep: Option<f64>,
 }
 
 /// The thread's parts.
@@ -141,8 +139,9 @@ impl LearnerThread {
                     Err(TryRecvError::Disconnected) => return Ok(()),
                 }
             }
-            if self.schedule.lockstep.is_none() && self.learner.ready() {
-                match self.shared.limiter.await_and_finalize_sample(Duration::from_millis(5)) {
+            let table = self.learner.table();
+            if !table.is_lockstep() && table.ready() {
+                match table.await_sample(Duration::from_millis(5)) {
                     Ok(()) => {
                         self.update()?;
                         continue;
@@ -191,14 +190,10 @@ impl LearnerThread {
     /// trainer's order (steps, updates, episode rows).
     fn insert(&mut self, batch: &v1::TransitionBatch, ends: &[rewardmux_actor::EpisodeEnd]) -> Result<(), LearnError> {
         self.learner.insert(&transitions(batch));
-        self.learner.count_steps(u64::from(batch.len));
-        if let Some(replay_ratio) = self.schedule.lockstep {
-            let mut credit = self.shared.lock().counters.update_credit;
-            let due = self.learner.updates_for(batch.len as usize, replay_ratio, &mut credit);
-            self.shared.lock().counters.update_credit = credit;
-            for _ in 0..due {
-                self.update()?;
-            }
+        // Concurrent, none are due here: updates wait on the table's limiter in `serve`.
+        let due = self.learner.count_steps(u64::from(batch.len));
+        for _ in 0..due {
+            self.update()?;
         }
         for record in self.learner.finish_episodes(ends, batch.worker_id) {
             self.writer.episode(&record, self.shared.environment.signal_names.len())?;
@@ -233,7 +228,7 @@ impl LearnerThread {
                 state.learner.metrics = metrics;
             }
         }
-        if self.schedule.lockstep.is_none() && updates.is_multiple_of(self.schedule.publish_every.max(1)) {
+        if !self.learner.table().is_lockstep() && updates.is_multiple_of(self.schedule.publish_every.max(1)) {
             self.publish_weights(false);
         }
         if self.schedule.checkpoint_every > 0
@@ -276,7 +271,7 @@ impl LearnerThread {
             ServiceFile {
                 progress: self.learner.progress().clone(),
                 counters: state.counters.clone(),
-                limiter: self.shared.limiter.state(),
+                limiter: self.learner.table().state(),
                 updates,
                 written_after_failure: failure,
             }

@@ -13,6 +13,21 @@ fn rejects_parameters_that_would_deadlock() {
 }
 
 #[test]
+fn lockstep_steps_pay_for_samples_from_min_size_on_carrying_the_fraction() {
+    let limiter = RateLimiter::lockstep(0.25, 4).unwrap();
+    assert!(limiter.is_lockstep() && RateLimiter::lockstep(0.0, 4).is_err());
+    // Not ready: the inserts count, no credit builds up.
+    assert_eq!((0..3).map(|_| limiter.pay(1, false)).sum::<u64>(), 0);
+    assert_eq!(limiter.state(), RateLimiterState { inserts: 3, samples: 0, credit: 0.0 });
+    let due: Vec<u64> = (0..8).map(|_| limiter.pay(1, true)).collect();
+    assert_eq!(due, [0, 0, 0, 1, 0, 0, 0, 1]);
+    // A batch pays for all its steps at once, the fraction carried to the next.
+    assert_eq!(limiter.pay(6, true), 1);
+    assert_eq!(limiter.state(), RateLimiterState { inserts: 17, samples: 3, credit: 0.5 });
+    assert!(limiter.describe().starts_with("lockstep: inserts 17 samples 3"), "{}", limiter.describe());
+}
+
+#[test]
 fn sampling_waits_for_min_size_then_keeps_the_ratio() {
     let limiter = RateLimiter::new(1.0, 4, 8.0).unwrap();
     assert!(!limiter.can_sample());
@@ -24,7 +39,7 @@ fn sampling_waits_for_min_size_then_keeps_the_ratio() {
         limiter.await_and_finalize_sample(Duration::from_millis(10)).unwrap();
     }
     assert!(!limiter.can_sample());
-    assert_eq!(limiter.state(), RateLimiterState { inserts: 4, samples: 8 });
+    assert_eq!(limiter.state(), RateLimiterState { inserts: 4, samples: 8, credit: 0.0 });
 }
 
 #[test]

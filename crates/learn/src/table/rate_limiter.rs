@@ -15,6 +15,10 @@
 //!
 //! Names say what a call does: `can_*` never blocks; `await_and_finalize_*` waits until allowed, then
 //! commits; `cancel` wakes every waiter, whose wait then fails.
+//!
+//! A lockstep limiter ([`RateLimiter::lockstep`]) is not waited on: the steps pay for the samples
+//! ([`RateLimiter::pay`]), `samples_per_insert` per step from `min_size` on, the fraction carried, so a
+//! run is a function of its seed. Its counters are kept all the same, for status and checkpoints.
 
 use std::sync::{Condvar, Mutex};
 use std::time::{Duration, Instant};
@@ -42,6 +46,9 @@ pub struct RateLimiterState {
     pub inserts: u64,
     /// Updates admitted.
     pub samples: u64,
+    /// Lockstep: the fraction of a sample the steps so far have paid for (0 otherwise).
+    #[serde(default)]
+    pub credit: f64,
 }
 
 /// How often and how long calls waited, since this process started (not checkpointed: Prometheus
@@ -75,6 +82,8 @@ struct Inner {
 /// The limiter; shared between the learner thread (samples) and the ingest handlers (inserts).
 #[derive(Debug)]
 pub struct RateLimiter {
+    /// Paid by steps ([`RateLimiter::pay`]) instead of waited on.
+    lockstep: bool,
     samples_per_insert: f64,
     min_size: u64,
     min_diff: f64,
@@ -100,11 +109,24 @@ impl RateLimiter {
             )));
         }
         let centre = samples_per_insert * min_size as f64;
-        Ok(Self {
+        Ok(Self::with_window(false, samples_per_insert, min_size, centre - error_buffer, centre + error_buffer))
+    }
+
+    /// A lockstep limiter: `samples_per_insert` samples per step from `min_size` inserts on, paid by
+    /// [`RateLimiter::pay`]; nothing waits on it.
+    pub fn lockstep(samples_per_insert: f64, min_size: u64) -> Result<Self, RateLimitError> {
+        // The window is never used; any valid one makes the checks the same as a waited-on limiter's.
+        let limiter = Self::new(samples_per_insert, min_size, 0.5)?;
+        Ok(Self { lockstep: true, ..limiter })
+    }
+
+    fn with_window(lockstep: bool, samples_per_insert: f64, min_size: u64, min_diff: f64, max_diff: f64) -> Self {
+        Self {
+            lockstep,
             samples_per_insert,
             min_size,
-            min_diff: centre - error_buffer,
-            max_diff: centre + error_buffer,
+            min_diff,
+            max_diff,
             inner: Mutex::new(Inner {
                 state: RateLimiterState::default(),
                 waits: WaitStats::default(),
@@ -115,7 +137,33 @@ impl RateLimiter {
             }),
             changed: Condvar::new(),
             changed_async: tokio::sync::Notify::new(),
-        })
+        }
+    }
+
+    /// Whether the steps pay for the samples ([`RateLimiter::lockstep`]).
+    pub fn is_lockstep(&self) -> bool {
+        self.lockstep
+    }
+
+    /// Lockstep: counts `steps` inserts and returns the samples they pay for, counted too:
+    /// `samples_per_insert` per step while the table is `ready` (none before, nor does credit build up
+    /// then), the fraction carried in the credit.
+    pub fn pay(&self, steps: u64, ready: bool) -> u64 {
+        debug_assert!(self.lockstep, "a waited-on limiter admits samples in await_and_finalize_sample");
+        let mut inner = self.inner.lock().expect("rate limiter lock");
+        let state = &mut inner.state;
+        state.inserts += steps;
+        if !ready {
+            return 0;
+        }
+        state.credit += self.samples_per_insert * steps as f64;
+        let mut due = 0;
+        while state.credit >= 1.0 {
+            state.credit -= 1.0;
+            due += 1;
+        }
+        state.samples += due;
+        due
     }
 
     fn diff(&self, s: &RateLimiterState) -> f64 {
@@ -251,6 +299,12 @@ impl RateLimiter {
     /// One line for status: counters, diff, the window and the real upper bound.
     pub fn describe(&self) -> String {
         let s = self.state();
+        if self.lockstep {
+            return format!(
+                "lockstep: inserts {} samples {} ({} samples per insert from {} inserts on, credit {:.3})",
+                s.inserts, s.samples, self.samples_per_insert, self.min_size, s.credit
+            );
+        }
         format!(
             "inserts {} samples {} diff {:.0} in [{:.0}, {:.0}] (admitted while diff <= {:.0}, so at most {:.0} with \
              the largest batch so far; samples_per_insert {}, min_size {})",
