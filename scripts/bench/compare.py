@@ -9,11 +9,13 @@ end against Stable-Baselines3 (the same networks, one update per environment ste
 CleanRL's updates (twin_critics.py) and Stable-Baselines3's TD3 and SAC.
 Timings are noisy: compare the rows of one run, not runs of different days.
 
-Both sides run one arithmetic, REWARDMUX_ARITHMETIC's (portable unless it says native): rewardmux sets
-MKL's, ATen's and oneDNN's switches at its start (crates/learn/src/arithmetic.rs), and PyTorch, which
-links the same libraries, reads them at its first use, so they are set here before torch loads. Before
-this, PyTorch ran native against rewardmux's portable default, whose products MKL computes on its slower
-compatible path.
+Both sides run under the switches of REWARDMUX_ARITHMETIC (portable unless it says native or
+compatible): rewardmux sets MKL's, ATen's and oneDNN's switches at its start
+(crates/learn/src/arithmetic.rs), and PyTorch, which links the same libraries, reads them at its first
+use, so they are set here before torch loads. Under portable's switches PyTorch's products are MKL's
+compatible branch while rewardmux's are its fixed-order kernel (crates/learn/src/kernel.rs), so for the
+user's view compare rewardmux portable with PyTorch native (REWARDMUX_ARITHMETIC=native for the
+PyTorch side only is not offered: run the script twice).
 """
 
 import json
@@ -28,12 +30,12 @@ from arithmetic import PORTABLE
 BINARY = sys.argv[1]
 SECONDS = float(sys.argv[2]) if len(sys.argv) > 2 else 3.0
 ARITHMETIC = os.environ.setdefault("REWARDMUX_ARITHMETIC", "portable")
-if ARITHMETIC == "portable":
+if ARITHMETIC in ("portable", "compatible"):
     # One set already is kept, as rewardmux keeps it.
     for variable, value in PORTABLE.items():
         os.environ.setdefault(variable, value)
 elif ARITHMETIC != "native":
-    sys.exit(f"REWARDMUX_ARITHMETIC={ARITHMETIC!r}: wanted portable or native")
+    sys.exit(f"REWARDMUX_ARITHMETIC={ARITHMETIC!r}: wanted portable, compatible or native")
 
 
 def median_rate(fn, units_per_call, seconds=SECONDS, rounds=5):

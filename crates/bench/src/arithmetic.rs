@@ -1,6 +1,6 @@
-//! `rewardmux bench arithmetic`: what portable arithmetic costs, network by network. libtorch reads its
-//! code-path switches once per process, so each mode is measured by `bench updates` in a child process of
-//! its own: native, portable, native, portable, each row's median over its mode's rounds.
+//! `rewardmux bench arithmetic`: what the reproducible arithmetics cost, network by network. libtorch
+//! reads its code-path switches once per process, so each mode is measured by `bench updates` in a child
+//! process of its own: native, portable, compatible, then again, each row's median over its mode's rounds.
 
 use std::io::Write;
 
@@ -19,15 +19,21 @@ struct UpdateRate {
     updates_per_s: f64,
 }
 
-/// One row: a network and strategy in both modes.
+/// One row: a network and strategy in the three modes.
 #[derive(Serialize)]
 struct ArithmeticRow {
     name: String,
     native_per_s: f64,
     portable_per_s: f64,
+    compatible_per_s: f64,
     /// Portable time per update over native.
     portable_cost: f64,
+    /// Compatible time per update over native.
+    compatible_cost: f64,
 }
+
+/// The modes measured, in the order of their columns.
+const MODES: [Arithmetic; 3] = [Arithmetic::Native, Arithmetic::Portable, Arithmetic::Compatible];
 
 /// `bench updates --json` in a child process with `mode`'s switches and no others.
 fn rates_in(mode: Arithmetic, seconds: f64) -> Result<Vec<UpdateRate>> {
@@ -44,26 +50,29 @@ fn rates_in(mode: Arithmetic, seconds: f64) -> Result<Vec<UpdateRate>> {
     Ok(serde_json::from_slice(&output.stdout)?)
 }
 
-/// Updates per second of every `bench updates` row in native and portable arithmetic; `seconds` per row
-/// and child process.
+/// Updates per second of every `bench updates` row in native, portable and compatible arithmetic;
+/// `seconds` per row and child process.
 pub fn arithmetic(seconds: f64, json: bool, out: &mut impl Write) -> Result<()> {
-    let (mut native, mut portable) = (Vec::new(), Vec::new());
+    let mut rounds: [Vec<Vec<UpdateRate>>; 3] = Default::default();
     for _ in 0..ROUNDS {
-        native.push(rates_in(Arithmetic::Native, seconds)?);
-        portable.push(rates_in(Arithmetic::Portable, seconds)?);
+        for (mode, rates) in MODES.iter().zip(&mut rounds) {
+            rates.push(rates_in(*mode, seconds)?);
+        }
     }
-    let rate = |rounds: &[Vec<UpdateRate>], row: usize| {
-        let values: Vec<f64> = rounds.iter().map(|r| r[row].updates_per_s).collect();
+    let rate = |mode: usize, row: usize| {
+        let values: Vec<f64> = rounds[mode].iter().map(|r| r[row].updates_per_s).collect();
         Spread::of(&values).map_or(f64::NAN, |s| s.median)
     };
-    let rows: Vec<ArithmeticRow> = (0..native[0].len())
+    let rows: Vec<ArithmeticRow> = (0..rounds[0][0].len())
         .map(|row| {
-            let (n, p) = (rate(&native, row), rate(&portable, row));
+            let (n, p, c) = (rate(0, row), rate(1, row), rate(2, row));
             ArithmeticRow {
-                name: native[0][row].name.clone(),
+                name: rounds[0][0][row].name.clone(),
                 native_per_s: n,
                 portable_per_s: p,
+                compatible_per_s: c,
                 portable_cost: n / p,
+                compatible_cost: n / c,
             }
         })
         .collect();
@@ -72,10 +81,14 @@ pub fn arithmetic(seconds: f64, json: bool, out: &mut impl Write) -> Result<()> 
         return Ok(());
     }
     writeln!(out, "{} · one libtorch thread · batch 64 · median of {ROUNDS} processes per mode\n", cpu_kind())?;
-    writeln!(out, "| agent, strategy | native updates/s | portable updates/s | portable cost |")?;
-    writeln!(out, "|---|---:|---:|---:|")?;
+    writeln!(out, "| agent, strategy | native updates/s | portable | compatible | portable cost | compatible cost |")?;
+    writeln!(out, "|---|---:|---:|---:|---:|---:|")?;
     for r in &rows {
-        writeln!(out, "| {} | {:.0} | {:.0} | {:.2}× |", r.name, r.native_per_s, r.portable_per_s, r.portable_cost)?;
+        writeln!(
+            out,
+            "| {} | {:.0} | {:.0} | {:.0} | {:.2}× | {:.2}× |",
+            r.name, r.native_per_s, r.portable_per_s, r.compatible_per_s, r.portable_cost, r.compatible_cost
+        )?;
     }
     Ok(())
 }

@@ -239,10 +239,10 @@ enum BenchCommand {
         #[arg(long)]
         json: bool,
     },
-    /// `updates` in native and in portable arithmetic (REWARDMUX_ARITHMETIC), side by side: what runs
-    /// that repeat on every x86-64 CPU cost.
+    /// `updates` in native, portable and compatible arithmetic (REWARDMUX_ARITHMETIC), side by side:
+    /// what runs that repeat on every x86-64 CPU cost.
     Arithmetic {
-        /// Seconds spent on each row, in each of the four child processes.
+        /// Seconds spent on each row, in each of the six child processes.
         #[arg(long, default_value_t = 1.0)]
         seconds: f64,
         /// Print one JSON list instead of a Markdown table.

@@ -10,9 +10,18 @@
 //! its first use, so they are set at the start of `main`, before libtorch runs anything; child processes
 //! (a run's learner, an experiment's runs) inherit them.
 //!
-//! Portable is the default: results that another machine can check are worth more than the speed it
-//! costs (`rewardmux bench arithmetic` measures it). `REWARDMUX_ARITHMETIC=native` opts out; a switch the
-//! user set already is left as it is.
+//! MKL's compatible branch costs about 2× native on a 256-wide layer's products, and its AVX2 branch is
+//! no cheaper way to the same bytes (it gives an Intel CPU other bytes than an AMD one,
+//! `scripts/bench/emulated_cpus.sh`). So in portable arithmetic the written-out networks' products are
+//! not MKL's at all but one fixed-order kernel's ([`crate::kernel`]), the same instructions on every CPU
+//! with AVX2 and FMA; the switches still hold what libtorch computes besides (element-wise kernels,
+//! autograd's products for ASR) to one path.
+//!
+//! Portable is the default: results that another machine can check are worth more than what they cost
+//! (`rewardmux bench arithmetic` measures it). `REWARDMUX_ARITHMETIC=native` opts out;
+//! `=compatible` takes MKL's compatible branch for every product, the portable arithmetic up to
+//! 96591a5 (so runs recorded `portable` by an earlier commit retrain in it). A switch the user set
+//! already is left as it is.
 
 use serde::{Deserialize, Serialize};
 
@@ -25,6 +34,9 @@ pub const MODE_VARIABLE: &str = "REWARDMUX_ARITHMETIC";
 pub enum Arithmetic {
     /// The same code path on every x86-64 CPU with AVX2: runs repeat bit for bit across machines.
     Portable,
+    /// Portable's switches with MKL's compatible branch for the products too (portable up to 96591a5):
+    /// runs repeat bit for bit across machines, slower.
+    Compatible,
     /// The CPU's own fastest kernels: runs repeat bit for bit on the same CPU kind only.
     Native,
 }
@@ -34,7 +46,7 @@ impl Arithmetic {
     pub fn switches(self) -> Vec<(&'static str, &'static str)> {
         match self {
             Arithmetic::Native => Vec::new(),
-            Arithmetic::Portable => {
+            Arithmetic::Portable | Arithmetic::Compatible => {
                 // ATen accepts a capability the CPU lacks; one without AVX2 gets the scalar kernels,
                 // which are portable too but not the AVX2 machines' arithmetic.
                 let vector = if std::arch::is_x86_feature_detected!("avx2") { "avx2" } else { "default" };
@@ -47,6 +59,7 @@ impl Arithmetic {
     pub fn name(self) -> &'static str {
         match self {
             Arithmetic::Portable => "portable",
+            Arithmetic::Compatible => "compatible",
             Arithmetic::Native => "native",
         }
     }
@@ -56,17 +69,23 @@ impl Arithmetic {
         match std::env::var(MODE_VARIABLE).as_deref() {
             Err(_) | Ok("") | Ok("portable") => Ok(Arithmetic::Portable),
             Ok("native") => Ok(Arithmetic::Native),
-            Ok(other) => Err(format!("{MODE_VARIABLE}={other:?}: wanted \"portable\" (the default) or \"native\"")),
+            Ok("compatible") => Ok(Arithmetic::Compatible),
+            Ok(other) => Err(format!(
+                "{MODE_VARIABLE}={other:?}: wanted \"portable\" (the default), \"compatible\" or \"native\""
+            )),
         }
     }
 
-    /// The mode in force in this process: portable when every switch holds its portable value.
+    /// The mode in force in this process: native unless every switch holds its portable value, then
+    /// compatible where `REWARDMUX_ARITHMETIC` asks for it, else portable.
     pub fn in_force() -> Self {
         let portable = Arithmetic::Portable.switches();
-        if portable.iter().all(|(name, value)| std::env::var(name).is_ok_and(|v| v == *value)) {
-            Arithmetic::Portable
-        } else {
-            Arithmetic::Native
+        if !portable.iter().all(|(name, value)| std::env::var(name).is_ok_and(|v| v == *value)) {
+            return Arithmetic::Native;
+        }
+        match Arithmetic::from_environment() {
+            Ok(Arithmetic::Compatible) => Arithmetic::Compatible,
+            _ => Arithmetic::Portable,
         }
     }
 }

@@ -5,11 +5,13 @@
 //! (`narrow`) allocates a zero tensor the size of *all* parameters and adds into it — a dozen full
 //! passes over ~134k floats per DDPG update, more than the matrix products cost. Written out, a layer
 //! is one `addmm` forward and three products backward (weight, bias as a product with a ones row,
-//! input), each into a buffer allocated once ([`Pass`]) or straight into the gradient's view.
+//! input), each into a buffer allocated once ([`Pass`]) or straight into the gradient's view, each by
+//! [`crate::kernel`] (the fixed-order kernel in portable arithmetic).
 
 use rand::Rng;
 use tch::{Kind, Tensor};
 
+use crate::kernel;
 use crate::matmul::{Layout, Product};
 use crate::params::ParamLayout;
 
@@ -103,7 +105,7 @@ impl Mlp {
             let input = if i == 0 { x } else { &done[i - 1] };
             let out = &mut rest[0];
             // out = b + input · Wᵀ, broadcasting the bias over the rows.
-            let _ = views[b].addmm_out(out, input, &views[w].tr());
+            kernel::addmm_out(out, &views[b], input, &views[w].tr());
             if i < last {
                 let _ = out.relu_();
             }
@@ -139,12 +141,11 @@ impl Mlp {
             let input = if i == 0 { x } else { &pass.outputs[i - 1] };
             if let Some(grads) = grads {
                 // ∂L/∂W = gᵀ · input (`outputs × inputs`); ∂L/∂b = 1ᵀ · g.
-                let _ = g.tr().mm_out(&grads[w], input);
-                let bias = grads[b].view([1, -1]);
-                let _ = pass.ones.mm_out(&bias, g);
+                kernel::mm_out(&grads[w], &g.tr(), input);
+                kernel::mm_out(&grads[b].view([1, -1]), &pass.ones, g);
             }
             if i > 0 || input_grad {
-                let _ = g.mm_out(&pass.input_grads[i], &views[w]);
+                kernel::mm_out(&pass.input_grads[i], g, &views[w]);
             }
         }
         input_grad.then_some(&pass.input_grads[0])

@@ -101,6 +101,7 @@ impl std::fmt::Display for Provenance {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         let arithmetic = match self.arithmetic {
             Arithmetic::Portable => "portable arithmetic",
+            Arithmetic::Compatible => "MKL's compatible arithmetic",
             Arithmetic::Native => "this CPU kind's own arithmetic",
         };
         write!(f, "commit `{}` on {}, {arithmetic}", self.commit, self.cpu)
