@@ -7,9 +7,10 @@
 # QEMU's TCG runs AVX2 and FMA but no AVX-512, and each model reports its vendor, so MKL takes the code
 # path it takes on that CPU: EPYC-Rome is an AMD with AVX2, Haswell an Intel with AVX2. Prints one line
 # per CPU and arithmetic: the first 12 hex digits of episodes.csv's and updates.jsonl's MD5, and whether
-# they are the committed fixture's bytes. An emulated run takes about a minute.
+# they are the committed fixture's bytes. An emulated CartPole run takes about a minute.
 #
 #   scripts/bench/emulated_cpus.sh [target/release/rewardmux] [CPU models...]
+#   FIXTURE=pendulum-ddpg ARITHMETICS=portable scripts/bench/emulated_cpus.sh   # another fixture, one mode
 set -euo pipefail
 root="$(cd "$(dirname "${BASH_SOURCE[0]}")/../.." && pwd)"
 bin="${1:-$root/target/release/rewardmux}"
@@ -17,7 +18,8 @@ shift || true
 models=("${@:-host EPYC-Rome Haswell}")
 read -r -a models <<<"${models[*]}"
 command -v qemu-x86_64 >/dev/null || { echo "no qemu-x86_64: apt-get install qemu-user" >&2; exit 1; }
-fixture="$root/tests/fixtures/portable/cartpole-dqn"
+fixture="$root/tests/fixtures/portable/${FIXTURE:-cartpole-dqn}"
+read -r -a arithmetics <<<"${ARITHMETICS:-portable compatible mkl-avx2 native}"
 work="$(mktemp -d)"
 trap 'rm -rf "$work"' EXIT
 digest() { md5sum <"$1" | cut -c1-12; }
@@ -25,7 +27,7 @@ echo "host: $(grep -m1 'model name' /proc/cpuinfo | cut -d: -f2 | sed 's/^ //');
 for model in "${models[@]}"; do
   emulate=()
   [ "$model" = host ] || emulate=(qemu-x86_64 -cpu "$model")
-  for arithmetic in portable compatible mkl-avx2 native; do
+  for arithmetic in "${arithmetics[@]}"; do
     case "$arithmetic" in
       portable) vars=(-u MKL_CBWR REWARDMUX_ARITHMETIC=portable) ;;
       compatible) vars=(-u MKL_CBWR REWARDMUX_ARITHMETIC=compatible) ;;
