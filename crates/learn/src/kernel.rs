@@ -1,7 +1,7 @@
 //! The written-out networks' matrix products ([`crate::mlp`]), in portable arithmetic by one
 //! fixed-order kernel: `matrixmultiply`'s single-precision FMA/AVX2 kernel (bluss's crate, pure Rust,
 //! no threads), the same instructions in the same order on every x86-64 CPU with AVX2 and FMA. So the
-//! products repeat bit for bit across CPU kinds by construction, at MKL's native speed on these shapes
+//! products repeat bit for bit across CPU kinds by construction, within 5 % of native per update
 //! (`rewardmux bench arithmetic`; docs/benchmarks.md), where MKL's own ways there fall short: its
 //! compatible branch (the `compatible` arithmetic) costs about 2× on a 256-wide layer, and its AVX2
 //! branch gives other bytes on an Intel CPU than on an AMD one (`scripts/bench/emulated_cpus.sh`).
