@@ -9,13 +9,12 @@ end against Stable-Baselines3 (the same networks, one update per environment ste
 CleanRL's updates (twin_critics.py) and Stable-Baselines3's TD3 and SAC.
 Timings are noisy: compare the rows of one run, not runs of different days.
 
-Both sides run under the switches of REWARDMUX_ARITHMETIC (portable unless it says native or
-compatible): rewardmux sets MKL's, ATen's and oneDNN's switches at its start
-(crates/learn/src/arithmetic.rs), and PyTorch, which links the same libraries, reads them at its first
-use, so they are set here before torch loads. Under portable's switches PyTorch's products are MKL's
-compatible branch while rewardmux's are its fixed-order kernel (crates/learn/src/kernel.rs), so for the
-user's view compare rewardmux portable with PyTorch native (REWARDMUX_ARITHMETIC=native for the
-PyTorch side only is not offered: run the script twice).
+Each side runs its own default arithmetic, as a user gets it: rewardmux REWARDMUX_ARITHMETIC's
+(portable unless it says compatible or native: its switches are set in its own processes,
+crates/learn/src/arithmetic.rs), PyTorch and Stable-Baselines3 theirs (native). PYTORCH_SWITCHES=portable
+runs PyTorch under rewardmux's portable switches instead (MKL's compatible branch; PyTorch reads them at
+its first use, so they are set here before torch loads), for a comparison in one arithmetic when
+rewardmux runs REWARDMUX_ARITHMETIC=compatible.
 """
 
 import json
@@ -29,13 +28,19 @@ from arithmetic import PORTABLE
 
 BINARY = sys.argv[1]
 SECONDS = float(sys.argv[2]) if len(sys.argv) > 2 else 3.0
-ARITHMETIC = os.environ.setdefault("REWARDMUX_ARITHMETIC", "portable")
-if ARITHMETIC in ("portable", "compatible"):
+ARITHMETIC = os.environ.get("REWARDMUX_ARITHMETIC") or "portable"
+if ARITHMETIC not in ("portable", "compatible", "native"):
+    sys.exit(f"REWARDMUX_ARITHMETIC={ARITHMETIC!r}: wanted portable, compatible or native")
+PYTORCH_SWITCHES = os.environ.get("PYTORCH_SWITCHES") or "native"
+if PYTORCH_SWITCHES == "portable":
     # One set already is kept, as rewardmux keeps it.
     for variable, value in PORTABLE.items():
         os.environ.setdefault(variable, value)
-elif ARITHMETIC != "native":
-    sys.exit(f"REWARDMUX_ARITHMETIC={ARITHMETIC!r}: wanted portable, compatible or native")
+elif PYTORCH_SWITCHES != "native":
+    sys.exit(f"PYTORCH_SWITCHES={PYTORCH_SWITCHES!r}: wanted native or portable")
+# rewardmux's processes set their own switches: PyTorch's are not handed down to them.
+RUST_ENV = {k: v for k, v in os.environ.items() if k not in PORTABLE}
+RUST_ENV["REWARDMUX_ARITHMETIC"] = ARITHMETIC
 
 
 def median_rate(fn, units_per_call, seconds=SECONDS, rounds=5):
@@ -52,7 +57,8 @@ def median_rate(fn, units_per_call, seconds=SECONDS, rounds=5):
 
 
 def rust(kind):
-    out = subprocess.run([BINARY, "bench", kind, "--json", "--seconds", str(SECONDS)], check=True, capture_output=True, text=True)
+    command = [BINARY, "bench", kind, "--json", "--seconds", str(SECONDS)]
+    out = subprocess.run(command, check=True, capture_output=True, text=True, env=RUST_ENV)
     return {row["name"]: row.get("steps_per_s", row.get("updates_per_s")) for row in json.loads(out.stdout)}
 
 
@@ -225,7 +231,7 @@ def sb3_rates():
 
 def main():
     switches = ", ".join(f"{v}={os.environ[v]}" for v in PORTABLE if v in os.environ)
-    print(f"arithmetic of both sides: {ARITHMETIC} ({switches or 'no switches'})\n")
+    print(f"rewardmux: {ARITHMETIC} arithmetic; PyTorch: {switches or 'native, no switches'}\n")
     gym_rates = gymnasium_rates()
     pool_rates = envpool_rates()
     rust_envs = rust("envs")
