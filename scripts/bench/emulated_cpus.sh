@@ -29,13 +29,13 @@ for model in "${models[@]}"; do
   [ "$model" = host ] || emulate=(qemu-x86_64 -cpu "$model")
   for arithmetic in "${arithmetics[@]}"; do
     case "$arithmetic" in
-      portable) vars=(-u MKL_CBWR REWARDMUX_ARITHMETIC=portable) ;;
-      compatible) vars=(-u MKL_CBWR REWARDMUX_ARITHMETIC=compatible) ;;
-      mkl-avx2) vars=(REWARDMUX_ARITHMETIC=portable MKL_CBWR=AVX2) ;;
-      native) vars=(-u MKL_CBWR REWARDMUX_ARITHMETIC=native) ;;
+      portable) vars=(REWARDMUX_ARITHMETIC=portable) ;;
+      compatible) vars=(REWARDMUX_ARITHMETIC=compatible) ;;
+      mkl-avx2) vars=(REWARDMUX_ARITHMETIC=native MKL_CBWR=AVX2 ATEN_CPU_CAPABILITY=avx2 ONEDNN_MAX_CPU_ISA=AVX2) ;;
+      native) vars=(REWARDMUX_ARITHMETIC=native) ;;
     esac
     out="$work/$model-$arithmetic"
-    env -u ATEN_CPU_CAPABILITY -u ONEDNN_MAX_CPU_ISA "${vars[@]}" "${emulate[@]}" "$bin" train \
+    env -u MKL_CBWR -u ATEN_CPU_CAPABILITY -u ONEDNN_MAX_CPU_ISA "${vars[@]}" "${emulate[@]}" "$bin" train \
       --config "$fixture/config.toml" --out "$out" >"$out.log" 2>&1 || { tail -5 "$out.log" >&2; exit 1; }
     same=no
     cmp -s "$out/episodes.csv" "$fixture/episodes.csv" && cmp -s "$out/updates.jsonl" "$fixture/updates.jsonl" && same=yes

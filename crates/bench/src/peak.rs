@@ -22,7 +22,24 @@ const ROUNDS: u64 = 5_000_000;
 
 /// The best of five rounds of the widest fused multiply-add loop this CPU runs.
 pub fn fma_peak() -> Peak {
-    let (kind, lanes, kernel): (&'static str, usize, fn(u64) -> f32) = widest();
+    let (kind, lanes, kernel) = widest();
+    timed(kind, lanes, kernel)
+}
+
+/// The AVX2 loop's peak where the widest is AVX-512: the ceiling of the portable product kernel, which
+/// runs AVX2 instructions on every CPU (none where the widest is AVX2 already, or absent).
+pub fn avx2_peak() -> Option<Peak> {
+    #[cfg(target_arch = "x86_64")]
+    {
+        let avx2 = std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma");
+        if avx2 && widest().0 != "AVX2 FMA" {
+            return Some(timed("AVX2 FMA", 8, x86::avx2));
+        }
+    }
+    None
+}
+
+fn timed(kind: &'static str, lanes: usize, kernel: fn(u64) -> f32) -> Peak {
     let flop = (ROUNDS * (CHAINS * lanes * 2) as u64) as f64;
     let best = (0..5)
         .map(|_| {

@@ -16,6 +16,7 @@ use rewardmux_learn::{Agent, Trainer};
 use serde::Serialize;
 
 use crate::Result;
+use crate::peak::Peak;
 use crate::rates::{Case, median_rates, random_actions};
 
 /// The networks measured, for every registered learner at batch 64: 64- and 256-wide Q networks on
@@ -147,7 +148,7 @@ pub fn updates(seconds: f64, json: bool, out: &mut impl Write) -> Result<()> {
         }
     }
     let timed = product_seconds(products.iter().flatten().flatten().copied());
-    let peak = crate::peak::fma_peak();
+    let (peak, avx2) = (crate::peak::fma_peak(), crate::peak::avx2_peak());
     let rows = median_rates(cases, seconds);
     let rows: Vec<UpdateRow> = rows
         .iter()
@@ -175,14 +176,24 @@ pub fn updates(seconds: f64, json: bool, out: &mut impl Write) -> Result<()> {
         writeln!(out, "{}", serde_json::to_string(&rows)?)?;
         return Ok(());
     }
+    write_update_table(out, peak, avx2, &rows)
+}
+
+/// `bench updates`' Markdown: the measured peaks, then a row per agent and strategy.
+fn write_update_table(out: &mut impl Write, peak: Peak, avx2: Option<Peak>, rows: &[UpdateRow]) -> Result<()> {
     let gflop = peak.flop_per_s / 1e9;
-    writeln!(out, "This core's FMA peak, measured: {gflop:.1} GFLOP/s ({}, one thread)\n", peak.kind)?;
+    write!(out, "This core's FMA peak, measured: {gflop:.1} GFLOP/s ({}, one thread)", peak.kind)?;
+    if let Some(avx2) = avx2 {
+        let avx2_gflop = avx2.flop_per_s / 1e9;
+        write!(out, "; with AVX2 FMA, the portable kernel's instructions: {avx2_gflop:.1} GFLOP/s")?;
+    }
+    writeln!(out, "\n")?;
     writeln!(
         out,
         "| agent, strategy | updates/s (1 thread) | vs none | MFLOP in products | bound/s | of bound | GFLOP/s | of peak |"
     )?;
     writeln!(out, "|---|---:|---:|---:|---:|---:|---:|---:|")?;
-    for r in &rows {
+    for r in rows {
         writeln!(
             out,
             "| {} | {:.0} | {:.2} | {:.1} | {:.0} | {:.2} | {:.1} | {:.2} |",

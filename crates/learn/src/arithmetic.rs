@@ -76,16 +76,14 @@ impl Arithmetic {
         }
     }
 
-    /// The mode in force in this process: native unless every switch holds its portable value, then
-    /// compatible where `REWARDMUX_ARITHMETIC` asks for it, else portable.
+    /// The mode in force in this process: the one `REWARDMUX_ARITHMETIC` asks for when every switch holds
+    /// its portable value, else native (a switch the user set otherwise, or a library user who set none).
     pub fn in_force() -> Self {
         let portable = Arithmetic::Portable.switches();
-        if !portable.iter().all(|(name, value)| std::env::var(name).is_ok_and(|v| v == *value)) {
-            return Arithmetic::Native;
-        }
+        let switched = portable.iter().all(|(name, value)| std::env::var(name).is_ok_and(|v| v == *value));
         match Arithmetic::from_environment() {
-            Ok(Arithmetic::Compatible) => Arithmetic::Compatible,
-            _ => Arithmetic::Portable,
+            Ok(asked @ (Arithmetic::Portable | Arithmetic::Compatible)) if switched => asked,
+            _ => Arithmetic::Native,
         }
     }
 }

@@ -6,8 +6,11 @@
 //! compatible branch (the `compatible` arithmetic) costs about 2× on a 256-wide layer, and its AVX2
 //! branch gives other bytes on an Intel CPU than on an AMD one (`scripts/bench/emulated_cpus.sh`).
 //!
-//! The kernel is chosen once per process: in portable arithmetic on a CPU with AVX2 and FMA. In native
-//! and compatible arithmetic, and on a CPU without AVX2, the products are libtorch's (MKL's).
+//! The kernel is chosen once per process: in portable arithmetic (asked for, or by default) on a CPU
+//! with AVX2 and FMA, so a library user's products and the tests' are the kernel's too. In native and
+//! compatible arithmetic, and on a CPU without AVX2, the products are libtorch's (MKL's). The
+//! element-wise steps between the products (bias, ReLU and its backward) are written out beside the
+//! kernel: exact operations, with no libtorch operator call each (a dozen per small network's update).
 //! `matrixmultiply` must stay without its `avx512` feature, which would take another kernel on an
 //! AVX-512 CPU (a test reads the build's features).
 
@@ -17,11 +20,12 @@ use tch::{Kind, Tensor};
 
 use crate::arithmetic::Arithmetic;
 
-/// Whether this process computes the products with the fixed-order kernel.
+/// Whether this process computes the products with the fixed-order kernel: unless
+/// `REWARDMUX_ARITHMETIC` asks for native or compatible arithmetic, on a CPU with AVX2 and FMA.
 pub fn fixed_order() -> bool {
     static FIXED: OnceLock<bool> = OnceLock::new();
     *FIXED.get_or_init(|| {
-        Arithmetic::in_force() == Arithmetic::Portable
+        Arithmetic::from_environment() == Ok(Arithmetic::Portable)
             && std::arch::is_x86_feature_detected!("avx2")
             && std::arch::is_x86_feature_detected!("fma")
     })
@@ -30,52 +34,167 @@ pub fn fixed_order() -> bool {
 /// `out = a · b` for 2-D float CPU tensors of any strides (a transposed view is read in place).
 pub fn mm_out(out: &Tensor, a: &Tensor, b: &Tensor) {
     if fixed_order() {
-        gemm(out, a, b, 0.0);
+        gemm(Mat::of(out), Mat::of(a), Mat::of(b), 0.0);
     } else {
         let _ = a.mm_out(out, b);
     }
 }
 
-/// `out = bias + a · b`, the bias (one row) added to every row: a linear layer's forward.
-pub fn addmm_out(out: &mut Tensor, bias: &Tensor, a: &Tensor, b: &Tensor) {
+/// `out = aᵀ · b`: a weight gradient, gᵀ · input, without a transposed view to make.
+pub fn mm_tn_out(out: &Tensor, a: &Tensor, b: &Tensor) {
     if fixed_order() {
-        out.copy_(&bias.view([1, -1]).expand_as(out));
-        gemm(out, a, b, 1.0);
+        gemm(Mat::of(out), Mat::of(a).t(), Mat::of(b), 0.0);
     } else {
-        let _ = bias.addmm_out(out, a, b);
+        let _ = a.tr().mm_out(out, b);
+    }
+}
+
+/// `out = 1ᵀ · g` into the one-dimensional `out`: a bias gradient, the column sums of `g` as a product
+/// with the row of `ones` (so in the kernel's fixed order too).
+pub fn column_sums_out(out: &Tensor, ones: &Tensor, g: &Tensor) {
+    if fixed_order() {
+        gemm(Mat::row(out), Mat::of(ones), Mat::of(g), 0.0);
+    } else {
+        let _ = ones.mm_out(&out.view([1, -1]), g);
+    }
+}
+
+/// `out = bias + input · wᵀ`, the bias (one row) added to every row: a linear layer's forward.
+pub fn linear_out(out: &mut Tensor, bias: &Tensor, input: &Tensor, w: &Tensor) {
+    if !fixed_order() {
+        let _ = bias.addmm_out(out, input, &w.tr());
+        return;
+    }
+    let target = Mat::of(out);
+    let (rows, bias_values): (_, &[f32]) = (target.contiguous(), Mat::row(bias).contiguous());
+    for row in rows.chunks_exact_mut(target.cols) {
+        row.copy_from_slice(bias_values);
+    }
+    gemm(target, Mat::of(input), Mat::of(w).t(), 1.0);
+}
+
+/// ReLU in place (NaN stays NaN, as in libtorch).
+pub fn relu_(t: &mut Tensor) {
+    if !fixed_order() {
+        let _ = t.relu_();
+        return;
+    }
+    // A select stored every time, not a branch: the loop vectorises (a branch per element mispredicted
+    // on half of them and cost more than the products of a 64-wide layer).
+    for x in Mat::of(t).contiguous() {
+        *x = if *x < 0.0 { 0.0 } else { *x };
+    }
+}
+
+/// ReLU's backward: `grad_input = grad_output` where `output > 0`, else 0 (libtorch's
+/// `threshold_backward` at 0).
+pub fn relu_backward_out(grad_input: &Tensor, grad_output: &Tensor, output: &Tensor) {
+    if !fixed_order() {
+        let _ = output.threshold_backward_grad_input(grad_input, grad_output, 0.0);
+        return;
+    }
+    let (into, from, out) = (Mat::of(grad_input), Mat::of(grad_output), Mat::of(output));
+    assert!(from.rows == into.rows && out.rows == into.rows && from.cols == into.cols && out.cols == into.cols);
+    let (from, out): (&[f32], &[f32]) = (from.contiguous(), out.contiguous());
+    for ((g, &above), &y) in into.contiguous().iter_mut().zip(from).zip(out) {
+        *g = if y <= 0.0 { 0.0 } else { above };
+    }
+}
+
+/// Copies `values` into the contiguous float CPU tensor `t` of as many elements, with no libtorch
+/// operator call (a gradient handed to a backward pass once per update).
+pub fn copy_into(t: &Tensor, values: &[f32]) {
+    let into = Mat::of(t).contiguous();
+    assert_eq!(into.len(), values.len(), "{} values into a tensor of {}", values.len(), into.len());
+    into.copy_from_slice(values);
+}
+
+/// A float CPU matrix as the kernel reads and writes it: its first element, shape and strides (in
+/// elements), taken from a tensor by accessors that go through no libtorch operator.
+#[derive(Debug, Clone, Copy)]
+struct Mat {
+    ptr: *mut f32,
+    rows: usize,
+    cols: usize,
+    row_stride: isize,
+    col_stride: isize,
+}
+
+#[allow(unsafe_code)]
+impl Mat {
+    /// A 2-D float CPU tensor.
+    fn of(t: &Tensor) -> Self {
+        let (size, stride) = (t.size(), t.stride());
+        assert!(size.len() == 2, "a matrix, not a tensor of shape {size:?}");
+        Self::checked(t, [size[0], size[1]], [stride[0], stride[1]])
+    }
+
+    /// A 1-D float CPU tensor as one row.
+    fn row(t: &Tensor) -> Self {
+        let (size, stride) = (t.size(), t.stride());
+        assert!(size.len() == 1, "a vector, not a tensor of shape {size:?}");
+        Self::checked(t, [1, size[0]], [size[0], stride[0]])
+    }
+
+    fn checked(t: &Tensor, size: [i64; 2], stride: [i64; 2]) -> Self {
+        assert!(t.kind() == Kind::Float && t.device() == tch::Device::Cpu, "the kernel takes float CPU tensors");
+        let ptr = t.data_ptr() as *mut f32;
+        let [rows, cols] = size.map(|v| v as usize);
+        Self { ptr, rows, cols, row_stride: stride[0] as isize, col_stride: stride[1] as isize }
+    }
+
+    /// The transpose, read in place.
+    fn t(self) -> Self {
+        Self { rows: self.cols, cols: self.rows, row_stride: self.col_stride, col_stride: self.row_stride, ..self }
+    }
+
+    /// Its elements in row order, for a matrix stored row after row without gaps (the passes' buffers,
+    /// a layer's bias and gradients).
+    fn contiguous<'t>(self) -> &'t mut [f32] {
+        let packed =
+            (self.col_stride == 1 || self.cols <= 1) && (self.row_stride == self.cols as isize || self.rows <= 1);
+        assert!(
+            packed,
+            "a {}×{} matrix of strides ({}, {}) is not stored row after row",
+            self.rows, self.cols, self.row_stride, self.col_stride
+        );
+        // SAFETY: packed, its rows·cols elements are one run of the tensor's storage, which outlives the
+        // call that asked (each caller holds the tensor); the tensors read or written so are buffers,
+        // biases and gradients that no other reference uses meanwhile.
+        unsafe { std::slice::from_raw_parts_mut(self.ptr, self.rows * self.cols) }
     }
 }
 
 /// `out = a · b + beta · out` by the fixed-order kernel.
 #[allow(unsafe_code)]
-fn gemm(out: &Tensor, a: &Tensor, b: &Tensor, beta: f32) {
-    let (shape_a, shape_b, shape_out) = (a.size(), b.size(), out.size());
-    let (m, k, n) = (shape_a[0], shape_a[1], shape_b[1]);
-    assert!(shape_b[0] == k && shape_out == [m, n], "a product of {shape_a:?} by {shape_b:?} into {shape_out:?}");
-    for t in [a, b, out] {
-        assert!(t.kind() == Kind::Float && t.device() == tch::Device::Cpu, "the kernel takes float CPU tensors");
-    }
-    let (sa, sb, so) = (a.stride(), b.stride(), out.stride());
-    let index = |v: i64| v as usize;
-    // SAFETY: the three tensors are float CPU tensors of the checked shapes, so every element the
-    // strides address lies within their storage; `out` is written only and aliases neither input (a
-    // layer never writes its own input or weights).
+fn gemm(out: Mat, a: Mat, b: Mat, beta: f32) {
+    let (m, k, n) = (a.rows, a.cols, b.cols);
+    assert!(
+        b.rows == k && out.rows == m && out.cols == n,
+        "a product of {m}×{k} by {}×{n} into {}×{}",
+        b.rows,
+        out.rows,
+        out.cols
+    );
+    // SAFETY: each matrix came from a float CPU tensor of the checked shape, so every element its strides
+    // address lies within that tensor's storage; `out` is written only and aliases neither input (a layer
+    // never writes its own input or weights).
     unsafe {
         matrixmultiply::sgemm(
-            index(m),
-            index(k),
-            index(n),
+            m,
+            k,
+            n,
             1.0,
-            a.data_ptr() as *const f32,
-            sa[0] as isize,
-            sa[1] as isize,
-            b.data_ptr() as *const f32,
-            sb[0] as isize,
-            sb[1] as isize,
+            a.ptr,
+            a.row_stride,
+            a.col_stride,
+            b.ptr,
+            b.row_stride,
+            b.col_stride,
             beta,
-            out.data_ptr() as *mut f32,
-            so[0] as isize,
-            so[1] as isize,
+            out.ptr,
+            out.row_stride,
+            out.col_stride,
         );
     }
 }
@@ -90,6 +209,10 @@ mod tests {
         Tensor::from_slice(&values).view([rows, cols])
     }
 
+    fn mm_out_fixed(out: &Tensor, a: &Tensor, b: &Tensor) {
+        gemm(Mat::of(out), Mat::of(a), Mat::of(b), 0.0);
+    }
+
     /// In every layout a layer uses, the kernel's product is libtorch's to rounding.
     #[test]
     fn the_kernel_computes_each_layout_as_libtorch_does() {
@@ -100,12 +223,12 @@ mod tests {
             let left_transposed = (random(&mut rng, k, m).tr(), random(&mut rng, k, n));
             for (a, b) in [plain, right_transposed, left_transposed] {
                 let out = Tensor::full([m, n], f64::NAN, (Kind::Float, tch::Device::Cpu));
-                gemm(&out, &a, &b, 0.0);
+                mm_out_fixed(&out, &a, &b);
                 assert!(out.allclose(&a.mm(&b), 1e-5, 1e-5, false), "{m}×{k}×{n}: {a:?}");
                 let bias = random(&mut rng, 1, n);
                 let mut with_bias = out.zeros_like();
                 with_bias.copy_(&bias.expand_as(&with_bias));
-                gemm(&with_bias, &a, &b, 1.0);
+                gemm(Mat::of(&with_bias), Mat::of(&a), Mat::of(&b), 1.0);
                 assert!(with_bias.allclose(&bias.addmm(&a, &b), 1e-5, 1e-5, false), "{m}×{k}×{n} with a bias");
             }
         }

@@ -1,4 +1,6 @@
-//! The machine's matrix-product rate on given shapes, for the benchmarks' "fraction of the bound".
+//! The machine's matrix-product rate on given shapes, for the benchmarks' "fraction of the bound": the
+//! products as an update computes them ([`crate::kernel::mm_out`]: the fixed-order kernel in portable
+//! arithmetic, libtorch's otherwise).
 
 use std::collections::BTreeMap;
 use std::time::Instant;
@@ -40,7 +42,7 @@ impl Product {
     }
 }
 
-/// Seconds per product of each of `products`, in its layout, timed with libtorch's `mm` into a
+/// Seconds per product of each of `products`, in its layout, timed as the update computes it into a
 /// preallocated output on this thread: the median of five rounds of 200.
 pub fn product_seconds(products: impl IntoIterator<Item = Product>) -> BTreeMap<Product, f64> {
     let mut rng = ChaCha8Rng::seed_from_u64(5);
@@ -63,7 +65,7 @@ pub fn product_seconds(products: impl IntoIterator<Item = Product>) -> BTreeMap<
         let round = || {
             let start = Instant::now();
             for _ in 0..200 {
-                let _ = a.mm_out(&out, &b);
+                crate::kernel::mm_out(&out, &a, &b);
             }
             start.elapsed().as_secs_f64() / 200.0
         };

@@ -33,13 +33,16 @@ pub struct Mlp {
 }
 
 /// The buffers of one batch through an [`Mlp`], allocated once: each layer's output (after ReLU for
-/// hidden layers, before the output activation for the last) and the backward's gradients.
+/// hidden layers, before the output activation for the last) and the backward's gradients (at each
+/// hidden layer's linear output, and at each layer's input).
 #[derive(Debug)]
 pub struct Pass {
     outputs: Vec<Tensor>,
     pre_grads: Vec<Tensor>,
     input_grads: Vec<Tensor>,
     ones: Tensor,
+    /// The gradient at the last layer's output, as [`Mlp::backward_from`] is handed it.
+    upstream: Tensor,
 }
 
 impl Mlp {
@@ -72,9 +75,10 @@ impl Mlp {
         let zeros = |w: i64| Tensor::zeros([batch, w], (Kind::Float, tch::Device::Cpu));
         Pass {
             outputs: self.widths[1..].iter().map(|&w| zeros(w)).collect(),
-            pre_grads: self.widths[1..].iter().map(|&w| zeros(w)).collect(),
+            pre_grads: self.widths[1..self.widths.len() - 1].iter().map(|&w| zeros(w)).collect(),
             input_grads: self.widths[..self.widths.len() - 1].iter().map(|&w| zeros(w)).collect(),
             ones: Tensor::ones([1, batch], (Kind::Float, tch::Device::Cpu)),
+            upstream: zeros(*self.widths.last().expect("an MLP has layers")),
         }
     }
 
@@ -105,9 +109,9 @@ impl Mlp {
             let input = if i == 0 { x } else { &done[i - 1] };
             let out = &mut rest[0];
             // out = b + input · Wᵀ, broadcasting the bias over the rows.
-            kernel::addmm_out(out, &views[b], input, &views[w].tr());
+            kernel::linear_out(out, &views[b], input, &views[w]);
             if i < last {
-                let _ = out.relu_();
+                kernel::relu_(out);
             }
         }
         &pass.outputs[last]
@@ -131,24 +135,40 @@ impl Mlp {
             let (w, b) = self.layers[i];
             // The gradient at this layer's linear output: from the caller, or the next layer's input
             // gradient through the ReLU (zero where the output was clamped).
-            if i < last {
+            let g = if i < last {
                 let (from_above, output) = (&pass.input_grads[i + 1], &pass.outputs[i]);
-                let _ = output.threshold_backward_grad_input(&pass.pre_grads[i], from_above, 0.0);
+                kernel::relu_backward_out(&pass.pre_grads[i], from_above, output);
+                &pass.pre_grads[i]
             } else {
-                pass.pre_grads[i].copy_(grad_out);
-            }
-            let g = &pass.pre_grads[i];
+                grad_out
+            };
             let input = if i == 0 { x } else { &pass.outputs[i - 1] };
             if let Some(grads) = grads {
                 // ∂L/∂W = gᵀ · input (`outputs × inputs`); ∂L/∂b = 1ᵀ · g.
-                kernel::mm_out(&grads[w], &g.tr(), input);
-                kernel::mm_out(&grads[b].view([1, -1]), &pass.ones, g);
+                kernel::mm_tn_out(&grads[w], g, input);
+                kernel::column_sums_out(&grads[b], &pass.ones, g);
             }
             if i > 0 || input_grad {
                 kernel::mm_out(&pass.input_grads[i], g, &views[w]);
             }
         }
         input_grad.then_some(&pass.input_grads[0])
+    }
+
+    /// [`Mlp::backward`] from the gradient `upstream` (the batch's rows, one value per output), copied
+    /// into the pass's own buffer: no tensor made per update.
+    pub fn backward_from<'p>(
+        &self,
+        views: &[Tensor],
+        x: &Tensor,
+        pass: &'p mut Pass,
+        upstream: &[f32],
+        grads: Option<&[Tensor]>,
+        input_grad: bool,
+    ) -> Option<&'p Tensor> {
+        kernel::copy_into(&pass.upstream, upstream);
+        let upstream = pass.upstream.shallow_clone();
+        self.backward(views, x, pass, &upstream, grads, input_grad)
     }
 
     /// Scales this network's gradients in `grads` (views as [`Mlp::backward`] writes) down to L2 norm

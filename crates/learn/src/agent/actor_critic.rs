@@ -134,10 +134,9 @@ impl PolicyStep {
     pub(crate) fn backward(&mut self, networks: &ActorCritic, store: &ParamStore, obs: &Tensor) -> f64 {
         let (frozen, grads) = (store.frozen_views(), store.grad_views());
         let loss = ddpg_actor_loss(&self.q_pi, &mut self.actor_grad);
-        let grad_q_pi = Tensor::from_slice(&self.actor_grad).view([self.q_pi.len() as i64, 1]);
         let grad_input = networks
             .critic
-            .backward(frozen, &self.policy_input, &mut self.critic_at_policy, &grad_q_pi, None, true)
+            .backward_from(frozen, &self.policy_input, &mut self.critic_at_policy, &self.actor_grad, None, true)
             .expect("the input gradient was asked for");
         let (d, a) = (obs.size()[1], networks.action_dim());
         // a = tanh(z)·half + mid: ∂L/∂z = ∂L/∂a · half · (1 − tanh²z).

@@ -156,9 +156,8 @@ impl ValueLearner for Ddpg {
         let n = &self.networks;
         let p = Passes::of(&mut self.passes, n, batch.obs_dim, batch.batch);
         metrics.td_loss = td_loss(&step.values.q_sa, step.target, TdLoss::Squared, &mut p.td_grad);
-        let grad_q = Tensor::from_slice(&p.td_grad).view([batch.batch as i64, 1]);
         let (frozen, grads) = (store.frozen_views(), store.grad_views());
-        n.critic.backward(frozen, &inputs.obs_action, &mut p.value, &grad_q, Some(grads), false);
+        n.critic.backward_from(frozen, &inputs.obs_action, &mut p.value, &p.td_grad, Some(grads), false);
         metrics.actor_loss = p.policy.backward(n, store, &inputs.obs);
     }
 

@@ -249,8 +249,7 @@ impl ValueLearner for Dqn {
                 head[a as usize] = g;
             }
         }
-        let grad_out = Tensor::from_slice(&p.q_grad).view([batch.batch as i64, outputs as i64]);
-        q.backward(store.frozen_views(), &inputs.obs, &mut p.value, &grad_out, Some(store.grad_views()), false);
+        q.backward_from(store.frozen_views(), &inputs.obs, &mut p.value, &p.q_grad, Some(store.grad_views()), false);
         if let Some(max_norm) = self.max_grad_norm {
             q.clip_grad_norm(store.grad_views(), max_norm);
         }

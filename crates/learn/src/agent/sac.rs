@@ -290,8 +290,7 @@ impl ValueLearner for Sac {
         let mut td = 0.0;
         for k in 0..2 {
             td += td_loss(&p.q[k], step.target, TdLoss::Squared, &mut p.td_grad[k]) / 2.0;
-            let grad_q = Tensor::from_slice(&p.td_grad[k]).view([rows as i64, 1]);
-            self.critics[k].backward(frozen, &inputs.obs_action, &mut p.value[k], &grad_q, Some(grads), false);
+            self.critics[k].backward_from(frozen, &inputs.obs_action, &mut p.value[k], &p.td_grad[k], Some(grads), false);
         }
         metrics.td_loss = td;
         // L = mean(α·log π − min(Q₁, Q₂)(s, a_π)): the smaller critic of each row takes −1/B.
@@ -303,17 +302,15 @@ impl ValueLearner for Sac {
         let mut grad_action = vec![0.0f32; rows * a as usize];
         for k in 0..2 {
             let chosen: Vec<f32> = smaller.iter().map(|&s| if s == (k == 0) { -1.0 / rows as f32 } else { 0.0 }).collect();
-            let grad_q = Tensor::from_slice(&chosen).view([rows as i64, 1]);
             let critic = &self.critics[k];
-            let input = critic.backward(frozen, &p.policy_input, &mut p.at_policy[k], &grad_q, None, true);
+            let input = critic.backward_from(frozen, &p.policy_input, &mut p.at_policy[k], &chosen, None, true);
             let mut host = Vec::new();
             read(&input.expect("the input gradient was asked for").narrow(1, d, a).contiguous(), &mut host);
             grad_action.iter_mut().zip(&host).for_each(|(g, h)| *g += h);
         }
         let mut grad_out = Vec::new();
         self.actor_output_grad(p, &grad_action, &mut grad_out);
-        let grad_out = Tensor::from_slice(&grad_out).view([rows as i64, 2 * a]);
-        self.actor.backward(frozen, &inputs.obs, &mut p.actor, &grad_out, Some(grads), false);
+        self.actor.backward_from(frozen, &inputs.obs, &mut p.actor, &grad_out, Some(grads), false);
         if let Some(segment) = self.log_alpha {
             // ∂/∂log α of −α·mean(log π + H̄), log π taken as a constant.
             let mean = p.now.log_pi.iter().map(|&l| f64::from(l) + self.target_entropy).sum::<f64>() / rows as f64;

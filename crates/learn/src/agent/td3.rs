@@ -250,10 +250,8 @@ impl ValueLearner for Td3 {
         let loss1 = td_loss(&step.values.q_sa, step.target, TdLoss::Squared, &mut p.td_grad);
         let loss2 = td_loss(&p.q2_sa, step.target, TdLoss::Squared, &mut p.td_grad2);
         metrics.td_loss = (loss1 + loss2) / 2.0;
-        let rows = batch.batch as i64;
         for (critic, pass, grad) in [(&n.critic, &mut p.value, &p.td_grad), (&self.critic2, &mut p.value2, &p.td_grad2)] {
-            let grad_q = Tensor::from_slice(grad).view([rows, 1]);
-            critic.backward(frozen, &inputs.obs_action, pass, &grad_q, Some(grads), false);
+            critic.backward_from(frozen, &inputs.obs_action, pass, grad, Some(grads), false);
         }
         if delayed {
             self.last_actor_loss = p.policy.backward(n, store, &inputs.obs);

@@ -115,10 +115,8 @@ impl Strategy for LearnedWeights {
         s.value_grad.clear();
         s.value_grad.extend(s.delta.iter().map(|&d| -2.0 * d / rows as f32));
         let grads = Some(batch.store.grad_views());
-        let weight_grad = Tensor::from_slice(&s.weight_grad).view([rows as i64, n as i64]);
-        weights.backward(frozen, &inputs.obs_action, weight_pass, &weight_grad, grads, false);
-        let value_grad = Tensor::from_slice(&s.value_grad).view([rows as i64, 1]);
-        value.backward(frozen, &inputs.obs, value_pass, &value_grad, grads, false);
+        weights.backward_from(frozen, &inputs.obs_action, weight_pass, &s.weight_grad, grads, false);
+        value.backward_from(frozen, &inputs.obs, value_pass, &s.value_grad, grads, false);
     }
 
     fn products(&self, batch: i64) -> Vec<crate::matmul::Product> {

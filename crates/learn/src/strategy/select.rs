@@ -231,8 +231,7 @@ impl Strategy for Selector {
         let agree = scratch.choice.iter().zip(&scratch.target).filter(|(c, t)| c == t).count();
         metrics.selector_accuracy = agree as f64 / rows as f64;
         metrics.selector_loss = selector_loss(&scratch.logits, &scratch.target, n, &mut scratch.grad);
-        let grad = Tensor::from_slice(&scratch.grad).view([rows as i64, n as i64]);
-        self.selector.backward(frozen, input, pass, &grad, Some(batch.store.grad_views()), false);
+        self.selector.backward_from(frozen, input, pass, &scratch.grad, Some(batch.store.grad_views()), false);
         shaping.clone_from(&scratch.shaping);
     }
 
