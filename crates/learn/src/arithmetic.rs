@@ -25,14 +25,15 @@
 
 use serde::{Deserialize, Serialize};
 
-/// The variable that chooses the mode (`portable`, the default, or `native`).
+/// The variable that chooses the mode (`portable`, the default, `compatible` or `native`).
 pub const MODE_VARIABLE: &str = "REWARDMUX_ARITHMETIC";
 
 /// Which kernels libtorch may pick.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum Arithmetic {
-    /// The same code path on every x86-64 CPU with AVX2: runs repeat bit for bit across machines.
+    /// The same code path on every x86-64 CPU with AVX2 and FMA (the products by the fixed-order kernel):
+    /// runs repeat bit for bit across machines.
     Portable,
     /// Portable's switches with MKL's compatible branch for the products too (portable up to 96591a5):
     /// runs repeat bit for bit across machines, slower.
@@ -76,16 +77,25 @@ impl Arithmetic {
         }
     }
 
-    /// The mode in force in this process: the one `REWARDMUX_ARITHMETIC` asks for when every switch holds
-    /// its portable value, else native (a switch the user set otherwise, or a library user who set none).
+    /// The mode in force in this process, what its runs are recorded with and what decides the products'
+    /// kernel ([`crate::kernel`]): the one `REWARDMUX_ARITHMETIC` asks for when every switch holds its
+    /// portable value, except that portable on a CPU without AVX2 and FMA is compatible (MKL's products
+    /// under the same switches); native otherwise (a switch the user set to another value, or a library
+    /// user who set none).
     pub fn in_force() -> Self {
         let portable = Arithmetic::Portable.switches();
         let switched = portable.iter().all(|(name, value)| std::env::var(name).is_ok_and(|v| v == *value));
         match Arithmetic::from_environment() {
-            Ok(asked @ (Arithmetic::Portable | Arithmetic::Compatible)) if switched => asked,
+            Ok(Arithmetic::Portable) if switched && has_fixed_order_kernel() => Arithmetic::Portable,
+            Ok(Arithmetic::Portable | Arithmetic::Compatible) if switched => Arithmetic::Compatible,
             _ => Arithmetic::Native,
         }
     }
+}
+
+/// Whether this CPU runs the fixed-order product kernel (AVX2 and FMA).
+pub fn has_fixed_order_kernel() -> bool {
+    std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
 }
 
 /// Sets the switches of the mode `REWARDMUX_ARITHMETIC` asks for (leaving any the user set) and returns

@@ -6,9 +6,10 @@
 //! compatible branch (the `compatible` arithmetic) costs about 2× on a 256-wide layer, and its AVX2
 //! branch gives other bytes on an Intel CPU than on an AMD one (`scripts/bench/emulated_cpus.sh`).
 //!
-//! The kernel is chosen once per process: in portable arithmetic (asked for, or by default) on a CPU
-//! with AVX2 and FMA, so a library user's products and the tests' are the kernel's too. In native and
-//! compatible arithmetic, and on a CPU without AVX2, the products are libtorch's (MKL's). The
+//! The kernel is chosen once per process, where the arithmetic in force is portable
+//! ([`Arithmetic::in_force`], which records runs, so the record and the products agree); in native and
+//! compatible arithmetic, and on a CPU without AVX2 and FMA, the products are libtorch's (MKL's). The
+//! crate's own unit tests run the kernel whatever the switches, so that the autograd references check it. The
 //! element-wise steps between the products (bias, ReLU and its backward) are written out beside the
 //! kernel: exact operations, with no libtorch operator call each (a dozen per small network's update).
 //! `matrixmultiply` must stay without its `avx512` feature, which would take another kernel on an
@@ -20,19 +21,19 @@ use tch::{Kind, Tensor};
 
 use crate::arithmetic::Arithmetic;
 
-/// Whether this process computes the products with the fixed-order kernel: unless
-/// `REWARDMUX_ARITHMETIC` asks for native or compatible arithmetic, on a CPU with AVX2 and FMA.
-pub fn fixed_order() -> bool {
+/// Whether this process computes the products with the fixed-order kernel.
+pub(crate) fn fixed_order() -> bool {
     static FIXED: OnceLock<bool> = OnceLock::new();
     *FIXED.get_or_init(|| {
-        Arithmetic::from_environment() == Ok(Arithmetic::Portable)
-            && std::arch::is_x86_feature_detected!("avx2")
-            && std::arch::is_x86_feature_detected!("fma")
+        if cfg!(test) {
+            return crate::arithmetic::has_fixed_order_kernel();
+        }
+        Arithmetic::in_force() == Arithmetic::Portable
     })
 }
 
 /// `out = a · b` for 2-D float CPU tensors of any strides (a transposed view is read in place).
-pub fn mm_out(out: &Tensor, a: &Tensor, b: &Tensor) {
+pub(crate) fn mm_out(out: &Tensor, a: &Tensor, b: &Tensor) {
     if fixed_order() {
         gemm(Mat::of(out), Mat::of(a), Mat::of(b), 0.0);
     } else {
@@ -41,7 +42,7 @@ pub fn mm_out(out: &Tensor, a: &Tensor, b: &Tensor) {
 }
 
 /// `out = aᵀ · b`: a weight gradient, gᵀ · input, without a transposed view to make.
-pub fn mm_tn_out(out: &Tensor, a: &Tensor, b: &Tensor) {
+pub(crate) fn mm_tn_out(out: &Tensor, a: &Tensor, b: &Tensor) {
     if fixed_order() {
         gemm(Mat::of(out), Mat::of(a).t(), Mat::of(b), 0.0);
     } else {
@@ -51,7 +52,7 @@ pub fn mm_tn_out(out: &Tensor, a: &Tensor, b: &Tensor) {
 
 /// `out = 1ᵀ · g` into the one-dimensional `out`: a bias gradient, the column sums of `g` as a product
 /// with the row of `ones` (so in the kernel's fixed order too).
-pub fn column_sums_out(out: &Tensor, ones: &Tensor, g: &Tensor) {
+pub(crate) fn column_sums_out(out: &Tensor, ones: &Tensor, g: &Tensor) {
     if fixed_order() {
         gemm(Mat::row(out), Mat::of(ones), Mat::of(g), 0.0);
     } else {
@@ -60,13 +61,16 @@ pub fn column_sums_out(out: &Tensor, ones: &Tensor, g: &Tensor) {
 }
 
 /// `out = bias + input · wᵀ`, the bias (one row) added to every row: a linear layer's forward.
-pub fn linear_out(out: &mut Tensor, bias: &Tensor, input: &Tensor, w: &Tensor) {
+#[allow(unsafe_code)]
+pub(crate) fn linear_out(out: &mut Tensor, bias: &Tensor, input: &Tensor, w: &Tensor) {
     if !fixed_order() {
         let _ = bias.addmm_out(out, input, &w.tr());
         return;
     }
-    let target = Mat::of(out);
-    let (rows, bias_values): (_, &[f32]) = (target.contiguous(), Mat::row(bias).contiguous());
+    let (target, bias_row) = (Mat::of(out), Mat::row(bias));
+    assert!(target.disjoint(&bias_row), "a layer's output overlaps its bias");
+    // SAFETY: both packed (checked), `out` written only here and apart from the bias (checked).
+    let (rows, bias_values) = unsafe { (target.values_mut(), bias_row.values()) };
     for row in rows.chunks_exact_mut(target.cols) {
         row.copy_from_slice(bias_values);
     }
@@ -74,43 +78,55 @@ pub fn linear_out(out: &mut Tensor, bias: &Tensor, input: &Tensor, w: &Tensor) {
 }
 
 /// ReLU in place (NaN stays NaN, as in libtorch).
-pub fn relu_(t: &mut Tensor) {
+#[allow(unsafe_code)]
+pub(crate) fn relu_(t: &mut Tensor) {
     if !fixed_order() {
         let _ = t.relu_();
         return;
     }
     // A select stored every time, not a branch: the loop vectorises (a branch per element mispredicted
     // on half of them and cost more than the products of a 64-wide layer).
-    for x in Mat::of(t).contiguous() {
+    // SAFETY: packed (checked); `t` is borrowed mutably, so nothing else reads it meanwhile.
+    for x in unsafe { Mat::of(t).values_mut() } {
         *x = if *x < 0.0 { 0.0 } else { *x };
     }
 }
 
 /// ReLU's backward: `grad_input = grad_output` where `output > 0`, else 0 (libtorch's
-/// `threshold_backward` at 0).
-pub fn relu_backward_out(grad_input: &Tensor, grad_output: &Tensor, output: &Tensor) {
+/// `threshold_backward` at 0), into a buffer apart from both.
+#[allow(unsafe_code)]
+pub(crate) fn relu_backward_out(grad_input: &Tensor, grad_output: &Tensor, output: &Tensor) {
     if !fixed_order() {
         let _ = output.threshold_backward_grad_input(grad_input, grad_output, 0.0);
         return;
     }
     let (into, from, out) = (Mat::of(grad_input), Mat::of(grad_output), Mat::of(output));
     assert!(from.rows == into.rows && out.rows == into.rows && from.cols == into.cols && out.cols == into.cols);
-    let (from, out): (&[f32], &[f32]) = (from.contiguous(), out.contiguous());
-    for ((g, &above), &y) in into.contiguous().iter_mut().zip(from).zip(out) {
+    assert!(into.disjoint(&from) && into.disjoint(&out), "ReLU's backward in place");
+    // SAFETY: all packed (checked); the one written overlaps neither read (checked).
+    let (into, from, out) = unsafe { (into.values_mut(), from.values(), out.values()) };
+    for ((g, &above), &y) in into.iter_mut().zip(from).zip(out) {
         *g = if y <= 0.0 { 0.0 } else { above };
     }
 }
 
-/// Copies `values` into the contiguous float CPU tensor `t` of as many elements, with no libtorch
+/// Copies `values` into the packed float CPU tensor `t` of as many elements, with no libtorch
 /// operator call (a gradient handed to a backward pass once per update).
-pub fn copy_into(t: &Tensor, values: &[f32]) {
-    let into = Mat::of(t).contiguous();
+#[allow(unsafe_code)]
+pub(crate) fn copy_into(t: &Tensor, values: &[f32]) {
+    let target = Mat::of(t);
+    let range = values.as_ptr_range();
+    let (start, end) = target.span();
+    assert!(range.end as usize <= start || end <= range.start as usize, "values copied onto themselves");
+    // SAFETY: packed (checked), and apart from `values` (checked).
+    let into = unsafe { target.values_mut() };
     assert_eq!(into.len(), values.len(), "{} values into a tensor of {}", values.len(), into.len());
     into.copy_from_slice(values);
 }
 
 /// A float CPU matrix as the kernel reads and writes it: its first element, shape and strides (in
-/// elements), taken from a tensor by accessors that go through no libtorch operator.
+/// elements), taken from a tensor by accessors that go through no libtorch operator. It does not keep
+/// the tensor alive: each function here makes its matrices from tensors it holds for its whole call.
 #[derive(Debug, Clone, Copy)]
 struct Mat {
     ptr: *mut f32,
@@ -138,6 +154,7 @@ impl Mat {
 
     fn checked(t: &Tensor, size: [i64; 2], stride: [i64; 2]) -> Self {
         assert!(t.kind() == Kind::Float && t.device() == tch::Device::Cpu, "the kernel takes float CPU tensors");
+        assert!(stride.iter().all(|&s| s >= 0), "negative strides");
         let ptr = t.data_ptr() as *mut f32;
         let [rows, cols] = size.map(|v| v as usize);
         Self { ptr, rows, cols, row_stride: stride[0] as isize, col_stride: stride[1] as isize }
@@ -148,20 +165,59 @@ impl Mat {
         Self { rows: self.cols, cols: self.rows, row_stride: self.col_stride, col_stride: self.row_stride, ..self }
     }
 
-    /// Its elements in row order, for a matrix stored row after row without gaps (the passes' buffers,
-    /// a layer's bias and gradients).
-    fn contiguous<'t>(self) -> &'t mut [f32] {
-        let packed =
-            (self.col_stride == 1 || self.cols <= 1) && (self.row_stride == self.cols as isize || self.rows <= 1);
+    /// Whether it is stored row after row without gaps (the passes' buffers, a layer's bias and
+    /// gradients; not a transposed or expanded view).
+    fn packed(&self) -> bool {
+        (self.col_stride == 1 || self.cols <= 1) && (self.row_stride == self.cols as isize || self.rows <= 1)
+    }
+
+    /// The addresses its elements lie between, `[start, end)`.
+    fn span(&self) -> (usize, usize) {
+        let start = self.ptr as usize;
+        if self.rows == 0 || self.cols == 0 {
+            return (start, start);
+        }
+        let last = (self.rows - 1) as isize * self.row_stride + (self.cols - 1) as isize * self.col_stride;
+        (start, start + (last as usize + 1) * std::mem::size_of::<f32>())
+    }
+
+    /// Whether the two lie in separate memory.
+    fn disjoint(&self, other: &Mat) -> bool {
+        let ((a0, a1), (b0, b1)) = (self.span(), other.span());
+        a1 <= b0 || b1 <= a0
+    }
+
+    fn packed_len(&self) -> usize {
         assert!(
-            packed,
+            self.packed(),
             "a {}×{} matrix of strides ({}, {}) is not stored row after row",
-            self.rows, self.cols, self.row_stride, self.col_stride
+            self.rows,
+            self.cols,
+            self.row_stride,
+            self.col_stride
         );
-        // SAFETY: packed, its rows·cols elements are one run of the tensor's storage, which outlives the
-        // call that asked (each caller holds the tensor); the tensors read or written so are buffers,
-        // biases and gradients that no other reference uses meanwhile.
-        unsafe { std::slice::from_raw_parts_mut(self.ptr, self.rows * self.cols) }
+        self.rows * self.cols
+    }
+
+    /// Its elements in row order.
+    ///
+    /// # Safety
+    /// The tensor it was made from outlives the slice, and nothing writes its storage meanwhile.
+    unsafe fn values<'t>(self) -> &'t [f32] {
+        let len = self.packed_len();
+        // SAFETY: packed, its elements are one run of the tensor's storage (the caller's word for the rest).
+        unsafe { std::slice::from_raw_parts(self.ptr, len) }
+    }
+
+    /// Its elements in row order, to write.
+    ///
+    /// # Safety
+    /// The tensor it was made from outlives the slice, and nothing else reads or writes its storage
+    /// meanwhile.
+    unsafe fn values_mut<'t>(self) -> &'t mut [f32] {
+        let len = self.packed_len();
+        // SAFETY: as in `values`; exclusive by the caller's word.
+        unsafe { std::slice::from_raw_parts_mut(self.ptr, len) }
     }
 }
 
@@ -176,9 +232,10 @@ fn gemm(out: Mat, a: Mat, b: Mat, beta: f32) {
         out.rows,
         out.cols
     );
+    assert!(out.packed() && out.disjoint(&a) && out.disjoint(&b), "a product written over its operands");
     // SAFETY: each matrix came from a float CPU tensor of the checked shape, so every element its strides
-    // address lies within that tensor's storage; `out` is written only and aliases neither input (a layer
-    // never writes its own input or weights).
+    // address lies within that tensor's storage; `out` is packed, so no two of its elements share memory,
+    // and apart from both operands (checked).
     unsafe {
         matrixmultiply::sgemm(
             m,

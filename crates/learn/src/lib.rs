@@ -36,7 +36,7 @@ pub mod evaluation;
 pub mod folder_run;
 // In the actor crate, so that the lean worker (no libtorch) has the same test hook.
 pub use rewardmux_actor::failpoint;
-pub mod kernel;
+pub(crate) mod kernel;
 pub mod learner;
 pub mod matmul;
 pub mod metrics;

@@ -4,9 +4,9 @@
 //! Why not autograd: the parameters are views of one flat tensor, and the backward of each view
 //! (`narrow`) allocates a zero tensor the size of *all* parameters and adds into it — a dozen full
 //! passes over ~134k floats per DDPG update, more than the matrix products cost. Written out, a layer
-//! is one `addmm` forward and three products backward (weight, bias as a product with a ones row,
-//! input), each into a buffer allocated once ([`Pass`]) or straight into the gradient's view, each by
-//! [`crate::kernel`] (the fixed-order kernel in portable arithmetic).
+//! is one product forward (with its bias) and three backward (weight, bias as a product with a ones
+//! row, input), each into a buffer allocated once ([`Pass`]) or straight into the gradient's view, each
+//! by [`crate::kernel`] (the fixed-order kernel in portable arithmetic, libtorch's `addmm`/`mm` else).
 
 use rand::Rng;
 use tch::{Kind, Tensor};

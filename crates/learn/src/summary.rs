@@ -85,7 +85,8 @@ pub struct Provenance {
     pub commit: String,
     /// The CPU's model and widest vector unit.
     pub cpu: String,
-    /// libtorch's arithmetic: `portable` repeats on every x86-64 CPU with AVX2, `native` on this kind only.
+    /// The arithmetic: `portable` repeats on every x86-64 CPU with AVX2 and FMA, `compatible` too (MKL's
+    /// products, portable before 96591a5), `native` on this kind only.
     pub arithmetic: Arithmetic,
 }
 
