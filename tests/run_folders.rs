@@ -134,3 +134,32 @@ fn a_learner_killed_at_random_points_of_checkpointing_and_resuming_loses_only_wh
     let numbers = support::episode_numbers(&dir);
     assert_eq!(numbers, (1..=episodes).collect::<Vec<_>>(), "resumed from {resumed_from:?}");
 }
+
+#[test]
+fn a_lockstep_learner_checkpoints_between_batches_never_among_a_batchs_updates() {
+    let root = tempfile::tempdir().unwrap();
+    let dir = root.path().join("run");
+    // Batches of 3 steps at 2 updates per step pay 6 updates each; a checkpoint falls due every 5.
+    let config = dir.with_extension("toml");
+    let text = "signals = \"paper-cartpole\"\n[env]\nid = \"CartPole-v1\"\n[agent]\nkind = \"dqn\"\nhidden = [8]\nreplay_capacity = 1000\n\
+                [strategy]\nkind = \"select\"\nhidden = [8]\n[train]\nnum_envs = 3\nlockstep = true\nreplay_ratio = 2.0\n\
+                budget = { steps = 450 }\n";
+    std::fs::write(&config, text).unwrap();
+    let mut cmd = bin();
+    cmd.args(["learner", "--listen", "127.0.0.1:0", "--checkpoint-every", "5", "--keep-checkpoints", "0", "--config"]);
+    let (mut learner, addr) = spawn_announcing(cmd.arg(&config).arg("--out").arg(&dir), &["listening on "]);
+    let url = format!("http://{}", addr[0]);
+    let _worker =
+        support::Proc(support::lean_worker().args(["--learner", &url]).stderr(Stdio::null()).spawn().unwrap());
+    assert!(learner.0.wait().unwrap().success());
+    let mut checked = 0;
+    for entry in std::fs::read_dir(dir.join("checkpoints")).unwrap().map(|e| e.unwrap().path()) {
+        let Ok(text) = std::fs::read_to_string(entry.join("service.json")) else { continue };
+        let file: serde_json::Value = serde_json::from_str(&text).unwrap();
+        let (updates, samples) = (&file["updates"], &file["limiter"]["samples"]);
+        // The table counts a batch's updates when its steps pay for them: equal only between batches.
+        assert_eq!(updates, samples, "{}: {text}", entry.display());
+        checked += 1;
+    }
+    assert!(checked > 20, "{checked} checkpoints");
+}

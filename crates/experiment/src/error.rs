@@ -122,6 +122,16 @@ pub enum ExperimentError {
     /// An external run's worker command could not play its evaluation (why, and its log's last lines).
     #[error("{0}")]
     ExternalEvaluation(String),
+    /// A learner asked to stop did not exit within the grace period, and was killed.
+    #[error("the learner did not stop within {seconds} s of being asked, and was killed (its run folder: {}): {why}", dir.display())]
+    LearnerStuck {
+        /// Why it was asked to stop.
+        why: String,
+        /// The grace period.
+        seconds: u64,
+        /// Its run folder.
+        dir: PathBuf,
+    },
     /// An external run's learner failed.
     #[error("the learner exited with {status} (its run folder: {})", dir.display())]
     LearnerFailed {

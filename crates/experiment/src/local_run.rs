@@ -104,9 +104,19 @@ pub fn train_processes(run: &LocalRun<'_>, bar: &ProgressBar, announce: impl FnO
     Ok(Ended::Budget { seconds: start.elapsed().as_secs_f64(), updates_before })
 }
 
+/// How long a learner asked to stop may take over its final checkpoint before it is killed.
+const STOP_GRACE: Duration = Duration::from_secs(120);
+
+/// Why the learner was asked to stop: a signal, or every worker gone (the error, once it has exited).
+enum Stop {
+    Signal,
+    WorkersGone(String),
+}
+
 /// Shows the learner's progress toward the budget until it exits; a signal (with
 /// `run.stop_on_signals`) asks it to shut down gracefully, and so does every worker failing, which is
-/// then the error. Returns how it exited and whether it was asked to stop.
+/// then the error. The request is repeated until the learner acknowledges it, and a learner that has
+/// not exited [`STOP_GRACE`] after it is killed. Returns how it exited and whether it was asked to stop.
 fn follow(
     run: &LocalRun<'_>,
     url: &str,
@@ -118,25 +128,40 @@ fn follow(
     bar.set_length(budget.total());
     let mut poll = StatusPoll::new(url)?;
     let signalled = run.stop_on_signals.then(|| poll.cancel_on_signals());
-    let mut interrupted = false;
+    let mut stopping: Option<(Stop, Instant, bool)> = None;
     loop {
         if let Some(status) = learner.0.try_wait()? {
-            return Ok((status, interrupted));
+            return match stopping {
+                Some((Stop::WorkersGone(why), ..)) => Err(ExperimentError::WorkersGone(why)),
+                stopping => Ok((status, stopping.is_some())),
+            };
         }
-        if !interrupted && signalled.as_ref().is_some_and(|s| s.is_cancelled()) {
-            bar.set_message("stopping: final checkpoint…");
-            // The learner may already be gone; its exit tells how it ended.
-            poll.shutdown();
-            interrupted = true;
+        if stopping.is_none() {
+            if signalled.as_ref().is_some_and(|s| s.is_cancelled()) {
+                bar.set_message("stopping: final checkpoint…");
+                stopping = Some((Stop::Signal, Instant::now(), false));
+            } else if let Some(why) = workers_gone(workers, run.out) {
+                stopping = Some((Stop::WorkersGone(why), Instant::now(), false));
+            } else if let Some(status) = poll.status() {
+                bar.set_position(budget.used(status.episodes, status.env_steps));
+                bar.set_message(Line::of_status(&status).to_string());
+            }
         }
-        if !interrupted && let Some(why) = workers_gone(workers, run.out) {
-            poll.shutdown();
-            learner.0.wait()?;
-            return Err(ExperimentError::WorkersGone(why));
-        }
-        if !interrupted && let Some(status) = poll.status() {
-            bar.set_position(budget.used(status.episodes, status.env_steps));
-            bar.set_message(Line::of_status(&status).to_string());
+        if let Some((why, since, acknowledged)) = &mut stopping {
+            // Asked until it answers: a learner still starting, or slow to answer, is asked again.
+            if !*acknowledged {
+                *acknowledged = poll.shutdown();
+            }
+            if since.elapsed() > STOP_GRACE {
+                let _ = learner.0.kill();
+                learner.0.wait()?;
+                let why = match why {
+                    Stop::Signal => "asked by a signal".to_owned(),
+                    Stop::WorkersGone(why) => why.clone(),
+                };
+                let (seconds, dir) = (STOP_GRACE.as_secs(), run.out.to_owned());
+                return Err(ExperimentError::LearnerStuck { why, seconds, dir });
+            }
         }
         std::thread::sleep(Duration::from_millis(100));
     }

@@ -130,15 +130,15 @@ impl StatusPoll {
         rewardmux_worker::cancel_on_signals()
     }
 
-    /// Asks the learner to shut down gracefully (its final checkpoint, then exit); a learner already
-    /// gone, or one that does not answer within two seconds, is not waited for.
-    pub(crate) fn shutdown(&mut self) {
+    /// Asks the learner to shut down gracefully (its final checkpoint, then exit); whether it
+    /// acknowledged within two seconds (a learner gone, not yet listening, or refusing says no).
+    pub(crate) fn shutdown(&mut self) -> bool {
         let Self { runtime, url, token, client, .. } = self;
         runtime.block_on(async {
             let asked =
                 async { connected(client, url, token.as_deref()).await?.shutdown(v1::ShutdownRequest {}).await.ok() };
-            let _ = tokio::time::timeout(Duration::from_secs(2), asked).await;
-        });
+            tokio::time::timeout(Duration::from_secs(2), asked).await.ok().flatten().is_some()
+        })
     }
 }
 

@@ -211,6 +211,7 @@ pub async fn start_learner(
         writer,
         schedule,
         last_checkpoint: None,
+        checkpoint_due: false,
     };
     let thread =
         rewardmux_learn::threads::spawn_torch_thread("learner", move || thread.run()).map_err(LearnerError::Thread)?;

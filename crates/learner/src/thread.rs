@@ -73,6 +73,8 @@ pub struct LearnerThread {
     /// The newest checkpoint written and its update count: a Checkpoint request with no update since
     /// is answered with it instead of another full write of replay.
     pub last_checkpoint: Option<(PathBuf, u64)>,
+    /// Lockstep: a periodic checkpoint fell due within a batch's updates, and is written at its end.
+    pub checkpoint_due: bool,
 }
 
 impl LearnerThread {
@@ -203,6 +205,15 @@ impl LearnerThread {
         self.learner.progress().update_copy(&mut state.progress);
         state.workers.inserted(batch.worker_id, u64::from(batch.len));
         state.learner.replay_len = self.learner.replay().len() as u64;
+        drop(state);
+        // In lockstep a checkpoint holds whole batches: one written among a batch's updates would hold
+        // the batch's steps and credit but not its remaining updates or its episodes, and a run resumed
+        // from it would part from the run that was not stopped.
+        if std::mem::take(&mut self.checkpoint_due)
+            && let Err(e) = self.checkpoint()
+        {
+            tracing::error!("periodic checkpoint failed: {e}");
+        }
         Ok(())
     }
 
@@ -231,10 +242,10 @@ impl LearnerThread {
         if !self.learner.table().is_lockstep() && updates.is_multiple_of(self.schedule.publish_every.max(1)) {
             self.publish_weights(false);
         }
-        if self.schedule.checkpoint_every > 0
-            && updates.is_multiple_of(self.schedule.checkpoint_every)
-            && let Err(e) = self.checkpoint()
-        {
+        let periodic = self.schedule.checkpoint_every > 0 && updates.is_multiple_of(self.schedule.checkpoint_every);
+        if periodic && self.learner.table().is_lockstep() {
+            self.checkpoint_due = true;
+        } else if periodic && let Err(e) = self.checkpoint() {
             tracing::error!("periodic checkpoint failed: {e}");
         }
         Ok(())
