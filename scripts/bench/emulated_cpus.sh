@@ -15,8 +15,8 @@ set -euo pipefail
 root="$(cd "$(dirname "${BASH_SOURCE[0]}")/../.." && pwd)"
 bin="${1:-$root/target/release/rewardmux}"
 shift || true
-models=("${@:-host EPYC-Rome Haswell}")
-read -r -a models <<<"${models[*]}"
+models=(host EPYC-Rome Haswell)
+[ $# -eq 0 ] || models=("$@")
 command -v qemu-x86_64 >/dev/null || { echo "no qemu-x86_64: apt-get install qemu-user" >&2; exit 1; }
 fixture="$root/tests/fixtures/portable/${FIXTURE:-cartpole-dqn}"
 read -r -a arithmetics <<<"${ARITHMETICS:-portable compatible mkl-avx2 native}"

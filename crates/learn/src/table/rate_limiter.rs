@@ -109,24 +109,12 @@ impl RateLimiter {
             )));
         }
         let centre = samples_per_insert * min_size as f64;
-        Ok(Self::with_window(false, samples_per_insert, min_size, centre - error_buffer, centre + error_buffer))
-    }
-
-    /// A lockstep limiter: `samples_per_insert` samples per step from `min_size` inserts on, paid by
-    /// [`RateLimiter::pay`]; nothing waits on it.
-    pub fn lockstep(samples_per_insert: f64, min_size: u64) -> Result<Self, RateLimitError> {
-        // The window is never used; any valid one makes the checks the same as a waited-on limiter's.
-        let limiter = Self::new(samples_per_insert, min_size, 0.5)?;
-        Ok(Self { lockstep: true, ..limiter })
-    }
-
-    fn with_window(lockstep: bool, samples_per_insert: f64, min_size: u64, min_diff: f64, max_diff: f64) -> Self {
-        Self {
-            lockstep,
+        Ok(Self {
+            lockstep: false,
             samples_per_insert,
             min_size,
-            min_diff,
-            max_diff,
+            min_diff: centre - error_buffer,
+            max_diff: centre + error_buffer,
             inner: Mutex::new(Inner {
                 state: RateLimiterState::default(),
                 waits: WaitStats::default(),
@@ -137,7 +125,15 @@ impl RateLimiter {
             }),
             changed: Condvar::new(),
             changed_async: tokio::sync::Notify::new(),
-        }
+        })
+    }
+
+    /// A lockstep limiter: `samples_per_insert` samples per step from `min_size` inserts on, paid by
+    /// [`RateLimiter::pay`]; nothing waits on it.
+    pub fn lockstep(samples_per_insert: f64, min_size: u64) -> Result<Self, RateLimitError> {
+        // The window is never used; any valid one makes the checks the same as a waited-on limiter's.
+        let limiter = Self::new(samples_per_insert, min_size, 0.5)?;
+        Ok(Self { lockstep: true, ..limiter })
     }
 
     /// Whether the steps pay for the samples ([`RateLimiter::lockstep`]).
