@@ -10,6 +10,7 @@ use rewardmux_envs::Space;
 use serde::{Deserialize, Serialize};
 
 mod heads;
+mod layers;
 mod noise;
 pub use heads::{HeadRule, ValueHeads};
 use noise::sample_tanh_gaussian;
@@ -165,11 +166,7 @@ impl PolicyShape {
             offset += n_in * n_out + n_out;
             let [input, output] = hidden;
             let (src, dst) = if l % 2 == 0 { (&*input, output) } else { (&*output, input) };
-            dst.clear();
-            dst.extend(weight.chunks_exact(n_in).zip(bias).map(|(row, b)| {
-                let z = b + row.iter().zip(src.iter()).map(|(w, x)| w * x).sum::<f32>();
-                if l + 1 < layers { z.max(0.0) } else { z }
-            }));
+            layers::affine(weight, bias, src, l + 1 < layers, dst);
         }
         let result = &hidden[layers % 2];
         match (&self.action_bounds, self.log_std_range) {
