@@ -110,11 +110,12 @@ pub(crate) fn relu_backward_out(grad_input: &Tensor, grad_output: &Tensor, outpu
     }
 }
 
-/// Copies `values` into the packed float CPU tensor `t` of as many elements, with no libtorch
-/// operator call (a gradient handed to a backward pass once per update).
+/// Copies `values` into the packed float CPU tensor `t` (a matrix or a vector) of as many elements,
+/// with no libtorch operator call (a gradient handed to a backward pass once per update, the parameters
+/// after an Adam step).
 #[allow(unsafe_code)]
 pub(crate) fn copy_into(t: &Tensor, values: &[f32]) {
-    let target = Mat::of(t);
+    let target = Mat::of_any(t);
     let range = values.as_ptr_range();
     let (start, end) = target.span();
     assert!(range.end as usize <= start || end <= range.start as usize, "values copied onto themselves");
@@ -122,6 +123,15 @@ pub(crate) fn copy_into(t: &Tensor, values: &[f32]) {
     let into = unsafe { target.values_mut() };
     assert_eq!(into.len(), values.len(), "{} values into a tensor of {}", values.len(), into.len());
     into.copy_from_slice(values);
+}
+
+/// Calls `read` with the elements of the packed float CPU tensors `tensors` (matrices or vectors), read
+/// in place: no copy out of libtorch. `read` must not write the tensors' storage through libtorch.
+#[allow(unsafe_code)]
+pub(crate) fn read_in_place<R, const N: usize>(tensors: [&Tensor; N], read: impl FnOnce([&[f32]; N]) -> R) -> R {
+    // SAFETY: packed (checked by `values`); the tensors are borrowed for the whole call, and the slices
+    // end with it; `read` writes no storage of theirs (the caller's word).
+    read(tensors.map(|t| unsafe { Mat::of_any(t).values() }))
 }
 
 /// A float CPU matrix as the kernel reads and writes it: its first element, shape and strides (in
@@ -143,6 +153,11 @@ impl Mat {
         let (size, stride) = (t.size(), t.stride());
         assert!(size.len() == 2, "a matrix, not a tensor of shape {size:?}");
         Self::checked(t, [size[0], size[1]], [stride[0], stride[1]])
+    }
+
+    /// A 2-D float CPU tensor, or a 1-D one as one row.
+    fn of_any(t: &Tensor) -> Self {
+        if t.dim() == 1 { Self::row(t) } else { Self::of(t) }
     }
 
     /// A 1-D float CPU tensor as one row.

@@ -2,7 +2,7 @@
 //!
 //! libtorch's per-operation overhead (~8 µs here) dominates small-network updates, so every network an
 //! agent trains (Q or critic, actor, selector) lives in one contiguous leaf tensor. A single backward
-//! gives one flat gradient, and Adam is ~7 tensor operations for all networks together, whatever their
+//! gives one flat gradient, and Adam is one pass on the host over all networks together, whatever their
 //! number of layers; each network keeps its own learning rate through a per-element rate tensor.
 //! Target networks are a second flat tensor, so a Polyak update is one `lerp_`.
 //!
@@ -16,6 +16,8 @@ use serde::{Deserialize, Serialize};
 use tch::Tensor;
 
 use crate::LearnError;
+
+mod adam;
 
 /// How network parameters start.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
@@ -137,8 +139,10 @@ pub struct ParamStore {
     lr: Vec<f32>,
     exp_avg: Vec<f32>,
     exp_avg_sq: Vec<f32>,
-    /// Host copies of the gradient and the parameters for that pass.
-    host_grad: Vec<f32>,
+    /// Where a step writes the new moments (swapped with the moments once it is taken).
+    spare_exp_avg: Vec<f32>,
+    spare_exp_avg_sq: Vec<f32>,
+    /// Where a step writes the new parameters, copied over them once it is taken.
     host_params: Vec<f32>,
     /// Adam steps each segment took: all alike but where a learner holds some (TD3's delayed actor),
     /// whose bias correction then counts its own steps, as a separate PyTorch optimiser would.
@@ -171,7 +175,8 @@ impl ParamStore {
             grad_views,
             exp_avg: vec![0.0; layout.lr.len()],
             exp_avg_sq: vec![0.0; layout.lr.len()],
-            host_grad: vec![0.0; layout.lr.len()],
+            spare_exp_avg: vec![0.0; layout.lr.len()],
+            spare_exp_avg_sq: vec![0.0; layout.lr.len()],
             host_params: vec![0.0; layout.lr.len()],
             steps: vec![0; layout.segments.len()],
             segments: layout.segments,
@@ -237,9 +242,10 @@ impl ParamStore {
     /// One Adam step with bias correction on the gradient the backward passes wrote:
     /// m ← β₁m + (1−β₁)g, v ← β₂v + (1−β₂)g², θ ← θ − lr·√(1−β₂ᵗ)/(1−β₁ᵗ) · m / (√v + ε·√(1−β₂ᵗ)).
     ///
-    /// One pass on the host over every parameter, with a copy of the gradient and the parameters out and
-    /// of the parameters back: libtorch has no fused Adam that tch exposes, and its unfused form is
-    /// seven passes over the parameters plus allocations, which cost as much as the matrix products.
+    /// One pass on the host over every parameter, reading the gradient and the parameters where libtorch
+    /// keeps them and writing the parameters back once: libtorch has no fused Adam that tch exposes, and
+    /// its unfused form is seven passes over the parameters plus allocations, which cost as much as the
+    /// matrix products.
     ///
     /// The step is all or nothing: when any new moment or parameter would not be finite (a non-finite
     /// or overflowing gradient, an absurd learning rate), nothing changes and it returns `false`, so
@@ -247,50 +253,49 @@ impl ParamStore {
     /// The segments in `held` take no step: their parameters, moments and step count stay as they are.
     pub fn adam_step(&mut self, held: std::ops::Range<usize>) -> bool {
         let AdamConfig { beta1, beta2, eps } = self.adam;
-        let n = self.lr.len();
-        let mut flat = self.flat.detach();
-        self.grad.copy_data(&mut self.host_grad, n);
-        flat.copy_data(&mut self.host_params, n);
+        let flat = self.flat.detach();
         let (beta1_f, beta2_f) = (beta1 as f32, beta2 as f32);
-        // Moments of parameters whose gradient stays zero (a dead ReLU unit) decay into subnormal
-        // floats, which cost the CPU a hundred cycles per operation: they are flushed to zero, a change
-        // below 1.2e-38 in m and v and below 1e-30 in a step.
-        let flush = |x: f32| if x.abs() < f32::MIN_POSITIVE { 0.0 } else { x };
-        let moments = |m: f32, v: f32, g: f32| {
-            (flush(beta1_f * m + (1.0 - beta1_f) * g), flush(beta2_f * v + (1.0 - beta2_f) * g * g))
-        };
-        let stepping = || (0..self.segments.len()).filter(|i| !held.contains(i));
-        // First pass: the new parameters into the host copy (discarded if the step is refused), the
-        // moments only checked; second pass, once all is finite: the moments written.
-        let mut finite = true;
-        for i in stepping() {
-            let steps = self.steps[i] + 1;
-            let bias1 = 1.0 - beta1.powi(steps as i32);
-            let bias2_sqrt = (1.0 - beta2.powi(steps as i32)).sqrt();
-            let (scale, eps) = ((-bias2_sqrt / bias1) as f32, (eps * bias2_sqrt) as f32);
-            let range = self.segments[i].range();
-            let old = self.exp_avg[range.clone()].iter().zip(&self.exp_avg_sq[range.clone()]);
-            let new = self.host_params[range.clone()]
-                .iter_mut()
-                .zip(self.host_grad[range.clone()].iter().zip(&self.lr[range]));
-            for ((&m, &v), (theta, (&g, &lr))) in old.zip(new) {
-                let (m, v) = moments(m, v, g);
-                *theta += lr * scale * m / (v.sqrt() + eps);
-                finite &= m.is_finite() & v.is_finite() & theta.is_finite();
+        // One pass, reading the gradient and the parameters in place: the new parameters into the host
+        // copy and the new moments into the spare moments, all discarded if the step is refused; kept,
+        // the spare moments become the moments and the host copy is written over the parameters.
+        let finite = crate::kernel::read_in_place([&self.grad, &flat], |[grad, theta]| {
+            let mut finite = true;
+            for (i, segment) in self.segments.iter().enumerate() {
+                let range = segment.range();
+                if held.contains(&i) {
+                    self.host_params[range.clone()].copy_from_slice(&theta[range.clone()]);
+                    self.spare_exp_avg[range.clone()].copy_from_slice(&self.exp_avg[range.clone()]);
+                    self.spare_exp_avg_sq[range.clone()].copy_from_slice(&self.exp_avg_sq[range]);
+                    continue;
+                }
+                let steps = self.steps[i] + 1;
+                let bias1 = 1.0 - beta1.powi(steps as i32);
+                let bias2_sqrt = (1.0 - beta2.powi(steps as i32)).sqrt();
+                let (scale, eps) = ((-bias2_sqrt / bias1) as f32, (eps * bias2_sqrt) as f32);
+                let constants = adam::StepConstants { beta1: beta1_f, beta2: beta2_f, scale, eps };
+                let elements = adam::Segment {
+                    m: &self.exp_avg[range.clone()],
+                    v: &self.exp_avg_sq[range.clone()],
+                    theta: &theta[range.clone()],
+                    theta_new: &mut self.host_params[range.clone()],
+                    grad: &grad[range.clone()],
+                    lr: &self.lr[range.clone()],
+                    m_new: &mut self.spare_exp_avg[range.clone()],
+                    v_new: &mut self.spare_exp_avg_sq[range],
+                };
+                finite &= adam::step(elements, constants);
             }
-        }
+            finite
+        });
         if !finite {
             return false;
         }
-        for i in stepping() {
-            let range = self.segments[i].range();
-            let moments_of = self.exp_avg[range.clone()].iter_mut().zip(self.exp_avg_sq[range.clone()].iter_mut());
-            for ((m, v), &g) in moments_of.zip(&self.host_grad[range]) {
-                (*m, *v) = moments(*m, *v, g);
-            }
-            self.steps[i] += 1;
+        std::mem::swap(&mut self.exp_avg, &mut self.spare_exp_avg);
+        std::mem::swap(&mut self.exp_avg_sq, &mut self.spare_exp_avg_sq);
+        for (i, steps) in self.steps.iter_mut().enumerate() {
+            *steps += i64::from(!held.contains(&i));
         }
-        tch::no_grad(|| flat.copy_(&Tensor::from_slice(&self.host_params)));
+        crate::kernel::copy_into(&flat, &self.host_params);
         true
     }
 

@@ -125,3 +125,30 @@ fn polyak_moves_targets_by_tau() {
         assert!((after[i] - expected).abs() < 1e-6);
     }
 }
+
+#[test]
+fn a_held_segment_keeps_its_moments_and_a_refused_step_changes_nothing() {
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
+    let mut layout = ParamLayout::default();
+    layout.add_linear("l", 2, 2, 0.1, &mut rng);
+    let mut store = ParamStore::new(layout, AdamConfig::default(), false);
+    let state = |store: &ParamStore| -> Vec<(String, Vec<f32>)> {
+        let named = store.named_tensors().into_iter().filter(|(n, _)| n != "adam/segment_steps");
+        named.map(|(n, t)| (n, Vec::try_from(t.flatten(0, -1)).unwrap())).collect()
+    };
+    let _ = store.grad().shallow_clone().fill_(0.5);
+    assert!(store.adam_step(0..0));
+    let _ = store.grad().shallow_clone().fill_(-0.25);
+    assert!(store.adam_step(0..0));
+    let after_two = state(&store);
+    let _ = store.grad().shallow_clone().fill_(2.0);
+    assert!(store.adam_step(0..1));
+    let held = state(&store);
+    for ((name, was), (_, now)) in after_two.iter().zip(&held) {
+        let of_weight = name.ends_with("l.weight");
+        assert_eq!(was == now, of_weight, "{name}: only the held weight's numbers stay");
+    }
+    let _ = store.grad().shallow_clone().fill_(1.0).get(3).fill_(f64::INFINITY);
+    assert!(!store.adam_step(0..0), "an infinite gradient is refused");
+    assert_eq!(state(&store), held, "a refused step changes no parameter and no moment");
+}
