@@ -5,6 +5,9 @@
 //! (`rewardmux bench arithmetic`; docs/benchmarks.md), where MKL's own ways there fall short: its
 //! compatible branch (the `compatible` arithmetic) costs about 2× on a 256-wide layer, and its AVX2
 //! branch gives other bytes on an Intel CPU than on an AMD one (`scripts/bench/emulated_cpus.sh`).
+//! On a CPU with AVX-512 the same outputs are computed in 16-lane vectors ([`avx512`]): each output by
+//! the AVX2 kernel's own operations in its own order, so with its bytes (a test compares them), at
+//! up to twice its speed.
 //!
 //! The kernel is chosen once per process, where the arithmetic in force is portable
 //! ([`Arithmetic::in_force`], which records runs, so the record and the products agree); in native and
@@ -12,12 +15,15 @@
 //! crate's own unit tests run the kernel whatever the switches, so that the autograd references check it. The
 //! element-wise steps between the products (bias, ReLU and its backward) are written out beside the
 //! kernel: exact operations, with no libtorch operator call each (a dozen per small network's update).
-//! `matrixmultiply` must stay without its `avx512` feature, which would take another kernel on an
-//! AVX-512 CPU (a test reads the build's features).
+//! `matrixmultiply` must stay without its `avx512` feature, which would take its own AVX-512 kernel,
+//! of other tiles and so other edge tiles, not checked to give these bytes (a test reads the build's
+//! features).
 
 use std::sync::OnceLock;
 
 use tch::{Kind, Tensor};
+
+mod avx512;
 
 use crate::arithmetic::Arithmetic;
 
@@ -251,6 +257,12 @@ fn gemm(out: Mat, a: Mat, b: Mat, beta: f32) {
     // SAFETY: each matrix came from a float CPU tensor of the checked shape, so every element its strides
     // address lies within that tensor's storage; `out` is packed, so no two of its elements share memory,
     // and apart from both operands (checked).
+    if avx512::takes(m, k, n) {
+        let operand = |x: &Mat| avx512::Operand { ptr: x.ptr, row_stride: x.row_stride, col_stride: x.col_stride };
+        // SAFETY: as above; `takes` checked the CPU's AVX-512F.
+        unsafe { avx512::gemm(m, k, n, operand(&a), operand(&b), beta, out.ptr) };
+        return;
+    }
     unsafe {
         matrixmultiply::sgemm(
             m,
