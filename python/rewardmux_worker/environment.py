@@ -164,15 +164,16 @@ class GymCopies:
         next_obs, next_phi, obs_out, phi_out, terminated_out, truncated_out = self.columns
         obs = self._flat(obs)
         next_obs[:] = obs
-        done = terminated | truncated
-        finished = np.flatnonzero(done)
+        finished = np.flatnonzero(terminated | truncated) if terminated.any() or truncated.any() else ()
         for k in finished:
             next_obs[k] = np.asarray(info["final_obs"][k], dtype=np.float32).ravel()
-        next_phi[:] = potentials(self.signals, next_obs)
         obs_out[:] = obs
-        phi_out[:] = next_phi
-        if len(finished):
-            phi_out[finished] = potentials(self.signals, obs[finished])
+        # Without Python signals (expressions the Rust core evaluates) there are no φ columns to fill.
+        if self.num_signals:
+            next_phi[:] = potentials(self.signals, next_obs)
+            phi_out[:] = next_phi
+            if len(finished):
+                phi_out[finished] = potentials(self.signals, obs[finished])
         self.rewards[:], terminated_out[:], truncated_out[:] = reward, terminated, truncated
         self.obs, self.phi = obs_out, phi_out
         return self.out, self.rewards
