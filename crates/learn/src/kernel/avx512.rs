@@ -37,15 +37,39 @@ pub(super) struct Operand {
     pub(super) col_stride: isize,
 }
 
-/// Whether this process computes `m × k × n` products here: the CPU has AVX-512F, the product fills at
-/// least one tile (smaller ones gain nothing), and `REWARDMUX_AVX512=0` does not turn it off (to time
-/// or check the AVX2 kernel on the same machine).
-pub(super) fn takes(m: usize, k: usize, n: usize) -> bool {
+/// Whether this process computes `m × k × n` products here, and how: the CPU has AVX-512F and
+/// `REWARDMUX_AVX512=0` does not turn it off (to time or check the AVX2 kernel on the same machine);
+/// a product at least a vector wide is computed as it is, one narrower but at least a vector tall as
+/// its transpose (Cᵀ = Bᵀ·Aᵀ: the same sums, and matrixmultiply's edge tiles are its transpose's), and
+/// a smaller one not here (it gains nothing).
+pub(super) fn takes(m: usize, k: usize, n: usize) -> Option<Orientation> {
     static AVAILABLE: OnceLock<bool> = OnceLock::new();
     let available = *AVAILABLE.get_or_init(|| {
         std::arch::is_x86_feature_detected!("avx512f") && std::env::var("REWARDMUX_AVX512").as_deref() != Ok("0")
     });
-    available && m >= ROWS && n >= LANES && k > 0
+    match () {
+        _ if !available || k == 0 => None,
+        _ if n >= LANES => Some(Orientation::AsIs),
+        _ if m >= LANES => Some(Orientation::Transposed),
+        _ => None,
+    }
+}
+
+/// How [`takes`] computes a product.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(super) enum Orientation {
+    /// C = A·B.
+    AsIs,
+    /// Cᵀ = Bᵀ·Aᵀ.
+    Transposed,
+}
+
+/// A matrix the kernel writes: its first element and its strides in elements.
+#[derive(Debug, Clone, Copy)]
+pub(super) struct Output {
+    pub(super) ptr: *mut f32,
+    pub(super) row_stride: usize,
+    pub(super) col_stride: usize,
 }
 
 thread_local! {
@@ -69,13 +93,13 @@ struct Tile {
     width: usize,
 }
 
-/// `c = a · b + beta · c`, `a` `m × k`, `b` `k × n`, `c` `m × n` row after row.
+/// `c = a · b + beta · c`, `a` `m × k`, `b` `k × n`, `c` `m × n`.
 ///
 /// # Safety
-/// The CPU has AVX-512F; every element `a` and `b` address by their strides is readable; `c` is `m · n`
-/// writable floats apart from both.
+/// The CPU has AVX-512F; every element `a` and `b` address by their strides is readable; `c`'s `m · n`
+/// elements are writable, distinct and apart from both.
 #[target_feature(enable = "avx512f")]
-pub(super) unsafe fn gemm(m: usize, k: usize, n: usize, a: Operand, b: Operand, beta: f32, c: *mut f32) {
+pub(super) unsafe fn gemm(m: usize, k: usize, n: usize, a: Operand, b: Operand, beta: f32, c: Output) {
     let edges = Edges { row: m - m % ITS_TILE, col: n - n % ITS_TILE };
     // Taken out of the thread's slot for the call (no closure: it would not inherit the feature).
     let mut panel = PANEL.take();
@@ -100,7 +124,7 @@ pub(super) unsafe fn gemm(m: usize, k: usize, n: usize, a: Operand, b: Operand, 
                     *row = unsafe { a.ptr.offset(i * a.row_stride + k0 as isize * a.col_stride) };
                 }
                 let sums = unsafe { block_sums(rows, a.col_stride, panel_ptr, panel_stride, depth) };
-                unsafe { add_into(c, n, tile, &sums, beta, edges) };
+                unsafe { add_into(c, tile, &sums, beta, edges) };
             }
         }
     }
@@ -108,15 +132,62 @@ pub(super) unsafe fn gemm(m: usize, k: usize, n: usize, a: Operand, b: Operand, 
 }
 
 /// Columns `j0 .. j0 + width` of rows `k0 .. k0 + depth` of `b` into `panel`, `COLS` a row, zeros after.
+/// A `b` stored column after column (the transpose of a weight matrix, as a layer's forward reads it)
+/// is packed 16 × 16 at a time through a transpose in registers: element by element it cost a 256-wide
+/// forward product as much as its multiply-adds.
 #[target_feature(enable = "avx512f")]
 unsafe fn pack(panel: &mut [f32], b: Operand, k0: usize, depth: usize, j0: usize, width: usize) {
+    let by_blocks = b.row_stride == 1;
+    let (block_depth, block_width) = if by_blocks { (depth - depth % LANES, width - width % LANES) } else { (0, 0) };
+    for kb in (0..block_depth).step_by(LANES) {
+        for jb in (0..block_width).step_by(LANES) {
+            // SAFETY: the block's 16 columns of b are 16 runs of 16 elements within b (the caller's word).
+            let first = unsafe { b.ptr.offset((k0 + kb) as isize + (j0 + jb) as isize * b.col_stride) };
+            let columns: [__m512; LANES] =
+                std::array::from_fn(|jj| unsafe { _mm512_loadu_ps(first.offset(jj as isize * b.col_stride)) });
+            for (kk, row) in transpose(columns).into_iter().enumerate() {
+                let at = (kb + kk) * COLS + jb;
+                unsafe { _mm512_storeu_ps(panel[at..at + LANES].as_mut_ptr(), row) };
+            }
+        }
+    }
     for (kk, row) in panel.chunks_exact_mut(COLS).take(depth).enumerate() {
         let start = (k0 + kk) as isize * b.row_stride + j0 as isize * b.col_stride;
-        for (jj, x) in row.iter_mut().enumerate() {
+        let done = if kk < block_depth { block_width } else { 0 };
+        for (jj, x) in row.iter_mut().enumerate().skip(done) {
             // SAFETY: an element of `b` (the caller's word).
             *x = if jj < width { unsafe { *b.ptr.offset(start + jj as isize * b.col_stride) } } else { 0.0 };
         }
     }
+}
+
+/// The 16 × 16 transpose of `rows` (unpacks within 128-bit lanes, then lane shuffles).
+#[target_feature(enable = "avx512f")]
+fn transpose(rows: [__m512; LANES]) -> [__m512; LANES] {
+    let pairs: [__m512; LANES] = std::array::from_fn(|i| {
+        let (a, b) = (rows[i & !1], rows[i | 1]);
+        if i % 2 == 0 { _mm512_unpacklo_ps(a, b) } else { _mm512_unpackhi_ps(a, b) }
+    });
+    // quads[4g + e]: element e of each 128-bit lane, rows 4g .. 4g + 4.
+    let quads: [__m512d; LANES] = std::array::from_fn(|i| {
+        let (g, e) = (i / 4, i % 4);
+        let (a, b) = (_mm512_castps_pd(pairs[4 * g + e / 2]), _mm512_castps_pd(pairs[4 * g + 2 + e / 2]));
+        if e % 2 == 0 { _mm512_unpacklo_pd(a, b) } else { _mm512_unpackhi_pd(a, b) }
+    });
+    let quad = |i: usize| _mm512_castpd_ps(quads[i]);
+    let mut out = [_mm512_setzero_ps(); LANES];
+    for e in 0..4 {
+        // Lanes 0 and 2 (imm 0x88) or 1 and 3 (0xdd) of two quads.
+        let v0 = _mm512_shuffle_f32x4::<0x88>(quad(e), quad(4 + e));
+        let v1 = _mm512_shuffle_f32x4::<0xdd>(quad(e), quad(4 + e));
+        let v2 = _mm512_shuffle_f32x4::<0x88>(quad(8 + e), quad(12 + e));
+        let v3 = _mm512_shuffle_f32x4::<0xdd>(quad(8 + e), quad(12 + e));
+        out[e] = _mm512_shuffle_f32x4::<0x88>(v0, v2);
+        out[8 + e] = _mm512_shuffle_f32x4::<0xdd>(v0, v2);
+        out[4 + e] = _mm512_shuffle_f32x4::<0x88>(v1, v3);
+        out[12 + e] = _mm512_shuffle_f32x4::<0xdd>(v1, v3);
+    }
+    out
 }
 
 /// For `ROWS` rows of A (`rows`, k advancing by `a_step`) and `COLS` columns of B (row kk at
@@ -145,9 +216,9 @@ unsafe fn block_sums(
     sums
 }
 
-/// Adds one depth block's `sums` into the tile's outputs of `c` (`n` a row) as matrixmultiply does.
+/// Adds one depth block's `sums` into the tile's outputs of `c` as matrixmultiply does.
 #[target_feature(enable = "avx512f")]
-unsafe fn add_into(c: *mut f32, n: usize, tile: Tile, sums: &[[__m512; 2]; ROWS], beta: f32, edges: Edges) {
+unsafe fn add_into(c: Output, tile: Tile, sums: &[[__m512; 2]; ROWS], beta: f32, edges: Edges) {
     for (r, pair) in sums.iter().enumerate().take(tile.rows) {
         let i = tile.i0 + r;
         for (v, &sum) in pair.iter().enumerate() {
@@ -156,8 +227,8 @@ unsafe fn add_into(c: *mut f32, n: usize, tile: Tile, sums: &[[__m512; 2]; ROWS]
                 break;
             }
             // SAFETY: (i, j) is an output of the m × n matrix `c` (the caller's word).
-            let out = unsafe { c.add(i * n + j) };
-            if i < edges.row && j + LANES <= edges.col {
+            let out = unsafe { c.ptr.add(i * c.row_stride + j * c.col_stride) };
+            if c.col_stride == 1 && i < edges.row && j + LANES <= edges.col {
                 let scaled = if beta == 0.0 {
                     _mm512_setzero_ps()
                 } else {
@@ -171,7 +242,7 @@ unsafe fn add_into(c: *mut f32, n: usize, tile: Tile, sums: &[[__m512; 2]; ROWS]
             let valid = (tile.j0 + tile.width - j).min(LANES);
             for (l, &s) in lanes[..valid].iter().enumerate() {
                 // SAFETY: within the row's valid columns.
-                let o = unsafe { &mut *out.add(l) };
+                let o = unsafe { &mut *out.add(l * c.col_stride) };
                 *o = add_block(s, *o, beta, i >= edges.row || j + l >= edges.col);
             }
         }

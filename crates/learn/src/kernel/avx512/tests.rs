@@ -27,14 +27,18 @@ impl Stored {
     }
 }
 
-/// Both kernels on the same operands and the same prior `c`; the outputs' bits.
-fn both(a: &Stored, b: &Stored, beta: f32, prior: &[f32]) -> (Vec<u32>, Vec<u32>) {
+/// Both kernels on the same operands and the same prior `c` (this one as it is and as the transposed
+/// product); the outputs' bits, ours as it is, ours transposed, and matrixmultiply's.
+fn both(a: &Stored, b: &Stored, beta: f32, prior: &[f32]) -> [Vec<u32>; 3] {
     let (m, k, n) = (a.rows, a.cols, b.cols);
     let (x, y) = (a.operand(), b.operand());
-    let (mut ours, mut its) = (prior.to_vec(), prior.to_vec());
+    let (mut ours, mut transposed, mut its) = (prior.to_vec(), prior.to_vec(), prior.to_vec());
+    let t = |o: Operand| Operand { row_stride: o.col_stride, col_stride: o.row_stride, ..o };
     // SAFETY: AVX-512F checked by the callers; operands and outputs of the shapes given.
     unsafe {
-        gemm(m, k, n, x, y, beta, ours.as_mut_ptr());
+        gemm(m, k, n, x, y, beta, Output { ptr: ours.as_mut_ptr(), row_stride: n, col_stride: 1 });
+        let c_t = Output { ptr: transposed.as_mut_ptr(), row_stride: 1, col_stride: n };
+        gemm(n, k, m, t(y), t(x), beta, c_t);
         matrixmultiply::sgemm(
             m,
             k,
@@ -53,7 +57,7 @@ fn both(a: &Stored, b: &Stored, beta: f32, prior: &[f32]) -> (Vec<u32>, Vec<u32>
         );
     }
     let bits = |v: Vec<f32>| v.into_iter().map(f32::to_bits).collect();
-    (bits(ours), bits(its))
+    [bits(ours), bits(transposed), bits(its)]
 }
 
 fn avx512() -> bool {
@@ -71,7 +75,9 @@ fn every_output_has_the_avx2_kernels_bits_in_every_layout_and_around_every_edge(
     }
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
     let shapes = [(8, 1, 16), (64, 256, 256), (64, 3, 256), (256, 64, 256), (13, 300, 37), (9, 257, 17), (64, 513, 33)];
-    for (m, k, n) in shapes.into_iter().chain([(1, 5, 1), (3, 2, 7), (16, 64, 1)]) {
+    for (m, k, n) in
+        shapes.into_iter().chain([(1, 5, 1), (3, 2, 7), (16, 64, 1), (64, 64, 2), (2, 64, 64), (1, 64, 64)])
+    {
         for (a_t, b_t) in [(false, false), (false, true), (true, false), (true, true)] {
             let (a, b) = (Stored::random(&mut rng, m, k, a_t), Stored::random(&mut rng, k, n, b_t));
             for beta in [0.0, 1.0, 0.5] {
@@ -80,9 +86,11 @@ fn every_output_has_the_avx2_kernels_bits_in_every_layout_and_around_every_edge(
                 } else {
                     (0..m * n).map(|_| rng.random_range(-1.0..1.0)).collect()
                 };
-                let (ours, its) = both(&a, &b, beta, &prior);
-                let first = ours.iter().zip(&its).position(|(x, y)| x != y);
-                assert!(first.is_none(), "{m}×{k}×{n} transposed {a_t}/{b_t} β {beta}: output {first:?} differs");
+                let [ours, transposed, its] = both(&a, &b, beta, &prior);
+                for (way, computed) in [("as it is", ours), ("as its transpose", transposed)] {
+                    let first = computed.iter().zip(&its).position(|(x, y)| x != y);
+                    assert!(first.is_none(), "{m}×{k}×{n} {a_t}/{b_t} β {beta} {way}: output {first:?} differs");
+                }
             }
         }
     }
@@ -107,8 +115,9 @@ fn an_underflowed_zeros_sign_follows_its_tile_as_in_the_avx2_kernel() {
         b.set(0, j, 1e-30);
     }
     let prior = vec![-0.0f32; m * n];
-    let (ours, its) = both(&a, &b, 1.0, &prior);
+    let [ours, transposed, its] = both(&a, &b, 1.0, &prior);
     assert_eq!(ours, its);
+    assert_eq!(transposed, its);
     let sign = |i: usize, j: usize| f32::from_bits(ours[i * n + j]).is_sign_negative();
     assert!(sign(0, 0) && !sign(8, 0) && !sign(0, 16) && !sign(8, 16), "the case shows the rule");
 }
