@@ -26,8 +26,8 @@ pub fn fma_peak() -> Peak {
     timed(kind, lanes, kernel)
 }
 
-/// The AVX2 loop's peak where the widest is AVX-512: the ceiling of the portable product kernel, which
-/// runs AVX2 instructions on every CPU (none where the widest is AVX2 already, or absent).
+/// The AVX2 loop's peak where the widest is AVX-512: the ceiling of the portable products' AVX2 kernel,
+/// which such a CPU runs with `REWARDMUX_AVX512=0` (none where the widest is AVX2 already, or absent).
 pub fn avx2_peak() -> Option<Peak> {
     #[cfg(target_arch = "x86_64")]
     {

@@ -185,7 +185,8 @@ fn write_update_table(out: &mut impl Write, peak: Peak, avx2: Option<Peak>, rows
     write!(out, "This core's FMA peak, measured: {gflop:.1} GFLOP/s ({}, one thread)", peak.kind)?;
     if let Some(avx2) = avx2 {
         let avx2_gflop = avx2.flop_per_s / 1e9;
-        write!(out, "; with AVX2 FMA, the portable kernel's instructions: {avx2_gflop:.1} GFLOP/s")?;
+        // The portable products run AVX-512 here, AVX2 with REWARDMUX_AVX512=0 (the same bytes).
+        write!(out, "; with AVX2 FMA (the portable kernel's where REWARDMUX_AVX512=0): {avx2_gflop:.1} GFLOP/s")?;
     }
     writeln!(out, "\n")?;
     writeln!(
