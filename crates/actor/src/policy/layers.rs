@@ -5,8 +5,8 @@
 //! iterator (`f32`'s `Sum`), which is how acting was computed before; runs trained then act bit for bit
 //! as they did. A row's sum is a chain of dependent additions, and one chain at a time waited on each
 //! addition's latency (a third of a HalfCheetah worker's time in `perf`); eight rows' chains advance
-//! side by side instead. Transposing the weights for SIMD lanes acted faster still, but the transpose
-//! of a new policy cost more than three actions, and in one process the policy is new at every update.
+//! side by side instead. Transposing the weights for SIMD lanes acted faster still, but transposing
+//! each new policy costs more than it saves where the policy is new at every update, as in one process.
 
 /// Rows whose sums advance together.
 const ROWS: usize = 8;
