@@ -258,19 +258,11 @@ fn gemm(out: Mat, a: Mat, b: Mat, beta: f32) {
     // address lies within that tensor's storage; `out` is packed, so no two of its elements share memory,
     // and apart from both operands (checked).
     if let Some(orientation) = avx512::takes(m, k, n) {
-        let operand = |x: Mat| avx512::Operand { ptr: x.ptr, row_stride: x.row_stride, col_stride: x.col_stride };
-        let c = |x: Mat| avx512::Output {
-            ptr: x.ptr,
-            row_stride: x.row_stride as usize,
-            col_stride: x.col_stride as usize,
-        };
-        // SAFETY: as below; `takes` checked the CPU's AVX-512F.
+        // SAFETY: as above; `takes` checked the CPU's AVX-512F.
         unsafe {
             match orientation {
-                avx512::Orientation::AsIs => avx512::gemm(m, k, n, operand(a), operand(b), beta, c(out)),
-                avx512::Orientation::Transposed => {
-                    avx512::gemm(n, k, m, operand(b.t()), operand(a.t()), beta, c(out.t()))
-                }
+                avx512::Orientation::AsIs => avx512::gemm(a, b, beta, out),
+                avx512::Orientation::Transposed => avx512::gemm(b.t(), a.t(), beta, out.t()),
             }
         }
         return;

@@ -35,7 +35,7 @@ pub(super) fn affine(weights: &[f32], bias: &[f32], input: &[f32], relu: bool, o
             *o = finish(b, sum);
         }
     }
-    let done = n_out - left.len() / n_in.max(1);
+    let done = n_out - n_out % ROWS;
     for ((row, &b), o) in left.chunks_exact(n_in).zip(&bias[done..]).zip(&mut output[done..]) {
         *o = finish(b, row.iter().zip(input).map(|(w, x)| w * x).sum::<f32>());
     }

@@ -20,6 +20,8 @@ use std::arch::x86_64::*;
 use std::cell::RefCell;
 use std::sync::OnceLock;
 
+use super::Mat;
+
 /// matrixmultiply's depth block (`S_KC` for f32).
 const DEPTH_BLOCK: usize = 256;
 /// matrixmultiply's AVX2 tile (`MR` = `NR` = 8), whose last partial rows and columns are its edge tiles.
@@ -28,14 +30,6 @@ const ITS_TILE: usize = 8;
 const ROWS: usize = 8;
 const COLS: usize = 32;
 const LANES: usize = 16;
-
-/// A matrix the kernel reads: its first element and its strides in elements.
-#[derive(Debug, Clone, Copy)]
-pub(super) struct Operand {
-    pub(super) ptr: *const f32,
-    pub(super) row_stride: isize,
-    pub(super) col_stride: isize,
-}
 
 /// Whether this process computes `m × k × n` products here, and how: the CPU has AVX-512F and
 /// `REWARDMUX_AVX512=0` does not turn it off (to time or check the AVX2 kernel on the same machine);
@@ -64,14 +58,6 @@ pub(super) enum Orientation {
     Transposed,
 }
 
-/// A matrix the kernel writes: its first element and its strides in elements.
-#[derive(Debug, Clone, Copy)]
-pub(super) struct Output {
-    pub(super) ptr: *mut f32,
-    pub(super) row_stride: usize,
-    pub(super) col_stride: usize,
-}
-
 thread_local! {
     /// A panel of B packed row after row, `COLS` wide and zero-padded, reused by each product here.
     static PANEL: RefCell<Vec<f32>> = const { RefCell::new(Vec::new()) };
@@ -93,13 +79,14 @@ struct Tile {
     width: usize,
 }
 
-/// `c = a · b + beta · c`, `a` `m × k`, `b` `k × n`, `c` `m × n`.
+/// `c = a · b + beta · c`, `a` `m × k`, `b` `k × n`, `c` `m × n` (shapes checked by the caller).
 ///
 /// # Safety
 /// The CPU has AVX-512F; every element `a` and `b` address by their strides is readable; `c`'s `m · n`
 /// elements are writable, distinct and apart from both.
 #[target_feature(enable = "avx512f")]
-pub(super) unsafe fn gemm(m: usize, k: usize, n: usize, a: Operand, b: Operand, beta: f32, c: Output) {
+pub(super) unsafe fn gemm(a: Mat, b: Mat, beta: f32, c: Mat) {
+    let (m, k, n) = (a.rows, a.cols, b.cols);
     let edges = Edges { row: m - m % ITS_TILE, col: n - n % ITS_TILE };
     // Taken out of the thread's slot for the call (no closure: it would not inherit the feature).
     let mut panel = PANEL.take();
@@ -111,14 +98,14 @@ pub(super) unsafe fn gemm(m: usize, k: usize, n: usize, a: Operand, b: Operand, 
             let width = COLS.min(n - j0);
             // SAFETY (all below): within the operands by the caller's word; rows past `m` read row m − 1.
             let (panel_ptr, panel_stride) = if b.col_stride == 1 && width == COLS {
-                (unsafe { b.ptr.offset(k0 as isize * b.row_stride + j0 as isize) }, b.row_stride)
+                (unsafe { b.ptr.cast_const().offset(k0 as isize * b.row_stride + j0 as isize) }, b.row_stride)
             } else {
                 unsafe { pack(&mut panel, b, k0, depth, j0, width) };
                 (panel.as_ptr(), COLS as isize)
             };
             for i0 in (0..m).step_by(ROWS) {
                 let tile = Tile { i0, j0, rows: ROWS.min(m - i0), width };
-                let mut rows = [a.ptr; ROWS];
+                let mut rows = [a.ptr.cast_const(); ROWS];
                 for (r, row) in rows.iter_mut().enumerate() {
                     let i = (i0 + r).min(m - 1) as isize;
                     *row = unsafe { a.ptr.offset(i * a.row_stride + k0 as isize * a.col_stride) };
@@ -136,7 +123,7 @@ pub(super) unsafe fn gemm(m: usize, k: usize, n: usize, a: Operand, b: Operand, 
 /// is packed 16 × 16 at a time through a transpose in registers: element by element it cost a 256-wide
 /// forward product as much as its multiply-adds.
 #[target_feature(enable = "avx512f")]
-unsafe fn pack(panel: &mut [f32], b: Operand, k0: usize, depth: usize, j0: usize, width: usize) {
+unsafe fn pack(panel: &mut [f32], b: Mat, k0: usize, depth: usize, j0: usize, width: usize) {
     let by_blocks = b.row_stride == 1;
     let (block_depth, block_width) = if by_blocks { (depth - depth % LANES, width - width % LANES) } else { (0, 0) };
     for kb in (0..block_depth).step_by(LANES) {
@@ -218,7 +205,7 @@ unsafe fn block_sums(
 
 /// Adds one depth block's `sums` into the tile's outputs of `c` as matrixmultiply does.
 #[target_feature(enable = "avx512f")]
-unsafe fn add_into(c: Output, tile: Tile, sums: &[[__m512; 2]; ROWS], beta: f32, edges: Edges) {
+unsafe fn add_into(c: Mat, tile: Tile, sums: &[[__m512; 2]; ROWS], beta: f32, edges: Edges) {
     for (r, pair) in sums.iter().enumerate().take(tile.rows) {
         let i = tile.i0 + r;
         for (v, &sum) in pair.iter().enumerate() {
@@ -227,7 +214,7 @@ unsafe fn add_into(c: Output, tile: Tile, sums: &[[__m512; 2]; ROWS], beta: f32,
                 break;
             }
             // SAFETY: (i, j) is an output of the m × n matrix `c` (the caller's word).
-            let out = unsafe { c.ptr.add(i * c.row_stride + j * c.col_stride) };
+            let out = unsafe { c.ptr.offset(i as isize * c.row_stride + j as isize * c.col_stride) };
             if c.col_stride == 1 && i < edges.row && j + LANES <= edges.col {
                 let scaled = if beta == 0.0 {
                     _mm512_setzero_ps()
@@ -242,7 +229,7 @@ unsafe fn add_into(c: Output, tile: Tile, sums: &[[__m512; 2]; ROWS], beta: f32,
             let valid = (tile.j0 + tile.width - j).min(LANES);
             for (l, &s) in lanes[..valid].iter().enumerate() {
                 // SAFETY: within the row's valid columns.
-                let o = unsafe { &mut *out.add(l * c.col_stride) };
+                let o = unsafe { &mut *out.offset(l as isize * c.col_stride) };
                 *o = add_block(s, *o, beta, i >= edges.row || j + l >= edges.col);
             }
         }

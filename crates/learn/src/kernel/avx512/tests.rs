@@ -16,9 +16,10 @@ impl Stored {
         Self { values: (0..rows * cols).map(|_| rng.random_range(-1.0..1.0)).collect(), rows, cols, transposed }
     }
 
-    fn operand(&self) -> Operand {
+    fn operand(&self) -> Mat {
         let (row_stride, col_stride) = if self.transposed { (1, self.rows) } else { (self.cols, 1) };
-        Operand { ptr: self.values.as_ptr(), row_stride: row_stride as isize, col_stride: col_stride as isize }
+        let ptr = self.values.as_ptr().cast_mut();
+        Mat { ptr, rows: self.rows, cols: self.cols, row_stride: row_stride as isize, col_stride: col_stride as isize }
     }
 
     fn set(&mut self, i: usize, j: usize, x: f32) {
@@ -33,12 +34,17 @@ fn both(a: &Stored, b: &Stored, beta: f32, prior: &[f32]) -> [Vec<u32>; 3] {
     let (m, k, n) = (a.rows, a.cols, b.cols);
     let (x, y) = (a.operand(), b.operand());
     let (mut ours, mut transposed, mut its) = (prior.to_vec(), prior.to_vec(), prior.to_vec());
-    let t = |o: Operand| Operand { row_stride: o.col_stride, col_stride: o.row_stride, ..o };
+    let c = |values: &mut Vec<f32>| Mat {
+        ptr: values.as_mut_ptr(),
+        rows: m,
+        cols: n,
+        row_stride: n as isize,
+        col_stride: 1,
+    };
     // SAFETY: AVX-512F checked by the callers; operands and outputs of the shapes given.
     unsafe {
-        gemm(m, k, n, x, y, beta, Output { ptr: ours.as_mut_ptr(), row_stride: n, col_stride: 1 });
-        let c_t = Output { ptr: transposed.as_mut_ptr(), row_stride: 1, col_stride: n };
-        gemm(n, k, m, t(y), t(x), beta, c_t);
+        gemm(x, y, beta, c(&mut ours));
+        gemm(y.t(), x.t(), beta, c(&mut transposed).t());
         matrixmultiply::sgemm(
             m,
             k,
