@@ -14,7 +14,8 @@
 use std::path::Path;
 
 /// The packages whose dependencies include tch.
-const TORCH_PACKAGES: [&str; 4] = ["rewardmux-learn", "rewardmux-learner", "rewardmux-experiment", "rewardmux"];
+const TORCH_PACKAGES: [&str; 5] =
+    ["rewardmux-learn", "rewardmux-learner", "rewardmux-experiment", "rewardmux-bench", "rewardmux"];
 
 fn main() {
     let package = std::env::var("CARGO_PKG_NAME").unwrap_or_default();

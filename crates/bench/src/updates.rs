@@ -44,6 +44,21 @@ fn strategy_cases() -> impl Iterator<Item = (&'static str, usize)> {
     NAMES.iter().map(|&s| (s, 2)).chain(heads.map(|&s| (s, 4)))
 }
 
+/// The strategy rows of agent `name` to time, with their labels: those whose row name contains `only`,
+/// and `none` first (their baseline) if any does; all without `only`.
+fn timed_strategies(name: &str, only: Option<&str>) -> Vec<(&'static str, usize, String)> {
+    let labelled = strategy_cases().map(|(strategy, signals)| {
+        let label = if signals == 2 { strategy.to_string() } else { format!("{strategy} ({signals} signals)") };
+        (strategy, signals, label)
+    });
+    let mut chosen: Vec<_> =
+        labelled.filter(|(_, _, label)| only.is_none_or(|only| format!("{name} {label}").contains(only))).collect();
+    if !chosen.is_empty() && chosen[0].0 != "none" {
+        chosen.insert(0, ("none", 2, "none".into()));
+    }
+    chosen
+}
+
 /// The run's signals: the paper's two for the environment, or `count` potentials of the observation.
 fn signals_toml(env_id: &str, count: usize) -> String {
     if count == 2 {
@@ -118,12 +133,13 @@ fn random_replay(
 }
 
 /// Gradient updates per second (batch 64, sampling and staging included) for each agent and strategy,
-/// on a replay of random transitions of the environment's shapes; `seconds` per row.
-pub fn updates(seconds: f64, json: bool, out: &mut impl Write) -> Result<()> {
+/// on a replay of random transitions of the environment's shapes; `seconds` per row. With `only`, the
+/// rows whose name contains it, each with its agent's `none` row.
+pub fn updates(seconds: f64, only: Option<&str>, json: bool, out: &mut impl Write) -> Result<()> {
     let (mut cases, mut products, mut none_rows) = (Vec::new(), Vec::new(), Vec::new());
     for (name, env_id, agent) in update_cases() {
         let none_row = cases.len();
-        for (strategy, signals) in strategy_cases() {
+        for (strategy, signals, label) in timed_strategies(&name, only) {
             let config = RunConfig::from_toml(&format!(
                 "{}\n[env]\nid = \"{env_id}\"\n[agent]\n{agent}\n[strategy]\nkind = \"{strategy}\"\n",
                 signals_toml(env_id, signals)
@@ -135,7 +151,6 @@ pub fn updates(seconds: f64, json: bool, out: &mut impl Write) -> Result<()> {
             products.push((1..=BOUND_UPDATES).map(|u| agent.matmul_products(BATCH, u)).collect::<Vec<_>>());
             none_rows.push(none_row);
             let (mut indices, mut staged) = (Vec::new(), StagedBatch::default());
-            let label = if signals == 2 { strategy.to_string() } else { format!("{strategy} ({signals} signals)") };
             cases.push(Case {
                 name: format!("{name} {label}"),
                 per_call: 1,
@@ -297,4 +312,27 @@ fn update_rate(config: &RunConfig, seconds: f64) -> Result<f64> {
         }),
     };
     Ok(median_rates(vec![case], seconds)[0].steps_per_s)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn labels(name: &str, only: Option<&str>) -> Vec<String> {
+        timed_strategies(name, only).into_iter().map(|(_, _, label)| label).collect()
+    }
+
+    /// `--only` keeps the rows it names, each agent's `none` first as their baseline, and no agent
+    /// whose rows it does not name.
+    #[test]
+    fn only_keeps_the_named_rows_and_their_baseline() {
+        let all = labels("DQN 4-64-64-2", None);
+        assert_eq!(all[0], "none");
+        assert!(all.len() > 5 && all.contains(&"select".to_string()), "{all:?}");
+        assert_eq!(labels("DQN 4-64-64-2", Some("4-64-64-2 select")), ["none", "select"]);
+        assert_eq!(labels("DQN 4-64-64-2", Some("4-64-64-2 none")), ["none"]);
+        assert!(labels("DQN 4-256-256-2", Some("4-64-64-2 select")).is_empty());
+        let heads = labels("DQN 4-64-64-2", Some("(4 signals)"));
+        assert!(heads.len() > 1 && heads[1..].iter().all(|l| l.ends_with("(4 signals)")), "{heads:?}");
+    }
 }

@@ -235,6 +235,10 @@ enum BenchCommand {
         /// Seconds spent on each row.
         #[arg(long, default_value_t = 3.0)]
         seconds: f64,
+        /// Time only the rows whose name contains this (and their agent's `none` row, their baseline),
+        /// e.g. "4-64-64-2 select" (to profile one row).
+        #[arg(long)]
+        only: Option<String>,
         /// Print one JSON list instead of a Markdown table.
         #[arg(long)]
         json: bool,
@@ -376,8 +380,8 @@ fn main() -> ExitCode {
         Command::Bench { command: BenchCommand::Arithmetic { seconds, json } } => {
             rewardmux_bench::arithmetic(seconds, json, &mut stdout).map_err(anyhow::Error::from_boxed)
         }
-        Command::Bench { command: BenchCommand::Updates { seconds, json } } => {
-            rewardmux_bench::updates(seconds, json, &mut stdout).map_err(anyhow::Error::from_boxed)
+        Command::Bench { command: BenchCommand::Updates { seconds, only, json } } => {
+            rewardmux_bench::updates(seconds, only.as_deref(), json, &mut stdout).map_err(anyhow::Error::from_boxed)
         }
     };
     match result {
