@@ -14,14 +14,16 @@
 //! compatible arithmetic, and on a CPU without AVX2 and FMA, the products are libtorch's (MKL's). The
 //! crate's own unit tests run the kernel whatever the switches, so that the autograd references check it. The
 //! element-wise steps between the products (bias, ReLU and its backward) are written out beside the
-//! kernel: exact operations, with no libtorch operator call each (a dozen per small network's update).
+//! kernel: exact operations, with no libtorch operator call each (a dozen per small network's update);
+//! so are the bias gradients, column sums by the additions the kernel's product with a row of ones
+//! makes, in its order.
 //! `matrixmultiply` must stay without its `avx512` feature, which would take its own AVX-512 kernel,
 //! of other tiles and so other edge tiles, not checked to give these bytes (a test reads the build's
 //! features).
 
 use std::sync::OnceLock;
 
-use tch::{Kind, Tensor};
+use tch::Tensor;
 
 mod avx512;
 
@@ -58,11 +60,45 @@ pub(crate) fn mm_tn_out(out: &Tensor, a: &Tensor, b: &Tensor) {
 
 /// `out = 1ᵀ · g` into the one-dimensional `out`: a bias gradient, the column sums of `g` as a product
 /// with the row of `ones` (so in the kernel's fixed order too).
+#[allow(unsafe_code)]
 pub(crate) fn column_sums_out(out: &Tensor, ones: &Tensor, g: &Tensor) {
-    if fixed_order() {
-        gemm(Mat::row(out), Mat::of(ones), Mat::of(g), 0.0);
-    } else {
+    if !fixed_order() {
         let _ = ones.mm_out(&out.view([1, -1]), g);
+        return;
+    }
+    let (sums, rows) = (Mat::row(out), Mat::of(g));
+    if !rows.packed() || rows.rows == 0 || rows.cols == 0 || sums.cols != rows.cols || !sums.disjoint(&rows) {
+        return gemm(sums, Mat::of(ones), rows, 0.0);
+    }
+    // SAFETY: both packed (checked), `out` written only here and apart from `g` (checked).
+    let (sums, rows) = unsafe { (sums.values_mut(), rows.values()) };
+    column_sums(sums, rows);
+}
+
+/// The column sums of the packed rows `g` (`sums.len()` wide) into `sums`, by the kernel's arithmetic
+/// for a product with a row of ones, without the product: in each depth block of 256 rows, every row
+/// fused into a sum from +0.0 (fma(1, g, s) is g + s rounded once, an add), and the blocks' sums added
+/// in order, as a one-row product's edge tiles add them (avx512.rs: c·1 + (s + 0.0), where c·1 = c
+/// and a sum begun at +0.0 is never −0.0). A bias gradient by a product cost a 64-wide DQN update a
+/// tenth of its time.
+fn column_sums(sums: &mut [f32], g: &[f32]) {
+    let mut blocks = g.chunks(avx512::DEPTH_BLOCK * sums.len());
+    block_sums(sums, blocks.next().unwrap_or_default());
+    let mut block = Vec::new();
+    for rows in blocks {
+        block.resize(sums.len(), 0.0);
+        block_sums(&mut block, rows);
+        sums.iter_mut().zip(&block).for_each(|(c, &s)| *c += s);
+    }
+}
+
+/// Each column of `rows` summed in row order from +0.0 into `into`, its width.
+fn block_sums(into: &mut [f32], rows: &[f32]) {
+    into.fill(0.0);
+    for row in rows.chunks_exact(into.len()) {
+        for (s, &x) in into.iter_mut().zip(row) {
+            *s += x;
+        }
     }
 }
 
@@ -156,29 +192,55 @@ struct Mat {
 impl Mat {
     /// A 2-D float CPU tensor.
     fn of(t: &Tensor) -> Self {
-        let (size, stride) = (t.size(), t.stride());
-        assert!(size.len() == 2, "a matrix, not a tensor of shape {size:?}");
-        Self::checked(t, [size[0], size[1]], [stride[0], stride[1]])
+        let (dims, size, stride) = Self::shape(t);
+        assert!(dims == 2, "a matrix, not a tensor of shape {:?}", t.size());
+        Self::checked(t, size, stride)
     }
 
     /// A 2-D float CPU tensor, or a 1-D one as one row.
     fn of_any(t: &Tensor) -> Self {
-        if t.dim() == 1 { Self::row(t) } else { Self::of(t) }
+        match Self::shape(t) {
+            (1, size, stride) => Self::checked(t, [1, size[0]], [size[0], stride[0]]),
+            (2, size, stride) => Self::checked(t, size, stride),
+            _ => panic!("a matrix or a vector, not a tensor of shape {:?}", t.size()),
+        }
     }
 
     /// A 1-D float CPU tensor as one row.
     fn row(t: &Tensor) -> Self {
-        let (size, stride) = (t.size(), t.stride());
-        assert!(size.len() == 1, "a vector, not a tensor of shape {size:?}");
+        let (dims, size, stride) = Self::shape(t);
+        assert!(dims == 1, "a vector, not a tensor of shape {:?}", t.size());
         Self::checked(t, [1, size[0]], [size[0], stride[0]])
     }
 
+    /// The number of dimensions, and the sizes and strides of the first two (zeros past the last).
+    /// By torch-sys's accessors, with libtorch's error slot read once after them: tch's wrappers read
+    /// it after each and allocate the shape and strides, which in `perf record` of a 64-wide run was
+    /// ~5 % of the run, more than the products of a small layer.
+    fn shape(t: &Tensor) -> (usize, [i64; 2], [i64; 2]) {
+        let c = t.as_ptr().cast_mut();
+        // SAFETY: `t` is a live tensor; a call that fails leaves its message in the error slot (checked).
+        let dims = unsafe { torch_sys::at_dim(c) };
+        check_torch_error("reading a tensor's dimensions");
+        let (mut size, mut stride) = ([0i64; 2], [0i64; 2]);
+        if dims <= 2 {
+            // SAFETY: at most two dimensions, so within the arrays.
+            unsafe { (torch_sys::at_shape(c, size.as_mut_ptr()), torch_sys::at_stride(c, stride.as_mut_ptr())) };
+            check_torch_error("reading a tensor's shape");
+        }
+        (dims, size, stride)
+    }
+
     fn checked(t: &Tensor, size: [i64; 2], stride: [i64; 2]) -> Self {
-        assert!(t.kind() == Kind::Float && t.device() == tch::Device::Cpu, "the kernel takes float CPU tensors");
+        let c = t.as_ptr().cast_mut();
+        // SAFETY: as in `shape`.
+        let (kind, device, ptr) =
+            unsafe { (torch_sys::at_scalar_type(c), torch_sys::at_device(c), torch_sys::at_data_ptr(c)) };
+        check_torch_error("reading a tensor's storage");
+        assert!(kind == FLOAT && device == CPU, "the kernel takes float CPU tensors, not {:?}", t.kind());
         assert!(stride.iter().all(|&s| s >= 0), "negative strides");
-        let ptr = t.data_ptr() as *mut f32;
         let [rows, cols] = size.map(|v| v as usize);
-        Self { ptr, rows, cols, row_stride: stride[0] as isize, col_stride: stride[1] as isize }
+        Self { ptr: ptr.cast(), rows, cols, row_stride: stride[0] as isize, col_stride: stride[1] as isize }
     }
 
     /// The transpose, read in place.
@@ -242,6 +304,22 @@ impl Mat {
     }
 }
 
+/// libtorch's number for float elements (`c10::ScalarType::Float`), and torch-sys's for the CPU device.
+const FLOAT: std::ffi::c_int = 6;
+const CPU: std::ffi::c_int = -1;
+
+/// Panics with libtorch's message if the accessor calls before it failed.
+#[allow(unsafe_code)]
+fn check_torch_error(doing: &str) {
+    // SAFETY: torch-sys's error slot: null, or a C string this thread now owns (left unfreed on the
+    // panic, which ends the update).
+    let message = unsafe { torch_sys::get_and_reset_last_err() };
+    if !message.is_null() {
+        // SAFETY: a NUL-terminated string from libtorch.
+        panic!("{doing}: {}", unsafe { std::ffi::CStr::from_ptr(message) }.to_string_lossy());
+    }
+}
+
 /// `out = a · b + beta · out` by the fixed-order kernel.
 #[allow(unsafe_code)]
 fn gemm(out: Mat, a: Mat, b: Mat, beta: f32) {
@@ -288,52 +366,4 @@ fn gemm(out: Mat, a: Mat, b: Mat, beta: f32) {
 }
 
 #[cfg(test)]
-mod tests {
-    use super::*;
-    use rand::{Rng, SeedableRng};
-
-    fn random(rng: &mut impl Rng, rows: i64, cols: i64) -> Tensor {
-        let values: Vec<f32> = (0..rows * cols).map(|_| rng.random_range(-1.0..1.0)).collect();
-        Tensor::from_slice(&values).view([rows, cols])
-    }
-
-    fn mm_out_fixed(out: &Tensor, a: &Tensor, b: &Tensor) {
-        gemm(Mat::of(out), Mat::of(a), Mat::of(b), 0.0);
-    }
-
-    /// In every layout a layer uses, the kernel's product is libtorch's to rounding.
-    #[test]
-    fn the_kernel_computes_each_layout_as_libtorch_does() {
-        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
-        for (m, k, n) in [(64, 256, 256), (64, 3, 256), (1, 64, 5), (7, 1, 9)] {
-            let plain = (random(&mut rng, m, k), random(&mut rng, k, n));
-            let right_transposed = (random(&mut rng, m, k), random(&mut rng, n, k).tr());
-            let left_transposed = (random(&mut rng, k, m).tr(), random(&mut rng, k, n));
-            for (a, b) in [plain, right_transposed, left_transposed] {
-                let out = Tensor::full([m, n], f64::NAN, (Kind::Float, tch::Device::Cpu));
-                mm_out_fixed(&out, &a, &b);
-                assert!(out.allclose(&a.mm(&b), 1e-5, 1e-5, false), "{m}×{k}×{n}: {a:?}");
-                let bias = random(&mut rng, 1, n);
-                let mut with_bias = out.zeros_like();
-                with_bias.copy_(&bias.expand_as(&with_bias));
-                gemm(Mat::of(&with_bias), Mat::of(&a), Mat::of(&b), 1.0);
-                assert!(with_bias.allclose(&bias.addmm(&a, &b), 1e-5, 1e-5, false), "{m}×{k}×{n} with a bias");
-            }
-        }
-    }
-
-    /// The kernel must be the AVX2 one on every CPU: `matrixmultiply`'s `avx512` feature, which some
-    /// dependency could turn on, would give an AVX-512 CPU other bytes.
-    #[test]
-    fn matrixmultiply_is_built_without_its_avx512_kernel() {
-        let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
-        let output = std::process::Command::new(cargo)
-            .args(["tree", "--workspace", "--offline", "-e", "features", "-i", "matrixmultiply"])
-            .current_dir(env!("CARGO_MANIFEST_DIR"))
-            .output()
-            .expect("cargo tree runs");
-        let tree = String::from_utf8_lossy(&output.stdout);
-        assert!(output.status.success() && tree.contains("matrixmultiply feature \"std\""), "{tree}");
-        assert!(!tree.contains("feature \"avx512\""), "matrixmultiply's avx512 feature is on:\n{tree}");
-    }
-}
+mod tests;

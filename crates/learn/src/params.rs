@@ -260,6 +260,8 @@ impl ParamStore {
         // the spare moments become the moments and the host copy is written over the parameters.
         let finite = crate::kernel::read_in_place([&self.grad, &flat], |[grad, theta]| {
             let mut finite = true;
+            // The bias corrections of the latest step count: segments mostly share one.
+            let mut corrections: Option<(i64, f64, f64)> = None;
             for (i, segment) in self.segments.iter().enumerate() {
                 let range = segment.range();
                 if held.contains(&i) {
@@ -269,8 +271,11 @@ impl ParamStore {
                     continue;
                 }
                 let steps = self.steps[i] + 1;
-                let bias1 = 1.0 - beta1.powi(steps as i32);
-                let bias2_sqrt = (1.0 - beta2.powi(steps as i32)).sqrt();
+                if corrections.is_none_or(|c| c.0 != steps) {
+                    let bias2_sqrt = (1.0 - beta2.powi(steps as i32)).sqrt();
+                    corrections = Some((steps, 1.0 - beta1.powi(steps as i32), bias2_sqrt));
+                }
+                let (_, bias1, bias2_sqrt) = corrections.expect("set just above");
                 let (scale, eps) = ((-bias2_sqrt / bias1) as f32, (eps * bias2_sqrt) as f32);
                 let constants = adam::StepConstants { beta1: beta1_f, beta2: beta2_f, scale, eps };
                 let elements = adam::Segment {

@@ -51,7 +51,8 @@ pub fn td_loss(q_sa: &[f32], target: &[f32], loss: TdLoss, grad: &mut Vec<f32>) 
     let sum: f64 = match loss {
         TdLoss::Squared => {
             grad.extend(errors.clone().map(|e| 2.0 / rows * e));
-            errors.map(|e| f64::from(e).powi(2)).sum()
+            // e·e, not powi(2): the same product, without a libm call per transition.
+            errors.map(|e| f64::from(e) * f64::from(e)).sum()
         }
         TdLoss::Huber => {
             grad.extend(errors.clone().map(|e| e.clamp(-1.0, 1.0) / rows));

@@ -23,7 +23,7 @@ use std::sync::OnceLock;
 use super::Mat;
 
 /// matrixmultiply's depth block (`S_KC` for f32).
-const DEPTH_BLOCK: usize = 256;
+pub(super) const DEPTH_BLOCK: usize = 256;
 /// matrixmultiply's AVX2 tile (`MR` = `NR` = 8), whose last partial rows and columns are its edge tiles.
 const ITS_TILE: usize = 8;
 /// A tile here: rows of A broadcast, and columns of B in two vectors.

@@ -69,16 +69,21 @@ pub fn nearest_signals(distances: &[f32], n: usize, out: &mut Vec<i64>) {
 pub fn selector_loss(logits: &[f32], targets: &[i64], n: usize, grad: &mut Vec<f32>) -> f64 {
     let rows = targets.len();
     grad.clear();
+    grad.resize(rows * n, 0.0);
     let mut loss = 0.0;
-    for (row, &target) in logits.chunks_exact(n).zip(targets) {
+    // Each row's softmax weights are made in its gradient's place, then turned into the gradient: no
+    // vector allocated per transition.
+    for ((row, &target), g) in logits.chunks_exact(n).zip(targets).zip(grad.chunks_exact_mut(n)) {
         let max = row.iter().copied().fold(f32::NEG_INFINITY, f32::max);
-        let weights: Vec<f32> = row.iter().map(|&l| (l - max).exp()).collect();
-        let total: f32 = weights.iter().sum();
+        for (w, &l) in g.iter_mut().zip(row) {
+            *w = (l - max).exp();
+        }
+        let total: f32 = g.iter().sum();
         loss += f64::from(total.ln() + max - row[target as usize]);
-        grad.extend(weights.iter().enumerate().map(|(k, &w)| {
-            let p = w / total;
-            (if k as i64 == target { p - 1.0 } else { p }) / rows as f32
-        }));
+        for (k, w) in g.iter_mut().enumerate() {
+            let p = *w / total;
+            *w = (if k as i64 == target { p - 1.0 } else { p }) / rows as f32;
+        }
     }
     loss / rows as f64
 }
