@@ -58,8 +58,9 @@ pub(crate) fn mm_tn_out(out: &Tensor, a: &Tensor, b: &Tensor) {
     }
 }
 
-/// `out = 1ᵀ · g` into the one-dimensional `out`: a bias gradient, the column sums of `g` as a product
-/// with the row of `ones` (so in the kernel's fixed order too).
+/// `out = 1ᵀ · g` into the one-dimensional `out`: a bias gradient, the column sums of `g` in the kernel's
+/// fixed order. `ones` (a row of ones, as long as `g` is tall) is multiplied only by libtorch, and by the
+/// kernel where `g` is not packed; a packed `g` is summed without the product ([`column_sums`]).
 #[allow(unsafe_code)]
 pub(crate) fn column_sums_out(out: &Tensor, ones: &Tensor, g: &Tensor) {
     if !fixed_order() {
@@ -79,8 +80,7 @@ pub(crate) fn column_sums_out(out: &Tensor, ones: &Tensor, g: &Tensor) {
 /// for a product with a row of ones, without the product: in each depth block of 256 rows, every row
 /// fused into a sum from +0.0 (fma(1, g, s) is g + s rounded once, an add), and the blocks' sums added
 /// in order, as a one-row product's edge tiles add them (avx512.rs: c·1 + (s + 0.0), where c·1 = c
-/// and a sum begun at +0.0 is never −0.0). A bias gradient by a product cost a 64-wide DQN update a
-/// tenth of its time.
+/// and a sum begun at +0.0 is never −0.0). The product computed its one row in a tile of eight.
 fn column_sums(sums: &mut [f32], g: &[f32]) {
     let mut blocks = g.chunks(avx512::DEPTH_BLOCK * sums.len());
     block_sums(sums, blocks.next().unwrap_or_default());
@@ -215,8 +215,8 @@ impl Mat {
 
     /// The number of dimensions, and the sizes and strides of the first two (zeros past the last).
     /// By torch-sys's accessors, with libtorch's error slot read once after them: tch's wrappers read
-    /// it after each and allocate the shape and strides, which in `perf record` of a 64-wide run was
-    /// ~5 % of the run, more than the products of a small layer.
+    /// it after each and allocate the shape and strides, which was ~5 % of a 64-wide training run in
+    /// `perf record`.
     fn shape(t: &Tensor) -> (usize, [i64; 2], [i64; 2]) {
         let c = t.as_ptr().cast_mut();
         // SAFETY: `t` is a live tensor; a call that fails leaves its message in the error slot (checked).
