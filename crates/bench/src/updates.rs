@@ -47,16 +47,17 @@ fn strategy_cases() -> impl Iterator<Item = (&'static str, usize)> {
 /// The strategy rows of agent `name` to time, with their labels: those whose row name contains `only`,
 /// and `none` first (their baseline) if any does; all without `only`.
 fn timed_strategies(name: &str, only: Option<&str>) -> Vec<(&'static str, usize, String)> {
-    let labelled = strategy_cases().map(|(strategy, signals)| {
-        let label = if signals == 2 { strategy.to_string() } else { format!("{strategy} ({signals} signals)") };
-        (strategy, signals, label)
-    });
-    let mut chosen: Vec<_> =
-        labelled.filter(|(_, _, label)| only.is_none_or(|only| format!("{name} {label}").contains(only))).collect();
-    if !chosen.is_empty() && chosen[0].0 != "none" {
-        chosen.insert(0, ("none", 2, "none".into()));
+    let labelled: Vec<_> = strategy_cases()
+        .map(|(strategy, signals)| {
+            let label = if signals == 2 { strategy.to_string() } else { format!("{strategy} ({signals} signals)") };
+            (strategy, signals, label)
+        })
+        .collect();
+    let named = |label: &str| only.is_none_or(|only| format!("{name} {label}").contains(only));
+    if !labelled.iter().any(|(_, _, label)| named(label)) {
+        return Vec::new();
     }
-    chosen
+    labelled.into_iter().filter(|(strategy, _, label)| *strategy == "none" || named(label)).collect()
 }
 
 /// The run's signals: the paper's two for the environment, or `count` potentials of the observation.

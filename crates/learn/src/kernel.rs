@@ -192,52 +192,46 @@ struct Mat {
 impl Mat {
     /// A 2-D float CPU tensor.
     fn of(t: &Tensor) -> Self {
-        let (dims, size, stride) = Self::shape(t);
-        assert!(dims == 2, "a matrix, not a tensor of shape {:?}", t.size());
-        Self::checked(t, size, stride)
+        Self::described(t, Some(2))
     }
 
     /// A 2-D float CPU tensor, or a 1-D one as one row.
     fn of_any(t: &Tensor) -> Self {
-        match Self::shape(t) {
-            (1, size, stride) => Self::checked(t, [1, size[0]], [size[0], stride[0]]),
-            (2, size, stride) => Self::checked(t, size, stride),
-            _ => panic!("a matrix or a vector, not a tensor of shape {:?}", t.size()),
-        }
+        Self::described(t, None)
     }
 
     /// A 1-D float CPU tensor as one row.
     fn row(t: &Tensor) -> Self {
-        let (dims, size, stride) = Self::shape(t);
-        assert!(dims == 1, "a vector, not a tensor of shape {:?}", t.size());
-        Self::checked(t, [1, size[0]], [size[0], stride[0]])
+        Self::described(t, Some(1))
     }
 
-    /// The number of dimensions, and the sizes and strides of the first two (zeros past the last).
-    /// By torch-sys's accessors, with libtorch's error slot read once after them: tch's wrappers read
-    /// it after each and allocate the shape and strides, which was ~5 % of a 64-wide training run in
-    /// `perf record`.
-    fn shape(t: &Tensor) -> (usize, [i64; 2], [i64; 2]) {
+    /// A 1-D or 2-D float CPU tensor (of `dims` dimensions where given), a vector as one row. Read by
+    /// torch-sys's accessors with libtorch's error slot checked once after them all (a failed call
+    /// answers -1 or null, which nothing uses before the check): tch's wrappers check it after each and
+    /// allocate the shape and strides, which was ~5 % of a 64-wide training run in `perf record`.
+    fn described(t: &Tensor, dims: Option<usize>) -> Self {
         let c = t.as_ptr().cast_mut();
-        // SAFETY: `t` is a live tensor; a call that fails leaves its message in the error slot (checked).
-        let dims = unsafe { torch_sys::at_dim(c) };
-        check_torch_error("reading a tensor's dimensions");
         let (mut size, mut stride) = ([0i64; 2], [0i64; 2]);
-        if dims <= 2 {
-            // SAFETY: at most two dimensions, so within the arrays.
-            unsafe { (torch_sys::at_shape(c, size.as_mut_ptr()), torch_sys::at_stride(c, stride.as_mut_ptr())) };
-            check_torch_error("reading a tensor's shape");
-        }
-        (dims, size, stride)
-    }
-
-    fn checked(t: &Tensor, size: [i64; 2], stride: [i64; 2]) -> Self {
-        let c = t.as_ptr().cast_mut();
-        // SAFETY: as in `shape`.
-        let (kind, device, ptr) =
-            unsafe { (torch_sys::at_scalar_type(c), torch_sys::at_device(c), torch_sys::at_data_ptr(c)) };
-        check_torch_error("reading a tensor's storage");
+        // SAFETY: `t` is a live tensor; shape and strides are written only for at most two dimensions,
+        // so within the arrays; a call that fails leaves its message in the error slot (checked).
+        let (found, kind, device, ptr) = unsafe {
+            let found = torch_sys::at_dim(c);
+            if found <= 2 {
+                torch_sys::at_shape(c, size.as_mut_ptr());
+                torch_sys::at_stride(c, stride.as_mut_ptr());
+            }
+            (found, torch_sys::at_scalar_type(c), torch_sys::at_device(c), torch_sys::at_data_ptr(c))
+        };
+        check_torch_error("reading a tensor's shape and storage");
+        let wanted = match dims {
+            Some(1) => "a vector",
+            Some(_) => "a matrix",
+            None => "a matrix or a vector",
+        };
+        let fits = dims.map_or(found == 1 || found == 2, |d| d == found);
+        assert!(fits, "{wanted}, not a tensor of shape {:?}", t.size());
         assert!(kind == FLOAT && device == CPU, "the kernel takes float CPU tensors, not {:?}", t.kind());
+        let (size, stride) = if found == 1 { ([1, size[0]], [size[0], stride[0]]) } else { (size, stride) };
         assert!(stride.iter().all(|&s| s >= 0), "negative strides");
         let [rows, cols] = size.map(|v| v as usize);
         Self { ptr: ptr.cast(), rows, cols, row_stride: stride[0] as isize, col_stride: stride[1] as isize }

@@ -96,3 +96,18 @@ fn matrixmultiply_is_built_without_its_avx512_kernel() {
     assert!(output.status.success() && tree.contains("matrixmultiply feature \"std\""), "{tree}");
     assert!(!tree.contains("feature \"avx512\""), "matrixmultiply's avx512 feature is on:\n{tree}");
 }
+
+/// An operand of another element kind or another number of dimensions is refused, saying which.
+#[test]
+fn an_operand_that_is_not_a_float_matrix_is_refused() {
+    let refusal = |make: fn() -> Mat| {
+        let panic = std::panic::catch_unwind(make).expect_err("refused");
+        panic.downcast_ref::<String>().cloned().unwrap_or_default()
+    };
+    assert!(refusal(|| Mat::of(&Tensor::zeros([2, 2], (Kind::Double, tch::Device::Cpu)))).contains("float CPU"));
+    assert!(refusal(|| Mat::of(&Tensor::zeros([2, 2, 2], (Kind::Float, tch::Device::Cpu)))).contains("a matrix"));
+    assert!(refusal(|| Mat::row(&Tensor::zeros([2, 2], (Kind::Float, tch::Device::Cpu)))).contains("a vector"));
+    assert!(refusal(|| Mat::of_any(&Tensor::zeros([], (Kind::Float, tch::Device::Cpu)))).contains("or a vector"));
+    let row = Mat::of_any(&Tensor::zeros([3], (Kind::Float, tch::Device::Cpu)));
+    assert_eq!((row.rows, row.cols), (1, 3));
+}

@@ -4,13 +4,19 @@ use super::*;
 use rand::SeedableRng;
 use tch::Kind;
 
+/// A store of one `inputs → outputs` layer (segment 0 its weight, 1 its bias) drawn from `seed`, at
+/// learning rate `lr`, with target networks where `targets`.
+fn one_layer(seed: u64, [inputs, outputs]: [i64; 2], lr: f32, targets: bool) -> ParamStore {
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+    let mut layout = ParamLayout::default();
+    layout.add_linear("l", inputs, outputs, lr, &mut rng);
+    ParamStore::new(layout, AdamConfig::default(), targets)
+}
+
 /// One parameter, loss = θ·g so the gradient is g; compares with Adam computed by hand.
 #[test]
 fn adam_matches_hand_computed_steps() {
-    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
-    let mut layout = ParamLayout::default();
-    layout.add_linear("l", 1, 1, 0.1, &mut rng);
-    let mut store = ParamStore::new(layout, AdamConfig::default(), false);
+    let mut store = one_layer(0, [1, 1], 0.1, false);
     let theta0 = Vec::<f32>::try_from(store.flat().detach()).unwrap();
     let grads = [0.5f32, -1.0];
     let (mut m, mut v, mut theta) =
@@ -36,10 +42,7 @@ fn adam_matches_hand_computed_steps() {
 #[test]
 fn a_held_segment_keeps_its_values_and_its_own_step_count() {
     // Weight (segment 0) and bias (segment 1) of one 1 → 1 layer; the weight is held for one step.
-    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
-    let mut layout = ParamLayout::default();
-    layout.add_linear("l", 1, 1, 0.1, &mut rng);
-    let mut store = ParamStore::new(layout, AdamConfig::default(), false);
+    let mut store = one_layer(0, [1, 1], 0.1, false);
     let values = |store: &ParamStore| Vec::<f32>::try_from(store.flat().detach()).unwrap();
     let before = values(&store);
     let _ = store.grad().shallow_clone().fill_(0.5);
@@ -62,10 +65,7 @@ fn a_held_segment_keeps_its_values_and_its_own_step_count() {
 
 #[test]
 fn cached_views_follow_in_place_steps_and_carry_gradients() {
-    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(2);
-    let mut layout = ParamLayout::default();
-    layout.add_linear("l", 3, 2, 0.5, &mut rng);
-    let mut store = ParamStore::new(layout, AdamConfig::default(), false);
+    let mut store = one_layer(2, [3, 2], 0.5, false);
     let x = Tensor::from_slice(&[1.0f32, -2.0, 0.5]).view([1, 3]);
     for _ in 0..3 {
         let cached = x.linear(&store.online_views()[0], Some(&store.online_views()[1])).square().sum(Kind::Float);
@@ -96,10 +96,7 @@ fn glorot_uniform_has_zero_biases_and_weights_within_its_bound() {
 
 #[test]
 fn hard_target_update_copies_the_online_parameters() {
-    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(4);
-    let mut layout = ParamLayout::default();
-    layout.add_linear("l", 2, 1, 1.0, &mut rng);
-    let mut store = ParamStore::new(layout, AdamConfig::default(), true);
+    let mut store = one_layer(4, [2, 1], 1.0, true);
     store.minimize(&store.flat().square().sum(Kind::Float));
     assert!(!store.target.as_ref().unwrap().equal(&store.flat().detach()), "the step moved the online copy");
     store.copy_to_target();
@@ -108,10 +105,7 @@ fn hard_target_update_copies_the_online_parameters() {
 
 #[test]
 fn polyak_moves_targets_by_tau() {
-    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
-    let mut layout = ParamLayout::default();
-    layout.add_linear("l", 2, 1, 1.0, &mut rng);
-    let mut store = ParamStore::new(layout, AdamConfig::default(), true);
+    let mut store = one_layer(1, [2, 1], 1.0, true);
     let target_of = |store: &ParamStore| {
         store.target_views().iter().flat_map(|v| Vec::<f32>::try_from(v.flatten(0, -1)).unwrap()).collect::<Vec<_>>()
     };
@@ -128,10 +122,7 @@ fn polyak_moves_targets_by_tau() {
 
 #[test]
 fn a_held_segment_keeps_its_moments_and_a_refused_step_changes_nothing() {
-    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
-    let mut layout = ParamLayout::default();
-    layout.add_linear("l", 2, 2, 0.1, &mut rng);
-    let mut store = ParamStore::new(layout, AdamConfig::default(), false);
+    let mut store = one_layer(0, [2, 2], 0.1, false);
     let state = |store: &ParamStore| -> Vec<(String, Vec<f32>)> {
         let named = store.named_tensors().into_iter().filter(|(n, _)| n != "adam/segment_steps");
         named.map(|(n, t)| (n, Vec::try_from(t.flatten(0, -1)).unwrap())).collect()
